@@ -1,0 +1,201 @@
+//! Fixed-size, `#[repr(C)]` state blocks exchanged between Flotilla's processes over
+//! iceoryx2 shared memory, their common [`Header`], and the service names.
+//!
+//! Every block carries [`LAYOUT_VERSION`] in its iceoryx2 type name, so processes built
+//! from different layouts refuse to connect instead of misreading memory.
+//! Blocks are plain data: no pointers, no heap, no tuples.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Version of the block layout; part of every iceoryx2 type name below.
+pub const LAYOUT_VERSION: u32 = 1;
+
+/// Largest fleet a block can describe; configurations with more vessels are refused.
+pub const MAX_VESSELS: usize = 128;
+
+/// Header flag: the block holds valid data.
+pub const FLAG_VALID: u32 = 1;
+/// Header flag: the producer's state became NaN or infinite; it holds its safe output.
+pub const FLAG_NUMERIC_ERROR: u32 = 1 << 1;
+/// Header flag: the producer stepped on an input older than expected.
+pub const FLAG_STALE_INPUT: u32 = 1 << 2;
+/// Header flag: the plant applies the fail-safe for this vessel (commands are stale).
+pub const FLAG_FAILSAFE: u32 = 1 << 3;
+
+/// Common header of every state block.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("flotilla::Header::v1")]
+pub struct Header {
+    /// Sequence number of this publication, counting from 0 per publisher.
+    pub seq: u64,
+    /// Logical step index k the block belongs to (time t = k * h).
+    pub step: u64,
+    /// Logical time of the block in seconds (k * h in lockstep and in-process runs).
+    pub t: f64,
+    /// CLOCK_MONOTONIC time at which the block was published, in ns (0 in-process).
+    pub publish_ns: u64,
+    /// CLOCK_MONOTONIC time of the sensor sample this block derives from, in ns.
+    pub sample_ns: u64,
+    /// Identifier of the publishing task (its index in the process graph).
+    pub source: u32,
+    /// Status flags, see the `FLAG_*` constants.
+    pub flags: u32,
+}
+
+/// True state of one vessel as published by the plant.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("flotilla::PlantVessel::v1")]
+pub struct PlantVessel {
+    /// Pose eta = [x, y, psi] (psi unwrapped), eq 1.
+    pub eta: [f64; 3],
+    /// Body velocity nu = [u, v, r].
+    pub nu: [f64; 3],
+    /// Command the plant applied over the step that ended at this block's time.
+    pub tau_applied: [f64; 3],
+    /// True environmental disturbance at this block's time (for logs and metrics only).
+    pub tau_d: [f64; 3],
+}
+
+/// The plant's block: every vessel's true state at time `header.t`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("flotilla::PlantBlock::v1")]
+pub struct PlantBlock {
+    /// Common header.
+    pub header: Header,
+    /// Number of valid entries in `vessels`.
+    pub n: u32,
+    /// Per-vessel flags (`FLAG_FAILSAFE` when the plant applies the fail-safe).
+    pub vessel_flags: [u32; MAX_VESSELS],
+    /// Per-vessel state; entries at and beyond `n` are zero.
+    pub vessels: [PlantVessel; MAX_VESSELS],
+}
+
+/// What the sensor/HGO task publishes for one vessel.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("flotilla::SensorVessel::v1")]
+pub struct SensorVessel {
+    /// Measured pose [x, y, psi] (psi unwrapped).
+    pub eta: [f64; 3],
+    /// High-gain observer's body-velocity estimate, eq 24.
+    pub nu_hat: [f64; 3],
+}
+
+/// The sensor/HGO block: every vessel's measured pose and velocity estimate.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("flotilla::SensorBlock::v1")]
+pub struct SensorBlock {
+    /// Common header.
+    pub header: Header,
+    /// Number of valid entries in `vessels`.
+    pub n: u32,
+    /// Per-vessel measurement and estimate.
+    pub vessels: [SensorVessel; MAX_VESSELS],
+}
+
+/// A controller's output for its vessel, with the quantities the logs need.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("flotilla::CommandBlock::v1")]
+pub struct CommandBlock {
+    /// Common header.
+    pub header: Header,
+    /// Vessel index.
+    pub vessel: u32,
+    /// Commanded force and moment tau = [tau_u, tau_v, tau_r], eq 46.
+    pub tau: [f64; 3],
+    /// Desired pose eta_d (leader pose plus formation offset).
+    pub eta_d: [f64; 3],
+    /// Tracking error z_1 = eta - eta_d (heading wrapped to (-pi, pi]).
+    pub z: [f64; 3],
+    /// Lower bound of each error component, eq 53.
+    pub lo: [f64; 3],
+    /// Upper bound of each error component, eq 53.
+    pub hi: [f64; 3],
+    /// Frobenius norm of the RBF weights per output axis (Fig 11).
+    pub theta_norm: [f64; 3],
+}
+
+/// A disturbance observer's output for its vessel.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("flotilla::DisturbanceBlock::v1")]
+pub struct DisturbanceBlock {
+    /// Common header.
+    pub header: Header,
+    /// Vessel index.
+    pub vessel: u32,
+    /// Disturbance estimate tau_d_hat, eq 58 (with the K3 term of eq 61).
+    pub tau_d_hat: [f64; 3],
+}
+
+impl Default for PlantBlock {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            n: 0,
+            vessel_flags: [0; MAX_VESSELS],
+            vessels: [PlantVessel::default(); MAX_VESSELS],
+        }
+    }
+}
+
+impl Default for SensorBlock {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            n: 0,
+            vessels: [SensorVessel::default(); MAX_VESSELS],
+        }
+    }
+}
+
+/// Service names of the process graph, relative to the run's prefix.
+pub mod service {
+    /// The plant's state block.
+    pub const PLANT: &str = "plant";
+    /// The sensor/HGO block.
+    pub const SENSOR: &str = "sensor";
+
+    /// The command block of vessel `i`.
+    pub fn command(i: usize) -> String {
+        format!("command/{i}")
+    }
+
+    /// The disturbance-estimate block of vessel `i`.
+    pub fn disturbance(i: usize) -> String {
+        format!("disturbance/{i}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn type_names_carry_the_layout_version() {
+        // SAFETY: type_name only returns a static string.
+        let names = unsafe {
+            [
+                <PlantBlock as ZeroCopySend>::type_name(),
+                <SensorBlock as ZeroCopySend>::type_name(),
+                <CommandBlock as ZeroCopySend>::type_name(),
+                <DisturbanceBlock as ZeroCopySend>::type_name(),
+            ]
+        };
+        for n in names {
+            assert!(n.ends_with(&format!("::v{LAYOUT_VERSION}")), "{n}");
+        }
+    }
+
+    #[test]
+    fn blocks_have_fixed_sizes() {
+        assert_eq!(core::mem::size_of::<Header>(), 48);
+        assert_eq!(core::mem::size_of::<PlantVessel>(), 96);
+        assert_eq!(core::mem::size_of::<CommandBlock>(), 48 + 8 + 18 * 8);
+    }
+}
