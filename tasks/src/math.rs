@@ -1,0 +1,100 @@
+//! Small numeric helpers shared by the algorithms.
+
+use crate::V3;
+
+/// sig^a(x) = |x|^a sign(x), with sig^a(0) = 0 (never NaN for negative x).
+#[inline]
+pub fn sig(x: f64, a: f64) -> f64 {
+    if x == 0.0 {
+        0.0
+    } else if x > 0.0 {
+        x.powf(a)
+    } else {
+        -(-x).powf(a)
+    }
+}
+
+/// Component-wise [`sig`].
+#[inline]
+pub fn sig3(x: &V3, a: f64) -> V3 {
+    V3::new(sig(x.x, a), sig(x.y, a), sig(x.z, a))
+}
+
+/// The saturation Delta(a) of eq 21: clamp to [-1, 1].
+#[inline]
+pub fn sat(a: f64) -> f64 {
+    a.clamp(-1.0, 1.0)
+}
+
+/// Wrap an angle to (-pi, pi].
+#[inline]
+pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::PI;
+    let mut w = a % (2.0 * PI);
+    if w <= -PI {
+        w += 2.0 * PI;
+    } else if w > PI {
+        w -= 2.0 * PI;
+    }
+    w
+}
+
+/// The rotation J(psi) of eq 2 applied to a body-frame vector: world = J(psi) body.
+#[inline]
+pub fn body_to_world(psi_sin: f64, psi_cos: f64, b: &V3) -> V3 {
+    V3::new(
+        psi_cos * b.x - psi_sin * b.y,
+        psi_sin * b.x + psi_cos * b.y,
+        b.z,
+    )
+}
+
+/// J(psi)^T = J(psi)^-1 applied to a world-frame vector: body = J^T world.
+#[inline]
+pub fn world_to_body(psi_sin: f64, psi_cos: f64, w: &V3) -> V3 {
+    V3::new(
+        psi_cos * w.x + psi_sin * w.y,
+        -psi_sin * w.x + psi_cos * w.y,
+        w.z,
+    )
+}
+
+/// True when every component is finite.
+#[inline]
+pub fn finite3(v: &V3) -> bool {
+    v.x.is_finite() && v.y.is_finite() && v.z.is_finite()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sig_is_zero_at_zero_and_odd() {
+        assert_eq!(sig(0.0, 0.85), 0.0);
+        assert_eq!(sig(-0.0, 0.85), 0.0);
+        assert!((sig(-4.0, 0.5) + 2.0).abs() < 1e-15);
+        assert!((sig(4.0, 0.5) - 2.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn wrap_stays_in_half_open_interval() {
+        use std::f64::consts::PI;
+        for k in -20..=20 {
+            let a = k as f64 * 0.7;
+            let w = wrap_angle(a);
+            assert!(w > -PI && w <= PI, "{a} -> {w}");
+            assert!(((a - w) / (2.0 * PI)).round() * 2.0 * PI - (a - w) < 1e-9);
+        }
+        assert_eq!(wrap_angle(PI), PI);
+        assert_eq!(wrap_angle(-PI), PI);
+    }
+
+    #[test]
+    fn rotation_round_trip() {
+        let (s, c) = 0.7f64.sin_cos();
+        let b = V3::new(1.0, -2.0, 0.3);
+        let back = world_to_body(s, c, &body_to_world(s, c, &b));
+        assert!((back - b).norm() < 1e-14);
+    }
+}

@@ -1,0 +1,246 @@
+//! Control metrics: ISE, IAE and ITAE per error component (eq 72), overshoot, settling
+//! time, the constraint ratio max |z| / bound, the HGO and disturbance-observer convergence
+//! times, accumulated online without storing the run.
+//!
+//! Definitions (also in docs/paper-interpretation.md):
+//! - integrals use the rectangle rule over each sample's interval [t, t + dt);
+//! - overshoot of a component is the largest excursion past zero on the side opposite to its
+//!   initial error (absolute, in m or rad; for a zero initial error, the largest |z|);
+//! - settling time is the start of the first interval after which every |z_j| stays within
+//!   `settle_band`; a convergence time is the same for |nu_hat - nu| (HGO) and
+//!   |tau_d_hat - tau_d| (DO) against their tolerances; `None` when the last sample is
+//!   still outside.
+
+use serde::{Deserialize, Serialize};
+
+use crate::controller::{Bounds, BoundsAt};
+use crate::params::MetricParams;
+use crate::V3;
+
+/// Per-component triple [x, y, psi] as it appears in summaries.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Xyz {
+    /// x component.
+    pub x: f64,
+    /// y component.
+    pub y: f64,
+    /// heading component.
+    pub psi: f64,
+}
+
+impl From<V3> for Xyz {
+    fn from(v: V3) -> Self {
+        Self {
+            x: v.x,
+            y: v.y,
+            psi: v.z,
+        }
+    }
+}
+
+/// The metrics of one vessel (or their fleet aggregate).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControlMetrics {
+    /// Integral of z^2.
+    pub ise: Xyz,
+    /// Integral of |z|.
+    pub iae: Xyz,
+    /// Integral of t |z|.
+    pub itae: Xyz,
+    /// Overshoot per component (m, m, rad).
+    pub overshoot: Xyz,
+    /// Settling time (s) into `settle_band`.
+    pub settling_time_s: Option<f64>,
+    /// max over the run of |z_j| / bound_j (>= 1 means the constraint was violated).
+    pub constraint_ratio: f64,
+    /// HGO convergence time (s).
+    pub hgo_convergence_s: Option<f64>,
+    /// Disturbance-observer convergence time (s).
+    pub do_convergence_s: Option<f64>,
+    /// Finite-time bound t_ix of Lemma 3.3 / eq 62 (s), `None` without a K3 term.
+    pub t_ix_s: Option<f64>,
+}
+
+/// One sample fed to the accumulator.
+#[derive(Debug, Clone, Copy)]
+pub struct Sample<'a> {
+    /// Time of the sample (s).
+    pub t: f64,
+    /// Length of the interval the sample stands for (s).
+    pub dt: f64,
+    /// Tracking error.
+    pub z: &'a V3,
+    /// Bounds at t.
+    pub bounds: &'a BoundsAt,
+    /// True body velocity.
+    pub nu: &'a V3,
+    /// HGO estimate.
+    pub nu_hat: &'a V3,
+    /// True disturbance.
+    pub tau_d: &'a V3,
+    /// Disturbance estimate.
+    pub tau_d_hat: &'a V3,
+}
+
+/// Online accumulator for one vessel.
+#[derive(Debug, Clone)]
+pub struct Accumulator {
+    p: MetricParams,
+    ise: V3,
+    iae: V3,
+    itae: V3,
+    overshoot: V3,
+    z0: Option<V3>,
+    ratio: f64,
+    /// End of the last interval whose sample was outside the band (settling).
+    unsettled_until: f64,
+    hgo_bad_until: f64,
+    do_bad_until: f64,
+    last_settled: bool,
+    last_hgo_ok: bool,
+    last_do_ok: bool,
+    /// The sample at t = 0 counts as "outside" only if it is.
+    samples: u64,
+}
+
+impl Accumulator {
+    /// A fresh accumulator.
+    pub fn new(p: &MetricParams) -> Self {
+        Self {
+            p: p.clone(),
+            ise: V3::zeros(),
+            iae: V3::zeros(),
+            itae: V3::zeros(),
+            overshoot: V3::zeros(),
+            z0: None,
+            ratio: 0.0,
+            unsettled_until: 0.0,
+            hgo_bad_until: 0.0,
+            do_bad_until: 0.0,
+            last_settled: true,
+            last_hgo_ok: true,
+            last_do_ok: true,
+            samples: 0,
+        }
+    }
+
+    /// Adds one sample.
+    pub fn push(&mut self, s: &Sample) {
+        let z = s.z;
+        let a = z.abs();
+        self.ise += z.component_mul(z) * s.dt;
+        self.iae += a * s.dt;
+        self.itae += a * (s.t * s.dt);
+        let z0 = *self.z0.get_or_insert(*z);
+        for j in 0..3 {
+            let past = if z0[j].abs() > 1e-12 {
+                -z0[j].signum() * z[j]
+            } else {
+                a[j]
+            };
+            self.overshoot[j] = self.overshoot[j].max(past);
+        }
+        self.ratio = self.ratio.max(Bounds::ratio(s.bounds, z));
+        let end = s.t + s.dt;
+        self.last_settled = a.max() <= self.p.settle_band;
+        if !self.last_settled {
+            self.unsettled_until = end;
+        }
+        self.last_hgo_ok = (s.nu_hat - s.nu).amax() <= self.p.hgo_tolerance;
+        if !self.last_hgo_ok {
+            self.hgo_bad_until = end;
+        }
+        self.last_do_ok = (s.tau_d_hat - s.tau_d).amax() <= self.p.do_tolerance;
+        if !self.last_do_ok {
+            self.do_bad_until = end;
+        }
+        self.samples += 1;
+    }
+
+    /// The metrics so far; `t_ix_s` is supplied by the caller (it depends on observer gains).
+    pub fn finish(&self, t_ix_s: Option<f64>) -> ControlMetrics {
+        let when = |ok: bool, until: f64| {
+            if ok && self.samples > 0 {
+                Some(until)
+            } else {
+                None
+            }
+        };
+        ControlMetrics {
+            ise: self.ise.into(),
+            iae: self.iae.into(),
+            itae: self.itae.into(),
+            overshoot: self.overshoot.into(),
+            settling_time_s: when(self.last_settled, self.unsettled_until),
+            constraint_ratio: self.ratio,
+            hgo_convergence_s: when(self.last_hgo_ok, self.hgo_bad_until),
+            do_convergence_s: when(self.last_do_ok, self.do_bad_until),
+            t_ix_s,
+        }
+    }
+}
+
+/// Fleet aggregate: integrals and overshoot averaged over vessels; the constraint ratio,
+/// settling and convergence times are the worst vessel's (the fleet has converged when its
+/// last vessel has; `None` if any vessel never did).
+pub fn aggregate(v: &[ControlMetrics]) -> ControlMetrics {
+    let n = v.len().max(1) as f64;
+    let avg = |f: &dyn Fn(&ControlMetrics) -> Xyz| {
+        let mut s = Xyz::default();
+        for m in v {
+            let x = f(m);
+            s.x += x.x / n;
+            s.y += x.y / n;
+            s.psi += x.psi / n;
+        }
+        s
+    };
+    let worst = |f: &dyn Fn(&ControlMetrics) -> Option<f64>| {
+        v.iter().try_fold(0.0f64, |acc, m| f(m).map(|x| acc.max(x)))
+    };
+    ControlMetrics {
+        ise: avg(&|m| m.ise),
+        iae: avg(&|m| m.iae),
+        itae: avg(&|m| m.itae),
+        overshoot: avg(&|m| m.overshoot),
+        settling_time_s: worst(&|m| m.settling_time_s),
+        constraint_ratio: v.iter().map(|m| m.constraint_ratio).fold(0.0, f64::max),
+        hgo_convergence_s: worst(&|m| m.hgo_convergence_s),
+        do_convergence_s: worst(&|m| m.do_convergence_s),
+        t_ix_s: worst(&|m| m.t_ix_s),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn integrals_and_times_of_a_known_signal() {
+        let b = Bounds::new(&Default::default());
+        let mut acc = Accumulator::new(&MetricParams::default());
+        let h = 0.001;
+        // z = 0.5 exp(-3t) on x: IAE = 0.5/3 (1 - e^-15), settles into 0.05 at ln(10)/3.
+        for k in 0..5000 {
+            let t = k as f64 * h;
+            let z = V3::new(0.5 * (-3.0 * t).exp(), 0.0, 0.0);
+            let zero = V3::zeros();
+            acc.push(&Sample {
+                t,
+                dt: h,
+                z: &z,
+                bounds: &b.at(t),
+                nu: &zero,
+                nu_hat: &zero,
+                tau_d: &zero,
+                tau_d_hat: &zero,
+            });
+        }
+        let m = acc.finish(None);
+        assert!((m.iae.x - 0.5 / 3.0 * (1.0 - (-15.0f64).exp())).abs() < 1e-3);
+        assert!((m.settling_time_s.unwrap() - 10f64.ln() / 3.0).abs() < 2e-3);
+        assert_eq!(m.hgo_convergence_s, Some(0.0));
+        assert_eq!(m.overshoot.x, 0.0);
+        assert!((m.constraint_ratio - 0.5).abs() < 1e-3);
+    }
+}

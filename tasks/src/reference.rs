@@ -1,0 +1,138 @@
+//! The leader's trajectory eta_0(t) on a circle, with analytic derivatives, and each
+//! vessel's desired pose: the leader's pose plus a formation offset in the leader's frame.
+
+use crate::params::{Direction, ReferenceParams};
+use crate::V3;
+
+/// A pose and its first two time derivatives.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PoseRef {
+    /// [x, y, psi].
+    pub eta: V3,
+    /// First derivative.
+    pub deta: V3,
+    /// Second derivative.
+    pub ddeta: V3,
+}
+
+/// The leader on a circle of radius R at speed U.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Leader {
+    centre: [f64; 2],
+    radius: f64,
+    psi0: f64,
+    /// Signed turn rate s * U / R (rad/s).
+    omega: f64,
+    /// +1 counter-clockwise, -1 clockwise.
+    s: f64,
+}
+
+impl Leader {
+    /// Builds the circle from the configuration.
+    pub fn new(p: &ReferenceParams) -> Self {
+        let s = match p.direction {
+            Direction::Ccw => 1.0,
+            Direction::Cw => -1.0,
+        };
+        let r = p.radius;
+        let (centre, psi0) = match p.centre {
+            // Start at polar angle a around the centre, heading along the tangent.
+            Some(c) => (c, p.start_angle + s * std::f64::consts::FRAC_PI_2),
+            None => {
+                let [x, y, psi] = p.start;
+                // p0 = c + s R [sin psi, -cos psi]  =>  c = p0 - s R [sin psi, -cos psi].
+                ([x - s * r * psi.sin(), y + s * r * psi.cos()], psi)
+            }
+        };
+        Self {
+            centre,
+            radius: r,
+            psi0,
+            omega: s * p.speed / r,
+            s,
+        }
+    }
+
+    /// eta_0(t) and its derivatives.
+    #[inline]
+    pub fn at(&self, t: f64) -> PoseRef {
+        let psi = self.psi0 + self.omega * t;
+        let (sn, cs) = psi.sin_cos();
+        let (r, w, s) = (self.radius, self.omega, self.s);
+        PoseRef {
+            eta: V3::new(
+                self.centre[0] + s * r * sn,
+                self.centre[1] - s * r * cs,
+                psi,
+            ),
+            deta: V3::new(s * r * cs * w, s * r * sn * w, w),
+            ddeta: V3::new(-s * r * sn * w * w, s * r * cs * w * w, 0.0),
+        }
+    }
+
+    /// Desired pose of a vessel with `offset` = [forward, left] in the leader's frame.
+    #[inline]
+    pub fn desired(&self, t: f64, offset: &[f64; 2]) -> PoseRef {
+        let l = self.at(t);
+        let (sn, cs) = l.eta.z.sin_cos();
+        let w = l.deta.z;
+        let [a, b] = *offset;
+        // R(psi) o, and its derivatives w S R o and -w^2 R o (w constant).
+        let ro = V3::new(cs * a - sn * b, sn * a + cs * b, 0.0);
+        let sro = V3::new(-ro.y, ro.x, 0.0);
+        PoseRef {
+            eta: l.eta + ro,
+            deta: l.deta + sro * w,
+            ddeta: l.ddeta - ro * (w * w),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn check_derivatives(p: &ReferenceParams, offset: [f64; 2]) {
+        let l = Leader::new(p);
+        let h = 1e-5;
+        for t in [0.0, 1.3, 7.7] {
+            let a = l.desired(t, &offset);
+            let (m, pl) = (l.desired(t - h, &offset), l.desired(t + h, &offset));
+            let fd = (pl.eta - m.eta) / (2.0 * h);
+            let fdd = (pl.deta - m.deta) / (2.0 * h);
+            assert!((fd - a.deta).norm() < 1e-7, "{fd} vs {}", a.deta);
+            assert!((fdd - a.ddeta).norm() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn starts_at_the_configured_pose_on_the_right_circle() {
+        let p = ReferenceParams::default();
+        let l = Leader::new(&p);
+        let s = l.at(0.0);
+        assert!((s.eta - V3::from(p.start)).norm() < 1e-12);
+        // Distance to the centre stays R, speed stays U.
+        for t in [0.0, 3.0, 40.0] {
+            let q = l.at(t);
+            let d = ((q.eta.x - l.centre[0]).powi(2) + (q.eta.y - l.centre[1]).powi(2)).sqrt();
+            assert!((d - 12.0).abs() < 1e-9);
+            assert!((q.deta.xy().norm() - p.speed).abs() < 1e-12);
+            // Heading is the direction of travel.
+            assert!((q.deta.y.atan2(q.deta.x) - crate::math::wrap_angle(q.eta.z)).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn analytic_derivatives_match_finite_differences() {
+        check_derivatives(&ReferenceParams::default(), [1.5, -2.0]);
+        check_derivatives(
+            &ReferenceParams {
+                direction: Direction::Cw,
+                centre: Some([3.0, 4.0]),
+                start_angle: 0.4,
+                ..Default::default()
+            },
+            [0.0, 3.0],
+        );
+    }
+}

@@ -1,0 +1,325 @@
+//! The four roles of the process graph as deterministic state machines over the state
+//! blocks of `ipc-types`: plant, sensor/HGO, controller_i and disturbance observer_i.
+//!
+//! Every executor (in-process, lockstep, real-time) calls exactly these functions with
+//! exactly these blocks, so any difference between their results comes from timing alone.
+//! Roles fill a block's `seq`, `step`, `t`, `source` and `flags`; the executor stamps the
+//! clock fields (`publish_ns`, `sample_ns`).
+
+use flotilla_ipc_types::{
+    CommandBlock, DisturbanceBlock, PlantBlock, SensorBlock, FLAG_NUMERIC_ERROR, FLAG_VALID,
+};
+
+use crate::controller::{Controller, Features};
+use crate::disturbance::{Disturbance, DisturbanceParams};
+use crate::hgo::Hgo;
+use crate::params::{
+    BoundParams, ControllerParams, HgoParams, ObserverParams, ReferenceParams, VesselParams,
+    VesselSetup,
+};
+use crate::plant::Plant;
+use crate::reference::Leader;
+use crate::tsmdo::Tsmdo;
+use crate::vessel::VesselModel;
+use crate::V3;
+
+/// Everything the roles need, resolved from the configuration.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    /// Control step h (s): the period of every task.
+    pub step: f64,
+    /// Scenario features.
+    pub features: Features,
+    /// Vessel model.
+    pub vessel: VesselParams,
+    /// Fleet: initial poses and formation offsets.
+    pub vessels: Vec<VesselSetup>,
+    /// Leader trajectory.
+    pub reference: ReferenceParams,
+    /// Disturbance acting on every vessel.
+    pub disturbance: DisturbanceParams,
+    /// Error bounds.
+    pub bounds: BoundParams,
+    /// Controller gains.
+    pub controller: ControllerParams,
+    /// High-gain observer.
+    pub hgo: HgoParams,
+    /// Disturbance observer.
+    pub observer: ObserverParams,
+}
+
+impl Setup {
+    /// Number of vessels.
+    pub fn n(&self) -> usize {
+        self.vessels.len()
+    }
+}
+
+/// Task identifiers written into block headers.
+pub mod source {
+    /// The plant.
+    pub const PLANT: u32 = 0;
+    /// The sensor/HGO.
+    pub const SENSOR: u32 = 1;
+    /// Controller of vessel i is `CONTROLLER_BASE + i`.
+    pub const CONTROLLER_BASE: u32 = 1000;
+    /// Observer of vessel i is `OBSERVER_BASE + i`.
+    pub const OBSERVER_BASE: u32 = 2000;
+}
+
+#[inline]
+fn v3(a: &[f64; 3]) -> V3 {
+    V3::new(a[0], a[1], a[2])
+}
+
+#[inline]
+fn arr(v: &V3) -> [f64; 3] {
+    [v.x, v.y, v.z]
+}
+
+/// The plant role: integrates the fleet and publishes its true state.
+#[derive(Debug, Clone)]
+pub struct PlantTask {
+    /// The vessels.
+    pub plant: Plant,
+    taus: Vec<V3>,
+    applied: Vec<V3>,
+    seq: u64,
+}
+
+impl PlantTask {
+    /// The plant at t = 0.
+    pub fn new(s: &Setup) -> Self {
+        let initial: Vec<[f64; 3]> = s.vessels.iter().map(|v| v.initial).collect();
+        let plant = Plant::new(
+            VesselModel::new(&s.vessel),
+            Disturbance::new(&s.disturbance),
+            &initial,
+        );
+        Self {
+            taus: vec![V3::zeros(); initial.len()],
+            applied: vec![V3::zeros(); initial.len()],
+            plant,
+            seq: 0,
+        }
+    }
+
+    /// Writes the state at the plant's current time into `out`, as logical step `k`.
+    pub fn publish(&mut self, k: u64, out: &mut PlantBlock) {
+        out.header.seq = self.seq;
+        out.header.step = k;
+        out.header.t = self.plant.t;
+        out.header.source = source::PLANT;
+        out.header.flags = FLAG_VALID;
+        out.n = self.plant.states.len() as u32;
+        let d = self.plant.disturbance.at(self.plant.t);
+        for (i, s) in self.plant.states.iter().enumerate() {
+            let v = &mut out.vessels[i];
+            v.eta = arr(&s.eta);
+            v.nu = arr(&s.nu);
+            v.tau_applied = arr(&self.applied[i]);
+            v.tau_d = arr(&d);
+        }
+        self.seq += 1;
+    }
+
+    /// Sets the command held for vessel `i` from now on.
+    pub fn set_command(&mut self, i: usize, tau: &[f64; 3]) {
+        self.taus[i] = v3(tau);
+    }
+
+    /// The command currently held for vessel `i`.
+    pub fn command(&self, i: usize) -> [f64; 3] {
+        arr(&self.taus[i])
+    }
+
+    /// Advances exactly one logical step k -> k + 1 of length h with the held commands.
+    pub fn advance_logical(&mut self, k: u64, h: f64) {
+        self.plant.step_logical(&self.taus, k, h);
+        self.applied.copy_from_slice(&self.taus);
+    }
+
+    /// Advances by `dt` of real time in sub-steps no longer than `max_step` with the held
+    /// commands (the real-time executor splits `dt` at each command's arrival).
+    pub fn advance_elapsed(&mut self, dt: f64, max_step: f64) {
+        self.plant.advance(&self.taus, dt, max_step);
+        self.applied.copy_from_slice(&self.taus);
+    }
+}
+
+/// A small deterministic Gaussian generator (splitmix64 + Box-Muller) for sensor noise.
+#[derive(Debug, Clone)]
+struct Noise {
+    state: u64,
+}
+
+impl Noise {
+    fn next_u64(&mut self) -> u64 {
+        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    fn gaussian(&mut self) -> f64 {
+        let u1 = ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64;
+        let u2 = (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+}
+
+/// The sensor role: samples every pose (optionally noisy) and runs one HGO per vessel.
+#[derive(Debug, Clone)]
+pub struct SensorTask {
+    hgos: Vec<Hgo>,
+    noise_std: V3,
+    noise: Noise,
+    seq: u64,
+}
+
+impl SensorTask {
+    /// One HGO per vessel.
+    pub fn new(s: &Setup) -> Self {
+        Self {
+            hgos: vec![Hgo::new(&s.hgo); s.n()],
+            noise_std: v3(&s.hgo.noise_std),
+            noise: Noise { state: s.hgo.seed },
+            seq: 0,
+        }
+    }
+
+    /// Measures `plant` and writes poses and velocity estimates into `out`.
+    pub fn step(&mut self, plant: &PlantBlock, h: f64, out: &mut SensorBlock) {
+        out.header.seq = self.seq;
+        out.header.step = plant.header.step;
+        out.header.t = plant.header.t;
+        out.header.source = source::SENSOR;
+        out.header.flags = FLAG_VALID;
+        out.n = plant.n;
+        let noisy = self.noise_std != V3::zeros();
+        for (i, hgo) in self.hgos.iter_mut().enumerate() {
+            let mut eta = v3(&plant.vessels[i].eta);
+            if noisy {
+                for j in 0..3 {
+                    eta[j] += self.noise_std[j] * self.noise.gaussian();
+                }
+            }
+            let deta = hgo.step(&eta, h);
+            let nu_hat = Hgo::body_velocity(&deta, eta.z);
+            out.vessels[i].eta = arr(&eta);
+            out.vessels[i].nu_hat = arr(&nu_hat);
+        }
+        self.seq += 1;
+    }
+}
+
+/// The disturbance observer role of vessel i.
+#[derive(Debug, Clone)]
+pub struct ObserverTask {
+    i: usize,
+    model: VesselModel,
+    obs: Tsmdo,
+    seq: u64,
+}
+
+impl ObserverTask {
+    /// The observer of vessel `i`.
+    pub fn new(s: &Setup, i: usize) -> Self {
+        Self {
+            i,
+            model: VesselModel::new(&s.vessel),
+            obs: Tsmdo::new(&s.observer),
+            seq: 0,
+        }
+    }
+
+    /// One step on the sensor block of this step and the plant's applied command.
+    pub fn step(
+        &mut self,
+        sensor: &SensorBlock,
+        plant: &PlantBlock,
+        h: f64,
+        out: &mut DisturbanceBlock,
+    ) {
+        let i = self.i;
+        let nu_hat = v3(&sensor.vessels[i].nu_hat);
+        let applied = v3(&plant.vessels[i].tau_applied);
+        let est = self.obs.step(&self.model, &nu_hat, &applied, h);
+        out.header.seq = self.seq;
+        out.header.step = sensor.header.step;
+        out.header.t = sensor.header.t;
+        out.header.source = source::OBSERVER_BASE + i as u32;
+        out.header.flags = if est.iter().all(|x| x.is_finite()) {
+            FLAG_VALID
+        } else {
+            FLAG_VALID | FLAG_NUMERIC_ERROR
+        };
+        out.vessel = i as u32;
+        out.tau_d_hat = arr(&est);
+        self.seq += 1;
+    }
+}
+
+/// The controller role of vessel i.
+#[derive(Debug, Clone)]
+pub struct ControllerTask {
+    i: usize,
+    leader: Leader,
+    offset: [f64; 2],
+    ctrl: Controller,
+    seq: u64,
+}
+
+impl ControllerTask {
+    /// The controller of vessel `i`.
+    pub fn new(s: &Setup, i: usize) -> Self {
+        Self {
+            i,
+            leader: Leader::new(&s.reference),
+            offset: s.vessels[i].offset,
+            ctrl: Controller::new(
+                &s.controller,
+                s.features,
+                &s.bounds,
+                VesselModel::new(&s.vessel),
+            ),
+            seq: 0,
+        }
+    }
+
+    /// One step at the sensor block's time with the observer's estimate.
+    pub fn step(
+        &mut self,
+        sensor: &SensorBlock,
+        dist: &DisturbanceBlock,
+        h: f64,
+        out: &mut CommandBlock,
+    ) {
+        let i = self.i;
+        let t = sensor.header.t;
+        let r = self.leader.desired(t, &self.offset);
+        let eta = v3(&sensor.vessels[i].eta);
+        let nu_hat = v3(&sensor.vessels[i].nu_hat);
+        let o = self
+            .ctrl
+            .step(t, &eta, &nu_hat, &v3(&dist.tau_d_hat), &r, h);
+        out.header.seq = self.seq;
+        out.header.step = sensor.header.step;
+        out.header.t = t;
+        out.header.source = source::CONTROLLER_BASE + i as u32;
+        out.header.flags = if o.numeric_error {
+            FLAG_VALID | FLAG_NUMERIC_ERROR
+        } else {
+            FLAG_VALID
+        };
+        out.vessel = i as u32;
+        out.tau = arr(&o.tau);
+        out.eta_d = arr(&o.eta_d);
+        out.z = arr(&o.z);
+        out.lo = arr(&o.bounds.lo);
+        out.hi = arr(&o.bounds.hi);
+        out.theta_norm = arr(&o.theta_norm);
+        self.seq += 1;
+    }
+}

@@ -1,0 +1,192 @@
+//! The finite-time terminal sliding-mode disturbance observer of eqs 57-58 with the K3 term
+//! of eq 61, and the finite-time bound t_ix of Lemma 3.3 with the constants of eq 62.
+//!
+//! Xi = nu - Phi; Phi' = M^-1 (tau_d_hat + tau - C(nu) nu - D(nu) nu) (eq 57 read as the
+//! update law of Phi, as eq 60 uses it); tau_d_hat = K1 Xi + K2 Xi/(|Xi| + eps) +
+//! K3 sig^(p/q)(Xi) (eq 58 plus the K3 term of eq 61, the sign smoothed per axis).
+//! Then M Xi' = tau_d - tau_d_hat: the estimate converges to what is added to the dynamics.
+
+use crate::math::sig;
+use crate::params::ObserverParams;
+use crate::vessel::VesselModel;
+use crate::V3;
+
+/// The observer for one vessel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tsmdo {
+    k1: V3,
+    k2: V3,
+    k3: V3,
+    expo: f64,
+    eps: f64,
+    phi: V3,
+    prev_nu: V3,
+    prev_est: V3,
+    started: bool,
+}
+
+impl Tsmdo {
+    /// A new observer; Phi starts at the first velocity estimate it sees (Xi(0) = 0).
+    pub fn new(p: &ObserverParams) -> Self {
+        Self {
+            k1: V3::from(p.k1),
+            k2: V3::from(p.k2),
+            k3: V3::from(p.k3),
+            expo: p.p / p.q,
+            eps: p.epsilon,
+            phi: V3::zeros(),
+            prev_nu: V3::zeros(),
+            prev_est: V3::zeros(),
+            started: false,
+        }
+    }
+
+    /// The estimate for the sliding variable Xi (eq 58 with the K3 term).
+    #[inline]
+    fn estimate(&self, xi: &V3) -> V3 {
+        let mut e = V3::zeros();
+        for j in 0..3 {
+            let x = xi[j];
+            e[j] = self.k1[j] * x
+                + self.k2[j] * x / (x.abs() + self.eps)
+                + self.k3[j] * sig(x, self.expo);
+        }
+        e
+    }
+
+    /// One step: `nu` is the velocity estimate at this step, `tau_applied` the command the
+    /// plant applied over the previous step. Returns tau_d_hat for this step.
+    pub fn step(&mut self, model: &VesselModel, nu: &V3, tau_applied: &V3, h: f64) -> V3 {
+        if self.started {
+            let pn = self.prev_nu;
+            let rhs =
+                self.prev_est + tau_applied - model.coriolis(&pn) - model.damping_times(&pn, &pn);
+            self.phi += rhs.component_mul(&model.m_inv) * h;
+        } else {
+            self.phi = *nu;
+            self.started = true;
+        }
+        let xi = nu - self.phi;
+        let est = self.estimate(&xi);
+        self.prev_nu = *nu;
+        self.prev_est = est;
+        est
+    }
+
+    /// The sliding variable Xi of the last step.
+    pub fn xi(&self) -> V3 {
+        self.prev_nu - self.phi
+    }
+}
+
+/// The finite-time bound t_ix (s) of Lemma 3.3 (eq 16) for Upsilon_3 = 1/2 Xi^T M Xi with the
+/// constants of eq 62: C1 = 2 K1 / lambda_max(M), C2 = K3 (2 / lambda_max(M))^sigma,
+/// sigma = (p + q) / (2 q); the per-axis gains enter through their smallest value.
+/// `xi0` is the initial sliding variable. `None` when K3 = 0 (no finite-time term) or
+/// sigma is not in (0, 1).
+pub fn finite_time_bound(p: &ObserverParams, model: &VesselModel, xi0: &V3) -> Option<f64> {
+    let lmax = model.m.max();
+    let k1 = p.k1.iter().copied().fold(f64::INFINITY, f64::min);
+    let k3 = p.k3.iter().copied().fold(f64::INFINITY, f64::min);
+    let sigma = (p.p + p.q) / (2.0 * p.q);
+    if k3 <= 0.0 || k1 <= 0.0 || !(sigma > 0.0 && sigma < 1.0) {
+        return None;
+    }
+    let c1 = 2.0 * k1 / lmax;
+    let c2 = k3 * (2.0 / lmax).powf(sigma);
+    let v0 = 0.5 * xi0.dot(&model.m.component_mul(xi0));
+    Some(1.0 / (c1 * (1.0 - sigma)) * ((c1 * v0.powf(1.0 - sigma) + c2) / c2).ln())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::disturbance::{Axis, Disturbance, DisturbanceKind, DisturbanceParams, Step};
+    use crate::params::VesselParams;
+    use crate::plant::{rk4_step, VesselState};
+
+    /// Runs a vessel under `dist` with a fixed command; the observer sees the true velocity.
+    fn run(dist: &Disturbance, secs: f64) -> Vec<(f64, V3, V3)> {
+        let model = VesselModel::new(&VesselParams::default());
+        let mut o = Tsmdo::new(&ObserverParams::default());
+        let mut s = VesselState::default();
+        let tau = V3::new(3.0, 0.0, 0.2);
+        let h = 0.001;
+        let mut out = Vec::new();
+        let mut applied = V3::zeros();
+        for k in 0..(secs / h) as u64 {
+            let t = k as f64 * h;
+            let est = o.step(&model, &s.nu, &applied, h);
+            out.push((t, est, dist.at(t)));
+            s = rk4_step(&model, dist, &s, &tau, t, h);
+            applied = tau;
+        }
+        out
+    }
+
+    #[test]
+    fn recovers_a_constant_disturbance() {
+        let d = Disturbance::new(&DisturbanceParams {
+            kind: DisturbanceKind::Custom,
+            steps: vec![
+                Step {
+                    axis: Axis::U,
+                    time: 0.0,
+                    amplitude: 4.0,
+                },
+                Step {
+                    axis: Axis::V,
+                    time: 0.0,
+                    amplitude: -2.0,
+                },
+                Step {
+                    axis: Axis::R,
+                    time: 0.0,
+                    amplitude: 1.0,
+                },
+            ],
+            ..Default::default()
+        });
+        let out = run(&d, 3.0);
+        let (_, est, truth) = out.last().unwrap();
+        assert!((est - truth).amax() < 0.05, "{est} vs {truth}");
+    }
+
+    #[test]
+    fn recovers_a_step_disturbance_within_its_bound() {
+        let d = Disturbance::new(&DisturbanceParams {
+            kind: DisturbanceKind::Eq74,
+            ..Default::default()
+        });
+        let out = run(&d, 20.0);
+        // After each switch (0, 6, 14 s) the error settles within 1 s to below 2 % of the bound.
+        let bound = d.bound().amax();
+        for (t, est, truth) in &out {
+            let since = [0.0, 6.0, 14.0]
+                .iter()
+                .map(|s| t - s)
+                .filter(|x| *x >= 0.0)
+                .fold(f64::INFINITY, f64::min);
+            if since > 1.0 {
+                assert!(
+                    (est - truth).amax() < 0.02 * bound,
+                    "t = {t}: {est} vs {truth}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn finite_time_bound_grows_with_the_initial_error_and_needs_k3() {
+        let model = VesselModel::new(&VesselParams::default());
+        let p = ObserverParams::default();
+        let a = finite_time_bound(&p, &model, &V3::new(0.01, 0.0, 0.0)).unwrap();
+        let b = finite_time_bound(&p, &model, &V3::new(0.1, 0.0, 0.0)).unwrap();
+        assert!(a > 0.0 && b > a);
+        let no_k3 = ObserverParams { k3: [0.0; 3], ..p };
+        assert_eq!(
+            finite_time_bound(&no_k3, &model, &V3::new(0.1, 0.0, 0.0)),
+            None
+        );
+    }
+}
