@@ -1,1 +1,21 @@
+//! Generic real-time machinery of Flotilla: clock, run isolation, iceoryx2 transport, cycle
+//! timer, metrics and histograms, real-time setup and process supervision.
+//!
+//! Nothing here knows about vessels, control or the paper; the application composes these
+//! pieces into its executors.
 
+#![warn(missing_docs)]
+
+pub mod clock;
+pub mod cycle;
+pub mod metrics;
+pub mod run;
+pub mod transport;
+
+pub use clock::{now_ns, sleep_until_ns};
+pub use cycle::{Completion, CycleSpec, CycleTimer, MissPolicy, Release};
+pub use metrics::{LatencyRecorder, Percentiles, TaskMetrics, TaskTimingSummary};
+pub use run::{cleanup_stale, RunId};
+pub use transport::{
+    Listener, Notifier, Publisher, Subscriber, Transport, TransportError, TransportOptions,
+};

@@ -1,0 +1,716 @@
+//! Typed latest-value publish/subscribe and wake-up events over iceoryx2 shared memory.
+//!
+//! A [`Transport`] is one iceoryx2 `ipc` node per process, built with an explicit `Config`
+//! (prefix and root path of the [`RunId`], iceoryx2's own signal handling disabled so the
+//! process's stop handler keeps working). On it:
+//!
+//! * [`Publisher`] / [`Subscriber`]: one fixed-size `#[repr(C)]` block per service with
+//!   latest-value semantics (safe overflow, subscriber buffer 1, history 1). Publishing loans
+//!   a sample from shared memory and writes it in place; [`Subscriber::latest`] drains the
+//!   queue and keeps the newest sample *inside* the subscriber, handing out a reference to
+//!   it, so nothing is copied on either side.
+//! * [`Notifier`] / [`Listener`]: an event service to sleep on until a producer says that new
+//!   data is there (a subscriber has no file descriptor of its own).
+//!
+//! After setup the hot-path calls (`publish*`, `latest`, `notify`, `wait`) neither allocate
+//! nor take locks (the `ipc` service uses iceoryx2's single-threaded policy) nor log.
+//!
+//! Port creation uses `open_or_create` and retries transient states (a service being created
+//! or torn down by another process) for [`TransportOptions::open_timeout`], so processes can
+//! start in any order.
+
+use core::fmt::Debug;
+use core::time::Duration;
+
+use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::port::listener::{ListenerCreateError, ListenerWaitError};
+use iceoryx2::port::notifier::{NotifierCreateError, NotifierNotifyError};
+use iceoryx2::port::publisher::PublisherCreateError;
+use iceoryx2::port::subscriber::SubscriberCreateError;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::port::{LoanError, ReceiveError, SendError};
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+
+use crate::run::RunId;
+
+/// Errors of the transport layer. Each names the operation and, where there is one, the
+/// service, and carries iceoryx2's own error as its source.
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    /// A node, service or prefix name is not acceptable to iceoryx2.
+    #[error("invalid {what} {name:?} for iceoryx2")]
+    InvalidName {
+        /// Which kind of name (node, service, prefix, root path).
+        what: &'static str,
+        /// The rejected name.
+        name: String,
+    },
+    /// The run's root folder could not be created.
+    #[error("cannot create run root folder {path:?}")]
+    RootFolder {
+        /// The folder.
+        path: std::path::PathBuf,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The iceoryx2 node could not be created.
+    #[error("cannot create iceoryx2 node {node:?}")]
+    Node {
+        /// Node name.
+        node: String,
+        /// iceoryx2's error.
+        #[source]
+        source: NodeCreationFailure,
+    },
+    /// A publish-subscribe service could not be opened or created.
+    #[error("cannot open or create publish-subscribe service {service:?}")]
+    PubSubService {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        #[source]
+        source: PublishSubscribeOpenOrCreateError,
+    },
+    /// An event service could not be opened or created.
+    #[error("cannot open or create event service {service:?}")]
+    EventService {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        #[source]
+        source: EventOpenOrCreateError,
+    },
+    /// A publisher port could not be created.
+    #[error("cannot create publisher on {service:?}")]
+    PublisherCreate {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        #[source]
+        source: PublisherCreateError,
+    },
+    /// A subscriber port could not be created.
+    #[error("cannot create subscriber on {service:?}")]
+    SubscriberCreate {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        #[source]
+        source: SubscriberCreateError,
+    },
+    /// A notifier port could not be created.
+    #[error("cannot create notifier on {service:?}")]
+    NotifierCreate {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        #[source]
+        source: NotifierCreateError,
+    },
+    /// A listener port could not be created.
+    #[error("cannot create listener on {service:?}")]
+    ListenerCreate {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        #[source]
+        source: ListenerCreateError,
+    },
+    /// No sample could be loaned from the publisher's data segment.
+    #[error("cannot loan a sample")]
+    Loan(#[from] LoanError),
+    /// A sample could not be delivered.
+    #[error("cannot send a sample")]
+    Send(#[from] SendError),
+    /// Receiving from a subscriber failed.
+    #[error("cannot receive a sample")]
+    Receive(#[from] ReceiveError),
+    /// A notification could not be delivered.
+    #[error("cannot notify")]
+    Notify(#[from] NotifierNotifyError),
+    /// Waiting on a listener failed.
+    #[error("cannot wait on listener")]
+    Wait(#[from] ListenerWaitError),
+}
+
+/// Capacity limits and timing of the services a [`Transport`] opens.
+///
+/// All processes of a run must use the same values: iceoryx2 refuses to open a service whose
+/// limits are below what the opener asks for.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TransportOptions {
+    /// Publishers per publish-subscribe service.
+    pub max_publishers: usize,
+    /// Subscribers per publish-subscribe service (e.g. one plant block read by 100 tasks).
+    pub max_subscribers: usize,
+    /// Nodes (processes) per service.
+    pub max_nodes: usize,
+    /// Notifiers per event service (all producers of one consumer notify its wake event).
+    pub max_notifiers: usize,
+    /// Listeners per event service.
+    pub max_listeners: usize,
+    /// How long port creation retries transient states of a service before giving up.
+    pub open_timeout: Duration,
+}
+
+impl Default for TransportOptions {
+    fn default() -> Self {
+        TransportOptions {
+            max_publishers: 4,
+            max_subscribers: 128,
+            max_nodes: 136,
+            max_notifiers: 136,
+            max_listeners: 4,
+            open_timeout: Duration::from_secs(5),
+        }
+    }
+}
+
+/// Payload types the transport can carry: plain, fixed-size, shared-memory-safe data.
+pub trait Block: ZeroCopySend + Copy + Debug + 'static {}
+impl<T: ZeroCopySend + Copy + Debug + 'static> Block for T {}
+
+/// Builds the iceoryx2 `Config` of a run: its prefix and root path, defaults otherwise.
+pub fn iceoryx2_config(run: &RunId) -> Result<Config, TransportError> {
+    let mut config = Config::default();
+    config.global.prefix =
+        FileName::new(run.prefix.as_bytes()).map_err(|_| TransportError::InvalidName {
+            what: "prefix",
+            name: run.prefix.clone(),
+        })?;
+    let root = run.root.to_string_lossy().into_owned();
+    let mut root_with_slash = root.clone();
+    if !root_with_slash.ends_with('/') {
+        root_with_slash.push('/');
+    }
+    let path = Path::new(root_with_slash.as_bytes()).map_err(|_| TransportError::InvalidName {
+        what: "root path",
+        name: root,
+    })?;
+    config.global.set_root_path(&path);
+    Ok(config)
+}
+
+/// Silences iceoryx2's console logger unless `IOX2_LOG_LEVEL` asks for more.
+pub fn quiet_iceoryx2_logs() {
+    set_log_level_from_env_or(LogLevel::Fatal);
+}
+
+/// One iceoryx2 node of a process, from which all ports of that process are made.
+pub struct Transport {
+    node: Node<ipc::Service>,
+    options: TransportOptions,
+    name: String,
+}
+
+impl Debug for Transport {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Transport")
+            .field("name", &self.name)
+            .field("options", &self.options)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Transport {
+    /// Opens the node `node_name` of run `run` with [`TransportOptions::default`].
+    pub fn open(run: &RunId, node_name: &str) -> Result<Transport, TransportError> {
+        Self::open_with(run, node_name, TransportOptions::default())
+    }
+
+    /// Opens the node `node_name` of run `run` with explicit limits.
+    ///
+    /// Creates the run's root folder if needed, silences iceoryx2's logger (unless
+    /// `IOX2_LOG_LEVEL` is set) and disables iceoryx2's signal handling.
+    pub fn open_with(
+        run: &RunId,
+        node_name: &str,
+        options: TransportOptions,
+    ) -> Result<Transport, TransportError> {
+        quiet_iceoryx2_logs();
+        std::fs::create_dir_all(&run.root).map_err(|source| TransportError::RootFolder {
+            path: run.root.clone(),
+            source,
+        })?;
+        let config = iceoryx2_config(run)?;
+        let name = NodeName::new(node_name).map_err(|_| TransportError::InvalidName {
+            what: "node name",
+            name: node_name.to_owned(),
+        })?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|source| TransportError::Node {
+                node: node_name.to_owned(),
+                source,
+            })?;
+        Ok(Transport {
+            node,
+            options,
+            name: node_name.to_owned(),
+        })
+    }
+
+    /// Name of this node.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The limits this transport opens services with.
+    pub fn options(&self) -> &TransportOptions {
+        &self.options
+    }
+
+    fn service_name(name: &str) -> Result<ServiceName, TransportError> {
+        ServiceName::new(name).map_err(|_| TransportError::InvalidName {
+            what: "service name",
+            name: name.to_owned(),
+        })
+    }
+
+    fn pubsub<T: Block>(
+        &self,
+        name: &str,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+        TransportError,
+    > {
+        let service_name = Self::service_name(name)?;
+        let o = &self.options;
+        retry_transient(o.open_timeout, is_transient_pubsub, || {
+            self.node
+                .service_builder(&service_name)
+                .publish_subscribe::<T>()
+                .enable_safe_overflow(true)
+                .subscriber_max_buffer_size(1)
+                .history_size(1)
+                .subscriber_max_borrowed_samples(2)
+                .max_publishers(o.max_publishers)
+                .max_subscribers(o.max_subscribers)
+                .max_nodes(o.max_nodes)
+                .open_or_create()
+        })
+        .map_err(|source| TransportError::PubSubService {
+            service: name.to_owned(),
+            source,
+        })
+    }
+
+    fn event(
+        &self,
+        name: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, TransportError>
+    {
+        let service_name = Self::service_name(name)?;
+        let o = &self.options;
+        retry_transient(o.open_timeout, is_transient_event, || {
+            self.node
+                .service_builder(&service_name)
+                .event()
+                .max_notifiers(o.max_notifiers)
+                .max_listeners(o.max_listeners)
+                .max_nodes(o.max_nodes)
+                .open_or_create()
+        })
+        .map_err(|source| TransportError::EventService {
+            service: name.to_owned(),
+            source,
+        })
+    }
+
+    /// A latest-value publisher of `T` on service `name` (opened or created).
+    pub fn publisher<T: Block>(&self, name: &str) -> Result<Publisher<T>, TransportError> {
+        let service = self.pubsub::<T>(name)?;
+        let port = service
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|source| TransportError::PublisherCreate {
+                service: name.to_owned(),
+                source,
+            })?;
+        Ok(Publisher {
+            port,
+            wakes: Vec::new(),
+            published: 0,
+            name: name.to_owned(),
+        })
+    }
+
+    /// A latest-value subscriber of `T` on service `name` (opened or created).
+    pub fn subscriber<T: Block>(&self, name: &str) -> Result<Subscriber<T>, TransportError> {
+        let service = self.pubsub::<T>(name)?;
+        let port = service.subscriber_builder().create().map_err(|source| {
+            TransportError::SubscriberCreate {
+                service: name.to_owned(),
+                source,
+            }
+        })?;
+        Ok(Subscriber {
+            port,
+            held: None,
+            fresh: false,
+            received: 0,
+            name: name.to_owned(),
+        })
+    }
+
+    /// A notifier on event service `name` (opened or created).
+    pub fn notifier(&self, name: &str) -> Result<Notifier, TransportError> {
+        let service = self.event(name)?;
+        let port = service.notifier_builder().create().map_err(|source| {
+            TransportError::NotifierCreate {
+                service: name.to_owned(),
+                source,
+            }
+        })?;
+        Ok(Notifier {
+            port,
+            name: name.to_owned(),
+        })
+    }
+
+    /// A listener on event service `name` (opened or created).
+    pub fn listener(&self, name: &str) -> Result<Listener, TransportError> {
+        let service = self.event(name)?;
+        let port = service.listener_builder().create().map_err(|source| {
+            TransportError::ListenerCreate {
+                service: name.to_owned(),
+                source,
+            }
+        })?;
+        Ok(Listener {
+            port,
+            name: name.to_owned(),
+        })
+    }
+}
+
+fn is_transient_pubsub(e: &PublishSubscribeOpenOrCreateError) -> bool {
+    use PublishSubscribeOpenError as O;
+    match e {
+        PublishSubscribeOpenOrCreateError::SystemInFlux => true,
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(o) => matches!(
+            o,
+            O::IsMarkedForDestruction
+                | O::HangsInCreation
+                | O::ServiceInCorruptedState
+                | O::Interrupt
+        ),
+        PublishSubscribeOpenOrCreateError::PublishSubscribeCreateError(c) => {
+            use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError as C;
+            matches!(c, C::IsBeingCreatedByAnotherInstance | C::AlreadyExists)
+        }
+    }
+}
+
+fn is_transient_event(e: &EventOpenOrCreateError) -> bool {
+    use iceoryx2::service::builder::event::{EventCreateError as C, EventOpenError as O};
+    match e {
+        EventOpenOrCreateError::SystemInFlux => true,
+        EventOpenOrCreateError::EventOpenError(o) => matches!(
+            o,
+            O::IsMarkedForDestruction
+                | O::HangsInCreation
+                | O::ServiceInCorruptedState
+                | O::Interrupt
+        ),
+        EventOpenOrCreateError::EventCreateError(c) => {
+            matches!(c, C::IsBeingCreatedByAnotherInstance | C::AlreadyExists)
+        }
+    }
+}
+
+fn retry_transient<R, E>(
+    timeout: Duration,
+    transient: impl Fn(&E) -> bool,
+    mut attempt: impl FnMut() -> Result<R, E>,
+) -> Result<R, E> {
+    let deadline = crate::clock::now_ns().saturating_add(timeout.as_nanos() as u64);
+    loop {
+        match attempt() {
+            Ok(r) => return Ok(r),
+            Err(e) if transient(&e) && crate::clock::now_ns() < deadline => {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            Err(e) => return Err(e),
+        }
+    }
+}
+
+/// Latest-value publisher of one block type on one service.
+pub struct Publisher<T: Block> {
+    port: iceoryx2::port::publisher::Publisher<ipc::Service, T, ()>,
+    wakes: Vec<Notifier>,
+    published: u64,
+    name: String,
+}
+
+impl<T: Block> Debug for Publisher<T> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Publisher")
+            .field("service", &self.name)
+            .field("published", &self.published)
+            .field("wakes", &self.wakes.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl<T: Block> Publisher<T> {
+    /// Service name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Number of samples sent so far.
+    pub fn published(&self) -> u64 {
+        self.published
+    }
+
+    /// Attaches a notifier that every publish triggers after sending (the wake event of a
+    /// consumer). Call during setup: it may allocate.
+    pub fn add_wake(&mut self, notifier: Notifier) {
+        self.wakes.push(notifier);
+    }
+
+    /// Number of attached wake notifiers.
+    pub fn wake_count(&self) -> usize {
+        self.wakes.len()
+    }
+
+    /// Copies `value` straight into a loaned shared-memory sample and sends it; then
+    /// notifies the attached wakes.
+    pub fn publish(&mut self, value: &T) -> Result<(), TransportError> {
+        let mut sample = self.port.loan_uninit()?;
+        sample.payload_mut().write(*value);
+        // SAFETY: the payload was fully written just above.
+        let sample = unsafe { sample.assume_init() };
+        sample.send()?;
+        self.after_send()
+    }
+
+    /// Loans a sample, initialises it with `T::default()` in place, lets `fill` write the
+    /// block directly in shared memory, sends it and notifies the attached wakes.
+    pub fn publish_with(&mut self, fill: impl FnOnce(&mut T)) -> Result<(), TransportError>
+    where
+        T: Default,
+    {
+        let mut sample = self.port.loan_uninit()?;
+        let slot = sample.payload_mut().write(T::default());
+        fill(slot);
+        // SAFETY: the payload was initialised by the `write` above.
+        let sample = unsafe { sample.assume_init() };
+        sample.send()?;
+        self.after_send()
+    }
+
+    /// Loans a sample and lets `fill` initialise it in place without any prior write, then
+    /// sends it and notifies the attached wakes: the zero-copy path for large blocks.
+    ///
+    /// # Safety
+    ///
+    /// `fill` must initialise every byte of the `T` (all fields, including padding-free
+    /// arrays) before returning: the sample is sent as an initialised `T`.
+    pub unsafe fn publish_uninit(
+        &mut self,
+        fill: impl FnOnce(&mut core::mem::MaybeUninit<T>),
+    ) -> Result<(), TransportError> {
+        let mut sample = self.port.loan_uninit()?;
+        fill(sample.payload_mut());
+        // SAFETY: the caller guarantees `fill` initialised the payload.
+        let sample = unsafe { sample.assume_init() };
+        sample.send()?;
+        self.after_send()
+    }
+
+    /// Connects to subscribers that appeared since the last send (and hands them the
+    /// history sample). Sending does this too.
+    pub fn update_connections(&self) -> Result<(), TransportError> {
+        self.port
+            .update_connections()
+            .map_err(|e| TransportError::Send(SendError::ConnectionError(e)))
+    }
+
+    #[inline]
+    fn after_send(&mut self) -> Result<(), TransportError> {
+        self.published += 1;
+        for w in &self.wakes {
+            w.notify()?;
+        }
+        Ok(())
+    }
+}
+
+/// Latest-value subscriber: keeps the newest sample inside itself and lends it out.
+pub struct Subscriber<T: Block> {
+    port: iceoryx2::port::subscriber::Subscriber<ipc::Service, T, ()>,
+    held: Option<Sample<ipc::Service, T, ()>>,
+    fresh: bool,
+    received: u64,
+    name: String,
+}
+
+impl<T: Block> Debug for Subscriber<T> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Subscriber")
+            .field("service", &self.name)
+            .field("received", &self.received)
+            .field("fresh", &self.fresh)
+            .finish_non_exhaustive()
+    }
+}
+
+impl<T: Block> Subscriber<T> {
+    /// Service name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Drains everything that arrived, keeps the newest sample and returns a reference to
+    /// it (in shared memory, not copied). Returns the previously held sample when nothing new
+    /// arrived and `None` when nothing ever arrived. [`Subscriber::is_fresh`] tells whether
+    /// this call took something new.
+    pub fn latest(&mut self) -> Result<Option<&T>, TransportError> {
+        self.drain()?;
+        Ok(self.held.as_deref())
+    }
+
+    /// Like [`Subscriber::latest`], also returning whether the value is new since the
+    /// previous call.
+    pub fn latest_fresh(&mut self) -> Result<(Option<&T>, bool), TransportError> {
+        self.drain()?;
+        Ok((self.held.as_deref(), self.fresh))
+    }
+
+    /// The sample held since the last [`Subscriber::latest`], without looking for news.
+    pub fn held(&self) -> Option<&T> {
+        self.held.as_deref()
+    }
+
+    /// Whether the last [`Subscriber::latest`] took a new sample.
+    pub fn is_fresh(&self) -> bool {
+        self.fresh
+    }
+
+    /// Samples taken from the queue so far (each counted once; overwritten ones not).
+    pub fn received(&self) -> u64 {
+        self.received
+    }
+
+    /// Releases the held sample (so the publisher may reuse its memory).
+    pub fn release(&mut self) {
+        self.held = None;
+    }
+
+    #[inline]
+    fn drain(&mut self) -> Result<(), TransportError> {
+        self.fresh = false;
+        while let Some(sample) = self.port.receive()? {
+            // Dropping the previous sample returns it to the publisher.
+            self.held = Some(sample);
+            self.fresh = true;
+            self.received += 1;
+        }
+        Ok(())
+    }
+}
+
+/// Sends wake-up notifications on one event service.
+pub struct Notifier {
+    port: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    name: String,
+}
+
+impl Debug for Notifier {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Notifier")
+            .field("service", &self.name)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Notifier {
+    /// Service name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Wakes every listener of the service; returns how many were notified.
+    #[inline]
+    pub fn notify(&self) -> Result<usize, TransportError> {
+        Ok(self.port.notify()?)
+    }
+}
+
+/// Sleeps until a notification arrives on one event service.
+pub struct Listener {
+    port: iceoryx2::port::listener::Listener<ipc::Service>,
+    name: String,
+}
+
+impl Debug for Listener {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Listener")
+            .field("service", &self.name)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Listener {
+    /// Service name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Blocks (no spinning) until a notification arrives or `timeout` passes, then drains
+    /// all pending notifications. Returns whether it was woken by at least one. An
+    /// interrupting signal returns `Ok(false)` so the caller can check its stop flag.
+    pub fn wait(&self, timeout: Duration) -> Result<bool, TransportError> {
+        match self.port.timed_wait(|_| {}, timeout) {
+            Ok(n) => Ok(n > 0),
+            Err(ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(e.into()),
+        }
+    }
+
+    /// Drains pending notifications without blocking; returns how many there were.
+    pub fn drain(&self) -> Result<u64, TransportError> {
+        match self.port.try_wait(|_| {}) {
+            Ok(n) => Ok(n),
+            Err(ListenerWaitError::InterruptSignal) => Ok(0),
+            Err(e) => Err(e.into()),
+        }
+    }
+}
+
+/// A generic probe block for transport tests and benchmarks: a sequence number, a
+/// timestamp and a filler of `N` bytes.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("flotilla_runtime::Probe::v1")]
+pub struct Probe<const N: usize> {
+    /// Sequence number set by the sender.
+    pub seq: u64,
+    /// A timestamp (CLOCK_MONOTONIC ns) set by the sender.
+    pub stamp_ns: u64,
+    /// Filler bringing the block to its size; the sender may put a pattern in it.
+    pub fill: [u8; N],
+}
+
+impl<const N: usize> Default for Probe<N> {
+    fn default() -> Self {
+        Probe {
+            seq: 0,
+            stamp_ns: 0,
+            fill: [0; N],
+        }
+    }
+}
