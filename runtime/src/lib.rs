@@ -9,13 +9,19 @@
 pub mod clock;
 pub mod cycle;
 pub mod metrics;
+pub mod rt;
 pub mod run;
+pub mod supervisor;
 pub mod transport;
 
 pub use clock::{now_ns, sleep_until_ns};
 pub use cycle::{Completion, CycleSpec, CycleTimer, MissPolicy, Release};
 pub use metrics::{LatencyRecorder, Percentiles, TaskMetrics, TaskTimingSummary};
+pub use rt::{apply as apply_rt, machine_info, MachineInfo, RtOutcome, RtRequest};
 pub use run::{cleanup_stale, RunId};
+pub use supervisor::{
+    install_stop_handler, ChildEvent, ChildSpec, SpawnOptions, Supervisor, SupervisorError,
+};
 pub use transport::{
     Listener, Notifier, Publisher, Subscriber, Transport, TransportError, TransportOptions,
 };

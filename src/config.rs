@@ -1,0 +1,574 @@
+//! The TOML configuration: the control problem (the paper's section 5 by default) and the
+//! process graph. Every value is validated at load; an error names the field, the value
+//! and what is allowed.
+
+use std::path::Path;
+
+use flotilla_ipc_types::MAX_VESSELS;
+use flotilla_tasks::controller::Features;
+use flotilla_tasks::disturbance::DisturbanceParams;
+use flotilla_tasks::params::{
+    BoundParams, ControllerParams, HgoParams, MetricParams, ObserverParams, ReferenceParams,
+    VesselParams, VesselSetup,
+};
+use flotilla_tasks::reference::Leader;
+use flotilla_tasks::roles::Setup;
+use serde::{Deserialize, Serialize};
+
+/// The built-in default: `configs/paper.toml`, compiled into the binary.
+pub const PAPER_TOML: &str = include_str!("../configs/paper.toml");
+
+/// A configuration that could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read configuration {path}: {source}")]
+    Read {
+        /// File.
+        path: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed, has an unknown key or a value of the wrong type.
+    #[error("configuration {path}: {message}")]
+    Parse {
+        /// File.
+        path: String,
+        /// The parser's message (names the key and the line).
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("configuration {path}: `{field}` = {value}: {allowed}")]
+    Invalid {
+        /// File.
+        path: String,
+        /// Dotted field name.
+        field: String,
+        /// The offending value.
+        value: String,
+        /// What is allowed.
+        allowed: String,
+    },
+}
+
+/// Deadline-miss policy of a task (see the runtime's cycle timer).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MissPolicy {
+    /// Count the miss and run the late release.
+    Continue,
+    /// Count the miss and skip releases that passed while the task was late.
+    Skip,
+    /// Stop the whole run.
+    Abort,
+}
+
+/// What the plant applies to a vessel whose commands went stale.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FailSafe {
+    /// Zero thrust.
+    Zero,
+    /// Hold the last command.
+    Hold,
+}
+
+/// Timing of one task kind in the process graph.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TaskTiming {
+    /// Period (us); every task runs at the control step, so this must equal `step`.
+    pub period_us: Option<f64>,
+    /// Release offset within the period (us), below the period.
+    pub phase_us: f64,
+    /// Relative deadline (us), at most the period.
+    pub deadline_us: Option<f64>,
+    /// CPU to pin to (none: not pinned).
+    pub cpu: Option<usize>,
+    /// SCHED_FIFO priority 1..99 (none: SCHED_OTHER).
+    pub priority: Option<i32>,
+    /// Deadline-miss policy.
+    pub policy: MissPolicy,
+}
+
+impl Default for TaskTiming {
+    fn default() -> Self {
+        Self {
+            period_us: None,
+            phase_us: 0.0,
+            deadline_us: None,
+            cpu: None,
+            priority: None,
+            policy: MissPolicy::Continue,
+        }
+    }
+}
+
+/// The task kinds of the graph; controller and observer settings apply to every vessel's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GraphTasks {
+    /// The plant.
+    pub plant: TaskTiming,
+    /// The sensor/HGO.
+    pub sensor: TaskTiming,
+    /// Each disturbance observer.
+    pub observer: TaskTiming,
+    /// Each controller.
+    pub controller: TaskTiming,
+}
+
+impl Default for GraphTasks {
+    fn default() -> Self {
+        let t = |phase_us: f64, cpu: usize, priority: i32| TaskTiming {
+            phase_us,
+            cpu: Some(cpu),
+            priority: Some(priority),
+            ..TaskTiming::default()
+        };
+        Self {
+            plant: t(0.0, 0, 80),
+            sensor: t(100.0, 0, 79),
+            observer: t(250.0, 1, 78),
+            controller: t(500.0, 1, 77),
+        }
+    }
+}
+
+/// The process graph of the real-time and lockstep executors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GraphConfig {
+    /// Lock all memory (mlockall) in every process where permitted.
+    pub mlockall: bool,
+    /// Timer slack of every process (ns); 1 removes the default 50 us of SCHED_OTHER.
+    pub timer_slack_ns: u64,
+    /// Cycles without a fresh command after which the plant applies the fail-safe.
+    pub stale_after: u32,
+    /// The fail-safe.
+    pub failsafe: FailSafe,
+    /// A task that has not published for this long (ms) is reported as stopped.
+    pub watchdog_ms: u64,
+    /// Per-kind timing.
+    pub tasks: GraphTasks,
+}
+
+impl Default for GraphConfig {
+    fn default() -> Self {
+        Self {
+            mlockall: true,
+            timer_slack_ns: 1,
+            stale_after: 20,
+            failsafe: FailSafe::Zero,
+            watchdog_ms: 1000,
+            tasks: GraphTasks::default(),
+        }
+    }
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// The paper's scenario 1..4 (section 5.1).
+    #[serde(default = "d_scenario")]
+    pub scenario: u8,
+    /// Simulated duration (s).
+    #[serde(default = "d_duration")]
+    pub duration: f64,
+    /// Control step h (s).
+    #[serde(default = "d_step")]
+    pub step: f64,
+    /// Keep every N-th step in trajectory.csv.
+    #[serde(default = "d_record_every")]
+    pub record_every: u64,
+    /// Vessel model shared by the fleet.
+    #[serde(default)]
+    pub vessel: VesselParams,
+    /// The fleet.
+    pub vessels: Vec<VesselSetup>,
+    /// Leader trajectory.
+    #[serde(default)]
+    pub reference: ReferenceParams,
+    /// Disturbance.
+    #[serde(default)]
+    pub disturbance: DisturbanceParams,
+    /// Error bounds.
+    #[serde(default)]
+    pub bounds: BoundParams,
+    /// Controller.
+    #[serde(default)]
+    pub controller: ControllerParams,
+    /// High-gain observer.
+    #[serde(default)]
+    pub hgo: HgoParams,
+    /// Disturbance observer.
+    #[serde(default)]
+    pub observer: ObserverParams,
+    /// Metric definitions.
+    #[serde(default)]
+    pub metrics: MetricParams,
+    /// Process graph.
+    #[serde(default)]
+    pub graph: GraphConfig,
+}
+
+fn d_scenario() -> u8 {
+    4
+}
+fn d_duration() -> f64 {
+    20.0
+}
+fn d_step() -> f64 {
+    0.001
+}
+fn d_record_every() -> u64 {
+    10
+}
+
+impl Config {
+    /// The built-in default (the paper's setup).
+    pub fn paper() -> Self {
+        Self::parse(PAPER_TOML, "<built-in configs/paper.toml>").expect("the built-in configuration is valid")
+    }
+
+    /// Loads and validates a file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: name.clone(),
+            source,
+        })?;
+        Self::parse(&text, &name)
+    }
+
+    /// Parses and validates TOML text; `name` is used in messages.
+    pub fn parse(text: &str, name: &str) -> Result<Self, ConfigError> {
+        let c: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: name.to_string(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        c.validate(name)?;
+        Ok(c)
+    }
+
+    /// The scenario's features.
+    pub fn features(&self) -> Features {
+        Features::scenario(self.scenario).expect("validated")
+    }
+
+    /// Number of control steps in the run.
+    pub fn steps(&self) -> u64 {
+        (self.duration / self.step).round() as u64
+    }
+
+    /// The roles' setup.
+    pub fn setup(&self) -> Setup {
+        Setup {
+            step: self.step,
+            features: self.features(),
+            vessel: self.vessel.clone(),
+            vessels: self.vessels.clone(),
+            reference: self.reference.clone(),
+            disturbance: self.disturbance.clone(),
+            bounds: self.bounds.clone(),
+            controller: self.controller.clone(),
+            hgo: self.hgo.clone(),
+            observer: self.observer.clone(),
+        }
+    }
+
+    /// A stable hash (SHA-256, hex) of the resolved configuration.
+    pub fn hash(&self) -> String {
+        use sha2::{Digest, Sha256};
+        let json = serde_json::to_string(self).expect("serialisable");
+        let d = Sha256::digest(json.as_bytes());
+        d.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// Checks every value; the first problem found is returned.
+    pub fn validate(&self, name: &str) -> Result<(), ConfigError> {
+        let bad = |field: &str, value: String, allowed: &str| ConfigError::Invalid {
+            path: name.to_string(),
+            field: field.to_string(),
+            value,
+            allowed: allowed.to_string(),
+        };
+        let pos = |field: &str, x: f64| {
+            if x.is_finite() && x > 0.0 {
+                Ok(())
+            } else {
+                Err(bad(field, x.to_string(), "must be a finite number > 0"))
+            }
+        };
+        let nonneg = |field: &str, x: f64| {
+            if x.is_finite() && x >= 0.0 {
+                Ok(())
+            } else {
+                Err(bad(field, x.to_string(), "must be a finite number >= 0"))
+            }
+        };
+        let fin = |field: &str, x: f64| {
+            if x.is_finite() {
+                Ok(())
+            } else {
+                Err(bad(field, x.to_string(), "must be a finite number"))
+            }
+        };
+        let each = |field: &str, v: &[f64], f: &dyn Fn(&str, f64) -> Result<(), ConfigError>| {
+            v.iter().enumerate().try_for_each(|(i, &x)| f(&format!("{field}[{i}]"), x))
+        };
+
+        if !(1..=4).contains(&self.scenario) {
+            return Err(bad("scenario", self.scenario.to_string(), "must be 1, 2, 3 or 4"));
+        }
+        pos("step", self.step)?;
+        if self.step > 0.1 {
+            return Err(bad("step", self.step.to_string(), "must be at most 0.1 s"));
+        }
+        pos("duration", self.duration)?;
+        if self.duration / self.step > 1e9 {
+            return Err(bad("duration", self.duration.to_string(), "must be at most 1e9 steps"));
+        }
+        if self.record_every == 0 {
+            return Err(bad("record_every", "0".into(), "must be an integer >= 1"));
+        }
+        if self.vessels.is_empty() || self.vessels.len() > MAX_VESSELS {
+            return Err(bad(
+                "vessels",
+                format!("{} vessels", self.vessels.len()),
+                &format!("must list between 1 and {MAX_VESSELS} [[vessels]]"),
+            ));
+        }
+        each("vessel.m", &self.vessel.m, &pos)?;
+        each("vessel.d11", &self.vessel.d11, &fin)?;
+        each("vessel.d22", &self.vessel.d22, &fin)?;
+        each("vessel.d33", &self.vessel.d33, &fin)?;
+        for (i, v) in self.vessels.iter().enumerate() {
+            each(&format!("vessels[{i}].initial"), &v.initial, &fin)?;
+            each(&format!("vessels[{i}].offset"), &v.offset, &fin)?;
+        }
+        let r = &self.reference;
+        pos("reference.radius", r.radius)?;
+        nonneg("reference.speed", r.speed)?;
+        each("reference.start", &r.start, &fin)?;
+        if let Some(c) = &r.centre {
+            each("reference.centre", c, &fin)?;
+        }
+        fin("reference.start_angle", r.start_angle)?;
+        for (i, s) in self.disturbance.sines.iter().enumerate() {
+            fin(&format!("disturbance.sines[{i}].amplitude"), s.amplitude)?;
+            fin(&format!("disturbance.sines[{i}].omega"), s.omega)?;
+            fin(&format!("disturbance.sines[{i}].phase"), s.phase)?;
+        }
+        for (i, s) in self.disturbance.steps.iter().enumerate() {
+            fin(&format!("disturbance.steps[{i}].time"), s.time)?;
+            fin(&format!("disturbance.steps[{i}].amplitude"), s.amplitude)?;
+        }
+        let b = &self.bounds;
+        for j in 0..3 {
+            pos(&format!("bounds.hi_inf[{j}]"), b.hi_inf[j])?;
+            if !(b.hi0[j] >= b.hi_inf[j]) || !b.hi0[j].is_finite() {
+                return Err(bad(&format!("bounds.hi0[{j}]"), b.hi0[j].to_string(), &format!("must be finite and >= bounds.hi_inf[{j}] = {}", b.hi_inf[j])));
+            }
+            if !(b.lo_inf[j] < 0.0) || !b.lo_inf[j].is_finite() {
+                return Err(bad(&format!("bounds.lo_inf[{j}]"), b.lo_inf[j].to_string(), "must be a finite number < 0"));
+            }
+            if !(b.lo0[j] <= b.lo_inf[j]) || !b.lo0[j].is_finite() {
+                return Err(bad(&format!("bounds.lo0[{j}]"), b.lo0[j].to_string(), &format!("must be finite and <= bounds.lo_inf[{j}] = {}", b.lo_inf[j])));
+            }
+        }
+        nonneg("bounds.rate", b.rate)?;
+        // Every initial error strictly inside the initial bound (eq 34's ||z(0)|| < beta).
+        let leader = Leader::new(&self.reference);
+        for (i, v) in self.vessels.iter().enumerate() {
+            let d = leader.desired(0.0, &v.offset);
+            for (j, axis) in ["x", "y", "psi"].iter().enumerate() {
+                let mut z = v.initial[j] - d.eta[j];
+                if j == 2 {
+                    z = flotilla_tasks::math::wrap_angle(z);
+                }
+                if !(z > b.lo0[j] && z < b.hi0[j]) {
+                    return Err(bad(
+                        &format!("vessels[{i}].initial[{j}]"),
+                        v.initial[j].to_string(),
+                        &format!(
+                            "the initial {axis} error {z:.4} (desired {:.4}) must lie strictly inside the initial bound ({}, {}); move the vessel, change vessels[{i}].offset or widen bounds.lo0/hi0",
+                            d.eta[j], b.lo0[j], b.hi0[j]
+                        ),
+                    ));
+                }
+            }
+        }
+        let c = &self.controller;
+        each("controller.c1", &c.c1, &pos)?;
+        each("controller.c2", &c.c2, &nonneg)?;
+        each("controller.c3", &c.c3, &pos)?;
+        each("controller.c4", &c.c4, &nonneg)?;
+        if !(c.alpha > 0.5 && c.alpha < 1.0) {
+            return Err(bad("controller.alpha", c.alpha.to_string(), "must lie in (0.5, 1)"));
+        }
+        pos("controller.filter_tau", c.filter_tau)?;
+        if c.filter_tau <= self.step / 2.0 {
+            return Err(bad("controller.filter_tau", c.filter_tau.to_string(), &format!("must exceed step / 2 = {} for the filter's Euler update to be stable", self.step / 2.0)));
+        }
+        nonneg("controller.coupling_gain", c.coupling_gain)?;
+        each("controller.tau_max", &c.tau_max, &pos)?;
+        let n = &c.rbf;
+        for (field, v) in [("controller.rbf.centres_u", &n.centres_u), ("controller.rbf.centres_v", &n.centres_v), ("controller.rbf.centres_r", &n.centres_r)] {
+            if v.is_empty() || v.len() > 16 {
+                return Err(bad(field, format!("{} centres", v.len()), "must list between 1 and 16 centres"));
+            }
+            each(field, v, &fin)?;
+        }
+        pos("controller.rbf.width", n.width)?;
+        each("controller.rbf.gamma", &n.gamma, &nonneg)?;
+        nonneg("controller.rbf.sigma", n.sigma)?;
+        each("controller.rbf.theta0", &n.theta0, &fin)?;
+        let h = &self.hgo;
+        pos("hgo.m", h.m)?;
+        pos("hgo.m1", h.m1)?;
+        if h.m <= self.step {
+            return Err(bad("hgo.m", h.m.to_string(), &format!("must exceed step = {} (the explicit Euler update needs step well below 2 m)", self.step)));
+        }
+        each("hgo.bound", &h.bound, &pos)?;
+        each("hgo.noise_std", &h.noise_std, &nonneg)?;
+        let o = &self.observer;
+        each("observer.k1", &o.k1, &pos)?;
+        each("observer.k2", &o.k2, &nonneg)?;
+        each("observer.k3", &o.k3, &nonneg)?;
+        pos("observer.q", o.q)?;
+        if !(o.p > 0.0 && o.p < o.q) {
+            return Err(bad("observer.p", o.p.to_string(), &format!("must lie in (0, observer.q = {})", o.q)));
+        }
+        pos("observer.epsilon", o.epsilon)?;
+        for j in 0..3 {
+            let rate = (o.k1[j] + o.k2[j] / o.epsilon) / self.vessel.m[j];
+            if rate * self.step >= 1.0 {
+                return Err(bad(&format!("observer.k1[{j}]"), o.k1[j].to_string(), &format!("(k1 + k2 / epsilon) / m = {rate:.1} 1/s is too fast for step {} s: must be below 1 / step", self.step)));
+            }
+        }
+        pos("metrics.settle_band", self.metrics.settle_band)?;
+        pos("metrics.hgo_tolerance", self.metrics.hgo_tolerance)?;
+        pos("metrics.do_tolerance", self.metrics.do_tolerance)?;
+        self.validate_graph(name)
+    }
+
+    fn validate_graph(&self, name: &str) -> Result<(), ConfigError> {
+        let bad = |field: String, value: String, allowed: String| ConfigError::Invalid {
+            path: name.to_string(),
+            field,
+            value,
+            allowed,
+        };
+        let g = &self.graph;
+        if g.stale_after == 0 {
+            return Err(bad("graph.stale_after".into(), "0".into(), "must be an integer >= 1 (cycles)".into()));
+        }
+        if g.watchdog_ms == 0 {
+            return Err(bad("graph.watchdog_ms".into(), "0".into(), "must be an integer >= 1 (ms)".into()));
+        }
+        let period_us = self.step * 1e6;
+        let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+        for (kind, t) in [("plant", &g.tasks.plant), ("sensor", &g.tasks.sensor), ("observer", &g.tasks.observer), ("controller", &g.tasks.controller)] {
+            let f = |x: &str| format!("graph.tasks.{kind}.{x}");
+            if let Some(p) = t.period_us {
+                if !(p.is_finite() && p > 0.0) {
+                    return Err(bad(f("period_us"), p.to_string(), "must be a finite number > 0".into()));
+                }
+                if (p - period_us).abs() > 1e-6 {
+                    return Err(bad(f("period_us"), p.to_string(), format!("must equal the control step ({period_us} us): every task integrates with h = step")));
+                }
+            }
+            if !(t.phase_us.is_finite() && t.phase_us >= 0.0 && t.phase_us < period_us) {
+                return Err(bad(f("phase_us"), t.phase_us.to_string(), format!("must satisfy 0 <= phase_us < period ({period_us} us)")));
+            }
+            if let Some(d) = t.deadline_us {
+                if !(d.is_finite() && d > 0.0 && d <= period_us) {
+                    return Err(bad(f("deadline_us"), d.to_string(), format!("must satisfy 0 < deadline_us <= period ({period_us} us)")));
+                }
+            }
+            if let Some(c) = t.cpu {
+                if c >= cpus {
+                    return Err(bad(f("cpu"), c.to_string(), format!("this machine has {cpus} cpus: must be 0..={}", cpus - 1)));
+                }
+            }
+            if let Some(p) = t.priority {
+                if !(1..=99).contains(&p) {
+                    return Err(bad(f("priority"), p.to_string(), "must be a SCHED_FIFO priority 1..=99 (omit it for SCHED_OTHER)".into()));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_built_in_default_is_the_paper_file_and_valid() {
+        let c = Config::paper();
+        assert_eq!(c.vessels.len(), 5);
+        assert_eq!(c.scenario, 4);
+        assert_eq!(c.steps(), 20_000);
+        // The struct defaults agree with the file, so a partial file means "paper + changes".
+        let minimal = Config::parse(&minimal_fleet(), "x").unwrap();
+        assert_eq!(minimal.controller, c.controller);
+        assert_eq!(minimal.observer, c.observer);
+        assert_eq!(minimal.hgo, c.hgo);
+        assert_eq!(minimal.graph, c.graph);
+        assert_eq!(minimal.hash() == c.hash(), minimal == c);
+    }
+
+    fn minimal_fleet() -> String {
+        let c = Config::paper();
+        let mut s = String::new();
+        for v in &c.vessels {
+            s += &format!("[[vessels]]\ninitial = {:?}\noffset = {:?}\n", v.initial, v.offset);
+        }
+        s
+    }
+
+    fn err(text: &str) -> String {
+        Config::parse(text, "bad.toml").unwrap_err().to_string()
+    }
+
+    #[test]
+    fn bad_values_name_the_field_the_value_and_what_is_allowed() {
+        let base = minimal_fleet();
+        let e = err(&format!("step = -0.001\n{base}"));
+        assert!(e.contains("`step`") && e.contains("-0.001") && e.contains("> 0"), "{e}");
+        let e = err(&format!("scenario = 7\n{base}"));
+        assert!(e.contains("`scenario`") && e.contains("7") && e.contains("1, 2, 3 or 4"), "{e}");
+        let e = err("vessels = []\n");
+        assert!(e.contains("`vessels`") && e.contains("0 vessels"), "{e}");
+        let e = err(&format!("{base}[controller]\nalpha = 1.5\n"));
+        assert!(e.contains("controller.alpha") && e.contains("1.5"), "{e}");
+        let e = err(&format!("{base}[graph.tasks.sensor]\nphase_us = 1000\n"));
+        assert!(e.contains("graph.tasks.sensor.phase_us") && e.contains("1000"), "{e}");
+        let e = err(&format!("{base}[graph.tasks.plant]\ncpu = 4096\n"));
+        assert!(e.contains("graph.tasks.plant.cpu") && e.contains("4096"), "{e}");
+        let e = err(&format!("{base}[graph.tasks.plant]\nperiod_us = 0\n"));
+        assert!(e.contains("graph.tasks.plant.period_us") && e.contains("> 0"), "{e}");
+    }
+
+    #[test]
+    fn unknown_keys_and_wrong_types_are_refused_with_the_key() {
+        let base = minimal_fleet();
+        let e = err(&format!("{base}[controller]\nc9 = 1\n"));
+        assert!(e.contains("unknown field `c9`"), "{e}");
+        let e = err(&format!("duration = \"long\"\n{base}"));
+        assert!(e.contains("duration") && e.contains("invalid type"), "{e}");
+        let e = err(&format!("{base}[graph.tasks.planet]\ncpu = 0\n"));
+        assert!(e.contains("unknown field `planet`") && e.contains("plant"), "{e}");
+    }
+
+    #[test]
+    fn an_initial_error_outside_the_initial_bound_is_refused() {
+        let text = minimal_fleet().replacen("initial = [1.0, -8.0, -1.0]", "initial = [4.0, -8.0, -1.0]", 1);
+        let e = err(&text);
+        assert!(e.contains("vessels[0].initial[0]") && e.contains("initial bound"), "{e}");
+    }
+}

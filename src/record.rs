@@ -1,0 +1,104 @@
+//! Recording a run: `trajectory.csv` rows at full round-trip precision and the online
+//! control metrics, fed the same blocks by every executor.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use flotilla_ipc_types::{CommandBlock, DisturbanceBlock, PlantBlock, SensorBlock};
+use flotilla_tasks::controller::BoundsAt;
+use flotilla_tasks::metrics::{aggregate, Accumulator, ControlMetrics, Sample};
+use flotilla_tasks::tsmdo::finite_time_bound;
+use flotilla_tasks::vessel::VesselModel;
+use flotilla_tasks::V3;
+
+use crate::config::Config;
+
+/// Column names of trajectory.csv, in order.
+pub const CSV_HEADER: &str = "t,vessel,x,y,psi,u,v,r,x_d,y_d,psi_d,z_x,z_y,z_psi,lo_x,hi_x,lo_y,hi_y,lo_psi,hi_psi,tau_u,tau_v,tau_r,taud_u,taud_v,taud_r,taud_hat_u,taud_hat_v,taud_hat_r,u_hat,v_hat,r_hat,theta_u,theta_v,theta_r";
+
+/// Accumulates metrics and writes rows.
+pub struct Recorder {
+    every: u64,
+    csv: Option<BufWriter<File>>,
+    accs: Vec<Accumulator>,
+    t_ix: Vec<Option<f64>>,
+    cfg: Config,
+    model: VesselModel,
+}
+
+fn v3(a: &[f64; 3]) -> V3 {
+    V3::new(a[0], a[1], a[2])
+}
+
+impl Recorder {
+    /// A recorder; rows go to `dir/trajectory.csv` when `dir` is given.
+    pub fn new(cfg: &Config, dir: Option<&Path>, every: u64) -> Result<Self> {
+        let csv = match dir {
+            Some(d) => {
+                let path = d.join("trajectory.csv");
+                let f = File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
+                let mut w = BufWriter::with_capacity(1 << 20, f);
+                writeln!(w, "{CSV_HEADER}")?;
+                Some(w)
+            }
+            None => None,
+        };
+        Ok(Self {
+            every: every.max(1),
+            csv,
+            accs: (0..cfg.vessels.len()).map(|_| Accumulator::new(&cfg.metrics)).collect(),
+            t_ix: vec![None; cfg.vessels.len()],
+            model: VesselModel::new(&cfg.vessel),
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// Records logical step `k`: the plant state at t_k, the sensor block and estimates
+    /// computed from it, and the commands applied over [t_k, t_k + dt).
+    pub fn record(&mut self, k: u64, dt: f64, plant: &PlantBlock, sensor: &SensorBlock, dist: &[DisturbanceBlock], cmds: &[CommandBlock]) -> Result<()> {
+        let t = plant.header.t;
+        for i in 0..self.accs.len() {
+            let p = &plant.vessels[i];
+            let c = &cmds[i];
+            let s = &sensor.vessels[i];
+            let d = &dist[i];
+            let bounds = BoundsAt { lo: v3(&c.lo), hi: v3(&c.hi), dlo: V3::zeros(), dhi: V3::zeros() };
+            let (z, nu, nu_hat, td, tdh) = (v3(&c.z), v3(&p.nu), v3(&s.nu_hat), v3(&p.tau_d), v3(&d.tau_d_hat));
+            if k == 0 {
+                // t_ix from the initial estimation error carried by the linear gain (docs).
+                let k1 = V3::from(self.cfg.observer.k1);
+                let xi0 = (tdh - td).component_div(&k1);
+                self.t_ix[i] = finite_time_bound(&self.cfg.observer, &self.model, &xi0);
+            }
+            self.accs[i].push(&Sample { t, dt, z: &z, bounds: &bounds, nu: &nu, nu_hat: &nu_hat, tau_d: &td, tau_d_hat: &tdh });
+            if k % self.every == 0 {
+                if let Some(w) = self.csv.as_mut() {
+                    write!(w, "{t},{i}")?;
+                    for a in [&p.eta, &p.nu, &c.eta_d, &c.z] {
+                        write!(w, ",{},{},{}", a[0], a[1], a[2])?;
+                    }
+                    for j in 0..3 {
+                        write!(w, ",{},{}", c.lo[j], c.hi[j])?;
+                    }
+                    for a in [&c.tau, &p.tau_d, &d.tau_d_hat, &s.nu_hat, &c.theta_norm] {
+                        write!(w, ",{},{},{}", a[0], a[1], a[2])?;
+                    }
+                    writeln!(w)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Flushes the CSV and returns per-vessel and fleet metrics.
+    pub fn finish(mut self) -> Result<(Vec<ControlMetrics>, ControlMetrics)> {
+        if let Some(w) = self.csv.as_mut() {
+            w.flush()?;
+        }
+        let per: Vec<ControlMetrics> = self.accs.iter().zip(&self.t_ix).map(|(a, t)| a.finish(*t)).collect();
+        let fleet = aggregate(&per);
+        Ok((per, fleet))
+    }
+}

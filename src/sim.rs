@@ -1,0 +1,182 @@
+//! `flotilla sim`: the in-process executor from the command line, its summary table,
+//! `summary.json`, and `--compare` (the paper's Tables I and II).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use flotilla_tasks::disturbance::DisturbanceKind;
+use flotilla_tasks::metrics::ControlMetrics;
+use serde_json::json;
+
+use crate::config::Config;
+use crate::exec::inprocess::{self, RunResult};
+
+/// Command-line overrides shared by `sim` and `launch`.
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct Overrides {
+    /// Configuration file (default: the built-in paper setup, configs/paper.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Scenario 1..4 (1 DSC, 2 BLF, 3 finite time, 4 BLF + finite time).
+    #[arg(long)]
+    pub scenario: Option<u8>,
+    /// Disturbance: none, eq73 or eq74.
+    #[arg(long, value_parser = parse_disturbance)]
+    pub disturbance: Option<DisturbanceKind>,
+    /// Duration in seconds.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Output folder (default runs/<command>-<timestamp>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Keep every N-th step in trajectory.csv.
+    #[arg(long)]
+    pub record_every: Option<u64>,
+}
+
+fn parse_disturbance(s: &str) -> Result<DisturbanceKind, String> {
+    match s {
+        "none" => Ok(DisturbanceKind::None),
+        "eq73" => Ok(DisturbanceKind::Eq73),
+        "eq74" => Ok(DisturbanceKind::Eq74),
+        _ => Err(format!("`{s}`: allowed are none, eq73, eq74")),
+    }
+}
+
+/// Name of a disturbance kind as used on the command line and in JSON.
+pub fn disturbance_name(k: DisturbanceKind) -> &'static str {
+    match k {
+        DisturbanceKind::None => "none",
+        DisturbanceKind::Eq73 => "eq73",
+        DisturbanceKind::Eq74 => "eq74",
+        DisturbanceKind::Custom => "custom",
+    }
+}
+
+impl Overrides {
+    /// Loads the configuration and applies the overrides, validating the result.
+    pub fn resolve(&self) -> Result<Config> {
+        let (mut c, name) = match &self.config {
+            Some(p) => (Config::load(p)?, p.display().to_string()),
+            None => (Config::paper(), "<built-in configs/paper.toml>".to_string()),
+        };
+        if let Some(s) = self.scenario {
+            c.scenario = s;
+        }
+        if let Some(d) = self.disturbance {
+            c.disturbance.kind = d;
+        }
+        if let Some(d) = self.duration {
+            c.duration = d;
+        }
+        if let Some(r) = self.record_every {
+            c.record_every = r;
+        }
+        let src = format!("{name} with command-line overrides");
+        c.validate(&src).map_err(|e| anyhow::anyhow!(e.to_string().replace("--scenario", "scenario")))?;
+        Ok(c)
+    }
+
+    /// The output folder, created.
+    pub fn out_dir(&self, command: &str) -> Result<PathBuf> {
+        let dir = match &self.out {
+            Some(d) => d.clone(),
+            None => {
+                let ts = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+                PathBuf::from("runs").join(format!("{command}-{ts}-{}", std::process::id()))
+            }
+        };
+        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
+        Ok(dir)
+    }
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map(|v| format!("{v:.3}")).unwrap_or_else(|| "never".into())
+}
+
+/// The JSON object of one metrics record.
+pub fn metrics_json(m: &ControlMetrics) -> serde_json::Value {
+    serde_json::to_value(m).expect("serialisable")
+}
+
+/// `summary.json` of a run.
+pub fn summary_json(cfg: &Config, r: &RunResult, executor: &str) -> serde_json::Value {
+    json!({
+        "executor": executor,
+        "scenario": cfg.scenario,
+        "disturbance": disturbance_name(cfg.disturbance.kind),
+        "duration_s": cfg.duration,
+        "step_s": cfg.step,
+        "steps": r.steps,
+        "vessels_n": cfg.vessels.len(),
+        "wall_time_s": r.wall_s,
+        "config_hash": cfg.hash(),
+        "metrics": metrics_json(&r.fleet),
+        "vessels": r.vessels.iter().map(metrics_json).collect::<Vec<_>>(),
+    })
+}
+
+/// Prints the per-vessel and fleet table.
+pub fn print_summary(cfg: &Config, r: &RunResult, title: &str) {
+    println!("{title}: scenario {}, disturbance {}, {} vessels, {} s at h = {} s ({} steps, {:.3} s wall, {:.0}x real time)",
+        cfg.scenario, disturbance_name(cfg.disturbance.kind), cfg.vessels.len(), cfg.duration, cfg.step, r.steps, r.wall_s, cfg.duration / r.wall_s.max(1e-9));
+    println!("{:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>7} {:>8} {:>8} {:>8} {:>8}",
+        "vessel", "IAE x", "IAE y", "IAE psi", "ISE x", "ISE y", "ISE psi", "ratio", "settle", "HGO", "DO", "t_ix");
+    let row = |name: String, m: &ControlMetrics| {
+        println!("{:>7} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>7.3} {:>8} {:>8} {:>8} {:>8}",
+            name, m.iae.x, m.iae.y, m.iae.psi, m.ise.x, m.ise.y, m.ise.psi, m.constraint_ratio,
+            opt(m.settling_time_s), opt(m.hgo_convergence_s), opt(m.do_convergence_s), opt(m.t_ix_s));
+    };
+    for (i, m) in r.vessels.iter().enumerate() {
+        row(i.to_string(), m);
+    }
+    row("fleet".into(), &r.fleet);
+    let verdict = if r.fleet.constraint_ratio < 1.0 { "held" } else { "VIOLATED" };
+    println!("barrier constraint {verdict}: max |z|/bound = {:.4}", r.fleet.constraint_ratio);
+}
+
+/// `flotilla sim`.
+pub fn sim(o: &Overrides) -> Result<()> {
+    let cfg = o.resolve()?;
+    let dir = o.out_dir("sim")?;
+    let r = inprocess::run(&cfg, Some(&dir))?;
+    print_summary(&cfg, &r, "in-process");
+    write_json(&dir.join("summary.json"), &summary_json(&cfg, &r, "in-process"))?;
+    println!("wrote {}/trajectory.csv and summary.json", dir.display());
+    Ok(())
+}
+
+/// Writes pretty JSON.
+pub fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
+    std::fs::write(path, serde_json::to_string_pretty(v)? + "\n").with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// `flotilla sim --compare`: scenarios 1-4 without and with the eq 73 disturbance.
+pub fn compare(o: &Overrides) -> Result<()> {
+    let base = o.resolve()?;
+    let dir = o.out_dir("compare")?;
+    let mut tables = Vec::new();
+    for (table, kind) in [("I", DisturbanceKind::None), ("II", DisturbanceKind::Eq73)] {
+        println!("\nTable {table}: four scenarios, disturbance {}", disturbance_name(kind));
+        println!("{:>10} {:>9} {:>9} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>7}", "scenario", "overshoot", "settle s", "IAE x", "IAE y", "IAE psi", "ISE", "IAE", "ITAE", "ratio");
+        let mut rows = Vec::new();
+        for s in 1..=4u8 {
+            let mut c = base.clone();
+            c.scenario = s;
+            c.disturbance.kind = kind;
+            let r = inprocess::run(&c, None)?;
+            let m = &r.fleet;
+            let os = m.overshoot.x.max(m.overshoot.y).max(m.overshoot.psi);
+            let ise = (m.ise.x + m.ise.y + m.ise.psi) / 3.0;
+            let iae = (m.iae.x + m.iae.y + m.iae.psi) / 3.0;
+            let itae = (m.itae.x + m.itae.y + m.itae.psi) / 3.0;
+            println!("{:>10} {:>9.4} {:>9} {:>8.4} {:>8.4} {:>8.4} {:>9.5} {:>9.5} {:>9.5} {:>7.3}", s, os, opt(m.settling_time_s), m.iae.x, m.iae.y, m.iae.psi, ise, iae, itae, m.constraint_ratio);
+            rows.push(json!({"scenario": s, "overshoot": os, "settling_time_s": m.settling_time_s, "iae_mean": iae, "ise_mean": ise, "itae_mean": itae, "metrics": metrics_json(m)}));
+        }
+        tables.push(json!({"table": table, "disturbance": disturbance_name(kind), "rows": rows}));
+    }
+    write_json(&dir.join("compare.json"), &json!({"config_hash": base.hash(), "tables": tables}))?;
+    println!("\nwrote {}/compare.json", dir.display());
+    Ok(())
+}
