@@ -10,7 +10,7 @@
 //! * `sleep <ms>`: sleeps.
 //! * `stubborn <ms>`: ignores SIGTERM and sleeps.
 //! * `graceful`: waits for the stop handler's flag, prints `stopped` and exits 0.
-//! * `parent <ms>`: starts a `sleep` grandchild in its own group, prints its pid, sleeps.
+//! * `parent <ms>`: starts a `sleep 30` grandchild (in the same group), prints its pid, sleeps.
 //! * `exit <code>`: exits with `code`.
 
 use std::io::Write;
@@ -101,13 +101,16 @@ fn main() {
             println!("stopped");
         }
         "parent" => {
-            let child = std::process::Command::new("sleep")
+            let mut child = std::process::Command::new("sleep")
                 .arg("30")
                 .spawn()
                 .expect("grandchild");
             println!("{}", child.id());
             std::io::stdout().flush().ok();
             std::thread::sleep(Duration::from_millis(num(&args, 1)));
+            // Only reached when nobody killed us first.
+            let _ = child.kill();
+            let _ = child.wait();
         }
         "exit" => std::process::exit(num(&args, 1) as i32),
         other => {
