@@ -22,7 +22,7 @@ pub const PAPER_TOML: &str = include_str!("../configs/paper.toml");
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file could not be read.
-    #[error("cannot read configuration {path}: {source}")]
+    #[error("cannot read configuration {path}")]
     Read {
         /// File.
         path: String,
@@ -229,7 +229,8 @@ fn d_record_every() -> u64 {
 impl Config {
     /// The built-in default (the paper's setup).
     pub fn paper() -> Self {
-        Self::parse(PAPER_TOML, "<built-in configs/paper.toml>").expect("the built-in configuration is valid")
+        Self::parse(PAPER_TOML, "<built-in configs/paper.toml>")
+            .expect("the built-in configuration is valid")
     }
 
     /// Loads and validates a file.
@@ -244,9 +245,23 @@ impl Config {
 
     /// Parses and validates TOML text; `name` is used in messages.
     pub fn parse(text: &str, name: &str) -> Result<Self, ConfigError> {
-        let c: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: name.to_string(),
-            message: e.to_string().trim_end().to_string(),
+        let c: Config = toml::from_str(text).map_err(|e| {
+            // One line: where, the offending text, and the parser's message.
+            let at = e.span().map(|s| {
+                let line = text[..s.start].matches('\n').count() + 1;
+                let col = s.start - text[..s.start].rfind('\n').map(|i| i + 1).unwrap_or(0) + 1;
+                let start = text[..s.start].rfind('\n').map(|i| i + 1).unwrap_or(0);
+                let snippet = text[start..].lines().next().unwrap_or("").trim();
+                format!("line {line}, column {col} (`{snippet}`): ")
+            });
+            ConfigError::Parse {
+                path: name.to_string(),
+                message: format!(
+                    "{}{}",
+                    at.unwrap_or_default(),
+                    e.message().trim_end().replace('\n', " ")
+                ),
+            }
         })?;
         c.validate(name)?;
         Ok(c)
@@ -316,11 +331,17 @@ impl Config {
             }
         };
         let each = |field: &str, v: &[f64], f: &dyn Fn(&str, f64) -> Result<(), ConfigError>| {
-            v.iter().enumerate().try_for_each(|(i, &x)| f(&format!("{field}[{i}]"), x))
+            v.iter()
+                .enumerate()
+                .try_for_each(|(i, &x)| f(&format!("{field}[{i}]"), x))
         };
 
         if !(1..=4).contains(&self.scenario) {
-            return Err(bad("scenario", self.scenario.to_string(), "must be 1, 2, 3 or 4"));
+            return Err(bad(
+                "scenario",
+                self.scenario.to_string(),
+                "must be 1, 2, 3 or 4",
+            ));
         }
         pos("step", self.step)?;
         if self.step > 0.1 {
@@ -328,7 +349,11 @@ impl Config {
         }
         pos("duration", self.duration)?;
         if self.duration / self.step > 1e9 {
-            return Err(bad("duration", self.duration.to_string(), "must be at most 1e9 steps"));
+            return Err(bad(
+                "duration",
+                self.duration.to_string(),
+                "must be at most 1e9 steps",
+            ));
         }
         if self.record_every == 0 {
             return Err(bad("record_every", "0".into(), "must be an integer >= 1"));
@@ -369,13 +394,25 @@ impl Config {
         for j in 0..3 {
             pos(&format!("bounds.hi_inf[{j}]"), b.hi_inf[j])?;
             if !(b.hi0[j] >= b.hi_inf[j]) || !b.hi0[j].is_finite() {
-                return Err(bad(&format!("bounds.hi0[{j}]"), b.hi0[j].to_string(), &format!("must be finite and >= bounds.hi_inf[{j}] = {}", b.hi_inf[j])));
+                return Err(bad(
+                    &format!("bounds.hi0[{j}]"),
+                    b.hi0[j].to_string(),
+                    &format!("must be finite and >= bounds.hi_inf[{j}] = {}", b.hi_inf[j]),
+                ));
             }
             if !(b.lo_inf[j] < 0.0) || !b.lo_inf[j].is_finite() {
-                return Err(bad(&format!("bounds.lo_inf[{j}]"), b.lo_inf[j].to_string(), "must be a finite number < 0"));
+                return Err(bad(
+                    &format!("bounds.lo_inf[{j}]"),
+                    b.lo_inf[j].to_string(),
+                    "must be a finite number < 0",
+                ));
             }
             if !(b.lo0[j] <= b.lo_inf[j]) || !b.lo0[j].is_finite() {
-                return Err(bad(&format!("bounds.lo0[{j}]"), b.lo0[j].to_string(), &format!("must be finite and <= bounds.lo_inf[{j}] = {}", b.lo_inf[j])));
+                return Err(bad(
+                    &format!("bounds.lo0[{j}]"),
+                    b.lo0[j].to_string(),
+                    &format!("must be finite and <= bounds.lo_inf[{j}] = {}", b.lo_inf[j]),
+                ));
             }
         }
         nonneg("bounds.rate", b.rate)?;
@@ -406,18 +443,37 @@ impl Config {
         each("controller.c3", &c.c3, &pos)?;
         each("controller.c4", &c.c4, &nonneg)?;
         if !(c.alpha > 0.5 && c.alpha < 1.0) {
-            return Err(bad("controller.alpha", c.alpha.to_string(), "must lie in (0.5, 1)"));
+            return Err(bad(
+                "controller.alpha",
+                c.alpha.to_string(),
+                "must lie in (0.5, 1)",
+            ));
         }
         pos("controller.filter_tau", c.filter_tau)?;
         if c.filter_tau <= self.step / 2.0 {
-            return Err(bad("controller.filter_tau", c.filter_tau.to_string(), &format!("must exceed step / 2 = {} for the filter's Euler update to be stable", self.step / 2.0)));
+            return Err(bad(
+                "controller.filter_tau",
+                c.filter_tau.to_string(),
+                &format!(
+                    "must exceed step / 2 = {} for the filter's Euler update to be stable",
+                    self.step / 2.0
+                ),
+            ));
         }
         nonneg("controller.coupling_gain", c.coupling_gain)?;
         each("controller.tau_max", &c.tau_max, &pos)?;
         let n = &c.rbf;
-        for (field, v) in [("controller.rbf.centres_u", &n.centres_u), ("controller.rbf.centres_v", &n.centres_v), ("controller.rbf.centres_r", &n.centres_r)] {
+        for (field, v) in [
+            ("controller.rbf.centres_u", &n.centres_u),
+            ("controller.rbf.centres_v", &n.centres_v),
+            ("controller.rbf.centres_r", &n.centres_r),
+        ] {
             if v.is_empty() || v.len() > 16 {
-                return Err(bad(field, format!("{} centres", v.len()), "must list between 1 and 16 centres"));
+                return Err(bad(
+                    field,
+                    format!("{} centres", v.len()),
+                    "must list between 1 and 16 centres",
+                ));
             }
             each(field, v, &fin)?;
         }
@@ -429,7 +485,14 @@ impl Config {
         pos("hgo.m", h.m)?;
         pos("hgo.m1", h.m1)?;
         if h.m <= self.step {
-            return Err(bad("hgo.m", h.m.to_string(), &format!("must exceed step = {} (the explicit Euler update needs step well below 2 m)", self.step)));
+            return Err(bad(
+                "hgo.m",
+                h.m.to_string(),
+                &format!(
+                    "must exceed step = {} (the explicit Euler update needs step well below 2 m)",
+                    self.step
+                ),
+            ));
         }
         each("hgo.bound", &h.bound, &pos)?;
         each("hgo.noise_std", &h.noise_std, &nonneg)?;
@@ -439,7 +502,11 @@ impl Config {
         each("observer.k3", &o.k3, &nonneg)?;
         pos("observer.q", o.q)?;
         if !(o.p > 0.0 && o.p < o.q) {
-            return Err(bad("observer.p", o.p.to_string(), &format!("must lie in (0, observer.q = {})", o.q)));
+            return Err(bad(
+                "observer.p",
+                o.p.to_string(),
+                &format!("must lie in (0, observer.q = {})", o.q),
+            ));
         }
         pos("observer.epsilon", o.epsilon)?;
         for j in 0..3 {
@@ -463,39 +530,74 @@ impl Config {
         };
         let g = &self.graph;
         if g.stale_after == 0 {
-            return Err(bad("graph.stale_after".into(), "0".into(), "must be an integer >= 1 (cycles)".into()));
+            return Err(bad(
+                "graph.stale_after".into(),
+                "0".into(),
+                "must be an integer >= 1 (cycles)".into(),
+            ));
         }
         if g.watchdog_ms == 0 {
-            return Err(bad("graph.watchdog_ms".into(), "0".into(), "must be an integer >= 1 (ms)".into()));
+            return Err(bad(
+                "graph.watchdog_ms".into(),
+                "0".into(),
+                "must be an integer >= 1 (ms)".into(),
+            ));
         }
         let period_us = self.step * 1e6;
-        let cpus = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-        for (kind, t) in [("plant", &g.tasks.plant), ("sensor", &g.tasks.sensor), ("observer", &g.tasks.observer), ("controller", &g.tasks.controller)] {
+        let cpus = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1);
+        for (kind, t) in [
+            ("plant", &g.tasks.plant),
+            ("sensor", &g.tasks.sensor),
+            ("observer", &g.tasks.observer),
+            ("controller", &g.tasks.controller),
+        ] {
             let f = |x: &str| format!("graph.tasks.{kind}.{x}");
             if let Some(p) = t.period_us {
                 if !(p.is_finite() && p > 0.0) {
-                    return Err(bad(f("period_us"), p.to_string(), "must be a finite number > 0".into()));
+                    return Err(bad(
+                        f("period_us"),
+                        p.to_string(),
+                        "must be a finite number > 0".into(),
+                    ));
                 }
                 if (p - period_us).abs() > 1e-6 {
                     return Err(bad(f("period_us"), p.to_string(), format!("must equal the control step ({period_us} us): every task integrates with h = step")));
                 }
             }
             if !(t.phase_us.is_finite() && t.phase_us >= 0.0 && t.phase_us < period_us) {
-                return Err(bad(f("phase_us"), t.phase_us.to_string(), format!("must satisfy 0 <= phase_us < period ({period_us} us)")));
+                return Err(bad(
+                    f("phase_us"),
+                    t.phase_us.to_string(),
+                    format!("must satisfy 0 <= phase_us < period ({period_us} us)"),
+                ));
             }
             if let Some(d) = t.deadline_us {
                 if !(d.is_finite() && d > 0.0 && d <= period_us) {
-                    return Err(bad(f("deadline_us"), d.to_string(), format!("must satisfy 0 < deadline_us <= period ({period_us} us)")));
+                    return Err(bad(
+                        f("deadline_us"),
+                        d.to_string(),
+                        format!("must satisfy 0 < deadline_us <= period ({period_us} us)"),
+                    ));
                 }
             }
             if let Some(c) = t.cpu {
                 if c >= cpus {
-                    return Err(bad(f("cpu"), c.to_string(), format!("this machine has {cpus} cpus: must be 0..={}", cpus - 1)));
+                    return Err(bad(
+                        f("cpu"),
+                        c.to_string(),
+                        format!("this machine has {cpus} cpus: must be 0..={}", cpus - 1),
+                    ));
                 }
             }
             if let Some(p) = t.priority {
                 if !(1..=99).contains(&p) {
-                    return Err(bad(f("priority"), p.to_string(), "must be a SCHED_FIFO priority 1..=99 (omit it for SCHED_OTHER)".into()));
+                    return Err(bad(
+                        f("priority"),
+                        p.to_string(),
+                        "must be a SCHED_FIFO priority 1..=99 (omit it for SCHED_OTHER)".into(),
+                    ));
                 }
             }
         }
@@ -526,7 +628,10 @@ mod tests {
         let c = Config::paper();
         let mut s = String::new();
         for v in &c.vessels {
-            s += &format!("[[vessels]]\ninitial = {:?}\noffset = {:?}\n", v.initial, v.offset);
+            s += &format!(
+                "[[vessels]]\ninitial = {:?}\noffset = {:?}\n",
+                v.initial, v.offset
+            );
         }
         s
     }
@@ -539,19 +644,34 @@ mod tests {
     fn bad_values_name_the_field_the_value_and_what_is_allowed() {
         let base = minimal_fleet();
         let e = err(&format!("step = -0.001\n{base}"));
-        assert!(e.contains("`step`") && e.contains("-0.001") && e.contains("> 0"), "{e}");
+        assert!(
+            e.contains("`step`") && e.contains("-0.001") && e.contains("> 0"),
+            "{e}"
+        );
         let e = err(&format!("scenario = 7\n{base}"));
-        assert!(e.contains("`scenario`") && e.contains("7") && e.contains("1, 2, 3 or 4"), "{e}");
+        assert!(
+            e.contains("`scenario`") && e.contains("7") && e.contains("1, 2, 3 or 4"),
+            "{e}"
+        );
         let e = err("vessels = []\n");
         assert!(e.contains("`vessels`") && e.contains("0 vessels"), "{e}");
         let e = err(&format!("{base}[controller]\nalpha = 1.5\n"));
         assert!(e.contains("controller.alpha") && e.contains("1.5"), "{e}");
         let e = err(&format!("{base}[graph.tasks.sensor]\nphase_us = 1000\n"));
-        assert!(e.contains("graph.tasks.sensor.phase_us") && e.contains("1000"), "{e}");
+        assert!(
+            e.contains("graph.tasks.sensor.phase_us") && e.contains("1000"),
+            "{e}"
+        );
         let e = err(&format!("{base}[graph.tasks.plant]\ncpu = 4096\n"));
-        assert!(e.contains("graph.tasks.plant.cpu") && e.contains("4096"), "{e}");
+        assert!(
+            e.contains("graph.tasks.plant.cpu") && e.contains("4096"),
+            "{e}"
+        );
         let e = err(&format!("{base}[graph.tasks.plant]\nperiod_us = 0\n"));
-        assert!(e.contains("graph.tasks.plant.period_us") && e.contains("> 0"), "{e}");
+        assert!(
+            e.contains("graph.tasks.plant.period_us") && e.contains("> 0"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -562,13 +682,23 @@ mod tests {
         let e = err(&format!("duration = \"long\"\n{base}"));
         assert!(e.contains("duration") && e.contains("invalid type"), "{e}");
         let e = err(&format!("{base}[graph.tasks.planet]\ncpu = 0\n"));
-        assert!(e.contains("unknown field `planet`") && e.contains("plant"), "{e}");
+        assert!(
+            e.contains("unknown field `planet`") && e.contains("plant"),
+            "{e}"
+        );
     }
 
     #[test]
     fn an_initial_error_outside_the_initial_bound_is_refused() {
-        let text = minimal_fleet().replacen("initial = [1.0, -8.0, -1.0]", "initial = [4.0, -8.0, -1.0]", 1);
+        let text = minimal_fleet().replacen(
+            "initial = [1.0, -8.0, -1.0]",
+            "initial = [4.0, -8.0, -1.0]",
+            1,
+        );
         let e = err(&text);
-        assert!(e.contains("vessels[0].initial[0]") && e.contains("initial bound"), "{e}");
+        assert!(
+            e.contains("vessels[0].initial[0]") && e.contains("initial bound"),
+            "{e}"
+        );
     }
 }

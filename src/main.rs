@@ -1,15 +1,16 @@
 //! `flotilla`: formation control of autonomous surface vessels as a real-time process
 //! graph over iceoryx2 shared memory. See README.md.
 
-mod config;
-mod exec;
-mod record;
-mod sim;
+use flotilla::sim;
 
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "flotilla", version, about = "Real-time multi-vessel formation control (in-process, lockstep and real-time executors)")]
+#[command(
+    name = "flotilla",
+    version,
+    about = "Real-time multi-vessel formation control (in-process, lockstep and real-time executors)"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,

@@ -38,7 +38,8 @@ impl Recorder {
         let csv = match dir {
             Some(d) => {
                 let path = d.join("trajectory.csv");
-                let f = File::create(&path).with_context(|| format!("cannot create {}", path.display()))?;
+                let f = File::create(&path)
+                    .with_context(|| format!("cannot create {}", path.display()))?;
                 let mut w = BufWriter::with_capacity(1 << 20, f);
                 writeln!(w, "{CSV_HEADER}")?;
                 Some(w)
@@ -48,7 +49,9 @@ impl Recorder {
         Ok(Self {
             every: every.max(1),
             csv,
-            accs: (0..cfg.vessels.len()).map(|_| Accumulator::new(&cfg.metrics)).collect(),
+            accs: (0..cfg.vessels.len())
+                .map(|_| Accumulator::new(&cfg.metrics))
+                .collect(),
             t_ix: vec![None; cfg.vessels.len()],
             model: VesselModel::new(&cfg.vessel),
             cfg: cfg.clone(),
@@ -57,22 +60,50 @@ impl Recorder {
 
     /// Records logical step `k`: the plant state at t_k, the sensor block and estimates
     /// computed from it, and the commands applied over [t_k, t_k + dt).
-    pub fn record(&mut self, k: u64, dt: f64, plant: &PlantBlock, sensor: &SensorBlock, dist: &[DisturbanceBlock], cmds: &[CommandBlock]) -> Result<()> {
+    pub fn record(
+        &mut self,
+        k: u64,
+        dt: f64,
+        plant: &PlantBlock,
+        sensor: &SensorBlock,
+        dist: &[DisturbanceBlock],
+        cmds: &[CommandBlock],
+    ) -> Result<()> {
         let t = plant.header.t;
         for i in 0..self.accs.len() {
             let p = &plant.vessels[i];
             let c = &cmds[i];
             let s = &sensor.vessels[i];
             let d = &dist[i];
-            let bounds = BoundsAt { lo: v3(&c.lo), hi: v3(&c.hi), dlo: V3::zeros(), dhi: V3::zeros() };
-            let (z, nu, nu_hat, td, tdh) = (v3(&c.z), v3(&p.nu), v3(&s.nu_hat), v3(&p.tau_d), v3(&d.tau_d_hat));
+            let bounds = BoundsAt {
+                lo: v3(&c.lo),
+                hi: v3(&c.hi),
+                dlo: V3::zeros(),
+                dhi: V3::zeros(),
+            };
+            let (z, nu, nu_hat, td, tdh) = (
+                v3(&c.z),
+                v3(&p.nu),
+                v3(&s.nu_hat),
+                v3(&p.tau_d),
+                v3(&d.tau_d_hat),
+            );
             if k == 0 {
                 // t_ix from the initial estimation error carried by the linear gain (docs).
                 let k1 = V3::from(self.cfg.observer.k1);
                 let xi0 = (tdh - td).component_div(&k1);
                 self.t_ix[i] = finite_time_bound(&self.cfg.observer, &self.model, &xi0);
             }
-            self.accs[i].push(&Sample { t, dt, z: &z, bounds: &bounds, nu: &nu, nu_hat: &nu_hat, tau_d: &td, tau_d_hat: &tdh });
+            self.accs[i].push(&Sample {
+                t,
+                dt,
+                z: &z,
+                bounds: &bounds,
+                nu: &nu,
+                nu_hat: &nu_hat,
+                tau_d: &td,
+                tau_d_hat: &tdh,
+            });
             if k % self.every == 0 {
                 if let Some(w) = self.csv.as_mut() {
                     write!(w, "{t},{i}")?;
@@ -97,7 +128,12 @@ impl Recorder {
         if let Some(w) = self.csv.as_mut() {
             w.flush()?;
         }
-        let per: Vec<ControlMetrics> = self.accs.iter().zip(&self.t_ix).map(|(a, t)| a.finish(*t)).collect();
+        let per: Vec<ControlMetrics> = self
+            .accs
+            .iter()
+            .zip(&self.t_ix)
+            .map(|(a, t)| a.finish(*t))
+            .collect();
         let fleet = aggregate(&per);
         Ok((per, fleet))
     }

@@ -73,7 +73,8 @@ impl Overrides {
             c.record_every = r;
         }
         let src = format!("{name} with command-line overrides");
-        c.validate(&src).map_err(|e| anyhow::anyhow!(e.to_string().replace("--scenario", "scenario")))?;
+        c.validate(&src)
+            .map_err(|e| anyhow::anyhow!(e.to_string().replace("--scenario", "scenario")))?;
         Ok(c)
     }
 
@@ -82,17 +83,22 @@ impl Overrides {
         let dir = match &self.out {
             Some(d) => d.clone(),
             None => {
-                let ts = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+                let ts = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs())
+                    .unwrap_or(0);
                 PathBuf::from("runs").join(format!("{command}-{ts}-{}", std::process::id()))
             }
         };
-        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create output folder {}", dir.display()))?;
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create output folder {}", dir.display()))?;
         Ok(dir)
     }
 }
 
 fn opt(x: Option<f64>) -> String {
-    x.map(|v| format!("{v:.3}")).unwrap_or_else(|| "never".into())
+    x.map(|v| format!("{v:.3}"))
+        .unwrap_or_else(|| "never".into())
 }
 
 /// The JSON object of one metrics record.
@@ -121,19 +127,51 @@ pub fn summary_json(cfg: &Config, r: &RunResult, executor: &str) -> serde_json::
 pub fn print_summary(cfg: &Config, r: &RunResult, title: &str) {
     println!("{title}: scenario {}, disturbance {}, {} vessels, {} s at h = {} s ({} steps, {:.3} s wall, {:.0}x real time)",
         cfg.scenario, disturbance_name(cfg.disturbance.kind), cfg.vessels.len(), cfg.duration, cfg.step, r.steps, r.wall_s, cfg.duration / r.wall_s.max(1e-9));
-    println!("{:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>7} {:>8} {:>8} {:>8} {:>8}",
-        "vessel", "IAE x", "IAE y", "IAE psi", "ISE x", "ISE y", "ISE psi", "ratio", "settle", "HGO", "DO", "t_ix");
+    println!(
+        "{:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>7} {:>8} {:>8} {:>8} {:>8}",
+        "vessel",
+        "IAE x",
+        "IAE y",
+        "IAE psi",
+        "ISE x",
+        "ISE y",
+        "ISE psi",
+        "ratio",
+        "settle",
+        "HGO",
+        "DO",
+        "t_ix"
+    );
     let row = |name: String, m: &ControlMetrics| {
-        println!("{:>7} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>7.3} {:>8} {:>8} {:>8} {:>8}",
-            name, m.iae.x, m.iae.y, m.iae.psi, m.ise.x, m.ise.y, m.ise.psi, m.constraint_ratio,
-            opt(m.settling_time_s), opt(m.hgo_convergence_s), opt(m.do_convergence_s), opt(m.t_ix_s));
+        println!(
+            "{:>7} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>7.3} {:>8} {:>8} {:>8} {:>8}",
+            name,
+            m.iae.x,
+            m.iae.y,
+            m.iae.psi,
+            m.ise.x,
+            m.ise.y,
+            m.ise.psi,
+            m.constraint_ratio,
+            opt(m.settling_time_s),
+            opt(m.hgo_convergence_s),
+            opt(m.do_convergence_s),
+            opt(m.t_ix_s)
+        );
     };
     for (i, m) in r.vessels.iter().enumerate() {
         row(i.to_string(), m);
     }
     row("fleet".into(), &r.fleet);
-    let verdict = if r.fleet.constraint_ratio < 1.0 { "held" } else { "VIOLATED" };
-    println!("barrier constraint {verdict}: max |z|/bound = {:.4}", r.fleet.constraint_ratio);
+    let verdict = if r.fleet.constraint_ratio < 1.0 {
+        "held"
+    } else {
+        "VIOLATED"
+    };
+    println!(
+        "barrier constraint {verdict}: max |z|/bound = {:.4}",
+        r.fleet.constraint_ratio
+    );
 }
 
 /// `flotilla sim`.
@@ -142,14 +180,18 @@ pub fn sim(o: &Overrides) -> Result<()> {
     let dir = o.out_dir("sim")?;
     let r = inprocess::run(&cfg, Some(&dir))?;
     print_summary(&cfg, &r, "in-process");
-    write_json(&dir.join("summary.json"), &summary_json(&cfg, &r, "in-process"))?;
+    write_json(
+        &dir.join("summary.json"),
+        &summary_json(&cfg, &r, "in-process"),
+    )?;
     println!("wrote {}/trajectory.csv and summary.json", dir.display());
     Ok(())
 }
 
 /// Writes pretty JSON.
 pub fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
-    std::fs::write(path, serde_json::to_string_pretty(v)? + "\n").with_context(|| format!("cannot write {}", path.display()))
+    std::fs::write(path, serde_json::to_string_pretty(v)? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// `flotilla sim --compare`: scenarios 1-4 without and with the eq 73 disturbance.
@@ -158,8 +200,23 @@ pub fn compare(o: &Overrides) -> Result<()> {
     let dir = o.out_dir("compare")?;
     let mut tables = Vec::new();
     for (table, kind) in [("I", DisturbanceKind::None), ("II", DisturbanceKind::Eq73)] {
-        println!("\nTable {table}: four scenarios, disturbance {}", disturbance_name(kind));
-        println!("{:>10} {:>9} {:>9} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>7}", "scenario", "overshoot", "settle s", "IAE x", "IAE y", "IAE psi", "ISE", "IAE", "ITAE", "ratio");
+        println!(
+            "\nTable {table}: four scenarios, disturbance {}",
+            disturbance_name(kind)
+        );
+        println!(
+            "{:>10} {:>9} {:>9} {:>8} {:>8} {:>8} {:>9} {:>9} {:>9} {:>7}",
+            "scenario",
+            "overshoot",
+            "settle s",
+            "IAE x",
+            "IAE y",
+            "IAE psi",
+            "ISE",
+            "IAE",
+            "ITAE",
+            "ratio"
+        );
         let mut rows = Vec::new();
         for s in 1..=4u8 {
             let mut c = base.clone();
@@ -171,12 +228,27 @@ pub fn compare(o: &Overrides) -> Result<()> {
             let ise = (m.ise.x + m.ise.y + m.ise.psi) / 3.0;
             let iae = (m.iae.x + m.iae.y + m.iae.psi) / 3.0;
             let itae = (m.itae.x + m.itae.y + m.itae.psi) / 3.0;
-            println!("{:>10} {:>9.4} {:>9} {:>8.4} {:>8.4} {:>8.4} {:>9.5} {:>9.5} {:>9.5} {:>7.3}", s, os, opt(m.settling_time_s), m.iae.x, m.iae.y, m.iae.psi, ise, iae, itae, m.constraint_ratio);
+            println!(
+                "{:>10} {:>9.4} {:>9} {:>8.4} {:>8.4} {:>8.4} {:>9.5} {:>9.5} {:>9.5} {:>7.3}",
+                s,
+                os,
+                opt(m.settling_time_s),
+                m.iae.x,
+                m.iae.y,
+                m.iae.psi,
+                ise,
+                iae,
+                itae,
+                m.constraint_ratio
+            );
             rows.push(json!({"scenario": s, "overshoot": os, "settling_time_s": m.settling_time_s, "iae_mean": iae, "ise_mean": ise, "itae_mean": itae, "metrics": metrics_json(m)}));
         }
         tables.push(json!({"table": table, "disturbance": disturbance_name(kind), "rows": rows}));
     }
-    write_json(&dir.join("compare.json"), &json!({"config_hash": base.hash(), "tables": tables}))?;
+    write_json(
+        &dir.join("compare.json"),
+        &json!({"config_hash": base.hash(), "tables": tables}),
+    )?;
     println!("\nwrote {}/compare.json", dir.display());
     Ok(())
 }

@@ -36,7 +36,8 @@ pub fn run(cfg: &Config, out: Option<&Path>) -> Result<RunResult> {
     let mut plant = PlantTask::new(&setup);
     let mut sensor = SensorTask::new(&setup);
     let mut observers: Vec<ObserverTask> = (0..n).map(|i| ObserverTask::new(&setup, i)).collect();
-    let mut controllers: Vec<ControllerTask> = (0..n).map(|i| ControllerTask::new(&setup, i)).collect();
+    let mut controllers: Vec<ControllerTask> =
+        (0..n).map(|i| ControllerTask::new(&setup, i)).collect();
     let mut pb = Box::<PlantBlock>::default();
     let mut sb = Box::<SensorBlock>::default();
     let mut db = vec![DisturbanceBlock::default(); n];
@@ -59,5 +60,10 @@ pub fn run(cfg: &Config, out: Option<&Path>) -> Result<RunResult> {
     }
     let wall_s = start.elapsed().as_secs_f64();
     let (vessels, fleet) = rec.finish()?;
-    Ok(RunResult { vessels, fleet, wall_s, steps })
+    Ok(RunResult {
+        vessels,
+        fleet,
+        wall_s,
+        steps,
+    })
 }

@@ -240,7 +240,7 @@ pub struct ObserverParams {
 impl Default for ObserverParams {
     fn default() -> Self {
         Self {
-            k1: [390.0, 510.0, 42.0],
+            k1: [930.0, 1250.0, 100.0],
             k2: [5.0, 5.0, 1.0],
             k3: [20.0, 20.0, 2.0],
             p: 3.0,

@@ -1,0 +1,153 @@
+//! The hot path allocates nothing: publish, latest, notify, listener wait/drain, cycle timer
+//! wait/complete and histogram recording are run under a counting global allocator after a
+//! warm-up, and the allocation count of this thread must stay at zero. Also checks that the
+//! default limits carry a fan-out of one 12 KB block to 100 subscriber nodes and a fan-in of
+//! 100 notifiers into one listener.
+
+mod common;
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use common::RunGuard;
+use flotilla_runtime::metrics::LatencyRecorder;
+use flotilla_runtime::transport::Probe;
+use flotilla_runtime::{now_ns, CycleSpec, CycleTimer, MissPolicy, Transport};
+
+struct Counting;
+
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
+
+fn note() {
+    if ARMED.with(Cell::get) {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+// SAFETY: forwards to the system allocator; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Counts allocations made by this thread while `f` runs.
+fn allocations_in(f: impl FnOnce()) -> u64 {
+    let before = ALLOCS.load(Ordering::Relaxed);
+    ARMED.with(|a| a.set(true));
+    f();
+    ARMED.with(|a| a.set(false));
+    ALLOCS.load(Ordering::Relaxed) - before
+}
+
+type Big = Probe<12_288>;
+
+#[test]
+fn hot_path_does_not_allocate() {
+    let guard = RunGuard::new("hot");
+    let run = &guard.0;
+    {
+        let tp = Transport::open(run, "p").unwrap();
+        let tc = Transport::open(run, "c").unwrap();
+        let mut publ = tp.publisher::<Big>("hot/data").unwrap();
+        publ.add_wake(tp.notifier("hot/wake").unwrap());
+        let mut sub = tc.subscriber::<Big>("hot/data").unwrap();
+        let listener = tc.listener("hot/wake").unwrap();
+        let mut timer = CycleTimer::new(
+            now_ns(),
+            CycleSpec {
+                period_ns: 100_000,
+                phase_ns: 0,
+                deadline_ns: 0,
+                policy: MissPolicy::Skip,
+            },
+        );
+        let mut lat = LatencyRecorder::new();
+        let mut step = |i: u64| {
+            let rel = timer.wait_next();
+            publ.publish_with(|b| {
+                b.seq = i;
+                b.stamp_ns = rel.wake_ns;
+                b.fill[i as usize % 12_288] = i as u8;
+            })
+            .unwrap();
+            assert!(listener.wait(Duration::from_secs(5)).unwrap());
+            let seen = sub.latest().unwrap().map(|b| (b.seq, b.stamp_ns)).unwrap();
+            assert_eq!(seen.0, i);
+            lat.record_between(seen.1, now_ns());
+            listener.drain().unwrap();
+            timer.metrics_mut().record_stale();
+            timer.complete(&rel);
+        };
+        // Warm-up: connections are set up on first use.
+        for i in 0..50 {
+            step(i);
+        }
+        let n = allocations_in(|| {
+            for i in 50..1050 {
+                step(i);
+            }
+        });
+        assert_eq!(n, 0, "allocations in 1000 hot cycles");
+        assert_eq!(lat.count(), 1050);
+        assert_eq!(timer.metrics().cycles, 1050);
+    }
+    run.cleanup();
+    assert!(run.leftovers().is_empty(), "{:?}", run.leftovers());
+}
+
+#[test]
+fn default_limits_carry_fan_out_and_fan_in_of_100() {
+    let guard = RunGuard::new("fan");
+    let run = &guard.0;
+    {
+        let plant = Transport::open(run, "plant").unwrap();
+        let mut publ = plant.publisher::<Big>("fan/plant").unwrap();
+        let listener = plant.listener("fan/plant.wake").unwrap();
+        let mut nodes = Vec::new();
+        for i in 0..100 {
+            let t = Transport::open(run, &format!("ctl{i}")).unwrap();
+            let sub = t.subscriber::<Big>("fan/plant").unwrap();
+            let notifier = t.notifier("fan/plant.wake").unwrap();
+            nodes.push((t, sub, notifier));
+        }
+        publ.publish_with(|b| {
+            b.seq = 42;
+            b.fill = [7; 12_288];
+        })
+        .unwrap();
+        for (_, sub, notifier) in nodes.iter_mut() {
+            let b = sub
+                .latest()
+                .unwrap()
+                .expect("every subscriber gets the block");
+            assert_eq!((b.seq, b.fill[12_287]), (42, 7));
+            assert_eq!(notifier.notify().unwrap(), 1);
+        }
+        assert!(listener.wait(Duration::from_secs(5)).unwrap());
+        listener.drain().unwrap();
+        assert!(!listener.wait(Duration::from_millis(1)).unwrap());
+    }
+    run.cleanup();
+    assert!(run.leftovers().is_empty(), "{:?}", run.leftovers());
+}

@@ -1,0 +1,8 @@
+//! The `flotilla` application: configuration, the executors that run the roles of
+//! `flotilla-tasks` (in-process here; the process-graph executors on `flotilla-runtime`),
+//! recording and reports. The `flotilla` binary is a thin command line over this library.
+
+pub mod config;
+pub mod exec;
+pub mod record;
+pub mod sim;
