@@ -1,1 +1,88 @@
-fn main() {}
+//! Flotilla's benchmarks. `cargo run --release -p flotilla-bench -- <name>`; see
+//! docs/BENCHMARKS.md for each command, its conditions and the latest figures.
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use flotilla::config::Config;
+use flotilla::exec::inprocess;
+use serde_json::json;
+
+#[derive(Parser)]
+#[command(name = "flotilla-bench", about = "Flotilla benchmarks")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+    /// Write the results as JSON to this file.
+    #[arg(long, global = true)]
+    json: Option<std::path::PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// In-process executor: the paper's setup (5 vessels, 20 s at 1 kHz), and cost against N.
+    Inprocess {
+        /// Repetitions per fleet size (the median is reported).
+        #[arg(long, default_value_t = 7)]
+        reps: usize,
+        /// Fleet sizes.
+        #[arg(long, value_delimiter = ',', default_value = "1,5,10,50,100")]
+        n: Vec<usize>,
+        /// Simulated seconds per run.
+        #[arg(long, default_value_t = 20.0)]
+        duration: f64,
+    },
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    let out = match cli.cmd {
+        Cmd::Inprocess { reps, n, duration } => {
+            let cpu = std::fs::read_to_string("/proc/cpuinfo")
+                .ok()
+                .and_then(|s| {
+                    s.lines()
+                        .find(|l| l.starts_with("model name"))
+                        .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+                })
+                .unwrap_or_default();
+            println!("in-process executor, {duration} s simulated at h = 1 ms, median of {reps} runs, one thread, no output files");
+            println!("cpu: {cpu}");
+            println!(
+                "{:>5} {:>12} {:>12} {:>14} {:>16}",
+                "N", "wall ms", "min ms", "x real time", "ns / vessel-step"
+            );
+            let mut rows = Vec::new();
+            for &k in &n {
+                let mut c = Config::paper().with_fleet(k);
+                c.duration = duration;
+                let mut walls = Vec::new();
+                for _ in 0..reps {
+                    walls.push(inprocess::run(&c, None)?.wall_s);
+                }
+                let min = walls.iter().copied().fold(f64::INFINITY, f64::min);
+                let med = median(walls);
+                let per = med * 1e9 / (c.steps() as f64 * k as f64);
+                println!(
+                    "{:>5} {:>12.2} {:>12.2} {:>14.0} {:>16.0}",
+                    k,
+                    med * 1e3,
+                    min * 1e3,
+                    duration / med,
+                    per
+                );
+                rows.push(json!({"n": k, "wall_ms_median": med * 1e3, "wall_ms_min": min * 1e3, "realtime_factor": duration / med, "ns_per_vessel_step": per}));
+            }
+            json!({"bench": "inprocess", "duration_s": duration, "reps": reps, "cpu": cpu, "rows": rows})
+        }
+    };
+    if let Some(p) = cli.json {
+        std::fs::write(&p, serde_json::to_string_pretty(&out)? + "\n")?;
+        println!("wrote {}", p.display());
+    }
+    Ok(())
+}

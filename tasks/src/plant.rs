@@ -43,13 +43,25 @@ pub fn rk4_step(
     t: f64,
     h: f64,
 ) -> VesselState {
-    let d0 = dist.at(t);
-    let dm = dist.at(t + 0.5 * h);
-    let d1 = dist.at(t + h);
-    let k1 = derivative(model, s, tau, &d0);
-    let k2 = derivative(model, &axpy(s, 0.5 * h, &k1), tau, &dm);
-    let k3 = derivative(model, &axpy(s, 0.5 * h, &k2), tau, &dm);
-    let k4 = derivative(model, &axpy(s, h, &k3), tau, &d1);
+    let d = [dist.at(t), dist.at(t + 0.5 * h), dist.at(t + h)];
+    rk4_step_with(model, &d, s, tau, h)
+}
+
+/// [`rk4_step`] with the disturbance already evaluated at the step's start, middle and end
+/// (the same for every vessel, so the fleet evaluates it once per step).
+#[inline]
+pub fn rk4_step_with(
+    model: &VesselModel,
+    d: &[V3; 3],
+    s: &VesselState,
+    tau: &V3,
+    h: f64,
+) -> VesselState {
+    let [d0, dm, d1] = d;
+    let k1 = derivative(model, s, tau, d0);
+    let k2 = derivative(model, &axpy(s, 0.5 * h, &k1), tau, dm);
+    let k3 = derivative(model, &axpy(s, 0.5 * h, &k2), tau, dm);
+    let k4 = derivative(model, &axpy(s, h, &k3), tau, d1);
     VesselState {
         eta: s.eta + (k1.eta + (k2.eta + k3.eta) * 2.0 + k4.eta) * (h / 6.0),
         nu: s.nu + (k1.nu + (k2.nu + k3.nu) * 2.0 + k4.nu) * (h / 6.0),
@@ -86,6 +98,12 @@ impl Plant {
         }
     }
 
+    #[inline]
+    fn disturbance_over(&self, t: f64, h: f64) -> [V3; 3] {
+        let dist = &self.disturbance;
+        [dist.at(t), dist.at(t + 0.5 * h), dist.at(t + h)]
+    }
+
     /// Advances every vessel by `dt`, holding `taus[i]` for vessel i, in sub-steps no longer
     /// than `max_step` (one step when dt <= max_step). `taus.len()` must equal the fleet size.
     pub fn advance(&mut self, taus: &[V3], dt: f64, max_step: f64) {
@@ -96,8 +114,9 @@ impl Plant {
         let h = dt / n as f64;
         for j in 0..n {
             let t = self.t + j as f64 * h;
+            let d = self.disturbance_over(t, h);
             for (s, tau) in self.states.iter_mut().zip(taus) {
-                *s = rk4_step(&self.model, &self.disturbance, s, tau, t, h);
+                *s = rk4_step_with(&self.model, &d, s, tau, h);
             }
         }
         self.t += dt;
@@ -106,9 +125,9 @@ impl Plant {
     /// Advances by exactly one step `h` at logical step k (t = k h), so that the time of
     /// every step is computed the same way by every executor.
     pub fn step_logical(&mut self, taus: &[V3], k: u64, h: f64) {
-        let t = k as f64 * h;
+        let d = self.disturbance_over(k as f64 * h, h);
         for (s, tau) in self.states.iter_mut().zip(taus) {
-            *s = rk4_step(&self.model, &self.disturbance, s, tau, t, h);
+            *s = rk4_step_with(&self.model, &d, s, tau, h);
         }
         self.t = (k + 1) as f64 * h;
     }

@@ -56,10 +56,16 @@ impl Leader {
     /// eta_0(t) and its derivatives.
     #[inline]
     pub fn at(&self, t: f64) -> PoseRef {
+        self.at_with(t).0
+    }
+
+    /// eta_0(t) and (sin, cos) of its heading, computed once.
+    #[inline]
+    fn at_with(&self, t: f64) -> (PoseRef, (f64, f64)) {
         let psi = self.psi0 + self.omega * t;
         let (sn, cs) = psi.sin_cos();
         let (r, w, s) = (self.radius, self.omega, self.s);
-        PoseRef {
+        let p = PoseRef {
             eta: V3::new(
                 self.centre[0] + s * r * sn,
                 self.centre[1] - s * r * cs,
@@ -67,14 +73,14 @@ impl Leader {
             ),
             deta: V3::new(s * r * cs * w, s * r * sn * w, w),
             ddeta: V3::new(-s * r * sn * w * w, s * r * cs * w * w, 0.0),
-        }
+        };
+        (p, (sn, cs))
     }
 
     /// Desired pose of a vessel with `offset` = [forward, left] in the leader's frame.
     #[inline]
     pub fn desired(&self, t: f64, offset: &[f64; 2]) -> PoseRef {
-        let l = self.at(t);
-        let (sn, cs) = l.eta.z.sin_cos();
+        let (l, (sn, cs)) = self.at_with(t);
         let w = l.deta.z;
         let [a, b] = *offset;
         // R(psi) o, and its derivatives w S R o and -w^2 R o (w constant).
