@@ -308,20 +308,21 @@ mod tests {
     fn skip_jumps_to_a_future_release() {
         let epoch = now_ns();
         let mut t = CycleTimer::new(epoch, spec(1_000_000, 0, MissPolicy::Skip));
+        // On a loaded machine even the first release may be skipped; reason relative to it.
         let r0 = t.wait_next();
-        assert_eq!(r0.k, 0);
+        assert_eq!(r0.k, r0.skipped);
         std::thread::sleep(std::time::Duration::from_millis(5));
         let c0 = t.complete(&r0);
         assert!(c0.missed);
         let stall_end = now_ns();
         let r = t.wait_next();
         assert!(r.skipped >= 4, "skipped {}", r.skipped);
-        assert_eq!(r.k, 1 + r.skipped);
+        assert_eq!(r.k, r0.k + 1 + r.skipped);
         assert!(r.release_ns > stall_end, "resumed release is in the future");
         assert_eq!(r.release_ns, epoch + r.k * 1_000_000);
         assert!(r.wake_ns >= r.release_ns);
         t.complete(&r);
-        assert_eq!(t.metrics().skipped, r.skipped);
+        assert_eq!(t.metrics().skipped, r0.skipped + r.skipped);
         assert_eq!(t.metrics().cycles, 2);
     }
 

@@ -70,7 +70,8 @@ fn typed_pubsub_across_processes_keeps_order_and_cleans_up() {
         let (v, fresh) = sub.latest_fresh().unwrap();
         assert_eq!(v.map(|p| p.seq), Some(n));
         assert!(!fresh);
-        assert_eq!(sub.received(), fresh_count);
+        // One call may drain more than one sample (one arriving while it drains).
+        assert!(sub.received() >= fresh_count && sub.received() <= n);
     }
     assert_eq!(last, n);
     assert!(fresh_count >= 1 && fresh_count <= n);
