@@ -51,17 +51,7 @@ pub enum ConfigError {
     },
 }
 
-/// Deadline-miss policy of a task (see the runtime's cycle timer).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum MissPolicy {
-    /// Count the miss and run the late release.
-    Continue,
-    /// Count the miss and skip releases that passed while the task was late.
-    Skip,
-    /// Stop the whole run.
-    Abort,
-}
+pub use flotilla_runtime::cycle::MissPolicy;
 
 /// What the plant applies to a vessel whose commands went stale.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -81,6 +71,9 @@ pub struct TaskTiming {
     pub period_us: Option<f64>,
     /// Release offset within the period (us), below the period.
     pub phase_us: f64,
+    /// Extra offset per vessel index (us) for observers and controllers: vessel i is
+    /// released at phase_us + i * stagger_us, so that they do not queue at one instant.
+    pub stagger_us: f64,
     /// Relative deadline (us), at most the period.
     pub deadline_us: Option<f64>,
     /// CPU to pin to (none: not pinned).
@@ -96,6 +89,7 @@ impl Default for TaskTiming {
         Self {
             period_us: None,
             phase_us: 0.0,
+            stagger_us: 0.0,
             deadline_us: None,
             cpu: None,
             priority: None,
@@ -120,17 +114,18 @@ pub struct GraphTasks {
 
 impl Default for GraphTasks {
     fn default() -> Self {
-        let t = |phase_us: f64, cpu: usize, priority: i32| TaskTiming {
+        let t = |phase_us: f64, stagger_us: f64, cpu: usize, priority: i32| TaskTiming {
             phase_us,
+            stagger_us,
             cpu: Some(cpu),
             priority: Some(priority),
             ..TaskTiming::default()
         };
         Self {
-            plant: t(0.0, 0, 80),
-            sensor: t(100.0, 0, 79),
-            observer: t(250.0, 1, 78),
-            controller: t(500.0, 1, 77),
+            plant: t(0.0, 0.0, 0, 80),
+            sensor: t(100.0, 0.0, 0, 79),
+            observer: t(200.0, 40.0, 1, 78),
+            controller: t(450.0, 60.0, 1, 77),
         }
     }
 }
@@ -571,6 +566,20 @@ impl Config {
                     f("phase_us"),
                     t.phase_us.to_string(),
                     format!("must satisfy 0 <= phase_us < period ({period_us} us)"),
+                ));
+            }
+            let per_vessel = kind == "observer" || kind == "controller";
+            let last = t.phase_us
+                + if per_vessel {
+                    t.stagger_us * (self.vessels.len() - 1) as f64
+                } else {
+                    0.0
+                };
+            if !(t.stagger_us.is_finite() && t.stagger_us >= 0.0) || last >= period_us {
+                return Err(bad(
+                    f("stagger_us"),
+                    t.stagger_us.to_string(),
+                    format!("must be >= 0 with phase_us + (vessels - 1) * stagger_us = {last} below the period ({period_us} us)"),
                 ));
             }
             if let Some(d) = t.deadline_us {

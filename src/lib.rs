@@ -4,5 +4,6 @@
 
 pub mod config;
 pub mod exec;
+pub mod launch;
 pub mod record;
 pub mod sim;

@@ -1,6 +1,8 @@
 //! `flotilla`: formation control of autonomous surface vessels as a real-time process
 //! graph over iceoryx2 shared memory. See README.md.
 
+use flotilla::exec::task::{self, Mode, TaskArgs};
+use flotilla::launch::{self, Ending};
 use flotilla::sim;
 
 use clap::{Parser, Subcommand};
@@ -26,6 +28,17 @@ enum Cmd {
         #[arg(long)]
         compare: bool,
     },
+    /// Launch the process graph (2N + 2 processes over iceoryx2) and print the report.
+    Launch {
+        #[command(flatten)]
+        o: sim::Overrides,
+        /// realtime: wall clock and fixed cycles; lockstep: logical time, as fast as possible.
+        #[arg(long, value_enum, default_value = "realtime")]
+        mode: Mode,
+    },
+    /// One process of the graph (started by `launch`).
+    #[command(hide = true)]
+    Task(TaskArgs),
 }
 
 fn main() {
@@ -38,6 +51,13 @@ fn main() {
                 sim::sim(&o)
             }
         }
+        Cmd::Launch { o, mode } => match launch::launch(&o, mode) {
+            Ok(Ending::Completed) => Ok(()),
+            Ok(Ending::Interrupted) => std::process::exit(130),
+            Ok(Ending::Failed(e)) => Err(anyhow::anyhow!("{e} (the report was written)")),
+            Err(e) => Err(e),
+        },
+        Cmd::Task(a) => task::main(&a),
     };
     if let Err(e) = r {
         eprintln!("flotilla: error: {e:#}");

@@ -18,12 +18,32 @@ use crate::config::Config;
 /// Column names of trajectory.csv, in order.
 pub const CSV_HEADER: &str = "t,vessel,x,y,psi,u,v,r,x_d,y_d,psi_d,z_x,z_y,z_psi,lo_x,hi_x,lo_y,hi_y,lo_psi,hi_psi,tau_u,tau_v,tau_r,taud_u,taud_v,taud_r,taud_hat_u,taud_hat_v,taud_hat_r,u_hat,v_hat,r_hat,theta_u,theta_v,theta_r";
 
-/// Accumulates metrics and writes rows.
+/// One trajectory.csv row, kept in memory by a buffered recorder.
+#[derive(Debug, Clone, Copy)]
+struct Row {
+    t: f64,
+    vessel: u32,
+    /// eta, nu, eta_d, z, (lo, hi) interleaved, tau, tau_d, tau_d_hat, nu_hat, theta_norm.
+    v: [f64; 33],
+}
+
+/// Largest number of rows a buffered recorder keeps (about 270 MB); later rows are
+/// dropped and counted, never silently lost.
+pub const MAX_BUFFERED_ROWS: usize = 1_000_000;
+
+/// Accumulates metrics and writes rows, either streaming (in-process executors) or into a
+/// preallocated buffer written at the end (process-graph executors: no I/O in the cycle).
 pub struct Recorder {
     every: u64,
     csv: Option<BufWriter<File>>,
+    buffered: bool,
+    rows: Vec<Row>,
+    /// Rows that did not fit in the buffer.
+    pub dropped_rows: u64,
     accs: Vec<Accumulator>,
     t_ix: Vec<Option<f64>>,
+    /// t_ix is computed from the first recorded step.
+    t_ix_done: bool,
     cfg: Config,
     model: VesselModel,
 }
@@ -33,8 +53,19 @@ fn v3(a: &[f64; 3]) -> V3 {
 }
 
 impl Recorder {
-    /// A recorder; rows go to `dir/trajectory.csv` when `dir` is given.
+    /// A streaming recorder; rows go to `dir/trajectory.csv` when `dir` is given.
     pub fn new(cfg: &Config, dir: Option<&Path>, every: u64) -> Result<Self> {
+        Self::with_buffer(cfg, dir, every, 0)
+    }
+
+    /// A recorder that keeps up to `capacity` rows in memory (preallocated) and writes them
+    /// in [`Recorder::finish`]; `capacity` 0 means streaming.
+    pub fn with_buffer(
+        cfg: &Config,
+        dir: Option<&Path>,
+        every: u64,
+        capacity: usize,
+    ) -> Result<Self> {
         let csv = match dir {
             Some(d) => {
                 let path = d.join("trajectory.csv");
@@ -46,13 +77,18 @@ impl Recorder {
             }
             None => None,
         };
+        let capacity = capacity.min(MAX_BUFFERED_ROWS);
         Ok(Self {
             every: every.max(1),
             csv,
+            buffered: capacity > 0,
+            rows: Vec::with_capacity(capacity),
+            dropped_rows: 0,
             accs: (0..cfg.vessels.len())
                 .map(|_| Accumulator::new(&cfg.metrics))
                 .collect(),
             t_ix: vec![None; cfg.vessels.len()],
+            t_ix_done: false,
             model: VesselModel::new(&cfg.vessel),
             cfg: cfg.clone(),
         })
@@ -88,7 +124,7 @@ impl Recorder {
                 v3(&p.tau_d),
                 v3(&d.tau_d_hat),
             );
-            if k == 0 {
+            if self.t_ix[i].is_none() && !self.t_ix_done {
                 // t_ix from the initial estimation error carried by the linear gain (docs).
                 let k1 = V3::from(self.cfg.observer.k1);
                 let xi0 = (tdh - td).component_div(&k1);
@@ -104,28 +140,52 @@ impl Recorder {
                 tau_d: &td,
                 tau_d_hat: &tdh,
             });
-            if k % self.every == 0 {
-                if let Some(w) = self.csv.as_mut() {
-                    write!(w, "{t},{i}")?;
-                    for a in [&p.eta, &p.nu, &c.eta_d, &c.z] {
-                        write!(w, ",{},{},{}", a[0], a[1], a[2])?;
-                    }
-                    for j in 0..3 {
-                        write!(w, ",{},{}", c.lo[j], c.hi[j])?;
-                    }
-                    for a in [&c.tau, &p.tau_d, &d.tau_d_hat, &s.nu_hat, &c.theta_norm] {
-                        write!(w, ",{},{},{}", a[0], a[1], a[2])?;
-                    }
-                    writeln!(w)?;
+            if k % self.every == 0 && self.csv.is_some() {
+                let mut row = Row {
+                    t,
+                    vessel: i as u32,
+                    v: [0.0; 33],
+                };
+                let mut n = 0;
+                let mut put = |a: &[f64; 3]| {
+                    row.v[n..n + 3].copy_from_slice(a);
+                    n += 3;
+                };
+                for a in [&p.eta, &p.nu, &c.eta_d, &c.z] {
+                    put(a);
+                }
+                for j in 0..3 {
+                    row.v[n] = c.lo[j];
+                    row.v[n + 1] = c.hi[j];
+                    n += 2;
+                }
+                let mut put = |a: &[f64; 3]| {
+                    row.v[n..n + 3].copy_from_slice(a);
+                    n += 3;
+                };
+                for a in [&c.tau, &p.tau_d, &d.tau_d_hat, &s.nu_hat, &c.theta_norm] {
+                    put(a);
+                }
+                if !self.buffered {
+                    let w = self.csv.as_mut().expect("checked");
+                    write_row(w, &row)?;
+                } else if self.rows.len() < self.rows.capacity() {
+                    self.rows.push(row);
+                } else {
+                    self.dropped_rows += 1;
                 }
             }
         }
+        self.t_ix_done = true;
         Ok(())
     }
 
     /// Flushes the CSV and returns per-vessel and fleet metrics.
     pub fn finish(mut self) -> Result<(Vec<ControlMetrics>, ControlMetrics)> {
         if let Some(w) = self.csv.as_mut() {
+            for row in &self.rows {
+                write_row(w, row)?;
+            }
             w.flush()?;
         }
         let per: Vec<ControlMetrics> = self
@@ -137,4 +197,23 @@ impl Recorder {
         let fleet = aggregate(&per);
         Ok((per, fleet))
     }
+}
+
+fn write_row(w: &mut impl Write, row: &Row) -> std::io::Result<()> {
+    write!(w, "{},{}", row.t, row.vessel)?;
+    for x in &row.v {
+        write!(w, ",{x}")?;
+    }
+    writeln!(w)
+}
+
+/// max_j |z_j| / bound_j of one command block (the constraint ratio at that step).
+pub fn block_ratio(c: &CommandBlock) -> f64 {
+    let b = BoundsAt {
+        lo: v3(&c.lo),
+        hi: v3(&c.hi),
+        dlo: V3::zeros(),
+        dhi: V3::zeros(),
+    };
+    flotilla_tasks::controller::Bounds::ratio(&b, &v3(&c.z))
 }

@@ -154,6 +154,26 @@ impl Default for SensorBlock {
     }
 }
 
+/// A task's heartbeat and running counters, published a few times per second for the
+/// launcher's progress line and watchdog.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("flotilla::StatusBlock::v1")]
+pub struct StatusBlock {
+    /// Common header (`step` is the task's last completed cycle).
+    pub header: Header,
+    /// Completed cycles.
+    pub cycles: u64,
+    /// Deadline misses so far.
+    pub deadline_misses: u64,
+    /// Skipped releases so far.
+    pub skipped: u64,
+    /// Stale inputs so far.
+    pub stale_inputs: u64,
+    /// Worst constraint ratio max |z| / bound seen so far (plant only; 0 elsewhere).
+    pub worst_ratio: f64,
+}
+
 /// Service names of the process graph, relative to the run's prefix.
 pub mod service {
     /// The plant's state block.
@@ -164,6 +184,16 @@ pub mod service {
     /// The command block of vessel `i`.
     pub fn command(i: usize) -> String {
         format!("command/{i}")
+    }
+
+    /// The status block of the task named `task`.
+    pub fn status(task: &str) -> String {
+        format!("status/{task}")
+    }
+
+    /// The wake event of the task named `task` (lockstep executor).
+    pub fn wake(task: &str) -> String {
+        format!("wake/{task}")
     }
 
     /// The disturbance-estimate block of vessel `i`.
@@ -185,6 +215,7 @@ mod tests {
                 <SensorBlock as ZeroCopySend>::type_name(),
                 <CommandBlock as ZeroCopySend>::type_name(),
                 <DisturbanceBlock as ZeroCopySend>::type_name(),
+                <StatusBlock as ZeroCopySend>::type_name(),
             ]
         };
         for n in names {

@@ -87,7 +87,9 @@ pub fn apply(req: &RtRequest) -> RtOutcome {
         let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, slack as libc::c_ulong, 0, 0, 0) };
         // SAFETY: PR_GET_TIMERSLACK returns the current slack.
         let now = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
-        if rc == 0 && now as u64 == slack {
+        // Under SCHED_FIFO the kernel applies no slack at all and reports 0: that is better
+        // than asked for, not a refusal.
+        if rc == 0 && (now as u64) <= slack {
             out.timer_slack_granted = true;
         } else {
             out.warnings.push(format!(

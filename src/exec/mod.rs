@@ -1,4 +1,6 @@
 //! The executors that run the roles of `flotilla-tasks`: in-process (the oracle), and the
-//! process-graph executors built on `flotilla-runtime`.
+//! process graph (lockstep and real-time) built on `flotilla-runtime`.
 
+pub mod graph;
 pub mod inprocess;
+pub mod task;

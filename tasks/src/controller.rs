@@ -140,6 +140,8 @@ pub struct Controller {
     pf: V3,
     started: bool,
     last_tau: V3,
+    decay_h: f64,
+    decay: f64,
 }
 
 /// Largest |xi| the barrier terms are evaluated at, so a sampled error that reached the
@@ -167,6 +169,8 @@ impl Controller {
             pf: V3::zeros(),
             started: false,
             last_tau: V3::zeros(),
+            decay_h: f64::NAN,
+            decay: 0.0,
             p: p.clone(),
         }
     }
@@ -214,7 +218,8 @@ impl Controller {
     }
 
     /// One control step at time t: measured pose `eta` (heading unwrapped), HGO estimate
-    /// `nu_hat`, disturbance estimate `tau_d_hat`, desired pose `r`; `h` the step length.
+    /// `nu_hat`, disturbance estimate `tau_d_hat`, desired pose `r`; `h` the time since the previous step (the nominal
+    /// step, or longer after a late cycle; 0 repeats the step without advancing the states).
     pub fn step(
         &mut self,
         t: f64,
@@ -236,6 +241,11 @@ impl Controller {
             self.started = true;
         }
         let dpf = (p - self.pf) / self.p.filter_tau;
+        // Exact discretisation of eq 25 over h (stable for any h, e.g. a late cycle).
+        if h != self.decay_h {
+            self.decay_h = h;
+            self.decay = (-h / self.p.filter_tau).exp();
+        }
         let z2 = nu_hat - self.pf; // eq 24
         let f_hat = self.rbf.eval(nu_hat);
         let ft = if self.features.finite_time { 1.0 } else { 0.0 };
@@ -260,7 +270,7 @@ impl Controller {
             tau = self.last_tau;
         } else {
             // Advance the filter and the network (eq 45) only with finite values.
-            self.pf += dpf * h;
+            self.pf = p + (self.pf - p) * self.decay;
             self.rbf.update(&z2, h);
             self.last_tau = tau;
         }

@@ -53,6 +53,24 @@ impl Hgo {
         deta_hat
     }
 
+    /// Like [`Hgo::step`] over an interval `dt` that may be longer than the nominal step
+    /// (a late sample in real time): Euler sub-steps no longer than `h`, the measurement
+    /// held. `dt = 0` (no new sample) leaves the observer unchanged.
+    pub fn step_dt(&mut self, eta: &V3, dt: f64, h: f64) -> V3 {
+        let (n, hs) = crate::math::substeps(dt, h);
+        if n == 0 {
+            if !self.started {
+                return self.step(eta, 0.0);
+            }
+            return self.lambda2 / self.m;
+        }
+        let est = self.step(eta, hs);
+        for _ in 1..n {
+            self.step(eta, hs);
+        }
+        est
+    }
+
     /// The body-frame velocity estimate nu_hat = J^T(psi) eta'_hat of eq 24.
     pub fn body_velocity(deta_hat: &V3, psi: f64) -> V3 {
         let (s, c) = psi.sin_cos();

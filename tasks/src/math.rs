@@ -60,6 +60,17 @@ pub fn world_to_body(psi_sin: f64, psi_cos: f64, w: &V3) -> V3 {
     )
 }
 
+/// Splits an interval `dt` into n equal sub-steps no longer than `h` (n = 0 for dt <= 0).
+/// A dt that exceeds h by rounding only (dt = (k+1) h - k h) is one step.
+#[inline]
+pub fn substeps(dt: f64, h: f64) -> (u32, f64) {
+    if dt <= 0.0 {
+        return (0, 0.0);
+    }
+    let n = ((dt / h) - 1e-6).ceil().max(1.0) as u32;
+    (n, dt / n as f64)
+}
+
 /// True when every component is finite.
 #[inline]
 pub fn finite3(v: &V3) -> bool {

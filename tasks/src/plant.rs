@@ -122,6 +122,21 @@ impl Plant {
         self.t += dt;
     }
 
+    /// Advances vessel `i` alone from time `t0` by `dt` holding `tau`, in sub-steps no
+    /// longer than `max_step` (vessels do not interact, so each may be integrated on its
+    /// own time grid). Does not change [`Plant::t`].
+    pub fn advance_one(&mut self, i: usize, tau: &V3, t0: f64, dt: f64, max_step: f64) {
+        if dt <= 0.0 {
+            return;
+        }
+        let n = (dt / max_step).ceil().max(1.0) as u64;
+        let h = dt / n as f64;
+        for j in 0..n {
+            let d = self.disturbance_over(t0 + j as f64 * h, h);
+            self.states[i] = rk4_step_with(&self.model, &d, &self.states[i], tau, h);
+        }
+    }
+
     /// Advances by exactly one step `h` at logical step k (t = k h), so that the time of
     /// every step is computed the same way by every executor.
     pub fn step_logical(&mut self, taus: &[V3], k: u64, h: f64) {

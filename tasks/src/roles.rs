@@ -139,6 +139,21 @@ impl PlantTask {
         self.applied.copy_from_slice(&self.taus);
     }
 
+    /// Real-time plant: advances vessel `i` from `t0` to `t1` (s since the epoch) holding its
+    /// current command; the executor calls it up to a command's arrival, sets the new
+    /// command, and calls it again up to the present.
+    pub fn advance_vessel(&mut self, i: usize, t0: f64, t1: f64, max_step: f64) {
+        let tau = self.taus[i];
+        self.plant.advance_one(i, &tau, t0, t1 - t0, max_step);
+    }
+
+    /// Real-time plant: declares the fleet's state to be at time `t` (after every vessel
+    /// was advanced to it) and records the commands held now as the applied ones.
+    pub fn set_time(&mut self, t: f64) {
+        self.plant.t = t;
+        self.applied.copy_from_slice(&self.taus);
+    }
+
     /// Advances by `dt` of real time in sub-steps no longer than `max_step` with the held
     /// commands (the real-time executor splits `dt` at each command's arrival).
     pub fn advance_elapsed(&mut self, dt: f64, max_step: f64) {
@@ -173,6 +188,7 @@ impl Noise {
 #[derive(Debug, Clone)]
 pub struct SensorTask {
     hgos: Vec<Hgo>,
+    last_t: Option<f64>,
     noise_std: V3,
     noise: Noise,
     seq: u64,
@@ -183,14 +199,19 @@ impl SensorTask {
     pub fn new(s: &Setup) -> Self {
         Self {
             hgos: vec![Hgo::new(&s.hgo); s.n()],
+            last_t: None,
             noise_std: v3(&s.hgo.noise_std),
             noise: Noise { state: s.hgo.seed },
             seq: 0,
         }
     }
 
-    /// Measures `plant` and writes poses and velocity estimates into `out`.
+    /// Measures `plant` and writes poses and velocity estimates into `out`. The observers
+    /// integrate over the time since the previous plant block (h for the first), in
+    /// sub-steps no longer than the nominal step `h`.
     pub fn step(&mut self, plant: &PlantBlock, h: f64, out: &mut SensorBlock) {
+        let dt = self.last_t.map(|t| plant.header.t - t).unwrap_or(h);
+        self.last_t = Some(plant.header.t);
         out.header.seq = self.seq;
         out.header.step = plant.header.step;
         out.header.t = plant.header.t;
@@ -205,7 +226,7 @@ impl SensorTask {
                     eta[j] += self.noise_std[j] * self.noise.gaussian();
                 }
             }
-            let deta = hgo.step(&eta, h);
+            let deta = hgo.step_dt(&eta, dt, h);
             let nu_hat = Hgo::body_velocity(&deta, eta.z);
             out.vessels[i].eta = arr(&eta);
             out.vessels[i].nu_hat = arr(&nu_hat);
@@ -218,6 +239,7 @@ impl SensorTask {
 #[derive(Debug, Clone)]
 pub struct ObserverTask {
     i: usize,
+    last_t: Option<f64>,
     model: VesselModel,
     obs: Tsmdo,
     seq: u64,
@@ -228,6 +250,7 @@ impl ObserverTask {
     pub fn new(s: &Setup, i: usize) -> Self {
         Self {
             i,
+            last_t: None,
             model: VesselModel::new(&s.vessel),
             obs: Tsmdo::new(&s.observer),
             seq: 0,
@@ -243,9 +266,11 @@ impl ObserverTask {
         out: &mut DisturbanceBlock,
     ) {
         let i = self.i;
+        let dt = self.last_t.map(|t| sensor.header.t - t).unwrap_or(h);
+        self.last_t = Some(sensor.header.t);
         let nu_hat = v3(&sensor.vessels[i].nu_hat);
         let applied = v3(&plant.vessels[i].tau_applied);
-        let est = self.obs.step(&self.model, &nu_hat, &applied, h);
+        let est = self.obs.step(&self.model, &nu_hat, &applied, dt);
         out.header.seq = self.seq;
         out.header.step = sensor.header.step;
         out.header.t = sensor.header.t;
@@ -265,6 +290,7 @@ impl ObserverTask {
 #[derive(Debug, Clone)]
 pub struct ControllerTask {
     i: usize,
+    last_t: Option<f64>,
     leader: Leader,
     offset: [f64; 2],
     ctrl: Controller,
@@ -276,6 +302,7 @@ impl ControllerTask {
     pub fn new(s: &Setup, i: usize) -> Self {
         Self {
             i,
+            last_t: None,
             leader: Leader::new(&s.reference),
             offset: s.vessels[i].offset,
             ctrl: Controller::new(
@@ -298,12 +325,14 @@ impl ControllerTask {
     ) {
         let i = self.i;
         let t = sensor.header.t;
+        let dt = self.last_t.map(|t0| t - t0).unwrap_or(h);
+        self.last_t = Some(t);
         let r = self.leader.desired(t, &self.offset);
         let eta = v3(&sensor.vessels[i].eta);
         let nu_hat = v3(&sensor.vessels[i].nu_hat);
         let o = self
             .ctrl
-            .step(t, &eta, &nu_hat, &v3(&dist.tau_d_hat), &r, h);
+            .step(t, &eta, &nu_hat, &v3(&dist.tau_d_hat), &r, dt);
         out.header.seq = self.seq;
         out.header.step = sensor.header.step;
         out.header.t = t;

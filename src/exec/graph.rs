@@ -1,0 +1,116 @@
+//! The process graph of a configuration: one task instance per process (plant, sensor,
+//! one observer and one controller per vessel), each with its cycle and real-time request.
+
+use flotilla_runtime::cycle::CycleSpec;
+use flotilla_runtime::rt::RtRequest;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{Config, TaskTiming};
+
+/// What a process does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Role {
+    /// The fleet's dynamics.
+    Plant,
+    /// Position sampling and the HGO.
+    Sensor,
+    /// A vessel's disturbance observer.
+    Observer,
+    /// A vessel's controller.
+    Controller,
+}
+
+/// One process of the graph.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskInstance {
+    /// Unique name: `plant`, `sensor`, `observer.<i>`, `controller.<i>`.
+    pub name: String,
+    /// Role.
+    pub role: Role,
+    /// Vessel index (0 for plant and sensor).
+    pub index: usize,
+    /// Cycle timing.
+    pub cycle: CycleSpec,
+    /// Real-time treatment asked for.
+    pub rt: RtRequest,
+}
+
+/// The task name of a role and vessel index.
+pub fn task_name(role: Role, index: usize) -> String {
+    match role {
+        Role::Plant => "plant".into(),
+        Role::Sensor => "sensor".into(),
+        Role::Observer => format!("observer.{index}"),
+        Role::Controller => format!("controller.{index}"),
+    }
+}
+
+fn timing(cfg: &Config, role: Role) -> &TaskTiming {
+    let t = &cfg.graph.tasks;
+    match role {
+        Role::Plant => &t.plant,
+        Role::Sensor => &t.sensor,
+        Role::Observer => &t.observer,
+        Role::Controller => &t.controller,
+    }
+}
+
+/// Cycle period of every task (the control step) in ns.
+pub fn period_ns(cfg: &Config) -> u64 {
+    (cfg.step * 1e9).round() as u64
+}
+
+/// The 2N + 2 task instances of a configuration, in start order.
+pub fn instances(cfg: &Config) -> Vec<TaskInstance> {
+    let mut v = Vec::with_capacity(2 * cfg.vessels.len() + 2);
+    let mut add = |role: Role, index: usize| {
+        let t = timing(cfg, role);
+        let phase_us = t.phase_us + t.stagger_us * index as f64;
+        v.push(TaskInstance {
+            name: task_name(role, index),
+            role,
+            index,
+            cycle: CycleSpec {
+                period_ns: period_ns(cfg),
+                phase_ns: (phase_us * 1e3).round() as u64,
+                deadline_ns: t.deadline_us.map(|d| (d * 1e3).round() as u64).unwrap_or(0),
+                policy: t.policy,
+            },
+            rt: RtRequest {
+                cpu: t.cpu,
+                priority: t.priority,
+                mlockall: cfg.graph.mlockall,
+                timer_slack_ns: Some(cfg.graph.timer_slack_ns),
+            },
+        });
+    };
+    add(Role::Plant, 0);
+    add(Role::Sensor, 0);
+    for i in 0..cfg.vessels.len() {
+        add(Role::Observer, i);
+    }
+    for i in 0..cfg.vessels.len() {
+        add(Role::Controller, i);
+    }
+    v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_graph_has_twelve_processes_with_staggered_phases() {
+        let c = Config::paper();
+        let g = instances(&c);
+        assert_eq!(g.len(), 12);
+        let names: std::collections::BTreeSet<_> = g.iter().map(|t| t.name.clone()).collect();
+        assert_eq!(names.len(), 12);
+        let c3 = g.iter().find(|t| t.name == "controller.3").unwrap();
+        assert_eq!(c3.cycle.phase_ns, 450_000 + 3 * 60_000);
+        assert!(g
+            .iter()
+            .all(|t| t.cycle.period_ns == 1_000_000 && t.cycle.phase_ns < t.cycle.period_ns));
+    }
+}

@@ -1,0 +1,711 @@
+//! One process of the graph (`flotilla task ...`, started by the launcher): a role of
+//! `flotilla-tasks` wired to iceoryx2 ports, stepped either by the real-time cycle timer
+//! or, in lockstep, as soon as its inputs for step k have arrived.
+//!
+//! Real time: the plant is the sea. Each cycle it integrates every vessel over the time
+//! that really passed, switching to a new command at the moment it was published (zero-order
+//! hold from arrival), so a late controller really costs its vessel. The other roles step
+//! with h = period on the latest blocks and count stale inputs.
+//!
+//! Lockstep: logical time; the plant advances exactly one period per step, and every role
+//! sees exactly the blocks the in-process executor would give it, so the trajectory equals
+//! the in-process one bit for bit.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use flotilla_ipc_types::{
+    service, CommandBlock, DisturbanceBlock, PlantBlock, SensorBlock, StatusBlock, FLAG_FAILSAFE,
+    FLAG_VALID,
+};
+use flotilla_runtime::clock::now_ns;
+use flotilla_runtime::cycle::{CycleTimer, MissPolicy, Release};
+use flotilla_runtime::metrics::{LatencyRecorder, TaskMetrics, TaskMetricsWire};
+use flotilla_runtime::rt::{self, RtOutcome};
+use flotilla_runtime::transport::{Listener, Publisher, Subscriber, Transport};
+use flotilla_runtime::{install_stop_handler, RunId};
+use flotilla_tasks::metrics::ControlMetrics;
+use flotilla_tasks::roles::{ControllerTask, ObserverTask, PlantTask, SensorTask};
+use serde::{Deserialize, Serialize};
+
+use crate::config::{Config, FailSafe};
+use crate::exec::graph::{self, task_name, Role, TaskInstance};
+use crate::record::{block_ratio, Recorder};
+
+/// How the graph is stepped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Wall clock, fixed cycles, absolute deadlines.
+    Realtime,
+    /// Logical time: each step as soon as its inputs have arrived.
+    Lockstep,
+}
+
+/// Arguments of `flotilla task` (set by the launcher, not meant to be typed).
+#[derive(Debug, Clone, clap::Args)]
+pub struct TaskArgs {
+    /// Task name (`plant`, `sensor`, `observer.<i>`, `controller.<i>`).
+    #[arg(long)]
+    pub name: String,
+    /// Resolved configuration (JSON written by the launcher).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// iceoryx2 prefix of the run.
+    #[arg(long)]
+    pub prefix: String,
+    /// Root folder of the run.
+    #[arg(long)]
+    pub root: PathBuf,
+    /// Common epoch T0 (CLOCK_MONOTONIC ns).
+    #[arg(long)]
+    pub epoch_ns: u64,
+    /// Stepping mode.
+    #[arg(long, value_enum)]
+    pub mode: Mode,
+    /// Run folder; the result goes to `<out>/tasks/<name>.json`.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Misses and worst jitter per time bucket, for "what happened before the observers
+/// converged" and plots of misses over time.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct Timeline {
+    /// Bucket width (s).
+    pub bucket_s: f64,
+    /// Deadline misses per bucket.
+    pub misses: Vec<u32>,
+    /// Worst release jitter per bucket (ns).
+    pub max_jitter_ns: Vec<u64>,
+}
+
+impl Timeline {
+    fn new(duration_s: f64) -> Self {
+        let bucket_s = 0.1;
+        let n = (duration_s / bucket_s).ceil() as usize + 2;
+        Self {
+            bucket_s,
+            misses: vec![0; n],
+            max_jitter_ns: vec![0; n],
+        }
+    }
+
+    #[inline]
+    fn record(&mut self, t_s: f64, jitter_ns: u64, missed: bool) {
+        let b = ((t_s.max(0.0) / self.bucket_s) as usize).min(self.misses.len() - 1);
+        self.misses[b] += missed as u32;
+        self.max_jitter_ns[b] = self.max_jitter_ns[b].max(jitter_ns);
+    }
+
+    /// Misses and worst jitter in the buckets that start before `t_s`.
+    pub fn before(&self, t_s: f64) -> (u64, u64) {
+        let n = ((t_s / self.bucket_s).ceil() as usize).min(self.misses.len());
+        (
+            self.misses[..n].iter().map(|&m| m as u64).sum(),
+            self.max_jitter_ns[..n].iter().copied().max().unwrap_or(0),
+        )
+    }
+}
+
+/// What the plant adds to its result.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PlantResult {
+    /// Sensor-to-actuator latency (sample -> command applied), encoded histogram.
+    pub latency: String,
+    /// Command published -> noticed by the plant, encoded histogram.
+    pub pickup: String,
+    /// Per-vessel control metrics.
+    pub vessels: Vec<ControlMetrics>,
+    /// Fleet aggregate.
+    pub fleet: ControlMetrics,
+    /// Trajectory rows that did not fit in the buffer.
+    pub dropped_rows: u64,
+    /// Times a vessel's commands went stale and the fail-safe was engaged.
+    pub failsafe_engagements: u64,
+}
+
+/// What a task reports to the launcher (`<out>/tasks/<name>.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TaskResult {
+    /// Task name.
+    pub name: String,
+    /// Role.
+    pub role: Role,
+    /// Vessel index.
+    pub index: usize,
+    /// Process id.
+    pub pid: u32,
+    /// CPU asked for.
+    pub cpu: Option<usize>,
+    /// SCHED_FIFO priority asked for.
+    pub priority: Option<i32>,
+    /// Miss policy.
+    pub policy: MissPolicy,
+    /// Period (ns).
+    pub period_ns: u64,
+    /// Phase (ns).
+    pub phase_ns: u64,
+    /// What the real-time setup obtained.
+    pub rt: RtOutcome,
+    /// Timing counters and histograms (lockstep: `jitter` holds the wait for inputs).
+    pub metrics: TaskMetricsWire,
+    /// Misses and jitter over time.
+    pub timeline: Timeline,
+    /// The task ran to the end of the run.
+    pub completed: bool,
+    /// Why the task stopped early, if it did.
+    pub error: Option<String>,
+    /// Plant only.
+    pub plant: Option<PlantResult>,
+}
+
+/// Path of a task's result file.
+pub fn result_path(out: &Path, name: &str) -> PathBuf {
+    out.join("tasks").join(format!("{name}.json"))
+}
+
+/// `flotilla task`: runs one task and writes its result; the error (if any) is also in
+/// the result file.
+pub fn main(args: &TaskArgs) -> Result<()> {
+    let stop = install_stop_handler();
+    flotilla_runtime::transport::quiet_iceoryx2_logs();
+    let text = std::fs::read(&args.config)
+        .with_context(|| format!("cannot read {}", args.config.display()))?;
+    let cfg: Config = serde_json::from_slice(&text).context("resolved configuration")?;
+    let inst = graph::instances(&cfg)
+        .into_iter()
+        .find(|t| t.name == args.name)
+        .with_context(|| format!("no task named {:?} in this graph", args.name))?;
+    let rt_outcome = rt::apply(&inst.rt);
+    let run = RunId::from_parts(args.prefix.clone(), args.root.clone());
+    let mut ctx = Ctx {
+        cfg: &cfg,
+        inst: &inst,
+        args,
+        stop,
+        timeline: Timeline::new(cfg.duration),
+        metrics: TaskMetrics::new(),
+        plant: None,
+        completed: false,
+    };
+    let outcome = Transport::open(&run, &args.name)
+        .map_err(anyhow::Error::from)
+        .and_then(|tr| ctx.run_role(&tr));
+    let result = TaskResult {
+        name: inst.name.clone(),
+        role: inst.role,
+        index: inst.index,
+        pid: std::process::id(),
+        cpu: inst.rt.cpu,
+        priority: inst.rt.priority,
+        policy: inst.cycle.policy,
+        period_ns: inst.cycle.period_ns,
+        phase_ns: inst.cycle.phase_ns,
+        rt: rt_outcome,
+        metrics: ctx.metrics.to_wire()?,
+        timeline: ctx.timeline,
+        completed: ctx.completed,
+        error: outcome.as_ref().err().map(|e| format!("{e:#}")),
+        plant: ctx.plant,
+    };
+    let path = result_path(&args.out, &args.name);
+    std::fs::create_dir_all(path.parent().expect("has parent"))?;
+    std::fs::write(&path, serde_json::to_vec(&result)?)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    outcome
+}
+
+struct Ctx<'a> {
+    cfg: &'a Config,
+    inst: &'a TaskInstance,
+    args: &'a TaskArgs,
+    stop: &'static AtomicBool,
+    timeline: Timeline,
+    metrics: TaskMetrics,
+    plant: Option<PlantResult>,
+    completed: bool,
+}
+
+/// Publishes the task's status block every few cycles.
+struct Status {
+    port: Publisher<StatusBlock>,
+    every: u64,
+}
+
+impl Status {
+    fn new(tr: &Transport, name: &str, every: u64) -> Result<Self> {
+        Ok(Self {
+            port: tr.publisher(&service::status(name))?,
+            every,
+        })
+    }
+
+    #[inline]
+    fn maybe(&mut self, k: u64, m: &TaskMetrics, worst_ratio: f64) -> Result<()> {
+        if k % self.every != 0 {
+            return Ok(());
+        }
+        self.port.publish_with(|s| {
+            s.header.seq = k / self.every;
+            s.header.step = k;
+            s.header.publish_ns = now_ns();
+            s.header.flags = FLAG_VALID;
+            s.cycles = m.cycles;
+            s.deadline_misses = m.deadline_misses;
+            s.skipped = m.skipped;
+            s.stale_inputs = m.stale_inputs;
+            s.worst_ratio = worst_ratio;
+        })?;
+        Ok(())
+    }
+}
+
+/// Waits (blocking on the task's wake event, never spinning) until `ready` holds.
+fn wait_for(
+    listener: &Listener,
+    stop: &AtomicBool,
+    what: &str,
+    k: u64,
+    mut ready: impl FnMut() -> Result<bool>,
+) -> Result<()> {
+    let start = Instant::now();
+    loop {
+        if ready()? {
+            return Ok(());
+        }
+        if stop.load(Ordering::Relaxed) {
+            bail!("stopped while waiting for {what} of step {k}");
+        }
+        listener.wait(Duration::from_millis(100))?;
+        if start.elapsed() > Duration::from_secs(10) {
+            bail!("no {what} for step {k} within 10 s: an upstream task is gone or stuck");
+        }
+    }
+}
+
+impl Ctx<'_> {
+    fn h(&self) -> f64 {
+        self.cfg.step
+    }
+
+    fn lockstep(&self) -> bool {
+        self.args.mode == Mode::Lockstep
+    }
+
+    fn timer(&self) -> CycleTimer {
+        CycleTimer::new(self.args.epoch_ns, self.inst.cycle)
+    }
+
+    fn end_ns(&self) -> u64 {
+        self.args.epoch_ns + (self.cfg.duration * 1e9).round() as u64
+    }
+
+    /// Next real-time release, or None at the end of the run or on a stop request.
+    fn next(&self, timer: &mut CycleTimer) -> Option<Release> {
+        if self.stop.load(Ordering::Relaxed) {
+            return None;
+        }
+        let rel = timer.wait_next();
+        if rel.release_ns >= self.end_ns() || self.stop.load(Ordering::Relaxed) {
+            return None;
+        }
+        Some(rel)
+    }
+
+    /// Completes a real-time cycle; true when the miss policy says abort.
+    fn done(&mut self, timer: &mut CycleTimer, rel: &Release) -> bool {
+        let c = timer.complete(rel);
+        let t = rel.release_ns.saturating_sub(self.args.epoch_ns) as f64 * 1e-9;
+        self.timeline
+            .record(t, rel.wake_ns - rel.release_ns, c.missed);
+        c.abort
+    }
+
+    /// Completes a lockstep step: jitter holds the wait, exec the work.
+    fn done_lockstep(&mut self, t0: u64, t1: u64, t2: u64, k: u64) {
+        self.metrics.record_cycle(t1 - t0, t2 - t1, t2 - t0, false);
+        self.timeline.record(k as f64 * self.h(), t1 - t0, false);
+    }
+
+    fn wake(&self, tr: &Transport, to: &str) -> Result<Option<flotilla_runtime::Notifier>> {
+        Ok(if self.lockstep() {
+            Some(tr.notifier(&service::wake(to))?)
+        } else {
+            None
+        })
+    }
+
+    fn listener(&self, tr: &Transport) -> Result<Option<Listener>> {
+        Ok(if self.lockstep() {
+            Some(tr.listener(&service::wake(&self.inst.name))?)
+        } else {
+            None
+        })
+    }
+
+    fn run_role(&mut self, tr: &Transport) -> Result<()> {
+        let r = match self.inst.role {
+            Role::Plant => self.plant(tr),
+            Role::Sensor => self.sensor(tr),
+            Role::Observer => self.observer(tr),
+            Role::Controller => self.controller(tr),
+        };
+        if r.is_ok() {
+            self.completed = !self.stop.load(Ordering::Relaxed);
+        }
+        r
+    }
+
+    fn sensor(&mut self, tr: &Transport) -> Result<()> {
+        let setup = self.cfg.setup();
+        let n = setup.n();
+        let h = self.h();
+        let mut task = SensorTask::new(&setup);
+        let mut plant: Subscriber<PlantBlock> = tr.subscriber(service::PLANT)?;
+        let mut out: Publisher<SensorBlock> = tr.publisher(service::SENSOR)?;
+        for i in 0..n {
+            for w in [
+                self.wake(tr, &task_name(Role::Observer, i))?,
+                self.wake(tr, &task_name(Role::Controller, i))?,
+            ]
+            .into_iter()
+            .flatten()
+            {
+                out.add_wake(w);
+            }
+        }
+        let mut status = Status::new(tr, &self.inst.name, 50)?;
+        if let Some(l) = self.listener(tr)? {
+            flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
+            for k in 0..self.cfg.steps() {
+                let t0 = now_ns();
+                wait_for(&l, self.stop, "plant block", k, || {
+                    Ok(plant.latest()?.is_some_and(|p| p.header.step == k))
+                })?;
+                let t1 = now_ns();
+                let p = plant.held().expect("checked");
+                out.publish_with(|b| {
+                    task.step(p, h, b);
+                    b.header.sample_ns = p.header.sample_ns;
+                    b.header.publish_ns = now_ns();
+                })?;
+                self.done_lockstep(t0, t1, now_ns(), k);
+                status.maybe(k, &self.metrics, 0.0)?;
+            }
+            return Ok(());
+        }
+        let mut timer = self.timer();
+        while let Some(rel) = self.next(&mut timer) {
+            let (p, fresh) = plant.latest_fresh()?;
+            if let Some(p) = p {
+                if !fresh {
+                    timer.metrics_mut().record_stale();
+                }
+                out.publish_with(|b| {
+                    task.step(p, h, b);
+                    b.header.sample_ns = p.header.sample_ns;
+                    b.header.publish_ns = now_ns();
+                })?;
+            } else {
+                timer.metrics_mut().record_stale();
+            }
+            let abort = self.done(&mut timer, &rel);
+            status.maybe(rel.k, timer.metrics(), 0.0)?;
+            if abort {
+                self.metrics = timer.take_metrics();
+                bail!("deadline missed at cycle {} with policy abort", rel.k);
+            }
+        }
+        self.metrics = timer.take_metrics();
+        Ok(())
+    }
+
+    fn observer(&mut self, tr: &Transport) -> Result<()> {
+        let setup = self.cfg.setup();
+        let i = self.inst.index;
+        let h = self.h();
+        let mut task = ObserverTask::new(&setup, i);
+        let mut sensor: Subscriber<SensorBlock> = tr.subscriber(service::SENSOR)?;
+        let mut plant: Subscriber<PlantBlock> = tr.subscriber(service::PLANT)?;
+        let mut out: Publisher<DisturbanceBlock> = tr.publisher(&service::disturbance(i))?;
+        if let Some(w) = self.wake(tr, &task_name(Role::Controller, i))? {
+            out.add_wake(w);
+        }
+        let mut status = Status::new(tr, &self.inst.name, 50)?;
+        if let Some(l) = self.listener(tr)? {
+            flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
+            for k in 0..self.cfg.steps() {
+                let t0 = now_ns();
+                wait_for(&l, self.stop, "sensor and plant blocks", k, || {
+                    Ok(sensor.latest()?.is_some_and(|s| s.header.step == k)
+                        && plant.latest()?.is_some_and(|p| p.header.step == k))
+                })?;
+                let t1 = now_ns();
+                let (s, p) = (
+                    sensor.held().expect("checked"),
+                    plant.held().expect("checked"),
+                );
+                out.publish_with(|b| {
+                    task.step(s, p, h, b);
+                    b.header.sample_ns = s.header.sample_ns;
+                    b.header.publish_ns = now_ns();
+                })?;
+                self.done_lockstep(t0, t1, now_ns(), k);
+                status.maybe(k, &self.metrics, 0.0)?;
+            }
+            return Ok(());
+        }
+        let mut timer = self.timer();
+        while let Some(rel) = self.next(&mut timer) {
+            let (s, fresh) = sensor.latest_fresh()?;
+            let p = plant.latest()?;
+            match (s, p) {
+                (Some(s), Some(p)) => {
+                    if !fresh {
+                        timer.metrics_mut().record_stale();
+                    }
+                    out.publish_with(|b| {
+                        task.step(s, p, h, b);
+                        b.header.sample_ns = s.header.sample_ns;
+                        b.header.publish_ns = now_ns();
+                    })?;
+                }
+                _ => timer.metrics_mut().record_stale(),
+            }
+            let abort = self.done(&mut timer, &rel);
+            status.maybe(rel.k, timer.metrics(), 0.0)?;
+            if abort {
+                self.metrics = timer.take_metrics();
+                bail!("deadline missed at cycle {} with policy abort", rel.k);
+            }
+        }
+        self.metrics = timer.take_metrics();
+        Ok(())
+    }
+
+    fn controller(&mut self, tr: &Transport) -> Result<()> {
+        let setup = self.cfg.setup();
+        let i = self.inst.index;
+        let h = self.h();
+        let mut task = ControllerTask::new(&setup, i);
+        let mut sensor: Subscriber<SensorBlock> = tr.subscriber(service::SENSOR)?;
+        let mut dist: Subscriber<DisturbanceBlock> = tr.subscriber(&service::disturbance(i))?;
+        let mut out: Publisher<CommandBlock> = tr.publisher(&service::command(i))?;
+        if let Some(w) = self.wake(tr, "plant")? {
+            out.add_wake(w);
+        }
+        let mut status = Status::new(tr, &self.inst.name, 50)?;
+        if let Some(l) = self.listener(tr)? {
+            flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
+            for k in 0..self.cfg.steps() {
+                let t0 = now_ns();
+                wait_for(&l, self.stop, "sensor and disturbance blocks", k, || {
+                    Ok(sensor.latest()?.is_some_and(|s| s.header.step == k)
+                        && dist.latest()?.is_some_and(|d| d.header.step == k))
+                })?;
+                let t1 = now_ns();
+                let (s, d) = (
+                    sensor.held().expect("checked"),
+                    dist.held().expect("checked"),
+                );
+                out.publish_with(|b| {
+                    task.step(s, d, h, b);
+                    b.header.sample_ns = s.header.sample_ns;
+                    b.header.publish_ns = now_ns();
+                })?;
+                self.done_lockstep(t0, t1, now_ns(), k);
+                status.maybe(k, &self.metrics, 0.0)?;
+            }
+            return Ok(());
+        }
+        let zero = DisturbanceBlock::default();
+        let mut timer = self.timer();
+        while let Some(rel) = self.next(&mut timer) {
+            let (s, fresh) = sensor.latest_fresh()?;
+            let (d, dfresh) = dist.latest_fresh()?;
+            if let Some(s) = s {
+                if !fresh || !dfresh {
+                    timer.metrics_mut().record_stale();
+                }
+                let d = d.unwrap_or(&zero);
+                out.publish_with(|b| {
+                    task.step(s, d, h, b);
+                    b.header.sample_ns = s.header.sample_ns;
+                    b.header.publish_ns = now_ns();
+                })?;
+            } else {
+                timer.metrics_mut().record_stale();
+            }
+            let abort = self.done(&mut timer, &rel);
+            status.maybe(rel.k, timer.metrics(), 0.0)?;
+            if abort {
+                self.metrics = timer.take_metrics();
+                bail!("deadline missed at cycle {} with policy abort", rel.k);
+            }
+        }
+        self.metrics = timer.take_metrics();
+        Ok(())
+    }
+
+    fn plant(&mut self, tr: &Transport) -> Result<()> {
+        let cfg = self.cfg;
+        let setup = cfg.setup();
+        let n = setup.n();
+        let h = self.h();
+        let mut task = PlantTask::new(&setup);
+        let mut out: Publisher<PlantBlock> = tr.publisher(service::PLANT)?;
+        if let Some(w) = self.wake(tr, "sensor")? {
+            out.add_wake(w);
+        }
+        for i in 0..n {
+            if let Some(w) = self.wake(tr, &task_name(Role::Observer, i))? {
+                out.add_wake(w);
+            }
+        }
+        let mut cmd_subs: Vec<Subscriber<CommandBlock>> = (0..n)
+            .map(|i| tr.subscriber(&service::command(i)))
+            .collect::<Result<_, _>>()?;
+        let mut dist_subs: Vec<Subscriber<DisturbanceBlock>> = (0..n)
+            .map(|i| tr.subscriber(&service::disturbance(i)))
+            .collect::<Result<_, _>>()?;
+        let mut sensor: Subscriber<SensorBlock> = tr.subscriber(service::SENSOR)?;
+        let mut status = Status::new(tr, &self.inst.name, 50)?;
+        let mut block = Box::<PlantBlock>::default();
+        let mut cmds = vec![CommandBlock::default(); n];
+        let mut dists = vec![DisturbanceBlock::default(); n];
+        let steps = cfg.steps();
+        let rows = (steps / cfg.record_every + 2) as usize * n;
+        let mut rec = Recorder::with_buffer(cfg, Some(&self.args.out), cfg.record_every, rows)?;
+        let mut latency = LatencyRecorder::new();
+        let mut pickup = LatencyRecorder::new();
+        let mut worst = 0.0f64;
+        let mut failsafe_engagements = 0u64;
+
+        let result = if let Some(l) = self.listener(tr)? {
+            flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
+            (|| -> Result<()> {
+                for k in 0..steps {
+                    let t0 = now_ns();
+                    task.publish(k, &mut block);
+                    block.header.sample_ns = t0;
+                    block.header.publish_ns = now_ns();
+                    out.publish(&block)?;
+                    wait_for(&l, self.stop, "commands", k, || {
+                        for s in cmd_subs.iter_mut() {
+                            if !s.latest()?.is_some_and(|c| c.header.step == k) {
+                                return Ok(false);
+                            }
+                        }
+                        Ok(true)
+                    })?;
+                    let t1 = now_ns();
+                    for (i, s) in cmd_subs.iter().enumerate() {
+                        cmds[i] = *s.held().expect("checked");
+                        task.set_command(i, &cmds[i].tau);
+                        latency.record_between(cmds[i].header.sample_ns, cmds[i].header.publish_ns);
+                    }
+                    for (i, s) in dist_subs.iter_mut().enumerate() {
+                        dists[i] = *s.latest()?.context("disturbance block missing")?;
+                    }
+                    let sb = sensor.latest()?.context("sensor block missing")?;
+                    rec.record(k, h, &block, sb, &dists, &cmds)?;
+                    worst = cmds.iter().map(block_ratio).fold(worst, f64::max);
+                    task.advance_logical(k, h);
+                    self.done_lockstep(t0, t1, now_ns(), k);
+                    status.maybe(k, &self.metrics, worst)?;
+                }
+                Ok(())
+            })()
+        } else {
+            let epoch = self.args.epoch_ns;
+            let stale_after = cfg.graph.stale_after as u64;
+            let mut last_seq = vec![u64::MAX; n];
+            let mut last_fresh = vec![0u64; n];
+            let mut failsafe = vec![false; n];
+            let mut t_prev = 0.0f64;
+            let mut timer = self.timer();
+            let r = (|| -> Result<()> {
+                while let Some(rel) = self.next(&mut timer) {
+                    let now = rel.wake_ns;
+                    let t_now = now.saturating_sub(epoch) as f64 * 1e-9;
+                    for i in 0..n {
+                        let c = cmd_subs[i].latest()?.copied();
+                        match c {
+                            Some(c) if c.header.seq != last_seq[i] => {
+                                last_seq[i] = c.header.seq;
+                                last_fresh[i] = rel.k;
+                                failsafe[i] = false;
+                                // Zero-order hold from the moment the command was published.
+                                let tc = (c.header.publish_ns.saturating_sub(epoch) as f64 * 1e-9)
+                                    .clamp(t_prev, t_now);
+                                task.advance_vessel(i, t_prev, tc, h);
+                                task.set_command(i, &c.tau);
+                                task.advance_vessel(i, tc, t_now, h);
+                                latency.record_between(c.header.sample_ns, c.header.publish_ns);
+                                pickup.record_between(c.header.publish_ns, now);
+                                cmds[i] = c;
+                            }
+                            _ => {
+                                if rel.k > 0 {
+                                    timer.metrics_mut().record_stale();
+                                }
+                                if rel.k.saturating_sub(last_fresh[i]) > stale_after && !failsafe[i]
+                                {
+                                    failsafe[i] = true;
+                                    failsafe_engagements += 1;
+                                }
+                                if failsafe[i] && cfg.graph.failsafe == FailSafe::Zero {
+                                    task.set_command(i, &[0.0; 3]);
+                                }
+                                task.advance_vessel(i, t_prev, t_now, h);
+                            }
+                        }
+                    }
+                    task.set_time(t_now);
+                    task.publish(rel.k, &mut block);
+                    for i in 0..n {
+                        block.vessel_flags[i] = if failsafe[i] { FLAG_FAILSAFE } else { 0 };
+                    }
+                    block.header.sample_ns = now;
+                    block.header.publish_ns = now_ns();
+                    out.publish(&block)?;
+                    // Logging after the publication: latest estimates beside the truth.
+                    for (i, s) in dist_subs.iter_mut().enumerate() {
+                        if let Some(d) = s.latest()? {
+                            dists[i] = *d;
+                        }
+                    }
+                    if let Some(sb) = sensor.latest()? {
+                        if cmd_subs.iter().all(|s| s.held().is_some()) {
+                            rec.record(rel.k, t_now - t_prev, &block, sb, &dists, &cmds)?;
+                            worst = cmds.iter().map(block_ratio).fold(worst, f64::max);
+                        }
+                    }
+                    t_prev = t_now;
+                    let abort = self.done(&mut timer, &rel);
+                    status.maybe(rel.k, timer.metrics(), worst)?;
+                    if abort {
+                        bail!("deadline missed at cycle {} with policy abort", rel.k);
+                    }
+                }
+                Ok(())
+            })();
+            self.metrics = timer.take_metrics();
+            r
+        };
+        let dropped_rows = rec.dropped_rows;
+        let (vessels, fleet) = rec.finish()?;
+        self.plant = Some(PlantResult {
+            latency: latency.encode()?,
+            pickup: pickup.encode()?,
+            vessels,
+            fleet,
+            dropped_rows,
+            failsafe_engagements,
+        });
+        result
+    }
+}

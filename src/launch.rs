@@ -1,0 +1,549 @@
+//! `flotilla launch`: starts the 2N + 2 processes of the graph (the same binary, as
+//! `flotilla task ...`) with one common epoch, supervises them, stops them all on Ctrl-C or
+//! SIGTERM within a second, and writes the report.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result};
+use flotilla_ipc_types::{service, StatusBlock};
+use flotilla_runtime::clock::now_ns;
+use flotilla_runtime::metrics::{LatencyRecorder, Percentiles, TaskMetrics};
+use flotilla_runtime::rt::machine_info;
+use flotilla_runtime::supervisor::{ChildEvent, ChildSpec, SpawnOptions, Supervisor};
+use flotilla_runtime::transport::{Subscriber, Transport};
+use flotilla_runtime::{cleanup_stale, install_stop_handler, RunId};
+use serde_json::json;
+
+use crate::config::Config;
+use crate::exec::graph::{self, TaskInstance};
+use crate::exec::inprocess;
+use crate::exec::task::{result_path, Mode, TaskResult};
+use crate::sim::{self, Overrides};
+
+/// Tag of this project's runs in /dev/shm and /tmp/flotilla.
+pub const RUN_TAG: &str = "fl";
+
+/// How a launch ended.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Ending {
+    /// Every task ran to the end.
+    Completed,
+    /// Ctrl-C or SIGTERM.
+    Interrupted,
+    /// A task failed, died or stopped publishing.
+    Failed(String),
+}
+
+fn pct_json(p: &Percentiles) -> serde_json::Value {
+    json!({"p50": p.p50, "p99": p.p99, "p999": p.p999, "max": p.max, "mean": p.mean, "count": p.count})
+}
+
+fn spawn(
+    cfg: &Config,
+    mode: Mode,
+    dir: &Path,
+    run: &RunId,
+    epoch_ns: u64,
+    tasks: &[TaskInstance],
+) -> Result<Supervisor> {
+    let exe = std::env::current_exe().context("cannot find the flotilla executable")?;
+    let cfg_path = dir.join("config.resolved.json");
+    std::fs::write(&cfg_path, serde_json::to_vec_pretty(cfg)?)
+        .with_context(|| format!("cannot write {}", cfg_path.display()))?;
+    std::fs::create_dir_all(dir.join("tasks"))?;
+    let mode_s = match mode {
+        Mode::Realtime => "realtime",
+        Mode::Lockstep => "lockstep",
+    };
+    let specs = tasks.iter().map(|t| {
+        ChildSpec::new(
+            t.name.clone(),
+            exe.clone(),
+            [
+                "task".to_string(),
+                "--name".into(),
+                t.name.clone(),
+                "--config".into(),
+                cfg_path.display().to_string(),
+                "--prefix".into(),
+                run.prefix.clone(),
+                "--root".into(),
+                run.root.display().to_string(),
+                "--epoch-ns".into(),
+                epoch_ns.to_string(),
+                "--mode".into(),
+                mode_s.into(),
+                "--out".into(),
+                dir.display().to_string(),
+            ],
+        )
+    });
+    Ok(Supervisor::spawn_with(specs, &SpawnOptions::default())?)
+}
+
+/// Runs the graph and returns how it ended (the report is written in every case).
+pub fn launch(o: &Overrides, mode: Mode) -> Result<Ending> {
+    let cfg = o.resolve()?;
+    let dir = o.out_dir("launch")?;
+    let stop = install_stop_handler();
+    flotilla_runtime::transport::quiet_iceoryx2_logs();
+    let removed = cleanup_stale(RUN_TAG);
+    if !removed.is_empty() {
+        eprintln!(
+            "flotilla: removed {} leftovers of earlier runs that were killed",
+            removed.len()
+        );
+    }
+    let run = RunId::new_unique(RUN_TAG);
+    let tasks = graph::instances(&cfg);
+    // Every process opens its ports before the epoch.
+    let startup = Duration::from_millis(400 + 40 * tasks.len() as u64);
+    let epoch_ns = now_ns() + startup.as_nanos() as u64;
+    let started = Instant::now();
+    let mut sup = match spawn(&cfg, mode, &dir, &run, epoch_ns, &tasks) {
+        Ok(s) => s,
+        Err(e) => {
+            run.cleanup();
+            return Err(e);
+        }
+    };
+    let pids = sup.pids();
+    eprintln!(
+        "flotilla: {} processes ({} mode), run prefix {}, output {}",
+        pids.len(),
+        if mode == Mode::Realtime {
+            "real-time"
+        } else {
+            "lockstep"
+        },
+        run.prefix,
+        dir.display()
+    );
+    let ending = supervise(&cfg, mode, &mut sup, &run, epoch_ns, &tasks, stop);
+    // Children write their results on the way out; give them the grace period, then make sure.
+    let events = sup.terminate_all(Duration::from_millis(700));
+    drop(sup);
+    let wall = started.elapsed().as_secs_f64();
+    let report = build_report(&cfg, mode, &dir, &tasks, &pids, &ending, &events, wall);
+    run.cleanup();
+    let left = run.leftovers();
+    if !left.is_empty() {
+        eprintln!("flotilla: warning: could not remove {left:?}");
+    }
+    report?;
+    Ok(ending)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn supervise(
+    cfg: &Config,
+    mode: Mode,
+    sup: &mut Supervisor,
+    run: &RunId,
+    epoch_ns: u64,
+    tasks: &[TaskInstance],
+    stop: &std::sync::atomic::AtomicBool,
+) -> Ending {
+    let tr = Transport::open(run, "launcher");
+    let mut status: Vec<(String, Option<Subscriber<StatusBlock>>, u64, Instant)> = tasks
+        .iter()
+        .map(|t| {
+            let s = tr
+                .as_ref()
+                .ok()
+                .and_then(|tr| tr.subscriber(&service::status(&t.name)).ok());
+            (t.name.clone(), s, u64::MAX, Instant::now())
+        })
+        .collect();
+    let duration = Duration::from_secs_f64(cfg.duration);
+    let start_wait = Duration::from_nanos(epoch_ns.saturating_sub(now_ns()));
+    let t0 = Instant::now();
+    let hard_end =
+        start_wait + duration + Duration::from_secs(if mode == Mode::Lockstep { 3600 } else { 10 });
+    let watchdog = Duration::from_millis(cfg.graph.watchdog_ms);
+    let mut last_progress = Instant::now();
+    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let mut exited = 0usize;
+    loop {
+        std::thread::sleep(Duration::from_millis(20));
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            eprintln!();
+            return Ending::Interrupted;
+        }
+        for ev in sup.poll() {
+            if !ev.success() {
+                let what = match &ev {
+                    ChildEvent::Exited { name, code } => {
+                        format!("task {name} exited with code {code}")
+                    }
+                    ChildEvent::Signaled { name, signal } => {
+                        format!("task {name} was killed by signal {signal}")
+                    }
+                };
+                eprintln!();
+                return Ending::Failed(what);
+            }
+            exited += 1;
+        }
+        if exited == tasks.len() {
+            if tty {
+                eprintln!();
+            }
+            return Ending::Completed;
+        }
+        let elapsed = t0.elapsed();
+        if elapsed > hard_end {
+            return Ending::Failed(format!(
+                "the run did not end within {:.0} s of its planned end",
+                (hard_end - start_wait - duration).as_secs_f64()
+            ));
+        }
+        // Watchdog and progress from the status blocks.
+        let (mut misses, mut worst, mut step) = (0u64, 0.0f64, 0u64);
+        for (name, sub, last_seq, last_change) in status.iter_mut() {
+            let Some(sub) = sub else { continue };
+            if let Ok(Some(s)) = sub.latest() {
+                if s.header.seq != *last_seq {
+                    *last_seq = s.header.seq;
+                    *last_change = Instant::now();
+                }
+                misses += s.deadline_misses;
+                worst = worst.max(s.worst_ratio);
+                if name == "plant" {
+                    step = s.header.step;
+                }
+            }
+            let running = elapsed > start_wait + Duration::from_millis(500)
+                && elapsed < start_wait + duration;
+            if running && last_change.elapsed() > watchdog + Duration::from_millis(500) {
+                return Ending::Failed(format!(
+                    "task {name} stopped publishing (silent for more than {} ms)",
+                    cfg.graph.watchdog_ms
+                ));
+            }
+        }
+        if last_progress.elapsed() > Duration::from_millis(if tty { 250 } else { 5000 }) {
+            last_progress = Instant::now();
+            let t = step as f64 * cfg.step;
+            let line = format!(
+                "  t = {t:6.2} / {:.1} s   deadline misses {misses}   worst |z|/bound {worst:.3}",
+                cfg.duration
+            );
+            if tty {
+                eprint!("\r{line}");
+            } else {
+                eprintln!("{line}");
+            }
+        }
+    }
+}
+
+fn read_results(dir: &Path, tasks: &[TaskInstance]) -> Vec<(String, Option<TaskResult>)> {
+    tasks
+        .iter()
+        .map(|t| {
+            let r = std::fs::read(result_path(dir, &t.name))
+                .ok()
+                .and_then(|b| serde_json::from_slice::<TaskResult>(&b).ok());
+            (t.name.clone(), r)
+        })
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn build_report(
+    cfg: &Config,
+    mode: Mode,
+    dir: &Path,
+    tasks: &[TaskInstance],
+    pids: &[(String, u32)],
+    ending: &Ending,
+    events: &[ChildEvent],
+    wall_s: f64,
+) -> Result<()> {
+    let results = read_results(dir, tasks);
+    let hist_dir = dir.join("histograms");
+    std::fs::create_dir_all(&hist_dir)?;
+    let mut task_rows = Vec::new();
+    let mut all_fifo = true;
+    let mut all_affinity = true;
+    let mut all_mlock = true;
+    let mut warnings = Vec::new();
+    let mut errors = Vec::new();
+    let mut total_cycles = 0u64;
+    let mut total_misses = 0u64;
+    for (t, (name, r)) in tasks.iter().zip(&results) {
+        let pid = pids
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|p| p.1)
+            .unwrap_or(0);
+        let Some(r) = r else {
+            errors.push(format!(
+                "{name}: no result (the process died before writing it)"
+            ));
+            task_rows.push(json!({"name": name, "pid": pid, "result": null}));
+            continue;
+        };
+        let m = TaskMetrics::from_wire(&r.metrics)?;
+        m.write_hgrm(&hist_dir, name)?;
+        let s = m.summary();
+        total_cycles += s.cycles;
+        total_misses += s.deadline_misses;
+        all_fifo &= r.rt.fifo_granted || t.rt.priority.is_none();
+        all_affinity &= r.rt.affinity_granted || t.rt.cpu.is_none();
+        all_mlock &= r.rt.mlockall_granted || !t.rt.mlockall;
+        for w in &r.rt.warnings {
+            warnings.push(format!("{name}: {w}"));
+        }
+        if let Some(e) = &r.error {
+            errors.push(format!("{name}: {e}"));
+        }
+        task_rows.push(json!({
+            "name": name, "pid": r.pid, "cpu": r.cpu,
+            "policy": if r.rt.fifo_granted { "SCHED_FIFO" } else { "SCHED_OTHER" },
+            "priority": r.priority, "miss_policy": r.policy, "period_ns": r.period_ns, "phase_ns": r.phase_ns,
+            "cycles": s.cycles, "deadline_misses": s.deadline_misses, "skipped": s.skipped, "stale_inputs": s.stale_inputs,
+            "jitter_ns": pct_json(&s.jitter), "exec_ns": pct_json(&s.exec), "response_ns": pct_json(&s.response),
+            "completed": r.completed, "error": r.error, "rt": r.rt,
+        }));
+    }
+    let plant = results
+        .iter()
+        .find(|(n, _)| n == "plant")
+        .and_then(|(_, r)| r.as_ref())
+        .and_then(|r| r.plant.clone());
+    let (latency, pickup) = match &plant {
+        Some(p) => {
+            let l = LatencyRecorder::decode(&p.latency)?;
+            let k = LatencyRecorder::decode(&p.pickup)?;
+            l.write_hgrm(&hist_dir.join("latency.hgrm"))?;
+            k.write_hgrm(&hist_dir.join("pickup.hgrm"))?;
+            (Some(l.percentiles()), Some(k.percentiles()))
+        }
+        None => (None, None),
+    };
+    // The same configuration at ideal timing, for comparison.
+    let ideal = inprocess::run(cfg, None)?;
+    let rt_fleet = plant.as_ref().map(|p| p.fleet.clone());
+    let until = rt_fleet
+        .as_ref()
+        .map(|f| {
+            f.hgo_convergence_s
+                .unwrap_or(cfg.duration)
+                .max(f.do_convergence_s.unwrap_or(cfg.duration))
+        })
+        .unwrap_or(cfg.duration);
+    let (mut misses_before, mut jitter_before) = (0u64, 0u64);
+    for (_, r) in &results {
+        if let Some(r) = r {
+            let (m, j) = r.timeline.before(until);
+            misses_before += m;
+            jitter_before = jitter_before.max(j);
+        }
+    }
+    let mi = machine_info();
+    let ending_s = match ending {
+        Ending::Completed => "completed".to_string(),
+        Ending::Interrupted => "interrupted (SIGINT/SIGTERM)".to_string(),
+        Ending::Failed(e) => format!("failed: {e}"),
+    };
+    let child_events: Vec<String> = events
+        .iter()
+        .filter(|e| !e.success())
+        .map(|e| format!("{e:?}"))
+        .collect();
+    let report = json!({
+        "mode": if mode == Mode::Realtime { "realtime" } else { "lockstep" },
+        "outcome": ending_s,
+        "errors": errors,
+        "child_events_at_teardown": child_events,
+        "scenario": cfg.scenario,
+        "disturbance": sim::disturbance_name(cfg.disturbance.kind),
+        "duration_s": cfg.duration,
+        "wall_time_s": wall_s,
+        "period_ns": graph::period_ns(cfg),
+        "processes": tasks.len(),
+        "config_hash": cfg.hash(),
+        "tasks": task_rows,
+        "deadline_misses_total": total_misses,
+        "cycles_total": total_cycles,
+        "latency_ns": latency.as_ref().map(pct_json),
+        "pickup_ns": pickup.as_ref().map(pct_json),
+        "failsafe_engagements": plant.as_ref().map(|p| p.failsafe_engagements),
+        "dropped_trajectory_rows": plant.as_ref().map(|p| p.dropped_rows),
+        "metrics": rt_fleet.as_ref().map(sim::metrics_json),
+        "vessels": plant.as_ref().map(|p| p.vessels.iter().map(sim::metrics_json).collect::<Vec<_>>()),
+        "timing_vs_convergence": {
+            "inprocess": sim::metrics_json(&ideal.fleet),
+            "graph": rt_fleet.as_ref().map(sim::metrics_json),
+            "observers_converged_by_s": until,
+            "deadline_misses_before_convergence": misses_before,
+            "worst_jitter_before_convergence_ns": jitter_before,
+        },
+        "machine": {
+            "kernel": mi.kernel, "cpus": mi.cpus, "clocksource": mi.clocksource, "preempt_rt": mi.preempt_rt,
+            "sched_fifo_granted": all_fifo, "affinity_granted": all_affinity, "mlockall_granted": all_mlock,
+            "warnings": warnings,
+        },
+    });
+    sim::write_json(&dir.join("report.json"), &report)?;
+    print_report(cfg, mode, &report, &ideal.fleet, rt_fleet.as_ref(), dir);
+    Ok(())
+}
+
+fn us(v: &serde_json::Value) -> String {
+    v.as_u64()
+        .map(|x| format!("{:.1}", x as f64 / 1e3))
+        .unwrap_or_else(|| "-".into())
+}
+
+fn print_report(
+    cfg: &Config,
+    mode: Mode,
+    r: &serde_json::Value,
+    ideal: &flotilla_tasks::metrics::ControlMetrics,
+    graph_m: Option<&flotilla_tasks::metrics::ControlMetrics>,
+    dir: &Path,
+) {
+    println!(
+        "flotilla launch ({}): {} processes, {} s at {} us cycles, outcome: {}",
+        r["mode"].as_str().unwrap_or(""),
+        r["processes"],
+        cfg.duration,
+        cfg.step * 1e6,
+        r["outcome"].as_str().unwrap_or("")
+    );
+    let m = &r["machine"];
+    println!(
+        "machine: kernel {}, {} cpus, clocksource {}, SCHED_FIFO {}, affinity {}, mlockall {}",
+        m["kernel"].as_str().unwrap_or(""),
+        m["cpus"],
+        m["clocksource"].as_str().unwrap_or(""),
+        m["sched_fifo_granted"],
+        m["affinity_granted"],
+        m["mlockall_granted"]
+    );
+    for w in m["warnings"].as_array().into_iter().flatten() {
+        println!("  warning: {}", w.as_str().unwrap_or(""));
+    }
+    let jit = if mode == Mode::Lockstep {
+        "wait"
+    } else {
+        "jitter"
+    };
+    println!(
+        "{:>14} {:>7} {:>4} {:>11} {:>8} {:>6} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8}",
+        "task",
+        "pid",
+        "cpu",
+        "policy",
+        "cycles",
+        "miss",
+        "skip",
+        "stale",
+        &format!("{jit} p50"),
+        "p99",
+        "p99.9",
+        "max us",
+        "exec p99",
+        "resp p99"
+    );
+    for t in r["tasks"].as_array().into_iter().flatten() {
+        if t.get("cycles").is_none() {
+            println!(
+                "{:>14} {:>7}  (no result)",
+                t["name"].as_str().unwrap_or(""),
+                t["pid"]
+            );
+            continue;
+        }
+        println!(
+            "{:>14} {:>7} {:>4} {:>11} {:>8} {:>6} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8}",
+            t["name"].as_str().unwrap_or(""),
+            t["pid"],
+            t["cpu"]
+                .as_u64()
+                .map(|c| c.to_string())
+                .unwrap_or("-".into()),
+            t["policy"].as_str().unwrap_or(""),
+            t["cycles"],
+            t["deadline_misses"],
+            t["skipped"],
+            t["stale_inputs"],
+            us(&t["jitter_ns"]["p50"]),
+            us(&t["jitter_ns"]["p99"]),
+            us(&t["jitter_ns"]["p999"]),
+            us(&t["jitter_ns"]["max"]),
+            us(&t["exec_ns"]["p99"]),
+            us(&t["response_ns"]["p99"])
+        );
+    }
+    if let Some(l) = r["latency_ns"].as_object() {
+        println!("sensor-to-actuator latency (sample -> command applied): p50 {} us, p99 {} us, p99.9 {} us, max {} us", us(&l["p50"]), us(&l["p99"]), us(&l["p999"]), us(&l["max"]));
+    }
+    println!(
+        "deadline misses: {} of {} cycles",
+        r["deadline_misses_total"], r["cycles_total"]
+    );
+    let opt = |x: Option<f64>| {
+        x.map(|v| format!("{v:.3}"))
+            .unwrap_or_else(|| "never".into())
+    };
+    println!(
+        "timing against convergence ({} vs in-process, same configuration):",
+        if mode == Mode::Lockstep {
+            "lockstep"
+        } else {
+            "real-time"
+        }
+    );
+    println!(
+        "{:>12} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "", "HGO s", "DO s", "t_ix s", "ratio", "IAE x", "IAE y", "IAE psi"
+    );
+    let row = |name: &str, m: &flotilla_tasks::metrics::ControlMetrics| {
+        println!(
+            "{:>12} {:>9} {:>9} {:>9} {:>9.4} {:>9.5} {:>9.5} {:>9.5}",
+            name,
+            opt(m.hgo_convergence_s),
+            opt(m.do_convergence_s),
+            opt(m.t_ix_s),
+            m.constraint_ratio,
+            m.iae.x,
+            m.iae.y,
+            m.iae.psi
+        );
+    };
+    row("in-process", ideal);
+    if let Some(g) = graph_m {
+        row(
+            if mode == Mode::Lockstep {
+                "lockstep"
+            } else {
+                "real-time"
+            },
+            g,
+        );
+    }
+    let tv = &r["timing_vs_convergence"];
+    println!(
+        "before the observers converged ({:.3} s): {} deadline misses, worst release jitter {} us",
+        tv["observers_converged_by_s"].as_f64().unwrap_or(0.0),
+        tv["deadline_misses_before_convergence"],
+        us(&tv["worst_jitter_before_convergence_ns"])
+    );
+    for e in r["errors"].as_array().into_iter().flatten() {
+        println!("error: {}", e.as_str().unwrap_or(""));
+    }
+    println!(
+        "wrote {}/report.json, trajectory.csv and histograms/*.hgrm",
+        dir.display()
+    );
+}
+
+/// Where `flotilla launch` writes by default.
+pub fn default_out(o: &Overrides) -> Option<PathBuf> {
+    o.out.clone()
+}
