@@ -122,10 +122,14 @@ pub fn launch(o: &Overrides, mode: Mode) -> Result<Ending> {
     );
     let ending = supervise(&cfg, mode, &mut sup, &run, epoch_ns, &tasks, stop);
     // Children write their results on the way out; give them the grace period, then make sure.
+    let stopping = Instant::now();
     let events = sup.terminate_all(Duration::from_millis(700));
+    let stop_ms = stopping.elapsed().as_secs_f64() * 1e3;
     drop(sup);
     let wall = started.elapsed().as_secs_f64();
-    let report = build_report(&cfg, mode, &dir, &tasks, &pids, &ending, &events, wall);
+    let report = build_report(
+        &cfg, mode, &dir, &run, &tasks, &pids, &ending, &events, wall, stop_ms,
+    );
     run.cleanup();
     let left = run.leftovers();
     if !left.is_empty() {
@@ -256,11 +260,13 @@ fn build_report(
     cfg: &Config,
     mode: Mode,
     dir: &Path,
+    run: &RunId,
     tasks: &[TaskInstance],
     pids: &[(String, u32)],
     ending: &Ending,
     events: &[ChildEvent],
     wall_s: f64,
+    stop_ms: f64,
 ) -> Result<()> {
     let results = read_results(dir, tasks);
     let hist_dir = dir.join("histograms");
@@ -363,9 +369,11 @@ fn build_report(
         "disturbance": sim::disturbance_name(cfg.disturbance.kind),
         "duration_s": cfg.duration,
         "wall_time_s": wall_s,
+        "teardown_ms": stop_ms,
         "period_ns": graph::period_ns(cfg),
         "processes": tasks.len(),
         "config_hash": cfg.hash(),
+        "run": {"prefix": run.prefix, "root": run.root},
         "tasks": task_rows,
         "deadline_misses_total": total_misses,
         "cycles_total": total_cycles,

@@ -1,0 +1,133 @@
+//! Helpers shared by the integration tests: the real binary, unique folders, and a guard
+//! that never leaves a launcher (and so its process graph) behind.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+pub fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_flotilla"))
+}
+
+/// A fresh, unique folder for one test, removed on drop.
+pub struct TmpDir(pub PathBuf);
+
+impl TmpDir {
+    pub fn new(name: &str) -> Self {
+        let d = std::env::temp_dir().join(format!("flotilla-it-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        TmpDir(d)
+    }
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TmpDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A launcher child that is stopped (SIGTERM, then SIGKILL) if the test ends early.
+pub struct Launch {
+    pub child: Option<Child>,
+}
+
+impl Launch {
+    pub fn start(args: &[&str], out: &Path) -> Self {
+        let child = bin()
+            .args(args)
+            .arg("--out")
+            .arg(out)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        Launch { child: Some(child) }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().unwrap().id()
+    }
+
+    /// Waits up to `timeout` for the launcher to end.
+    pub fn wait(mut self, timeout: Duration) -> Output {
+        let mut c = self.child.take().unwrap();
+        let start = Instant::now();
+        while start.elapsed() < timeout {
+            if c.try_wait().unwrap().is_some() {
+                return c.wait_with_output().unwrap();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = c.kill();
+        let out = c.wait_with_output().unwrap();
+        panic!(
+            "launcher did not end within {timeout:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
+
+impl Drop for Launch {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            unsafe {
+                libc::kill(c.id() as i32, libc::SIGTERM);
+            }
+            let start = Instant::now();
+            while start.elapsed() < Duration::from_secs(3) {
+                if let Ok(Some(_)) = c.try_wait() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Runs a launch to its end.
+pub fn launch(args: &[&str], out: &Path, timeout: Duration) -> Output {
+    Launch::start(args, out).wait(timeout)
+}
+
+pub fn report(out: &Path) -> serde_json::Value {
+    let text = std::fs::read(out.join("report.json")).expect("report.json written");
+    serde_json::from_slice(&text).unwrap()
+}
+
+pub fn pid_alive(pid: u32) -> bool {
+    // Zombies of our own children do not count: the launcher reaps its children.
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"));
+    match stat {
+        Ok(s) => !s
+            .split(") ")
+            .nth(1)
+            .is_some_and(|rest| rest.starts_with('Z')),
+        Err(_) => false,
+    }
+}
+
+/// Asserts a run left no process, no shared memory and no root folder behind.
+pub fn assert_clean(report: &serde_json::Value) {
+    let prefix = report["run"]["prefix"].as_str().unwrap().to_string();
+    let root = PathBuf::from(report["run"]["root"].as_str().unwrap());
+    // Children are reaped before the launcher exits, so no pid may still run.
+    for t in report["tasks"].as_array().unwrap() {
+        let pid = t["pid"].as_u64().unwrap() as u32;
+        assert!(!pid_alive(pid), "task {} (pid {pid}) still runs", t["name"]);
+    }
+    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&prefix))
+        .collect();
+    assert!(shm.is_empty(), "left in /dev/shm: {shm:?}");
+    assert!(!root.exists(), "root folder {} left", root.display());
+}

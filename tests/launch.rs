@@ -1,0 +1,263 @@
+//! The real-time process graph: `flotilla launch` against the real binary, real processes
+//! and real iceoryx2 shared memory.
+
+mod common;
+
+use std::collections::BTreeSet;
+use std::time::{Duration, Instant};
+
+use common::*;
+
+fn ordered(p: &serde_json::Value) -> bool {
+    let v: Vec<u64> = ["p50", "p99", "p999", "max"]
+        .iter()
+        .map(|k| p[k].as_u64().unwrap())
+        .collect();
+    v.windows(2).all(|w| w[0] <= w[1])
+}
+
+#[test]
+fn a_short_launch_runs_2n_plus_2_processes_reports_and_leaves_nothing() {
+    let d = TmpDir::new("short");
+    let out = launch(
+        &["launch", "--duration", "2"],
+        d.path(),
+        Duration::from_secs(60),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("sensor-to-actuator latency")
+            && stdout.contains("timing against convergence"),
+        "{stdout}"
+    );
+    let r = report(d.path());
+    assert_eq!(r["outcome"], "completed");
+    let tasks = r["tasks"].as_array().unwrap();
+    assert_eq!(tasks.len(), 12);
+    let pids: BTreeSet<u64> = tasks.iter().map(|t| t["pid"].as_u64().unwrap()).collect();
+    assert_eq!(pids.len(), 12, "12 distinct processes");
+    assert!(!pids.contains(&(std::process::id() as u64)));
+    for t in tasks {
+        for k in [
+            "name",
+            "pid",
+            "cpu",
+            "policy",
+            "priority",
+            "period_ns",
+            "cycles",
+            "deadline_misses",
+            "skipped",
+            "stale_inputs",
+        ] {
+            assert!(t.get(k).is_some(), "{k} in {t}");
+        }
+        assert_eq!(t["period_ns"], 1_000_000);
+        // Cycles close to duration / period: a skip policy or a late start may lose a few.
+        let cycles = t["cycles"].as_u64().unwrap();
+        assert!(
+            (1900..=2000).contains(&cycles),
+            "{}: {cycles} cycles",
+            t["name"]
+        );
+        assert!(t["deadline_misses"].as_u64().unwrap() <= cycles);
+        for h in ["jitter_ns", "exec_ns", "response_ns"] {
+            assert!(ordered(&t[h]), "{} {h}: {}", t["name"], t[h]);
+        }
+        assert!(["SCHED_FIFO", "SCHED_OTHER"].contains(&t["policy"].as_str().unwrap()));
+        assert!(t["completed"].as_bool().unwrap());
+    }
+    assert!(ordered(&r["latency_ns"]));
+    assert!(r["latency_ns"]["count"].as_u64().unwrap() > 1000);
+    for k in [
+        "kernel",
+        "cpus",
+        "sched_fifo_granted",
+        "affinity_granted",
+        "mlockall_granted",
+    ] {
+        assert!(r["machine"].get(k).is_some(), "machine.{k}");
+    }
+    assert_eq!(r["vessels"].as_array().unwrap().len(), 5);
+    assert!(
+        r["timing_vs_convergence"]["inprocess"]["constraint_ratio"]
+            .as_f64()
+            .unwrap()
+            > 0.0
+    );
+    // Files of the run folder.
+    for f in [
+        "trajectory.csv",
+        "histograms/latency.hgrm",
+        "histograms/plant.jitter.hgrm",
+        "histograms/controller.4.response.hgrm",
+    ] {
+        assert!(d.path().join(f).metadata().unwrap().len() > 0, "{f}");
+    }
+    let csv = std::fs::read_to_string(d.path().join("trajectory.csv")).unwrap();
+    assert!(csv.lines().count() > 900, "rows recorded");
+    assert_clean(&r);
+}
+
+#[test]
+fn the_barrier_constraint_holds_in_the_real_time_run_of_scenario_4() {
+    let d = TmpDir::new("barrier");
+    let out = launch(
+        &["launch", "--duration", "4", "--scenario", "4"],
+        d.path(),
+        Duration::from_secs(60),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = report(d.path());
+    let ratio = r["metrics"]["constraint_ratio"].as_f64().unwrap();
+    assert!(ratio > 0.0 && ratio < 1.0, "constraint ratio {ratio}");
+    for v in r["vessels"].as_array().unwrap() {
+        assert!(v["constraint_ratio"].as_f64().unwrap() < 1.0);
+    }
+    assert_clean(&r);
+}
+
+#[test]
+fn two_launches_at_once_do_not_interfere() {
+    let (a, b) = (TmpDir::new("twin-a"), TmpDir::new("twin-b"));
+    let la = Launch::start(&["launch", "--duration", "2"], a.path());
+    let lb = Launch::start(&["launch", "--duration", "2"], b.path());
+    let (oa, ob) = (
+        la.wait(Duration::from_secs(60)),
+        lb.wait(Duration::from_secs(60)),
+    );
+    assert!(
+        oa.status.success(),
+        "{}",
+        String::from_utf8_lossy(&oa.stderr)
+    );
+    assert!(
+        ob.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ob.stderr)
+    );
+    let (ra, rb) = (report(a.path()), report(b.path()));
+    assert_ne!(ra["run"]["prefix"], rb["run"]["prefix"]);
+    let pids = |r: &serde_json::Value| {
+        r["tasks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| t["pid"].as_u64().unwrap())
+            .collect::<BTreeSet<_>>()
+    };
+    assert!(pids(&ra).is_disjoint(&pids(&rb)));
+    for r in [&ra, &rb] {
+        assert_eq!(r["outcome"], "completed");
+        assert!(r["metrics"]["constraint_ratio"].as_f64().unwrap() < 1.0);
+        // Each plant saw its own five controllers only: every vessel got commands throughout.
+        assert_eq!(r["failsafe_engagements"], 0);
+        assert_clean(r);
+    }
+}
+
+#[test]
+fn sigint_mid_run_stops_everything_within_a_second_and_writes_the_report() {
+    let d = TmpDir::new("sigint");
+    let l = Launch::start(&["launch", "--duration", "30"], d.path());
+    std::thread::sleep(Duration::from_millis(2500));
+    let sent = Instant::now();
+    unsafe {
+        libc::kill(l.pid() as i32, libc::SIGINT);
+    }
+    let out = l.wait(Duration::from_secs(20));
+    let r = report(d.path());
+    assert_eq!(
+        out.status.code(),
+        Some(130),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        r["outcome"].as_str().unwrap().starts_with("interrupted"),
+        "{}",
+        r["outcome"]
+    );
+    // Every task wrote its partial result; the run stopped long before its 30 s.
+    let tasks = r["tasks"].as_array().unwrap();
+    assert_eq!(tasks.len(), 12);
+    for t in tasks {
+        let c = t["cycles"].as_u64().expect("partial result");
+        assert!(c > 100 && c < 20_000, "{}: {c}", t["name"]);
+    }
+    assert!(
+        sent.elapsed() < Duration::from_secs(15),
+        "report and oracle within seconds"
+    );
+    // From the stop request to the last child reaped.
+    let teardown = r["teardown_ms"].as_f64().unwrap();
+    assert!(teardown < 1000.0, "all processes stopped in {teardown} ms");
+    assert_clean(&r);
+}
+
+#[test]
+fn a_wrong_graph_is_refused_before_any_process_starts() {
+    let d = TmpDir::new("badgraph");
+    let good = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper.toml"))
+        .unwrap();
+    let cpus = std::thread::available_parallelism().unwrap().get();
+    let cases: Vec<(&str, String, Vec<String>)> = vec![
+        (
+            "unknown task",
+            good.replace("[graph.tasks.sensor]", "[graph.tasks.sonar]"),
+            vec!["unknown field `sonar`".into(), "sensor".into()],
+        ),
+        (
+            "zero period",
+            good.replace(
+                "[graph.tasks.plant]\n",
+                "[graph.tasks.plant]\nperiod_us = 0.0\n",
+            ),
+            vec!["graph.tasks.plant.period_us".into(), "> 0".into()],
+        ),
+        (
+            "phase not below the period",
+            good.replace("phase_us = 450.0", "phase_us = 1000.0"),
+            vec!["graph.tasks.controller.phase_us".into(), "1000".into()],
+        ),
+        (
+            "missing cpu",
+            good.replace(
+                "cpu = 1\npriority = 78",
+                &format!("cpu = {cpus}\npriority = 78"),
+            ),
+            vec!["graph.tasks.observer.cpu".into(), format!("{cpus}")],
+        ),
+    ];
+    for (what, text, needles) in cases {
+        let cfg = d.path().join("bad.toml");
+        std::fs::write(&cfg, text).unwrap();
+        let out_dir = d.path().join("out");
+        let before = std::fs::read_dir("/dev/shm").unwrap().count();
+        let out = bin()
+            .args(["launch", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&out_dir)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2), "{what}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim().lines().count(), 1, "{what}: {err}");
+        for n in &needles {
+            assert!(err.contains(n.as_str()), "{what}: `{n}` missing: {err}");
+        }
+        assert!(
+            !out_dir.join("tasks").exists(),
+            "{what}: no process may have started"
+        );
+        assert!(!out_dir.join("report.json").exists());
+        let _ = before;
+    }
+}

@@ -1,0 +1,112 @@
+//! The lockstep executor: the full process graph over iceoryx2 at logical time must give
+//! exactly the in-process result, and must never hang.
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::*;
+
+fn trajectories_equal(args: &[&str], name: &str) {
+    let (a, b) = (
+        TmpDir::new(&format!("{name}-ls")),
+        TmpDir::new(&format!("{name}-ip")),
+    );
+    let mut la = vec!["launch", "--mode", "lockstep", "--record-every", "1"];
+    la.extend_from_slice(args);
+    let out = launch(&la, a.path(), Duration::from_secs(120));
+    assert!(
+        out.status.success(),
+        "{name}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let mut sa = vec!["sim", "--record-every", "1"];
+    sa.extend_from_slice(args);
+    let out = bin().args(&sa).arg("--out").arg(b.path()).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{name}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let ta = std::fs::read(a.path().join("trajectory.csv")).unwrap();
+    let tb = std::fs::read(b.path().join("trajectory.csv")).unwrap();
+    assert!(ta.len() > 1000);
+    assert!(
+        ta == tb,
+        "{name}: lockstep trajectory differs from the in-process one"
+    );
+    let r = report(a.path());
+    assert_eq!(r["mode"], "lockstep");
+    assert_eq!(r["tasks"].as_array().unwrap().len(), 12);
+    assert_eq!(r["metrics"], r["timing_vs_convergence"]["inprocess"]);
+    assert_clean(&r);
+}
+
+#[test]
+fn lockstep_equals_in_process_for_the_paper_configuration() {
+    trajectories_equal(&[], "paper");
+}
+
+#[test]
+fn lockstep_equals_in_process_for_every_scenario_and_disturbance() {
+    for s in ["1", "2", "3", "4"] {
+        for d in ["none", "eq73", "eq74"] {
+            trajectories_equal(
+                &["--scenario", s, "--disturbance", d, "--duration", "1.5"],
+                &format!("s{s}-{d}"),
+            );
+        }
+    }
+}
+
+#[test]
+fn a_lockstep_process_that_dies_ends_the_run_within_a_second_without_orphans() {
+    let d = TmpDir::new("ls-kill");
+    let l = Launch::start(
+        &["launch", "--mode", "lockstep", "--duration", "600"],
+        d.path(),
+    );
+    // Wait for the graph to run, then kill one controller.
+    let start = Instant::now();
+    let victim = loop {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "graph did not start"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+        let out = std::process::Command::new("pgrep")
+            .args(["-f", "-P", &l.pid().to_string(), "controller.2"])
+            .output()
+            .unwrap();
+        if let Some(pid) = String::from_utf8_lossy(&out.stdout)
+            .split_whitespace()
+            .next()
+        {
+            break pid.parse::<i32>().unwrap();
+        }
+    };
+    std::thread::sleep(Duration::from_millis(1500));
+    let killed = Instant::now();
+    unsafe {
+        libc::kill(victim, libc::SIGKILL);
+    }
+    let out = l.wait(Duration::from_secs(30));
+    let noticed = killed.elapsed();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("controller.2") && err.contains("signal 9"),
+        "clear error: {err}"
+    );
+    let r = report(d.path());
+    assert!(r["outcome"].as_str().unwrap().contains("controller.2"));
+    assert!(
+        r["teardown_ms"].as_f64().unwrap() < 1000.0,
+        "others stopped within a second"
+    );
+    assert!(
+        noticed < Duration::from_secs(15),
+        "run ended (with report) {noticed:?} after the kill"
+    );
+    assert_clean(&r);
+}
