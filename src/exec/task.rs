@@ -625,6 +625,7 @@ impl Ctx<'_> {
             let mut last_seq = vec![u64::MAX; n];
             let mut last_fresh = vec![0u64; n];
             let mut failsafe = vec![false; n];
+            let mut applied = vec![[0.0f64; 3]; n];
             let mut t_prev = 0.0f64;
             let mut timer = self.timer();
             let r = (|| -> Result<()> {
@@ -633,6 +634,8 @@ impl Ctx<'_> {
                     let t_now = now.saturating_sub(epoch) as f64 * 1e-9;
                     for i in 0..n {
                         let c = cmd_subs[i].latest()?.copied();
+                        let before = task.command(i);
+                        applied[i] = before;
                         match c {
                             Some(c) if c.header.seq != last_seq[i] => {
                                 last_seq[i] = c.header.seq;
@@ -644,6 +647,16 @@ impl Ctx<'_> {
                                 task.advance_vessel(i, t_prev, tc, h);
                                 task.set_command(i, &c.tau);
                                 task.advance_vessel(i, tc, t_now, h);
+                                // What the vessel really got over [t_prev, t_now]: the
+                                // time average, so an observer integrating it sees the
+                                // true impulse.
+                                let span = t_now - t_prev;
+                                if span > 0.0 {
+                                    let (w0, w1) = ((tc - t_prev) / span, (t_now - tc) / span);
+                                    for j in 0..3 {
+                                        applied[i][j] = before[j] * w0 + c.tau[j] * w1;
+                                    }
+                                }
                                 latency.record_between(c.header.sample_ns, c.header.publish_ns);
                                 pickup.record_between(c.header.publish_ns, now);
                                 cmds[i] = c;
@@ -668,6 +681,7 @@ impl Ctx<'_> {
                     task.publish(rel.k, &mut block);
                     for i in 0..n {
                         block.vessel_flags[i] = if failsafe[i] { FLAG_FAILSAFE } else { 0 };
+                        block.vessels[i].tau_applied = applied[i];
                     }
                     block.header.sample_ns = now;
                     block.header.publish_ns = now_ns();
