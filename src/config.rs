@@ -388,21 +388,22 @@ impl Config {
         let b = &self.bounds;
         for j in 0..3 {
             pos(&format!("bounds.hi_inf[{j}]"), b.hi_inf[j])?;
-            if !(b.hi0[j] >= b.hi_inf[j]) || !b.hi0[j].is_finite() {
+            if b.hi0[j].partial_cmp(&b.hi_inf[j]).is_none_or(|o| o.is_lt()) || !b.hi0[j].is_finite()
+            {
                 return Err(bad(
                     &format!("bounds.hi0[{j}]"),
                     b.hi0[j].to_string(),
                     &format!("must be finite and >= bounds.hi_inf[{j}] = {}", b.hi_inf[j]),
                 ));
             }
-            if !(b.lo_inf[j] < 0.0) || !b.lo_inf[j].is_finite() {
+            if !b.lo_inf[j].is_finite() || b.lo_inf[j] >= 0.0 {
                 return Err(bad(
                     &format!("bounds.lo_inf[{j}]"),
                     b.lo_inf[j].to_string(),
                     "must be a finite number < 0",
                 ));
             }
-            if !(b.lo0[j] <= b.lo_inf[j]) || !b.lo0[j].is_finite() {
+            if !b.lo0[j].is_finite() || b.lo0[j] > b.lo_inf[j] {
                 return Err(bad(
                     &format!("bounds.lo0[{j}]"),
                     b.lo0[j].to_string(),
@@ -614,6 +615,34 @@ impl Config {
     }
 }
 
+impl Config {
+    /// This configuration with a fleet of `n` vessels: the configured vessels first, then
+    /// more echelon rows behind them, each starting at a small deterministic error from its
+    /// desired pose (well inside the initial bound). Used by the scaling benchmarks.
+    pub fn with_fleet(&self, n: usize) -> Config {
+        let mut c = self.clone();
+        let leader = Leader::new(&c.reference);
+        c.vessels.truncate(n);
+        for i in c.vessels.len()..n {
+            let offset = [
+                1.6 * (i % 5) as f64 - 3.0 * (i / 5) as f64,
+                1.6 * (i % 5) as f64 - 1.2,
+            ];
+            let d = leader.desired(0.0, &offset).eta;
+            let a = i as f64;
+            c.vessels.push(VesselSetup {
+                initial: [
+                    d.x + 0.3 * a.cos(),
+                    d.y + 0.3 * a.sin(),
+                    d.z + if i % 2 == 0 { 0.4 } else { -0.4 },
+                ],
+                offset,
+            });
+        }
+        c
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -709,33 +738,5 @@ mod tests {
             e.contains("vessels[0].initial[0]") && e.contains("initial bound"),
             "{e}"
         );
-    }
-}
-
-impl Config {
-    /// This configuration with a fleet of `n` vessels: the configured vessels first, then
-    /// more echelon rows behind them, each starting at a small deterministic error from its
-    /// desired pose (well inside the initial bound). Used by the scaling benchmarks.
-    pub fn with_fleet(&self, n: usize) -> Config {
-        let mut c = self.clone();
-        let leader = Leader::new(&c.reference);
-        c.vessels.truncate(n);
-        for i in c.vessels.len()..n {
-            let offset = [
-                1.6 * (i % 5) as f64 - 3.0 * (i / 5) as f64,
-                1.6 * (i % 5) as f64 - 1.2,
-            ];
-            let d = leader.desired(0.0, &offset).eta;
-            let a = i as f64;
-            c.vessels.push(VesselSetup {
-                initial: [
-                    d.x + 0.3 * a.cos(),
-                    d.y + 0.3 * a.sin(),
-                    d.z + if i % 2 == 0 { 0.4 } else { -0.4 },
-                ],
-                offset,
-            });
-        }
-        c
     }
 }

@@ -140,7 +140,7 @@ impl Recorder {
                 tau_d: &td,
                 tau_d_hat: &tdh,
             });
-            if k % self.every == 0 && self.csv.is_some() {
+            if k.is_multiple_of(self.every) && self.csv.is_some() {
                 let mut row = Row {
                     t,
                     vessel: i as u32,
@@ -167,8 +167,9 @@ impl Recorder {
                     put(a);
                 }
                 if !self.buffered {
-                    let w = self.csv.as_mut().expect("checked");
-                    write_row(w, &row)?;
+                    if let Some(w) = self.csv.as_mut() {
+                        write_row(w, &row)?;
+                    }
                 } else if self.rows.len() < self.rows.capacity() {
                     self.rows.push(row);
                 } else {

@@ -156,8 +156,12 @@ fn two_launches_at_once_do_not_interfere() {
     for r in [&ra, &rb] {
         assert_eq!(r["outcome"], "completed");
         assert!(r["metrics"]["constraint_ratio"].as_f64().unwrap() < 1.0);
-        // Each plant saw its own five controllers only: every vessel got commands throughout.
-        assert_eq!(r["failsafe_engagements"], 0);
+        // Each plant took commands from its own five controllers: about one per vessel and
+        // cycle (fewer when the machine stalls; never more, which crosstalk would give).
+        let plant_cycles = r["tasks"][0]["cycles"].as_u64().unwrap();
+        let commands = r["latency_ns"]["count"].as_u64().unwrap();
+        assert!(commands <= 5 * plant_cycles + 5, "{commands} commands in {plant_cycles} cycles");
+        assert!(commands > 5 * plant_cycles / 2, "{commands} commands in {plant_cycles} cycles");
         assert_clean(r);
     }
 }

@@ -245,7 +245,7 @@ impl Status {
 
     #[inline]
     fn maybe(&mut self, k: u64, m: &TaskMetrics, worst_ratio: f64) -> Result<()> {
-        if k % self.every != 0 {
+        if !k.is_multiple_of(self.every) {
             return Ok(());
         }
         self.port.publish_with(|s| {
@@ -595,7 +595,7 @@ impl Ctx<'_> {
                     out.publish(&block)?;
                     wait_for(&l, self.stop, "commands", k, || {
                         for s in cmd_subs.iter_mut() {
-                            if !s.latest()?.is_some_and(|c| c.header.step == k) {
+                            if s.latest()?.is_none_or(|c| c.header.step != k) {
                                 return Ok(false);
                             }
                         }
