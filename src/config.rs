@@ -144,6 +144,8 @@ pub struct GraphConfig {
     pub failsafe: FailSafe,
     /// A task that has not published for this long (ms) is reported as stopped.
     pub watchdog_ms: u64,
+    /// Lockstep runs pin every task to this CPU (none: each task's own `cpu`).
+    pub lockstep_cpu: Option<usize>,
     /// Per-kind timing.
     pub tasks: GraphTasks,
 }
@@ -156,6 +158,7 @@ impl Default for GraphConfig {
             stale_after: 20,
             failsafe: FailSafe::Zero,
             watchdog_ms: 1000,
+            lockstep_cpu: Some(0),
             tasks: GraphTasks::default(),
         }
     }
@@ -540,6 +543,18 @@ impl Config {
             ));
         }
         let period_us = self.step * 1e6;
+        let cpus_n = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1);
+        if let Some(c) = g.lockstep_cpu {
+            if c >= cpus_n {
+                return Err(bad(
+                    "graph.lockstep_cpu".into(),
+                    c.to_string(),
+                    format!("this machine has {cpus_n} cpus: must be 0..={}", cpus_n - 1),
+                ));
+            }
+        }
         let cpus = std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1);

@@ -96,7 +96,10 @@ pub fn launch(o: &Overrides, mode: Mode) -> Result<Ending> {
         );
     }
     let run = RunId::new_unique(RUN_TAG);
-    let tasks = graph::instances(&cfg);
+    let tasks = match mode {
+        Mode::Realtime => graph::instances(&cfg),
+        Mode::Lockstep => graph::lockstep_instances(&cfg),
+    };
     // Every process opens its ports before the epoch.
     let startup = Duration::from_millis(400 + 40 * tasks.len() as u64);
     let epoch_ns = now_ns() + startup.as_nanos() as u64;
@@ -315,11 +318,12 @@ fn build_report(
             "completed": r.completed, "error": r.error, "rt": r.rt,
         }));
     }
-    let plant = results
+    let plant_result = results
         .iter()
         .find(|(n, _)| n == "plant")
-        .and_then(|(_, r)| r.as_ref())
-        .and_then(|r| r.plant.clone());
+        .and_then(|(_, r)| r.as_ref());
+    let plant = plant_result.and_then(|r| r.plant.clone());
+    let loop_s = plant_result.map(|r| r.loop_s);
     let (latency, pickup) = match &plant {
         Some(p) => {
             let l = LatencyRecorder::decode(&p.latency)?;
@@ -370,6 +374,9 @@ fn build_report(
         "duration_s": cfg.duration,
         "wall_time_s": wall_s,
         "teardown_ms": stop_ms,
+        "loop_s": loop_s,
+        "realtime_factor": loop_s.map(|l| cfg.duration / l),
+        "inprocess_wall_s": ideal.wall_s,
         "period_ns": graph::period_ns(cfg),
         "processes": tasks.len(),
         "config_hash": cfg.hash(),
@@ -495,6 +502,12 @@ fn print_report(
         "deadline misses: {} of {} cycles",
         r["deadline_misses_total"], r["cycles_total"]
     );
+    if mode == Mode::Lockstep {
+        if let (Some(l), Some(f)) = (r["loop_s"].as_f64(), r["realtime_factor"].as_f64()) {
+            let ip = r["inprocess_wall_s"].as_f64().unwrap_or(f64::NAN);
+            println!("lockstep: {} s simulated in {l:.3} s ({f:.1}x real time); in-process {ip:.3} s ({:.0}x slower through the graph)", cfg.duration, l / ip);
+        }
+    }
     let opt = |x: Option<f64>| {
         x.map(|v| format!("{v:.3}"))
             .unwrap_or_else(|| "never".into())

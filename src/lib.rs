@@ -5,5 +5,6 @@
 pub mod config;
 pub mod exec;
 pub mod launch;
+pub mod plots;
 pub mod record;
 pub mod sim;

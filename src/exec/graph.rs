@@ -61,6 +61,19 @@ pub fn period_ns(cfg: &Config) -> u64 {
     (cfg.step * 1e9).round() as u64
 }
 
+/// The task instances of a lockstep run: those of [`instances`], all pinned to
+/// `graph.lockstep_cpu` when it is set (a lockstep step is a chain of wake-ups, and a
+/// wake-up on the same core costs a fraction of one across cores).
+pub fn lockstep_instances(cfg: &Config) -> Vec<TaskInstance> {
+    let mut v = instances(cfg);
+    if let Some(cpu) = cfg.graph.lockstep_cpu {
+        for t in &mut v {
+            t.rt.cpu = Some(cpu);
+        }
+    }
+    v
+}
+
 /// The 2N + 2 task instances of a configuration, in start order.
 pub fn instances(cfg: &Config) -> Vec<TaskInstance> {
     let mut v = Vec::with_capacity(2 * cfg.vessels.len() + 2);

@@ -158,6 +158,8 @@ pub struct TaskResult {
     pub completed: bool,
     /// Why the task stopped early, if it did.
     pub error: Option<String>,
+    /// Seconds from the epoch to the end of the task's loop (lockstep: the time the run took).
+    pub loop_s: f64,
     /// Plant only.
     pub plant: Option<PlantResult>,
 }
@@ -175,7 +177,11 @@ pub fn main(args: &TaskArgs) -> Result<()> {
     let text = std::fs::read(&args.config)
         .with_context(|| format!("cannot read {}", args.config.display()))?;
     let cfg: Config = serde_json::from_slice(&text).context("resolved configuration")?;
-    let inst = graph::instances(&cfg)
+    let all = match args.mode {
+        Mode::Realtime => graph::instances(&cfg),
+        Mode::Lockstep => graph::lockstep_instances(&cfg),
+    };
+    let inst = all
         .into_iter()
         .find(|t| t.name == args.name)
         .with_context(|| format!("no task named {:?} in this graph", args.name))?;
@@ -209,6 +215,7 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         timeline: ctx.timeline,
         completed: ctx.completed,
         error: outcome.as_ref().err().map(|e| format!("{e:#}")),
+        loop_s: now_ns().saturating_sub(args.epoch_ns) as f64 * 1e-9,
         plant: ctx.plant,
     };
     let path = result_path(&args.out, &args.name);
@@ -366,14 +373,10 @@ impl Ctx<'_> {
         let mut task = SensorTask::new(&setup);
         let mut plant: Subscriber<PlantBlock> = tr.subscriber(service::PLANT)?;
         let mut out: Publisher<SensorBlock> = tr.publisher(service::SENSOR)?;
+        // Observers need this block last (after the plant's); controllers need their
+        // observer's block after it, so only the observers are woken.
         for i in 0..n {
-            for w in [
-                self.wake(tr, &task_name(Role::Observer, i))?,
-                self.wake(tr, &task_name(Role::Controller, i))?,
-            ]
-            .into_iter()
-            .flatten()
-            {
+            if let Some(w) = self.wake(tr, &task_name(Role::Observer, i))? {
                 out.add_wake(w);
             }
         }
@@ -557,13 +560,10 @@ impl Ctx<'_> {
         let h = self.h();
         let mut task = PlantTask::new(&setup);
         let mut out: Publisher<PlantBlock> = tr.publisher(service::PLANT)?;
+        // Only the sensor: the observers also read this block, but they need the sensor's
+        // block of the same step, which comes later and wakes them.
         if let Some(w) = self.wake(tr, "sensor")? {
             out.add_wake(w);
-        }
-        for i in 0..n {
-            if let Some(w) = self.wake(tr, &task_name(Role::Observer, i))? {
-                out.add_wake(w);
-            }
         }
         let mut cmd_subs: Vec<Subscriber<CommandBlock>> = (0..n)
             .map(|i| tr.subscriber(&service::command(i)))
