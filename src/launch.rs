@@ -168,7 +168,12 @@ fn supervise(
     let t0 = Instant::now();
     let hard_end =
         start_wait + duration + Duration::from_secs(if mode == Mode::Lockstep { 3600 } else { 10 });
-    let watchdog = Duration::from_millis(cfg.graph.watchdog_ms);
+    // Lockstep tasks may legitimately wait on a loaded machine; a dead one is noticed by
+    // its exit, a stuck one by its own 10 s input timeout.
+    let watchdog = match mode {
+        Mode::Realtime => Duration::from_millis(cfg.graph.watchdog_ms),
+        Mode::Lockstep => Duration::from_millis(cfg.graph.watchdog_ms.max(15_000)),
+    };
     let mut last_progress = Instant::now();
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let mut exited = 0usize;

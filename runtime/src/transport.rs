@@ -404,6 +404,9 @@ fn is_transient_pubsub(e: &PublishSubscribeOpenOrCreateError) -> bool {
                 | O::HangsInCreation
                 | O::ServiceInCorruptedState
                 | O::Interrupt
+                // open_or_create races with another process creating the same service:
+                // it can see the service vanish between "exists" and "open". Try again.
+                | O::DoesNotExist
         ),
         PublishSubscribeOpenOrCreateError::PublishSubscribeCreateError(c) => {
             use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError as C;
@@ -422,6 +425,9 @@ fn is_transient_event(e: &EventOpenOrCreateError) -> bool {
                 | O::HangsInCreation
                 | O::ServiceInCorruptedState
                 | O::Interrupt
+                // open_or_create races with another process creating the same service:
+                // it can see the service vanish between "exists" and "open". Try again.
+                | O::DoesNotExist
         ),
         EventOpenOrCreateError::EventCreateError(c) => {
             matches!(c, C::IsBeingCreatedByAnotherInstance | C::AlreadyExists)

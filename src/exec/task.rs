@@ -270,15 +270,18 @@ impl Status {
     }
 }
 
-/// Waits (blocking on the task's wake event, never spinning) until `ready` holds.
+/// Waits (blocking on the task's wake event, never spinning) until `ready` holds; `idle`
+/// runs whenever a wait times out.
 fn wait_for(
     listener: &Listener,
     stop: &AtomicBool,
     what: &str,
     k: u64,
     mut ready: impl FnMut() -> Result<bool>,
+    idle: &dyn Fn() -> Result<()>,
 ) -> Result<()> {
     let start = Instant::now();
+    let mut last_idle = start;
     loop {
         if ready()? {
             return Ok(());
@@ -286,7 +289,13 @@ fn wait_for(
         if stop.load(Ordering::Relaxed) {
             bail!("stopped while waiting for {what} of step {k}");
         }
-        listener.wait(Duration::from_millis(100))?;
+        listener.wait(Duration::from_millis(50))?;
+        if last_idle.elapsed() >= Duration::from_millis(50) {
+            // Waiting for a while: a subscriber that connected after our last publication
+            // only gets it once we update our connections (start-up under load).
+            last_idle = Instant::now();
+            idle()?;
+        }
         if start.elapsed() > Duration::from_secs(10) {
             bail!("no {what} for step {k} within 10 s: an upstream task is gone or stuck");
         }
@@ -385,9 +394,14 @@ impl Ctx<'_> {
             flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
             for k in 0..self.cfg.steps() {
                 let t0 = now_ns();
-                wait_for(&l, self.stop, "plant block", k, || {
-                    Ok(plant.latest()?.is_some_and(|p| p.header.step == k))
-                })?;
+                wait_for(
+                    &l,
+                    self.stop,
+                    "plant block",
+                    k,
+                    || Ok(plant.latest()?.is_some_and(|p| p.header.step == k)),
+                    &|| Ok(out.update_connections()?),
+                )?;
                 let t1 = now_ns();
                 let p = plant.held().expect("checked");
                 out.publish_with(|b| {
@@ -442,10 +456,17 @@ impl Ctx<'_> {
             flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
             for k in 0..self.cfg.steps() {
                 let t0 = now_ns();
-                wait_for(&l, self.stop, "sensor and plant blocks", k, || {
-                    Ok(sensor.latest()?.is_some_and(|s| s.header.step == k)
-                        && plant.latest()?.is_some_and(|p| p.header.step == k))
-                })?;
+                wait_for(
+                    &l,
+                    self.stop,
+                    "sensor and plant blocks",
+                    k,
+                    || {
+                        Ok(sensor.latest()?.is_some_and(|s| s.header.step == k)
+                            && plant.latest()?.is_some_and(|p| p.header.step == k))
+                    },
+                    &|| Ok(out.update_connections()?),
+                )?;
                 let t1 = now_ns();
                 let (s, p) = (
                     sensor.held().expect("checked"),
@@ -505,10 +526,17 @@ impl Ctx<'_> {
             flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
             for k in 0..self.cfg.steps() {
                 let t0 = now_ns();
-                wait_for(&l, self.stop, "sensor and disturbance blocks", k, || {
-                    Ok(sensor.latest()?.is_some_and(|s| s.header.step == k)
-                        && dist.latest()?.is_some_and(|d| d.header.step == k))
-                })?;
+                wait_for(
+                    &l,
+                    self.stop,
+                    "sensor and disturbance blocks",
+                    k,
+                    || {
+                        Ok(sensor.latest()?.is_some_and(|s| s.header.step == k)
+                            && dist.latest()?.is_some_and(|d| d.header.step == k))
+                    },
+                    &|| Ok(out.update_connections()?),
+                )?;
                 let t1 = now_ns();
                 let (s, d) = (
                     sensor.held().expect("checked"),
@@ -593,14 +621,21 @@ impl Ctx<'_> {
                     block.header.sample_ns = t0;
                     block.header.publish_ns = now_ns();
                     out.publish(&block)?;
-                    wait_for(&l, self.stop, "commands", k, || {
-                        for s in cmd_subs.iter_mut() {
-                            if s.latest()?.is_none_or(|c| c.header.step != k) {
-                                return Ok(false);
+                    wait_for(
+                        &l,
+                        self.stop,
+                        "commands",
+                        k,
+                        || {
+                            for s in cmd_subs.iter_mut() {
+                                if s.latest()?.is_none_or(|c| c.header.step != k) {
+                                    return Ok(false);
+                                }
                             }
-                        }
-                        Ok(true)
-                    })?;
+                            Ok(true)
+                        },
+                        &|| Ok(out.update_connections()?),
+                    )?;
                     let t1 = now_ns();
                     for (i, s) in cmd_subs.iter().enumerate() {
                         cmds[i] = *s.held().expect("checked");
