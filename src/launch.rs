@@ -227,11 +227,11 @@ fn supervise(
                 }
             }
             let running = elapsed > start_wait + Duration::from_millis(500)
-                && elapsed < start_wait + duration;
+                && (mode == Mode::Lockstep || elapsed < start_wait + duration);
             if running && last_change.elapsed() > watchdog + Duration::from_millis(500) {
                 return Ending::Failed(format!(
                     "task {name} stopped publishing (silent for more than {} ms)",
-                    cfg.graph.watchdog_ms
+                    watchdog.as_millis()
                 ));
             }
         }
