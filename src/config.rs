@@ -449,16 +449,6 @@ impl Config {
             ));
         }
         pos("controller.filter_tau", c.filter_tau)?;
-        if c.filter_tau <= self.step / 2.0 {
-            return Err(bad(
-                "controller.filter_tau",
-                c.filter_tau.to_string(),
-                &format!(
-                    "must exceed step / 2 = {} for the filter's Euler update to be stable",
-                    self.step / 2.0
-                ),
-            ));
-        }
         nonneg("controller.coupling_gain", c.coupling_gain)?;
         each("controller.tau_max", &c.tau_max, &pos)?;
         let n = &c.rbf;

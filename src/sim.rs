@@ -142,8 +142,9 @@ pub fn print_summary(cfg: &Config, r: &RunResult, title: &str) {
         "DO",
         "t_ix"
     );
-    let row = |name: String, m: &ControlMetrics| {
-        println!(
+    let row =
+        |name: String, m: &ControlMetrics| {
+            println!(
             "{:>7} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>9.5} {:>7.3} {:>8} {:>8} {:>8} {:>8}",
             name,
             m.iae.x,
@@ -156,9 +157,9 @@ pub fn print_summary(cfg: &Config, r: &RunResult, title: &str) {
             opt(m.settling_time_s),
             opt(m.hgo_convergence_s),
             opt(m.do_convergence_s),
-            opt(m.t_ix_s)
+            m.t_ix_s.map(|v| format!("{v:.3}")).unwrap_or_else(|| "n/a".into())
         );
-    };
+        };
     for (i, m) in r.vessels.iter().enumerate() {
         row(i.to_string(), m);
     }

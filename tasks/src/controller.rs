@@ -187,7 +187,10 @@ impl Controller {
             let zj = z[j];
             if !self.features.blf {
                 // Quadratic Lyapunov function 1/2 z^2.
-                w[j] += -self.c1[j] * zj - ft * self.c2[j] * sig(zj, a);
+                w[j] += -self.c1[j] * zj;
+                if ft != 0.0 {
+                    w[j] -= self.c2[j] * sig(zj, a);
+                }
                 grad[j] = zj;
                 continue;
             }
@@ -201,15 +204,20 @@ impl Controller {
                     // xi = z / beta (eq 55), V1 = 1/2 log 1/(1 - xi^2) (eq 56).
                     // w makes xi' = -c1 xi - c2 sig^a(xi): it carries the beta'/beta term.
                     let xi = (zj / beta).clamp(-XI_MAX, XI_MAX);
-                    w[j] +=
-                        dbeta * xi - self.c1[j] * beta * xi - ft * self.c2[j] * beta * sig(xi, a);
+                    w[j] += dbeta * xi - self.c1[j] * beta * xi;
+                    if ft != 0.0 {
+                        w[j] -= self.c2[j] * beta * sig(xi, a);
+                    }
                     grad[j] = xi / (beta * (1.0 - xi * xi));
                 }
                 BlfForm::Literal => {
                     // Eq 36 as printed, per component, with V1 = 1/2 log b^2/(b^2 - z^2).
                     let zc = zj.clamp(-XI_MAX * beta, XI_MAX * beta);
                     let room = beta * beta - zc * zc;
-                    w[j] += -self.c1[j] * zc * room - ft * self.c2[j] * sig(zc, a);
+                    w[j] += -self.c1[j] * zc * room;
+                    if ft != 0.0 {
+                        w[j] -= self.c2[j] * sig(zc, a);
+                    }
                     grad[j] = zc / room;
                 }
             }
@@ -242,7 +250,8 @@ impl Controller {
         }
         let dpf = (p - self.pf) / self.p.filter_tau;
         // Exact discretisation of eq 25 over h (stable for any h, e.g. a late cycle).
-        if h != self.decay_h {
+        // (recomputed only when h really changes: logical steps differ from h by rounding)
+        if (h - self.decay_h).abs() > 1e-9 * h || self.decay_h.is_nan() {
             self.decay_h = h;
             self.decay = (-h / self.p.filter_tau).exp();
         }
@@ -252,7 +261,11 @@ impl Controller {
         // Eq 46: the coupling J^T dV1/dz cancels the cross term of step 1.
         let couple = world_to_body(sn, cs, &grad) * self.p.coupling_gain;
         let mut tau = -self.c3.component_mul(&z2)
-            - self.c4.component_mul(&sig3(&z2, self.p.alpha)) * ft
+            - if ft != 0.0 {
+                self.c4.component_mul(&sig3(&z2, self.p.alpha))
+            } else {
+                V3::zeros()
+            }
             - f_hat
             - couple
             - tau_d_hat;

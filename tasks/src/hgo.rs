@@ -17,6 +17,7 @@ pub struct Hgo {
     lambda2_bound: V3,
     lambda1: V3,
     lambda2: V3,
+    last_eta: V3,
     started: bool,
 }
 
@@ -29,6 +30,7 @@ impl Hgo {
             lambda2_bound: V3::from(p.bound) * p.m,
             lambda1: V3::zeros(),
             lambda2: V3::zeros(),
+            last_eta: V3::zeros(),
             started: false,
         }
     }
@@ -55,18 +57,29 @@ impl Hgo {
 
     /// Like [`Hgo::step`] over an interval `dt` that may be longer than the nominal step
     /// (a late sample in real time): Euler sub-steps no longer than `h`, the measurement
-    /// held. `dt = 0` (no new sample) leaves the observer unchanged.
+    /// interpolated linearly from the previous sample to this one (a zero-order hold of the
+    /// new sample would read a late sample as a jump). `dt = 0` (no new sample) leaves the
+    /// observer unchanged.
     pub fn step_dt(&mut self, eta: &V3, dt: f64, h: f64) -> V3 {
         let (n, hs) = crate::math::substeps(dt, h);
+        let prev = if self.started { self.last_eta } else { *eta };
+        self.last_eta = *eta;
         if n == 0 {
             if !self.started {
                 return self.step(eta, 0.0);
             }
             return self.lambda2 / self.m;
         }
-        let est = self.step(eta, hs);
-        for _ in 1..n {
-            self.step(eta, hs);
+        let at = |j: u32| {
+            if j + 1 == n {
+                *eta
+            } else {
+                prev + (eta - prev) * ((j + 1) as f64 / n as f64)
+            }
+        };
+        let est = self.step(&at(0), hs);
+        for j in 1..n {
+            self.step(&at(j), hs);
         }
         est
     }

@@ -4,7 +4,9 @@
 //! Xi = nu - Phi; Phi' = M^-1 (tau_d_hat + tau - C(nu) nu - D(nu) nu) (eq 57 read as the
 //! update law of Phi, as eq 60 uses it); tau_d_hat = K1 Xi + K2 Xi/(|Xi| + eps) +
 //! K3 sig^(p/q)(Xi) (eq 58 plus the K3 term of eq 61, the sign smoothed per axis).
-//! Then M Xi' = tau_d - tau_d_hat: the estimate converges to what is added to the dynamics.
+//! With the true velocity (nu_hat = nu) this gives M Xi' = tau_d - tau_d_hat, so the estimate
+//! converges to what is added to the dynamics; fed the HGO's estimate, as here, C and D are
+//! evaluated at nu_hat and the HGO's error enters the estimate.
 
 use crate::math::sig;
 use crate::params::ObserverParams;
