@@ -139,6 +139,10 @@ pub fn launch(o: &Overrides, mode: Mode) -> Result<Ending> {
         eprintln!("flotilla: warning: could not remove {left:?}");
     }
     report?;
+    match crate::plots::write_plots(&dir) {
+        Ok(p) => println!("wrote {} plots in {}/plots", p.len(), dir.display()),
+        Err(e) => eprintln!("flotilla: warning: no plots: {e:#}"),
+    }
     Ok(ending)
 }
 

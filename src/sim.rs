@@ -185,7 +185,13 @@ pub fn sim(o: &Overrides) -> Result<()> {
         &dir.join("summary.json"),
         &summary_json(&cfg, &r, "in-process"),
     )?;
+    std::fs::write(
+        dir.join("config.resolved.json"),
+        serde_json::to_vec_pretty(&cfg)?,
+    )?;
     println!("wrote {}/trajectory.csv and summary.json", dir.display());
+    let plots = crate::plots::write_plots(&dir)?;
+    println!("wrote {} plots in {}/plots", plots.len(), dir.display());
     Ok(())
 }
 
