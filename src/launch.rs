@@ -35,6 +35,43 @@ pub enum Ending {
     Failed(String),
 }
 
+/// What `flotilla soak` checks, beside everything `launch` reports.
+#[derive(Debug, Clone, clap::Args)]
+pub struct SoakOptions {
+    /// Seconds between resource checks (RSS and open descriptors of every process).
+    #[arg(long, default_value_t = 60.0)]
+    pub check_every: f64,
+    /// Largest acceptable deadline-miss rate over all tasks, in misses per million cycles.
+    #[arg(long, default_value_t = 20_000.0)]
+    pub max_miss_ppm: f64,
+    /// Largest acceptable growth of a process's resident memory between the first and the
+    /// last check (KiB).
+    #[arg(long, default_value_t = 1024)]
+    pub max_rss_growth_kib: u64,
+}
+
+/// Resident memory (KiB) and open file descriptors of one process, from /proc.
+fn resources(pid: u32) -> Option<(u64, u64)> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let rss = status
+        .lines()
+        .find(|l| l.starts_with("VmRSS:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()?;
+    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count() as u64;
+    Some((rss, fds))
+}
+
+/// One resource check of every task.
+#[derive(Debug, Clone, serde::Serialize)]
+struct Check {
+    t_s: f64,
+    /// (task, rss KiB, fds); None when the process was gone.
+    tasks: Vec<(String, Option<(u64, u64)>)>,
+}
+
 fn pct_json(p: &Percentiles) -> serde_json::Value {
     json!({"p50": p.p50, "p99": p.p99, "p999": p.p999, "max": p.max, "mean": p.mean, "count": p.count})
 }
@@ -84,6 +121,16 @@ fn spawn(
 
 /// Runs the graph and returns how it ended (the report is written in every case).
 pub fn launch(o: &Overrides, mode: Mode) -> Result<Ending> {
+    launch_with(o, mode, None).map(|(e, _)| e)
+}
+
+/// [`launch`], with the soak checks when `soak` is given; the bool is "every soak check
+/// passed" (true without soak).
+pub fn launch_with(
+    o: &Overrides,
+    mode: Mode,
+    soak: Option<&SoakOptions>,
+) -> Result<(Ending, bool)> {
     let cfg = o.resolve()?;
     let dir = o.out_dir("launch")?;
     let stop = install_stop_handler();
@@ -123,7 +170,19 @@ pub fn launch(o: &Overrides, mode: Mode) -> Result<Ending> {
         run.prefix,
         dir.display()
     );
-    let ending = supervise(&cfg, mode, &mut sup, &run, epoch_ns, &tasks, stop);
+    let mut checks = Vec::new();
+    let ending = supervise(
+        &cfg,
+        mode,
+        &mut sup,
+        &run,
+        epoch_ns,
+        &tasks,
+        stop,
+        soak,
+        &pids,
+        &mut checks,
+    );
     // Children write their results on the way out; give them the grace period, then make sure.
     let stopping = Instant::now();
     let events = sup.terminate_all(Duration::from_millis(700));
@@ -131,19 +190,19 @@ pub fn launch(o: &Overrides, mode: Mode) -> Result<Ending> {
     drop(sup);
     let wall = started.elapsed().as_secs_f64();
     let report = build_report(
-        &cfg, mode, &dir, &run, &tasks, &pids, &ending, &events, wall, stop_ms,
+        &cfg, mode, &dir, &run, &tasks, &pids, &ending, &events, wall, stop_ms, soak, &checks,
     );
     run.cleanup();
     let left = run.leftovers();
     if !left.is_empty() {
         eprintln!("flotilla: warning: could not remove {left:?}");
     }
-    report?;
+    let soak_ok = report?;
     match crate::plots::write_plots(&dir) {
         Ok(p) => println!("wrote {} plots in {}/plots", p.len(), dir.display()),
         Err(e) => eprintln!("flotilla: warning: no plots: {e:#}"),
     }
-    Ok(ending)
+    Ok((ending, soak_ok))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -155,8 +214,12 @@ fn supervise(
     epoch_ns: u64,
     tasks: &[TaskInstance],
     stop: &std::sync::atomic::AtomicBool,
+    soak: Option<&SoakOptions>,
+    pids: &[(String, u32)],
+    checks: &mut Vec<Check>,
 ) -> Ending {
     let tr = Transport::open(run, "launcher");
+    let mut next_check = soak.map(|o| o.check_every.max(1.0).min(cfg.duration - 1.0).max(0.5));
     let mut status: Vec<(String, Option<Subscriber<StatusBlock>>, u64, Instant)> = tasks
         .iter()
         .map(|t| {
@@ -214,6 +277,33 @@ fn supervise(
                 "the run did not end within {:.0} s of its planned end",
                 (hard_end - start_wait - duration).as_secs_f64()
             ));
+        }
+        if let (Some(o), Some(at)) = (soak, next_check) {
+            let run_s = elapsed.as_secs_f64() - start_wait.as_secs_f64();
+            if run_s >= at {
+                // Checks while every task runs: the last one a second before the end.
+                let last = cfg.duration - 1.0;
+                let next = at + o.check_every.max(1.0);
+                next_check = if at >= last {
+                    None
+                } else if next > last {
+                    Some(last)
+                } else {
+                    Some(next)
+                };
+                let c = Check {
+                    t_s: run_s,
+                    tasks: pids
+                        .iter()
+                        .map(|(n, p)| (n.clone(), resources(*p)))
+                        .collect(),
+                };
+                let alive = c.tasks.iter().filter(|t| t.1.is_some()).count();
+                let rss: u64 = c.tasks.iter().filter_map(|t| t.1.map(|r| r.0)).sum();
+                let fds: u64 = c.tasks.iter().filter_map(|t| t.1.map(|r| r.1)).sum();
+                eprintln!("\rsoak check at {run_s:.0} s: {alive}/{} processes alive, resident {:.1} MiB, {fds} open descriptors", c.tasks.len(), rss as f64 / 1024.0);
+                checks.push(c);
+            }
         }
         // Watchdog and progress from the status blocks.
         let (mut misses, mut worst, mut step) = (0u64, 0.0f64, 0u64);
@@ -279,7 +369,9 @@ fn build_report(
     events: &[ChildEvent],
     wall_s: f64,
     stop_ms: f64,
-) -> Result<()> {
+    soak: Option<&SoakOptions>,
+    checks: &[Check],
+) -> Result<bool> {
     let results = read_results(dir, tasks);
     let hist_dir = dir.join("histograms");
     std::fs::create_dir_all(&hist_dir)?;
@@ -412,9 +504,154 @@ fn build_report(
             "warnings": warnings,
         },
     });
+    let mut report = report;
+    let mut soak_ok = true;
+    if let Some(o) = soak {
+        let (section, ok) = soak_checks(
+            o,
+            cfg,
+            ending,
+            &results,
+            checks,
+            total_cycles,
+            total_misses,
+            rt_fleet.as_ref(),
+        );
+        report["soak"] = section;
+        soak_ok = ok;
+    }
     sim::write_json(&dir.join("report.json"), &report)?;
     print_report(cfg, mode, &report, &ideal.fleet, rt_fleet.as_ref(), dir);
-    Ok(())
+    if let Some(checks) = report["soak"]["checks"].as_array() {
+        println!(
+            "soak: {}",
+            if soak_ok {
+                "every check passed"
+            } else {
+                "A CHECK FAILED"
+            }
+        );
+        for c in checks {
+            println!(
+                "  [{}] {}: {}",
+                if c["pass"].as_bool() == Some(true) {
+                    "pass"
+                } else {
+                    "FAIL"
+                },
+                c["name"].as_str().unwrap_or(""),
+                c["detail"].as_str().unwrap_or("")
+            );
+        }
+    }
+    Ok(soak_ok)
+}
+
+/// The soak verdicts: each check with its figures.
+#[allow(clippy::too_many_arguments)]
+fn soak_checks(
+    o: &SoakOptions,
+    cfg: &Config,
+    ending: &Ending,
+    results: &[(String, Option<TaskResult>)],
+    checks: &[Check],
+    cycles: u64,
+    misses: u64,
+    fleet: Option<&flotilla_tasks::metrics::ControlMetrics>,
+) -> (serde_json::Value, bool) {
+    let mut out = Vec::new();
+    let mut add = |name: &str, pass: bool, detail: String| {
+        out.push(json!({"name": name, "pass": pass, "detail": detail}))
+    };
+    let all_done = results
+        .iter()
+        .all(|(_, r)| r.as_ref().is_some_and(|r| r.completed));
+    add(
+        "no process died",
+        *ending == Ending::Completed && all_done,
+        format!(
+            "outcome {ending:?}, {} of {} tasks ran to the end",
+            results
+                .iter()
+                .filter(|(_, r)| r.as_ref().is_some_and(|r| r.completed))
+                .count(),
+            results.len()
+        ),
+    );
+    // Memory and descriptors: first check against last.
+    let (first, last) = (checks.first(), checks.last());
+    let mut growth = Vec::new();
+    let mut mem_ok = checks.len() >= 2;
+    let span_h = match (first, last) {
+        (Some(a), Some(b)) => (b.t_s - a.t_s) / 3600.0,
+        _ => 0.0,
+    };
+    if let (Some(a), Some(b)) = (first, last) {
+        for ((name, x), (_, y)) in a.tasks.iter().zip(&b.tasks) {
+            match (x, y) {
+                (Some((r0, f0)), Some((r1, f1))) => {
+                    let dr = *r1 as i64 - *r0 as i64;
+                    let df = *f1 as i64 - *f0 as i64;
+                    mem_ok &= dr <= o.max_rss_growth_kib as i64 && df <= 0;
+                    growth.push(json!({"task": name, "rss_kib_first": r0, "rss_kib_last": r1, "rss_growth_kib": dr, "rss_growth_kib_per_hour": if span_h > 0.0 { dr as f64 / span_h } else { 0.0 }, "fds_first": f0, "fds_last": f1}));
+                }
+                _ => mem_ok = false,
+            }
+        }
+    }
+    let worst = growth
+        .iter()
+        .map(|g| g["rss_growth_kib"].as_i64().unwrap_or(0))
+        .max()
+        .unwrap_or(0);
+    add(
+        "memory and descriptors flat",
+        mem_ok,
+        format!(
+            "{} checks; worst resident growth {worst} KiB (limit {}), descriptors unchanged: {}",
+            checks.len(),
+            o.max_rss_growth_kib,
+            growth.iter().all(|g| g["fds_first"] == g["fds_last"])
+        ),
+    );
+    // Samples: every gap in a stream is explained by lateness somewhere (a miss or a stale read).
+    let lost: u64 = results
+        .iter()
+        .filter_map(|(_, r)| r.as_ref().map(|r| r.lost_inputs))
+        .sum();
+    let stale: u64 = results
+        .iter()
+        .filter_map(|(_, r)| r.as_ref().map(|r| r.metrics.stale_inputs))
+        .sum();
+    let skipped: u64 = results
+        .iter()
+        .filter_map(|(_, r)| r.as_ref().map(|r| r.metrics.skipped))
+        .sum();
+    add("no sample lost beyond misses and stale inputs", lost <= misses + stale + skipped, format!("{lost} samples overwritten unseen; {misses} misses, {skipped} skipped releases, {stale} stale inputs counted"));
+    let ratio = fleet.map(|f| f.constraint_ratio).unwrap_or(f64::INFINITY);
+    add(
+        "barrier constraint held",
+        ratio < 1.0,
+        format!("max |z|/bound = {ratio:.4}"),
+    );
+    let ppm = if cycles > 0 {
+        misses as f64 * 1e6 / cycles as f64
+    } else {
+        f64::INFINITY
+    };
+    add(
+        "deadline-miss rate",
+        ppm <= o.max_miss_ppm,
+        format!(
+            "{misses} misses in {cycles} cycles = {ppm:.0} per million (limit {})",
+            o.max_miss_ppm
+        ),
+    );
+    let pass = out.iter().all(|c| c["pass"] == true);
+    (
+        json!({"duration_s": cfg.duration, "checks": out, "resources": checks, "growth": growth, "misses_per_million": ppm, "lost_inputs": lost}),
+        pass,
+    )
 }
 
 fn us(v: &serde_json::Value) -> String {

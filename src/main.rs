@@ -36,6 +36,14 @@ enum Cmd {
         #[arg(long, value_enum, default_value = "realtime")]
         mode: Mode,
     },
+    /// The real-time graph for a long run, checking processes, memory, descriptors, lost
+    /// samples, the barrier constraint and the miss rate; exit 1 when a check fails.
+    Soak {
+        #[command(flatten)]
+        o: sim::Overrides,
+        #[command(flatten)]
+        soak: launch::SoakOptions,
+    },
     /// One process of the graph (started by `launch`).
     #[command(hide = true)]
     Task(TaskArgs),
@@ -55,6 +63,15 @@ fn main() {
             Ok(Ending::Completed) => Ok(()),
             Ok(Ending::Interrupted) => std::process::exit(130),
             Ok(Ending::Failed(e)) => Err(anyhow::anyhow!("{e} (the report was written)")),
+            Err(e) => Err(e),
+        },
+        Cmd::Soak { o, soak } => match launch::launch_with(&o, Mode::Realtime, Some(&soak)) {
+            Ok((Ending::Interrupted, _)) => std::process::exit(130),
+            Ok((_, true)) => Ok(()),
+            Ok((_, false)) => {
+                eprintln!("flotilla: soak: a check failed (see the report)");
+                std::process::exit(1);
+            }
             Err(e) => Err(e),
         },
         Cmd::Task(a) => task::main(&a),

@@ -158,6 +158,9 @@ pub struct TaskResult {
     pub completed: bool,
     /// Why the task stopped early, if it did.
     pub error: Option<String>,
+    /// Input samples never seen: gaps in the sequence numbers of the blocks this task read
+    /// (a newer one overwrote them first, because a side was late).
+    pub lost_inputs: u64,
     /// Seconds from the epoch to the end of the task's loop (lockstep: the time the run took).
     pub loop_s: f64,
     /// Plant only.
@@ -196,6 +199,7 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         metrics: TaskMetrics::new(),
         plant: None,
         completed: false,
+        lost: 0,
     };
     let outcome = Transport::open(&run, &args.name)
         .map_err(anyhow::Error::from)
@@ -215,6 +219,7 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         timeline: ctx.timeline,
         completed: ctx.completed,
         error: outcome.as_ref().err().map(|e| format!("{e:#}")),
+        lost_inputs: ctx.lost,
         loop_s: now_ns().saturating_sub(args.epoch_ns) as f64 * 1e-9,
         plant: ctx.plant,
     };
@@ -234,6 +239,7 @@ struct Ctx<'a> {
     metrics: TaskMetrics,
     plant: Option<PlantResult>,
     completed: bool,
+    lost: u64,
 }
 
 /// Publishes the task's status block every few cycles.
@@ -268,6 +274,15 @@ impl Status {
         })?;
         Ok(())
     }
+}
+
+/// Counts the samples skipped between the last sequence number seen and `seq`.
+#[inline]
+fn count_gap(last: &mut Option<u64>, seq: u64, lost: &mut u64) {
+    if let Some(l) = *last {
+        *lost += seq.saturating_sub(l + 1);
+    }
+    *last = Some(seq);
 }
 
 /// Waits (blocking on the task's wake event, never spinning) until `ready` holds; `idle`
@@ -415,8 +430,12 @@ impl Ctx<'_> {
             return Ok(());
         }
         let mut timer = self.timer();
+        let mut last_seq = None;
         while let Some(rel) = self.next(&mut timer) {
             let (p, fresh) = plant.latest_fresh()?;
+            if let (Some(p), true) = (p, fresh) {
+                count_gap(&mut last_seq, p.header.seq, &mut self.lost);
+            }
             if let Some(p) = p {
                 if !fresh {
                     timer.metrics_mut().record_stale();
@@ -483,8 +502,12 @@ impl Ctx<'_> {
             return Ok(());
         }
         let mut timer = self.timer();
+        let mut last_seq = None;
         while let Some(rel) = self.next(&mut timer) {
             let (s, fresh) = sensor.latest_fresh()?;
+            if let (Some(s), true) = (s, fresh) {
+                count_gap(&mut last_seq, s.header.seq, &mut self.lost);
+            }
             let p = plant.latest()?;
             match (s, p) {
                 (Some(s), Some(p)) => {
@@ -554,8 +577,12 @@ impl Ctx<'_> {
         }
         let zero = DisturbanceBlock::default();
         let mut timer = self.timer();
+        let mut last_seq = None;
         while let Some(rel) = self.next(&mut timer) {
             let (s, fresh) = sensor.latest_fresh()?;
+            if let (Some(s), true) = (s, fresh) {
+                count_gap(&mut last_seq, s.header.seq, &mut self.lost);
+            }
             let (d, dfresh) = dist.latest_fresh()?;
             if let Some(s) = s {
                 if !fresh || !dfresh {
@@ -673,6 +700,9 @@ impl Ctx<'_> {
                         applied[i] = before;
                         match c {
                             Some(c) if c.header.seq != last_seq[i] => {
+                                if last_seq[i] != u64::MAX {
+                                    self.lost += c.header.seq.saturating_sub(last_seq[i] + 1);
+                                }
                                 last_seq[i] = c.header.seq;
                                 last_fresh[i] = rel.k;
                                 failsafe[i] = false;

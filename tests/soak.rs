@@ -1,0 +1,97 @@
+//! `flotilla soak`: the real-time graph with its periodic checks, against the real binary.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+
+#[test]
+fn a_short_soak_checks_every_property_and_passes() {
+    let d = TmpDir::new("soak");
+    // The miss-rate limit is lifted: a shared test machine decides misses, not the code.
+    let out = launch(
+        &[
+            "soak",
+            "--duration",
+            "5",
+            "--check-every",
+            "1",
+            "--max-miss-ppm",
+            "1000000",
+        ],
+        d.path(),
+        Duration::from_secs(60),
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = report(d.path());
+    let checks = r["soak"]["checks"].as_array().unwrap();
+    let names: Vec<&str> = checks.iter().map(|c| c["name"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "no process died",
+            "memory and descriptors flat",
+            "no sample lost beyond misses and stale inputs",
+            "barrier constraint held",
+            "deadline-miss rate"
+        ]
+    );
+    assert!(checks.iter().all(|c| c["pass"] == true), "{checks:?}");
+    // Resource checks while all 12 ran: at 1, 2, 3 and 4 s.
+    let res = r["soak"]["resources"].as_array().unwrap();
+    assert!(res.len() >= 3, "{res:?}");
+    for c in res {
+        assert_eq!(c["tasks"].as_array().unwrap().len(), 12);
+    }
+    assert!(stdout.contains("soak: every check passed"));
+    assert_clean(&r);
+}
+
+#[test]
+fn a_failed_soak_check_exits_1_and_names_it() {
+    let d = TmpDir::new("soak-fail");
+    // The paper's printed gains leave the barrier constraint within a second.
+    let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper-literal.toml");
+    let out = launch(
+        &[
+            "soak",
+            "--config",
+            cfg,
+            "--duration",
+            "3",
+            "--check-every",
+            "1",
+            "--max-miss-ppm",
+            "1000000",
+        ],
+        d.path(),
+        Duration::from_secs(60),
+    );
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("[FAIL] barrier constraint held"),
+        "{stdout}"
+    );
+    let r = report(d.path());
+    let barrier = r["soak"]["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["name"] == "barrier constraint held")
+        .unwrap()
+        .clone();
+    assert_eq!(barrier["pass"], false);
+    assert_clean(&r);
+}
