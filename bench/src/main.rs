@@ -1,6 +1,12 @@
 //! Flotilla's benchmarks. `cargo run --release -p flotilla-bench -- <name>`; see
 //! docs/BENCHMARKS.md for each command, its conditions and the latest figures.
 
+mod conditions;
+mod cyclictest;
+mod stats;
+mod timer;
+mod transport;
+
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use flotilla::config::Config;
@@ -31,6 +37,14 @@ enum Cmd {
         #[arg(long, default_value_t = 20.0)]
         duration: f64,
     },
+    /// Block ping-pong between two processes: typed ports, raw iceoryx2, Unix socket, UDP,
+    /// pipe; busy-polling and blocking wake; one-way latency percentiles.
+    Transport(transport::TransportArgs),
+    /// The runtime's CycleTimer against cyclictest: release jitter, alternating halves.
+    Timer(timer::TimerArgs),
+    /// The pong side of `transport` (started by it; not for direct use).
+    #[command(hide = true)]
+    TransportPeer(transport::PeerArgs),
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -41,6 +55,9 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     let out = match cli.cmd {
+        Cmd::TransportPeer(a) => return transport::peer(a),
+        Cmd::Transport(a) => transport::run(&a)?,
+        Cmd::Timer(a) => timer::run(&a)?,
         Cmd::Inprocess { reps, n, duration } => {
             let cpu = std::fs::read_to_string("/proc/cpuinfo")
                 .ok()
