@@ -160,8 +160,14 @@ fn two_launches_at_once_do_not_interfere() {
         // cycle (fewer when the machine stalls; never more, which crosstalk would give).
         let plant_cycles = r["tasks"][0]["cycles"].as_u64().unwrap();
         let commands = r["latency_ns"]["count"].as_u64().unwrap();
-        assert!(commands <= 5 * plant_cycles + 5, "{commands} commands in {plant_cycles} cycles");
-        assert!(commands > 5 * plant_cycles / 2, "{commands} commands in {plant_cycles} cycles");
+        assert!(
+            commands <= 5 * plant_cycles + 5,
+            "{commands} commands in {plant_cycles} cycles"
+        );
+        assert!(
+            commands > 5 * plant_cycles / 2,
+            "{commands} commands in {plant_cycles} cycles"
+        );
         assert_clean(r);
     }
 }
