@@ -399,6 +399,9 @@ fn build_report(
         let m = TaskMetrics::from_wire(&r.metrics)?;
         m.write_hgrm(&hist_dir, name)?;
         let s = m.summary();
+        let overhead = LatencyRecorder::decode(&r.overhead)
+            .map(|l| l.percentiles())
+            .ok();
         total_cycles += s.cycles;
         total_misses += s.deadline_misses;
         all_fifo &= r.rt.fifo_granted || t.rt.priority.is_none();
@@ -416,6 +419,8 @@ fn build_report(
             "priority": r.priority, "miss_policy": r.policy, "period_ns": r.period_ns, "phase_ns": r.phase_ns,
             "cycles": s.cycles, "deadline_misses": s.deadline_misses, "skipped": s.skipped, "stale_inputs": s.stale_inputs,
             "jitter_ns": pct_json(&s.jitter), "exec_ns": pct_json(&s.exec), "response_ns": pct_json(&s.response),
+            "overhead_ns": overhead.as_ref().map(pct_json),
+            "lost_inputs": r.lost_inputs,
             "completed": r.completed, "error": r.error, "rt": r.rt,
         }));
     }

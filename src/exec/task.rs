@@ -161,6 +161,9 @@ pub struct TaskResult {
     /// Input samples never seen: gaps in the sequence numbers of the blocks this task read
     /// (a newer one overwrote them first, because a side was late).
     pub lost_inputs: u64,
+    /// Real time: execution time minus the task's own step (ports, timer, bookkeeping),
+    /// encoded histogram.
+    pub overhead: String,
     /// Seconds from the epoch to the end of the task's loop (lockstep: the time the run took).
     pub loop_s: f64,
     /// Plant only.
@@ -200,6 +203,7 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         plant: None,
         completed: false,
         lost: 0,
+        overhead: LatencyRecorder::new(),
     };
     let outcome = Transport::open(&run, &args.name)
         .map_err(anyhow::Error::from)
@@ -220,6 +224,7 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         completed: ctx.completed,
         error: outcome.as_ref().err().map(|e| format!("{e:#}")),
         lost_inputs: ctx.lost,
+        overhead: ctx.overhead.encode()?,
         loop_s: now_ns().saturating_sub(args.epoch_ns) as f64 * 1e-9,
         plant: ctx.plant,
     };
@@ -240,6 +245,7 @@ struct Ctx<'a> {
     plant: Option<PlantResult>,
     completed: bool,
     lost: u64,
+    overhead: LatencyRecorder,
 }
 
 /// Publishes the task's status block every few cycles.
@@ -347,8 +353,11 @@ impl Ctx<'_> {
     }
 
     /// Completes a real-time cycle; true when the miss policy says abort.
-    fn done(&mut self, timer: &mut CycleTimer, rel: &Release) -> bool {
+    /// Completes a real-time cycle whose task step took `step_ns`; true when the miss
+    /// policy says abort. The rest of the execution time is the runtime's own cost.
+    fn done(&mut self, timer: &mut CycleTimer, rel: &Release, step_ns: u64) -> bool {
         let c = timer.complete(rel);
+        self.overhead.record(c.exec_ns.saturating_sub(step_ns));
         let t = rel.release_ns.saturating_sub(self.args.epoch_ns) as f64 * 1e-9;
         self.timeline
             .record(t, rel.wake_ns - rel.release_ns, c.missed);
@@ -432,6 +441,7 @@ impl Ctx<'_> {
         let mut timer = self.timer();
         let mut last_seq = None;
         while let Some(rel) = self.next(&mut timer) {
+            let mut step_ns = 0u64;
             let (p, fresh) = plant.latest_fresh()?;
             if let (Some(p), true) = (p, fresh) {
                 count_gap(&mut last_seq, p.header.seq, &mut self.lost);
@@ -441,14 +451,16 @@ impl Ctx<'_> {
                     timer.metrics_mut().record_stale();
                 }
                 out.publish_with(|b| {
+                    let s0 = now_ns();
                     task.step(p, h, b);
+                    step_ns = now_ns() - s0;
                     b.header.sample_ns = p.header.sample_ns;
                     b.header.publish_ns = now_ns();
                 })?;
             } else {
                 timer.metrics_mut().record_stale();
             }
-            let abort = self.done(&mut timer, &rel);
+            let abort = self.done(&mut timer, &rel, step_ns);
             status.maybe(rel.k, timer.metrics(), 0.0)?;
             if abort {
                 self.metrics = timer.take_metrics();
@@ -504,6 +516,7 @@ impl Ctx<'_> {
         let mut timer = self.timer();
         let mut last_seq = None;
         while let Some(rel) = self.next(&mut timer) {
+            let mut step_ns = 0u64;
             let (s, fresh) = sensor.latest_fresh()?;
             if let (Some(s), true) = (s, fresh) {
                 count_gap(&mut last_seq, s.header.seq, &mut self.lost);
@@ -515,14 +528,16 @@ impl Ctx<'_> {
                         timer.metrics_mut().record_stale();
                     }
                     out.publish_with(|b| {
+                        let s0 = now_ns();
                         task.step(s, p, h, b);
+                        step_ns = now_ns() - s0;
                         b.header.sample_ns = s.header.sample_ns;
                         b.header.publish_ns = now_ns();
                     })?;
                 }
                 _ => timer.metrics_mut().record_stale(),
             }
-            let abort = self.done(&mut timer, &rel);
+            let abort = self.done(&mut timer, &rel, step_ns);
             status.maybe(rel.k, timer.metrics(), 0.0)?;
             if abort {
                 self.metrics = timer.take_metrics();
@@ -579,6 +594,7 @@ impl Ctx<'_> {
         let mut timer = self.timer();
         let mut last_seq = None;
         while let Some(rel) = self.next(&mut timer) {
+            let mut step_ns = 0u64;
             let (s, fresh) = sensor.latest_fresh()?;
             if let (Some(s), true) = (s, fresh) {
                 count_gap(&mut last_seq, s.header.seq, &mut self.lost);
@@ -590,14 +606,16 @@ impl Ctx<'_> {
                 }
                 let d = d.unwrap_or(&zero);
                 out.publish_with(|b| {
+                    let s0 = now_ns();
                     task.step(s, d, h, b);
+                    step_ns = now_ns() - s0;
                     b.header.sample_ns = s.header.sample_ns;
                     b.header.publish_ns = now_ns();
                 })?;
             } else {
                 timer.metrics_mut().record_stale();
             }
-            let abort = self.done(&mut timer, &rel);
+            let abort = self.done(&mut timer, &rel, step_ns);
             status.maybe(rel.k, timer.metrics(), 0.0)?;
             if abort {
                 self.metrics = timer.take_metrics();
@@ -693,6 +711,7 @@ impl Ctx<'_> {
             let r = (|| -> Result<()> {
                 while let Some(rel) = self.next(&mut timer) {
                     let now = rel.wake_ns;
+                    let s0 = now_ns();
                     let t_now = now.saturating_sub(epoch) as f64 * 1e-9;
                     for i in 0..n {
                         let c = cmd_subs[i].latest()?.copied();
@@ -743,6 +762,7 @@ impl Ctx<'_> {
                         }
                     }
                     task.set_time(t_now);
+                    let mut step_ns = now_ns() - s0;
                     task.publish(rel.k, &mut block);
                     for i in 0..n {
                         block.vessel_flags[i] = if failsafe[i] { FLAG_FAILSAFE } else { 0 };
@@ -759,12 +779,14 @@ impl Ctx<'_> {
                     }
                     if let Some(sb) = sensor.latest()? {
                         if cmd_subs.iter().all(|s| s.held().is_some()) {
+                            let r0 = now_ns();
                             rec.record(rel.k, t_now - t_prev, &block, sb, &dists, &cmds)?;
                             worst = cmds.iter().map(block_ratio).fold(worst, f64::max);
+                            step_ns += now_ns() - r0;
                         }
                     }
                     t_prev = t_now;
-                    let abort = self.done(&mut timer, &rel);
+                    let abort = self.done(&mut timer, &rel, step_ns);
                     status.maybe(rel.k, timer.metrics(), worst)?;
                     if abort {
                         bail!("deadline missed at cycle {} with policy abort", rel.k);
