@@ -457,11 +457,11 @@ impl Config {
             ("controller.rbf.centres_v", &n.centres_v),
             ("controller.rbf.centres_r", &n.centres_r),
         ] {
-            if v.is_empty() || v.len() > 16 {
+            if v.is_empty() || v.len() > 8 {
                 return Err(bad(
                     field,
                     format!("{} centres", v.len()),
-                    "must list between 1 and 16 centres",
+                    "must list between 1 and 8 centres (at most 512 nodes fit a state block)",
                 ));
             }
             each(field, v, &fin)?;

@@ -174,6 +174,106 @@ pub struct StatusBlock {
     pub worst_ratio: f64,
 }
 
+/// Largest RBF network a controller state block can carry (8 centres per input).
+pub const MAX_RBF_NODES: usize = 512;
+
+/// A controller's internal state, published every cycle so that a restarted controller
+/// resumes where the killed one stopped (DSC filter, RBF weights, last safe command).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("flotilla::ControllerStateBlock::v1")]
+pub struct ControllerStateBlock {
+    /// Common header (`seq` continues the controller's command sequence).
+    pub header: Header,
+    /// Vessel index.
+    pub vessel: u32,
+    /// 1 once the controller has stepped.
+    pub started: u32,
+    /// Filtered virtual control P_F (eq 25).
+    pub pf: [f64; 3],
+    /// Last finite command.
+    pub last_tau: [f64; 3],
+    /// Time of the last input (s); NaN before the first.
+    pub last_t: f64,
+    /// Number of valid rows in `weights`.
+    pub nodes: u32,
+    /// RBF weights theta_hat, one row per node.
+    pub weights: [[f64; 3]; MAX_RBF_NODES],
+}
+
+impl Default for ControllerStateBlock {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            vessel: 0,
+            started: 0,
+            pf: [0.0; 3],
+            last_tau: [0.0; 3],
+            last_t: f64::NAN,
+            nodes: 0,
+            weights: [[0.0; 3]; MAX_RBF_NODES],
+        }
+    }
+}
+
+/// A disturbance observer's internal state, published every cycle for resumption.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("flotilla::ObserverStateBlock::v1")]
+pub struct ObserverStateBlock {
+    /// Common header (`seq` continues the observer's sequence).
+    pub header: Header,
+    /// Vessel index.
+    pub vessel: u32,
+    /// 1 once the observer has stepped.
+    pub started: u32,
+    /// Phi of eq 57.
+    pub phi: [f64; 3],
+    /// Velocity estimate of the last step.
+    pub prev_nu: [f64; 3],
+    /// Estimate of the last step.
+    pub prev_est: [f64; 3],
+    /// Time of the last input (s); NaN before the first.
+    pub last_t: f64,
+}
+
+/// Plain-data blocks that may be saved to and loaded from raw bytes (every bit pattern of
+/// their fields is a valid value).
+///
+/// # Safety
+///
+/// Implement only for `#[repr(C)]` types made of integers, floats and arrays of them.
+pub unsafe trait PlainData: Copy {}
+// SAFETY: both are repr(C) structs of u32, u64, f64 and arrays of them.
+unsafe impl PlainData for ControllerStateBlock {}
+// SAFETY: as above.
+unsafe impl PlainData for ObserverStateBlock {}
+
+/// The bytes of a plain-data block, prefixed by its type name (which carries the layout
+/// version) so that a block of another build is refused on load.
+pub fn save_block<T: PlainData + ZeroCopySend>(v: &T) -> Vec<u8> {
+    // SAFETY: type_name returns a static string; T is plain data, so its bytes are defined.
+    let name = unsafe { <T as ZeroCopySend>::type_name() };
+    let body = unsafe { core::slice::from_raw_parts(v as *const T as *const u8, core::mem::size_of::<T>()) };
+    let mut out = Vec::with_capacity(name.len() + 1 + body.len());
+    out.extend_from_slice(name.as_bytes());
+    out.push(0);
+    out.extend_from_slice(body);
+    out
+}
+
+/// Loads what [`save_block`] wrote; `None` for another type, layout or size.
+pub fn load_block<T: PlainData + ZeroCopySend>(bytes: &[u8]) -> Option<T> {
+    // SAFETY: type_name returns a static string.
+    let name = unsafe { <T as ZeroCopySend>::type_name() };
+    let rest = bytes.strip_prefix(name.as_bytes())?.strip_prefix(&[0u8])?;
+    if rest.len() != core::mem::size_of::<T>() {
+        return None;
+    }
+    // SAFETY: the length matches and every bit pattern is a valid T (PlainData).
+    Some(unsafe { core::ptr::read_unaligned(rest.as_ptr() as *const T) })
+}
+
 /// Service names of the process graph, relative to the run's prefix.
 pub mod service {
     /// The plant's state block.
@@ -184,6 +284,11 @@ pub mod service {
     /// The command block of vessel `i`.
     pub fn command(i: usize) -> String {
         format!("command/{i}")
+    }
+
+    /// The state block of the task named `task` (controllers and observers).
+    pub fn state(task: &str) -> String {
+        format!("state/{task}")
     }
 
     /// The status block of the task named `task`.
@@ -221,6 +326,19 @@ mod tests {
         for n in names {
             assert!(n.ends_with(&format!("::v{LAYOUT_VERSION}")), "{n}");
         }
+    }
+
+    #[test]
+    fn state_blocks_round_trip_and_refuse_other_layouts() {
+        let mut b = ObserverStateBlock { vessel: 3, started: 1, phi: [1.0, -2.0, 0.5], ..Default::default() };
+        b.header.seq = 42;
+        let bytes = save_block(&b);
+        assert_eq!(load_block::<ObserverStateBlock>(&bytes), Some(b));
+        assert!(load_block::<ControllerStateBlock>(&bytes).is_none(), "another type");
+        let mut other = bytes.clone();
+        other[bytes.iter().position(|&c| c == 0).unwrap() - 1] = b'9'; // "...::v9"
+        assert!(load_block::<ObserverStateBlock>(&other).is_none(), "another layout version");
+        assert!(load_block::<ObserverStateBlock>(&bytes[..bytes.len() - 1]).is_none(), "truncated");
     }
 
     #[test]

@@ -175,6 +175,20 @@ impl Controller {
         }
     }
 
+    /// The state a resumed controller needs: P_F, whether it started, the last safe command
+    /// and the RBF weights.
+    pub fn state(&self) -> (V3, bool, V3, &[V3]) {
+        (self.pf, self.started, self.last_tau, self.rbf.weights())
+    }
+
+    /// Restores what [`Controller::state`] returned.
+    pub fn restore(&mut self, pf: V3, started: bool, last_tau: V3, weights: &[[f64; 3]]) {
+        self.pf = pf;
+        self.started = started;
+        self.last_tau = last_tau;
+        self.rbf.set_weights(weights);
+    }
+
     /// The virtual world-frame velocity w (so that P = J^T w) and the barrier gradient
     /// dV1/dz for error z, bounds b, reference velocity deta_d.
     #[inline]

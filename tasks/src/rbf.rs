@@ -88,6 +88,18 @@ impl Rbf {
         }
     }
 
+    /// The weights, one row per node.
+    pub fn weights(&self) -> &[V3] {
+        &self.weights
+    }
+
+    /// Sets the weights (a resumed controller); rows beyond the network's size are ignored.
+    pub fn set_weights(&mut self, rows: &[[f64; 3]]) {
+        for (w, r) in self.weights.iter_mut().zip(rows) {
+            *w = V3::from(*r);
+        }
+    }
+
     /// Frobenius norm of the weights per output axis (Fig 11).
     pub fn weight_norms(&self) -> V3 {
         let mut s = V3::zeros();

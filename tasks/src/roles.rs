@@ -7,7 +7,8 @@
 //! clock fields (`publish_ns`, `sample_ns`).
 
 use flotilla_ipc_types::{
-    CommandBlock, DisturbanceBlock, PlantBlock, SensorBlock, FLAG_NUMERIC_ERROR, FLAG_VALID,
+    CommandBlock, ControllerStateBlock, DisturbanceBlock, ObserverStateBlock, PlantBlock,
+    SensorBlock, FLAG_NUMERIC_ERROR, FLAG_VALID, MAX_RBF_NODES,
 };
 
 use crate::controller::{Controller, Features};
@@ -246,6 +247,31 @@ pub struct ObserverTask {
 }
 
 impl ObserverTask {
+    /// Writes the observer's state (for a restarted observer to resume from).
+    pub fn save(&self, out: &mut ObserverStateBlock) {
+        let (phi, prev_nu, prev_est, started) = self.obs.state();
+        out.header.seq = self.seq;
+        out.header.t = self.last_t.unwrap_or(f64::NAN);
+        out.header.flags = FLAG_VALID;
+        out.vessel = self.i as u32;
+        out.started = started as u32;
+        out.phi = arr(&phi);
+        out.prev_nu = arr(&prev_nu);
+        out.prev_est = arr(&prev_est);
+        out.last_t = self.last_t.unwrap_or(f64::NAN);
+    }
+
+    /// Resumes from a saved state of the same vessel; false if it is another vessel's.
+    pub fn restore(&mut self, b: &ObserverStateBlock) -> bool {
+        if b.vessel as usize != self.i {
+            return false;
+        }
+        self.obs.restore(v3(&b.phi), v3(&b.prev_nu), v3(&b.prev_est), b.started != 0);
+        self.last_t = if b.last_t.is_nan() { None } else { Some(b.last_t) };
+        self.seq = b.header.seq;
+        true
+    }
+
     /// The observer of vessel `i`.
     pub fn new(s: &Setup, i: usize) -> Self {
         Self {
@@ -298,6 +324,36 @@ pub struct ControllerTask {
 }
 
 impl ControllerTask {
+    /// Writes the controller's state (for a restarted controller to resume from).
+    pub fn save(&self, out: &mut ControllerStateBlock) {
+        let (pf, started, last_tau, weights) = self.ctrl.state();
+        out.header.seq = self.seq;
+        out.header.t = self.last_t.unwrap_or(f64::NAN);
+        out.header.flags = FLAG_VALID;
+        out.vessel = self.i as u32;
+        out.started = started as u32;
+        out.pf = arr(&pf);
+        out.last_tau = arr(&last_tau);
+        out.last_t = self.last_t.unwrap_or(f64::NAN);
+        let n = weights.len().min(MAX_RBF_NODES);
+        out.nodes = n as u32;
+        for (o, w) in out.weights.iter_mut().zip(&weights[..n]) {
+            *o = arr(w);
+        }
+    }
+
+    /// Resumes from a saved state of the same vessel; false if it is another vessel's.
+    pub fn restore(&mut self, b: &ControllerStateBlock) -> bool {
+        if b.vessel as usize != self.i {
+            return false;
+        }
+        let n = (b.nodes as usize).min(MAX_RBF_NODES);
+        self.ctrl.restore(v3(&b.pf), b.started != 0, v3(&b.last_tau), &b.weights[..n]);
+        self.last_t = if b.last_t.is_nan() { None } else { Some(b.last_t) };
+        self.seq = b.header.seq;
+        true
+    }
+
     /// The controller of vessel `i`.
     pub fn new(s: &Setup, i: usize) -> Self {
         Self {

@@ -70,9 +70,27 @@ impl Tsmdo {
         }
         let xi = nu - self.phi;
         let est = self.estimate(&xi);
+        if !crate::math::finite3(&est) {
+            // Hold the last finite estimate (the caller flags the block); keep Phi finite.
+            self.phi = self.prev_nu;
+            return self.prev_est;
+        }
         self.prev_nu = *nu;
         self.prev_est = est;
         est
+    }
+
+    /// (Phi, previous velocity, previous estimate, started): what a resumed observer needs.
+    pub fn state(&self) -> (V3, V3, V3, bool) {
+        (self.phi, self.prev_nu, self.prev_est, self.started)
+    }
+
+    /// Restores what [`Tsmdo::state`] returned.
+    pub fn restore(&mut self, phi: V3, prev_nu: V3, prev_est: V3, started: bool) {
+        self.phi = phi;
+        self.prev_nu = prev_nu;
+        self.prev_est = prev_est;
+        self.started = started;
     }
 
     /// The sliding variable Xi of the last step.
