@@ -42,9 +42,12 @@ pub struct TimerArgs {
     /// Period in microseconds (cyclictest -i).
     #[arg(long, default_value_t = 1000)]
     pub period_us: u64,
-    /// Seconds per tool, split in two halves (cyclictest -D per half).
+    /// Seconds per tool, split in `--segments` parts (cyclictest -D per part).
     #[arg(long, default_value_t = 30)]
     pub duration: u64,
+    /// Parts per tool, alternating ours, cyclictest, ours, ... (2: halves).
+    #[arg(long, default_value_t = 2)]
+    pub segments: u64,
     /// Timer threads per tool (cyclictest -t).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
@@ -311,8 +314,8 @@ fn print_row(label: &str, seconds: u64, f: &Figures) {
 
 /// Runs `flotilla-bench timer`; prints the table and returns the JSON document.
 pub fn run(a: &TimerArgs) -> Result<Value> {
-    if a.period_us == 0 || a.threads == 0 || a.duration == 0 {
-        bail!("--period-us, --threads and --duration must be positive");
+    if a.period_us == 0 || a.threads == 0 || a.duration == 0 || a.segments == 0 {
+        bail!("--period-us, --threads, --duration and --segments must be positive");
     }
     if a.hist_us as u64 <= a.period_us {
         bail!("--hist-us must exceed --period-us (wake-ups later than the period are counted from the histogram)");
@@ -334,10 +337,13 @@ pub fn run(a: &TimerArgs) -> Result<Value> {
         cyclictest::ensure(!a.no_install)
     };
     let ct_version = ct.as_ref().ok().map(|p| cyclictest::version(p));
-    let halves: Vec<u64> = [a.duration - a.duration / 2, a.duration / 2]
-        .into_iter()
-        .filter(|&s| s > 0)
+    // Whole seconds per part (cyclictest -D takes whole seconds); the remainder goes to
+    // the first parts.
+    let k = a.segments.clamp(1, a.duration);
+    let halves: Vec<u64> = (0..k)
+        .map(|i| a.duration / k + u64::from(i < a.duration % k))
         .collect();
+    let part = if halves.len() == 2 { "half" } else { "part" };
 
     println!(
         "flotilla-bench timer: release jitter (wake - release) of the runtime's CycleTimer and of cyclictest, alternating halves"
@@ -352,8 +358,8 @@ pub fn run(a: &TimerArgs) -> Result<Value> {
         _ => {}
     }
     println!(
-        "# settings    SCHED_FIFO {}, period {} us, {} thread(s) per tool, {} s per tool in halves of {:?} s, histogram {} us, our miss policy {:?}",
-        a.priority, a.period_us, a.threads, a.duration, halves, a.hist_us, a.policy
+        "# settings    SCHED_FIFO {}, period {} us, {} thread(s) per tool, {} s per tool in {} of {:?} s, histogram {} us, our miss policy {:?}",
+        a.priority, a.period_us, a.threads, a.duration, if part == "half" { "halves" } else { "parts" }, halves, a.hist_us, a.policy
     );
     println!(
         "# ours        threads unpinned (as cyclictest without -a), mlockall {}",
@@ -418,9 +424,9 @@ pub fn run(a: &TimerArgs) -> Result<Value> {
     let mut seg_json = Vec::new();
     for s in &segments {
         let f = figures(&s.buckets, a.period_us);
-        print_row(&format!("{} half {}", s.tool, s.half), s.seconds, &f);
+        print_row(&format!("{} {part} {}", s.tool, s.half), s.seconds, &f);
         let mut j = json!({
-            "tool": s.tool, "half": s.half, "seconds": s.seconds, "figures": fig_json(&f),
+            "tool": s.tool, "part": s.half, "seconds": s.seconds, "figures": fig_json(&f),
             "pm_qos": s.pm_qos,
         });
         if let Some(m) = &s.metrics {
@@ -443,7 +449,13 @@ pub fn run(a: &TimerArgs) -> Result<Value> {
     let ours_total = total("ours").expect("ours always runs");
     let ct_total = total("cyclictest");
     let fo = figures(&ours_total, a.period_us);
-    print_row("ours, both halves", a.duration, &fo);
+    let all = if halves.len() == 2 {
+        "both halves".to_owned()
+    } else {
+        let n = halves.len();
+        format!("all {n} part{}", if n == 1 { "" } else { "s" })
+    };
+    print_row(&format!("ours, {all}"), a.duration, &fo);
     let mut ours_hdr = TaskMetrics::new();
     for s in &ours {
         if let Some(m) = &s.metrics {
@@ -456,7 +468,7 @@ pub fn run(a: &TimerArgs) -> Result<Value> {
         "machine": machine,
         "settings": {
             "priority": a.priority, "period_us": a.period_us, "duration_s_per_tool": a.duration,
-            "halves_s": halves, "threads": a.threads, "hist_us": a.hist_us,
+            "parts_s": halves, "threads": a.threads, "hist_us": a.hist_us,
             "policy": format!("{:?}", a.policy).to_lowercase(), "pm_qos": !a.no_pm_qos,
         },
         "conditions": {
@@ -477,7 +489,7 @@ pub fn run(a: &TimerArgs) -> Result<Value> {
     });
     if let Some(ctb) = &ct_total {
         let fc = figures(ctb, a.period_us);
-        print_row("cyclictest, both halves", a.duration, &fc);
+        print_row(&format!("cyclictest, {all}"), a.duration, &fc);
         let r = |o: Option<BucketValue>, c: Option<BucketValue>| {
             exact_us(o).zip(exact_us(c)).and_then(|(o, c)| ratio(o, c))
         };

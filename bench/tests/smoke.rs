@@ -168,8 +168,8 @@ fn timer_runs_tiny() {
     let (stdout, v) = run(&args);
     for needle in [
         "jitter (us)",
-        "ours half 1",
-        "ours, both halves",
+        "ours part 1",
+        "ours, all 1 part",
         "> period",
         "goal",
     ] {
@@ -192,7 +192,7 @@ fn timer_runs_tiny() {
         "{samples} wake-ups in 1 s at 1 kHz"
     );
     if with_ct {
-        assert!(stdout.contains("cyclictest half 1"), "{stdout}");
+        assert!(stdout.contains("cyclictest part 1"), "{stdout}");
         assert!(stdout.contains("ours / cyclictest"), "{stdout}");
         assert!(!v["cyclictest"]["figures"]["p50_us"].is_null());
         assert!(v["ratio_ours_over_cyclictest"]["max"].is_number());
