@@ -144,6 +144,13 @@ pub struct GraphConfig {
     pub failsafe: FailSafe,
     /// A task that has not published for this long (ms) is reported as stopped.
     pub watchdog_ms: u64,
+    /// Restart a controller or observer that dies (the plant and sensor are never restarted:
+    /// their death stops the run).
+    pub restart: bool,
+    /// Most restarts per task.
+    pub max_restarts: u32,
+    /// Wait before the first restart (ms), doubled for each further one (at most 2 s).
+    pub restart_backoff_ms: u64,
     /// Lockstep runs pin every task to this CPU (none: each task's own `cpu`).
     pub lockstep_cpu: Option<usize>,
     /// Per-kind timing.
@@ -158,10 +165,23 @@ impl Default for GraphConfig {
             stale_after: 20,
             failsafe: FailSafe::Zero,
             watchdog_ms: 1000,
+            restart: true,
+            max_restarts: 5,
+            restart_backoff_ms: 100,
             lockstep_cpu: Some(0),
             tasks: GraphTasks::default(),
         }
     }
+}
+
+/// Fault injection for tests and studies (off by default).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FaultConfig {
+    /// A controller (e.g. `controller.1`) that receives one non-finite measurement.
+    pub nan_task: Option<String>,
+    /// When (s) it does.
+    pub nan_at_s: f64,
 }
 
 /// The whole configuration.
@@ -209,6 +229,9 @@ pub struct Config {
     /// Process graph.
     #[serde(default)]
     pub graph: GraphConfig,
+    /// Fault injection.
+    #[serde(default)]
+    pub faults: FaultConfig,
 }
 
 fn d_scenario() -> u8 {

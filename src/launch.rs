@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use flotilla_ipc_types::{service, StatusBlock};
+use flotilla_ipc_types::{service, ControllerStateBlock, ObserverStateBlock, StatusBlock};
 use flotilla_runtime::clock::now_ns;
 use flotilla_runtime::metrics::{LatencyRecorder, Percentiles, TaskMetrics};
 use flotilla_runtime::rt::machine_info;
@@ -16,7 +16,7 @@ use flotilla_runtime::{cleanup_stale, install_stop_handler, RunId};
 use serde_json::json;
 
 use crate::config::Config;
-use crate::exec::graph::{self, TaskInstance};
+use crate::exec::graph::{self, Role, TaskInstance};
 use crate::exec::inprocess;
 use crate::exec::task::{result_path, Mode, TaskResult};
 use crate::sim::{self, Overrides};
@@ -76,14 +76,15 @@ fn pct_json(p: &Percentiles) -> serde_json::Value {
     json!({"p50": p.p50, "p99": p.p99, "p999": p.p999, "max": p.max, "mean": p.mean, "count": p.count})
 }
 
-fn spawn(
+/// The command line of every task (the same binary, `flotilla task ...`).
+fn child_specs(
     cfg: &Config,
     mode: Mode,
     dir: &Path,
     run: &RunId,
     epoch_ns: u64,
     tasks: &[TaskInstance],
-) -> Result<Supervisor> {
+) -> Result<Vec<ChildSpec>> {
     let exe = std::env::current_exe().context("cannot find the flotilla executable")?;
     let cfg_path = dir.join("config.resolved.json");
     std::fs::write(&cfg_path, serde_json::to_vec_pretty(cfg)?)
@@ -93,30 +94,57 @@ fn spawn(
         Mode::Realtime => "realtime",
         Mode::Lockstep => "lockstep",
     };
-    let specs = tasks.iter().map(|t| {
-        ChildSpec::new(
-            t.name.clone(),
-            exe.clone(),
-            [
-                "task".to_string(),
-                "--name".into(),
+    Ok(tasks
+        .iter()
+        .map(|t| {
+            ChildSpec::new(
                 t.name.clone(),
-                "--config".into(),
-                cfg_path.display().to_string(),
-                "--prefix".into(),
-                run.prefix.clone(),
-                "--root".into(),
-                run.root.display().to_string(),
-                "--epoch-ns".into(),
-                epoch_ns.to_string(),
-                "--mode".into(),
-                mode_s.into(),
-                "--out".into(),
-                dir.display().to_string(),
-            ],
-        )
-    });
-    Ok(Supervisor::spawn_with(specs, &SpawnOptions::default())?)
+                exe.clone(),
+                [
+                    "task".to_string(),
+                    "--name".into(),
+                    t.name.clone(),
+                    "--config".into(),
+                    cfg_path.display().to_string(),
+                    "--prefix".into(),
+                    run.prefix.clone(),
+                    "--root".into(),
+                    run.root.display().to_string(),
+                    "--epoch-ns".into(),
+                    epoch_ns.to_string(),
+                    "--mode".into(),
+                    mode_s.into(),
+                    "--out".into(),
+                    dir.display().to_string(),
+                ],
+            )
+        })
+        .collect())
+}
+
+/// One outage of a task: it died or went silent, and (perhaps) came back.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Outage {
+    /// Task name.
+    pub task: String,
+    /// What happened.
+    pub cause: String,
+    /// When the launcher noticed (s since the epoch).
+    pub noticed_s: f64,
+    /// When a replacement was started (s), for a death.
+    pub restarted_s: Option<f64>,
+    /// When the task published again (s).
+    pub recovered_s: Option<f64>,
+}
+
+/// What supervision collects beside the ending.
+#[derive(Default)]
+struct Supervision {
+    checks: Vec<Check>,
+    outages: Vec<Outage>,
+    restarts: std::collections::BTreeMap<String, u32>,
+    /// Current pid of every task.
+    pids: Vec<(String, u32)>,
 }
 
 /// Runs the graph and returns how it ended (the report is written in every case).
@@ -151,11 +179,18 @@ pub fn launch_with(
     let startup = Duration::from_millis(400 + 40 * tasks.len() as u64);
     let epoch_ns = now_ns() + startup.as_nanos() as u64;
     let started = Instant::now();
-    let mut sup = match spawn(&cfg, mode, &dir, &run, epoch_ns, &tasks) {
+    let specs = match child_specs(&cfg, mode, &dir, &run, epoch_ns, &tasks) {
         Ok(s) => s,
         Err(e) => {
             run.cleanup();
             return Err(e);
+        }
+    };
+    let mut sup = match Supervisor::spawn_with(specs.clone(), &SpawnOptions::default()) {
+        Ok(s) => s,
+        Err(e) => {
+            run.cleanup();
+            return Err(e.into());
         }
     };
     let pids = sup.pids();
@@ -170,18 +205,12 @@ pub fn launch_with(
         run.prefix,
         dir.display()
     );
-    let mut checks = Vec::new();
+    let mut sv = Supervision {
+        pids: pids.clone(),
+        ..Default::default()
+    };
     let ending = supervise(
-        &cfg,
-        mode,
-        &mut sup,
-        &run,
-        epoch_ns,
-        &tasks,
-        stop,
-        soak,
-        &pids,
-        &mut checks,
+        &cfg, mode, &mut sup, &run, epoch_ns, &tasks, &specs, &dir, stop, soak, &mut sv,
     );
     // Children write their results on the way out; give them the grace period, then make sure.
     let stopping = Instant::now();
@@ -190,7 +219,7 @@ pub fn launch_with(
     drop(sup);
     let wall = started.elapsed().as_secs_f64();
     let report = build_report(
-        &cfg, mode, &dir, &run, &tasks, &pids, &ending, &events, wall, stop_ms, soak, &checks,
+        &cfg, mode, &dir, &run, &tasks, &sv, &ending, &events, wall, stop_ms, soak,
     );
     run.cleanup();
     let left = run.leftovers();
@@ -205,6 +234,11 @@ pub fn launch_with(
     Ok((ending, soak_ok))
 }
 
+/// Restart delay before attempt `n` (0-based): the backoff doubled each time, at most 2 s.
+fn backoff(cfg: &Config, n: u32) -> Duration {
+    Duration::from_millis((cfg.graph.restart_backoff_ms << n.min(10)).min(2000))
+}
+
 #[allow(clippy::too_many_arguments)]
 fn supervise(
     cfg: &Config,
@@ -213,10 +247,11 @@ fn supervise(
     run: &RunId,
     epoch_ns: u64,
     tasks: &[TaskInstance],
+    specs: &[ChildSpec],
+    dir: &Path,
     stop: &std::sync::atomic::AtomicBool,
     soak: Option<&SoakOptions>,
-    pids: &[(String, u32)],
-    checks: &mut Vec<Check>,
+    sv: &mut Supervision,
 ) -> Ending {
     let tr = Transport::open(run, "launcher");
     let mut next_check = soak.map(|o| o.check_every.max(1.0).min(cfg.duration - 1.0).max(0.5));
@@ -230,9 +265,35 @@ fn supervise(
             (t.name.clone(), s, u64::MAX, Instant::now())
         })
         .collect();
+    // The latest state of every restartable task, kept to resume a replacement from.
+    let restartable = |t: &TaskInstance| {
+        mode == Mode::Realtime
+            && cfg.graph.restart
+            && matches!(t.role, Role::Controller | Role::Observer)
+    };
+    let mut ctrl_state: Vec<(String, Subscriber<ControllerStateBlock>)> = Vec::new();
+    let mut obs_state: Vec<(String, Subscriber<ObserverStateBlock>)> = Vec::new();
+    if let Ok(tr) = &tr {
+        for t in tasks.iter().filter(|t| restartable(t)) {
+            match t.role {
+                Role::Controller => {
+                    if let Ok(s) = tr.subscriber(&service::state(&t.name)) {
+                        ctrl_state.push((t.name.clone(), s));
+                    }
+                }
+                _ => {
+                    if let Ok(s) = tr.subscriber(&service::state(&t.name)) {
+                        obs_state.push((t.name.clone(), s));
+                    }
+                }
+            }
+        }
+    }
+    let mut pending: Vec<(String, Instant)> = Vec::new();
     let duration = Duration::from_secs_f64(cfg.duration);
     let start_wait = Duration::from_nanos(epoch_ns.saturating_sub(now_ns()));
     let t0 = Instant::now();
+    let since_epoch = |t0: Instant| t0.elapsed().as_secs_f64() - start_wait.as_secs_f64();
     let hard_end =
         start_wait + duration + Duration::from_secs(if mode == Mode::Lockstep { 3600 } else { 10 });
     // Lockstep tasks may legitimately wait on a loaded machine; a dead one is noticed by
@@ -250,20 +311,95 @@ fn supervise(
             eprintln!();
             return Ending::Interrupted;
         }
+        for (_, s) in ctrl_state.iter_mut() {
+            let _ = s.latest();
+        }
+        for (_, s) in obs_state.iter_mut() {
+            let _ = s.latest();
+        }
+        let elapsed = t0.elapsed();
+        let in_run = elapsed < start_wait + duration;
         for ev in sup.poll() {
-            if !ev.success() {
-                let what = match &ev {
-                    ChildEvent::Exited { name, code } => {
-                        format!("task {name} exited with code {code}")
-                    }
-                    ChildEvent::Signaled { name, signal } => {
-                        format!("task {name} was killed by signal {signal}")
-                    }
-                };
-                eprintln!();
-                return Ending::Failed(what);
+            if ev.success() {
+                exited += 1;
+                continue;
             }
-            exited += 1;
+            let what = match &ev {
+                ChildEvent::Exited { name, code } => format!("task {name} exited with code {code}"),
+                ChildEvent::Signaled { name, signal } => {
+                    format!("task {name} was killed by signal {signal}")
+                }
+            };
+            let task = tasks.iter().find(|t| t.name == ev.name());
+            let n = sv.restarts.get(ev.name()).copied().unwrap_or(0);
+            if let Some(t) = task.filter(|t| restartable(t) && in_run && n < cfg.graph.max_restarts)
+            {
+                eprintln!(
+                    "\rflotilla: {what}; restarting it in {} ms (restart {} of at most {})",
+                    backoff(cfg, n).as_millis(),
+                    n + 1,
+                    cfg.graph.max_restarts
+                );
+                sv.outages.push(Outage {
+                    task: t.name.clone(),
+                    cause: what,
+                    noticed_s: since_epoch(t0),
+                    restarted_s: None,
+                    recovered_s: None,
+                });
+                pending.push((t.name.clone(), Instant::now() + backoff(cfg, n)));
+                continue;
+            }
+            eprintln!();
+            return Ending::Failed(what);
+        }
+        // Restarts that are due: resume from the last published state.
+        let mut i = 0;
+        while i < pending.len() {
+            if Instant::now() < pending[i].1 {
+                i += 1;
+                continue;
+            }
+            let (name, _) = pending.remove(i);
+            let n = sv.restarts.entry(name.clone()).or_insert(0);
+            *n += 1;
+            let saved = ctrl_state
+                .iter()
+                .find(|(t, _)| *t == name)
+                .and_then(|(_, s)| s.held().map(flotilla_ipc_types::save_block))
+                .or_else(|| {
+                    obs_state
+                        .iter()
+                        .find(|(t, _)| *t == name)
+                        .and_then(|(_, s)| s.held().map(flotilla_ipc_types::save_block))
+                });
+            let mut spec = specs
+                .iter()
+                .find(|s| s.name == name)
+                .expect("known task")
+                .clone();
+            spec.args.push("--join".into());
+            if let Some(bytes) = saved {
+                let path = dir.join("resume").join(format!("{name}-{n}.state"));
+                if std::fs::create_dir_all(path.parent().expect("has parent"))
+                    .and_then(|_| std::fs::write(&path, bytes))
+                    .is_ok()
+                {
+                    spec.args.push("--resume".into());
+                    spec.args.push(path.display().to_string());
+                }
+            }
+            match sup.add(spec, &SpawnOptions::default()) {
+                Ok(pid) => {
+                    if let Some(p) = sv.pids.iter_mut().find(|(t, _)| *t == name) {
+                        p.1 = pid;
+                    }
+                    if let Some(o) = sv.outages.iter_mut().rev().find(|o| o.task == name) {
+                        o.restarted_s = Some(since_epoch(t0));
+                    }
+                }
+                Err(e) => return Ending::Failed(format!("cannot restart {name}: {e}")),
+            }
         }
         if exited == tasks.len() {
             if tty {
@@ -271,7 +407,6 @@ fn supervise(
             }
             return Ending::Completed;
         }
-        let elapsed = t0.elapsed();
         if elapsed > hard_end {
             return Ending::Failed(format!(
                 "the run did not end within {:.0} s of its planned end",
@@ -279,7 +414,7 @@ fn supervise(
             ));
         }
         if let (Some(o), Some(at)) = (soak, next_check) {
-            let run_s = elapsed.as_secs_f64() - start_wait.as_secs_f64();
+            let run_s = since_epoch(t0);
             if run_s >= at {
                 // Checks while every task runs: the last one a second before the end.
                 let last = cfg.duration - 1.0;
@@ -293,7 +428,8 @@ fn supervise(
                 };
                 let c = Check {
                     t_s: run_s,
-                    tasks: pids
+                    tasks: sv
+                        .pids
                         .iter()
                         .map(|(n, p)| (n.clone(), resources(*p)))
                         .collect(),
@@ -302,10 +438,10 @@ fn supervise(
                 let rss: u64 = c.tasks.iter().filter_map(|t| t.1.map(|r| r.0)).sum();
                 let fds: u64 = c.tasks.iter().filter_map(|t| t.1.map(|r| r.1)).sum();
                 eprintln!("\rsoak check at {run_s:.0} s: {alive}/{} processes alive, resident {:.1} MiB, {fds} open descriptors", c.tasks.len(), rss as f64 / 1024.0);
-                checks.push(c);
+                sv.checks.push(c);
             }
         }
-        // Watchdog and progress from the status blocks.
+        // Watchdog, recoveries and progress from the status blocks.
         let (mut misses, mut worst, mut step) = (0u64, 0.0f64, 0u64);
         for (name, sub, last_seq, last_change) in status.iter_mut() {
             let Some(sub) = sub else { continue };
@@ -313,6 +449,18 @@ fn supervise(
                 if s.header.seq != *last_seq {
                     *last_seq = s.header.seq;
                     *last_change = Instant::now();
+                    if let Some(o) = sv
+                        .outages
+                        .iter_mut()
+                        .rev()
+                        .find(|o| o.task == *name && o.recovered_s.is_none())
+                    {
+                        let back = o.restarted_s.is_some() || !o.cause.contains("restart");
+                        if back {
+                            o.recovered_s = Some(since_epoch(t0));
+                            eprintln!("\rflotilla: task {name} publishes again ({:.3} s after the outage was noticed)", since_epoch(t0) - o.noticed_s);
+                        }
+                    }
                 }
                 misses += s.deadline_misses;
                 worst = worst.max(s.worst_ratio);
@@ -321,12 +469,35 @@ fn supervise(
                 }
             }
             let running = elapsed > start_wait + Duration::from_millis(500)
-                && (mode == Mode::Lockstep || elapsed < start_wait + duration);
-            if running && last_change.elapsed() > watchdog + Duration::from_millis(500) {
-                return Ending::Failed(format!(
-                    "task {name} stopped publishing (silent for more than {} ms)",
-                    watchdog.as_millis()
-                ));
+                && (mode == Mode::Lockstep || in_run);
+            let silent = last_change.elapsed() > watchdog + Duration::from_millis(500);
+            if running && silent {
+                let task = tasks.iter().find(|t| t.name == *name).expect("known");
+                let restarting = pending.iter().any(|(p, _)| p == name);
+                if restartable(task) {
+                    let open = sv
+                        .outages
+                        .iter()
+                        .any(|o| o.task == *name && o.recovered_s.is_none());
+                    if !open && !restarting {
+                        eprintln!("\rflotilla: task {name} stopped publishing (silent for more than {} ms); the plant applies the fail-safe", watchdog.as_millis());
+                        sv.outages.push(Outage {
+                            task: name.clone(),
+                            cause: format!(
+                                "stopped publishing for more than {} ms",
+                                watchdog.as_millis()
+                            ),
+                            noticed_s: since_epoch(t0),
+                            restarted_s: None,
+                            recovered_s: None,
+                        });
+                    }
+                } else {
+                    return Ending::Failed(format!(
+                        "task {name} stopped publishing (silent for more than {} ms)",
+                        watchdog.as_millis()
+                    ));
+                }
             }
         }
         if last_progress.elapsed() > Duration::from_millis(if tty { 250 } else { 5000 }) {
@@ -364,13 +535,12 @@ fn build_report(
     dir: &Path,
     run: &RunId,
     tasks: &[TaskInstance],
-    pids: &[(String, u32)],
+    sv: &Supervision,
     ending: &Ending,
     events: &[ChildEvent],
     wall_s: f64,
     stop_ms: f64,
     soak: Option<&SoakOptions>,
-    checks: &[Check],
 ) -> Result<bool> {
     let results = read_results(dir, tasks);
     let hist_dir = dir.join("histograms");
@@ -384,7 +554,8 @@ fn build_report(
     let mut total_cycles = 0u64;
     let mut total_misses = 0u64;
     for (t, (name, r)) in tasks.iter().zip(&results) {
-        let pid = pids
+        let pid = sv
+            .pids
             .iter()
             .find(|(n, _)| n == name)
             .map(|p| p.1)
@@ -421,6 +592,9 @@ fn build_report(
             "jitter_ns": pct_json(&s.jitter), "exec_ns": pct_json(&s.exec), "response_ns": pct_json(&s.response),
             "overhead_ns": overhead.as_ref().map(pct_json),
             "lost_inputs": r.lost_inputs,
+            "restarts": sv.restarts.get(name).copied().unwrap_or(0),
+            "resumed": r.resumed,
+            "faults": r.faults,
             "completed": r.completed, "error": r.error, "rt": r.rt,
         }));
     }
@@ -488,11 +662,15 @@ fn build_report(
         "config_hash": cfg.hash(),
         "run": {"prefix": run.prefix, "root": run.root},
         "tasks": task_rows,
+        "outages": sv.outages,
         "deadline_misses_total": total_misses,
         "cycles_total": total_cycles,
         "latency_ns": latency.as_ref().map(pct_json),
         "pickup_ns": pickup.as_ref().map(pct_json),
         "failsafe_engagements": plant.as_ref().map(|p| p.failsafe_engagements),
+        "failsafe_cycles": plant.as_ref().map(|p| p.failsafe_cycles),
+        "true_constraint_ratio": plant.as_ref().map(|p| p.true_constraint_ratio),
+        "failsafe_constraint_ratio": plant.as_ref().map(|p| p.failsafe_constraint_ratio),
         "dropped_trajectory_rows": plant.as_ref().map(|p| p.dropped_rows),
         "metrics": rt_fleet.as_ref().map(sim::metrics_json),
         "vessels": plant.as_ref().map(|p| p.vessels.iter().map(sim::metrics_json).collect::<Vec<_>>()),
@@ -517,7 +695,7 @@ fn build_report(
             cfg,
             ending,
             &results,
-            checks,
+            &sv.checks,
             total_cycles,
             total_misses,
             rt_fleet.as_ref(),

@@ -197,11 +197,17 @@ impl Supervisor {
         Ok(sup)
     }
 
-    /// Starts one more child.
+    /// Starts one more child. A name may be reused once its previous child has ended and
+    /// been reaped (a restart): the new child replaces it.
     pub fn add(&mut self, spec: ChildSpec, options: &SpawnOptions) -> Result<u32, SupervisorError> {
-        if self.slots.iter().any(|s| s.name == spec.name) {
+        if self
+            .slots
+            .iter()
+            .any(|s| s.name == spec.name && s.ended.is_none())
+        {
             return Err(SupervisorError::DuplicateName(spec.name));
         }
+        self.slots.retain(|s| s.name != spec.name);
         let mut cmd = Command::new(&spec.program);
         cmd.args(&spec.args).stdin(Stdio::null());
         if options.capture_stdout {

@@ -17,8 +17,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use flotilla_ipc_types::{
-    service, CommandBlock, DisturbanceBlock, PlantBlock, SensorBlock, StatusBlock, FLAG_FAILSAFE,
-    FLAG_VALID,
+    service, CommandBlock, ControllerStateBlock, DisturbanceBlock, ObserverStateBlock, PlantBlock,
+    SensorBlock, StatusBlock, FLAG_FAILSAFE, FLAG_NUMERIC_ERROR, FLAG_VALID,
 };
 use flotilla_runtime::clock::now_ns;
 use flotilla_runtime::cycle::{CycleTimer, MissPolicy, Release};
@@ -68,6 +68,12 @@ pub struct TaskArgs {
     /// Run folder; the result goes to `<out>/tasks/<name>.json`.
     #[arg(long)]
     pub out: PathBuf,
+    /// A restart: join the running graph at the next release instead of the epoch.
+    #[arg(long)]
+    pub join: bool,
+    /// A restart: resume from this saved state block.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
 }
 
 /// Misses and worst jitter per time bucket, for "what happened before the observers
@@ -125,6 +131,12 @@ pub struct PlantResult {
     pub dropped_rows: u64,
     /// Times a vessel's commands went stale and the fail-safe was engaged.
     pub failsafe_engagements: u64,
+    /// Vessel-cycles spent under the fail-safe.
+    pub failsafe_cycles: u64,
+    /// Real time: max |z| / bound from the true state at the plant's own times.
+    pub true_constraint_ratio: f64,
+    /// The same over the cycles a vessel spent under the fail-safe (0 if none).
+    pub failsafe_constraint_ratio: f64,
 }
 
 /// What a task reports to the launcher (`<out>/tasks/<name>.json`).
@@ -161,6 +173,10 @@ pub struct TaskResult {
     /// Input samples never seen: gaps in the sequence numbers of the blocks this task read
     /// (a newer one overwrote them first, because a side was late).
     pub lost_inputs: u64,
+    /// Numeric faults: (time s, what happened); the task held its safe output.
+    pub faults: Vec<(f64, String)>,
+    /// The task was a restart that resumed from a saved state.
+    pub resumed: bool,
     /// Real time: execution time minus the task's own step (ports, timer, bookkeeping),
     /// encoded histogram.
     pub overhead: String,
@@ -204,6 +220,7 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         completed: false,
         lost: 0,
         overhead: LatencyRecorder::new(),
+        faults: Vec::new(),
     };
     let outcome = Transport::open(&run, &args.name)
         .map_err(anyhow::Error::from)
@@ -224,6 +241,8 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         completed: ctx.completed,
         error: outcome.as_ref().err().map(|e| format!("{e:#}")),
         lost_inputs: ctx.lost,
+        faults: ctx.faults,
+        resumed: args.resume.is_some(),
         overhead: ctx.overhead.encode()?,
         loop_s: now_ns().saturating_sub(args.epoch_ns) as f64 * 1e-9,
         plant: ctx.plant,
@@ -246,12 +265,14 @@ struct Ctx<'a> {
     completed: bool,
     lost: u64,
     overhead: LatencyRecorder,
+    faults: Vec<(f64, String)>,
 }
 
 /// Publishes the task's status block every few cycles.
 struct Status {
     port: Publisher<StatusBlock>,
     every: u64,
+    first: bool,
 }
 
 impl Status {
@@ -259,14 +280,16 @@ impl Status {
         Ok(Self {
             port: tr.publisher(&service::status(name))?,
             every,
+            first: true,
         })
     }
 
     #[inline]
     fn maybe(&mut self, k: u64, m: &TaskMetrics, worst_ratio: f64) -> Result<()> {
-        if !k.is_multiple_of(self.every) {
+        if !k.is_multiple_of(self.every) && !self.first {
             return Ok(());
         }
+        self.first = false;
         self.port.publish_with(|s| {
             s.header.seq = k / self.every;
             s.header.step = k;
@@ -333,7 +356,41 @@ impl Ctx<'_> {
     }
 
     fn timer(&self) -> CycleTimer {
-        CycleTimer::new(self.args.epoch_ns, self.inst.cycle)
+        if self.args.join {
+            // A restarted task joins the running graph at its next release.
+            CycleTimer::new_from_now(self.args.epoch_ns, self.inst.cycle)
+        } else {
+            CycleTimer::new(self.args.epoch_ns, self.inst.cycle)
+        }
+    }
+
+    /// The saved state to resume from, if this is a restart.
+    fn resume_block<T: flotilla_ipc_types::PlainData + flotilla_ipc_types::ZeroCopySend>(
+        &self,
+    ) -> Result<Option<T>> {
+        let Some(p) = &self.args.resume else {
+            return Ok(None);
+        };
+        let bytes =
+            std::fs::read(p).with_context(|| format!("cannot read saved state {}", p.display()))?;
+        let b = flotilla_ipc_types::load_block::<T>(&bytes).with_context(|| {
+            format!(
+                "saved state {} is not a state block of this build (layout v{})",
+                p.display(),
+                flotilla_ipc_types::LAYOUT_VERSION
+            )
+        })?;
+        Ok(Some(b))
+    }
+
+    /// Whether the configured numeric-fault injection hits this task at time t.
+    fn inject_nan(&self, t: f64, done: &mut bool) -> bool {
+        let f = &self.cfg.faults;
+        if *done || f.nan_task.as_deref() != Some(self.inst.name.as_str()) || t < f.nan_at_s {
+            return false;
+        }
+        *done = true;
+        true
     }
 
     fn end_ns(&self) -> u64 {
@@ -513,6 +570,13 @@ impl Ctx<'_> {
             }
             return Ok(());
         }
+        let mut state: Publisher<ObserverStateBlock> =
+            tr.publisher(&service::state(&self.inst.name))?;
+        if let Some(b) = self.resume_block::<ObserverStateBlock>()? {
+            if !task.restore(&b) {
+                bail!("saved state is of vessel {}, not {i}", b.vessel);
+            }
+        }
         let mut timer = self.timer();
         let mut last_seq = None;
         while let Some(rel) = self.next(&mut timer) {
@@ -527,13 +591,19 @@ impl Ctx<'_> {
                     if !fresh {
                         timer.metrics_mut().record_stale();
                     }
+                    let mut flags = 0;
                     out.publish_with(|b| {
                         let s0 = now_ns();
                         task.step(s, p, h, b);
                         step_ns = now_ns() - s0;
                         b.header.sample_ns = s.header.sample_ns;
                         b.header.publish_ns = now_ns();
+                        flags = b.header.flags;
                     })?;
+                    if flags & FLAG_NUMERIC_ERROR != 0 && self.faults.len() < 100 {
+                        self.faults.push((s.header.t, "non-finite disturbance estimate; held the last finite one and flagged the block".into()));
+                    }
+                    state.publish_with(|b| task.save(b))?;
                 }
                 _ => timer.metrics_mut().record_stale(),
             }
@@ -591,6 +661,15 @@ impl Ctx<'_> {
             return Ok(());
         }
         let zero = DisturbanceBlock::default();
+        let mut state: Publisher<ControllerStateBlock> =
+            tr.publisher(&service::state(&self.inst.name))?;
+        if let Some(b) = self.resume_block::<ControllerStateBlock>()? {
+            if !task.restore(&b) {
+                bail!("saved state is of vessel {}, not {i}", b.vessel);
+            }
+        }
+        let mut injected = false;
+        let mut faulty = Box::<SensorBlock>::default();
         let mut timer = self.timer();
         let mut last_seq = None;
         while let Some(rel) = self.next(&mut timer) {
@@ -600,18 +679,30 @@ impl Ctx<'_> {
                 count_gap(&mut last_seq, s.header.seq, &mut self.lost);
             }
             let (d, dfresh) = dist.latest_fresh()?;
-            if let Some(s) = s {
+            if let Some(mut s) = s {
                 if !fresh || !dfresh {
                     timer.metrics_mut().record_stale();
                 }
+                if self.inject_nan(s.header.t, &mut injected) {
+                    // Fault injection (configured): a non-finite measurement for this vessel.
+                    *faulty = *s;
+                    faulty.vessels[i].eta[0] = f64::NAN;
+                    s = &*faulty;
+                }
                 let d = d.unwrap_or(&zero);
+                let mut flags = 0;
                 out.publish_with(|b| {
                     let s0 = now_ns();
                     task.step(s, d, h, b);
                     step_ns = now_ns() - s0;
                     b.header.sample_ns = s.header.sample_ns;
                     b.header.publish_ns = now_ns();
+                    flags = b.header.flags;
                 })?;
+                if flags & FLAG_NUMERIC_ERROR != 0 && self.faults.len() < 100 {
+                    self.faults.push((s.header.t, "non-finite command (NaN or infinity from its inputs); held the last safe command and flagged the block".into()));
+                }
+                state.publish_with(|b| task.save(b))?;
             } else {
                 timer.metrics_mut().record_stale();
             }
@@ -656,6 +747,10 @@ impl Ctx<'_> {
         let mut pickup = LatencyRecorder::new();
         let mut worst = 0.0f64;
         let mut failsafe_engagements = 0u64;
+        let mut failsafe_cycles = 0u64;
+        let (mut true_ratio, mut failsafe_ratio) = (0.0f64, 0.0f64);
+        let leader = flotilla_tasks::reference::Leader::new(&setup.reference);
+        let bounds = flotilla_tasks::controller::Bounds::new(&setup.bounds);
 
         let result = if let Some(l) = self.listener(tr)? {
             flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
@@ -762,6 +857,19 @@ impl Ctx<'_> {
                         }
                     }
                     task.set_time(t_now);
+                    // The constraint as the sea sees it: true pose against the desired one now.
+                    let b = bounds.at(t_now);
+                    for (i, st) in task.plant.states.iter().enumerate() {
+                        let d = leader.desired(t_now, &setup.vessels[i].offset);
+                        let mut z = st.eta - d.eta;
+                        z.z = flotilla_tasks::math::wrap_angle(z.z);
+                        let r = flotilla_tasks::controller::Bounds::ratio(&b, &z);
+                        true_ratio = true_ratio.max(r);
+                        if failsafe[i] {
+                            failsafe_ratio = failsafe_ratio.max(r);
+                            failsafe_cycles += 1;
+                        }
+                    }
                     let mut step_ns = now_ns() - s0;
                     task.publish(rel.k, &mut block);
                     for i in 0..n {
@@ -806,6 +914,9 @@ impl Ctx<'_> {
             fleet,
             dropped_rows,
             failsafe_engagements,
+            failsafe_cycles,
+            true_constraint_ratio: true_ratio,
+            failsafe_constraint_ratio: failsafe_ratio,
         });
         result
     }
