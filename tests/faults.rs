@@ -1,0 +1,236 @@
+//! Process faults against the real binary and the real process graph: killed, stopped and
+//! numerically broken tasks.
+
+mod common;
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use common::*;
+
+/// Pid of the launcher's child running task `name`.
+fn task_pid(launcher: u32, name: &str) -> i32 {
+    let start = Instant::now();
+    loop {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "task {name} did not start"
+        );
+        let out = Command::new("pgrep")
+            .args([
+                "-P",
+                &launcher.to_string(),
+                "-f",
+                &format!("task --name {name} "),
+            ])
+            .output()
+            .unwrap();
+        if let Some(pid) = String::from_utf8_lossy(&out.stdout)
+            .split_whitespace()
+            .next()
+        {
+            return pid.parse().unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn signal(pid: i32, sig: i32) {
+    unsafe {
+        libc::kill(pid, sig);
+    }
+}
+
+fn killed_and_restarted(task: &str) {
+    let d = TmpDir::new(&format!("kill-{task}"));
+    let l = Launch::start(&["launch", "--duration", "6"], d.path());
+    let pid = task_pid(l.pid(), task);
+    std::thread::sleep(Duration::from_millis(2500));
+    signal(pid, libc::SIGKILL);
+    let out = l.wait(Duration::from_secs(60));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = report(d.path());
+    assert_eq!(r["outcome"], "completed");
+    let outages = r["outages"].as_array().unwrap();
+    assert_eq!(outages.len(), 1, "{outages:?}");
+    let o = &outages[0];
+    assert_eq!(o["task"], task);
+    assert!(o["cause"].as_str().unwrap().contains("signal 9"));
+    let (noticed, restarted, recovered) = (
+        o["noticed_s"].as_f64().unwrap(),
+        o["restarted_s"].as_f64().unwrap(),
+        o["recovered_s"].as_f64().unwrap(),
+    );
+    assert!(
+        noticed > 1.5 && noticed <= restarted && restarted <= recovered && recovered < 6.0,
+        "{o}"
+    );
+    let t = r["tasks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["name"] == task)
+        .unwrap();
+    assert_eq!(t["restarts"], 1);
+    assert_eq!(
+        t["resumed"], true,
+        "the replacement resumed from the saved state"
+    );
+    assert_ne!(
+        t["pid"].as_i64().unwrap(),
+        pid as i64,
+        "the report names the replacement"
+    );
+    // The plant held the vessel safe meanwhile, and the formation stayed inside its bounds.
+    if task.starts_with("controller") {
+        assert!(r["failsafe_engagements"].as_u64().unwrap() >= 1);
+    }
+    assert!(
+        r["true_constraint_ratio"].as_f64().unwrap() < 1.0,
+        "{}",
+        r["true_constraint_ratio"]
+    );
+    assert!(r["failsafe_constraint_ratio"].as_f64().unwrap() < 1.0);
+    assert_clean(&r);
+}
+
+#[test]
+fn a_killed_controller_is_restarted_from_its_state_while_the_plant_holds_its_vessel_safe() {
+    killed_and_restarted("controller.2");
+}
+
+#[test]
+fn a_killed_observer_is_restarted_from_its_state() {
+    killed_and_restarted("observer.1");
+}
+
+#[test]
+fn a_stopped_controller_is_reported_and_rejoins_after_sigcont() {
+    let d = TmpDir::new("sigstop");
+    let l = Launch::start(&["launch", "--duration", "7"], d.path());
+    let pid = task_pid(l.pid(), "controller.1");
+    std::thread::sleep(Duration::from_millis(2000));
+    signal(pid, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(2500)); // past the 1 s watchdog
+    signal(pid, libc::SIGCONT);
+    let out = l.wait(Duration::from_secs(60));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = report(d.path());
+    let o = r["outages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["task"] == "controller.1")
+        .expect("outage recorded")
+        .clone();
+    assert!(
+        o["cause"].as_str().unwrap().contains("stopped publishing"),
+        "{o}"
+    );
+    assert!(o["recovered_s"].as_f64().unwrap() > o["noticed_s"].as_f64().unwrap());
+    assert!(
+        r["failsafe_engagements"].as_u64().unwrap() >= 1,
+        "the plant applied the fail-safe"
+    );
+    let t = r["tasks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["name"] == "controller.1")
+        .unwrap();
+    assert_eq!(t["restarts"], 0);
+    assert_eq!(t["completed"], true, "it rejoined and ran to the end");
+    assert_clean(&r);
+}
+
+#[test]
+fn a_killed_plant_or_sensor_stops_the_whole_graph_with_a_clear_error() {
+    for task in ["plant", "sensor"] {
+        let d = TmpDir::new(&format!("kill-{task}"));
+        let l = Launch::start(&["launch", "--duration", "30"], d.path());
+        let pid = task_pid(l.pid(), task);
+        std::thread::sleep(Duration::from_millis(2000));
+        let killed = Instant::now();
+        signal(pid, libc::SIGKILL);
+        let out = l.wait(Duration::from_secs(30));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{err}");
+        assert!(
+            err.contains(&format!("task {task} was killed by signal 9")),
+            "{err}"
+        );
+        assert!(killed.elapsed() < Duration::from_secs(20));
+        let r = report(d.path());
+        assert!(
+            r["outcome"].as_str().unwrap().starts_with("failed"),
+            "{}",
+            r["outcome"]
+        );
+        assert!(r["teardown_ms"].as_f64().unwrap() < 1000.0);
+        assert_clean(&r);
+    }
+}
+
+#[test]
+fn a_non_finite_value_is_held_safe_flagged_and_named_in_the_report() {
+    let d = TmpDir::new("nan");
+    let base = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper.toml"))
+        .unwrap();
+    let cfg = d.path().join("nan.toml");
+    std::fs::write(
+        &cfg,
+        format!("{base}\n[faults]\nnan_task = \"controller.1\"\nnan_at_s = 1.5\n"),
+    )
+    .unwrap();
+    let out = launch(
+        &[
+            "launch",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "3",
+        ],
+        &d.path().join("run"),
+        Duration::from_secs(60),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = report(&d.path().join("run"));
+    let t = r["tasks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["name"] == "controller.1")
+        .unwrap();
+    let faults = t["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    let (at, cause) = (
+        faults[0][0].as_f64().unwrap(),
+        faults[0][1].as_str().unwrap(),
+    );
+    assert!((1.5..1.6).contains(&at), "at {at}");
+    assert!(
+        cause.contains("non-finite") && cause.contains("held the last safe command"),
+        "{cause}"
+    );
+    // Nothing else broke: every other task has no fault and the constraint held.
+    assert!(r["tasks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|t| t["name"] != "controller.1")
+        .all(|t| t["faults"].as_array().unwrap().is_empty()));
+    assert!(r["metrics"]["constraint_ratio"].as_f64().unwrap() < 1.0);
+    assert_clean(&r);
+}
