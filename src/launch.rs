@@ -171,6 +171,14 @@ pub fn launch_with(
         );
     }
     let run = RunId::new_unique(RUN_TAG);
+    // Like cyclictest: keep the CPUs out of deep idle states for the whole run.
+    let pm_qos = match flotilla_runtime::rt::request_cpu_latency(0) {
+        Ok(f) => Ok(f),
+        Err(e) => {
+            eprintln!("flotilla: warning: {e}; wake-ups from idle may be slower");
+            Err(e)
+        }
+    };
     let tasks = match mode {
         Mode::Realtime => graph::instances(&cfg),
         Mode::Lockstep => graph::lockstep_instances(&cfg),
@@ -219,8 +227,20 @@ pub fn launch_with(
     drop(sup);
     let wall = started.elapsed().as_secs_f64();
     let report = build_report(
-        &cfg, mode, &dir, &run, &tasks, &sv, &ending, &events, wall, stop_ms, soak,
+        &cfg,
+        mode,
+        &dir,
+        &run,
+        &tasks,
+        &sv,
+        &ending,
+        &events,
+        wall,
+        stop_ms,
+        soak,
+        pm_qos.is_ok(),
     );
+    drop(pm_qos);
     run.cleanup();
     let left = run.leftovers();
     if !left.is_empty() {
@@ -541,6 +561,7 @@ fn build_report(
     wall_s: f64,
     stop_ms: f64,
     soak: Option<&SoakOptions>,
+    pm_qos: bool,
 ) -> Result<bool> {
     let results = read_results(dir, tasks);
     let hist_dir = dir.join("histograms");
@@ -683,6 +704,7 @@ fn build_report(
         },
         "machine": {
             "kernel": mi.kernel, "cpus": mi.cpus, "clocksource": mi.clocksource, "preempt_rt": mi.preempt_rt,
+            "cpu_dma_latency_granted": pm_qos,
             "sched_fifo_granted": all_fifo, "affinity_granted": all_affinity, "mlockall_granted": all_mlock,
             "warnings": warnings,
         },

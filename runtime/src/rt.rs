@@ -146,6 +146,20 @@ pub fn cpu_count() -> usize {
     }
 }
 
+/// Holds a PM QoS request on `/dev/cpu_dma_latency` (what cyclictest does by default): while
+/// the returned file stays open, the kernel keeps CPUs out of deep idle states whose exit
+/// latency exceeds `us` microseconds. `None` (with the reason) when not permitted.
+pub fn request_cpu_latency(us: i32) -> Result<std::fs::File, String> {
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")
+        .map_err(|e| format!("cannot open /dev/cpu_dma_latency: {e}"))?;
+    f.write_all(&us.to_ne_bytes())
+        .map_err(|e| format!("cannot write /dev/cpu_dma_latency: {e}"))?;
+    Ok(f)
+}
+
 /// Facts about the machine that shape timing results.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct MachineInfo {
