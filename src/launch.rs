@@ -131,6 +131,8 @@ pub struct Outage {
     pub cause: String,
     /// When the launcher noticed (s since the epoch).
     pub noticed_s: f64,
+    /// The process died (else it went silent).
+    pub died: bool,
     /// When a replacement was started (s), for a death.
     pub restarted_s: Option<f64>,
     /// When the task published again (s).
@@ -363,6 +365,7 @@ fn supervise(
                 sv.outages.push(Outage {
                     task: t.name.clone(),
                     cause: what,
+                    died: true,
                     noticed_s: since_epoch(t0),
                     restarted_s: None,
                     recovered_s: None,
@@ -475,7 +478,9 @@ fn supervise(
                         .rev()
                         .find(|o| o.task == *name && o.recovered_s.is_none())
                     {
-                        let back = o.restarted_s.is_some() || !o.cause.contains("restart");
+                        // A replaced task is back once its replacement publishes; a
+                        // silent one once it publishes again.
+                        let back = !o.died || o.restarted_s.is_some();
                         if back {
                             o.recovered_s = Some(since_epoch(t0));
                             eprintln!("\rflotilla: task {name} publishes again ({:.3} s after the outage was noticed)", since_epoch(t0) - o.noticed_s);
@@ -507,6 +512,7 @@ fn supervise(
                                 "stopped publishing for more than {} ms",
                                 watchdog.as_millis()
                             ),
+                            died: false,
                             noticed_s: since_epoch(t0),
                             restarted_s: None,
                             recovered_s: None,

@@ -232,5 +232,9 @@ fn a_non_finite_value_is_held_safe_flagged_and_named_in_the_report() {
         .filter(|t| t["name"] != "controller.1")
         .all(|t| t["faults"].as_array().unwrap().is_empty()));
     assert!(r["metrics"]["constraint_ratio"].as_f64().unwrap() < 1.0);
+    // The faulty sample, if the plant took it (a later command may overwrite it first on a
+    // loaded machine), is left out of the metrics and counted.
+    assert!(r["metrics"]["invalid_samples"].as_u64().unwrap() <= 1);
+    assert!(r["metrics"]["iae"]["x"].as_f64().is_some());
     assert_clean(&r);
 }

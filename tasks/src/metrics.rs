@@ -59,6 +59,9 @@ pub struct ControlMetrics {
     pub do_convergence_s: Option<f64>,
     /// Finite-time bound t_ix of Lemma 3.3 / eq 62 (s), `None` without a K3 term.
     pub t_ix_s: Option<f64>,
+    /// Samples left out because their error was not finite.
+    #[serde(default)]
+    pub invalid_samples: u64,
 }
 
 /// One sample fed to the accumulator.
@@ -101,6 +104,7 @@ pub struct Accumulator {
     last_do_ok: bool,
     /// The sample at t = 0 counts as "outside" only if it is.
     samples: u64,
+    invalid: u64,
 }
 
 impl Accumulator {
@@ -121,12 +125,18 @@ impl Accumulator {
             last_hgo_ok: true,
             last_do_ok: true,
             samples: 0,
+            invalid: 0,
         }
     }
 
-    /// Adds one sample.
+    /// Adds one sample; a sample with a non-finite error (a faulty task's output) is
+    /// counted in `invalid_samples` and otherwise left out.
     pub fn push(&mut self, s: &Sample) {
         let z = s.z;
+        if !crate::math::finite3(z) {
+            self.invalid += 1;
+            return;
+        }
         let a = z.abs();
         self.ise += z.component_mul(z) * s.dt;
         self.iae += a * s.dt;
@@ -176,6 +186,7 @@ impl Accumulator {
             hgo_convergence_s: when(self.last_hgo_ok, self.hgo_bad_until),
             do_convergence_s: when(self.last_do_ok, self.do_bad_until),
             t_ix_s,
+            invalid_samples: self.invalid,
         }
     }
 }
@@ -208,6 +219,7 @@ pub fn aggregate(v: &[ControlMetrics]) -> ControlMetrics {
         hgo_convergence_s: worst(&|m| m.hgo_convergence_s),
         do_convergence_s: worst(&|m| m.do_convergence_s),
         t_ix_s: worst(&|m| m.t_ix_s),
+        invalid_samples: v.iter().map(|m| m.invalid_samples).sum(),
     }
 }
 

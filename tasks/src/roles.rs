@@ -266,8 +266,13 @@ impl ObserverTask {
         if b.vessel as usize != self.i {
             return false;
         }
-        self.obs.restore(v3(&b.phi), v3(&b.prev_nu), v3(&b.prev_est), b.started != 0);
-        self.last_t = if b.last_t.is_nan() { None } else { Some(b.last_t) };
+        self.obs
+            .restore(v3(&b.phi), v3(&b.prev_nu), v3(&b.prev_est), b.started != 0);
+        self.last_t = if b.last_t.is_nan() {
+            None
+        } else {
+            Some(b.last_t)
+        };
         self.seq = b.header.seq;
         true
     }
@@ -348,8 +353,13 @@ impl ControllerTask {
             return false;
         }
         let n = (b.nodes as usize).min(MAX_RBF_NODES);
-        self.ctrl.restore(v3(&b.pf), b.started != 0, v3(&b.last_tau), &b.weights[..n]);
-        self.last_t = if b.last_t.is_nan() { None } else { Some(b.last_t) };
+        self.ctrl
+            .restore(v3(&b.pf), b.started != 0, v3(&b.last_tau), &b.weights[..n]);
+        self.last_t = if b.last_t.is_nan() {
+            None
+        } else {
+            Some(b.last_t)
+        };
         self.seq = b.header.seq;
         true
     }
