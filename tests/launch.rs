@@ -280,24 +280,57 @@ fn what_a_sigkilled_run_leaves_is_cleaned_by_the_next_launch() {
     let mut l = Launch::start(&["launch", "--duration", "30"], &d.path().join("first"));
     let stderr = l.child.as_mut().unwrap().stderr.take().unwrap();
     let mut line = String::new();
-    std::io::BufReader::new(stderr).read_line(&mut line).unwrap();
-    let prefix = line.split("run prefix ").nth(1).and_then(|s| s.split(',').next()).expect("prefix printed").to_string();
+    std::io::BufReader::new(stderr)
+        .read_line(&mut line)
+        .unwrap();
+    let prefix = line
+        .split("run prefix ")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .expect("prefix printed")
+        .to_string();
     std::thread::sleep(Duration::from_millis(2500));
-    let leftovers = || std::fs::read_dir("/dev/shm").unwrap().flatten().filter(|e| e.file_name().to_string_lossy().starts_with(&prefix)).count();
+    let leftovers = || {
+        std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+            .count()
+    };
     assert!(leftovers() > 0, "the running graph has shared memory");
     let mut child = l.child.take().unwrap();
     child.kill().unwrap(); // SIGKILL: no cleanup by the launcher
     child.wait().unwrap();
     // Its children stop on their own (parent-death signal) but leave their files.
     let start = Instant::now();
-    while Command::new("pgrep").args(["-f", &prefix]).output().unwrap().status.success() {
-        assert!(start.elapsed() < Duration::from_secs(10), "children of a killed launcher still run");
+    while Command::new("pgrep")
+        .args(["-f", &prefix])
+        .output()
+        .unwrap()
+        .status
+        .success()
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "children of a killed launcher still run"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
-    assert!(leftovers() > 0, "a SIGKILLed run leaves shared memory behind");
+    assert!(
+        leftovers() > 0,
+        "a SIGKILLed run leaves shared memory behind"
+    );
     // The next launch removes them and runs normally.
-    let out = launch(&["launch", "--duration", "1"], &d.path().join("second"), Duration::from_secs(60));
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = launch(
+        &["launch", "--duration", "1"],
+        &d.path().join("second"),
+        Duration::from_secs(60),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(String::from_utf8_lossy(&out.stderr).contains("leftovers of earlier runs"));
     assert_eq!(leftovers(), 0, "leftovers of the killed run removed");
     assert_clean(&report(&d.path().join("second")));

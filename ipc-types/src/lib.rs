@@ -5,7 +5,7 @@
 //! from different layouts refuse to connect instead of misreading memory.
 //! Blocks are plain data: no pointers, no heap, no tuples.
 
-use iceoryx2::prelude::ZeroCopySend;
+pub use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the block layout; part of every iceoryx2 type name below.
 pub const LAYOUT_VERSION: u32 = 1;
@@ -254,7 +254,9 @@ unsafe impl PlainData for ObserverStateBlock {}
 pub fn save_block<T: PlainData + ZeroCopySend>(v: &T) -> Vec<u8> {
     // SAFETY: type_name returns a static string; T is plain data, so its bytes are defined.
     let name = unsafe { <T as ZeroCopySend>::type_name() };
-    let body = unsafe { core::slice::from_raw_parts(v as *const T as *const u8, core::mem::size_of::<T>()) };
+    let body = unsafe {
+        core::slice::from_raw_parts(v as *const T as *const u8, core::mem::size_of::<T>())
+    };
     let mut out = Vec::with_capacity(name.len() + 1 + body.len());
     out.extend_from_slice(name.as_bytes());
     out.push(0);
@@ -330,15 +332,29 @@ mod tests {
 
     #[test]
     fn state_blocks_round_trip_and_refuse_other_layouts() {
-        let mut b = ObserverStateBlock { vessel: 3, started: 1, phi: [1.0, -2.0, 0.5], ..Default::default() };
+        let mut b = ObserverStateBlock {
+            vessel: 3,
+            started: 1,
+            phi: [1.0, -2.0, 0.5],
+            ..Default::default()
+        };
         b.header.seq = 42;
         let bytes = save_block(&b);
         assert_eq!(load_block::<ObserverStateBlock>(&bytes), Some(b));
-        assert!(load_block::<ControllerStateBlock>(&bytes).is_none(), "another type");
+        assert!(
+            load_block::<ControllerStateBlock>(&bytes).is_none(),
+            "another type"
+        );
         let mut other = bytes.clone();
         other[bytes.iter().position(|&c| c == 0).unwrap() - 1] = b'9'; // "...::v9"
-        assert!(load_block::<ObserverStateBlock>(&other).is_none(), "another layout version");
-        assert!(load_block::<ObserverStateBlock>(&bytes[..bytes.len() - 1]).is_none(), "truncated");
+        assert!(
+            load_block::<ObserverStateBlock>(&other).is_none(),
+            "another layout version"
+        );
+        assert!(
+            load_block::<ObserverStateBlock>(&bytes[..bytes.len() - 1]).is_none(),
+            "truncated"
+        );
     }
 
     #[test]
