@@ -527,6 +527,23 @@ impl Config {
                 return Err(bad(&format!("observer.k1[{j}]"), o.k1[j].to_string(), &format!("(k1 + k2 / epsilon) / m = {rate:.1} 1/s is too fast for step {} s: must be below 1 / step", self.step)));
             }
         }
+        if let Some(t) = &self.faults.nan_task {
+            let ok = t
+                .strip_prefix("controller.")
+                .and_then(|i| i.parse::<usize>().ok())
+                .is_some_and(|i| i < self.vessels.len());
+            if !ok {
+                return Err(bad(
+                    "faults.nan_task",
+                    format!("{t:?}"),
+                    &format!(
+                        "must name a controller of this fleet: controller.0 ..= controller.{}",
+                        self.vessels.len() - 1
+                    ),
+                ));
+            }
+            fin("faults.nan_at_s", self.faults.nan_at_s)?;
+        }
         pos("metrics.settle_band", self.metrics.settle_band)?;
         pos("metrics.hgo_tolerance", self.metrics.hgo_tolerance)?;
         pos("metrics.do_tolerance", self.metrics.do_tolerance)?;

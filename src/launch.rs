@@ -226,6 +226,13 @@ pub fn launch_with(
     let stopping = Instant::now();
     let events = sup.terminate_all(Duration::from_millis(700));
     let stop_ms = stopping.elapsed().as_secs_f64() * 1e3;
+    // A run whose tasks all exited cleanly but one left no result did not really complete.
+    let mut ending = ending;
+    if ending == Ending::Completed {
+        if let Some(t) = tasks.iter().find(|t| !result_path(&dir, &t.name).exists()) {
+            ending = Ending::Failed(format!("task {} wrote no result", t.name));
+        }
+    }
     drop(sup);
     let wall = started.elapsed().as_secs_f64();
     let report = build_report(
@@ -252,6 +259,10 @@ pub fn launch_with(
     match crate::plots::write_plots(&dir) {
         Ok(p) => println!("wrote {} plots in {}/plots", p.len(), dir.display()),
         Err(e) => eprintln!("flotilla: warning: no plots: {e:#}"),
+    }
+    match crate::report_md::write_report_md(&dir) {
+        Ok(p) => println!("wrote {}", p.display()),
+        Err(e) => eprintln!("flotilla: warning: no report.md: {e:#}"),
     }
     Ok((ending, soak_ok))
 }
@@ -724,6 +735,7 @@ fn build_report(
             ending,
             &results,
             &sv.checks,
+            &sv.outages,
             total_cycles,
             total_misses,
             rt_fleet.as_ref(),
@@ -766,6 +778,7 @@ fn soak_checks(
     ending: &Ending,
     results: &[(String, Option<TaskResult>)],
     checks: &[Check],
+    outages: &[Outage],
     cycles: u64,
     misses: u64,
     fleet: Option<&flotilla_tasks::metrics::ControlMetrics>,
@@ -777,11 +790,12 @@ fn soak_checks(
     let all_done = results
         .iter()
         .all(|(_, r)| r.as_ref().is_some_and(|r| r.completed));
+    let deaths = outages.iter().filter(|o| o.died).count();
     add(
         "no process died",
-        *ending == Ending::Completed && all_done,
+        *ending == Ending::Completed && all_done && deaths == 0,
         format!(
-            "outcome {ending:?}, {} of {} tasks ran to the end",
+            "outcome {ending:?}, {deaths} deaths (restarted), {} of {} tasks ran to the end",
             results
                 .iter()
                 .filter(|(_, r)| r.as_ref().is_some_and(|r| r.completed))

@@ -7,4 +7,5 @@ pub mod exec;
 pub mod launch;
 pub mod plots;
 pub mod record;
+pub mod report_md;
 pub mod sim;

@@ -192,6 +192,8 @@ pub fn sim(o: &Overrides) -> Result<()> {
     println!("wrote {}/trajectory.csv and summary.json", dir.display());
     let plots = crate::plots::write_plots(&dir)?;
     println!("wrote {} plots in {}/plots", plots.len(), dir.display());
+    let md = crate::report_md::write_report_md(&dir)?;
+    println!("wrote {}", md.display());
     Ok(())
 }
 

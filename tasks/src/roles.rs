@@ -306,10 +306,10 @@ impl ObserverTask {
         out.header.step = sensor.header.step;
         out.header.t = sensor.header.t;
         out.header.source = source::OBSERVER_BASE + i as u32;
-        out.header.flags = if est.iter().all(|x| x.is_finite()) {
-            FLAG_VALID
-        } else {
+        out.header.flags = if self.obs.faulted() {
             FLAG_VALID | FLAG_NUMERIC_ERROR
+        } else {
+            FLAG_VALID
         };
         out.vessel = i as u32;
         out.tau_d_hat = arr(&est);

@@ -25,6 +25,7 @@ pub struct Tsmdo {
     prev_nu: V3,
     prev_est: V3,
     started: bool,
+    faulted: bool,
 }
 
 impl Tsmdo {
@@ -40,6 +41,7 @@ impl Tsmdo {
             prev_nu: V3::zeros(),
             prev_est: V3::zeros(),
             started: false,
+            faulted: false,
         }
     }
 
@@ -59,6 +61,7 @@ impl Tsmdo {
     /// One step: `nu` is the velocity estimate at this step, `tau_applied` the command the
     /// plant applied over the previous step. Returns tau_d_hat for this step.
     pub fn step(&mut self, model: &VesselModel, nu: &V3, tau_applied: &V3, h: f64) -> V3 {
+        self.faulted = false;
         if self.started {
             let pn = self.prev_nu;
             let rhs =
@@ -73,6 +76,7 @@ impl Tsmdo {
         if !crate::math::finite3(&est) {
             // Hold the last finite estimate (the caller flags the block); keep Phi finite.
             self.phi = self.prev_nu;
+            self.faulted = true;
             return self.prev_est;
         }
         self.prev_nu = *nu;
@@ -91,6 +95,11 @@ impl Tsmdo {
         self.prev_nu = prev_nu;
         self.prev_est = prev_est;
         self.started = started;
+    }
+
+    /// Whether the last step produced a non-finite estimate (and held the previous one).
+    pub fn faulted(&self) -> bool {
+        self.faulted
     }
 
     /// The sliding variable Xi of the last step.
