@@ -3,7 +3,11 @@
 
 mod conditions;
 mod cyclictest;
+mod graph;
+mod graphrun;
+mod scale;
 mod stats;
+mod throughput;
 mod timer;
 mod transport;
 
@@ -42,6 +46,14 @@ enum Cmd {
     Transport(transport::TransportArgs),
     /// The runtime's CycleTimer against cyclictest: release jitter, alternating halves.
     Timer(timer::TimerArgs),
+    /// The paper's process graph (`flotilla launch`) against cyclictest, interleaved: per-task
+    /// jitter, runtime overhead, sensor-to-actuator latency, deadline misses.
+    Graph(graph::GraphArgs),
+    /// Lockstep (`flotilla launch --mode lockstep`) against in-process steps per second, and
+    /// the per-step cost split.
+    Throughput(throughput::ThroughputArgs),
+    /// The real-time graph for growing fleets: CPU, jitter, misses, latency; table and PNG.
+    Scale(scale::ScaleArgs),
     /// The pong side of `transport` (started by it; not for direct use).
     #[command(hide = true)]
     TransportPeer(transport::PeerArgs),
@@ -58,6 +70,9 @@ fn main() -> Result<()> {
         Cmd::TransportPeer(a) => return transport::peer(a),
         Cmd::Transport(a) => transport::run(&a)?,
         Cmd::Timer(a) => timer::run(&a)?,
+        Cmd::Graph(a) => graph::run(&a)?,
+        Cmd::Throughput(a) => throughput::run(&a)?,
+        Cmd::Scale(a) => scale::run(&a)?,
         Cmd::Inprocess { reps, n, duration } => {
             let cpu = std::fs::read_to_string("/proc/cpuinfo")
                 .ok()

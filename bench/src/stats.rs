@@ -113,6 +113,24 @@ impl UsBuckets {
     }
 }
 
+/// The microseconds of a bucket quantile that lies inside the histogram (None beyond it).
+pub fn exact_us(v: Option<BucketValue>) -> Option<f64> {
+    match v {
+        Some(BucketValue::Us(u)) => Some(u as f64),
+        _ => None,
+    }
+}
+
+/// `a / b` of two bucket quantiles, when both lie inside their histograms.
+pub fn bucket_ratio(a: Option<BucketValue>, b: Option<BucketValue>) -> Option<f64> {
+    exact_us(a).zip(exact_us(b)).and_then(|(a, b)| ratio(a, b))
+}
+
+/// Display form of a bucket quantile, `-` for none.
+pub fn show_bucket(v: Option<BucketValue>) -> String {
+    v.map_or_else(|| "-".into(), BucketValue::show)
+}
+
 /// `a / b`, or `None` when `b` is 0.
 pub fn ratio(a: f64, b: f64) -> Option<f64> {
     (b > 0.0).then(|| a / b)

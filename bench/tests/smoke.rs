@@ -1,5 +1,5 @@
-//! Smoke tests: both measuring subcommands run in a tiny configuration, exit 0, print their
-//! tables, write JSON with the expected keys and leave nothing in /dev/shm.
+//! Smoke tests: every measuring subcommand runs in a tiny configuration, exits 0, prints its
+//! tables, writes JSON with the expected keys and leaves nothing in /dev/shm.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -202,4 +202,207 @@ fn timer_runs_tiny() {
         assert!(v["cyclictest"].is_null());
         assert!(stdout.contains("NOT RUN"));
     }
+}
+
+/// The graph benchmarks drive target/release/flotilla (built by `cargo test --workspace`).
+fn assert_runs_clean(runs: &[Value]) {
+    assert!(!runs.is_empty(), "no runs in the JSON");
+    for r in runs {
+        let prefix = r["run"]["prefix"].as_str().expect("run.prefix");
+        assert!(prefix.starts_with("fl"), "{prefix}");
+        assert!(
+            shm_with_prefix(prefix).is_empty(),
+            "{prefix}: {:?}",
+            shm_with_prefix(prefix)
+        );
+        let root = r["run"]["root"].as_str().expect("run.root");
+        assert!(!Path::new(root).exists(), "{root} left behind");
+        assert_eq!(r["leftovers"], Value::Array(vec![]), "{r}");
+        assert_eq!(r["exit_code"], 0, "{r}");
+        for k in ["sched_fifo_granted", "affinity_granted", "mlockall_granted"] {
+            assert!(r["machine"][k].is_boolean(), "machine.{k} in {r}");
+        }
+        assert!(r["machine"]["kernel"].is_string());
+        assert!(r["machine"]["clocksource"].is_string());
+        assert!(r["cpu"]["tasks_user_s"].is_number());
+    }
+}
+
+fn assert_work_dir_removed(v: &Value) {
+    assert_eq!(v["kept"], false);
+    let dir = v["work_dir"].as_str().expect("work_dir");
+    assert!(!Path::new(dir).exists(), "run folders left in {dir}");
+}
+
+#[test]
+fn graph_runs_tiny_and_cleans_up() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let path = json_path("graph");
+    let (stdout, v) = run(&[
+        "graph",
+        "--duration",
+        "1",
+        "--no-cyclictest",
+        "--json",
+        path.to_str().unwrap(),
+    ]);
+    for needle in [
+        "jitter (us), all threads",
+        "graph run 1",
+        "graph run 2",
+        "graph, all 2 runs",
+        "jit p50",
+        "p99.9",
+        "ovh p50",
+        "ovh p99",
+        "controller.4",
+        "sensor-to-actuator latency (us)",
+        "pickup",
+        "deadline misses: graph",
+        "goal: graph jitter within 1.2x cyclictest",
+        "not decidable",
+        "goal: runtime overhead p99 < 5 us",
+        "NOT RUN",
+        "clocksource",
+        "SCHED_FIFO",
+    ] {
+        assert!(stdout.contains(needle), "missing {needle:?} in\n{stdout}");
+    }
+    assert_eq!(v["bench"], "graph");
+    for k in ["cpus", "kernel", "cpu_model", "clocksource"] {
+        assert!(!v["machine"][k].is_null(), "machine.{k}");
+    }
+    assert!(v["conditions"]["all_rt_granted"].is_boolean());
+    let runs = v["runs"].as_array().expect("runs");
+    assert_eq!(runs.len(), 2);
+    assert_runs_clean(runs);
+    assert!(v["cyclictest"].is_null());
+    let tasks = v["tasks"].as_array().expect("tasks");
+    assert_eq!(tasks.len(), 12);
+    for t in tasks {
+        for k in ["p50", "p99", "p999", "max"] {
+            assert!(t["jitter_us"][k].is_number(), "{k} of {t}");
+        }
+        assert!(t["overhead_us"]["p99"].is_number(), "{t}");
+        let cycles = t["cycles"].as_u64().unwrap();
+        assert!(
+            cycles > 1000 && cycles <= 2000,
+            "{cycles} cycles in 2 x 1 s"
+        );
+    }
+    let g = &v["graph"]["pooled_jitter"];
+    assert!(g["p50_us"].is_object(), "{g}");
+    assert!(g["samples"].as_u64().unwrap() > 12_000);
+    for k in ["latency_us", "controller_response_us", "pickup_us"] {
+        assert!(v["latency"][k]["p50"].is_number(), "latency.{k}");
+    }
+    assert!(v["goals"]["jitter_p50_within_1_2x"].is_null());
+    assert!(v["goals"]["overhead_p99_below_5us"].is_boolean());
+    assert_work_dir_removed(&v);
+}
+
+#[test]
+fn throughput_runs_tiny_and_cleans_up() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let path = json_path("throughput");
+    let (stdout, v) = run(&[
+        "throughput",
+        "--n",
+        "1",
+        "--duration",
+        "0.5",
+        "--json",
+        path.to_str().unwrap(),
+    ]);
+    for needle in [
+        "lockstep s",
+        "x real",
+        "steps/s",
+        "in-process s",
+        "ls / ip",
+        "us / step",
+        "plant wait",
+        "sum exec",
+        "wall - ip",
+        "goal: paper setup (N = 5)",
+        "not decidable",
+        "SCHED_FIFO",
+    ] {
+        assert!(stdout.contains(needle), "missing {needle:?} in\n{stdout}");
+    }
+    assert_eq!(v["bench"], "throughput");
+    let rows = v["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 1);
+    assert_runs_clean(rows);
+    let r = &rows[0];
+    assert_eq!(r["n"], 1);
+    assert_eq!(r["processes"], 4);
+    assert_eq!(r["steps"], 500);
+    for k in ["loop_s", "realtime_factor", "steps_per_s"] {
+        assert!(r["lockstep"][k].as_f64().unwrap() > 0.0, "lockstep.{k}");
+    }
+    assert!(r["inprocess"]["steps_per_s"].as_f64().unwrap() > 0.0);
+    assert!(r["ratio_lockstep_over_inprocess"].is_number());
+    for k in ["wall", "plant_wait_mean", "sum_exec_mean", "inprocess"] {
+        assert!(
+            r["per_step_us"][k].as_f64().unwrap() > 0.0,
+            "per_step_us.{k}"
+        );
+    }
+    assert!(v["goals"]["paper_at_least_20x"].is_null());
+    assert_work_dir_removed(&v);
+}
+
+#[test]
+fn scale_runs_tiny_plots_and_cleans_up() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let path = json_path("scale");
+    let plot = json_path("scale").with_extension("png");
+    let _ = std::fs::remove_file(&plot);
+    let (stdout, v) = run(&[
+        "scale",
+        "--n",
+        "1,2",
+        "--duration",
+        "1",
+        "--plot",
+        plot.to_str().unwrap(),
+        "--json",
+        path.to_str().unwrap(),
+    ]);
+    for needle in [
+        "procs",
+        "cpu s",
+        "cpu %",
+        "jit p99 all",
+        "jit p99 worst",
+        "jit max",
+        "miss %",
+        "lat p99",
+        "outcome",
+        "wrote plot",
+        "goal: 50 vessels",
+        "not decidable",
+        "cutime + cstime",
+    ] {
+        assert!(stdout.contains(needle), "missing {needle:?} in\n{stdout}");
+    }
+    assert_eq!(v["bench"], "scale");
+    let rows = v["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 2);
+    assert_runs_clean(rows);
+    for (r, procs) in rows.iter().zip([4, 6]) {
+        assert_eq!(r["processes"], procs);
+        assert!(r["cpu_tasks_s"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(r["jitter_p99_worst_task_us"].as_f64().unwrap() > 0.0);
+        assert!(r["jitter_pooled_us"]["p99"].as_f64().unwrap() > 0.0);
+        assert!(r["miss_percent"].is_number());
+        assert!(r["latency_p99_us"].as_f64().unwrap() > 0.0);
+    }
+    let png = std::fs::read(&plot).expect("plot written");
+    assert!(png.starts_with(b"\x89PNG"), "not a PNG");
+    let _ = std::fs::remove_file(&plot);
+    assert_eq!(v["plot"], plot.to_str().unwrap());
+    assert!(v["goals"]["n50_p99_within_2x_of_n5"].is_null());
+    assert_work_dir_removed(&v);
 }

@@ -1,0 +1,675 @@
+//! `flotilla-bench graph`: the main job's timing (the paper's 12-process graph at 1 kHz,
+//! driven through the real `flotilla launch`) against cyclictest with as many threads, run
+//! back to back and interleaved: ours, cyclictest, ours, cyclictest.
+//!
+//! Release jitter of every task (wake - release, from each task's hdrhistogram in
+//! `<out>/tasks/<name>.json`) is put into the same whole-microsecond buckets as cyclictest's
+//! `-h` histogram (truncated), and both tools' percentiles are read off those buckets the
+//! same way, so the ratios compare like with like. The runtime's own cost per cycle
+//! (`overhead_ns`), the sensor-to-actuator latency with its parts, and the deadline-miss rate
+//! come from the same runs.
+
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Result};
+use clap::Args;
+use flotilla::config::Config;
+use flotilla::exec::graph as fgraph;
+use flotilla_runtime::{LatencyRecorder, Percentiles, TaskMetrics};
+use serde_json::{json, Value};
+
+use crate::conditions::Machine;
+use crate::cyclictest;
+use crate::graphrun::{self, hdr_to_us_buckets, pct_us_json, us1, Activity, LaunchSpec, Watcher};
+use crate::stats::{bucket_ratio, show_bucket, show_ratio, BucketValue, UsBuckets};
+use crate::timer::PmQos;
+
+/// Options of `flotilla-bench graph`.
+#[derive(Debug, Clone, Args)]
+pub struct GraphArgs {
+    /// Seconds of each run (the graph's --duration, cyclictest's -D).
+    #[arg(long, default_value_t = 20)]
+    pub duration: u64,
+    /// Rounds of (ours, cyclictest).
+    #[arg(long, default_value_t = 2)]
+    pub rounds: u64,
+    /// cyclictest's histogram length in us (-h); also the length of our buckets.
+    #[arg(long, default_value_t = 20_000)]
+    pub hist_us: usize,
+    /// Do not run cyclictest (only our figures are printed).
+    #[arg(long)]
+    pub no_cyclictest: bool,
+    /// Do not try `apt-get install -y rt-tests` when cyclictest is missing.
+    #[arg(long)]
+    pub no_install: bool,
+    /// Hold /dev/cpu_dma_latency at 0 us while our graph runs, as cyclictest does for its
+    /// own runs (the runtime itself does not).
+    #[arg(long)]
+    pub pm_qos: bool,
+    /// Keep the run folders (printed) instead of removing them.
+    #[arg(long)]
+    pub keep: bool,
+}
+
+struct OursRun {
+    round: u64,
+    run: graphrun::LaunchRun,
+    pooled: UsBuckets,
+    activity: Activity,
+    pm_qos: String,
+}
+
+struct CtRun {
+    round: u64,
+    command: String,
+    pooled: UsBuckets,
+    dma_latency: Option<String>,
+    stderr: String,
+    activity: Activity,
+}
+
+struct Fig {
+    n: u64,
+    p50: Option<BucketValue>,
+    p99: Option<BucketValue>,
+    p999: Option<BucketValue>,
+    max_us: u64,
+    late: u64,
+    late_share: f64,
+}
+
+fn fig(b: &UsBuckets, period_us: u64) -> Fig {
+    Fig {
+        n: b.total(),
+        p50: b.quantile(0.5),
+        p99: b.quantile(0.99),
+        p999: b.quantile(0.999),
+        max_us: b.max_us,
+        late: b.count_at_or_above(period_us),
+        late_share: b.share_at_or_above(period_us),
+    }
+}
+
+fn fig_json(f: &Fig) -> Value {
+    json!({
+        "samples": f.n, "p50_us": f.p50, "p99_us": f.p99, "p999_us": f.p999, "max_us": f.max_us,
+        "later_than_period": f.late, "later_than_period_share": f.late_share,
+    })
+}
+
+fn row(label: &str, secs: u64, f: &Fig, misses: Option<(u64, u64)>) {
+    let (m, mp) = match misses {
+        Some((m, c)) if c > 0 => (m.to_string(), format!("{:.4}", m as f64 * 100.0 / c as f64)),
+        _ => ("-".into(), "-".into()),
+    };
+    println!(
+        "{:<26} {:>4} {:>9} {:>6} {:>6} {:>7} {:>7} {:>8} {:>9.4} {:>7} {:>8}",
+        label,
+        secs,
+        f.n,
+        show_bucket(f.p50),
+        show_bucket(f.p99),
+        show_bucket(f.p999),
+        f.max_us,
+        f.late,
+        f.late_share * 100.0,
+        m,
+        mp
+    );
+}
+
+fn pct(h: &hdrhistogram::Histogram<u64>) -> Percentiles {
+    Percentiles::from_histogram(h)
+}
+
+/// Runs `flotilla-bench graph`; prints the tables and returns the JSON document.
+pub fn run(a: &GraphArgs) -> Result<Value> {
+    if a.duration == 0 || a.rounds == 0 {
+        bail!("--duration and --rounds must be positive");
+    }
+    let machine = Machine::read();
+    let exe = graphrun::flotilla_exe()?;
+    let work = graphrun::WorkDir::new("graph", a.keep)?;
+    let mut cfg = Config::paper();
+    cfg.duration = a.duration as f64;
+    let cfg_path = work.path.join("paper.toml");
+    graphrun::write_config(&cfg, &cfg_path)?;
+    let instances = fgraph::instances(&cfg);
+    let threads = instances.len();
+    let period_us = (cfg.step * 1e6).round() as u64;
+    if a.hist_us as u64 <= period_us {
+        bail!("--hist-us must exceed the period ({period_us} us)");
+    }
+    let prio = instances
+        .iter()
+        .filter_map(|t| t.rt.priority)
+        .max()
+        .unwrap_or(80);
+    let (ct, notes) = if a.no_cyclictest {
+        (
+            Err("cyclictest skipped (--no-cyclictest)".to_string()),
+            Vec::new(),
+        )
+    } else {
+        cyclictest::ensure(!a.no_install)
+    };
+    let ct_version = ct.as_ref().ok().map(|p| cyclictest::version(p));
+
+    println!("flotilla-bench graph: the paper's process graph through `flotilla launch` against cyclictest, interleaved (ours, cyclictest, ...)");
+    machine.print();
+    println!("# flotilla    {}", exe.display());
+    for n in &notes {
+        println!("# cyclictest  {n}");
+    }
+    match (&ct, &ct_version) {
+        (Ok(p), Some(v)) => println!("# cyclictest  {} ({v})", p.display()),
+        (Err(why), _) => println!("# cyclictest  NOT RUN: {why}; only our figures are printed"),
+        _ => {}
+    }
+    println!(
+        "# settings    configs/paper.toml (built in): {} vessels, {threads} processes, period {period_us} us, SCHED_FIFO {}..{}; {} round(s) of {} s per tool; histogram {} us",
+        cfg.vessels.len(),
+        instances.iter().filter_map(|t| t.rt.priority).min().unwrap_or(0),
+        prio,
+        a.rounds,
+        a.duration,
+        a.hist_us
+    );
+    let pins: Vec<String> = ["plant", "sensor", "observer", "controller"]
+        .iter()
+        .zip([
+            &cfg.graph.tasks.plant,
+            &cfg.graph.tasks.sensor,
+            &cfg.graph.tasks.observer,
+            &cfg.graph.tasks.controller,
+        ])
+        .map(|(k, t)| {
+            format!(
+                "{k} cpu {} prio {}",
+                t.cpu.map_or("-".into(), |c| c.to_string()),
+                t.priority.map_or("-".into(), |p| p.to_string())
+            )
+        })
+        .collect();
+    println!(
+        "# compare     graph tasks pinned as configured ({}); cyclictest: {threads} threads, unpinned (no -a), all SCHED_FIFO {prio}, mlockall (-m)",
+        pins.join(", ")
+    );
+    let _ = std::io::stdout().flush();
+
+    let watcher = Watcher::start();
+    let mut ours: Vec<OursRun> = Vec::new();
+    let mut cts: Vec<CtRun> = Vec::new();
+    for round in 1..=a.rounds {
+        let out = work.path.join(format!("run-{round}"));
+        let guard = a.pm_qos.then(PmQos::hold_zero);
+        let pm_qos = match &guard {
+            None => "not held by the bench (the runtime does not request it)".to_owned(),
+            Some(Ok(_)) => "/dev/cpu_dma_latency held at 0 us by the bench (--pm-qos)".to_owned(),
+            Some(Err(e)) => format!("--pm-qos: NOT held: {e:#}"),
+        };
+        let t0 = Instant::now();
+        let run = graphrun::launch(&LaunchSpec {
+            config: &cfg_path,
+            duration: cfg.duration,
+            out: &out,
+            lockstep: false,
+            timeout: Duration::from_secs(a.duration + 60),
+        })?;
+        watcher.sample();
+        let activity = watcher.between(t0, Instant::now());
+        drop(guard);
+        let pooled = hdr_to_us_buckets(&run.pooled()?.jitter, a.hist_us);
+        println!("# ours {round}      {}", run.describe_conditions());
+        println!(
+            "# ours {round}      exit {:?}, wall {:.1} s, iceoryx2 files left: {}; foreign real-time processes: {}",
+            run.exit_code,
+            run.wall_s,
+            if run.leftovers.is_empty() { "none".to_owned() } else { run.leftovers.join(" ") },
+            activity.describe()
+        );
+        for w in run.report["machine"]["warnings"]
+            .as_array()
+            .into_iter()
+            .flatten()
+        {
+            println!("# WARNING     {}", w.as_str().unwrap_or(""));
+        }
+        if a.keep {
+            println!("# kept        {}", out.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&out);
+        }
+        ours.push(OursRun {
+            round,
+            run,
+            pooled,
+            activity,
+            pm_qos,
+        });
+        if let Ok(path) = &ct {
+            let args: Vec<String> = [
+                "-m",
+                "-p",
+                &prio.to_string(),
+                "-i",
+                &period_us.to_string(),
+                "-d",
+                "0",
+                "-t",
+                &threads.to_string(),
+                "-D",
+                &a.duration.to_string(),
+                "-q",
+                "-h",
+                &a.hist_us.to_string(),
+            ]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+            let t0 = Instant::now();
+            let o = cyclictest::run(
+                path,
+                &args,
+                Duration::from_secs(a.duration),
+                a.hist_us,
+                threads,
+            )?;
+            watcher.sample();
+            let activity = watcher.between(t0, Instant::now());
+            let mut pooled = UsBuckets::new(a.hist_us);
+            for t in &o.parsed.threads {
+                pooled.merge(t);
+            }
+            println!(
+                "# cyclictest {round} {}; {}; foreign real-time processes: {}",
+                o.command,
+                o.parsed
+                    .dma_latency
+                    .clone()
+                    .unwrap_or_else(|| "no /dev/cpu_dma_latency line".into()),
+                activity.describe()
+            );
+            cts.push(CtRun {
+                round,
+                command: o.command,
+                pooled,
+                dma_latency: o.parsed.dma_latency,
+                stderr: o.stderr.trim().to_owned(),
+                activity,
+            });
+        }
+        let _ = std::io::stdout().flush();
+    }
+    drop(watcher);
+    for e in cts
+        .iter()
+        .map(|c| c.stderr.as_str())
+        .filter(|s| !s.is_empty())
+        .collect::<std::collections::BTreeSet<_>>()
+    {
+        println!("# cyclictest stderr: {}", e.replace('\n', " | "));
+    }
+    println!("# PM QoS      ours: {}", ours[0].pm_qos);
+    let conditions_ok = ours.iter().all(|o| o.run.rt_granted());
+    if !conditions_ok {
+        println!("# WARNING     real-time treatment NOT granted in every run: the figures are not those of a real-time graph");
+    }
+
+    // Table 1: pooled jitter per run and over all runs.
+    println!();
+    println!(
+        "{:<26} {:>4} {:>9} {:>6} {:>6} {:>7} {:>7} {:>8} {:>9} {:>7} {:>8}",
+        "jitter (us), all threads",
+        "s",
+        "wake-ups",
+        "p50",
+        "p99",
+        "p99.9",
+        "max",
+        "> period",
+        "> period %",
+        "misses",
+        "miss %"
+    );
+    let misses = |r: &graphrun::LaunchRun| {
+        (
+            r.report["deadline_misses_total"].as_u64().unwrap_or(0),
+            r.report["cycles_total"].as_u64().unwrap_or(0),
+        )
+    };
+    let mut runs_json = Vec::new();
+    let mut ct_json = Vec::new();
+    for r in 1..=a.rounds {
+        if let Some(o) = ours.iter().find(|o| o.round == r) {
+            let f = fig(&o.pooled, period_us);
+            row(
+                &format!("graph run {r}"),
+                a.duration,
+                &f,
+                Some(misses(&o.run)),
+            );
+            let mut j = o.run.summary_json();
+            j["pooled_jitter"] = fig_json(&f);
+            j["foreign_activity"] = json!(o.activity);
+            j["pm_qos"] = json!(o.pm_qos);
+            runs_json.push(j);
+        }
+        if let Some(c) = cts.iter().find(|c| c.round == r) {
+            let f = fig(&c.pooled, period_us);
+            row(&format!("cyclictest run {r}"), a.duration, &f, None);
+            ct_json.push(json!({
+                "round": r, "command": c.command, "pooled_jitter": fig_json(&f),
+                "dma_latency": c.dma_latency, "stderr": c.stderr, "foreign_activity": c.activity,
+            }));
+        }
+    }
+    let mut ours_all = UsBuckets::new(a.hist_us);
+    let (mut m_all, mut c_all) = (0u64, 0u64);
+    for o in &ours {
+        ours_all.merge(&o.pooled);
+        let (m, c) = misses(&o.run);
+        m_all += m;
+        c_all += c;
+    }
+    let all = if a.rounds == 1 {
+        "1 run".to_owned()
+    } else {
+        format!("all {} runs", a.rounds)
+    };
+    let fo = fig(&ours_all, period_us);
+    let secs = a.duration * a.rounds;
+    row(&format!("graph, {all}"), secs, &fo, Some((m_all, c_all)));
+    let ct_all = (!cts.is_empty()).then(|| {
+        let mut b = UsBuckets::new(a.hist_us);
+        for c in &cts {
+            b.merge(&c.pooled);
+        }
+        b
+    });
+    let fc = ct_all.as_ref().map(|b| fig(b, period_us));
+    let (r50, r99) = match &fc {
+        Some(fc) => {
+            row(&format!("cyclictest, {all}"), secs, fc, None);
+            let r50 = bucket_ratio(fo.p50, fc.p50);
+            let r99 = bucket_ratio(fo.p99, fc.p99);
+            println!(
+                "{:<26} {:>4} {:>9} {:>6} {:>6} {:>7} {:>7}",
+                "graph / cyclictest",
+                "",
+                "",
+                show_ratio(r50),
+                show_ratio(r99),
+                show_ratio(bucket_ratio(fo.p999, fc.p999)),
+                show_ratio(crate::stats::ratio(fo.max_us as f64, fc.max_us as f64))
+            );
+            (r50, r99)
+        }
+        None => (None, None),
+    };
+
+    // Table 2: per task, all runs merged.
+    let names: Vec<String> = ours[0].run.tasks.iter().map(|t| t.name.clone()).collect();
+    let info = |name: &str| {
+        ours[0].run.report["tasks"]
+            .as_array()
+            .and_then(|v| v.iter().find(|t| t["name"] == name))
+            .cloned()
+            .unwrap_or(Value::Null)
+    };
+    println!();
+    println!(
+        "{:<13} {:>3} {:>4} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>9} {:>9} {:>7}",
+        "task",
+        "cpu",
+        "prio",
+        "phase",
+        "cycles",
+        "jit p50",
+        "p99",
+        "p99.9",
+        "max",
+        "p50/ct",
+        "p99/ct",
+        "ovh p50",
+        "ovh p99",
+        "misses"
+    );
+    let mut tasks_json = Vec::new();
+    let mut worst_ovh: Option<(String, u64)> = None;
+    let mut merged_by_name: Vec<(String, TaskMetrics)> = Vec::new();
+    for name in &names {
+        let mut m = TaskMetrics::new();
+        let mut ovh: Option<LatencyRecorder> = None;
+        for o in &ours {
+            if let Some(t) = o.run.tasks.iter().find(|t| t.name == *name) {
+                m.merge(&t.metrics)?;
+                if let Some(x) = &t.overhead {
+                    match &mut ovh {
+                        Some(acc) => acc.merge(x)?,
+                        None => ovh = Some(x.clone()),
+                    }
+                }
+            }
+        }
+        let j = pct(&m.jitter);
+        let b = hdr_to_us_buckets(&m.jitter, a.hist_us);
+        let (t50, t99) = match &fc {
+            Some(fc) => (
+                bucket_ratio(b.quantile(0.5), fc.p50),
+                bucket_ratio(b.quantile(0.99), fc.p99),
+            ),
+            None => (None, None),
+        };
+        let op = ovh.as_ref().map(|o| o.percentiles());
+        if let Some(p) = op {
+            if worst_ovh.as_ref().is_none_or(|w| p.p99 > w.1) {
+                worst_ovh = Some((name.clone(), p.p99));
+            }
+        }
+        let t = info(name);
+        println!(
+            "{:<13} {:>3} {:>4} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>9} {:>9} {:>7}",
+            name,
+            t["cpu"].as_u64().map_or("-".into(), |c| c.to_string()),
+            t["priority"].as_u64().map_or("-".into(), |c| c.to_string()),
+            us1(t["phase_ns"].as_u64()).trim_end_matches(".0"),
+            m.cycles,
+            us1(Some(j.p50)),
+            us1(Some(j.p99)),
+            us1(Some(j.p999)),
+            us1(Some(j.max)),
+            show_ratio(t50),
+            show_ratio(t99),
+            us1(op.map(|p| p.p50)),
+            us1(op.map(|p| p.p99)),
+            m.deadline_misses
+        );
+        tasks_json.push(json!({
+            "name": name, "cpu": t["cpu"], "priority": t["priority"], "phase_ns": t["phase_ns"],
+            "cycles": m.cycles, "deadline_misses": m.deadline_misses, "skipped": m.skipped,
+            "stale_inputs": m.stale_inputs,
+            "jitter_us": pct_us_json(&j), "exec_us": pct_us_json(&pct(&m.exec)),
+            "response_us": pct_us_json(&pct(&m.response)),
+            "overhead_us": op.as_ref().map(pct_us_json),
+            "ratio_to_cyclictest": {"p50": t50, "p99": t99},
+        }));
+        merged_by_name.push((name.clone(), m));
+    }
+    println!("(jitter = wake - release in us from each task's hdrhistogram, all runs merged; p50/ct and p99/ct: the task's whole-us bucket percentile over cyclictest's all-thread one; ovh = the runtime's own cost per cycle, execution minus the task's step; misses = response > deadline)");
+
+    // Latency and its parts.
+    let mut lat: Option<LatencyRecorder> = None;
+    let mut pick: Option<LatencyRecorder> = None;
+    for o in &ours {
+        for (acc, x) in [(&mut lat, &o.run.latency), (&mut pick, &o.run.pickup)] {
+            if let Some(x) = x {
+                match acc {
+                    Some(a) => a.merge(x)?,
+                    None => *acc = Some(x.clone()),
+                }
+            }
+        }
+    }
+    let plant_phase = info("plant")["phase_ns"].as_u64().unwrap_or(0);
+    let offsets: Vec<u64> = names
+        .iter()
+        .filter(|n| n.starts_with("controller."))
+        .filter_map(|n| info(n)["phase_ns"].as_u64())
+        .map(|p| p.saturating_sub(plant_phase))
+        .collect();
+    let mut ctl = TaskMetrics::new();
+    for (n, m) in &merged_by_name {
+        if n.starts_with("controller.") {
+            ctl.merge(m)?;
+        }
+    }
+    let plant_m = merged_by_name
+        .iter()
+        .find(|(n, _)| n == "plant")
+        .map(|(_, m)| pct(&m.jitter));
+    let resp = pct(&ctl.response);
+    let lp = lat.as_ref().map(|l| l.percentiles());
+    let pp = pick.as_ref().map(|l| l.percentiles());
+    let off_mean = if offsets.is_empty() {
+        None
+    } else {
+        Some(offsets.iter().sum::<u64>() / offsets.len() as u64)
+    };
+    println!();
+    println!(
+        "{:<62} {:>8} {:>8} {:>8} {:>8}",
+        "sensor-to-actuator latency (us), all runs", "p50", "p99", "p99.9", "max"
+    );
+    let prow = |label: &str, p: Option<Percentiles>| {
+        println!(
+            "{:<62} {:>8} {:>8} {:>8} {:>8}",
+            label,
+            us1(p.map(|p| p.p50)),
+            us1(p.map(|p| p.p99)),
+            us1(p.map(|p| p.p999)),
+            us1(p.map(|p| p.max))
+        );
+    };
+    prow(
+        "latency: plant's sample -> controller publishes the command",
+        lp,
+    );
+    println!(
+        "{:<62} {:>8}   (configured; {} .. {} over the controllers)",
+        "  = phase of the controller after the plant (mean)",
+        us1(off_mean),
+        us1(offsets.iter().min().copied()),
+        us1(offsets.iter().max().copied())
+    );
+    prow(
+        "  + controller response (release -> done), all controllers",
+        Some(resp),
+    );
+    prow(
+        "  - plant release jitter (the sample is taken at its wake)",
+        plant_m,
+    );
+    let predicted = match (off_mean, plant_m) {
+        (Some(o), Some(pj)) => Some((o + resp.p50).saturating_sub(pj.p50)),
+        _ => None,
+    };
+    println!(
+        "{:<62} {:>8}   (percentiles do not add; a check at p50 only)",
+        "  phase + response p50 - plant jitter p50",
+        us1(predicted)
+    );
+    prow(
+        "pickup: command published -> plant's next wake (applied)",
+        pp,
+    );
+    let round_trip = lp.zip(pp).map(|(l, p)| l.p50 + p.p50);
+    println!(
+        "{:<62} {:>8}   (one period = {period_us} us)",
+        "latency p50 + pickup p50",
+        us1(round_trip)
+    );
+
+    // Misses and goals.
+    let miss_rate = if c_all > 0 {
+        m_all as f64 / c_all as f64
+    } else {
+        0.0
+    };
+    println!();
+    println!(
+        "deadline misses: graph {m_all} of {c_all} task cycles ({:.4} %, response > deadline); jitter >= one period: graph {:.4} %, cyclictest {}",
+        miss_rate * 100.0,
+        fo.late_share * 100.0,
+        fc.as_ref().map_or("-".into(), |f| format!("{:.4} % of wake-ups ({} of {})", f.late_share * 100.0, f.late, f.n))
+    );
+    let met = |r: Option<f64>| match r {
+        Some(x) if x <= 1.2 => "met",
+        Some(_) => "NOT met",
+        None => "not decidable",
+    };
+    let caveat = if conditions_ok {
+        ""
+    } else {
+        " (real-time treatment not granted)"
+    };
+    println!(
+        "goal: graph jitter within 1.2x cyclictest (all threads): p50 {} ({}), p99 {} ({}){caveat}",
+        show_ratio(r50),
+        met(r50),
+        show_ratio(r99),
+        met(r99)
+    );
+    let ovh_met = worst_ovh.as_ref().map(|w| w.1 < 5_000);
+    println!(
+        "goal: runtime overhead p99 < 5 us in every task: worst {} = {} us ({}){caveat}",
+        worst_ovh.as_ref().map_or("-", |w| w.0.as_str()),
+        us1(worst_ovh.as_ref().map(|w| w.1)),
+        match ovh_met {
+            Some(true) => "met",
+            Some(false) => "NOT met",
+            None => "not decidable",
+        }
+    );
+    println!("(whole-us buckets, cyclictest's truncation, for both tools; '> period' = wake-ups at least one period late)");
+
+    let mut result = json!({
+        "bench": "graph",
+        "machine": machine,
+        "flotilla": exe,
+        "settings": {
+            "config": "configs/paper.toml (built in)", "vessels": cfg.vessels.len(), "processes": threads,
+            "period_us": period_us, "duration_s": a.duration, "rounds": a.rounds, "hist_us": a.hist_us,
+            "cyclictest_priority": prio, "pm_qos": a.pm_qos,
+        },
+        "conditions": {
+            "all_rt_granted": conditions_ok,
+            "cyclictest": match &ct { Ok(p) => json!({"path": p, "version": ct_version}), Err(e) => json!({"not_run": e}) },
+        },
+        "runs": runs_json,
+        "cyclictest_runs": ct_json,
+        "graph": {"pooled_jitter": fig_json(&fo), "deadline_misses": m_all, "cycles": c_all, "miss_rate": miss_rate},
+        "cyclictest": fc.as_ref().map(fig_json),
+        "ratio_graph_over_cyclictest": {"p50": r50, "p99": r99},
+        "tasks": tasks_json,
+        "latency": {
+            "latency_us": lp.as_ref().map(pct_us_json),
+            "controller_phase_after_plant_us_mean": off_mean.map(|v| v as f64 / 1e3),
+            "controller_response_us": pct_us_json(&resp),
+            "plant_jitter_us": plant_m.as_ref().map(pct_us_json),
+            "predicted_p50_us": predicted.map(|v| v as f64 / 1e3),
+            "pickup_us": pp.as_ref().map(pct_us_json),
+        },
+        "goals": {
+            "jitter_p50_within_1_2x": r50.map(|x| x <= 1.2),
+            "jitter_p99_within_1_2x": r99.map(|x| x <= 1.2),
+            "overhead_p99_below_5us": ovh_met,
+            "worst_overhead_task": worst_ovh.as_ref().map(|w| w.0.clone()),
+            "worst_overhead_p99_us": worst_ovh.as_ref().map(|w| w.1 as f64 / 1e3),
+        },
+    });
+    result["work_dir"] = json!(work.path);
+    result["kept"] = json!(a.keep);
+    Ok(result)
+}

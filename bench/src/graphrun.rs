@@ -1,0 +1,740 @@
+//! Driving the real `flotilla launch` binary as a subprocess for the graph benchmarks
+//! (`graph`, `throughput`, `scale`): writing a configuration, running the launcher, measuring
+//! the CPU time of its children, reading `report.json` and the per-task results, checking
+//! for leftovers, and watching the machine for other real-time processes meanwhile.
+
+use std::collections::BTreeMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use flotilla::config::Config;
+use flotilla_runtime::metrics::TaskMetricsWire;
+use flotilla_runtime::{LatencyRecorder, Percentiles, RunId, TaskMetrics};
+use serde::Serialize;
+use serde_json::{json, Value};
+
+/// The `flotilla` executable: `$FLOTILLA_BIN`, else next to this executable (or one folder
+/// up, for a test binary in `deps/`).
+pub fn flotilla_exe() -> Result<PathBuf> {
+    if let Some(p) = std::env::var_os("FLOTILLA_BIN") {
+        let p = PathBuf::from(p);
+        if p.is_file() {
+            return Ok(p);
+        }
+        bail!("FLOTILLA_BIN={} is not a file", p.display());
+    }
+    let me = std::env::current_exe().context("cannot find this executable")?;
+    let dir = me.parent().context("executable without a folder")?;
+    for d in [Some(dir), dir.parent()].into_iter().flatten() {
+        let p = d.join("flotilla");
+        if p.is_file() {
+            return Ok(p);
+        }
+    }
+    bail!(
+        "no `flotilla` executable next to {} (looked in {} and its parent); build it with \
+         `cargo build --release -p flotilla` (or `cargo build --release --workspace`), or set \
+         FLOTILLA_BIN to its path",
+        me.display(),
+        dir.display()
+    )
+}
+
+/// Staggers observers over [200, 450) us and controllers over [450, 950) us of the 1 ms
+/// period: the configured stagger (40 and 60 us in the paper) unless N vessels would not fit,
+/// then 250/N and 500/N us. Returns (observer stagger, controller stagger).
+pub fn fit_staggers(cfg: &mut Config) -> (f64, f64) {
+    let n = cfg.vessels.len().max(1) as f64;
+    let period_us = cfg.step * 1e6;
+    let t = &mut cfg.graph.tasks;
+    let obs_room = (0.45 * period_us - t.observer.phase_us).max(0.0);
+    let ctl_room = (0.95 * period_us - t.controller.phase_us).max(0.0);
+    t.observer.stagger_us = t.observer.stagger_us.min(obs_room / n);
+    t.controller.stagger_us = t.controller.stagger_us.min(ctl_room / n);
+    (t.observer.stagger_us, t.controller.stagger_us)
+}
+
+/// Writes `cfg` as TOML to `path` and checks that it loads back (validated) unchanged.
+pub fn write_config(cfg: &Config, path: &Path) -> Result<()> {
+    let text = toml::to_string(cfg).context("configuration to TOML")?;
+    std::fs::write(path, &text).with_context(|| format!("writing {}", path.display()))?;
+    let back = Config::load(path).with_context(|| format!("re-reading {}", path.display()))?;
+    if back != *cfg {
+        bail!(
+            "{} does not read back as the configuration written",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// A folder of the bench's own, removed on drop unless kept.
+pub struct WorkDir {
+    /// The folder.
+    pub path: PathBuf,
+    /// Keep it (`--keep`).
+    pub keep: bool,
+}
+
+impl WorkDir {
+    /// `<tmp>/flotilla-bench-<name>-<pid>`, created empty.
+    pub fn new(name: &str, keep: bool) -> Result<WorkDir> {
+        let path =
+            std::env::temp_dir().join(format!("flotilla-bench-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&path);
+        std::fs::create_dir_all(&path).with_context(|| format!("creating {}", path.display()))?;
+        Ok(WorkDir { path, keep })
+    }
+}
+
+impl Drop for WorkDir {
+    fn drop(&mut self) {
+        if !self.keep {
+            let _ = std::fs::remove_dir_all(&self.path);
+        }
+    }
+}
+
+/// Ticks per second of /proc's times.
+fn clk_tck() -> f64 {
+    // SAFETY: sysconf has no memory-safety preconditions.
+    let t = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    if t > 0 {
+        t as f64
+    } else {
+        100.0
+    }
+}
+
+/// The fields of /proc/<pid>/stat after the command name (field 3 is index 0).
+fn stat_fields(pid: u32) -> Option<(String, Vec<String>)> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let open = s.find('(')?;
+    let close = s.rfind(')')?;
+    let comm = s[open + 1..close].to_owned();
+    let rest = s[close + 1..]
+        .split_whitespace()
+        .map(str::to_owned)
+        .collect();
+    Some((comm, rest))
+}
+
+/// CPU time of the launcher and of its reaped children (its tasks), from /proc/<pid>/stat,
+/// and the launcher's whole rusage from wait4.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct CpuUse {
+    /// cutime of the launcher at the last read before it exited: the tasks' user time, s.
+    pub tasks_user_s: f64,
+    /// cstime likewise: the tasks' system time, s.
+    pub tasks_sys_s: f64,
+    /// The launcher's own utime + stime at the last read, s.
+    pub launcher_s: f64,
+    /// wait4's rusage of the launcher (itself plus every reaped descendant), user + sys, s.
+    pub rusage_total_s: f64,
+    /// Reads of /proc/<launcher>/stat.
+    pub reads: u64,
+}
+
+impl CpuUse {
+    /// The tasks' user + system time, s.
+    pub fn tasks_s(&self) -> f64 {
+        self.tasks_user_s + self.tasks_sys_s
+    }
+}
+
+/// One task's histograms, from `<out>/tasks/<name>.json`.
+pub struct TaskData {
+    /// Task name.
+    pub name: String,
+    /// Timing histograms and counters.
+    pub metrics: TaskMetrics,
+    /// The runtime's own cost per cycle (real time only).
+    pub overhead: Option<LatencyRecorder>,
+}
+
+/// What one `flotilla launch` gave.
+pub struct LaunchRun {
+    /// The command line.
+    pub command: String,
+    /// Exit code (None: killed by a signal).
+    pub exit_code: Option<i32>,
+    /// Wall time of the launcher process, s.
+    pub wall_s: f64,
+    /// CPU time.
+    pub cpu: CpuUse,
+    /// report.json.
+    pub report: Value,
+    /// Per task, in the report's order.
+    pub tasks: Vec<TaskData>,
+    /// The plant's sensor-to-actuator latency and pickup histograms.
+    pub latency: Option<LatencyRecorder>,
+    /// Command published -> plant's next wake.
+    pub pickup: Option<LatencyRecorder>,
+    /// iceoryx2 files of the run left after the launcher exited.
+    pub leftovers: Vec<String>,
+    /// The launcher's stderr (progress lines dropped).
+    pub stderr: String,
+}
+
+impl LaunchRun {
+    /// `report.outcome`.
+    pub fn outcome(&self) -> String {
+        self.report["outcome"].as_str().unwrap_or("?").to_owned()
+    }
+
+    /// SCHED_FIFO, affinity and mlockall all granted to every task.
+    pub fn rt_granted(&self) -> bool {
+        let m = &self.report["machine"];
+        m["sched_fifo_granted"] == true
+            && m["affinity_granted"] == true
+            && m["mlockall_granted"] == true
+    }
+
+    /// One line of what the run's tasks were granted, from `report.machine`.
+    pub fn describe_conditions(&self) -> String {
+        let m = &self.report["machine"];
+        let g = |k: &str| {
+            if m[k] == true {
+                "granted"
+            } else {
+                "REFUSED"
+            }
+        };
+        let warnings = m["warnings"].as_array().map_or(0, Vec::len);
+        format!(
+            "SCHED_FIFO {}, affinity {}, mlockall {} (all {} tasks); kernel {}, clocksource {}{}; outcome {}; {} warning(s)",
+            g("sched_fifo_granted"),
+            g("affinity_granted"),
+            g("mlockall_granted"),
+            self.report["processes"],
+            m["kernel"].as_str().unwrap_or("?"),
+            m["clocksource"].as_str().unwrap_or("?"),
+            if m["preempt_rt"] == true { ", PREEMPT_RT" } else { "" },
+            self.outcome(),
+            warnings
+        )
+    }
+
+    /// Every task's jitter (lockstep: wait) histogram merged.
+    pub fn pooled(&self) -> Result<TaskMetrics> {
+        let mut all = TaskMetrics::new();
+        for t in &self.tasks {
+            all.merge(&t.metrics)?;
+        }
+        Ok(all)
+    }
+
+    /// The JSON summary of this run kept by the benchmarks.
+    pub fn summary_json(&self) -> Value {
+        json!({
+            "command": self.command,
+            "exit_code": self.exit_code,
+            "wall_s": self.wall_s,
+            "cpu": self.cpu,
+            "outcome": self.outcome(),
+            "run": self.report["run"],
+            "machine": self.report["machine"],
+            "processes": self.report["processes"],
+            "deadline_misses_total": self.report["deadline_misses_total"],
+            "cycles_total": self.report["cycles_total"],
+            "leftovers": self.leftovers,
+            "launcher_stderr": self.stderr,
+        })
+    }
+}
+
+/// What to launch.
+pub struct LaunchSpec<'a> {
+    /// `--config`.
+    pub config: &'a Path,
+    /// `--duration` (s).
+    pub duration: f64,
+    /// `--out` (created by the launcher; removed first if present).
+    pub out: &'a Path,
+    /// `--mode lockstep`.
+    pub lockstep: bool,
+    /// Kill the launcher (SIGTERM, then SIGKILL) after this long.
+    pub timeout: Duration,
+}
+
+fn read_pipe(p: Option<impl Read + Send + 'static>) -> std::thread::JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut s = String::new();
+        if let Some(mut p) = p {
+            let _ = p.read_to_string(&mut s);
+        }
+        s
+    })
+}
+
+fn rusage_s(r: &libc::rusage) -> f64 {
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(r.ru_utime) + t(r.ru_stime)
+}
+
+/// Runs `flotilla launch` and reads what it wrote. Fails when the launcher wrote no
+/// report; a launch that ended badly but wrote its report is returned (see `exit_code` and
+/// `outcome()`).
+pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
+    let exe = flotilla_exe()?;
+    let _ = std::fs::remove_dir_all(spec.out);
+    let mut args: Vec<String> = vec![
+        "launch".into(),
+        "--config".into(),
+        spec.config.display().to_string(),
+        "--duration".into(),
+        format!("{}", spec.duration),
+        "--out".into(),
+        spec.out.display().to_string(),
+    ];
+    if spec.lockstep {
+        args.push("--mode".into());
+        args.push("lockstep".into());
+    }
+    let command = std::iter::once(exe.display().to_string())
+        .chain(args.iter().cloned())
+        .collect::<Vec<_>>()
+        .join(" ");
+    let started = Instant::now();
+    let mut child = Command::new(&exe)
+        .args(&args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .with_context(|| format!("starting {command}"))?;
+    let pid = child.id();
+    let out_t = read_pipe(child.stdout.take());
+    let err_t = read_pipe(child.stderr.take());
+    let tck = clk_tck();
+    let mut cpu = CpuUse::default();
+    let mut sent_term = false;
+    let mut status = 0i32;
+    // SAFETY: an all-zero rusage is a valid value.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    loop {
+        // Read the times first: once wait4 reaps the launcher its /proc entry is gone.
+        if let Some((_, f)) = stat_fields(pid) {
+            let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok());
+            if let (Some(u), Some(s), Some(cu), Some(cs)) = (num(11), num(12), num(13), num(14)) {
+                cpu.launcher_s = (u + s) / tck;
+                cpu.tasks_user_s = cu / tck;
+                cpu.tasks_sys_s = cs / tck;
+                cpu.reads += 1;
+            }
+        }
+        // SAFETY: pid is our child; status and ru are valid for writes.
+        let r = unsafe { libc::wait4(pid as i32, &mut status, libc::WNOHANG, &mut ru) };
+        if r == pid as i32 {
+            break;
+        }
+        if r < 0 {
+            bail!("wait4 on {command}: {}", std::io::Error::last_os_error());
+        }
+        let waited = started.elapsed();
+        if waited > spec.timeout && !sent_term {
+            // SAFETY: plain signal to our own child.
+            unsafe { libc::kill(pid as i32, libc::SIGTERM) };
+            sent_term = true;
+        } else if waited > spec.timeout + Duration::from_secs(10) {
+            // SAFETY: as above.
+            unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let wall_s = started.elapsed().as_secs_f64();
+    cpu.rusage_total_s = rusage_s(&ru);
+    let exit_code = libc::WIFEXITED(status).then(|| libc::WEXITSTATUS(status));
+    let _stdout = out_t.join().unwrap_or_default();
+    let stderr: String = err_t
+        .join()
+        .unwrap_or_default()
+        .lines()
+        .filter(|l| !l.trim_start().starts_with("t = ") && !l.trim().is_empty())
+        .collect::<Vec<_>>()
+        .join("\n");
+    if sent_term {
+        bail!(
+            "{command} did not finish within {:.0} s; stopped it. stderr: {}",
+            spec.timeout.as_secs_f64(),
+            stderr.replace('\n', " | ")
+        );
+    }
+    let report_path = spec.out.join("report.json");
+    let text = std::fs::read_to_string(&report_path).with_context(|| {
+        format!(
+            "{command} exited with {exit_code:?} and wrote no {}; stderr: {}",
+            report_path.display(),
+            stderr.replace('\n', " | ")
+        )
+    })?;
+    let report: Value = serde_json::from_str(&text)
+        .with_context(|| format!("parsing {}", report_path.display()))?;
+    let mut tasks = Vec::new();
+    for t in report["tasks"].as_array().into_iter().flatten() {
+        let name = t["name"].as_str().unwrap_or("").to_owned();
+        let path = spec.out.join("tasks").join(format!("{name}.json"));
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            continue; // the report says "no result" for it
+        };
+        let v: Value =
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+        let wire: TaskMetricsWire = serde_json::from_value(v["metrics"].clone()).with_context(|| {
+            format!(
+                "{}: `metrics` is not the runtime's TaskMetricsWire (is {} built from the same source as this bench? `cargo build --release --workspace`)",
+                path.display(),
+                exe.display()
+            )
+        })?;
+        let metrics = TaskMetrics::from_wire(&wire)?;
+        let overhead = v["overhead"]
+            .as_str()
+            .filter(|s| !s.is_empty())
+            .map(LatencyRecorder::decode)
+            .transpose()?;
+        tasks.push(TaskData {
+            name,
+            metrics,
+            overhead,
+        });
+    }
+    let plant_path = spec.out.join("tasks").join("plant.json");
+    let (mut latency, mut pickup) = (None, None);
+    if let Ok(text) = std::fs::read_to_string(&plant_path) {
+        let v: Value = serde_json::from_str(&text)?;
+        let dec = |k: &str| {
+            v["plant"][k]
+                .as_str()
+                .map(LatencyRecorder::decode)
+                .transpose()
+        };
+        latency = dec("latency")?;
+        pickup = dec("pickup")?;
+    }
+    let prefix = report["run"]["prefix"].as_str().unwrap_or("").to_owned();
+    let root = report["run"]["root"].as_str().unwrap_or("").to_owned();
+    let leftovers = if prefix.is_empty() {
+        vec!["report.json has no run.prefix".to_owned()]
+    } else {
+        RunId::from_parts(prefix, root)
+            .leftovers()
+            .iter()
+            .map(|p| p.display().to_string())
+            .collect()
+    };
+    Ok(LaunchRun {
+        command,
+        exit_code,
+        wall_s,
+        cpu,
+        report,
+        tasks,
+        latency,
+        pickup,
+        leftovers,
+        stderr,
+    })
+}
+
+/// A processes's scheduling facts from /proc.
+struct ProcInfo {
+    ppid: u32,
+    comm: String,
+    kthread: bool,
+    /// 1 SCHED_FIFO, 2 SCHED_RR.
+    policy: u32,
+    rt_priority: u32,
+}
+
+fn scan_procs() -> BTreeMap<u32, ProcInfo> {
+    let mut out = BTreeMap::new();
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return out;
+    };
+    for e in dir.flatten() {
+        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+            continue;
+        };
+        let Some((comm, f)) = stat_fields(pid) else {
+            continue;
+        };
+        let num = |i: usize| f.get(i).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
+        out.insert(
+            pid,
+            ProcInfo {
+                ppid: num(1) as u32,
+                comm,
+                kthread: num(6) & 0x0020_0000 != 0,
+                policy: num(38) as u32,
+                rt_priority: num(37) as u32,
+            },
+        );
+    }
+    out
+}
+
+/// One look at the machine: foreign (not ours) user-space real-time processes.
+#[derive(Debug, Clone)]
+struct Sample {
+    at: Instant,
+    /// `comm:prio` of every foreign SCHED_FIFO/RR user process.
+    foreign_rt: Vec<String>,
+    load1: f64,
+}
+
+/// Samples the machine once a second from a background thread: which user-space SCHED_FIFO
+/// or SCHED_RR processes exist that are not this process or its descendants (other people's
+/// real-time jobs compete with the measurement), and the load average.
+pub struct Watcher {
+    stop: Arc<AtomicBool>,
+    samples: Arc<Mutex<Vec<Sample>>>,
+    handle: Option<std::thread::JoinHandle<()>>,
+}
+
+fn load1() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .unwrap_or(f64::NAN)
+}
+
+fn sample_now() -> Sample {
+    let me = std::process::id();
+    let procs = scan_procs();
+    let ours = |mut pid: u32| {
+        for _ in 0..64 {
+            if pid == me {
+                return true;
+            }
+            match procs.get(&pid) {
+                Some(p) if p.ppid != 0 && p.ppid != pid => pid = p.ppid,
+                _ => return false,
+            }
+        }
+        false
+    };
+    let foreign_rt = procs
+        .iter()
+        .filter(|(pid, p)| {
+            !p.kthread && (p.policy == 1 || p.policy == 2) && **pid != me && !ours(**pid)
+        })
+        .map(|(_, p)| format!("{}:{}", p.comm, p.rt_priority))
+        .collect();
+    Sample {
+        at: Instant::now(),
+        foreign_rt,
+        load1: load1(),
+    }
+}
+
+/// Foreign real-time activity over an interval.
+#[derive(Debug, Clone, Serialize)]
+pub struct Activity {
+    /// Samples taken.
+    pub samples: usize,
+    /// Samples that saw at least one foreign real-time process.
+    pub samples_with_foreign_rt: usize,
+    /// Most foreign real-time processes seen at once.
+    pub max_foreign_rt: usize,
+    /// Their names (comm:priority), with the most processes of that name seen at once.
+    pub foreign_rt: BTreeMap<String, usize>,
+    /// 1-minute load average at the first and last sample.
+    pub load1_first: f64,
+    /// Likewise at the last.
+    pub load1_last: f64,
+}
+
+impl Activity {
+    /// `none seen in 20 samples` or `up to 12 at once, in 5 of 20 samples (5 x flotilla:77, ...)`
+    /// (`comm:priority`, with the most of that name at once).
+    pub fn describe(&self) -> String {
+        let base = if self.samples_with_foreign_rt == 0 {
+            format!("none seen in {} samples", self.samples)
+        } else {
+            let mut names: Vec<_> = self.foreign_rt.iter().collect();
+            names.sort_by(|a, b| b.1.cmp(a.1));
+            let shown: Vec<String> = names
+                .iter()
+                .take(4)
+                .map(|(n, c)| format!("{c} x {n}"))
+                .collect();
+            format!(
+                "up to {} at once, in {} of {} samples ({}{})",
+                self.max_foreign_rt,
+                self.samples_with_foreign_rt,
+                self.samples,
+                shown.join(", "),
+                if names.len() > 4 { ", ..." } else { "" }
+            )
+        };
+        format!(
+            "{base}; load average {:.2} -> {:.2}",
+            self.load1_first, self.load1_last
+        )
+    }
+}
+
+impl Watcher {
+    /// Starts sampling now (first sample taken before returning).
+    pub fn start() -> Watcher {
+        let stop = Arc::new(AtomicBool::new(false));
+        let samples = Arc::new(Mutex::new(vec![sample_now()]));
+        let (s2, v2) = (stop.clone(), samples.clone());
+        let handle = std::thread::Builder::new()
+            .name("bench-watcher".into())
+            .spawn(move || {
+                while !s2.load(Ordering::Relaxed) {
+                    for _ in 0..10 {
+                        std::thread::sleep(Duration::from_millis(100));
+                        if s2.load(Ordering::Relaxed) {
+                            return;
+                        }
+                    }
+                    let s = sample_now();
+                    if let Ok(mut v) = v2.lock() {
+                        v.push(s);
+                    }
+                }
+            })
+            .ok();
+        Watcher {
+            stop,
+            samples,
+            handle,
+        }
+    }
+
+    /// Takes one more sample now (e.g. at the end of a run).
+    pub fn sample(&self) {
+        let s = sample_now();
+        if let Ok(mut v) = self.samples.lock() {
+            v.push(s);
+        }
+    }
+
+    /// What was seen between `from` and `to`.
+    pub fn between(&self, from: Instant, to: Instant) -> Activity {
+        let v = self.samples.lock().map(|v| v.clone()).unwrap_or_default();
+        let inside: Vec<&Sample> = v.iter().filter(|s| s.at >= from && s.at <= to).collect();
+        let mut foreign: BTreeMap<String, usize> = BTreeMap::new();
+        for s in &inside {
+            let mut here: BTreeMap<&str, usize> = BTreeMap::new();
+            for n in &s.foreign_rt {
+                *here.entry(n.as_str()).or_insert(0) += 1;
+            }
+            for (n, c) in here {
+                let e = foreign.entry(n.to_owned()).or_insert(0);
+                *e = (*e).max(c);
+            }
+        }
+        Activity {
+            samples: inside.len(),
+            samples_with_foreign_rt: inside.iter().filter(|s| !s.foreign_rt.is_empty()).count(),
+            max_foreign_rt: inside.iter().map(|s| s.foreign_rt.len()).max().unwrap_or(0),
+            foreign_rt: foreign,
+            load1_first: inside.first().map_or(f64::NAN, |s| s.load1),
+            load1_last: inside.last().map_or(f64::NAN, |s| s.load1),
+        }
+    }
+}
+
+impl Drop for Watcher {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+/// ns -> us with one decimal, `-` for none.
+pub fn us1(ns: Option<u64>) -> String {
+    ns.map_or_else(|| "-".into(), |v| format!("{:.1}", v as f64 / 1e3))
+}
+
+/// Percentiles in us for JSON.
+pub fn pct_us_json(p: &Percentiles) -> Value {
+    let us = |v: u64| v as f64 / 1000.0;
+    json!({
+        "count": p.count, "p50": us(p.p50), "p99": us(p.p99), "p999": us(p.p999),
+        "max": us(p.max), "mean": us(p.mean),
+    })
+}
+
+/// Iterates the recorded values of an hdrhistogram (ns) into whole-microsecond buckets
+/// (truncated, as cyclictest records), at each hdr bucket's median equivalent value.
+pub fn hdr_to_us_buckets(h: &hdrhistogram::Histogram<u64>, len: usize) -> crate::stats::UsBuckets {
+    let mut b = crate::stats::UsBuckets::new(len);
+    for v in h.iter_recorded() {
+        let ns = h.median_equivalent(v.value_iterated_to());
+        let us = ns / 1000;
+        let n = v.count_at_value();
+        match b.counts.get_mut(us as usize) {
+            Some(c) => *c += n,
+            None => b.overflow += n,
+        }
+    }
+    if !h.is_empty() {
+        b.max_us = h.max() / 1000;
+    }
+    b
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn staggers_fit_the_period() {
+        for n in [1, 5, 10, 20, 50, 100] {
+            let mut c = Config::paper().with_fleet(n);
+            let (o, k) = fit_staggers(&mut c);
+            let t = &c.graph.tasks;
+            assert!(t.observer.phase_us + (n - 1) as f64 * o < 450.0, "n {n}");
+            assert!(t.controller.phase_us + (n - 1) as f64 * k < 950.0, "n {n}");
+            c.validate("x").unwrap();
+            if n <= 5 {
+                assert_eq!((o, k), (40.0, 60.0), "the paper's staggers kept");
+            }
+        }
+    }
+
+    #[test]
+    fn config_round_trips_through_toml() {
+        let mut c = Config::paper().with_fleet(20);
+        fit_staggers(&mut c);
+        c.duration = 1.5;
+        let dir = WorkDir::new("unit-toml", false).unwrap();
+        let p = dir.path.join("c.toml");
+        write_config(&c, &p).unwrap();
+        assert_eq!(Config::load(&p).unwrap().vessels.len(), 20);
+    }
+
+    #[test]
+    fn us_buckets_from_hdr_truncate() {
+        let mut h = flotilla_runtime::metrics::new_histogram();
+        for ns in [999, 1_500, 20_700, 20_100, 3_000_000] {
+            h.record(ns).unwrap();
+        }
+        let b = hdr_to_us_buckets(&h, 100);
+        assert_eq!(b.counts[0], 1);
+        assert_eq!(b.counts[1], 1);
+        assert_eq!(b.counts[20], 2);
+        assert_eq!(b.overflow, 1);
+        assert_eq!(b.max_us, 3000);
+    }
+
+    #[test]
+    fn the_watcher_does_not_count_this_process() {
+        let w = Watcher::start();
+        w.sample();
+        let a = w.between(Instant::now() - Duration::from_secs(5), Instant::now());
+        assert!(a.samples >= 2);
+        assert!(!a.describe().is_empty());
+    }
+}

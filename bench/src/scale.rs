@@ -1,0 +1,432 @@
+//! `flotilla-bench scale`: the real-time graph (`flotilla launch`, 2N + 2 processes at the
+//! control step) for growing fleets on this machine: CPU use, release jitter, deadline
+//! misses and sensor-to-actuator latency against N, as a table and a PNG plot.
+//!
+//! CPU use is the user + system time of the launcher's reaped children, i.e. of its tasks:
+//! the bench reads `cutime` + `cstime` of /proc/<launcher>/stat every 20 ms while the
+//! launcher lives; the last read comes after the launcher has reaped every task (it then
+//! still writes the report and the plots). wait4's rusage of the launcher (itself plus its
+//! tasks) is kept as a cross-check.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use flotilla::config::Config;
+use flotilla_runtime::Percentiles;
+use plotters::prelude::*;
+use plotters::style::register_font;
+use serde_json::{json, Value};
+
+use crate::conditions::Machine;
+use crate::graphrun::{self, pct_us_json, LaunchSpec, Watcher};
+
+/// Options of `flotilla-bench scale`.
+#[derive(Debug, Clone, Args)]
+pub struct ScaleArgs {
+    /// Fleet sizes (N vessels, 2N + 2 processes).
+    #[arg(long, value_delimiter = ',', default_value = "1,5,10,20,50")]
+    pub n: Vec<usize>,
+    /// Seconds of each real-time run.
+    #[arg(long, default_value_t = 15.0)]
+    pub duration: f64,
+    /// Where to write the plot (PNG).
+    #[arg(long)]
+    pub plot: Option<PathBuf>,
+    /// Keep the run folders (printed) instead of removing them.
+    #[arg(long)]
+    pub keep: bool,
+}
+
+struct Row {
+    n: usize,
+    procs: u64,
+    staggers: (f64, f64),
+    run: graphrun::LaunchRun,
+    pooled: Percentiles,
+    worst_p99: (String, u64),
+    worst_max: u64,
+    misses: u64,
+    cycles: u64,
+    lat_p99: Option<u64>,
+    activity: graphrun::Activity,
+}
+
+impl Row {
+    fn miss_pct(&self) -> f64 {
+        if self.cycles == 0 {
+            f64::NAN
+        } else {
+            self.misses as f64 * 100.0 / self.cycles as f64
+        }
+    }
+    fn cpu_pct(&self, duration: f64, cpus: usize) -> f64 {
+        self.run.cpu.tasks_s() * 100.0 / (duration * cpus.max(1) as f64)
+    }
+}
+
+/// Runs `flotilla-bench scale`; prints the table, writes the plot, returns the JSON document.
+pub fn run(a: &ScaleArgs) -> Result<Value> {
+    if a.n.is_empty() || a.n.contains(&0) {
+        bail!("--n must list fleet sizes >= 1");
+    }
+    if !(a.duration.is_finite() && a.duration > 0.0) {
+        bail!("--duration must be positive");
+    }
+    let machine = Machine::read();
+    let exe = graphrun::flotilla_exe()?;
+    let work = graphrun::WorkDir::new("scale", a.keep)?;
+    let plot_path = a
+        .plot
+        .clone()
+        .unwrap_or_else(|| std::env::temp_dir().join("flotilla-bench-scale.png"));
+    println!("flotilla-bench scale: the real-time graph (`flotilla launch`) for growing fleets, 2N + 2 processes at the control step");
+    machine.print();
+    println!("# flotilla    {}", exe.display());
+    let paper = Config::paper();
+    let t = &paper.graph.tasks;
+    println!(
+        "# settings    configs/paper.toml resized by Config::with_fleet(N), {} s per run at {} us; plant cpu {:?} prio {:?}, sensor cpu {:?} prio {:?}, observers cpu {:?} prio {:?} from {} us, controllers cpu {:?} prio {:?} from {} us",
+        a.duration,
+        paper.step * 1e6,
+        t.plant.cpu, t.plant.priority, t.sensor.cpu, t.sensor.priority,
+        t.observer.cpu, t.observer.priority, t.observer.phase_us,
+        t.controller.cpu, t.controller.priority, t.controller.phase_us
+    );
+    println!("# staggers    the paper's (observers 40 us, controllers 60 us apart) where N vessels fit, else observers over [200, 450) us and controllers over [450, 950) us");
+    println!("# cpu         user + system time of the launcher's reaped children (its tasks, start-up and teardown included): cutime + cstime of /proc/<launcher>/stat, last read before it exits; % of {} cpus over the run's duration", machine.cpus);
+    let _ = std::io::stdout().flush();
+    let watcher = Watcher::start();
+    let mut rows = Vec::new();
+    for &n in &a.n {
+        let mut cfg = Config::paper().with_fleet(n);
+        let staggers = graphrun::fit_staggers(&mut cfg);
+        cfg.duration = a.duration;
+        let cfg_path = work.path.join(format!("n{n}.toml"));
+        graphrun::write_config(&cfg, &cfg_path)?;
+        let out = work.path.join(format!("run-n{n}"));
+        let t0 = Instant::now();
+        let run = graphrun::launch(&LaunchSpec {
+            config: &cfg_path,
+            duration: a.duration,
+            out: &out,
+            lockstep: false,
+            timeout: Duration::from_secs_f64(a.duration * 3.0 + 90.0),
+        })?;
+        watcher.sample();
+        let activity = watcher.between(t0, Instant::now());
+        let pooled = Percentiles::from_histogram(&run.pooled()?.jitter);
+        let tasks = run.report["tasks"].as_array().cloned().unwrap_or_default();
+        let mut worst_p99 = (String::new(), 0u64);
+        let mut worst_max = 0u64;
+        for t in &tasks {
+            let p = t["jitter_ns"]["p99"].as_u64().unwrap_or(0);
+            if p >= worst_p99.1 {
+                worst_p99 = (t["name"].as_str().unwrap_or("").to_owned(), p);
+            }
+            worst_max = worst_max.max(t["jitter_ns"]["max"].as_u64().unwrap_or(0));
+        }
+        println!("# N = {n:<3}     {}", run.describe_conditions());
+        println!(
+            "# N = {n:<3}     staggers {:.1}/{:.1} us, exit {:?}, wall {:.1} s, cpu: tasks {:.2} s (user {:.2}, sys {:.2}), launcher itself {:.2} s, wait4 total {:.2} s; iceoryx2 files left: {}; foreign real-time processes: {}",
+            staggers.0,
+            staggers.1,
+            run.exit_code,
+            run.wall_s,
+            run.cpu.tasks_s(),
+            run.cpu.tasks_user_s,
+            run.cpu.tasks_sys_s,
+            run.cpu.launcher_s,
+            run.cpu.rusage_total_s,
+            if run.leftovers.is_empty() {
+                "none".to_owned()
+            } else {
+                run.leftovers.join(" ")
+            },
+            activity.describe()
+        );
+        for e in run.report["errors"].as_array().into_iter().flatten() {
+            println!("# N = {n:<3}     error: {}", e.as_str().unwrap_or(""));
+        }
+        let outages = run.report["outages"].as_array().map_or(0, Vec::len);
+        if outages > 0 {
+            println!(
+                "# N = {n:<3}     {outages} outage(s) reported (tasks that died or went silent)"
+            );
+        }
+        if a.keep {
+            println!("# kept        {}", out.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&out);
+        }
+        let _ = std::io::stdout().flush();
+        rows.push(Row {
+            n,
+            procs: run.report["processes"].as_u64().unwrap_or(0),
+            staggers,
+            misses: run.report["deadline_misses_total"].as_u64().unwrap_or(0),
+            cycles: run.report["cycles_total"].as_u64().unwrap_or(0),
+            lat_p99: run.report["latency_ns"]["p99"].as_u64(),
+            run,
+            pooled,
+            worst_p99,
+            worst_max,
+            activity,
+        });
+    }
+    drop(watcher);
+    let conditions_ok = rows.iter().all(|r| r.run.rt_granted());
+    if !conditions_ok {
+        println!("# WARNING     real-time treatment NOT granted in every run");
+    }
+
+    println!();
+    println!(
+        "{:>4} {:>6} {:>8} {:>7} {:>12} {:>13} {:>11} {:>9} {:>9} {:>9} {:>11}  worst task",
+        "N",
+        "procs",
+        "cpu s",
+        "cpu %",
+        "jit p99 all",
+        "jit p99 worst",
+        "jit max",
+        "misses",
+        "miss %",
+        "lat p99",
+        "outcome",
+    );
+    let us = |v: u64| format!("{:.1}", v as f64 / 1e3);
+    let mut out_rows = Vec::new();
+    for r in &rows {
+        println!(
+            "{:>4} {:>6} {:>8.2} {:>7.1} {:>12} {:>13} {:>11} {:>9} {:>9.4} {:>9} {:>11}  {}",
+            r.n,
+            r.procs,
+            r.run.cpu.tasks_s(),
+            r.cpu_pct(a.duration, machine.cpus),
+            us(r.pooled.p99),
+            us(r.worst_p99.1),
+            us(r.worst_max),
+            r.misses,
+            r.miss_pct(),
+            r.lat_p99.map_or("-".into(), us),
+            r.run.outcome().split(':').next().unwrap_or(""),
+            r.worst_p99.0
+        );
+        let mut j = r.run.summary_json();
+        j["n"] = json!(r.n);
+        j["processes"] = json!(r.procs);
+        j["staggers_us"] = json!({"observer": r.staggers.0, "controller": r.staggers.1});
+        j["cpu_tasks_s"] = json!(r.run.cpu.tasks_s());
+        j["cpu_percent_of_machine"] = json!(r.cpu_pct(a.duration, machine.cpus));
+        j["jitter_pooled_us"] = pct_us_json(&r.pooled);
+        j["jitter_p99_worst_task_us"] = json!(r.worst_p99.1 as f64 / 1e3);
+        j["jitter_p99_worst_task"] = json!(r.worst_p99.0);
+        j["jitter_max_us"] = json!(r.worst_max as f64 / 1e3);
+        j["deadline_misses"] = json!(r.misses);
+        j["cycles"] = json!(r.cycles);
+        j["miss_percent"] = json!(r.miss_pct());
+        j["latency_p99_us"] = json!(r.lat_p99.map(|v| v as f64 / 1e3));
+        j["latency_us"] = r.run.report["latency_ns"].clone();
+        j["outages"] = r.run.report["outages"].clone();
+        j["foreign_activity"] = json!(r.activity);
+        out_rows.push(j);
+    }
+    println!("(us; jitter = wake - release; 'all' = every task's histogram merged, 'worst' = the largest per-task p99 (named at the end), max over all tasks; misses = task cycles whose response exceeded the deadline (1 period), miss % of all task cycles; lat = sensor sample -> command published)");
+
+    let plotted = plot(&plot_path, &rows, a.duration, machine.cpus);
+    match &plotted {
+        Ok(()) => println!("wrote plot {}", plot_path.display()),
+        Err(e) => println!("no plot: {e:#}"),
+    }
+    println!();
+    let five = rows.iter().find(|r| r.n == 5);
+    let fifty = rows.iter().find(|r| r.n == 50);
+    let goal = match (fifty, five) {
+        (Some(f), Some(p)) => {
+            let ratio = f.worst_p99.1 as f64 / p.worst_p99.1.max(1) as f64;
+            let ratio_all = f.pooled.p99 as f64 / p.pooled.p99.max(1) as f64;
+            println!(
+                "goal: 50 vessels ({} processes): miss rate {:.4} %, jitter p99 {:.1} us (worst task {}; all tasks {:.1} us); N = 5: {:.1} us (all tasks {:.1} us); ratio {:.2} (all tasks {:.2}): aim within 2x: {}{}",
+                f.procs,
+                f.miss_pct(),
+                f.worst_p99.1 as f64 / 1e3,
+                f.worst_p99.0,
+                f.pooled.p99 as f64 / 1e3,
+                p.worst_p99.1 as f64 / 1e3,
+                p.pooled.p99 as f64 / 1e3,
+                ratio,
+                ratio_all,
+                if ratio <= 2.0 { "met" } else { "NOT met" },
+                if conditions_ok { "" } else { " (real-time treatment not granted)" }
+            );
+            Some(ratio <= 2.0)
+        }
+        _ => {
+            println!("goal: 50 vessels' p99 jitter within 2x that of N = 5: not decidable (N = 5 and N = 50 not both run)");
+            None
+        }
+    };
+    Ok(json!({
+        "bench": "scale",
+        "machine": machine,
+        "flotilla": exe,
+        "settings": {"n": a.n, "duration_s": a.duration},
+        "cpu_method": "cutime + cstime of /proc/<launcher>/stat, last read before the launcher exits (its reaped tasks); wait4 rusage of the launcher as a cross-check",
+        "conditions": {"all_rt_granted": conditions_ok},
+        "rows": out_rows,
+        "plot": plotted.as_ref().ok().map(|_| plot_path.clone()),
+        "work_dir": work.path, "kept": a.keep,
+        "goals": {"n50_p99_within_2x_of_n5": goal},
+    }))
+}
+
+const FONT: &str = "sans-serif";
+
+fn font_ready() -> bool {
+    static READY: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *READY.get_or_init(|| {
+        register_font(FONT, FontStyle::Normal, dejavu::sans::regular()).is_ok()
+            && register_font(FONT, FontStyle::Bold, dejavu::sans::bold()).is_ok()
+    })
+}
+
+type Series = (&'static str, RGBColor, Vec<(f64, f64)>);
+
+fn plot(path: &Path, rows: &[Row], duration: f64, cpus: usize) -> Result<()> {
+    if rows.is_empty() {
+        bail!("nothing to plot");
+    }
+    if !font_ready() {
+        bail!("cannot register the embedded DejaVu font");
+    }
+    if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
+    }
+    let blue = RGBColor(31, 119, 180);
+    let orange = RGBColor(255, 127, 14);
+    let us = |v: u64| v as f64 / 1e3;
+    let pts = |f: &dyn Fn(&Row) -> Option<f64>| -> Vec<(f64, f64)> {
+        rows.iter()
+            .filter_map(|r| f(r).filter(|v| v.is_finite()).map(|v| (r.n as f64, v)))
+            .collect()
+    };
+    // (title, log y axis, series)
+    let panels: Vec<(&str, bool, Vec<Series>)> = vec![
+        (
+            "release jitter p99 (us, log scale)",
+            true,
+            vec![
+                ("worst task", blue, pts(&|r| Some(us(r.worst_p99.1)))),
+                ("all tasks merged", orange, pts(&|r| Some(us(r.pooled.p99)))),
+            ],
+        ),
+        (
+            "deadline misses (% of task cycles)",
+            false,
+            vec![("misses", blue, pts(&|r| Some(r.miss_pct())))],
+        ),
+        (
+            "CPU of the tasks (% of the machine)",
+            false,
+            vec![("cpu", blue, pts(&|r| Some(r.cpu_pct(duration, cpus))))],
+        ),
+        (
+            "sensor-to-actuator latency p99 (us)",
+            false,
+            vec![("latency", blue, pts(&|r| r.lat_p99.map(us)))],
+        ),
+    ];
+    let root = BitMapBackend::new(path, (1400, 1000)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (title, body) = root.split_vertically(50);
+    title.draw_text(
+        &format!("flotilla-bench scale: real-time graph, {duration} s per fleet size, {cpus} cpus"),
+        &(FONT, 24).into_font().style(FontStyle::Bold).into(),
+        (20, 14),
+    )?;
+    let x_max = rows.iter().map(|r| r.n).max().unwrap_or(1) as f64 * 1.05 + 1.0;
+    let yfmt = |v: &f64| {
+        if *v >= 100.0 || v.fract() == 0.0 {
+            format!("{v:.0}")
+        } else if *v >= 1.0 {
+            format!("{v:.1}")
+        } else {
+            format!("{v:.2}")
+        }
+    };
+    // Draws the series and their legend on any chart.
+    macro_rules! series_on {
+        ($chart:expr, $series:expr) => {{
+            for (label, colour, p) in $series {
+                let c = *colour;
+                $chart
+                    .draw_series(LineSeries::new(p.clone(), c.stroke_width(2)))?
+                    .label(*label)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+                $chart.draw_series(p.iter().map(|&xy| Circle::new(xy, 4, c.filled())))?;
+            }
+            if $series.len() > 1 {
+                $chart
+                    .configure_series_labels()
+                    .label_font((FONT, 15).into_font())
+                    .background_style(WHITE.mix(0.8))
+                    .border_style(RGBColor(150, 150, 150))
+                    .position(SeriesLabelPosition::UpperLeft)
+                    .draw()?;
+            }
+        }};
+    }
+    for (area, (name, log, series)) in body.split_evenly((2, 2)).iter().zip(&panels) {
+        let ys = || series.iter().flat_map(|s| s.2.iter().map(|p| p.1));
+        let y_max = ys().fold(0.0f64, f64::max);
+        let mut builder = ChartBuilder::on(area);
+        builder
+            .caption(*name, (FONT, 20).into_font())
+            .margin(15)
+            .x_label_area_size(45)
+            .y_label_area_size(80);
+        let desc = "vessels N (2N + 2 processes)";
+        if *log {
+            let y_min = ys().filter(|v| *v > 0.0).fold(f64::INFINITY, f64::min);
+            // Whole decades, so that the axis has labelled powers of ten.
+            let (lo, hi) = if y_min.is_finite() {
+                let lo = 10f64.powf(y_min.log10().floor());
+                let hi = 10f64.powf(y_max.log10().ceil()).max(lo * 10.0);
+                (lo, hi)
+            } else {
+                (1.0, 10.0)
+            };
+            let mut chart = builder.build_cartesian_2d(0.0..x_max, (lo..hi).log_scale())?;
+            chart
+                .configure_mesh()
+                .light_line_style(RGBColor(243, 243, 243))
+                .bold_line_style(RGBColor(222, 222, 222))
+                .label_style((FONT, 15).into_font())
+                .axis_desc_style((FONT, 17).into_font())
+                .y_label_formatter(&yfmt)
+                .x_desc(desc)
+                .draw()?;
+            series_on!(chart, series);
+        } else {
+            let y_max = if y_max > 0.0 { y_max * 1.15 } else { 1.0 };
+            let mut chart = builder.build_cartesian_2d(0.0..x_max, 0.0..y_max)?;
+            chart
+                .configure_mesh()
+                .light_line_style(RGBColor(243, 243, 243))
+                .bold_line_style(RGBColor(222, 222, 222))
+                .label_style((FONT, 15).into_font())
+                .axis_desc_style((FONT, 17).into_font())
+                .y_label_formatter(&yfmt)
+                .x_desc(desc)
+                .draw()?;
+            series_on!(chart, series);
+        }
+    }
+    root.present()?;
+    Ok(())
+}
