@@ -9,3 +9,4 @@ pub mod plots;
 pub mod record;
 pub mod report_md;
 pub mod sim;
+pub mod sweep;

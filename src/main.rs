@@ -44,6 +44,9 @@ enum Cmd {
         #[command(flatten)]
         soak: launch::SoakOptions,
     },
+    /// How much timing trouble the loop takes: dropped commands, delays and stalls, swept
+    /// in-process with a simulated timing model (table, sweep.json, sweep.png).
+    Sweep(flotilla::sweep::SweepArgs),
     /// One process of the graph (started by `launch`).
     #[command(hide = true)]
     Task(TaskArgs),
@@ -74,6 +77,7 @@ fn main() {
             }
             Err(e) => Err(e),
         },
+        Cmd::Sweep(a) => flotilla::sweep::sweep(&a),
         Cmd::Task(a) => task::main(&a),
     };
     if let Err(e) = r {

@@ -28,8 +28,80 @@ pub struct RunResult {
     pub steps: u64,
 }
 
+/// What the disturbance observer integrates under a timing model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ObserverInput {
+    /// The command the plant actually applied (the graph's design).
+    Applied,
+    /// The command its controller computed (what a naive design would feed it).
+    Computed,
+}
+
+/// A simulated timing model between the controllers and the plant, for studies that
+/// need many runs (`flotilla sweep`): independent dropped commands, a constant transport
+/// delay, and stalls where a controller freezes for a burst of cycles.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct TimingModel {
+    /// Probability that a step's command never reaches the plant (it holds the previous).
+    pub drop_prob: f64,
+    /// Constant delay (steps) between a command's computation and its application.
+    pub delay_steps: usize,
+    /// Length of a stall (steps): the controller does not run, its output stays.
+    pub stall_steps: u64,
+    /// Mean time between stalls of one controller (s); stalls start at random steps.
+    pub stall_every_s: f64,
+    /// What the observers integrate.
+    pub observer_input: ObserverInput,
+    /// Seed of the random choices.
+    pub seed: u64,
+}
+
+impl TimingModel {
+    /// Ideal timing (what [`run`] uses).
+    pub fn ideal() -> Self {
+        Self {
+            drop_prob: 0.0,
+            delay_steps: 0,
+            stall_steps: 0,
+            stall_every_s: 1.0,
+            observer_input: ObserverInput::Applied,
+            seed: 1,
+        }
+    }
+
+    fn is_ideal(&self) -> bool {
+        self.drop_prob == 0.0
+            && self.delay_steps == 0
+            && self.stall_steps == 0
+            && self.observer_input == ObserverInput::Applied
+    }
+}
+
+/// Small deterministic generator for the timing model.
+struct Rng(u64);
+
+impl Rng {
+    fn unit(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
 /// Runs the configuration in-process; writes `trajectory.csv` into `out` when given.
 pub fn run(cfg: &Config, out: Option<&Path>) -> Result<RunResult> {
+    run_with(cfg, out, &TimingModel::ideal()).map(|(r, _)| r)
+}
+
+/// Runs under a timing model; also returns the share of controller steps that did not
+/// reach the plant on time (dropped or stalled).
+pub fn run_with(cfg: &Config, out: Option<&Path>, tm: &TimingModel) -> Result<(RunResult, f64)> {
+    if !tm.is_ideal() {
+        return run_timed(cfg, out, tm);
+    }
     let setup = cfg.setup();
     let n = setup.n();
     let h = setup.step;
@@ -60,10 +132,98 @@ pub fn run(cfg: &Config, out: Option<&Path>) -> Result<RunResult> {
     }
     let wall_s = start.elapsed().as_secs_f64();
     let (vessels, fleet) = rec.finish()?;
-    Ok(RunResult {
-        vessels,
-        fleet,
-        wall_s,
-        steps,
-    })
+    Ok((
+        RunResult {
+            vessels,
+            fleet,
+            wall_s,
+            steps,
+        },
+        0.0,
+    ))
+}
+
+/// The in-process loop with a timing model between controllers and plant.
+fn run_timed(cfg: &Config, out: Option<&Path>, tm: &TimingModel) -> Result<(RunResult, f64)> {
+    let setup = cfg.setup();
+    let n = setup.n();
+    let h = setup.step;
+    let mut plant = PlantTask::new(&setup);
+    let mut sensor = SensorTask::new(&setup);
+    let mut observers: Vec<ObserverTask> = (0..n).map(|i| ObserverTask::new(&setup, i)).collect();
+    let mut controllers: Vec<ControllerTask> =
+        (0..n).map(|i| ControllerTask::new(&setup, i)).collect();
+    let mut pb = Box::<PlantBlock>::default();
+    let mut ob = Box::<PlantBlock>::default();
+    let mut sb = Box::<SensorBlock>::default();
+    let mut db = vec![DisturbanceBlock::default(); n];
+    let mut cb = vec![CommandBlock::default(); n];
+    let mut computed_prev = vec![[0.0f64; 3]; n];
+    // Commands in flight: a queue of delay_steps + 1 per vessel.
+    let mut queue = vec![std::collections::VecDeque::with_capacity(tm.delay_steps + 1); n];
+    let mut stalled_until = vec![0u64; n];
+    let mut rng = Rng(tm.seed);
+    let p_stall = if tm.stall_steps > 0 {
+        h / tm.stall_every_s
+    } else {
+        0.0
+    };
+    let (mut late, mut total) = (0u64, 0u64);
+    let mut rec = Recorder::new(cfg, out, cfg.record_every)?;
+    let steps = cfg.steps();
+    let start = Instant::now();
+    for k in 0..steps {
+        plant.publish(k, &mut pb);
+        sensor.step(&pb, h, &mut sb);
+        if tm.observer_input == ObserverInput::Computed {
+            *ob = *pb;
+            for (v, c) in ob.vessels.iter_mut().zip(&computed_prev) {
+                v.tau_applied = *c;
+            }
+        }
+        let plant_for_obs: &PlantBlock = if tm.observer_input == ObserverInput::Computed {
+            &ob
+        } else {
+            &pb
+        };
+        for (o, d) in observers.iter_mut().zip(db.iter_mut()) {
+            o.step(&sb, plant_for_obs, h, d);
+        }
+        for (i, (c, d)) in controllers.iter_mut().zip(&db).enumerate() {
+            total += 1;
+            if k < stalled_until[i] {
+                late += 1;
+                continue; // frozen: its last output stays, nothing new reaches the plant
+            }
+            if p_stall > 0.0 && rng.unit() < p_stall {
+                stalled_until[i] = k + tm.stall_steps;
+                late += 1;
+                continue;
+            }
+            c.step(&sb, d, h, &mut cb[i]);
+            computed_prev[i] = cb[i].tau;
+            queue[i].push_back(cb[i].tau);
+            if queue[i].len() > tm.delay_steps {
+                let tau = queue[i].pop_front().expect("non-empty");
+                if tm.drop_prob > 0.0 && rng.unit() < tm.drop_prob {
+                    late += 1;
+                } else {
+                    plant.set_command(i, &tau);
+                }
+            }
+        }
+        rec.record(k, h, &pb, &sb, &db, &cb)?;
+        plant.advance_logical(k, h);
+    }
+    let wall_s = start.elapsed().as_secs_f64();
+    let (vessels, fleet) = rec.finish()?;
+    Ok((
+        RunResult {
+            vessels,
+            fleet,
+            wall_s,
+            steps,
+        },
+        late as f64 / total.max(1) as f64,
+    ))
 }
