@@ -184,6 +184,37 @@ pub struct FaultConfig {
     pub nan_at_s: f64,
 }
 
+/// Timing injection in the real-time executor, for the controllers it names.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InjectConfig {
+    /// Controllers affected: `controller` (all) or names such as `controller.2`.
+    pub tasks: Vec<String>,
+    /// Probability per cycle of an extra delay before publishing.
+    pub delay_prob: f64,
+    /// Length of that delay (us).
+    pub delay_us: f64,
+    /// Probability per cycle that the command is not published at all.
+    pub drop_prob: f64,
+    /// Constant transport delay: publish the command computed this many cycles earlier.
+    pub transport_delay_cycles: u32,
+    /// Probability per cycle of a stall: the task freezes for `stall_cycles` cycles.
+    pub stall_prob: f64,
+    /// Length of a stall (cycles).
+    pub stall_cycles: u32,
+    /// Seed of the random choices.
+    pub seed: u64,
+}
+
+impl InjectConfig {
+    /// Whether the injection applies to the task named `name`.
+    pub fn applies_to(&self, name: &str) -> bool {
+        self.tasks
+            .iter()
+            .any(|t| t == name || (t == "controller" && name.starts_with("controller.")))
+    }
+}
+
 /// The whole configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -232,6 +263,9 @@ pub struct Config {
     /// Fault injection.
     #[serde(default)]
     pub faults: FaultConfig,
+    /// Timing injection (real-time executor).
+    #[serde(default)]
+    pub inject: InjectConfig,
 }
 
 fn d_scenario() -> u8 {
@@ -543,6 +577,33 @@ impl Config {
                 ));
             }
             fin("faults.nan_at_s", self.faults.nan_at_s)?;
+        }
+        let inj = &self.inject;
+        for (i, t) in inj.tasks.iter().enumerate() {
+            let ok = t == "controller"
+                || t.strip_prefix("controller.")
+                    .and_then(|i| i.parse::<usize>().ok())
+                    .is_some_and(|i| i < self.vessels.len());
+            if !ok {
+                return Err(bad(&format!("inject.tasks[{i}]"), format!("{t:?}"), &format!("must be \"controller\" or a controller of this fleet: controller.0 ..= controller.{}", self.vessels.len() - 1)));
+            }
+        }
+        for (field, p) in [
+            ("inject.delay_prob", inj.delay_prob),
+            ("inject.drop_prob", inj.drop_prob),
+            ("inject.stall_prob", inj.stall_prob),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(bad(field, p.to_string(), "must be a probability in [0, 1]"));
+            }
+        }
+        nonneg("inject.delay_us", inj.delay_us)?;
+        if inj.transport_delay_cycles > 1000 {
+            return Err(bad(
+                "inject.transport_delay_cycles",
+                inj.transport_delay_cycles.to_string(),
+                "must be at most 1000",
+            ));
         }
         pos("metrics.settle_band", self.metrics.settle_band)?;
         pos("metrics.hgo_tolerance", self.metrics.hgo_tolerance)?;

@@ -238,3 +238,64 @@ fn a_non_finite_value_is_held_safe_flagged_and_named_in_the_report() {
     assert!(r["metrics"]["iae"]["x"].as_f64().is_some());
     assert_clean(&r);
 }
+
+#[test]
+fn injected_delays_and_stalls_show_in_the_latency_and_the_miss_counts() {
+    let d = TmpDir::new("inject");
+    let base = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper.toml"))
+        .unwrap();
+    let cfg = d.path().join("inject.toml");
+    std::fs::write(&cfg, format!("{base}\n[inject]\ntasks = [\"controller\"]\ntransport_delay_cycles = 5\nstall_prob = 0.005\nstall_cycles = 10\nseed = 7\n")).unwrap();
+    let out = launch(
+        &[
+            "launch",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "3",
+        ],
+        &d.path().join("run"),
+        Duration::from_secs(60),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = report(&d.path().join("run"));
+    // Five cycles of transport delay: the sample-to-application latency exceeds 5 periods.
+    assert!(
+        r["latency_ns"]["p50"].as_u64().unwrap() > 5_000_000,
+        "{}",
+        r["latency_ns"]
+    );
+    // Stalls of 10 cycles in every controller are counted, not hidden.
+    for t in r["tasks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|t| t["name"].as_str().unwrap().starts_with("controller"))
+    {
+        assert!(t["deadline_misses"].as_u64().unwrap() > 0, "{}", t["name"]);
+    }
+    assert_clean(&r);
+    // A misspelt task is refused before anything starts.
+    std::fs::write(
+        &cfg,
+        format!("{base}\n[inject]\ntasks = [\"controler.1\"]\n"),
+    )
+    .unwrap();
+    let out = bin()
+        .args(["launch", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(d.path().join("bad"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("inject.tasks[0]") && err.contains("controler.1"),
+        "{err}"
+    );
+}

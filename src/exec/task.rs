@@ -305,6 +305,19 @@ impl Status {
     }
 }
 
+/// Deterministic uniform numbers for timing injection.
+struct InjectRng(u64);
+
+impl InjectRng {
+    fn unit(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
 /// Counts the samples skipped between the last sequence number seen and `seq`.
 #[inline]
 fn count_gap(last: &mut Option<u64>, seq: u64, lost: &mut u64) {
@@ -670,6 +683,13 @@ impl Ctx<'_> {
         }
         let mut injected = false;
         let mut faulty = Box::<SensorBlock>::default();
+        // Timing injection (configured): extra delays, drops, a transport delay, stalls.
+        let inj = &self.cfg.inject;
+        let inject = inj.applies_to(&self.inst.name);
+        let mut rng =
+            InjectRng(inj.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5DEE_CE66);
+        let mut in_flight: std::collections::VecDeque<CommandBlock> =
+            std::collections::VecDeque::with_capacity(inj.transport_delay_cycles as usize + 1);
         let mut timer = self.timer();
         let mut last_seq = None;
         while let Some(rel) = self.next(&mut timer) {
@@ -691,14 +711,40 @@ impl Ctx<'_> {
                 }
                 let d = d.unwrap_or(&zero);
                 let mut flags = 0;
-                out.publish_with(|b| {
+                if inject {
+                    let mut c = CommandBlock::default();
                     let s0 = now_ns();
-                    task.step(s, d, h, b);
+                    task.step(s, d, h, &mut c);
                     step_ns = now_ns() - s0;
-                    b.header.sample_ns = s.header.sample_ns;
-                    b.header.publish_ns = now_ns();
-                    flags = b.header.flags;
-                })?;
+                    c.header.sample_ns = s.header.sample_ns;
+                    flags = c.header.flags;
+                    in_flight.push_back(c);
+                    if rng.unit() < inj.stall_prob {
+                        let period = self.inst.cycle.period_ns;
+                        flotilla_runtime::sleep_until_ns(
+                            now_ns() + inj.stall_cycles as u64 * period,
+                        );
+                    }
+                    if rng.unit() < inj.delay_prob {
+                        flotilla_runtime::sleep_until_ns(now_ns() + (inj.delay_us * 1e3) as u64);
+                    }
+                    if in_flight.len() > inj.transport_delay_cycles as usize {
+                        let mut c = in_flight.pop_front().expect("non-empty");
+                        if rng.unit() >= inj.drop_prob {
+                            c.header.publish_ns = now_ns();
+                            out.publish(&c)?;
+                        }
+                    }
+                } else {
+                    out.publish_with(|b| {
+                        let s0 = now_ns();
+                        task.step(s, d, h, b);
+                        step_ns = now_ns() - s0;
+                        b.header.sample_ns = s.header.sample_ns;
+                        b.header.publish_ns = now_ns();
+                        flags = b.header.flags;
+                    })?;
+                }
                 if flags & FLAG_NUMERIC_ERROR != 0 && self.faults.len() < 100 {
                     self.faults.push((s.header.t, "non-finite command (NaN or infinity from its inputs); held the last safe command and flagged the block".into()));
                 }
