@@ -149,6 +149,37 @@ struct Supervision {
     pids: Vec<(String, u32)>,
 }
 
+/// Refuses a configuration whose cycle is shorter than a task's measured execution time.
+fn check_fits(cfg: &Config) -> Result<()> {
+    {
+        // A cycle shorter than the work it must hold is refused before anything starts.
+        let med = inprocess::measure_step_ns(&cfg, 200);
+        let period = graph::period_ns(&cfg);
+        for (kind, ns) in ["plant", "sensor", "observer", "controller"]
+            .iter()
+            .zip(med)
+        {
+            let t = match *kind {
+                "plant" => &cfg.graph.tasks.plant,
+                "sensor" => &cfg.graph.tasks.sensor,
+                "observer" => &cfg.graph.tasks.observer,
+                _ => &cfg.graph.tasks.controller,
+            };
+            let deadline = t.deadline_us.map(|d| (d * 1e3) as u64).unwrap_or(period);
+            if ns >= deadline {
+                anyhow::bail!(
+                    "configuration: `step` = {} s: the {kind}'s measured execution time ({:.1} us, median of 200 steps in-process) does not fit its {} of {:.1} us; allowed is a longer step or a lighter task",
+                    cfg.step,
+                    ns as f64 / 1e3,
+                    if t.deadline_us.is_some() { format!("graph.tasks.{kind}.deadline_us") } else { "period".into() },
+                    deadline as f64 / 1e3
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Runs the graph and returns how it ended (the report is written in every case).
 pub fn launch(o: &Overrides, mode: Mode) -> Result<Ending> {
     launch_with(o, mode, None).map(|(e, _)| e)
@@ -162,6 +193,9 @@ pub fn launch_with(
     soak: Option<&SoakOptions>,
 ) -> Result<(Ending, bool)> {
     let cfg = o.resolve()?;
+    if mode == Mode::Realtime {
+        check_fits(&cfg)?;
+    }
     let dir = o.out_dir("launch")?;
     let stop = install_stop_handler();
     flotilla_runtime::transport::quiet_iceoryx2_logs();

@@ -335,3 +335,43 @@ fn what_a_sigkilled_run_leaves_is_cleaned_by_the_next_launch() {
     assert_eq!(leftovers(), 0, "leftovers of the killed run removed");
     assert_clean(&report(&d.path().join("second")));
 }
+
+#[test]
+fn a_period_shorter_than_the_measured_execution_time_is_refused_and_nothing_is_left() {
+    let d = TmpDir::new("tooshort");
+    let mut text =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper.toml"))
+            .unwrap();
+    // A 0.1 us cycle: no task of this graph can step that fast.
+    text = text
+        .replace("step = 0.001 ", "step = 0.0000001 ")
+        .replace("duration = 20.0", "duration = 0.01");
+    let mut fixed = String::new();
+    for line in text.lines() {
+        if line.starts_with("phase_us") || line.starts_with("stagger_us") {
+            fixed += &format!("{} = 0.0\n", line.split('=').next().unwrap().trim());
+        } else {
+            fixed += line;
+            fixed.push('\n');
+        }
+    }
+    let cfg = d.path().join("short.toml");
+    std::fs::write(&cfg, fixed).unwrap();
+    let out_dir = d.path().join("out");
+    let out = bin()
+        .args(["launch", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains("`step`") && err.contains("measured execution time") && err.contains("0.1 us"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"));
+    assert!(!out_dir.exists(), "nothing started, nothing left");
+}

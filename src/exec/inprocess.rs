@@ -227,3 +227,49 @@ fn run_timed(cfg: &Config, out: Option<&Path>, tm: &TimingModel) -> Result<(RunR
         late as f64 / total.max(1) as f64,
     ))
 }
+
+/// Median execution time (ns) of one step of each role — plant, sensor, one observer, one
+/// controller — over `steps` in-process steps of this configuration: what a cycle must at
+/// least fit before a real-time launch is worth starting.
+pub fn measure_step_ns(cfg: &Config, steps: u64) -> [u64; 4] {
+    let setup = cfg.setup();
+    let n = setup.n();
+    let h = setup.step;
+    let mut plant = PlantTask::new(&setup);
+    let mut sensor = SensorTask::new(&setup);
+    let mut observers: Vec<ObserverTask> = (0..n).map(|i| ObserverTask::new(&setup, i)).collect();
+    let mut controllers: Vec<ControllerTask> =
+        (0..n).map(|i| ControllerTask::new(&setup, i)).collect();
+    let mut pb = Box::<PlantBlock>::default();
+    let mut sb = Box::<SensorBlock>::default();
+    let mut db = vec![DisturbanceBlock::default(); n];
+    let mut cb = vec![CommandBlock::default(); n];
+    let mut times: [Vec<u64>; 4] = Default::default();
+    let now = || Instant::now();
+    for k in 0..steps {
+        let t0 = now();
+        plant.publish(k, &mut pb);
+        let t1 = now();
+        sensor.step(&pb, h, &mut sb);
+        let t2 = now();
+        for (o, d) in observers.iter_mut().zip(db.iter_mut()) {
+            o.step(&sb, &pb, h, d);
+        }
+        let t3 = now();
+        for (i, (c, d)) in controllers.iter_mut().zip(&db).enumerate() {
+            c.step(&sb, d, h, &mut cb[i]);
+            plant.set_command(i, &cb[i].tau);
+        }
+        let t4 = now();
+        plant.advance_logical(k, h);
+        let t5 = now();
+        times[0].push(((t1 - t0) + (t5 - t4)).as_nanos() as u64);
+        times[1].push((t2 - t1).as_nanos() as u64);
+        times[2].push((t3 - t2).as_nanos() as u64 / n as u64);
+        times[3].push((t4 - t3).as_nanos() as u64 / n as u64);
+    }
+    times.map(|mut v| {
+        v.sort_unstable();
+        v.get(v.len() / 2).copied().unwrap_or(0)
+    })
+}
