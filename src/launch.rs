@@ -153,8 +153,8 @@ struct Supervision {
 fn check_fits(cfg: &Config) -> Result<()> {
     {
         // A cycle shorter than the work it must hold is refused before anything starts.
-        let med = inprocess::measure_step_ns(&cfg, 200);
-        let period = graph::period_ns(&cfg);
+        let med = inprocess::measure_step_ns(cfg, 200);
+        let period = graph::period_ns(cfg);
         for (kind, ns) in ["plant", "sensor", "observer", "controller"]
             .iter()
             .zip(med)
