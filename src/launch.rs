@@ -982,16 +982,16 @@ fn print_report(
         println!(
             "{:>14} {:>7} {:>4} {:>11} {:>8} {:>6} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8}",
             t["name"].as_str().unwrap_or(""),
-            t["pid"],
+            t["pid"].to_string(),
             t["cpu"]
                 .as_u64()
                 .map(|c| c.to_string())
                 .unwrap_or("-".into()),
             t["policy"].as_str().unwrap_or(""),
-            t["cycles"],
-            t["deadline_misses"],
-            t["skipped"],
-            t["stale_inputs"],
+            t["cycles"].to_string(),
+            t["deadline_misses"].to_string(),
+            t["skipped"].to_string(),
+            t["stale_inputs"].to_string(),
             us(&t["jitter_ns"]["p50"]),
             us(&t["jitter_ns"]["p99"]),
             us(&t["jitter_ns"]["p999"]),

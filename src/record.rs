@@ -125,9 +125,13 @@ impl Recorder {
                 v3(&d.tau_d_hat),
             );
             if self.t_ix[i].is_none() && !self.t_ix_done {
-                // t_ix from the initial estimation error carried by the linear gain (docs).
+                // t_ix from the initial estimation error carried by the linear gain (docs):
+                // the estimate starts at 0 (Xi(0) = 0), so e_d(0) = -tau_d(0) in every
+                // executor, whatever time the first recorded step has.
                 let k1 = V3::from(self.cfg.observer.k1);
-                let xi0 = (tdh - td).component_div(&k1);
+                let td0 =
+                    flotilla_tasks::disturbance::Disturbance::new(&self.cfg.disturbance).at(0.0);
+                let xi0 = (-td0).component_div(&k1);
                 self.t_ix[i] = finite_time_bound(&self.cfg.observer, &self.model, &xi0);
             }
             self.accs[i].push(&Sample {
