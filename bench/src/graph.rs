@@ -123,6 +123,11 @@ fn pct(h: &hdrhistogram::Histogram<u64>) -> Percentiles {
     Percentiles::from_histogram(h)
 }
 
+/// The percentiles, or None when nothing was recorded (nothing to print).
+fn some(p: Percentiles) -> Option<Percentiles> {
+    (p.count > 0).then_some(p)
+}
+
 /// Runs `flotilla-bench graph`; prints the tables and returns the JSON document.
 pub fn run(a: &GraphArgs) -> Result<Value> {
     if a.duration == 0 || a.rounds == 0 {
@@ -453,7 +458,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
                 }
             }
         }
-        let j = pct(&m.jitter);
+        let j = some(pct(&m.jitter));
         let b = hdr_to_us_buckets(&m.jitter, a.hist_us);
         let (t50, t99) = match &fc {
             Some(fc) => (
@@ -462,7 +467,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
             ),
             None => (None, None),
         };
-        let op = ovh.as_ref().map(|o| o.percentiles());
+        let op = ovh.as_ref().and_then(|o| some(o.percentiles()));
         if let Some(p) = op {
             if worst_ovh.as_ref().is_none_or(|w| p.p99 > w.1) {
                 worst_ovh = Some((name.clone(), p.p99));
@@ -476,10 +481,10 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
             t["priority"].as_u64().map_or("-".into(), |c| c.to_string()),
             us1(t["phase_ns"].as_u64()).trim_end_matches(".0"),
             m.cycles,
-            us1(Some(j.p50)),
-            us1(Some(j.p99)),
-            us1(Some(j.p999)),
-            us1(Some(j.max)),
+            us1(j.map(|p| p.p50)),
+            us1(j.map(|p| p.p99)),
+            us1(j.map(|p| p.p999)),
+            us1(j.map(|p| p.max)),
             show_ratio(t50),
             show_ratio(t99),
             us1(op.map(|p| p.p50)),
@@ -490,8 +495,9 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
             "name": name, "cpu": t["cpu"], "priority": t["priority"], "phase_ns": t["phase_ns"],
             "cycles": m.cycles, "deadline_misses": m.deadline_misses, "skipped": m.skipped,
             "stale_inputs": m.stale_inputs,
-            "jitter_us": pct_us_json(&j), "exec_us": pct_us_json(&pct(&m.exec)),
-            "response_us": pct_us_json(&pct(&m.response)),
+            "jitter_us": j.as_ref().map(pct_us_json),
+            "exec_us": some(pct(&m.exec)).as_ref().map(pct_us_json),
+            "response_us": some(pct(&m.response)).as_ref().map(pct_us_json),
             "overhead_us": op.as_ref().map(pct_us_json),
             "ratio_to_cyclictest": {"p50": t50, "p99": t99},
         }));
@@ -528,10 +534,10 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
     let plant_m = merged_by_name
         .iter()
         .find(|(n, _)| n == "plant")
-        .map(|(_, m)| pct(&m.jitter));
-    let resp = pct(&ctl.response);
-    let lp = lat.as_ref().map(|l| l.percentiles());
-    let pp = pick.as_ref().map(|l| l.percentiles());
+        .and_then(|(_, m)| some(pct(&m.jitter)));
+    let resp = some(pct(&ctl.response));
+    let lp = lat.as_ref().and_then(|l| some(l.percentiles()));
+    let pp = pick.as_ref().and_then(|l| some(l.percentiles()));
     let off_mean = if offsets.is_empty() {
         None
     } else {
@@ -565,14 +571,14 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
     );
     prow(
         "  + controller response (release -> done), all controllers",
-        Some(resp),
+        resp,
     );
     prow(
         "  - plant release jitter (the sample is taken at its wake)",
         plant_m,
     );
     let predicted = match (off_mean, plant_m) {
-        (Some(o), Some(pj)) => Some((o + resp.p50).saturating_sub(pj.p50)),
+        (Some(o), Some(pj)) => resp.map(|r| (o + r.p50).saturating_sub(pj.p50)),
         _ => None,
     };
     println!(
@@ -656,7 +662,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
         "latency": {
             "latency_us": lp.as_ref().map(pct_us_json),
             "controller_phase_after_plant_us_mean": off_mean.map(|v| v as f64 / 1e3),
-            "controller_response_us": pct_us_json(&resp),
+            "controller_response_us": resp.as_ref().map(pct_us_json),
             "plant_jitter_us": plant_m.as_ref().map(pct_us_json),
             "predicted_p50_us": predicted.map(|v| v as f64 / 1e3),
             "pickup_us": pp.as_ref().map(pct_us_json),

@@ -168,7 +168,10 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
             staggers,
             misses: run.report["deadline_misses_total"].as_u64().unwrap_or(0),
             cycles: run.report["cycles_total"].as_u64().unwrap_or(0),
-            lat_p99: run.report["latency_ns"]["p99"].as_u64(),
+            // No sample at all (no fresh command reached the plant): nothing to show.
+            lat_p99: run.report["latency_ns"]["p99"]
+                .as_u64()
+                .filter(|_| run.report["latency_ns"]["count"].as_u64().unwrap_or(0) > 0),
             run,
             pooled,
             worst_p99,
@@ -184,11 +187,12 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
 
     println!();
     println!(
-        "{:>4} {:>6} {:>8} {:>7} {:>12} {:>13} {:>11} {:>9} {:>9} {:>9} {:>11}  worst task",
+        "{:>4} {:>6} {:>8} {:>7} {:>9} {:>12} {:>13} {:>11} {:>9} {:>9} {:>9} {:>11}  worst task",
         "N",
         "procs",
         "cpu s",
         "cpu %",
+        "us/cycle",
         "jit p99 all",
         "jit p99 worst",
         "jit max",
@@ -200,15 +204,25 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
     let us = |v: u64| format!("{:.1}", v as f64 / 1e3);
     let mut out_rows = Vec::new();
     for r in &rows {
+        // Jitter figures only where cycles were recorded.
+        let jit = |v: u64| {
+            if r.pooled.count > 0 {
+                us(v)
+            } else {
+                "-".into()
+            }
+        };
+        let per_cycle = (r.cycles > 0).then(|| r.run.cpu.tasks_s() * 1e6 / r.cycles as f64);
         println!(
-            "{:>4} {:>6} {:>8.2} {:>7.1} {:>12} {:>13} {:>11} {:>9} {:>9.4} {:>9} {:>11}  {}",
+            "{:>4} {:>6} {:>8.2} {:>7.1} {:>9} {:>12} {:>13} {:>11} {:>9} {:>9.4} {:>9} {:>11}  {}",
             r.n,
             r.procs,
             r.run.cpu.tasks_s(),
             r.cpu_pct(a.duration, machine.cpus),
-            us(r.pooled.p99),
-            us(r.worst_p99.1),
-            us(r.worst_max),
+            per_cycle.map_or("-".into(), |v| format!("{v:.1}")),
+            jit(r.pooled.p99),
+            jit(r.worst_p99.1),
+            jit(r.worst_max),
             r.misses,
             r.miss_pct(),
             r.lat_p99.map_or("-".into(), us),
@@ -221,6 +235,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         j["staggers_us"] = json!({"observer": r.staggers.0, "controller": r.staggers.1});
         j["cpu_tasks_s"] = json!(r.run.cpu.tasks_s());
         j["cpu_percent_of_machine"] = json!(r.cpu_pct(a.duration, machine.cpus));
+        j["cpu_us_per_task_cycle"] = json!(per_cycle);
         j["jitter_pooled_us"] = pct_us_json(&r.pooled);
         j["jitter_p99_worst_task_us"] = json!(r.worst_p99.1 as f64 / 1e3);
         j["jitter_p99_worst_task"] = json!(r.worst_p99.0);
@@ -234,7 +249,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         j["foreign_activity"] = json!(r.activity);
         out_rows.push(j);
     }
-    println!("(us; jitter = wake - release; 'all' = every task's histogram merged, 'worst' = the largest per-task p99 (named at the end), max over all tasks; misses = task cycles whose response exceeded the deadline (1 period), miss % of all task cycles; lat = sensor sample -> command published)");
+    println!("(us; us/cycle = cpu s over all task cycles completed; jitter = wake - release; 'all' = every task's histogram merged, 'worst' = the largest per-task p99 (named at the end), max over all tasks; misses = task cycles whose response exceeded the deadline (1 period), miss % of all task cycles; lat = sensor sample -> command published)");
 
     let plotted = plot(&plot_path, &rows, a.duration, machine.cpus);
     match &plotted {
