@@ -23,7 +23,6 @@ use crate::conditions::Machine;
 use crate::cyclictest;
 use crate::graphrun::{self, hdr_to_us_buckets, pct_us_json, us1, Activity, LaunchSpec, Watcher};
 use crate::stats::{bucket_ratio, show_bucket, show_ratio, BucketValue, UsBuckets};
-use crate::timer::PmQos;
 
 /// Options of `flotilla-bench graph`.
 #[derive(Debug, Clone, Args)]
@@ -43,10 +42,6 @@ pub struct GraphArgs {
     /// Do not try `apt-get install -y rt-tests` when cyclictest is missing.
     #[arg(long)]
     pub no_install: bool,
-    /// Hold /dev/cpu_dma_latency at 0 us while our graph runs, as cyclictest does for its
-    /// own runs (the runtime itself does not).
-    #[arg(long)]
-    pub pm_qos: bool,
     /// Keep the run folders (printed) instead of removing them.
     #[arg(long)]
     pub keep: bool,
@@ -208,12 +203,6 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
     let mut cts: Vec<CtRun> = Vec::new();
     for round in 1..=a.rounds {
         let out = work.path.join(format!("run-{round}"));
-        let guard = a.pm_qos.then(PmQos::hold_zero);
-        let pm_qos = match &guard {
-            None => "not held by the bench (the runtime does not request it)".to_owned(),
-            Some(Ok(_)) => "/dev/cpu_dma_latency held at 0 us by the bench (--pm-qos)".to_owned(),
-            Some(Err(e)) => format!("--pm-qos: NOT held: {e:#}"),
-        };
         let t0 = Instant::now();
         let run = graphrun::launch(&LaunchSpec {
             config: &cfg_path,
@@ -224,7 +213,12 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
         })?;
         watcher.sample();
         let activity = watcher.between(t0, Instant::now());
-        drop(guard);
+        let pm_qos = match run.report["machine"]["cpu_dma_latency_granted"].as_bool() {
+            Some(true) => "/dev/cpu_dma_latency held at 0 us by the launcher (report.json machine.cpu_dma_latency_granted)",
+            Some(false) => "the launcher's /dev/cpu_dma_latency request was REFUSED (machine.cpu_dma_latency_granted false)",
+            None => "not reported by this flotilla (no machine.cpu_dma_latency_granted)",
+        }
+        .to_owned();
         let pooled = hdr_to_us_buckets(&run.pooled()?.jitter, a.hist_us);
         println!("# ours {round}      {}", run.describe_conditions());
         println!(
@@ -647,7 +641,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
         "settings": {
             "config": "configs/paper.toml (built in)", "vessels": cfg.vessels.len(), "processes": threads,
             "period_us": period_us, "duration_s": a.duration, "rounds": a.rounds, "hist_us": a.hist_us,
-            "cyclictest_priority": prio, "pm_qos": a.pm_qos,
+            "cyclictest_priority": prio,
         },
         "conditions": {
             "all_rt_granted": conditions_ok,

@@ -206,8 +206,13 @@ impl LaunchRun {
             }
         };
         let warnings = m["warnings"].as_array().map_or(0, Vec::len);
+        let qos = match m["cpu_dma_latency_granted"].as_bool() {
+            Some(true) => ", cpu_dma_latency 0 held",
+            Some(false) => ", cpu_dma_latency REFUSED",
+            None => "",
+        };
         format!(
-            "SCHED_FIFO {}, affinity {}, mlockall {} (all {} tasks); kernel {}, clocksource {}{}; outcome {}; {} warning(s)",
+            "SCHED_FIFO {}, affinity {}, mlockall {} (all {} tasks){qos}; kernel {}, clocksource {}{}; outcome {}; {} warning(s)",
             g("sched_fifo_granted"),
             g("affinity_granted"),
             g("mlockall_granted"),

@@ -70,12 +70,12 @@ pub struct TimerArgs {
 }
 
 /// Holds a PM QoS CPU latency request of 0 us while alive, as cyclictest does.
-pub(crate) struct PmQos {
+struct PmQos {
     _file: std::fs::File,
 }
 
 impl PmQos {
-    pub(crate) fn hold_zero() -> Result<PmQos> {
+    fn hold_zero() -> Result<PmQos> {
         let mut f = std::fs::OpenOptions::new()
             .write(true)
             .open("/dev/cpu_dma_latency")
