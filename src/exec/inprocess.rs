@@ -16,6 +16,34 @@ use flotilla_tasks::roles::{ControllerTask, ObserverTask, PlantTask, SensorTask}
 use crate::config::Config;
 use crate::record::Recorder;
 
+/// Every role of the graph and the blocks between them, as one process holds them.
+struct Roles {
+    plant: PlantTask,
+    sensor: SensorTask,
+    observers: Vec<ObserverTask>,
+    controllers: Vec<ControllerTask>,
+    pb: Box<PlantBlock>,
+    sb: Box<SensorBlock>,
+    db: Vec<DisturbanceBlock>,
+    cb: Vec<CommandBlock>,
+}
+
+impl Roles {
+    fn new(setup: &flotilla_tasks::roles::Setup) -> Self {
+        let n = setup.n();
+        Self {
+            plant: PlantTask::new(setup),
+            sensor: SensorTask::new(setup),
+            observers: (0..n).map(|i| ObserverTask::new(setup, i)).collect(),
+            controllers: (0..n).map(|i| ControllerTask::new(setup, i)).collect(),
+            pb: Box::default(),
+            sb: Box::default(),
+            db: vec![DisturbanceBlock::default(); n],
+            cb: vec![CommandBlock::default(); n],
+        }
+    }
+}
+
 /// Result of a run.
 pub struct RunResult {
     /// Per-vessel metrics.
@@ -103,17 +131,17 @@ pub fn run_with(cfg: &Config, out: Option<&Path>, tm: &TimingModel) -> Result<(R
         return run_timed(cfg, out, tm);
     }
     let setup = cfg.setup();
-    let n = setup.n();
     let h = setup.step;
-    let mut plant = PlantTask::new(&setup);
-    let mut sensor = SensorTask::new(&setup);
-    let mut observers: Vec<ObserverTask> = (0..n).map(|i| ObserverTask::new(&setup, i)).collect();
-    let mut controllers: Vec<ControllerTask> =
-        (0..n).map(|i| ControllerTask::new(&setup, i)).collect();
-    let mut pb = Box::<PlantBlock>::default();
-    let mut sb = Box::<SensorBlock>::default();
-    let mut db = vec![DisturbanceBlock::default(); n];
-    let mut cb = vec![CommandBlock::default(); n];
+    let Roles {
+        mut plant,
+        mut sensor,
+        mut observers,
+        mut controllers,
+        mut pb,
+        mut sb,
+        mut db,
+        mut cb,
+    } = Roles::new(&setup);
     let mut rec = Recorder::new(cfg, out, cfg.record_every)?;
     let steps = cfg.steps();
     let start = Instant::now();
@@ -148,16 +176,17 @@ fn run_timed(cfg: &Config, out: Option<&Path>, tm: &TimingModel) -> Result<(RunR
     let setup = cfg.setup();
     let n = setup.n();
     let h = setup.step;
-    let mut plant = PlantTask::new(&setup);
-    let mut sensor = SensorTask::new(&setup);
-    let mut observers: Vec<ObserverTask> = (0..n).map(|i| ObserverTask::new(&setup, i)).collect();
-    let mut controllers: Vec<ControllerTask> =
-        (0..n).map(|i| ControllerTask::new(&setup, i)).collect();
-    let mut pb = Box::<PlantBlock>::default();
+    let Roles {
+        mut plant,
+        mut sensor,
+        mut observers,
+        mut controllers,
+        mut pb,
+        mut sb,
+        mut db,
+        mut cb,
+    } = Roles::new(&setup);
     let mut ob = Box::<PlantBlock>::default();
-    let mut sb = Box::<SensorBlock>::default();
-    let mut db = vec![DisturbanceBlock::default(); n];
-    let mut cb = vec![CommandBlock::default(); n];
     let mut computed_prev = vec![[0.0f64; 3]; n];
     // Commands in flight: a queue of delay_steps + 1 per vessel.
     let mut queue = vec![std::collections::VecDeque::with_capacity(tm.delay_steps + 1); n];
@@ -235,15 +264,16 @@ pub fn measure_step_ns(cfg: &Config, steps: u64) -> [u64; 4] {
     let setup = cfg.setup();
     let n = setup.n();
     let h = setup.step;
-    let mut plant = PlantTask::new(&setup);
-    let mut sensor = SensorTask::new(&setup);
-    let mut observers: Vec<ObserverTask> = (0..n).map(|i| ObserverTask::new(&setup, i)).collect();
-    let mut controllers: Vec<ControllerTask> =
-        (0..n).map(|i| ControllerTask::new(&setup, i)).collect();
-    let mut pb = Box::<PlantBlock>::default();
-    let mut sb = Box::<SensorBlock>::default();
-    let mut db = vec![DisturbanceBlock::default(); n];
-    let mut cb = vec![CommandBlock::default(); n];
+    let Roles {
+        mut plant,
+        mut sensor,
+        mut observers,
+        mut controllers,
+        mut pb,
+        mut sb,
+        mut db,
+        mut cb,
+    } = Roles::new(&setup);
     let mut times: [Vec<u64>; 4] = Default::default();
     let now = || Instant::now();
     for k in 0..steps {
