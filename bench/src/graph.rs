@@ -57,6 +57,8 @@ struct OursRun {
 
 struct CtRun {
     round: u64,
+    /// cyclictest's CPU time (user + system), s.
+    cpu_s: f64,
     command: String,
     pooled: UsBuckets,
     dma_latency: Option<String>,
@@ -268,6 +270,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
             .map(|s| s.to_string())
             .collect();
             let t0 = Instant::now();
+            let cpu0 = graphrun::children_cpu_s();
             let o = cyclictest::run(
                 path,
                 &args,
@@ -275,6 +278,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
                 a.hist_us,
                 threads,
             )?;
+            let cpu_s = graphrun::children_cpu_s() - cpu0;
             watcher.sample();
             let activity = watcher.between(t0, Instant::now());
             let mut pooled = UsBuckets::new(a.hist_us);
@@ -292,6 +296,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
             );
             cts.push(CtRun {
                 round,
+                cpu_s,
                 command: o.command,
                 pooled,
                 dma_latency: o.parsed.dma_latency,
@@ -361,6 +366,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
             ct_json.push(json!({
                 "round": r, "command": c.command, "pooled_jitter": fig_json(&f),
                 "dma_latency": c.dma_latency, "stderr": c.stderr, "foreign_activity": c.activity,
+                "cpu_s": c.cpu_s,
             }));
         }
     }
@@ -604,6 +610,17 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
         fo.late_share * 100.0,
         fc.as_ref().map_or("-".into(), |f| format!("{:.4} % of wake-ups ({} of {})", f.late_share * 100.0, f.late, f.n))
     );
+    let graph_cpu: f64 = ours.iter().map(|o| o.run.cpu.tasks_s()).sum();
+    let ct_cpu: f64 = cts.iter().map(|c| c.cpu_s).sum();
+    let per = |cpu: f64, n: u64| (n > 0).then(|| cpu * 1e6 / n as f64);
+    let graph_per = per(graph_cpu, c_all);
+    let ct_per = fc.as_ref().and_then(|f| per(ct_cpu, f.n));
+    println!(
+        "cpu (user + system): graph tasks {graph_cpu:.2} s = {} us per task cycle (start-up and teardown included); cyclictest {} = {} us per wake-up",
+        graph_per.map_or("-".into(), |v| format!("{v:.1}")),
+        if cts.is_empty() { "-".to_owned() } else { format!("{ct_cpu:.2} s") },
+        ct_per.map_or("-".into(), |v| format!("{v:.1}"))
+    );
     let met = |r: Option<f64>| match r {
         Some(x) if x <= 1.2 => "met",
         Some(_) => "NOT met",
@@ -649,7 +666,8 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
         },
         "runs": runs_json,
         "cyclictest_runs": ct_json,
-        "graph": {"pooled_jitter": fig_json(&fo), "deadline_misses": m_all, "cycles": c_all, "miss_rate": miss_rate},
+        "graph": {"pooled_jitter": fig_json(&fo), "deadline_misses": m_all, "cycles": c_all, "miss_rate": miss_rate, "cpu_s": graph_cpu, "cpu_us_per_cycle": graph_per},
+        "cyclictest_cpu": {"cpu_s": ct_cpu, "cpu_us_per_wakeup": ct_per},
         "cyclictest": fc.as_ref().map(fig_json),
         "ratio_graph_over_cyclictest": {"p50": r50, "p99": r99},
         "tasks": tasks_json,

@@ -125,7 +125,9 @@ fn stat_fields(pid: u32) -> Option<(String, Vec<String>)> {
 }
 
 /// CPU time of the launcher and of its reaped children (its tasks), from /proc/<pid>/stat,
-/// and the launcher's whole rusage from wait4.
+/// and the launcher's whole rusage from wait4. The totals are the scheduler's runtime; the
+/// split into user and system time is sampled at the tick on kernels with tick-based CPU
+/// accounting and is then not reliable for tasks that wake every millisecond.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct CpuUse {
     /// cutime of the launcher at the last read before it exited: the tasks' user time, s.
@@ -179,6 +181,8 @@ pub struct LaunchRun {
     pub leftovers: Vec<String>,
     /// The launcher's stderr (progress lines dropped).
     pub stderr: String,
+    /// Busy share (%) of every cpu while the launcher ran (all processes of the machine).
+    pub cpu_busy_pct: Vec<f64>,
 }
 
 impl LaunchRun {
@@ -248,6 +252,7 @@ impl LaunchRun {
             "deadline_misses_total": self.report["deadline_misses_total"],
             "cycles_total": self.report["cycles_total"],
             "leftovers": self.leftovers,
+            "machine_cpu_busy_percent": self.cpu_busy_pct,
             "launcher_stderr": self.stderr,
         })
     }
@@ -305,6 +310,7 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
         .chain(args.iter().cloned())
         .collect::<Vec<_>>()
         .join(" ");
+    let jiffies0 = cpu_jiffies();
     let started = Instant::now();
     let mut child = Command::new(&exe)
         .args(&args)
@@ -353,6 +359,7 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
         std::thread::sleep(Duration::from_millis(20));
     }
     let wall_s = started.elapsed().as_secs_f64();
+    let cpu_busy_pct = cpu_busy_pct(&jiffies0, &cpu_jiffies());
     cpu.rusage_total_s = rusage_s(&ru);
     let exit_code = libc::WIFEXITED(status).then(|| libc::WEXITSTATUS(status));
     let _stdout = out_t.join().unwrap_or_default();
@@ -443,6 +450,7 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
         pickup,
         leftovers,
         stderr,
+        cpu_busy_pct,
     })
 }
 
@@ -655,6 +663,62 @@ impl Drop for Watcher {
             let _ = h.join();
         }
     }
+}
+
+/// Busy and total jiffies per cpu from /proc/stat (busy = total - idle - iowait).
+pub fn cpu_jiffies() -> Vec<(u64, u64)> {
+    let Ok(s) = std::fs::read_to_string("/proc/stat") else {
+        return Vec::new();
+    };
+    s.lines()
+        .filter(|l| l.starts_with("cpu") && l.as_bytes().get(3).is_some_and(u8::is_ascii_digit))
+        .map(|l| {
+            let v: Vec<u64> = l
+                .split_whitespace()
+                .skip(1)
+                .filter_map(|x| x.parse().ok())
+                .collect();
+            let total: u64 = v.iter().take(8).sum();
+            let idle = v.get(3).copied().unwrap_or(0) + v.get(4).copied().unwrap_or(0);
+            (total - idle.min(total), total)
+        })
+        .collect()
+}
+
+/// Busy share (%) of every cpu between two [`cpu_jiffies`] snapshots (all processes).
+pub fn cpu_busy_pct(before: &[(u64, u64)], after: &[(u64, u64)]) -> Vec<f64> {
+    before
+        .iter()
+        .zip(after)
+        .map(|(b, a)| {
+            let t = a.1.saturating_sub(b.1);
+            if t == 0 {
+                0.0
+            } else {
+                a.0.saturating_sub(b.0) as f64 * 100.0 / t as f64
+            }
+        })
+        .collect()
+}
+
+/// `cpu0 12 %, cpu1 97 %`.
+pub fn show_busy(v: &[f64]) -> String {
+    v.iter()
+        .enumerate()
+        .map(|(i, b)| format!("cpu{i} {b:.0} %"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// This process's reaped children's CPU (user + system) so far, s.
+pub fn children_cpu_s() -> f64 {
+    // SAFETY: an all-zero rusage is valid; getrusage only writes it.
+    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: valid pointer to a rusage.
+    if unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut ru) } != 0 {
+        return f64::NAN;
+    }
+    rusage_s(&ru)
 }
 
 /// ns -> us with one decimal, `-` for none.

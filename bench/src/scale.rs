@@ -62,8 +62,9 @@ impl Row {
             self.misses as f64 * 100.0 / self.cycles as f64
         }
     }
-    fn cpu_pct(&self, duration: f64, cpus: usize) -> f64 {
-        self.run.cpu.tasks_s() * 100.0 / (duration * cpus.max(1) as f64)
+    /// The tasks' CPU over the launcher's wall time on all cpus.
+    fn cpu_pct(&self, cpus: usize) -> f64 {
+        self.run.cpu.tasks_s() * 100.0 / (self.run.wall_s * cpus.max(1) as f64)
     }
 }
 
@@ -96,7 +97,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         t.controller.cpu, t.controller.priority, t.controller.phase_us
     );
     println!("# staggers    the paper's (observers 40 us, controllers 60 us apart) where N vessels fit, else observers over [200, 450) us and controllers over [450, 950) us");
-    println!("# cpu         user + system time of the launcher's reaped children (its tasks, start-up and teardown included): cutime + cstime of /proc/<launcher>/stat, last read before it exits; % of {} cpus over the run's duration", machine.cpus);
+    println!("# cpu         user + system time of the launcher's reaped children (its tasks, start-up and teardown included): cutime + cstime of /proc/<launcher>/stat, last read before it exits; % of {} cpus over the launcher's wall time; 'machine busy' = /proc/stat per cpu over the launch, all processes", machine.cpus);
     let _ = std::io::stdout().flush();
     let watcher = Watcher::start();
     let mut rows = Vec::new();
@@ -130,16 +131,15 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         }
         println!("# N = {n:<3}     {}", run.describe_conditions());
         println!(
-            "# N = {n:<3}     staggers {:.1}/{:.1} us, exit {:?}, wall {:.1} s, cpu: tasks {:.2} s (user {:.2}, sys {:.2}), launcher itself {:.2} s, wait4 total {:.2} s; iceoryx2 files left: {}; foreign real-time processes: {}",
+            "# N = {n:<3}     staggers {:.1}/{:.1} us, exit {:?}, wall {:.1} s, cpu: tasks {:.2} s, launcher itself {:.2} s, wait4 total {:.2} s; machine busy {}; iceoryx2 files left: {}; foreign real-time processes: {}",
             staggers.0,
             staggers.1,
             run.exit_code,
             run.wall_s,
             run.cpu.tasks_s(),
-            run.cpu.tasks_user_s,
-            run.cpu.tasks_sys_s,
             run.cpu.launcher_s,
             run.cpu.rusage_total_s,
+            graphrun::show_busy(&run.cpu_busy_pct),
             if run.leftovers.is_empty() {
                 "none".to_owned()
             } else {
@@ -218,7 +218,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
             r.n,
             r.procs,
             r.run.cpu.tasks_s(),
-            r.cpu_pct(a.duration, machine.cpus),
+            r.cpu_pct(machine.cpus),
             per_cycle.map_or("-".into(), |v| format!("{v:.1}")),
             jit(r.pooled.p99),
             jit(r.worst_p99.1),
@@ -234,7 +234,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         j["processes"] = json!(r.procs);
         j["staggers_us"] = json!({"observer": r.staggers.0, "controller": r.staggers.1});
         j["cpu_tasks_s"] = json!(r.run.cpu.tasks_s());
-        j["cpu_percent_of_machine"] = json!(r.cpu_pct(a.duration, machine.cpus));
+        j["cpu_percent_of_machine"] = json!(r.cpu_pct(machine.cpus));
         j["cpu_us_per_task_cycle"] = json!(per_cycle);
         j["jitter_pooled_us"] = pct_us_json(&r.pooled);
         j["jitter_p99_worst_task_us"] = json!(r.worst_p99.1 as f64 / 1e3);
@@ -249,7 +249,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         j["foreign_activity"] = json!(r.activity);
         out_rows.push(j);
     }
-    println!("(us; us/cycle = cpu s over all task cycles completed; jitter = wake - release; 'all' = every task's histogram merged, 'worst' = the largest per-task p99 (named at the end), max over all tasks; misses = task cycles whose response exceeded the deadline (1 period), miss % of all task cycles; lat = sensor sample -> command published)");
+    println!("(us; us/cycle = cpu s over all task cycles completed (cpu = the scheduler's runtime of the tasks); jitter = wake - release; 'all' = every task's histogram merged, 'worst' = the largest per-task p99 (named at the end), max over all tasks; misses = task cycles whose response exceeded the deadline (1 period), miss % of all task cycles; lat = sensor sample -> command published)");
 
     let plotted = plot(&plot_path, &rows, a.duration, machine.cpus);
     match &plotted {
@@ -346,7 +346,7 @@ fn plot(path: &Path, rows: &[Row], duration: f64, cpus: usize) -> Result<()> {
         (
             "CPU of the tasks (% of the machine)",
             false,
-            vec![("cpu", blue, pts(&|r| Some(r.cpu_pct(duration, cpus))))],
+            vec![("cpu", blue, pts(&|r| Some(r.cpu_pct(cpus))))],
         ),
         (
             "sensor-to-actuator latency p99 (us)",
