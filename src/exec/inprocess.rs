@@ -106,19 +106,6 @@ impl TimingModel {
     }
 }
 
-/// Small deterministic generator for the timing model.
-struct Rng(u64);
-
-impl Rng {
-    fn unit(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// Runs the configuration in-process; writes `trajectory.csv` into `out` when given.
 pub fn run(cfg: &Config, out: Option<&Path>) -> Result<RunResult> {
     run_with(cfg, out, &TimingModel::ideal()).map(|(r, _)| r)
@@ -191,7 +178,7 @@ fn run_timed(cfg: &Config, out: Option<&Path>, tm: &TimingModel) -> Result<(RunR
     // Commands in flight: a queue of delay_steps + 1 per vessel.
     let mut queue = vec![std::collections::VecDeque::with_capacity(tm.delay_steps + 1); n];
     let mut stalled_until = vec![0u64; n];
-    let mut rng = Rng(tm.seed);
+    let mut rng = flotilla_tasks::math::SplitMix64(tm.seed);
     let p_stall = if tm.stall_steps > 0 {
         h / tm.stall_every_s
     } else {

@@ -305,19 +305,6 @@ impl Status {
     }
 }
 
-/// Deterministic uniform numbers for timing injection.
-struct InjectRng(u64);
-
-impl InjectRng {
-    fn unit(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// Counts the samples skipped between the last sequence number seen and `seq`.
 #[inline]
 fn count_gap(last: &mut Option<u64>, seq: u64, lost: &mut u64) {
@@ -686,8 +673,9 @@ impl Ctx<'_> {
         // Timing injection (configured): extra delays, drops, a transport delay, stalls.
         let inj = &self.cfg.inject;
         let inject = inj.applies_to(&self.inst.name);
-        let mut rng =
-            InjectRng(inj.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5DEE_CE66);
+        let mut rng = flotilla_tasks::math::SplitMix64(
+            inj.seed ^ (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5DEE_CE66,
+        );
         let mut in_flight: std::collections::VecDeque<CommandBlock> =
             std::collections::VecDeque::with_capacity(inj.transport_delay_cycles as usize + 1);
         let mut timer = self.timer();

@@ -163,35 +163,13 @@ impl PlantTask {
     }
 }
 
-/// A small deterministic Gaussian generator (splitmix64 + Box-Muller) for sensor noise.
-#[derive(Debug, Clone)]
-struct Noise {
-    state: u64,
-}
-
-impl Noise {
-    fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    fn gaussian(&mut self) -> f64 {
-        let u1 = ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64;
-        let u2 = (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
-    }
-}
-
 /// The sensor role: samples every pose (optionally noisy) and runs one HGO per vessel.
 #[derive(Debug, Clone)]
 pub struct SensorTask {
     hgos: Vec<Hgo>,
     last_t: Option<f64>,
     noise_std: V3,
-    noise: Noise,
+    noise: crate::math::SplitMix64,
     seq: u64,
 }
 
@@ -202,7 +180,7 @@ impl SensorTask {
             hgos: vec![Hgo::new(&s.hgo); s.n()],
             last_t: None,
             noise_std: v3(&s.hgo.noise_std),
-            noise: Noise { state: s.hgo.seed },
+            noise: crate::math::SplitMix64(s.hgo.seed),
             seq: 0,
         }
     }
