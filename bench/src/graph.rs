@@ -212,6 +212,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
             out: &out,
             lockstep: false,
             timeout: Duration::from_secs(a.duration + 60),
+            window: Some(graphrun::middle_window(threads, cfg.duration)),
         })?;
         watcher.sample();
         let activity = watcher.between(t0, Instant::now());
@@ -224,9 +225,10 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
         let pooled = hdr_to_us_buckets(&run.pooled()?.jitter, a.hist_us);
         println!("# ours {round}      {}", run.describe_conditions());
         println!(
-            "# ours {round}      exit {:?}, wall {:.1} s, iceoryx2 files left: {}; foreign real-time processes: {}",
+            "# ours {round}      exit {:?}, wall {:.1} s, cpu steady {}; iceoryx2 files left: {}; foreign real-time processes: {}",
             run.exit_code,
             run.wall_s,
+            run.steady.describe(&run.report),
             if run.leftovers.is_empty() { "none".to_owned() } else { run.leftovers.join(" ") },
             activity.describe()
         );

@@ -181,8 +181,8 @@ pub struct LaunchRun {
     pub leftovers: Vec<String>,
     /// The launcher's stderr (progress lines dropped).
     pub stderr: String,
-    /// Busy share (%) of every cpu while the launcher ran (all processes of the machine).
-    pub cpu_busy_pct: Vec<f64>,
+    /// The tasks' CPU over the middle of the run (when asked for).
+    pub steady: SteadyCpu,
 }
 
 impl LaunchRun {
@@ -252,7 +252,7 @@ impl LaunchRun {
             "deadline_misses_total": self.report["deadline_misses_total"],
             "cycles_total": self.report["cycles_total"],
             "leftovers": self.leftovers,
-            "machine_cpu_busy_percent": self.cpu_busy_pct,
+            "steady_cpu_percent": self.steady,
             "launcher_stderr": self.stderr,
         })
     }
@@ -270,6 +270,19 @@ pub struct LaunchSpec<'a> {
     pub lockstep: bool,
     /// Kill the launcher (SIGTERM, then SIGKILL) after this long.
     pub timeout: Duration,
+    /// Measure the tasks' CPU between these two times after the start (the middle of the
+    /// run), see [`SteadyCpu`].
+    pub window: Option<(Duration, Duration)>,
+}
+
+/// The middle half of a real-time run of `processes` tasks lasting `duration` s, after the
+/// launcher's start-up wait (400 ms + 40 ms per process).
+pub fn middle_window(processes: usize, duration: f64) -> (Duration, Duration) {
+    let start = 0.4 + 0.04 * processes as f64;
+    (
+        Duration::from_secs_f64(start + 0.25 * duration),
+        Duration::from_secs_f64(start + 0.75 * duration),
+    )
 }
 
 fn read_pipe(p: Option<impl Read + Send + 'static>) -> std::thread::JoinHandle<String> {
@@ -310,7 +323,6 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
         .chain(args.iter().cloned())
         .collect::<Vec<_>>()
         .join(" ");
-    let jiffies0 = cpu_jiffies();
     let started = Instant::now();
     let mut child = Command::new(&exe)
         .args(&args)
@@ -326,6 +338,8 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
     let mut cpu = CpuUse::default();
     let mut sent_term = false;
     let mut status = 0i32;
+    let mut win0: Option<(Instant, BTreeMap<String, f64>)> = None;
+    let mut steady = SteadyCpu::default();
     // SAFETY: an all-zero rusage is a valid value.
     let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
     loop {
@@ -348,6 +362,24 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
             bail!("wait4 on {command}: {}", std::io::Error::last_os_error());
         }
         let waited = started.elapsed();
+        if let Some((a, b)) = spec.window {
+            if win0.is_none() && waited >= a {
+                win0 = Some((Instant::now(), task_runtimes(pid)));
+            } else if steady.window_s == 0.0 && waited >= b {
+                if let Some((t0, r0)) = &win0 {
+                    let r1 = task_runtimes(pid);
+                    let dt = t0.elapsed().as_secs_f64();
+                    steady.window_s = dt;
+                    for (name, ms) in r1 {
+                        if let Some(m0) = r0.get(&name) {
+                            steady
+                                .tasks
+                                .insert(name, (ms - m0) * 1e-3 * 100.0 / dt.max(1e-9));
+                        }
+                    }
+                }
+            }
+        }
         if waited > spec.timeout && !sent_term {
             // SAFETY: plain signal to our own child.
             unsafe { libc::kill(pid as i32, libc::SIGTERM) };
@@ -359,7 +391,6 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
         std::thread::sleep(Duration::from_millis(20));
     }
     let wall_s = started.elapsed().as_secs_f64();
-    let cpu_busy_pct = cpu_busy_pct(&jiffies0, &cpu_jiffies());
     cpu.rusage_total_s = rusage_s(&ru);
     let exit_code = libc::WIFEXITED(status).then(|| libc::WEXITSTATUS(status));
     let _stdout = out_t.join().unwrap_or_default();
@@ -450,7 +481,7 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
         pickup,
         leftovers,
         stderr,
-        cpu_busy_pct,
+        steady,
     })
 }
 
@@ -665,49 +696,83 @@ impl Drop for Watcher {
     }
 }
 
-/// Busy and total jiffies per cpu from /proc/stat (busy = total - idle - iowait).
-pub fn cpu_jiffies() -> Vec<(u64, u64)> {
-    let Ok(s) = std::fs::read_to_string("/proc/stat") else {
-        return Vec::new();
-    };
-    s.lines()
-        .filter(|l| l.starts_with("cpu") && l.as_bytes().get(3).is_some_and(u8::is_ascii_digit))
-        .map(|l| {
-            let v: Vec<u64> = l
-                .split_whitespace()
-                .skip(1)
-                .filter_map(|x| x.parse().ok())
-                .collect();
-            let total: u64 = v.iter().take(8).sum();
-            let idle = v.get(3).copied().unwrap_or(0) + v.get(4).copied().unwrap_or(0);
-            (total - idle.min(total), total)
-        })
-        .collect()
+/// The scheduler's runtime (ms, `se.sum_exec_runtime` of /proc/<pid>/sched, kernels with
+/// CONFIG_SCHED_DEBUG) of every child of `parent` that runs `flotilla task --name X`, by
+/// task name; empty when /proc/<pid>/sched is not there.
+fn task_runtimes(parent: u32) -> BTreeMap<String, f64> {
+    let mut out = BTreeMap::new();
+    for (pid, p) in scan_procs() {
+        if p.ppid != parent {
+            continue;
+        }
+        let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+            continue;
+        };
+        let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
+        let Some(name) = args
+            .windows(2)
+            .find(|w| w[0] == b"--name")
+            .and_then(|w| std::str::from_utf8(w[1]).ok())
+        else {
+            continue;
+        };
+        let Ok(sched) = std::fs::read_to_string(format!("/proc/{pid}/sched")) else {
+            continue;
+        };
+        if let Some(ms) = sched
+            .lines()
+            .find(|l| l.starts_with("se.sum_exec_runtime"))
+            .and_then(|l| l.split(':').nth(1))
+            .and_then(|v| v.trim().parse::<f64>().ok())
+        {
+            out.insert(name.to_owned(), ms);
+        }
+    }
+    out
 }
 
-/// Busy share (%) of every cpu between two [`cpu_jiffies`] snapshots (all processes).
-pub fn cpu_busy_pct(before: &[(u64, u64)], after: &[(u64, u64)]) -> Vec<f64> {
-    before
-        .iter()
-        .zip(after)
-        .map(|(b, a)| {
-            let t = a.1.saturating_sub(b.1);
-            if t == 0 {
-                0.0
-            } else {
-                a.0.saturating_sub(b.0) as f64 * 100.0 / t as f64
-            }
-        })
-        .collect()
+/// Each task's CPU share (% of one cpu) over a window in the middle of the run, from the
+/// scheduler's runtime at the window's two ends.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct SteadyCpu {
+    /// Window length, s.
+    pub window_s: f64,
+    /// Task name -> % of one cpu.
+    pub tasks: BTreeMap<String, f64>,
 }
 
-/// `cpu0 12 %, cpu1 97 %`.
-pub fn show_busy(v: &[f64]) -> String {
-    v.iter()
-        .enumerate()
-        .map(|(i, b)| format!("cpu{i} {b:.0} %"))
-        .collect::<Vec<_>>()
-        .join(", ")
+impl SteadyCpu {
+    /// Sum per pinned cpu (task -> cpu from report.json's `tasks[].cpu`), % of that cpu.
+    pub fn per_cpu(&self, report: &Value) -> BTreeMap<String, f64> {
+        let mut out = BTreeMap::new();
+        for (name, pct) in &self.tasks {
+            let cpu = report["tasks"]
+                .as_array()
+                .and_then(|v| v.iter().find(|t| t["name"] == name.as_str()))
+                .and_then(|t| t["cpu"].as_u64())
+                .map_or("unpinned".to_owned(), |c| format!("cpu{c}"));
+            *out.entry(cpu).or_insert(0.0) += pct;
+        }
+        out
+    }
+
+    /// `cpu0 12 %, cpu1 97 % (middle 7.5 s, 12 tasks)` or `not measured`.
+    pub fn describe(&self, report: &Value) -> String {
+        if self.tasks.is_empty() {
+            return "not measured (no /proc/<pid>/sched)".into();
+        }
+        let per: Vec<String> = self
+            .per_cpu(report)
+            .iter()
+            .map(|(c, p)| format!("{c} {p:.0} %"))
+            .collect();
+        format!(
+            "{} (middle {:.1} s, {} tasks)",
+            per.join(", "),
+            self.window_s,
+            self.tasks.len()
+        )
+    }
 }
 
 /// This process's reaped children's CPU (user + system) so far, s.

@@ -97,7 +97,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         t.controller.cpu, t.controller.priority, t.controller.phase_us
     );
     println!("# staggers    the paper's (observers 40 us, controllers 60 us apart) where N vessels fit, else observers over [200, 450) us and controllers over [450, 950) us");
-    println!("# cpu         user + system time of the launcher's reaped children (its tasks, start-up and teardown included): cutime + cstime of /proc/<launcher>/stat, last read before it exits; % of {} cpus over the launcher's wall time; 'machine busy' = /proc/stat per cpu over the launch, all processes", machine.cpus);
+    println!("# cpu         user + system time of the launcher's reaped children (its tasks, start-up and teardown included): cutime + cstime of /proc/<launcher>/stat, last read before it exits; % of {} cpus over the launcher's wall time; 'steady' = the tasks' scheduler runtime (/proc/<pid>/sched) over the middle half of the run, per pinned cpu, % of that cpu", machine.cpus);
     let _ = std::io::stdout().flush();
     let watcher = Watcher::start();
     let mut rows = Vec::new();
@@ -115,6 +115,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
             out: &out,
             lockstep: false,
             timeout: Duration::from_secs_f64(a.duration * 3.0 + 90.0),
+            window: Some(graphrun::middle_window(2 * n + 2, a.duration)),
         })?;
         watcher.sample();
         let activity = watcher.between(t0, Instant::now());
@@ -131,7 +132,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         }
         println!("# N = {n:<3}     {}", run.describe_conditions());
         println!(
-            "# N = {n:<3}     staggers {:.1}/{:.1} us, exit {:?}, wall {:.1} s, cpu: tasks {:.2} s, launcher itself {:.2} s, wait4 total {:.2} s; machine busy {}; iceoryx2 files left: {}; foreign real-time processes: {}",
+            "# N = {n:<3}     staggers {:.1}/{:.1} us, exit {:?}, wall {:.1} s, cpu: tasks {:.2} s, launcher itself {:.2} s, wait4 total {:.2} s; steady {}; iceoryx2 files left: {}; foreign real-time processes: {}",
             staggers.0,
             staggers.1,
             run.exit_code,
@@ -139,7 +140,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
             run.cpu.tasks_s(),
             run.cpu.launcher_s,
             run.cpu.rusage_total_s,
-            graphrun::show_busy(&run.cpu_busy_pct),
+            run.steady.describe(&run.report),
             if run.leftovers.is_empty() {
                 "none".to_owned()
             } else {

@@ -121,6 +121,7 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
             out: &out,
             lockstep: true,
             timeout: Duration::from_secs_f64(120.0 + 30.0 * a.duration),
+            window: None,
         })?;
         watcher.sample();
         let activity = watcher.between(t0, Instant::now());
