@@ -3,7 +3,6 @@
 
 mod common;
 
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -16,20 +15,8 @@ fn task_pid(launcher: u32, name: &str) -> i32 {
             start.elapsed() < Duration::from_secs(20),
             "task {name} did not start"
         );
-        let out = Command::new("pgrep")
-            .args([
-                "-P",
-                &launcher.to_string(),
-                "-f",
-                &format!("task --name {name} "),
-            ])
-            .output()
-            .unwrap();
-        if let Some(pid) = String::from_utf8_lossy(&out.stdout)
-            .split_whitespace()
-            .next()
-        {
-            return pid.parse().unwrap();
+        if let Some(&pid) = processes(Some(launcher), &format!("task --name {name} ")).first() {
+            return pid;
         }
         std::thread::sleep(Duration::from_millis(50));
     }

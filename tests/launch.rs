@@ -4,7 +4,6 @@
 mod common;
 
 use std::collections::BTreeSet;
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -303,13 +302,7 @@ fn what_a_sigkilled_run_leaves_is_cleaned_by_the_next_launch() {
     child.wait().unwrap();
     // Its children stop on their own (parent-death signal) but leave their files.
     let start = Instant::now();
-    while Command::new("pgrep")
-        .args(["-f", &prefix])
-        .output()
-        .unwrap()
-        .status
-        .success()
-    {
+    while !processes(None, &prefix).is_empty() {
         assert!(
             start.elapsed() < Duration::from_secs(10),
             "children of a killed launcher still run"

@@ -74,15 +74,8 @@ fn a_lockstep_process_that_dies_ends_the_run_within_a_second_without_orphans() {
             "graph did not start"
         );
         std::thread::sleep(Duration::from_millis(100));
-        let out = std::process::Command::new("pgrep")
-            .args(["-f", "-P", &l.pid().to_string(), "controller.2"])
-            .output()
-            .unwrap();
-        if let Some(pid) = String::from_utf8_lossy(&out.stdout)
-            .split_whitespace()
-            .next()
-        {
-            break pid.parse::<i32>().unwrap();
+        if let Some(&pid) = processes(Some(l.pid()), "task --name controller.2 ").first() {
+            break pid;
         }
     };
     std::thread::sleep(Duration::from_millis(1500));

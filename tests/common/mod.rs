@@ -131,3 +131,37 @@ pub fn assert_clean(report: &serde_json::Value) {
     assert!(shm.is_empty(), "left in /dev/shm: {shm:?}");
     assert!(!root.exists(), "root folder {} left", root.display());
 }
+
+/// Live processes whose command line contains `needle` (and, if given, whose parent is
+/// `parent`), read from /proc so the tests need no procps.
+pub fn processes(parent: Option<u32>, needle: &str) -> Vec<i32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+            continue;
+        };
+        let cmd: String = cmd
+            .iter()
+            .map(|&b| if b == 0 { ' ' } else { b as char })
+            .collect();
+        if !cmd.contains(needle) || !pid_alive(pid as u32) {
+            continue;
+        }
+        if let Some(p) = parent {
+            let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+            let ppid = stat
+                .rsplit(") ")
+                .next()
+                .and_then(|r| r.split_whitespace().nth(1))
+                .and_then(|x| x.parse::<u32>().ok());
+            if ppid != Some(p) {
+                continue;
+            }
+        }
+        out.push(pid);
+    }
+    out
+}
