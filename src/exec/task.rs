@@ -410,15 +410,27 @@ impl Ctx<'_> {
     }
 
     /// Completes a real-time cycle; true when the miss policy says abort.
-    /// Completes a real-time cycle whose task step took `step_ns`; true when the miss
-    /// policy says abort. The rest of the execution time is the runtime's own cost.
-    fn done(&mut self, timer: &mut CycleTimer, rel: &Release, step_ns: u64) -> bool {
+    /// Completes a real-time cycle whose task step took `step_ns` (the rest of the
+    /// execution time is the runtime's own cost), publishes the status every few cycles,
+    /// and fails when the miss policy says abort.
+    fn done(
+        &mut self,
+        timer: &mut CycleTimer,
+        rel: &Release,
+        step_ns: u64,
+        status: &mut Status,
+        worst: f64,
+    ) -> Result<()> {
         let c = timer.complete(rel);
         self.overhead.record(c.exec_ns.saturating_sub(step_ns));
         let t = rel.release_ns.saturating_sub(self.args.epoch_ns) as f64 * 1e-9;
         self.timeline
             .record(t, rel.wake_ns - rel.release_ns, c.missed);
-        c.abort
+        status.maybe(rel.k, timer.metrics(), worst)?;
+        if c.abort {
+            bail!("deadline missed at cycle {} with policy abort", rel.k);
+        }
+        Ok(())
     }
 
     /// Completes a lockstep step: jitter holds the wait, exec the work.
@@ -497,35 +509,33 @@ impl Ctx<'_> {
         }
         let mut timer = self.timer();
         let mut last_seq = None;
-        while let Some(rel) = self.next(&mut timer) {
-            let mut step_ns = 0u64;
-            let (p, fresh) = plant.latest_fresh()?;
-            if let (Some(p), true) = (p, fresh) {
-                count_gap(&mut last_seq, p.header.seq, &mut self.lost);
-            }
-            if let Some(p) = p {
-                if !fresh {
+        let r = (|| -> Result<()> {
+            while let Some(rel) = self.next(&mut timer) {
+                let mut step_ns = 0u64;
+                let (p, fresh) = plant.latest_fresh()?;
+                if let (Some(p), true) = (p, fresh) {
+                    count_gap(&mut last_seq, p.header.seq, &mut self.lost);
+                }
+                if let Some(p) = p {
+                    if !fresh {
+                        timer.metrics_mut().record_stale();
+                    }
+                    out.publish_with(|b| {
+                        let s0 = now_ns();
+                        task.step(p, h, b);
+                        step_ns = now_ns() - s0;
+                        b.header.sample_ns = p.header.sample_ns;
+                        b.header.publish_ns = now_ns();
+                    })?;
+                } else {
                     timer.metrics_mut().record_stale();
                 }
-                out.publish_with(|b| {
-                    let s0 = now_ns();
-                    task.step(p, h, b);
-                    step_ns = now_ns() - s0;
-                    b.header.sample_ns = p.header.sample_ns;
-                    b.header.publish_ns = now_ns();
-                })?;
-            } else {
-                timer.metrics_mut().record_stale();
+                self.done(&mut timer, &rel, step_ns, &mut status, 0.0)?;
             }
-            let abort = self.done(&mut timer, &rel, step_ns);
-            status.maybe(rel.k, timer.metrics(), 0.0)?;
-            if abort {
-                self.metrics = timer.take_metrics();
-                bail!("deadline missed at cycle {} with policy abort", rel.k);
-            }
-        }
+            Ok(())
+        })();
         self.metrics = timer.take_metrics();
-        Ok(())
+        r
     }
 
     fn observer(&mut self, tr: &Transport) -> Result<()> {
@@ -579,43 +589,41 @@ impl Ctx<'_> {
         }
         let mut timer = self.timer();
         let mut last_seq = None;
-        while let Some(rel) = self.next(&mut timer) {
-            let mut step_ns = 0u64;
-            let (s, fresh) = sensor.latest_fresh()?;
-            if let (Some(s), true) = (s, fresh) {
-                count_gap(&mut last_seq, s.header.seq, &mut self.lost);
-            }
-            let p = plant.latest()?;
-            match (s, p) {
-                (Some(s), Some(p)) => {
-                    if !fresh {
-                        timer.metrics_mut().record_stale();
-                    }
-                    let mut flags = 0;
-                    out.publish_with(|b| {
-                        let s0 = now_ns();
-                        task.step(s, p, h, b);
-                        step_ns = now_ns() - s0;
-                        b.header.sample_ns = s.header.sample_ns;
-                        b.header.publish_ns = now_ns();
-                        flags = b.header.flags;
-                    })?;
-                    if flags & FLAG_NUMERIC_ERROR != 0 && self.faults.len() < 100 {
-                        self.faults.push((s.header.t, "non-finite disturbance estimate; held the last finite one and flagged the block".into()));
-                    }
-                    state.publish_with(|b| task.save(b))?;
+        let r = (|| -> Result<()> {
+            while let Some(rel) = self.next(&mut timer) {
+                let mut step_ns = 0u64;
+                let (s, fresh) = sensor.latest_fresh()?;
+                if let (Some(s), true) = (s, fresh) {
+                    count_gap(&mut last_seq, s.header.seq, &mut self.lost);
                 }
-                _ => timer.metrics_mut().record_stale(),
+                let p = plant.latest()?;
+                match (s, p) {
+                    (Some(s), Some(p)) => {
+                        if !fresh {
+                            timer.metrics_mut().record_stale();
+                        }
+                        let mut flags = 0;
+                        out.publish_with(|b| {
+                            let s0 = now_ns();
+                            task.step(s, p, h, b);
+                            step_ns = now_ns() - s0;
+                            b.header.sample_ns = s.header.sample_ns;
+                            b.header.publish_ns = now_ns();
+                            flags = b.header.flags;
+                        })?;
+                        if flags & FLAG_NUMERIC_ERROR != 0 && self.faults.len() < 100 {
+                            self.faults.push((s.header.t, "non-finite disturbance estimate; held the last finite one and flagged the block".into()));
+                        }
+                        state.publish_with(|b| task.save(b))?;
+                    }
+                    _ => timer.metrics_mut().record_stale(),
+                }
+                self.done(&mut timer, &rel, step_ns, &mut status, 0.0)?;
             }
-            let abort = self.done(&mut timer, &rel, step_ns);
-            status.maybe(rel.k, timer.metrics(), 0.0)?;
-            if abort {
-                self.metrics = timer.take_metrics();
-                bail!("deadline missed at cycle {} with policy abort", rel.k);
-            }
-        }
+            Ok(())
+        })();
         self.metrics = timer.take_metrics();
-        Ok(())
+        r
     }
 
     fn controller(&mut self, tr: &Transport) -> Result<()> {
@@ -680,75 +688,75 @@ impl Ctx<'_> {
             std::collections::VecDeque::with_capacity(inj.transport_delay_cycles as usize + 1);
         let mut timer = self.timer();
         let mut last_seq = None;
-        while let Some(rel) = self.next(&mut timer) {
-            let mut step_ns = 0u64;
-            let (s, fresh) = sensor.latest_fresh()?;
-            if let (Some(s), true) = (s, fresh) {
-                count_gap(&mut last_seq, s.header.seq, &mut self.lost);
-            }
-            let (d, dfresh) = dist.latest_fresh()?;
-            if let Some(mut s) = s {
-                if !fresh || !dfresh {
+        let r = (|| -> Result<()> {
+            while let Some(rel) = self.next(&mut timer) {
+                let mut step_ns = 0u64;
+                let (s, fresh) = sensor.latest_fresh()?;
+                if let (Some(s), true) = (s, fresh) {
+                    count_gap(&mut last_seq, s.header.seq, &mut self.lost);
+                }
+                let (d, dfresh) = dist.latest_fresh()?;
+                if let Some(mut s) = s {
+                    if !fresh || !dfresh {
+                        timer.metrics_mut().record_stale();
+                    }
+                    if self.inject_nan(s.header.t, &mut injected) {
+                        // Fault injection (configured): a non-finite measurement for this vessel.
+                        *faulty = *s;
+                        faulty.vessels[i].eta[0] = f64::NAN;
+                        s = &*faulty;
+                    }
+                    let d = d.unwrap_or(&zero);
+                    let mut flags = 0;
+                    if inject {
+                        let mut c = CommandBlock::default();
+                        let s0 = now_ns();
+                        task.step(s, d, h, &mut c);
+                        step_ns = now_ns() - s0;
+                        c.header.sample_ns = s.header.sample_ns;
+                        flags = c.header.flags;
+                        in_flight.push_back(c);
+                        if rng.unit() < inj.stall_prob {
+                            let period = self.inst.cycle.period_ns;
+                            flotilla_runtime::sleep_until_ns(
+                                now_ns() + inj.stall_cycles as u64 * period,
+                            );
+                        }
+                        if rng.unit() < inj.delay_prob {
+                            flotilla_runtime::sleep_until_ns(
+                                now_ns() + (inj.delay_us * 1e3) as u64,
+                            );
+                        }
+                        if in_flight.len() > inj.transport_delay_cycles as usize {
+                            let mut c = in_flight.pop_front().expect("non-empty");
+                            if rng.unit() >= inj.drop_prob {
+                                c.header.publish_ns = now_ns();
+                                out.publish(&c)?;
+                            }
+                        }
+                    } else {
+                        out.publish_with(|b| {
+                            let s0 = now_ns();
+                            task.step(s, d, h, b);
+                            step_ns = now_ns() - s0;
+                            b.header.sample_ns = s.header.sample_ns;
+                            b.header.publish_ns = now_ns();
+                            flags = b.header.flags;
+                        })?;
+                    }
+                    if flags & FLAG_NUMERIC_ERROR != 0 && self.faults.len() < 100 {
+                        self.faults.push((s.header.t, "non-finite command (NaN or infinity from its inputs); held the last safe command and flagged the block".into()));
+                    }
+                    state.publish_with(|b| task.save(b))?;
+                } else {
                     timer.metrics_mut().record_stale();
                 }
-                if self.inject_nan(s.header.t, &mut injected) {
-                    // Fault injection (configured): a non-finite measurement for this vessel.
-                    *faulty = *s;
-                    faulty.vessels[i].eta[0] = f64::NAN;
-                    s = &*faulty;
-                }
-                let d = d.unwrap_or(&zero);
-                let mut flags = 0;
-                if inject {
-                    let mut c = CommandBlock::default();
-                    let s0 = now_ns();
-                    task.step(s, d, h, &mut c);
-                    step_ns = now_ns() - s0;
-                    c.header.sample_ns = s.header.sample_ns;
-                    flags = c.header.flags;
-                    in_flight.push_back(c);
-                    if rng.unit() < inj.stall_prob {
-                        let period = self.inst.cycle.period_ns;
-                        flotilla_runtime::sleep_until_ns(
-                            now_ns() + inj.stall_cycles as u64 * period,
-                        );
-                    }
-                    if rng.unit() < inj.delay_prob {
-                        flotilla_runtime::sleep_until_ns(now_ns() + (inj.delay_us * 1e3) as u64);
-                    }
-                    if in_flight.len() > inj.transport_delay_cycles as usize {
-                        let mut c = in_flight.pop_front().expect("non-empty");
-                        if rng.unit() >= inj.drop_prob {
-                            c.header.publish_ns = now_ns();
-                            out.publish(&c)?;
-                        }
-                    }
-                } else {
-                    out.publish_with(|b| {
-                        let s0 = now_ns();
-                        task.step(s, d, h, b);
-                        step_ns = now_ns() - s0;
-                        b.header.sample_ns = s.header.sample_ns;
-                        b.header.publish_ns = now_ns();
-                        flags = b.header.flags;
-                    })?;
-                }
-                if flags & FLAG_NUMERIC_ERROR != 0 && self.faults.len() < 100 {
-                    self.faults.push((s.header.t, "non-finite command (NaN or infinity from its inputs); held the last safe command and flagged the block".into()));
-                }
-                state.publish_with(|b| task.save(b))?;
-            } else {
-                timer.metrics_mut().record_stale();
+                self.done(&mut timer, &rel, step_ns, &mut status, 0.0)?;
             }
-            let abort = self.done(&mut timer, &rel, step_ns);
-            status.maybe(rel.k, timer.metrics(), 0.0)?;
-            if abort {
-                self.metrics = timer.take_metrics();
-                bail!("deadline missed at cycle {} with policy abort", rel.k);
-            }
-        }
+            Ok(())
+        })();
         self.metrics = timer.take_metrics();
-        Ok(())
+        r
     }
 
     fn plant(&mut self, tr: &Transport) -> Result<()> {
@@ -928,11 +936,7 @@ impl Ctx<'_> {
                         }
                     }
                     t_prev = t_now;
-                    let abort = self.done(&mut timer, &rel, step_ns);
-                    status.maybe(rel.k, timer.metrics(), worst)?;
-                    if abort {
-                        bail!("deadline missed at cycle {} with policy abort", rel.k);
-                    }
+                    self.done(&mut timer, &rel, step_ns, &mut status, worst)?;
                 }
                 Ok(())
             })();
