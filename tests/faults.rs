@@ -169,8 +169,7 @@ fn a_killed_plant_or_sensor_stops_the_whole_graph_with_a_clear_error() {
 #[test]
 fn a_non_finite_value_is_held_safe_flagged_and_named_in_the_report() {
     let d = TmpDir::new("nan");
-    let base = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper.toml"))
-        .unwrap();
+    let base = paper_toml();
     let cfg = d.path().join("nan.toml");
     std::fs::write(
         &cfg,
@@ -229,8 +228,7 @@ fn a_non_finite_value_is_held_safe_flagged_and_named_in_the_report() {
 #[test]
 fn injected_delays_and_stalls_show_in_the_latency_and_the_miss_counts() {
     let d = TmpDir::new("inject");
-    let base = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper.toml"))
-        .unwrap();
+    let base = paper_toml();
     let cfg = d.path().join("inject.toml");
     std::fs::write(&cfg, format!("{base}\n[inject]\ntasks = [\"controller\"]\ntransport_delay_cycles = 5\nstall_prob = 0.005\nstall_cycles = 10\nseed = 7\n")).unwrap();
     let out = launch(

@@ -214,8 +214,7 @@ fn sigint_mid_run_stops_everything_within_a_second_and_writes_the_report() {
 #[test]
 fn a_wrong_graph_is_refused_before_any_process_starts() {
     let d = TmpDir::new("badgraph");
-    let good = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper.toml"))
-        .unwrap();
+    let good = paper_toml();
     let cpus = std::thread::available_parallelism().unwrap().get();
     let cases: Vec<(&str, String, Vec<String>)> = vec![
         (
@@ -332,9 +331,7 @@ fn what_a_sigkilled_run_leaves_is_cleaned_by_the_next_launch() {
 #[test]
 fn a_period_shorter_than_the_measured_execution_time_is_refused_and_nothing_is_left() {
     let d = TmpDir::new("tooshort");
-    let mut text =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper.toml"))
-            .unwrap();
+    let mut text = paper_toml();
     // A 0.1 us cycle: no task of this graph can step that fast.
     text = text
         .replace("step = 0.001 ", "step = 0.0000001 ")

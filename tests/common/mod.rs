@@ -165,3 +165,8 @@ pub fn processes(parent: Option<u32>, needle: &str) -> Vec<i32> {
     }
     out
 }
+
+/// The text of configs/paper.toml, the base that tests modify.
+pub fn paper_toml() -> String {
+    std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper.toml")).unwrap()
+}
