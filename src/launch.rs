@@ -2,7 +2,7 @@
 //! `flotilla task ...`) with one common epoch, supervises them, stops them all on Ctrl-C or
 //! SIGTERM within a second, and writes the report.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
@@ -1067,9 +1067,4 @@ fn print_report(
         "wrote {}/report.json, trajectory.csv and histograms/*.hgrm",
         dir.display()
     );
-}
-
-/// Where `flotilla launch` writes by default.
-pub fn default_out(o: &Overrides) -> Option<PathBuf> {
-    o.out.clone()
 }

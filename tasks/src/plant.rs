@@ -104,24 +104,6 @@ impl Plant {
         [dist.at(t), dist.at(t + 0.5 * h), dist.at(t + h)]
     }
 
-    /// Advances every vessel by `dt`, holding `taus[i]` for vessel i, in sub-steps no longer
-    /// than `max_step` (one step when dt <= max_step). `taus.len()` must equal the fleet size.
-    pub fn advance(&mut self, taus: &[V3], dt: f64, max_step: f64) {
-        if dt <= 0.0 {
-            return;
-        }
-        let n = (dt / max_step).ceil().max(1.0) as u64;
-        let h = dt / n as f64;
-        for j in 0..n {
-            let t = self.t + j as f64 * h;
-            let d = self.disturbance_over(t, h);
-            for (s, tau) in self.states.iter_mut().zip(taus) {
-                *s = rk4_step_with(&self.model, &d, s, tau, h);
-            }
-        }
-        self.t += dt;
-    }
-
     /// Advances vessel `i` alone from time `t0` by `dt` holding `tau`, in sub-steps no
     /// longer than `max_step` (vessels do not interact, so each may be integrated on its
     /// own time grid). Does not change [`Plant::t`].

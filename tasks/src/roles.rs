@@ -154,13 +154,6 @@ impl PlantTask {
         self.plant.t = t;
         self.applied.copy_from_slice(&self.taus);
     }
-
-    /// Advances by `dt` of real time in sub-steps no longer than `max_step` with the held
-    /// commands (the real-time executor splits `dt` at each command's arrival).
-    pub fn advance_elapsed(&mut self, dt: f64, max_step: f64) {
-        self.plant.advance(&self.taus, dt, max_step);
-        self.applied.copy_from_slice(&self.taus);
-    }
 }
 
 /// The sensor role: samples every pose (optionally noisy) and runs one HGO per vessel.

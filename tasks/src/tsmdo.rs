@@ -101,11 +101,6 @@ impl Tsmdo {
     pub fn faulted(&self) -> bool {
         self.faulted
     }
-
-    /// The sliding variable Xi of the last step.
-    pub fn xi(&self) -> V3 {
-        self.prev_nu - self.phi
-    }
 }
 
 /// The finite-time bound t_ix (s) of Lemma 3.3 (eq 16) for Upsilon_3 = 1/2 Xi^T M Xi with the
