@@ -153,6 +153,9 @@ pub struct GraphConfig {
     pub restart_backoff_ms: u64,
     /// Lockstep runs pin every task to this CPU (none: each task's own `cpu`).
     pub lockstep_cpu: Option<usize>,
+    /// Real time: seconds of every task's timing (release, wake-up, completion, inputs
+    /// used) logged from the start of the run for `flotilla replay`; 0 turns the log off.
+    pub timing_log_s: f64,
     /// Per-kind timing.
     pub tasks: GraphTasks,
 }
@@ -169,6 +172,7 @@ impl Default for GraphConfig {
             max_restarts: 5,
             restart_backoff_ms: 100,
             lockstep_cpu: Some(0),
+            timing_log_s: 60.0,
             tasks: GraphTasks::default(),
         }
     }
@@ -624,6 +628,13 @@ impl Config {
                 "graph.stale_after".into(),
                 "0".into(),
                 "must be an integer >= 1 (cycles)".into(),
+            ));
+        }
+        if !(g.timing_log_s.is_finite() && (0.0..=3600.0).contains(&g.timing_log_s)) {
+            return Err(bad(
+                "graph.timing_log_s".into(),
+                g.timing_log_s.to_string(),
+                "must be a number of seconds in 0..=3600 (0 turns the log off)".into(),
             ));
         }
         if g.watchdog_ms == 0 {

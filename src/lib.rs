@@ -7,6 +7,7 @@ pub mod exec;
 pub mod launch;
 pub mod plots;
 pub mod record;
+pub mod replay;
 pub mod report_md;
 pub mod sim;
 pub mod sweep;

@@ -47,6 +47,9 @@ enum Cmd {
     /// How much timing trouble the loop takes: dropped commands, delays and stalls, swept
     /// in-process with a simulated timing model (table, sweep.json, sweep.png).
     Sweep(flotilla::sweep::SweepArgs),
+    /// Re-run a real-time run's recorded timing in-process (every task step on the inputs
+    /// it used) and compare the trajectory with the recorded one; exit 1 when it differs.
+    Replay(flotilla::replay::ReplayArgs),
     /// One process of the graph (started by `launch`).
     #[command(hide = true)]
     Task(TaskArgs),
@@ -78,6 +81,11 @@ fn main() {
             Err(e) => Err(e),
         },
         Cmd::Sweep(a) => flotilla::sweep::sweep(&a),
+        Cmd::Replay(a) => match flotilla::replay::replay(&a) {
+            Ok(true) => Ok(()),
+            Ok(false) => std::process::exit(1),
+            Err(e) => Err(e),
+        },
         Cmd::Task(a) => task::main(&a),
     };
     if let Err(e) = r {

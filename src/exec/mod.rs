@@ -3,4 +3,6 @@
 
 pub mod graph;
 pub mod inprocess;
+pub mod sea;
 pub mod task;
+pub mod timing_log;

@@ -18,7 +18,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use flotilla_ipc_types::{
     service, CommandBlock, ControllerStateBlock, DisturbanceBlock, ObserverStateBlock, PlantBlock,
-    SensorBlock, StatusBlock, FLAG_FAILSAFE, FLAG_NUMERIC_ERROR, FLAG_VALID,
+    SensorBlock, StatusBlock, FLAG_NUMERIC_ERROR, FLAG_VALID,
 };
 use flotilla_runtime::clock::now_ns;
 use flotilla_runtime::cycle::{CycleTimer, MissPolicy, Release};
@@ -30,8 +30,10 @@ use flotilla_tasks::metrics::ControlMetrics;
 use flotilla_tasks::roles::{ControllerTask, ObserverTask, PlantTask, SensorTask};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Config, FailSafe};
+use crate::config::{Config, FaultConfig};
 use crate::exec::graph::{self, task_name, Role, TaskInstance};
+use crate::exec::sea::{Arrival, Sea};
+use crate::exec::timing_log::{self, col, TimingLog, NONE};
 use crate::record::{block_ratio, Recorder};
 
 /// How the graph is stepped.
@@ -209,6 +211,16 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         .with_context(|| format!("no task named {:?} in this graph", args.name))?;
     let rt_outcome = rt::apply(&inst.rt);
     let run = RunId::from_parts(args.prefix.clone(), args.root.clone());
+    let mut tlog = if args.mode == Mode::Realtime && cfg.graph.timing_log_s > 0.0 {
+        let period_s = inst.cycle.period_ns as f64 * 1e-9;
+        let records = (cfg.graph.timing_log_s.min(cfg.duration) / period_s).ceil() as usize + 2;
+        TimingLog::new(timing_log::width(inst.role, cfg.vessels.len()), records)
+    } else {
+        TimingLog::new(0, 0)
+    };
+    if args.join || args.resume.is_some() {
+        tlog.set_restarted();
+    }
     let mut ctx = Ctx {
         cfg: &cfg,
         inst: &inst,
@@ -221,10 +233,21 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         lost: 0,
         overhead: LatencyRecorder::new(),
         faults: Vec::new(),
+        tlog,
     };
     let outcome = Transport::open(&run, &args.name)
         .map_err(anyhow::Error::from)
         .and_then(|tr| ctx.run_role(&tr));
+    // The timing log is written whether or not the run went well: a bad run is the one
+    // worth replaying.
+    let logged = ctx.tlog.write(
+        &timing_log::path(&args.out, &args.name),
+        inst.role,
+        inst.index,
+        args.epoch_ns,
+        inst.cycle.period_ns,
+    );
+    let outcome = outcome.and(logged);
     let result = TaskResult {
         name: inst.name.clone(),
         role: inst.role,
@@ -266,6 +289,27 @@ struct Ctx<'a> {
     lost: u64,
     overhead: LatencyRecorder,
     faults: Vec<(f64, String)>,
+    /// Real time: every cycle's times and inputs, for `flotilla replay`.
+    tlog: TimingLog,
+}
+
+/// Whether the configured numeric-fault injection hits `task` at time `t` (once: `done`
+/// remembers it fired). The real-time controller and `flotilla replay` both ask this.
+pub fn nan_due(f: &FaultConfig, task: &str, t: f64, done: &mut bool) -> bool {
+    if *done || f.nan_task.as_deref() != Some(task) || t < f.nan_at_s {
+        return false;
+    }
+    *done = true;
+    true
+}
+
+/// A timing-log record with the cycle's index, release and wake-up filled in.
+#[inline]
+fn log_record(rec: &mut [u64], rel: &Release) {
+    rec.fill(NONE);
+    rec[col::K] = rel.k;
+    rec[col::RELEASE] = rel.release_ns;
+    rec[col::WAKE] = rel.wake_ns;
 }
 
 /// Publishes the task's status block every few cycles.
@@ -385,12 +429,7 @@ impl Ctx<'_> {
 
     /// Whether the configured numeric-fault injection hits this task at time t.
     fn inject_nan(&self, t: f64, done: &mut bool) -> bool {
-        let f = &self.cfg.faults;
-        if *done || f.nan_task.as_deref() != Some(self.inst.name.as_str()) || t < f.nan_at_s {
-            return false;
-        }
-        *done = true;
-        true
+        nan_due(&self.cfg.faults, &self.inst.name, t, done)
     }
 
     fn end_ns(&self) -> u64 {
@@ -509,9 +548,11 @@ impl Ctx<'_> {
         }
         let mut timer = self.timer();
         let mut last_seq = None;
+        let mut rec = [NONE; 8];
         let r = (|| -> Result<()> {
             while let Some(rel) = self.next(&mut timer) {
                 let mut step_ns = 0u64;
+                log_record(&mut rec, &rel);
                 let (p, fresh) = plant.latest_fresh()?;
                 if let (Some(p), true) = (p, fresh) {
                     count_gap(&mut last_seq, p.header.seq, &mut self.lost);
@@ -520,16 +561,20 @@ impl Ctx<'_> {
                     if !fresh {
                         timer.metrics_mut().record_stale();
                     }
+                    rec[col::IN0] = p.header.seq;
                     out.publish_with(|b| {
                         let s0 = now_ns();
                         task.step(p, h, b);
                         step_ns = now_ns() - s0;
                         b.header.sample_ns = p.header.sample_ns;
                         b.header.publish_ns = now_ns();
+                        rec[col::OUTPUT] = b.header.publish_ns;
                     })?;
                 } else {
                     timer.metrics_mut().record_stale();
                 }
+                rec[col::DONE] = now_ns();
+                self.tlog.push(&rec);
                 self.done(&mut timer, &rel, step_ns, &mut status, 0.0)?;
             }
             Ok(())
@@ -589,9 +634,11 @@ impl Ctx<'_> {
         }
         let mut timer = self.timer();
         let mut last_seq = None;
+        let mut rec = [NONE; 8];
         let r = (|| -> Result<()> {
             while let Some(rel) = self.next(&mut timer) {
                 let mut step_ns = 0u64;
+                log_record(&mut rec, &rel);
                 let (s, fresh) = sensor.latest_fresh()?;
                 if let (Some(s), true) = (s, fresh) {
                     count_gap(&mut last_seq, s.header.seq, &mut self.lost);
@@ -602,6 +649,8 @@ impl Ctx<'_> {
                         if !fresh {
                             timer.metrics_mut().record_stale();
                         }
+                        rec[col::IN0] = s.header.seq;
+                        rec[col::IN1] = p.header.seq;
                         let mut flags = 0;
                         out.publish_with(|b| {
                             let s0 = now_ns();
@@ -609,6 +658,7 @@ impl Ctx<'_> {
                             step_ns = now_ns() - s0;
                             b.header.sample_ns = s.header.sample_ns;
                             b.header.publish_ns = now_ns();
+                            rec[col::OUTPUT] = b.header.publish_ns;
                             flags = b.header.flags;
                         })?;
                         if flags & FLAG_NUMERIC_ERROR != 0 && self.faults.len() < 100 {
@@ -618,6 +668,8 @@ impl Ctx<'_> {
                     }
                     _ => timer.metrics_mut().record_stale(),
                 }
+                rec[col::DONE] = now_ns();
+                self.tlog.push(&rec);
                 self.done(&mut timer, &rel, step_ns, &mut status, 0.0)?;
             }
             Ok(())
@@ -688,15 +740,19 @@ impl Ctx<'_> {
             std::collections::VecDeque::with_capacity(inj.transport_delay_cycles as usize + 1);
         let mut timer = self.timer();
         let mut last_seq = None;
+        let mut rec = [NONE; 8];
         let r = (|| -> Result<()> {
             while let Some(rel) = self.next(&mut timer) {
                 let mut step_ns = 0u64;
+                log_record(&mut rec, &rel);
                 let (s, fresh) = sensor.latest_fresh()?;
                 if let (Some(s), true) = (s, fresh) {
                     count_gap(&mut last_seq, s.header.seq, &mut self.lost);
                 }
                 let (d, dfresh) = dist.latest_fresh()?;
                 if let Some(mut s) = s {
+                    rec[col::IN0] = s.header.seq;
+                    rec[col::IN1] = d.map_or(NONE, |d| d.header.seq);
                     if !fresh || !dfresh {
                         timer.metrics_mut().record_stale();
                     }
@@ -713,6 +769,7 @@ impl Ctx<'_> {
                         let s0 = now_ns();
                         task.step(s, d, h, &mut c);
                         step_ns = now_ns() - s0;
+                        rec[col::OUTPUT] = now_ns();
                         c.header.sample_ns = s.header.sample_ns;
                         flags = c.header.flags;
                         in_flight.push_back(c);
@@ -741,6 +798,7 @@ impl Ctx<'_> {
                             step_ns = now_ns() - s0;
                             b.header.sample_ns = s.header.sample_ns;
                             b.header.publish_ns = now_ns();
+                            rec[col::OUTPUT] = b.header.publish_ns;
                             flags = b.header.flags;
                         })?;
                     }
@@ -751,6 +809,8 @@ impl Ctx<'_> {
                 } else {
                     timer.metrics_mut().record_stale();
                 }
+                rec[col::DONE] = now_ns();
+                self.tlog.push(&rec);
                 self.done(&mut timer, &rel, step_ns, &mut status, 0.0)?;
             }
             Ok(())
@@ -837,68 +897,38 @@ impl Ctx<'_> {
                 Ok(())
             })()
         } else {
-            let epoch = self.args.epoch_ns;
-            let stale_after = cfg.graph.stale_after as u64;
-            let mut last_seq = vec![u64::MAX; n];
-            let mut last_fresh = vec![0u64; n];
-            let mut failsafe = vec![false; n];
-            let mut applied = vec![[0.0f64; 3]; n];
-            let mut t_prev = 0.0f64;
+            let mut sea = Sea::new(cfg, self.args.epoch_ns);
+            let mut trec = vec![NONE; timing_log::width(Role::Plant, n)];
             let mut timer = self.timer();
             let r = (|| -> Result<()> {
                 while let Some(rel) = self.next(&mut timer) {
                     let now = rel.wake_ns;
                     let s0 = now_ns();
-                    let t_now = now.saturating_sub(epoch) as f64 * 1e-9;
+                    log_record(&mut trec, &rel);
+                    let t_now = sea.begin(now);
                     for i in 0..n {
                         let c = cmd_subs[i].latest()?.copied();
-                        let before = task.command(i);
-                        applied[i] = before;
-                        match c {
-                            Some(c) if c.header.seq != last_seq[i] => {
-                                if last_seq[i] != u64::MAX {
-                                    self.lost += c.header.seq.saturating_sub(last_seq[i] + 1);
-                                }
-                                last_seq[i] = c.header.seq;
-                                last_fresh[i] = rel.k;
-                                failsafe[i] = false;
-                                // Zero-order hold from the moment the command was published.
-                                let tc = (c.header.publish_ns.saturating_sub(epoch) as f64 * 1e-9)
-                                    .clamp(t_prev, t_now);
-                                task.advance_vessel(i, t_prev, tc, h);
-                                task.set_command(i, &c.tau);
-                                task.advance_vessel(i, tc, t_now, h);
-                                // What the vessel really got over [t_prev, t_now]: the
-                                // time average, so an observer integrating it sees the
-                                // true impulse.
-                                let span = t_now - t_prev;
-                                if span > 0.0 {
-                                    let (w0, w1) = ((tc - t_prev) / span, (t_now - tc) / span);
-                                    for j in 0..3 {
-                                        applied[i][j] = before[j] * w0 + c.tau[j] * w1;
-                                    }
-                                }
+                        let fresh = c.filter(|c| sea.is_fresh(i, c));
+                        match sea.vessel(&mut task, i, rel.k, fresh.as_ref()) {
+                            Arrival::Fresh { lost } => {
+                                let c = fresh.expect("a fresh command");
+                                self.lost += lost;
                                 latency.record_between(c.header.sample_ns, c.header.publish_ns);
                                 pickup.record_between(c.header.publish_ns, now);
+                                let v = col::PLANT_VESSELS + 3 * i;
+                                trec[v] = c.header.seq;
+                                trec[v + 1] = c.header.publish_ns;
                                 cmds[i] = c;
                             }
-                            _ => {
+                            Arrival::Stale { engaged } => {
                                 if rel.k > 0 {
                                     timer.metrics_mut().record_stale();
                                 }
-                                if rel.k.saturating_sub(last_fresh[i]) > stale_after && !failsafe[i]
-                                {
-                                    failsafe[i] = true;
-                                    failsafe_engagements += 1;
-                                }
-                                if failsafe[i] && cfg.graph.failsafe == FailSafe::Zero {
-                                    task.set_command(i, &[0.0; 3]);
-                                }
-                                task.advance_vessel(i, t_prev, t_now, h);
+                                failsafe_engagements += engaged as u64;
                             }
                         }
                     }
-                    task.set_time(t_now);
+                    let dt = sea.end(&mut task, rel.k, &mut block);
                     // The constraint as the sea sees it: true pose against the desired one now.
                     let b = bounds.at(t_now);
                     for (i, st) in task.plant.states.iter().enumerate() {
@@ -907,35 +937,37 @@ impl Ctx<'_> {
                         z.z = flotilla_tasks::math::wrap_angle(z.z);
                         let r = flotilla_tasks::controller::Bounds::ratio(&b, &z);
                         true_ratio = true_ratio.max(r);
-                        if failsafe[i] {
+                        if sea.failsafe[i] {
                             failsafe_ratio = failsafe_ratio.max(r);
                             failsafe_cycles += 1;
                         }
                     }
                     let mut step_ns = now_ns() - s0;
-                    task.publish(rel.k, &mut block);
-                    for i in 0..n {
-                        block.vessel_flags[i] = if failsafe[i] { FLAG_FAILSAFE } else { 0 };
-                        block.vessels[i].tau_applied = applied[i];
-                    }
                     block.header.sample_ns = now;
                     block.header.publish_ns = now_ns();
+                    trec[col::OUTPUT] = block.header.publish_ns;
                     out.publish(&block)?;
                     // Logging after the publication: latest estimates beside the truth.
                     for (i, s) in dist_subs.iter_mut().enumerate() {
                         if let Some(d) = s.latest()? {
                             dists[i] = *d;
+                            trec[col::PLANT_VESSELS + 3 * i + 2] = d.header.seq;
                         }
                     }
-                    if let Some(sb) = sensor.latest()? {
+                    let sb = sensor.latest()?;
+                    // After the reads: replay orders this row after every sample it used.
+                    trec[col::PLANT_ROW] = now_ns();
+                    if let Some(sb) = sb {
                         if cmd_subs.iter().all(|s| s.held().is_some()) {
                             let r0 = now_ns();
-                            rec.record(rel.k, t_now - t_prev, &block, sb, &dists, &cmds)?;
+                            trec[col::PLANT_SENSOR] = sb.header.seq;
+                            rec.record(rel.k, dt, &block, sb, &dists, &cmds)?;
                             worst = cmds.iter().map(block_ratio).fold(worst, f64::max);
                             step_ns += now_ns() - r0;
                         }
                     }
-                    t_prev = t_now;
+                    trec[col::DONE] = now_ns();
+                    self.tlog.push(&trec);
                     self.done(&mut timer, &rel, step_ns, &mut status, worst)?;
                 }
                 Ok(())
