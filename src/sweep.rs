@@ -2,11 +2,14 @@
 //! formation take. One factor at a time (dropped commands, a constant command delay,
 //! controller stalls), each over several seeds, run in-process with the simulated timing
 //! model of [`crate::exec::inprocess::TimingModel`]; the observer fed the applied command
-//! beside one fed the computed command.
+//! beside one fed the computed command. A few points are spot-checked in real time: the
+//! same factor injected into the real process graph (`[inject]`), beside the in-process
+//! point.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
-use anyhow::Result;
+use anyhow::{bail, Context, Result};
 use plotters::prelude::*;
 use serde_json::json;
 
@@ -38,6 +41,188 @@ pub struct SweepArgs {
     /// Mean time between stalls of one controller (s).
     #[arg(long, default_value_t = 1.0)]
     pub stall_every: f64,
+    /// Points checked in real time as `factor=value` (drop, delay, stall), or `none`:
+    /// each launches the process graph with that timing injected into every controller.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "drop=0.4,delay=24,stall=200"
+    )]
+    pub spot_checks: Vec<String>,
+}
+
+/// A point of the sweep run in real time beside its in-process value.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SpotCheck {
+    /// `drop`, `delay` or `stall`.
+    pub factor: &'static str,
+    /// The factor's value.
+    pub value: f64,
+    /// The in-process point (observer fed the applied command, as in the graph).
+    pub inprocess: Point,
+    /// The real-time run's folder.
+    pub run: String,
+    /// Fleet max |z| / bound of the real-time run.
+    pub constraint_ratio: f64,
+    /// The same from the true state at the plant's own times.
+    pub true_constraint_ratio: f64,
+    /// Fleet DO convergence time of the real-time run (s; None: never).
+    pub do_convergence_s: Option<f64>,
+    /// Mean IAE over the three components, real time.
+    pub iae: f64,
+    /// Deadline misses over all task cycles, real time.
+    pub miss_share: f64,
+    /// Vessel-cycles under the plant's fail-safe.
+    pub failsafe_cycles: u64,
+}
+
+/// Parses `factor=value` spot checks (`none`: no check).
+pub fn parse_spots(v: &[String]) -> Result<Vec<(&'static str, f64)>> {
+    let mut out = Vec::new();
+    for s in v {
+        let s = s.trim();
+        if s == "none" || s.is_empty() {
+            continue;
+        }
+        let (f, x) = s.split_once('=').with_context(|| {
+            format!(
+                "--spot-checks: {s:?} is not factor=value (drop=0.2, delay=12, stall=50, or none)"
+            )
+        })?;
+        let factor = match f.trim() {
+            "drop" => "drop",
+            "delay" => "delay",
+            "stall" => "stall",
+            other => bail!(
+                "--spot-checks: unknown factor {other:?} in {s:?}: must be drop, delay or stall"
+            ),
+        };
+        let value: f64 = x
+            .trim()
+            .parse()
+            .with_context(|| format!("--spot-checks: {x:?} in {s:?} is not a number"))?;
+        let ok = match factor {
+            "drop" => (0.0..=1.0).contains(&value),
+            _ => value >= 0.0 && value.fract() == 0.0 && value <= 100_000.0,
+        };
+        if !ok {
+            bail!("--spot-checks: {s:?}: a drop is a probability in 0..=1, a delay or stall a whole number of steps >= 0");
+        }
+        out.push((factor, value));
+    }
+    Ok(out)
+}
+
+/// The configuration of a real-time spot check: the factor injected into every controller.
+pub fn spot_config(
+    cfg: &crate::config::Config,
+    factor: &str,
+    value: f64,
+    stall_every: f64,
+) -> crate::config::Config {
+    let mut c = cfg.clone();
+    c.inject = crate::config::InjectConfig {
+        tasks: vec!["controller".into()],
+        seed: 1,
+        ..Default::default()
+    };
+    match factor {
+        "drop" => c.inject.drop_prob = value,
+        "delay" => c.inject.transport_delay_cycles = value as u32,
+        _ => {
+            c.inject.stall_cycles = value as u32;
+            c.inject.stall_prob = if value > 0.0 {
+                (c.step / stall_every).min(1.0)
+            } else {
+                0.0
+            };
+        }
+    }
+    c
+}
+
+/// Runs one spot check: `flotilla launch` on the injected configuration, in `dir`.
+fn spot_check(
+    cfg: &crate::config::Config,
+    factor: &'static str,
+    value: f64,
+    a: &SweepArgs,
+    dir: &Path,
+) -> Result<SpotCheck> {
+    let inprocess = point(
+        cfg,
+        factor,
+        value,
+        ObserverInput::Applied,
+        a.seeds,
+        a.stall_every,
+    )?;
+    let c = spot_config(cfg, factor, value, a.stall_every);
+    c.validate("the spot check's configuration")
+        .map_err(|e| anyhow::anyhow!(e.to_string()))?;
+    let base = dir.join("spot").join(format!("{factor}-{value}"));
+    std::fs::create_dir_all(&base).with_context(|| format!("cannot create {}", base.display()))?;
+    let cfg_path = base.join("config.toml");
+    std::fs::write(&cfg_path, toml::to_string(&c)?)
+        .with_context(|| format!("cannot write {}", cfg_path.display()))?;
+    let run: PathBuf = base.join("run");
+    let log = base.join("launch.log");
+    let f =
+        std::fs::File::create(&log).with_context(|| format!("cannot create {}", log.display()))?;
+    let exe = std::env::current_exe().context("cannot find the flotilla executable")?;
+    let mut child = std::process::Command::new(exe)
+        .arg("launch")
+        .arg("--config")
+        .arg(&cfg_path)
+        .arg("--out")
+        .arg(&run)
+        .stdout(f.try_clone()?)
+        .stderr(f)
+        .spawn()
+        .context("cannot start the spot check's launch")?;
+    let limit = Duration::from_secs_f64(c.duration + 60.0);
+    let start = Instant::now();
+    let status = loop {
+        if let Some(st) = child.try_wait()? {
+            break st;
+        }
+        if start.elapsed() > limit {
+            // SIGTERM lets the launcher tear its graph down.
+            unsafe {
+                libc::kill(child.id() as i32, libc::SIGTERM);
+            }
+            let _ = child.wait();
+            bail!(
+                "the spot check {factor}={value} did not end within {limit:?} (log: {})",
+                log.display()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    if !status.success() {
+        bail!(
+            "the spot check {factor}={value} failed ({status}); see {}",
+            log.display()
+        );
+    }
+    let rep: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(run.join("report.json")).context("the spot check wrote no report.json")?,
+    )?;
+    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+    let m = &rep["metrics"];
+    let cycles = f(&rep["cycles_total"]).max(1.0);
+    Ok(SpotCheck {
+        factor,
+        value,
+        inprocess,
+        run: run.display().to_string(),
+        constraint_ratio: f(&m["constraint_ratio"]),
+        true_constraint_ratio: f(&rep["true_constraint_ratio"]),
+        do_convergence_s: m["do_convergence_s"].as_f64(),
+        iae: (f(&m["iae"]["x"]) + f(&m["iae"]["y"]) + f(&m["iae"]["psi"])) / 3.0,
+        miss_share: f(&rep["deadline_misses_total"]) / cycles,
+        failsafe_cycles: rep["failsafe_cycles"].as_u64().unwrap_or(0),
+    })
 }
 
 /// One point of the sweep, averaged over seeds.
@@ -130,6 +315,7 @@ pub fn point(
 /// `flotilla sweep`.
 pub fn sweep(a: &SweepArgs) -> Result<()> {
     let cfg = a.o.resolve()?;
+    let spots = parse_spots(&a.spot_checks)?;
     let dir = a.o.out_dir("sweep")?;
     let ideal = inprocess::run(&cfg, None)?;
     let t_ix = ideal.fleet.t_ix_s;
@@ -214,18 +400,60 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
         println!("{factor:>6} ({:?} input): barrier first violated at {}, DO first fails (most seeds never converge) at {}", obs, barrier.map(|v| v.to_string()).unwrap_or("-".into()), observer.map(|v| v.to_string()).unwrap_or("-".into()));
         firsts.push(json!({"factor": factor, "observer": obs, "barrier_first_violated_at": barrier, "observer_first_fails_at": observer}));
     }
+    let mut checks = Vec::new();
+    if !spots.is_empty() {
+        println!(
+            "spot checks in real time ({} s each, the factor injected into every controller's process; observer fed the applied command):",
+            cfg.duration
+        );
+        println!(
+            "{:>6} {:>7} | {:>9} {:>8} {:>9} | {:>9} {:>9} {:>8} {:>9} {:>7} {:>9}",
+            "factor",
+            "value",
+            "ratio",
+            "DO s",
+            "IAE",
+            "ratio",
+            "true rat.",
+            "DO s",
+            "IAE",
+            "miss %",
+            "failsafe"
+        );
+    }
+    for &(factor, value) in &spots {
+        let c = spot_check(&cfg, factor, value, a, &dir)?;
+        println!(
+            "{:>6} {:>7} | {:>9.4} {:>8} {:>9.5} | {:>9.4} {:>9.4} {:>8} {:>9.5} {:>7.3} {:>9}",
+            factor,
+            value,
+            c.inprocess.constraint_ratio,
+            opt(c.inprocess.do_convergence_s),
+            c.inprocess.iae,
+            c.constraint_ratio,
+            c.true_constraint_ratio,
+            opt(c.do_convergence_s),
+            c.iae,
+            c.miss_share * 100.0,
+            c.failsafe_cycles
+        );
+        checks.push(c);
+    }
+    if !spots.is_empty() {
+        println!("(left: in-process with the simulated timing model; right: the real-time graph; run folders in {}/spot)", dir.display());
+    }
     write_json(
         &dir.join("sweep.json"),
-        &json!({"config_hash": cfg.hash(), "duration_s": cfg.duration, "t_ix_s": t_ix, "ideal": crate::sim::metrics_json(&ideal.fleet), "points": points, "first_failures": firsts}),
+        &json!({"config_hash": cfg.hash(), "duration_s": cfg.duration, "t_ix_s": t_ix, "ideal": crate::sim::metrics_json(&ideal.fleet), "points": points, "first_failures": firsts, "spot_checks": checks}),
     )?;
-    if let Err(e) = plot(&dir.join("sweep.png"), &points, t_ix) {
+    if let Err(e) = plot(&dir.join("sweep.png"), &points, &checks, t_ix) {
         eprintln!("flotilla: warning: no sweep.png: {e:#}");
     }
     println!("wrote {}/sweep.json and sweep.png", dir.display());
     Ok(())
 }
 
-fn plot(path: &Path, points: &[Point], t_ix: Option<f64>) -> Result<()> {
+fn plot(path: &Path, points: &[Point], spots: &[SpotCheck], t_ix: Option<f64>) -> Result<()> {
     anyhow::ensure!(crate::plots::font_ready(), "font not available");
     let root = BitMapBackend::new(path, (1500, 900)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -257,18 +485,34 @@ fn plot(path: &Path, points: &[Point], t_ix: Option<f64>) -> Result<()> {
                     })
                     .filter(|(_, v): &(ObserverInput, Vec<(f64, f64)>)| !v.is_empty())
                     .collect();
+            let rt: Vec<(f64, f64)> = spots
+                .iter()
+                .filter(|c| c.factor == *factor)
+                .filter_map(|c| {
+                    if metric == "ratio" {
+                        Some((c.value, c.constraint_ratio)).filter(|p| p.1.is_finite())
+                    } else {
+                        c.do_convergence_s.map(|t| (c.value, t))
+                    }
+                })
+                .collect();
             let xmax = series
                 .iter()
                 .flat_map(|(_, v)| v.iter().map(|p| p.0))
+                .chain(rt.iter().map(|p| p.0))
                 .fold(1e-9, f64::max);
-            let ymax = series.iter().flat_map(|(_, v)| v.iter().map(|p| p.1)).fold(
-                if metric == "ratio" {
-                    1.1
-                } else {
-                    t_ix.unwrap_or(1.0) * 1.2
-                },
-                f64::max,
-            );
+            let ymax = series
+                .iter()
+                .flat_map(|(_, v)| v.iter().map(|p| p.1))
+                .chain(rt.iter().map(|p| p.1))
+                .fold(
+                    if metric == "ratio" {
+                        1.1
+                    } else {
+                        t_ix.unwrap_or(1.0) * 1.2
+                    },
+                    f64::max,
+                );
             let title = if metric == "ratio" {
                 format!("max |z|/bound vs {factor}")
             } else {
@@ -317,6 +561,13 @@ fn plot(path: &Path, points: &[Point], t_ix: Option<f64>) -> Result<()> {
                     });
                 chart.draw_series(v.iter().map(|p| Circle::new(*p, 3, colour.filled())))?;
             }
+            if !rt.is_empty() {
+                let green = RGBColor(0, 140, 0);
+                chart
+                    .draw_series(rt.iter().map(|p| Cross::new(*p, 7, green.stroke_width(3))))?
+                    .label("real-time spot check (applied command)")
+                    .legend(move |(x, y)| Cross::new((x + 8, y), 5, green.stroke_width(2)));
+            }
             chart
                 .configure_series_labels()
                 .label_font(crate::plots::font(13))
@@ -327,4 +578,42 @@ fn plot(path: &Path, points: &[Point], t_ix: Option<f64>) -> Result<()> {
     }
     root.present()?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    #[test]
+    fn spot_checks_parse_and_their_configuration_round_trips_through_toml() {
+        let s = |v: &[&str]| parse_spots(&v.iter().map(|x| x.to_string()).collect::<Vec<_>>());
+        assert_eq!(
+            s(&["drop=0.4", "delay=24", "stall=200"]).unwrap(),
+            vec![("drop", 0.4), ("delay", 24.0), ("stall", 200.0)]
+        );
+        assert!(s(&["none"]).unwrap().is_empty());
+        for bad in ["drop", "wobble=1", "drop=2", "delay=1.5", "stall=x"] {
+            let e = s(&[bad]).unwrap_err().to_string();
+            assert!(e.contains("--spot-checks"), "{bad}: {e}");
+        }
+        let base = Config::paper();
+        for (f, v) in [("drop", 0.3), ("delay", 12.0), ("stall", 50.0)] {
+            let c = spot_config(&base, f, v, 1.0);
+            let back = Config::parse(&toml::to_string(&c).unwrap(), "round trip").unwrap();
+            assert_eq!(back, c, "{f}");
+            assert!(c.inject.applies_to("controller.3"));
+        }
+        let c = spot_config(&base, "stall", 50.0, 0.5);
+        assert_eq!(
+            (c.inject.stall_cycles, c.inject.stall_prob),
+            (50, base.step / 0.5)
+        );
+        assert_eq!(
+            spot_config(&base, "delay", 12.0, 1.0)
+                .inject
+                .transport_delay_cycles,
+            12
+        );
+    }
 }

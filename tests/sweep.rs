@@ -20,6 +20,8 @@ fn a_tiny_sweep_gives_plausible_results() {
             "0,32",
             "--stalls",
             "0,200",
+            "--spot-checks",
+            "delay=4",
         ])
         .arg("--out")
         .arg(d.path())
@@ -64,6 +66,20 @@ fn a_tiny_sweep_gives_plausible_results() {
     );
     assert!(c32["iae"].as_f64().unwrap() > c0["iae"].as_f64().unwrap());
     assert_eq!(s["first_failures"].as_array().unwrap().len(), 4);
+    // The spot check ran the real graph with a 4-cycle transport delay in every controller:
+    // harmless in-process, and the real-time run kept the barrier too.
+    let spots = s["spot_checks"].as_array().unwrap();
+    assert_eq!(spots.len(), 1);
+    let c = &spots[0];
+    assert_eq!((c["factor"].as_str(), c["value"].as_f64()), (Some("delay"), Some(4.0)));
+    assert!(c["inprocess"]["constraint_ratio"].as_f64().unwrap() < 1.0);
+    let rt = c["constraint_ratio"].as_f64().unwrap();
+    assert!(rt > 0.0 && rt < 1.0, "real-time ratio {rt}");
+    let run = std::path::PathBuf::from(c["run"].as_str().unwrap());
+    let rep: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("report.json")).unwrap()).unwrap();
+    assert_eq!(rep["outcome"], "completed", "{}", rep["outcome"]);
+    assert_clean(&rep);
     let png = std::fs::read(d.path().join("sweep.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 10_000);
 }
