@@ -322,7 +322,7 @@ pub fn replay(a: &ReplayArgs) -> Result<bool> {
             Ev::Plant(r) => {
                 let w = plant_log.record(r);
                 let k = w[col::K];
-                sea.begin(w[col::WAKE]);
+                sea.begin(w[col::RELEASE]);
                 let mut fresh = 0u64;
                 for i in 0..n {
                     let v = col::PLANT_VESSELS + 3 * i;
@@ -347,7 +347,7 @@ pub fn replay(a: &ReplayArgs) -> Result<bool> {
                     fresh += 1;
                 }
                 last_dt = sea.end(&mut plant, k, &mut pb);
-                pb.header.sample_ns = w[col::WAKE];
+                pb.header.sample_ns = w[col::RELEASE];
                 pb.header.publish_ns = w[col::OUTPUT];
                 plant_ring.put(pb.header.seq, &pb);
                 trace = Some((

@@ -120,6 +120,41 @@ fn the_barrier_constraint_holds_in_the_real_time_run_of_scenario_4() {
     for v in r["vessels"].as_array().unwrap() {
         assert!(v["constraint_ratio"].as_f64().unwrap() < 1.0);
     }
+    // The disturbance estimate settles in real time as it does in-process: the median
+    // surge and sway estimate error after 2 s stays well below the 1 N tolerance (about
+    // 0.1-0.3 N; it was about 2 N when the plant sampled at its jittery wake-up, and a
+    // median ignores the transients of the VM's occasional stalls).
+    let csv = std::fs::read_to_string(d.path().join("trajectory.csv")).unwrap();
+    let mut lines = csv.lines();
+    let cols: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let at = |n: &str| cols.iter().position(|c| *c == n).unwrap();
+    let (t, hu, u, hv, v) = (
+        at("t"),
+        at("taud_hat_u"),
+        at("taud_u"),
+        at("taud_hat_v"),
+        at("taud_v"),
+    );
+    for (est, truth) in [(hu, u), (hv, v)] {
+        let mut e: Vec<f64> = lines
+            .clone()
+            .map(|l| {
+                l.split(',')
+                    .map(|x| x.parse::<f64>().unwrap())
+                    .collect::<Vec<_>>()
+            })
+            .filter(|r| r[t] >= 2.0)
+            .map(|r| (r[est] - r[truth]).abs())
+            .collect();
+        assert!(e.len() > 500, "{} rows after 2 s", e.len());
+        e.sort_by(f64::total_cmp);
+        let median = e[e.len() / 2];
+        assert!(
+            median < 0.6,
+            "median |DO error| {median} N in {}",
+            cols[est]
+        );
+    }
     assert_clean(&r);
 }
 

@@ -575,17 +575,12 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
         "  + controller response (release -> done), all controllers",
         resp,
     );
-    prow(
-        "  - plant release jitter (the sample is taken at its wake)",
-        plant_m,
-    );
-    let predicted = match (off_mean, plant_m) {
-        (Some(o), Some(pj)) => resp.map(|r| (o + r.p50).saturating_sub(pj.p50)),
-        _ => None,
-    };
+    // The plant samples the fleet at its release instant (`Sea::begin`), so its own
+    // wake-up jitter is not in the latency; it is in the pickup below.
+    let predicted = off_mean.zip(resp).map(|(o, r)| o + r.p50);
     println!(
         "{:<62} {:>8}   (percentiles do not add; a check at p50 only)",
-        "  phase + response p50 - plant jitter p50",
+        "  phase + response p50",
         us1(predicted)
     );
     prow(
@@ -594,7 +589,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
     );
     let round_trip = lp.zip(pp).map(|(l, p)| l.p50 + p.p50);
     println!(
-        "{:<62} {:>8}   (one period = {period_us} us)",
+        "{:<62} {:>8}   (one period = {period_us} us, + the plant's wake-up jitter)",
         "latency p50 + pickup p50",
         us1(round_trip)
     );

@@ -1,7 +1,8 @@
 //! The real-time plant's cycle, "the plant is the sea" (docs/architecture.md section 3.3):
-//! each vessel is integrated over the time that really passed, switching to a new command
-//! at the moment it was published (zero-order hold from publication), with the fail-safe
-//! after `graph.stale_after` cycles without a fresh command. The real-time executor and
+//! each cycle samples the fleet at its release time, integrating each vessel over the time
+//! that really passed and switching to each new command at the moment it was published
+//! (zero-order hold from publication), with the fail-safe after `graph.stale_after`
+//! cycles without a fresh command. The real-time executor and
 //! `flotilla replay` both run this code, so a replay does the same arithmetic.
 
 use flotilla_ipc_types::{CommandBlock, PlantBlock, FLAG_FAILSAFE};
@@ -24,6 +25,14 @@ pub enum Arrival {
     },
 }
 
+/// Commands a vessel has received but whose publication lies after the plant's current
+/// time (they were published between a release and the plant's late wake-up): at most
+/// this many wait per vessel; a further one applies the oldest at once and counts it.
+pub const MAX_PENDING: usize = 4;
+
+/// A vessel's waiting commands: (publication time s, command), oldest first, and how many.
+type Pending = ([(f64, [f64; 3]); MAX_PENDING], usize);
+
 /// The real-time plant's per-vessel bookkeeping between cycles.
 #[derive(Debug, Clone)]
 pub struct Sea {
@@ -37,6 +46,10 @@ pub struct Sea {
     pub failsafe: Vec<bool>,
     /// Per vessel: the command the vessel really got over the last cycle (time average).
     pub applied: Vec<[f64; 3]>,
+    /// Per vessel: commands due after the current time, oldest first, and their count.
+    pending: Vec<Pending>,
+    /// Commands applied early because a vessel's pending queue was full.
+    pub early: u64,
     t_prev: f64,
     t_now: f64,
 }
@@ -54,24 +67,31 @@ impl Sea {
             last_fresh: vec![0; n],
             failsafe: vec![false; n],
             applied: vec![[0.0; 3]; n],
+            pending: vec![([(0.0, [0.0; 3]); MAX_PENDING], 0); n],
+            early: 0,
             t_prev: 0.0,
             t_now: 0.0,
         }
     }
 
-    /// Starts a cycle woken at `wake_ns`; returns the plant's time now (s since the epoch).
-    pub fn begin(&mut self, wake_ns: u64) -> f64 {
-        self.t_now = wake_ns.saturating_sub(self.epoch_ns) as f64 * 1e-9;
+    /// Starts the cycle released at `release_ns`; returns the plant's time now (s since
+    /// the epoch). The fleet is sampled at the release, not at the process's (later,
+    /// jittery) wake-up: the sea's sensors are clocked, and the plant process computes
+    /// the state at that instant exactly, because it knows when every command arrived.
+    pub fn begin(&mut self, release_ns: u64) -> f64 {
+        self.t_now = release_ns.saturating_sub(self.epoch_ns) as f64 * 1e-9;
         self.t_now
     }
 
-    /// Whether `c` is a command vessel `i` has not applied yet.
+    /// Whether `c` is a command vessel `i` has not received yet.
     pub fn is_fresh(&self, i: usize, c: &CommandBlock) -> bool {
         c.header.seq != self.last_seq[i]
     }
 
-    /// Advances vessel `i` over the cycle `k`, applying `c` from its publication if it is
-    /// fresh (see [`Sea::is_fresh`]), else holding the previous command (or the fail-safe).
+    /// Advances vessel `i` over cycle `k`: a fresh command `c` (see [`Sea::is_fresh`])
+    /// takes effect at its publication (zero-order hold from then on; later than the
+    /// cycle's time, it waits for the next cycle); without one the vessel holds its
+    /// command, or gets the fail-safe after `graph.stale_after` cycles.
     pub fn vessel(
         &mut self,
         task: &mut PlantTask,
@@ -80,9 +100,7 @@ impl Sea {
         c: Option<&CommandBlock>,
     ) -> Arrival {
         let (t_prev, t_now, h) = (self.t_prev, self.t_now, self.h);
-        let before = task.command(i);
-        self.applied[i] = before;
-        match c {
+        let arrival = match c {
             Some(c) if self.is_fresh(i, c) => {
                 let lost = if self.last_seq[i] != u64::MAX {
                     c.header.seq.saturating_sub(self.last_seq[i] + 1)
@@ -92,21 +110,18 @@ impl Sea {
                 self.last_seq[i] = c.header.seq;
                 self.last_fresh[i] = k;
                 self.failsafe[i] = false;
-                // Zero-order hold from the moment the command was published.
-                let tc = (c.header.publish_ns.saturating_sub(self.epoch_ns) as f64 * 1e-9)
-                    .clamp(t_prev, t_now);
-                task.advance_vessel(i, t_prev, tc, h);
-                task.set_command(i, &c.tau);
-                task.advance_vessel(i, tc, t_now, h);
-                // What the vessel really got over [t_prev, t_now]: the time average, so an
-                // observer integrating it sees the true impulse.
-                let span = t_now - t_prev;
-                if span > 0.0 {
-                    let (w0, w1) = ((tc - t_prev) / span, (t_now - tc) / span);
-                    for (j, a) in self.applied[i].iter_mut().enumerate() {
-                        *a = before[j] * w0 + c.tau[j] * w1;
-                    }
+                let tc =
+                    (c.header.publish_ns.saturating_sub(self.epoch_ns) as f64 * 1e-9).max(t_prev);
+                let (q, len) = &mut self.pending[i];
+                if *len == MAX_PENDING {
+                    // Never seen: it needs a plant more than MAX_PENDING commands behind.
+                    task.set_command(i, &q[0].1);
+                    q.copy_within(1.., 0);
+                    *len -= 1;
+                    self.early += 1;
                 }
+                q[*len] = (tc, c.tau);
+                *len += 1;
                 Arrival::Fresh { lost }
             }
             _ => {
@@ -118,10 +133,44 @@ impl Sea {
                 if self.failsafe[i] && self.mode == FailSafe::Zero {
                     task.set_command(i, &[0.0; 3]);
                 }
-                task.advance_vessel(i, t_prev, t_now, h);
                 Arrival::Stale { engaged }
             }
+        };
+        // Integrate up to each due command, switch to it, and on to the present; what the
+        // vessel really got over [t_prev, t_now] is the time average, so an observer
+        // integrating it sees the true impulse.
+        let mut t = t_prev;
+        let mut impulse = [0.0f64; 3];
+        loop {
+            let (q, len) = &mut self.pending[i];
+            let next = if *len > 0 && q[0].0 <= t_now {
+                Some(q[0])
+            } else {
+                None
+            };
+            let until = next.map_or(t_now, |(tc, _)| tc);
+            let held = task.command(i);
+            task.advance_vessel(i, t, until, h);
+            for (j, a) in impulse.iter_mut().enumerate() {
+                *a += held[j] * (until - t);
+            }
+            t = until;
+            match next {
+                Some((_, tau)) => {
+                    task.set_command(i, &tau);
+                    q.copy_within(1.., 0);
+                    *len -= 1;
+                }
+                None => break,
+            }
         }
+        let span = t_now - t_prev;
+        self.applied[i] = if span > 0.0 {
+            impulse.map(|x| x / span)
+        } else {
+            task.command(i)
+        };
+        arrival
     }
 
     /// Ends cycle `k` once every vessel was advanced: sets the plant's time and writes its

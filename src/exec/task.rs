@@ -139,6 +139,10 @@ pub struct PlantResult {
     pub true_constraint_ratio: f64,
     /// The same over the cycles a vessel spent under the fail-safe (0 if none).
     pub failsafe_constraint_ratio: f64,
+    /// Real time: commands applied before their publication time because a vessel already
+    /// had `sea::MAX_PENDING` commands waiting (expected 0).
+    #[serde(default)]
+    pub commands_applied_early: u64,
 }
 
 /// What a task reports to the launcher (`<out>/tasks/<name>.json`).
@@ -850,6 +854,7 @@ impl Ctx<'_> {
         let mut worst = 0.0f64;
         let mut failsafe_engagements = 0u64;
         let mut failsafe_cycles = 0u64;
+        let mut commands_applied_early = 0u64;
         let (mut true_ratio, mut failsafe_ratio) = (0.0f64, 0.0f64);
         let leader = flotilla_tasks::reference::Leader::new(&setup.reference);
         let bounds = flotilla_tasks::controller::Bounds::new(&setup.bounds);
@@ -905,7 +910,7 @@ impl Ctx<'_> {
                     let now = rel.wake_ns;
                     let s0 = now_ns();
                     log_record(&mut trec, &rel);
-                    let t_now = sea.begin(now);
+                    let t_now = sea.begin(rel.release_ns);
                     for i in 0..n {
                         let c = cmd_subs[i].latest()?.copied();
                         let fresh = c.filter(|c| sea.is_fresh(i, c));
@@ -943,7 +948,8 @@ impl Ctx<'_> {
                         }
                     }
                     let mut step_ns = now_ns() - s0;
-                    block.header.sample_ns = now;
+                    // The sample is of the release instant (`Sea::begin`).
+                    block.header.sample_ns = rel.release_ns;
                     block.header.publish_ns = now_ns();
                     trec[col::OUTPUT] = block.header.publish_ns;
                     out.publish(&block)?;
@@ -972,6 +978,7 @@ impl Ctx<'_> {
                 }
                 Ok(())
             })();
+            commands_applied_early = sea.early;
             self.metrics = timer.take_metrics();
             r
         };
@@ -987,6 +994,7 @@ impl Ctx<'_> {
             failsafe_cycles,
             true_constraint_ratio: true_ratio,
             failsafe_constraint_ratio: failsafe_ratio,
+            commands_applied_early,
         });
         result
     }
