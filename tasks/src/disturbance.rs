@@ -94,6 +94,74 @@ impl Default for DisturbanceParams {
 pub struct Disturbance {
     sines: Vec<Sine>,
     steps: Vec<Step>,
+    /// The sinusoids regrouped for evaluation: one sin_cos per group and time.
+    groups: Vec<Group>,
+}
+
+/// Highest multiple of a group's base frequency reached by angle addition; each addition
+/// adds a few ulp of error, so the k-th harmonic is within about 3k ulp of amplitude.
+const MAX_HARMONIC: u32 = 8;
+
+/// Sinusoids whose frequencies are integer multiples k omega_0 (k = 1..=[`MAX_HARMONIC`])
+/// of one base frequency: sin(k omega_0 t) and cos(k omega_0 t) follow from one sin_cos by
+/// angle addition.
+#[derive(Debug, Clone, PartialEq)]
+struct Group {
+    omega0: f64,
+    /// Sorted by multiple, one entry per distinct multiple.
+    harmonics: Vec<Harmonic>,
+}
+
+/// The terms of one frequency k omega_0: sum over its sinusoids of
+/// amplitude sin(k omega_0 t + phase) = a_sin sin(k omega_0 t) + a_cos cos(k omega_0 t).
+#[derive(Debug, Clone, PartialEq)]
+struct Harmonic {
+    k: u32,
+    a_sin: [f64; 3],
+    a_cos: [f64; 3],
+}
+
+/// Groups sinusoids by frequency (terms of the same frequency add per axis) and frequencies
+/// by exact integer ratio to the smallest frequency of their group.
+fn group_sines(sines: &[Sine]) -> Vec<Group> {
+    let mut sorted: Vec<&Sine> = sines.iter().collect();
+    sorted.sort_by(|a, b| a.omega.total_cmp(&b.omega));
+    let mut groups: Vec<Group> = Vec::new();
+    for s in sorted {
+        let (sp, cp) = s.phase.sin_cos();
+        let axis = s.axis.index();
+        // The multiple of an existing base frequency, when the ratio is an exact integer.
+        let found = groups.iter().position(|g| {
+            let k = (s.omega / g.omega0).round();
+            k >= 1.0 && k <= MAX_HARMONIC as f64 && k * g.omega0 == s.omega
+        });
+        let (gi, k) = match found {
+            Some(gi) => (gi, (s.omega / groups[gi].omega0).round() as u32),
+            None => {
+                groups.push(Group {
+                    omega0: s.omega,
+                    harmonics: Vec::new(),
+                });
+                (groups.len() - 1, 1)
+            }
+        };
+        let hs = &mut groups[gi].harmonics;
+        let hi = match hs.iter().position(|h| h.k == k) {
+            Some(hi) => hi,
+            None => {
+                hs.push(Harmonic {
+                    k,
+                    a_sin: [0.0; 3],
+                    a_cos: [0.0; 3],
+                });
+                hs.sort_by_key(|h| h.k);
+                hs.iter().position(|h| h.k == k).expect("just pushed")
+            }
+        };
+        hs[hi].a_sin[axis] += s.amplitude * cp;
+        hs[hi].a_cos[axis] += s.amplitude * sp;
+    }
+    groups
 }
 
 impl Disturbance {
@@ -145,15 +213,37 @@ impl Disturbance {
         }
         sines.extend_from_slice(&p.sines);
         steps.extend_from_slice(&p.steps);
-        Self { sines, steps }
+        Self {
+            groups: group_sines(&sines),
+            sines,
+            steps,
+        }
     }
 
     /// tau_d(t).
+    ///
+    /// The sinusoids are evaluated as a_sin sin(w t) + a_cos cos(w t) per frequency, and the
+    /// k-th multiple of a group's base frequency by k - 1 angle additions from one sin_cos
+    /// (eq 73's frequencies 1, 2 and 3 rad/s cost one sin_cos). Against summing
+    /// amplitude * sin(w t + phase) term by term the result differs by rounding only: at
+    /// most about 3k ulp of the amplitude for the k-th multiple (k <= 8), e.g. below 1e-14
+    /// for eq 73's amplitudes of 5.
     #[inline]
     pub fn at(&self, t: f64) -> V3 {
         let mut d = [0.0; 3];
-        for s in &self.sines {
-            d[s.axis.index()] += s.amplitude * (s.omega * t + s.phase).sin();
+        for g in &self.groups {
+            let (s1, c1) = (g.omega0 * t).sin_cos();
+            let (mut s, mut c, mut k) = (s1, c1, 1);
+            for h in &g.harmonics {
+                while k < h.k {
+                    // sin((k+1)x) = sin kx cos x + cos kx sin x, cos((k+1)x) likewise.
+                    (s, c) = (s * c1 + c * s1, c * c1 - s * s1);
+                    k += 1;
+                }
+                for ((dj, a_sin), a_cos) in d.iter_mut().zip(h.a_sin).zip(h.a_cos) {
+                    *dj += a_sin * s + a_cos * c;
+                }
+            }
         }
         for s in &self.steps {
             if t >= s.time {
@@ -217,6 +307,45 @@ mod tests {
                 5.0 * (2.0 * x).sin() + 5.0 * x.sin(),
             );
             assert!((d.at(t) - e).norm() < 1e-12, "t = {t}");
+        }
+    }
+
+    #[test]
+    fn grouped_sines_match_term_by_term_evaluation() {
+        // Unrelated, equal and harmonic frequencies with arbitrary phases, on one axis each
+        // and shared; the grouped evaluation equals the direct sum to rounding.
+        let terms = [
+            (Axis::U, 2.0, 0.7, 0.3),
+            (Axis::U, -1.5, 1.4, 1.1),
+            (Axis::V, 3.0, 0.7, -2.0),
+            (Axis::V, 0.5, 5.6, 0.0),
+            (Axis::R, 4.0, 2.9, 0.25),
+            (Axis::R, 1.0, 0.7, 3.0),
+            (Axis::R, 2.5, 2.9, 0.0),
+            (Axis::U, 1.0, 9.1, 0.4), // 13 x 0.7: beyond MAX_HARMONIC, its own group
+        ];
+        let d = Disturbance::new(&DisturbanceParams {
+            kind: DisturbanceKind::Custom,
+            sines: terms
+                .iter()
+                .map(|&(axis, amplitude, omega, phase)| Sine {
+                    axis,
+                    amplitude,
+                    omega,
+                    phase,
+                })
+                .collect(),
+            ..Default::default()
+        });
+        assert!(d.groups.len() >= 2);
+        for k in 0..2000 {
+            let t = k as f64 * 0.0137;
+            let mut e = [0.0; 3];
+            for &(axis, a, w, p) in &terms {
+                e[axis.index()] += a * (w * t + p).sin();
+            }
+            let err = (d.at(t) - V3::from(e)).amax();
+            assert!(err < 1e-13, "t = {t}: error {err}");
         }
     }
 

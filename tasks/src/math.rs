@@ -2,10 +2,14 @@
 
 use crate::V3;
 
-/// sig^a(x) = |x|^a sign(x), with sig^a(0) = 0 (never NaN for negative x).
+/// sig^a(x) = |x|^a sign(x), with sig^a(0) = 0 (never NaN for negative x): the
+/// finite-time terms of eqs 36, 46 and 58/61.
+///
+/// |x|^a = exp(a ln|x|) with libm's exp and ln: a third of the cost of powf. (Inlined
+/// fdlibm-style exp and ln measured slower than libm's table-driven pair, whose critical
+/// path has no division; see docs/BENCHMARKS.md.)
 #[inline]
 pub fn sig(x: f64, a: f64) -> f64 {
-    // |x|^a as exp(a ln|x|): a third of the cost of powf, and exact enough for a gain term.
     if x == 0.0 {
         0.0
     } else if x > 0.0 {
@@ -38,6 +42,26 @@ pub fn wrap_angle(a: f64) -> f64 {
         w -= 2.0 * PI;
     }
     w
+}
+
+/// sin and cos of `psi1` from those of a nearby angle `psi0`: (sin psi0, cos psi0) rotated
+/// by delta = psi1 - psi0 with Taylor series for sin delta and cos delta, used for the RK4
+/// stage headings of eq 2 (|delta| is a few h r, below 1e-2 rad at h = 1 ms).
+///
+/// For |delta| <= 0.05 the series end at delta^7 and delta^8: the truncation errors are
+/// below delta^9 / 9! < 6e-18 (sin) and delta^10 / 10! < 3e-20 (cos), absolute, so the
+/// result is sin_cos(psi1) to a few ulp (about 1e-15 absolute, with delta itself exact
+/// when psi1 and psi0 are within a factor of 2). Larger |delta| falls back to sin_cos.
+#[inline]
+pub fn rotate_small(s0: f64, c0: f64, psi0: f64, psi1: f64) -> (f64, f64) {
+    let d = psi1 - psi0;
+    if d.abs() > 0.05 {
+        return psi1.sin_cos();
+    }
+    let d2 = d * d;
+    let sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
+    let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)));
+    (s0 * cd + c0 * sd, c0 * cd - s0 * sd)
 }
 
 /// The rotation J(psi) of eq 2 applied to a body-frame vector: world = J(psi) body.
@@ -128,6 +152,24 @@ mod tests {
         }
         assert_eq!(wrap_angle(PI), PI);
         assert_eq!(wrap_angle(-PI), PI);
+    }
+
+    #[test]
+    fn rotate_small_matches_sin_cos() {
+        let mut worst = 0.0f64;
+        for i in 0..400 {
+            let psi0 = -25.0 + i as f64 * 0.1371;
+            let (s0, c0) = psi0.sin_cos();
+            for j in -50..=50 {
+                let psi1 = psi0 + j as f64 * 1.1e-3;
+                let (s, c) = rotate_small(s0, c0, psi0, psi1);
+                let (se, ce) = psi1.sin_cos();
+                worst = worst.max((s - se).abs()).max((c - ce).abs());
+            }
+        }
+        assert!(worst < 1e-14, "worst error {worst}");
+        // Beyond the guard it is sin_cos itself.
+        assert_eq!(rotate_small(0.0, 1.0, 0.0, 0.3), 0.3f64.sin_cos());
     }
 
     #[test]

@@ -18,6 +18,19 @@ pub struct VesselState {
 #[inline]
 pub fn derivative(model: &VesselModel, s: &VesselState, tau: &V3, tau_d: &V3) -> VesselState {
     let (sn, cs) = s.eta.z.sin_cos();
+    derivative_sc(model, s, sn, cs, tau, tau_d)
+}
+
+/// [`derivative`] with sin and cos of the heading already known.
+#[inline]
+fn derivative_sc(
+    model: &VesselModel,
+    s: &VesselState,
+    sn: f64,
+    cs: f64,
+    tau: &V3,
+    tau_d: &V3,
+) -> VesselState {
     VesselState {
         eta: crate::math::body_to_world(sn, cs, &s.nu),
         nu: model.accel(&s.nu, tau, tau_d),
@@ -49,6 +62,10 @@ pub fn rk4_step(
 
 /// [`rk4_step`] with the disturbance already evaluated at the step's start, middle and end
 /// (the same for every vessel, so the fleet evaluates it once per step).
+///
+/// The stage headings differ from the step's by delta = (stage psi) - psi, a few h r, so
+/// sin and cos are computed once and rotated by delta ([`crate::math::rotate_small`]); the
+/// result equals sin_cos of the stage heading to a few ulp.
 #[inline]
 pub fn rk4_step_with(
     model: &VesselModel,
@@ -57,11 +74,20 @@ pub fn rk4_step_with(
     tau: &V3,
     h: f64,
 ) -> VesselState {
+    use crate::math::rotate_small;
     let [d0, dm, d1] = d;
-    let k1 = derivative(model, s, tau, d0);
-    let k2 = derivative(model, &axpy(s, 0.5 * h, &k1), tau, dm);
-    let k3 = derivative(model, &axpy(s, 0.5 * h, &k2), tau, dm);
-    let k4 = derivative(model, &axpy(s, h, &k3), tau, d1);
+    let psi = s.eta.z;
+    let (s0, c0) = psi.sin_cos();
+    let k1 = derivative_sc(model, s, s0, c0, tau, d0);
+    let s2 = axpy(s, 0.5 * h, &k1);
+    let (sn, cs) = rotate_small(s0, c0, psi, s2.eta.z);
+    let k2 = derivative_sc(model, &s2, sn, cs, tau, dm);
+    let s3 = axpy(s, 0.5 * h, &k2);
+    let (sn, cs) = rotate_small(s0, c0, psi, s3.eta.z);
+    let k3 = derivative_sc(model, &s3, sn, cs, tau, dm);
+    let s4 = axpy(s, h, &k3);
+    let (sn, cs) = rotate_small(s0, c0, psi, s4.eta.z);
+    let k4 = derivative_sc(model, &s4, sn, cs, tau, d1);
     VesselState {
         eta: s.eta + (k1.eta + (k2.eta + k3.eta) * 2.0 + k4.eta) * (h / 6.0),
         nu: s.nu + (k1.nu + (k2.nu + k3.nu) * 2.0 + k4.nu) * (h / 6.0),
@@ -79,6 +105,9 @@ pub struct Plant {
     pub states: Vec<VesselState>,
     /// Current time (s).
     pub t: f64,
+    /// The last disturbance evaluated, (t, tau_d(t)): the end of one logical step is the
+    /// published time and the start of the next, so it is evaluated once for all three.
+    last_d: Option<(f64, V3)>,
 }
 
 impl Plant {
@@ -95,13 +124,22 @@ impl Plant {
                 })
                 .collect(),
             t: 0.0,
+            last_d: None,
         }
     }
 
+    /// tau_d(t), reusing the last evaluation when t is bitwise the same time (the
+    /// disturbance is a pure function of t, so the value is the same either way).
     #[inline]
-    fn disturbance_over(&self, t: f64, h: f64) -> [V3; 3] {
-        let dist = &self.disturbance;
-        [dist.at(t), dist.at(t + 0.5 * h), dist.at(t + h)]
+    pub fn disturbance_at(&mut self, t: f64) -> V3 {
+        match self.last_d {
+            Some((t0, d)) if t0.to_bits() == t.to_bits() => d,
+            _ => {
+                let d = self.disturbance.at(t);
+                self.last_d = Some((t, d));
+                d
+            }
+        }
     }
 
     /// Advances vessel `i` alone from time `t0` by `dt` holding `tau`, in sub-steps no
@@ -114,19 +152,32 @@ impl Plant {
         let n = (dt / max_step).ceil().max(1.0) as u64;
         let h = dt / n as f64;
         for j in 0..n {
-            let d = self.disturbance_over(t0 + j as f64 * h, h);
+            let t = t0 + j as f64 * h;
+            let d = [
+                self.disturbance_at(t),
+                self.disturbance_at(t + 0.5 * h),
+                self.disturbance_at(t + h),
+            ];
             self.states[i] = rk4_step_with(&self.model, &d, &self.states[i], tau, h);
         }
     }
 
-    /// Advances by exactly one step `h` at logical step k (t = k h), so that the time of
-    /// every step is computed the same way by every executor.
+    /// Advances by exactly one step `h` at logical step k, from t_k = k h to
+    /// t_(k+1) = (k + 1) h, so that the time of every step is computed the same way by
+    /// every executor. The end stage's disturbance is the one at t_(k+1), the time the
+    /// next block is published at and the next step starts from (evaluated once).
     pub fn step_logical(&mut self, taus: &[V3], k: u64, h: f64) {
-        let d = self.disturbance_over(k as f64 * h, h);
+        let t0 = k as f64 * h;
+        let t1 = (k + 1) as f64 * h;
+        let d = [
+            self.disturbance_at(t0),
+            self.disturbance_at(t0 + 0.5 * h),
+            self.disturbance_at(t1),
+        ];
         for (s, tau) in self.states.iter_mut().zip(taus) {
             *s = rk4_step_with(&self.model, &d, s, tau, h);
         }
-        self.t = (k + 1) as f64 * h;
+        self.t = t1;
     }
 }
 

@@ -113,7 +113,7 @@ impl PlantTask {
         out.header.source = source::PLANT;
         out.header.flags = FLAG_VALID;
         out.n = self.plant.states.len() as u32;
-        let d = self.plant.disturbance.at(self.plant.t);
+        let d = self.plant.disturbance_at(self.plant.t);
         for (i, s) in self.plant.states.iter().enumerate() {
             let v = &mut out.vessels[i];
             v.eta = arr(&s.eta);
