@@ -2,11 +2,23 @@
 //! its missing minus sign restored), with the sigma-modification update of eq 45.
 //!
 //! Centres form a grid (the product of one list per input), so each basis value is a
-//! product of three one-dimensional Gaussians: 3 short exp lists per step instead of one
-//! exp per node.
+//! product of three one-dimensional Gaussians. When every list is equally spaced the
+//! Gaussians follow from 1 + 3 exp per evaluation instead of one per centre (see
+//! [`Rbf::eval`]).
 
 use crate::params::RbfParams;
 use crate::V3;
+
+/// Recurrence data of one equally spaced centre list c_j = c_m + (j - m) d, m its middle.
+#[derive(Debug, Clone, PartialEq)]
+struct Spacing {
+    /// Index m of the reference (middle) centre.
+    m: usize,
+    /// 2 d / c: exp(2 d e / c) is the ratio's variable part, e = nu - c_m.
+    two_d_over_c: f64,
+    /// Per centre j != m: exp(-(2 |j - m| - 1) d^2 / c), the ratio's constant part.
+    f: Vec<f64>,
+}
 
 /// An RBF network with three outputs (one per body axis).
 #[derive(Debug, Clone, PartialEq)]
@@ -18,10 +30,59 @@ pub struct Rbf {
     theta0: V3,
     /// Weights theta_hat, one row [w_u, w_v, w_r] per node.
     weights: Vec<V3>,
+    /// Per-axis norms of `weights`, kept current by every change of the weights.
+    norms: V3,
     /// Basis values of the last evaluation, one per node.
     phi: Vec<f64>,
     /// Scratch one-dimensional Gaussians per input.
     g: [Vec<f64>; 3],
+    /// Recurrences of the three centre lists, when all three are equally spaced.
+    spacing: Option<[Spacing; 3]>,
+}
+
+/// Largest sum of e_d^2 / c (e_d the offset from the middle centres), and largest
+/// n_d |2 d e_d / c|, for which the recurrence is used. Every r_j is at most exp(e_d^2 / c)
+/// and every ratio at most exp(|2 d e_d / c|), so all intermediate products stay within
+/// exp(+-600), far from overflow (exp(709)). Beyond it (inputs far outside the grid) each
+/// Gaussian is one exp.
+const RECURRENCE_MAX_EXPONENT: f64 = 300.0;
+
+/// The recurrence of one centre list, if it is equally spaced (to 4 ulp of its largest
+/// centre: the direct and recurrent Gaussians then differ by rounding only).
+fn spacing(c: &[f64], inv_width: f64) -> Option<Spacing> {
+    let n = c.len();
+    if n == 0 {
+        return None;
+    }
+    let m = n / 2;
+    let d = if n > 1 {
+        (c[n - 1] - c[0]) / (n - 1) as f64
+    } else {
+        0.0
+    };
+    let scale = c.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    let tol = 4.0 * f64::EPSILON * scale;
+    for (j, &cj) in c.iter().enumerate() {
+        let want = c[m] + (j as f64 - m as f64) * d;
+        if (cj - want).abs() > tol || !cj.is_finite() {
+            return None;
+        }
+    }
+    let f = (0..n)
+        .map(|j| {
+            let k = (j as f64 - m as f64).abs();
+            if k == 0.0 {
+                1.0
+            } else {
+                (-(2.0 * k - 1.0) * d * d * inv_width).exp()
+            }
+        })
+        .collect();
+    Some(Spacing {
+        m,
+        two_d_over_c: 2.0 * d * inv_width,
+        f,
+    })
 }
 
 impl Rbf {
@@ -34,20 +95,35 @@ impl Rbf {
         ];
         let nodes = centres.iter().map(Vec::len).product();
         let theta0 = V3::from(p.theta0);
-        Self {
+        let inv_width = 1.0 / p.width;
+        let spacing = match (
+            spacing(&centres[0], inv_width),
+            spacing(&centres[1], inv_width),
+            spacing(&centres[2], inv_width),
+        ) {
+            (Some(a), Some(b), Some(c)) if inv_width.is_finite() && inv_width > 0.0 => {
+                Some([a, b, c])
+            }
+            _ => None,
+        };
+        let mut net = Self {
             g: [
                 vec![0.0; centres[0].len()],
                 vec![0.0; centres[1].len()],
                 vec![0.0; centres[2].len()],
             ],
             centres,
-            inv_width: 1.0 / p.width,
+            inv_width,
             gamma: V3::from(p.gamma),
             sigma: p.sigma,
             theta0,
             weights: vec![theta0; nodes],
+            norms: V3::zeros(),
             phi: vec![0.0; nodes],
-        }
+            spacing,
+        };
+        net.norms = net.compute_norms();
+        net
     }
 
     /// Number of nodes l.
@@ -55,14 +131,62 @@ impl Rbf {
         self.weights.len()
     }
 
-    /// Evaluates f_hat = theta_hat^T phi(nu) (eq 17), keeping phi for the update.
-    pub fn eval(&mut self, nu: &V3) -> V3 {
+    /// The one-dimensional Gaussians g_d,j = exp(-(nu_d - c_d,j)^2 / c) into `self.g`,
+    /// the factor exp(-sum_d e_d^2 / c) folded into g_0 when the recurrence is used.
+    ///
+    /// Recurrence (equally spaced centres c_j = c_m + (j - m) d, e = nu - c_m): with
+    /// k = j - m, (e - k d)^2 = e^2 - 2 k d e + k^2 d^2, so
+    /// g_j = exp(-e^2 / c) r_j, r_m = 1 and r_(j+-1) = r_j exp(+-2 d e / c)
+    /// exp(-(2 |k| + 1) d^2 / c): one exp for the three exp(-e_d^2 / c) together, one per
+    /// input for exp(2 d e / c) (its reciprocal for the other side), the constants
+    /// precomputed. Each factor adds a few ulp; for the paper's 3 x 3 x 3 grid the basis
+    /// values agree with the direct exp to about 1e-15 relative.
+    #[inline]
+    fn gaussians(&mut self, nu: &V3) {
+        if let Some(sp) = &self.spacing {
+            let e = [
+                nu[0] - self.centres[0][sp[0].m],
+                nu[1] - self.centres[1][sp[1].m],
+                nu[2] - self.centres[2][sp[2].m],
+            ];
+            let s = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]) * self.inv_width;
+            let big = (0..3).any(|d| {
+                (e[d] * sp[d].two_d_over_c).abs() * self.g[d].len() as f64 > RECURRENCE_MAX_EXPONENT
+            });
+            if s <= RECURRENCE_MAX_EXPONENT && !big {
+                for d in 0..3 {
+                    let q = (e[d] * sp[d].two_d_over_c).exp();
+                    let g = &mut self.g[d];
+                    let (m, f) = (sp[d].m, &sp[d].f);
+                    g[m] = 1.0;
+                    for j in m + 1..g.len() {
+                        g[j] = g[j - 1] * q * f[j];
+                    }
+                    if m > 0 {
+                        let qi = 1.0 / q;
+                        for j in (0..m).rev() {
+                            g[j] = g[j + 1] * qi * f[j];
+                        }
+                    }
+                }
+                let common = (-s).exp();
+                for g in self.g[0].iter_mut() {
+                    *g *= common;
+                }
+                return;
+            }
+        }
         for d in 0..3 {
             for (g, c) in self.g[d].iter_mut().zip(&self.centres[d]) {
                 let e = nu[d] - c;
                 *g = (-e * e * self.inv_width).exp();
             }
         }
+    }
+
+    /// Evaluates f_hat = theta_hat^T phi(nu) (eq 17), keeping phi for the update.
+    pub fn eval(&mut self, nu: &V3) -> V3 {
+        self.gaussians(nu);
         let mut out = V3::zeros();
         let mut k = 0;
         for &gu in &self.g[0] {
@@ -79,13 +203,32 @@ impl Rbf {
         out
     }
 
+    /// The per-step factors of [`Rbf::update`]: keep = 1 - h gamma delta,
+    /// pull = h gamma delta theta_0, push = h gamma z2.
+    #[inline]
+    fn step_factors(&self, z2: &V3, h: f64) -> (V3, V3, V3) {
+        let hgs = self.gamma * (self.sigma * h);
+        (
+            V3::repeat(1.0) - hgs,
+            hgs.component_mul(&self.theta0),
+            z2.component_mul(&self.gamma) * h,
+        )
+    }
+
     /// One explicit-Euler step of eq 45: theta' = gamma (phi z2^T - delta (theta - theta_0)),
-    /// using the phi of the last [`Rbf::eval`].
+    /// using the phi of the last [`Rbf::eval`]. The weight norms are accumulated on the way.
+    ///
+    /// The step theta + h theta' is regrouped per axis as
+    /// theta (1 - h gamma delta) + h gamma delta theta_0 + (h gamma z2) phi, the bracketed
+    /// factors once per step: the same Euler step, rounded differently (a few ulp of theta).
     pub fn update(&mut self, z2: &V3, h: f64) {
+        let (keep, pull, push) = self.step_factors(z2, h);
+        let mut s = V3::zeros();
         for (w, &phi) in self.weights.iter_mut().zip(&self.phi) {
-            let dw = (z2 * phi - (*w - self.theta0) * self.sigma).component_mul(&self.gamma);
-            *w += dw * h;
+            *w = w.component_mul(&keep) + pull + push * phi;
+            s += w.component_mul(w);
         }
+        self.norms = s.map(f64::sqrt);
     }
 
     /// The weights, one row per node.
@@ -98,10 +241,16 @@ impl Rbf {
         for (w, r) in self.weights.iter_mut().zip(rows) {
             *w = V3::from(*r);
         }
+        self.norms = self.compute_norms();
     }
 
-    /// Frobenius norm of the weights per output axis (Fig 11).
+    /// Frobenius norm of the weights per output axis (Fig 11), as of the last change of
+    /// the weights (no work per call).
     pub fn weight_norms(&self) -> V3 {
+        self.norms
+    }
+
+    fn compute_norms(&self) -> V3 {
         let mut s = V3::zeros();
         for w in &self.weights {
             s += w.component_mul(w);
@@ -125,6 +274,71 @@ mod tests {
         let far = n.eval(&V3::new(10.0, 10.0, 10.0));
         assert!(at_centre.x > 1.0 && far.x < 1e-20);
         assert_eq!(at_centre.y, 0.0);
+    }
+
+    /// The network with the recurrence disabled (one exp per centre).
+    fn direct(p: &RbfParams) -> Rbf {
+        let mut n = Rbf::new(p);
+        n.spacing = None;
+        n
+    }
+
+    #[test]
+    fn recurrent_gaussians_match_direct_ones() {
+        for p in [
+            RbfParams::default(),
+            RbfParams {
+                centres_u: vec![-2.0, -1.0, 0.0, 1.0, 2.0],
+                centres_v: vec![-0.3, 0.1, 0.5, 0.9],
+                centres_r: vec![0.25],
+                width: 0.7,
+                ..Default::default()
+            },
+        ] {
+            let mut a = Rbf::new(&p);
+            assert!(a.spacing.is_some());
+            let mut b = direct(&p);
+            let mut worst = 0.0f64;
+            for i in 0..2000 {
+                let x = i as f64 * 0.001;
+                let nu = V3::new(3.0 * (7.0 * x).sin(), 2.0 * (3.0 * x).cos(), 4.0 * x - 4.0);
+                a.eval(&nu);
+                b.eval(&nu);
+                for (pa, pb) in a.phi.iter().zip(&b.phi) {
+                    if *pb > 1e-300 {
+                        worst = worst.max((pa - pb).abs() / pb);
+                    }
+                }
+            }
+            assert!(worst < 1e-13, "worst relative error {worst}");
+        }
+        // Far outside the grid the direct path is used.
+        let mut a = Rbf::new(&RbfParams::default());
+        let mut b = direct(&RbfParams::default());
+        let far = V3::new(40.0, -30.0, 20.0);
+        assert_eq!(a.eval(&far), b.eval(&far));
+        // An unequally spaced list disables the recurrence.
+        let uneven = RbfParams {
+            centres_u: vec![-1.0, 0.0, 2.0],
+            ..Default::default()
+        };
+        assert!(Rbf::new(&uneven).spacing.is_none());
+    }
+
+    #[test]
+    fn cached_norms_follow_the_weights() {
+        let mut n = Rbf::new(&RbfParams {
+            theta0: [0.5, -1.0, 2.0],
+            ..Default::default()
+        });
+        assert_eq!(n.weight_norms(), n.compute_norms());
+        for _ in 0..10 {
+            n.eval(&V3::new(0.2, -0.1, 0.4));
+            n.update(&V3::new(1.0, 0.5, -2.0), 0.001);
+            assert_eq!(n.weight_norms(), n.compute_norms());
+        }
+        n.set_weights(&[[3.0, 4.0, 0.0]]);
+        assert_eq!(n.weight_norms(), n.compute_norms());
     }
 
     #[test]
