@@ -68,6 +68,8 @@ pub struct SpotCheck {
     pub true_constraint_ratio: f64,
     /// Fleet DO convergence time of the real-time run (s; None: never).
     pub do_convergence_s: Option<f64>,
+    /// Fleet HGO convergence time of the real-time run (s; None: never).
+    pub hgo_convergence_s: Option<f64>,
     /// Mean IAE over the three components, real time.
     pub iae: f64,
     /// Deadline misses over all task cycles, real time.
@@ -219,6 +221,7 @@ fn spot_check(
         constraint_ratio: f(&m["constraint_ratio"]),
         true_constraint_ratio: f(&rep["true_constraint_ratio"]),
         do_convergence_s: m["do_convergence_s"].as_f64(),
+        hgo_convergence_s: m["hgo_convergence_s"].as_f64(),
         iae: (f(&m["iae"]["x"]) + f(&m["iae"]["y"]) + f(&m["iae"]["psi"])) / 3.0,
         miss_share: f(&rep["deadline_misses_total"]) / cycles,
         failsafe_cycles: rep["failsafe_cycles"].as_u64().unwrap_or(0),
@@ -455,15 +458,28 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
 
 fn plot(path: &Path, points: &[Point], spots: &[SpotCheck], t_ix: Option<f64>) -> Result<()> {
     anyhow::ensure!(crate::plots::font_ready(), "font not available");
-    let root = BitMapBackend::new(path, (1500, 900)).into_drawing_area();
+    let root = BitMapBackend::new(path, (1500, 1800)).into_drawing_area();
     root.fill(&WHITE)?;
-    let (top, bottom) = root.split_vertically(450);
+    let rows = root.split_evenly((4, 1));
     let panels = [
         ("drop", "dropped commands (probability)"),
         ("delay", "command delay (steps)"),
         ("stall", "stall length (steps)"),
     ];
-    for (area, metric) in [(top, "ratio"), (bottom, "do")] {
+    // One row per metric: what a point and a spot check give for it.
+    let of_point = |metric: &str, p: &Point| match metric {
+        "ratio" => Some(p.constraint_ratio_max),
+        "do" => p.do_convergence_s,
+        "hgo" => p.hgo_convergence_s,
+        _ => Some(p.iae),
+    };
+    let of_spot = |metric: &str, c: &SpotCheck| match metric {
+        "ratio" => Some(c.constraint_ratio),
+        "do" => c.do_convergence_s,
+        "hgo" => c.hgo_convergence_s,
+        _ => Some(c.iae),
+    };
+    for (area, metric) in rows.iter().zip(["ratio", "do", "hgo", "iae"]) {
         let cols = area.split_evenly((1, 3));
         for ((factor, xlabel), a) in panels.iter().zip(cols.iter()) {
             let series: Vec<(ObserverInput, Vec<(f64, f64)>)> =
@@ -473,13 +489,8 @@ fn plot(path: &Path, points: &[Point], spots: &[SpotCheck], t_ix: Option<f64>) -
                         let v = points
                             .iter()
                             .filter(|p| p.factor == *factor && p.observer == o)
-                            .filter_map(|p| {
-                                if metric == "ratio" {
-                                    Some((p.value, p.constraint_ratio_max))
-                                } else {
-                                    p.do_convergence_s.map(|t| (p.value, t))
-                                }
-                            })
+                            .filter_map(|p| of_point(metric, p).map(|y| (p.value, y)))
+                            .filter(|p| p.1.is_finite())
                             .collect();
                         (o, v)
                     })
@@ -488,13 +499,8 @@ fn plot(path: &Path, points: &[Point], spots: &[SpotCheck], t_ix: Option<f64>) -
             let rt: Vec<(f64, f64)> = spots
                 .iter()
                 .filter(|c| c.factor == *factor)
-                .filter_map(|c| {
-                    if metric == "ratio" {
-                        Some((c.value, c.constraint_ratio)).filter(|p| p.1.is_finite())
-                    } else {
-                        c.do_convergence_s.map(|t| (c.value, t))
-                    }
-                })
+                .filter_map(|c| of_spot(metric, c).map(|y| (c.value, y)))
+                .filter(|p| p.1.is_finite())
                 .collect();
             let xmax = series
                 .iter()
@@ -506,17 +512,18 @@ fn plot(path: &Path, points: &[Point], spots: &[SpotCheck], t_ix: Option<f64>) -
                 .flat_map(|(_, v)| v.iter().map(|p| p.1))
                 .chain(rt.iter().map(|p| p.1))
                 .fold(
-                    if metric == "ratio" {
-                        1.1
-                    } else {
-                        t_ix.unwrap_or(1.0) * 1.2
+                    match metric {
+                        "ratio" => 1.1,
+                        "do" => t_ix.unwrap_or(1.0) * 1.2,
+                        _ => 1e-9,
                     },
                     f64::max,
                 );
-            let title = if metric == "ratio" {
-                format!("max |z|/bound vs {factor}")
-            } else {
-                format!("DO convergence (s) vs {factor}")
+            let (title, ydesc) = match metric {
+                "ratio" => (format!("max |z|/bound vs {factor}"), "ratio"),
+                "do" => (format!("DO convergence (s) vs {factor}"), "s"),
+                "hgo" => (format!("HGO convergence (s) vs {factor}"), "s"),
+                _ => (format!("IAE (mean of x, y, psi) vs {factor}"), "IAE"),
             };
             let mut chart = ChartBuilder::on(a)
                 .caption(title, crate::plots::bold(20))
@@ -527,14 +534,14 @@ fn plot(path: &Path, points: &[Point], spots: &[SpotCheck], t_ix: Option<f64>) -
             chart
                 .configure_mesh()
                 .x_desc(*xlabel)
-                .y_desc(if metric == "ratio" { "ratio" } else { "s" })
+                .y_desc(ydesc)
                 .label_style(crate::plots::font(14))
                 .axis_desc_style(crate::plots::font(15))
                 .draw()?;
-            let limit = if metric == "ratio" {
-                Some((1.0, "barrier (1.0)"))
-            } else {
-                t_ix.map(|t| (t, "t_ix"))
+            let limit = match metric {
+                "ratio" => Some((1.0, "barrier (1.0)")),
+                "do" => t_ix.map(|t| (t, "t_ix (DO bound, Lemma 3.3)")),
+                _ => None,
             };
             if let Some((y, label)) = limit {
                 chart

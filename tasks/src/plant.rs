@@ -146,11 +146,9 @@ impl Plant {
     /// longer than `max_step` (vessels do not interact, so each may be integrated on its
     /// own time grid). Does not change [`Plant::t`].
     pub fn advance_one(&mut self, i: usize, tau: &V3, t0: f64, dt: f64, max_step: f64) {
-        if dt <= 0.0 {
-            return;
-        }
-        let n = (dt / max_step).ceil().max(1.0) as u64;
-        let h = dt / n as f64;
+        // Sub-steps no longer than max_step; a span longer by rounding only (a period
+        // computed from nanosecond times) is one step, not two.
+        let (n, h) = crate::math::substeps(dt, max_step);
         for j in 0..n {
             let t = t0 + j as f64 * h;
             let d = [
