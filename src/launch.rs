@@ -732,6 +732,7 @@ fn build_report(
         "period_ns": graph::period_ns(cfg),
         "processes": tasks.len(),
         "config_hash": cfg.hash(),
+        "build_id": build_id(),
         "run": {"prefix": run.prefix, "root": run.root},
         "tasks": task_rows,
         "outages": sv.outages,
@@ -1067,4 +1068,18 @@ fn print_report(
         "wrote {}/report.json, trajectory.csv and histograms/*.hgrm",
         dir.display()
     );
+}
+
+/// A fingerprint of the running `flotilla` executable (FNV-1a 64 of its bytes, hex), so
+/// `flotilla replay` can tell whether a run was recorded by the same build; None if the
+/// executable cannot be read.
+pub fn build_id() -> Option<String> {
+    let exe = std::env::current_exe().ok()?;
+    let bytes = std::fs::read(exe).ok()?;
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    Some(format!("{h:016x}"))
 }

@@ -182,6 +182,24 @@ pub fn replay(a: &ReplayArgs) -> Result<bool> {
     })?;
     let cfg: Config = serde_json::from_slice(&text)
         .with_context(|| format!("{}: not a configuration of this build", cfg_path.display()))?;
+    // Another build may round differently in the last bits, and those bits grow.
+    let recorded_by = std::fs::read(dir.join("report.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .and_then(|r| r["build_id"].as_str().map(str::to_string));
+    let this_build = crate::launch::build_id();
+    let same_build = match (&recorded_by, &this_build) {
+        (Some(a), Some(b)) => Some(a == b),
+        _ => None,
+    };
+    if same_build == Some(false) {
+        eprintln!(
+            "flotilla: warning: {} was recorded by another build of flotilla (build {}, this is {}): expect differences in the last bits that the loop's gains amplify",
+            dir.display(),
+            recorded_by.as_deref().unwrap_or("?"),
+            this_build.as_deref().unwrap_or("?")
+        );
+    }
     let out = a.out.clone().unwrap_or_else(|| dir.join("replay"));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
 
@@ -470,6 +488,7 @@ pub fn replay(a: &ReplayArgs) -> Result<bool> {
         "events": events.len(),
         "replayed_until_s": sec(end_ns),
         "log_truncated": truncated,
+        "same_build": same_build,
         "tolerance": a.tolerance,
         "comparison": c,
         "matched": matched,

@@ -37,6 +37,7 @@ fn assert_reproduced(out: &Path) -> serde_json::Value {
     let doc = replay_doc(out);
     let c = &doc["comparison"];
     assert_eq!(doc["matched"], true, "{doc}");
+    assert_eq!(doc["same_build"], true, "{doc}");
     assert!(c["rows_recorded"].as_u64().unwrap() > 0);
     assert_eq!(c["rows_compared"], c["rows_recorded"], "{doc}");
     assert!(c["max_abs_diff"].as_f64().unwrap() <= 1e-9, "{doc}");
