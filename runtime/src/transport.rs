@@ -155,6 +155,10 @@ pub struct TransportOptions {
     pub max_notifiers: usize,
     /// Listeners per event service.
     pub max_listeners: usize,
+    /// Largest event id of an event service. Every notifier here sends the default id 0,
+    /// and a listener's drain scans one counter per id (iceoryx2's default, 255, costs 256
+    /// atomic swaps per wake-up), so 0.
+    pub max_event_id: usize,
     /// How long port creation retries transient states of a service before giving up.
     pub open_timeout: Duration,
 }
@@ -167,6 +171,7 @@ impl Default for TransportOptions {
             max_nodes: 136,
             max_notifiers: 136,
             max_listeners: 4,
+            max_event_id: 0,
             open_timeout: Duration::from_secs(5),
         }
     }
@@ -317,6 +322,7 @@ impl Transport {
                 .event()
                 .max_notifiers(o.max_notifiers)
                 .max_listeners(o.max_listeners)
+                .event_id_max_value(o.max_event_id)
                 .max_nodes(o.max_nodes)
                 .open_or_create()
         })
@@ -679,7 +685,42 @@ impl Listener {
     /// Blocks (no spinning) until a notification arrives or `timeout` passes, then drains
     /// all pending notifications. Returns whether it was woken by at least one. An
     /// interrupting signal returns `Ok(false)` so the caller can check its stop flag.
+    ///
+    /// It sleeps in `poll` on the listener's file descriptor and then drains with
+    /// `try_wait` (the pattern of iceoryx2's own `WaitSet`). iceoryx2's `timed_wait` on the
+    /// `ipc` service's unix-datagram event switches the socket to blocking mode, sets
+    /// `SO_RCVTIMEO`, receives, and switches back to non-blocking to drain: 7 system calls
+    /// per wake-up, against 2 or 3 here (`poll`, one or two `recvfrom`).
     pub fn wait(&self, timeout: Duration) -> Result<bool, TransportError> {
+        let mut pfd = libc::pollfd {
+            // SAFETY: only reads the descriptor's number; the listener keeps it open.
+            fd: unsafe { self.port.file_descriptor().native_handle() },
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ms = timeout.as_nanos().div_ceil(1_000_000).min(i32::MAX as u128) as i32;
+        // SAFETY: one valid pollfd, for the duration of the call.
+        let rc = unsafe { libc::poll(&mut pfd, 1, ms) };
+        if rc < 0 {
+            // EINTR (a signal): let the caller look at its stop flag. Anything else: fall
+            // back to iceoryx2's own timed wait, which reports the error.
+            if std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
+                return Ok(false);
+            }
+            return self.timed_wait(timeout);
+        }
+        if rc == 0 {
+            return Ok(false);
+        }
+        let n = self.drain()?;
+        if n == 0 && pfd.revents & (libc::POLLERR | libc::POLLHUP | libc::POLLNVAL) != 0 {
+            // A socket in error stays "ready": never let that turn into a spin.
+            return self.timed_wait(timeout);
+        }
+        Ok(n > 0)
+    }
+
+    fn timed_wait(&self, timeout: Duration) -> Result<bool, TransportError> {
         match self.port.timed_wait(|_| {}, timeout) {
             Ok(n) => Ok(n > 0),
             Err(ListenerWaitError::InterruptSignal) => Ok(false),
