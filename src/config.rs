@@ -153,6 +153,11 @@ pub struct GraphConfig {
     pub restart_backoff_ms: u64,
     /// Lockstep runs pin every task to this CPU (none: each task's own `cpu`).
     pub lockstep_cpu: Option<usize>,
+    /// Lockstep runs give the tasks SCHED_FIFO priorities in data-flow order: the sensor
+    /// this, the observers one less, the controllers two less, the plant three less, so
+    /// that on one CPU a producer notifies all its consumers before any of them runs
+    /// (none: each task's own `priority`, as in real time).
+    pub lockstep_priority: Option<i32>,
     /// Per-kind timing.
     pub tasks: GraphTasks,
 }
@@ -169,6 +174,7 @@ impl Default for GraphConfig {
             max_restarts: 5,
             restart_backoff_ms: 100,
             lockstep_cpu: Some(0),
+            lockstep_priority: Some(80),
             tasks: GraphTasks::default(),
         }
     }
@@ -643,6 +649,15 @@ impl Config {
                     "graph.lockstep_cpu".into(),
                     c.to_string(),
                     format!("this machine has {cpus_n} cpus: must be 0..={}", cpus_n - 1),
+                ));
+            }
+        }
+        if let Some(p) = g.lockstep_priority {
+            if !(4..=99).contains(&p) {
+                return Err(bad(
+                    "graph.lockstep_priority".into(),
+                    p.to_string(),
+                    "must be a SCHED_FIFO priority 4..=99 (the plant gets it minus 3; omit it for the per-task priorities)".into(),
                 ));
             }
         }

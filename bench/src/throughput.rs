@@ -32,11 +32,14 @@ pub struct ThroughputArgs {
     /// In-process repetitions per fleet size (the median is reported).
     #[arg(long, default_value_t = 3)]
     pub reps: usize,
-    /// Run every lockstep task at the plant's SCHED_FIFO priority (a diagnostic: with the
-    /// configured priorities a controller that wakes the plant on the same cpu is preempted
-    /// by it before it stops its clock).
+    /// Run every lockstep task at the plant's SCHED_FIFO priority (a diagnostic; implies
+    /// the per-task priorities instead of `graph.lockstep_priority`).
     #[arg(long)]
     pub equal_priorities: bool,
+    /// Ignore `graph.lockstep_priority`: run lockstep with the real-time priorities (plant
+    /// highest), the order before the data-flow priorities, for comparison.
+    #[arg(long)]
+    pub configured_priorities: bool,
     /// Keep the run folders (printed) instead of removing them.
     #[arg(long)]
     pub keep: bool,
@@ -72,6 +75,16 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         a.reps
     );
     let t = &Config::paper().graph.tasks;
+    let mut probe = Config::paper();
+    if a.configured_priorities {
+        probe.graph.lockstep_priority = None;
+    }
+    let g = flotilla::exec::graph::lockstep_instances(&probe);
+    let prio = |name: &str| {
+        g.iter()
+            .find(|t| t.name == name)
+            .and_then(|t| t.rt.priority)
+    };
     println!(
         "# priorities  {}",
         if a.equal_priorities {
@@ -81,8 +94,16 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
             )
         } else {
             format!(
-                "as configured: plant {:?}, sensor {:?}, observers {:?}, controllers {:?}",
-                t.plant.priority, t.sensor.priority, t.observer.priority, t.controller.priority
+                "{}: sensor {:?}, observers {:?}, controllers {:?}, plant {:?}",
+                if probe.graph.lockstep_priority.is_some() {
+                    "data-flow order (graph.lockstep_priority)"
+                } else {
+                    "the real-time ones (--configured-priorities)"
+                },
+                prio("sensor"),
+                prio("observer.0"),
+                prio("controller.0"),
+                prio("plant")
             )
         }
     );
@@ -104,6 +125,9 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         let mut cfg = Config::paper().with_fleet(n);
         let staggers = graphrun::fit_staggers(&mut cfg);
         cfg.duration = a.duration;
+        if a.configured_priorities || a.equal_priorities {
+            cfg.graph.lockstep_priority = None;
+        }
         if a.equal_priorities {
             let t = &mut cfg.graph.tasks;
             let p = t.plant.priority;
@@ -273,8 +297,10 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         out_rows.push(j);
     }
     println!("(us, means per step. lockstep s = the plant's loop from the epoch to its last step (report.json loop_s); us / step = that over the steps; plant wait = the plant's wait for the commands (its lockstep jitter_ns); sum exec = sum over tasks of exec_ns; rest = us / step - sum exec; plant .. ctrls = exec per role, summed over its tasks; in-proc = the in-process executor's wall time per step (all the work, one thread); wall - ip = what the graph adds per step)");
-    if !a.equal_priorities {
-        println!("(with the configured priorities a task can be preempted inside its exec by a higher-priority task it wakes on the same cpu, e.g. a controller by the plant; its exec then also holds that task's work and sum exec counts it twice: compare --equal-priorities)");
+    if a.configured_priorities {
+        println!("(with the real-time priorities a task can be preempted inside its exec by a higher-priority task it wakes on the same cpu, e.g. a controller by the plant; its exec then also holds that task's work and sum exec counts it twice: compare --equal-priorities)");
+    } else if !a.equal_priorities {
+        println!("(data-flow priorities: only the plant is preempted, by the sensor inside its publish, which its clock counts as wait; every other exec is the task's own)");
     }
     println!();
     let paper = rows.iter().find(|r| r.n == 5);
@@ -298,7 +324,7 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         "bench": "throughput",
         "machine": machine,
         "flotilla": exe,
-        "settings": {"n": a.n, "duration_s": a.duration, "reps_inprocess": a.reps, "equal_priorities": a.equal_priorities},
+        "settings": {"n": a.n, "duration_s": a.duration, "reps_inprocess": a.reps, "equal_priorities": a.equal_priorities, "configured_priorities": a.configured_priorities},
         "conditions": {"all_rt_granted": conditions_ok},
         "rows": out_rows,
         "work_dir": work.path, "kept": a.keep,

@@ -63,15 +63,37 @@ pub fn period_ns(cfg: &Config) -> u64 {
 
 /// The task instances of a lockstep run: those of [`instances`], all pinned to
 /// `graph.lockstep_cpu` when it is set (a lockstep step is a chain of wake-ups, and a
-/// wake-up on the same core costs a fraction of one across cores).
+/// wake-up on the same core costs a fraction of one across cores), with the priorities of
+/// [`lockstep_priority`] when `graph.lockstep_priority` is set.
 pub fn lockstep_instances(cfg: &Config) -> Vec<TaskInstance> {
     let mut v = instances(cfg);
-    if let Some(cpu) = cfg.graph.lockstep_cpu {
-        for t in &mut v {
+    for t in &mut v {
+        if let Some(cpu) = cfg.graph.lockstep_cpu {
             t.rt.cpu = Some(cpu);
+        }
+        if let Some(top) = cfg.graph.lockstep_priority {
+            t.rt.priority = Some(lockstep_priority(top, t.role));
         }
     }
     v
+}
+
+/// A lockstep task's SCHED_FIFO priority: data-flow order below `top`, the plant last.
+///
+/// On one CPU a notify preempts the notifier only if the woken task has a higher priority.
+/// With sensor > observers > controllers > plant, the sensor notifies all observers before
+/// the first runs, each observer and controller runs once its inputs are complete, and the
+/// plant, preempted by the sensor right after publishing, resumes only when every
+/// controller has published: it finds all N commands without sleeping. One switch per task
+/// and step, none futile. (The real-time order, plant highest, would wake the plant after
+/// each of the N commands.)
+pub fn lockstep_priority(top: i32, role: Role) -> i32 {
+    match role {
+        Role::Sensor => top,
+        Role::Observer => top - 1,
+        Role::Controller => top - 2,
+        Role::Plant => top - 3,
+    }
 }
 
 /// The 2N + 2 task instances of a configuration, in start order.
@@ -125,5 +147,27 @@ mod tests {
         assert!(g
             .iter()
             .all(|t| t.cycle.period_ns == 1_000_000 && t.cycle.phase_ns < t.cycle.period_ns));
+    }
+
+    #[test]
+    fn lockstep_runs_in_data_flow_order_on_one_cpu_and_real_time_keeps_its_priorities() {
+        let c = Config::paper();
+        let prio = |g: &[TaskInstance], name: &str| {
+            let t = g.iter().find(|t| t.name == name).unwrap();
+            (t.rt.cpu, t.rt.priority)
+        };
+        let ls = lockstep_instances(&c);
+        assert_eq!(prio(&ls, "sensor"), (Some(0), Some(80)));
+        assert_eq!(prio(&ls, "observer.4"), (Some(0), Some(79)));
+        assert_eq!(prio(&ls, "controller.0"), (Some(0), Some(78)));
+        assert_eq!(prio(&ls, "plant"), (Some(0), Some(77)));
+        let rt = instances(&c);
+        assert_eq!(prio(&rt, "plant"), (Some(0), Some(80)));
+        assert_eq!(prio(&rt, "sensor"), (Some(0), Some(79)));
+        assert_eq!(prio(&rt, "observer.4"), (Some(1), Some(78)));
+        assert_eq!(prio(&rt, "controller.0"), (Some(1), Some(77)));
+        let mut c = c;
+        c.graph.lockstep_priority = None;
+        assert_eq!(prio(&lockstep_instances(&c), "plant"), (Some(0), Some(80)));
     }
 }
