@@ -141,13 +141,17 @@ pub enum TransportError {
 
 /// Capacity limits and timing of the services a [`Transport`] opens.
 ///
-/// All processes of a run must use the same values: iceoryx2 refuses to open a service whose
-/// limits are below what the opener asks for.
+/// All processes of a run must use the same values, except `max_subscribers`: iceoryx2
+/// refuses to open a service whose limits are below what the opener asks for.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct TransportOptions {
     /// Publishers per publish-subscribe service.
     pub max_publishers: usize,
-    /// Subscribers per publish-subscribe service (e.g. one plant block read by 100 tasks).
+    /// Subscribers per publish-subscribe service that this transport *creates* (e.g. one
+    /// plant block read by 100 tasks). Opening an existing service accepts its capacity
+    /// (a subscriber beyond it fails with iceoryx2's error), so processes of a run may
+    /// differ here. A publisher scans every subscriber slot on each loan and send, so a
+    /// graph that knows its size asks for no more than it needs.
     pub max_subscribers: usize,
     /// Nodes (processes) per service.
     pub max_nodes: usize,
@@ -243,7 +247,10 @@ impl Transport {
             path: run.root.clone(),
             source,
         })?;
-        let config = iceoryx2_config(run)?;
+        let mut config = iceoryx2_config(run)?;
+        // Used when this node creates a service, never checked when it opens one (the
+        // builder's max_subscribers would be).
+        config.defaults.publish_subscribe.max_subscribers = options.max_subscribers;
         let name = NodeName::new(node_name).map_err(|_| TransportError::InvalidName {
             what: "node name",
             name: node_name.to_owned(),
@@ -299,7 +306,6 @@ impl Transport {
                 .history_size(1)
                 .subscriber_max_borrowed_samples(2)
                 .max_publishers(o.max_publishers)
-                .max_subscribers(o.max_subscribers)
                 .max_nodes(o.max_nodes)
                 .open_or_create()
         })

@@ -24,7 +24,7 @@ use flotilla_runtime::clock::now_ns;
 use flotilla_runtime::cycle::{CycleTimer, MissPolicy, Release};
 use flotilla_runtime::metrics::{LatencyRecorder, TaskMetrics, TaskMetricsWire};
 use flotilla_runtime::rt::{self, RtOutcome};
-use flotilla_runtime::transport::{Listener, Publisher, Subscriber, Transport};
+use flotilla_runtime::transport::{Listener, Publisher, Subscriber, Transport, TransportOptions};
 use flotilla_runtime::{install_stop_handler, RunId};
 use flotilla_tasks::metrics::ControlMetrics;
 use flotilla_tasks::roles::{ControllerTask, ObserverTask, PlantTask, SensorTask};
@@ -222,7 +222,7 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         overhead: LatencyRecorder::new(),
         faults: Vec::new(),
     };
-    let outcome = Transport::open(&run, &args.name)
+    let outcome = Transport::open_with(&run, &args.name, transport_options(&cfg, args.mode))
         .map_err(anyhow::Error::from)
         .and_then(|tr| ctx.run_role(&tr));
     let result = TaskResult {
@@ -252,6 +252,17 @@ pub fn main(args: &TaskArgs) -> Result<()> {
     std::fs::write(&path, serde_json::to_vec(&result)?)
         .with_context(|| format!("cannot write {}", path.display()))?;
     outcome
+}
+
+/// The transport limits of a task. Lockstep sizes the data services to the graph: the
+/// most-read block is the sensor's (N observers and N controllers), and a publisher scans
+/// every subscriber slot (128 by default) on each loan and send.
+fn transport_options(cfg: &Config, mode: Mode) -> TransportOptions {
+    let mut o = TransportOptions::default();
+    if mode == Mode::Lockstep {
+        o.max_subscribers = 2 * cfg.vessels.len() + 2;
+    }
+    o
 }
 
 struct Ctx<'a> {
