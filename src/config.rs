@@ -831,6 +831,11 @@ mod tests {
             e.contains("graph.tasks.plant.period_us") && e.contains("> 0"),
             "{e}"
         );
+        let e = err(&format!("{base}[graph]\nlockstep_priority = 3\n"));
+        assert!(
+            e.contains("graph.lockstep_priority") && e.contains("3") && e.contains("4..=99"),
+            "{e}"
+        );
     }
 
     #[test]
