@@ -156,8 +156,8 @@ pub struct GraphConfig {
     /// Lockstep runs give the tasks SCHED_FIFO priorities in data-flow order: the sensor
     /// this, the observers one less, the controllers two less, the plant three less, so
     /// that on one CPU a producer notifies all its consumers before any of them runs
-    /// (none: each task's own `priority`, as in real time).
-    pub lockstep_priority: Option<i32>,
+    /// (0: each task's own `priority`, as in real time).
+    pub lockstep_priority: i32,
     /// Per-kind timing.
     pub tasks: GraphTasks,
 }
@@ -174,7 +174,7 @@ impl Default for GraphConfig {
             max_restarts: 5,
             restart_backoff_ms: 100,
             lockstep_cpu: Some(0),
-            lockstep_priority: Some(80),
+            lockstep_priority: 80,
             tasks: GraphTasks::default(),
         }
     }
@@ -652,14 +652,13 @@ impl Config {
                 ));
             }
         }
-        if let Some(p) = g.lockstep_priority {
-            if !(4..=99).contains(&p) {
-                return Err(bad(
-                    "graph.lockstep_priority".into(),
-                    p.to_string(),
-                    "must be a SCHED_FIFO priority 4..=99 (the plant gets it minus 3; omit it for the per-task priorities)".into(),
-                ));
-            }
+        let p = g.lockstep_priority;
+        if p != 0 && !(4..=99).contains(&p) {
+            return Err(bad(
+                "graph.lockstep_priority".into(),
+                p.to_string(),
+                "must be a SCHED_FIFO priority 4..=99 (the plant gets it minus 3), or 0 for the per-task priorities".into(),
+            ));
         }
         let cpus = std::thread::available_parallelism()
             .map(|n| n.get())

@@ -36,7 +36,7 @@ pub struct ThroughputArgs {
     /// the per-task priorities instead of `graph.lockstep_priority`).
     #[arg(long)]
     pub equal_priorities: bool,
-    /// Ignore `graph.lockstep_priority`: run lockstep with the real-time priorities (plant
+    /// Set `graph.lockstep_priority = 0`: run lockstep with the real-time priorities (plant
     /// highest), the order before the data-flow priorities, for comparison.
     #[arg(long)]
     pub configured_priorities: bool,
@@ -77,7 +77,7 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
     let t = &Config::paper().graph.tasks;
     let mut probe = Config::paper();
     if a.configured_priorities {
-        probe.graph.lockstep_priority = None;
+        probe.graph.lockstep_priority = 0;
     }
     let g = flotilla::exec::graph::lockstep_instances(&probe);
     let prio = |name: &str| {
@@ -95,7 +95,7 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         } else {
             format!(
                 "{}: sensor {:?}, observers {:?}, controllers {:?}, plant {:?}",
-                if probe.graph.lockstep_priority.is_some() {
+                if probe.graph.lockstep_priority != 0 {
                     "data-flow order (graph.lockstep_priority)"
                 } else {
                     "the real-time ones (--configured-priorities)"
@@ -126,7 +126,7 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         let staggers = graphrun::fit_staggers(&mut cfg);
         cfg.duration = a.duration;
         if a.configured_priorities || a.equal_priorities {
-            cfg.graph.lockstep_priority = None;
+            cfg.graph.lockstep_priority = 0;
         }
         if a.equal_priorities {
             let t = &mut cfg.graph.tasks;

@@ -64,15 +64,15 @@ pub fn period_ns(cfg: &Config) -> u64 {
 /// The task instances of a lockstep run: those of [`instances`], all pinned to
 /// `graph.lockstep_cpu` when it is set (a lockstep step is a chain of wake-ups, and a
 /// wake-up on the same core costs a fraction of one across cores), with the priorities of
-/// [`lockstep_priority`] when `graph.lockstep_priority` is set.
+/// [`lockstep_priority`] unless `graph.lockstep_priority` is 0.
 pub fn lockstep_instances(cfg: &Config) -> Vec<TaskInstance> {
     let mut v = instances(cfg);
     for t in &mut v {
         if let Some(cpu) = cfg.graph.lockstep_cpu {
             t.rt.cpu = Some(cpu);
         }
-        if let Some(top) = cfg.graph.lockstep_priority {
-            t.rt.priority = Some(lockstep_priority(top, t.role));
+        if cfg.graph.lockstep_priority != 0 {
+            t.rt.priority = Some(lockstep_priority(cfg.graph.lockstep_priority, t.role));
         }
     }
     v
@@ -167,7 +167,7 @@ mod tests {
         assert_eq!(prio(&rt, "observer.4"), (Some(1), Some(78)));
         assert_eq!(prio(&rt, "controller.0"), (Some(1), Some(77)));
         let mut c = c;
-        c.graph.lockstep_priority = None;
+        c.graph.lockstep_priority = 0;
         assert_eq!(prio(&lockstep_instances(&c), "plant"), (Some(0), Some(80)));
     }
 }
