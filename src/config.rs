@@ -156,6 +156,11 @@ pub struct GraphConfig {
     /// Real time: seconds of every task's timing (release, wake-up, completion, inputs
     /// used) logged from the start of the run for `flotilla replay`; 0 turns the log off.
     pub timing_log_s: f64,
+    /// Lockstep runs give the tasks SCHED_FIFO priorities in data-flow order: the sensor
+    /// this, the observers one less, the controllers two less, the plant three less, so
+    /// that on one CPU a producer notifies all its consumers before any of them runs
+    /// (0: each task's own `priority`, as in real time).
+    pub lockstep_priority: i32,
     /// Per-kind timing.
     pub tasks: GraphTasks,
 }
@@ -173,6 +178,7 @@ impl Default for GraphConfig {
             restart_backoff_ms: 100,
             lockstep_cpu: Some(0),
             timing_log_s: 60.0,
+            lockstep_priority: 80,
             tasks: GraphTasks::default(),
         }
     }
@@ -657,6 +663,14 @@ impl Config {
                 ));
             }
         }
+        let p = g.lockstep_priority;
+        if p != 0 && !(4..=99).contains(&p) {
+            return Err(bad(
+                "graph.lockstep_priority".into(),
+                p.to_string(),
+                "must be a SCHED_FIFO priority 4..=99 (the plant gets it minus 3), or 0 for the per-task priorities".into(),
+            ));
+        }
         let cpus = std::thread::available_parallelism()
             .map(|n| n.get())
             .unwrap_or(1);
@@ -825,6 +839,11 @@ mod tests {
         let e = err(&format!("{base}[graph.tasks.plant]\nperiod_us = 0\n"));
         assert!(
             e.contains("graph.tasks.plant.period_us") && e.contains("> 0"),
+            "{e}"
+        );
+        let e = err(&format!("{base}[graph]\nlockstep_priority = 3\n"));
+        assert!(
+            e.contains("graph.lockstep_priority") && e.contains("3") && e.contains("4..=99"),
             "{e}"
         );
     }

@@ -71,7 +71,10 @@ fn a_tiny_sweep_gives_plausible_results() {
     let spots = s["spot_checks"].as_array().unwrap();
     assert_eq!(spots.len(), 1);
     let c = &spots[0];
-    assert_eq!((c["factor"].as_str(), c["value"].as_f64()), (Some("delay"), Some(4.0)));
+    assert_eq!(
+        (c["factor"].as_str(), c["value"].as_f64()),
+        (Some("delay"), Some(4.0))
+    );
     assert!(c["inprocess"]["constraint_ratio"].as_f64().unwrap() < 1.0);
     let rt = c["constraint_ratio"].as_f64().unwrap();
     assert!(rt > 0.0 && rt < 1.0, "real-time ratio {rt}");

@@ -141,13 +141,17 @@ pub enum TransportError {
 
 /// Capacity limits and timing of the services a [`Transport`] opens.
 ///
-/// All processes of a run must use the same values: iceoryx2 refuses to open a service whose
-/// limits are below what the opener asks for.
+/// All processes of a run must use the same values, except `max_subscribers`: iceoryx2
+/// refuses to open a service whose limits are below what the opener asks for.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct TransportOptions {
     /// Publishers per publish-subscribe service.
     pub max_publishers: usize,
-    /// Subscribers per publish-subscribe service (e.g. one plant block read by 100 tasks).
+    /// Subscribers per publish-subscribe service that this transport *creates* (e.g. one
+    /// plant block read by 100 tasks). Opening an existing service accepts its capacity
+    /// (a subscriber beyond it fails with iceoryx2's error), so processes of a run may
+    /// differ here. A publisher scans every subscriber slot on each loan and send, so a
+    /// graph that knows its size asks for no more than it needs.
     pub max_subscribers: usize,
     /// Nodes (processes) per service.
     pub max_nodes: usize,
@@ -155,6 +159,10 @@ pub struct TransportOptions {
     pub max_notifiers: usize,
     /// Listeners per event service.
     pub max_listeners: usize,
+    /// Largest event id of an event service. Every notifier here sends the default id 0,
+    /// and a listener's drain scans one counter per id (iceoryx2's default, 255, costs 256
+    /// atomic swaps per wake-up), so 0.
+    pub max_event_id: usize,
     /// How long port creation retries transient states of a service before giving up.
     pub open_timeout: Duration,
 }
@@ -167,6 +175,7 @@ impl Default for TransportOptions {
             max_nodes: 136,
             max_notifiers: 136,
             max_listeners: 4,
+            max_event_id: 0,
             open_timeout: Duration::from_secs(5),
         }
     }
@@ -238,7 +247,10 @@ impl Transport {
             path: run.root.clone(),
             source,
         })?;
-        let config = iceoryx2_config(run)?;
+        let mut config = iceoryx2_config(run)?;
+        // Used when this node creates a service, never checked when it opens one (the
+        // builder's max_subscribers would be).
+        config.defaults.publish_subscribe.max_subscribers = options.max_subscribers;
         let name = NodeName::new(node_name).map_err(|_| TransportError::InvalidName {
             what: "node name",
             name: node_name.to_owned(),
@@ -294,7 +306,6 @@ impl Transport {
                 .history_size(1)
                 .subscriber_max_borrowed_samples(2)
                 .max_publishers(o.max_publishers)
-                .max_subscribers(o.max_subscribers)
                 .max_nodes(o.max_nodes)
                 .open_or_create()
         })
@@ -317,6 +328,7 @@ impl Transport {
                 .event()
                 .max_notifiers(o.max_notifiers)
                 .max_listeners(o.max_listeners)
+                .event_id_max_value(o.max_event_id)
                 .max_nodes(o.max_nodes)
                 .open_or_create()
         })
@@ -679,7 +691,42 @@ impl Listener {
     /// Blocks (no spinning) until a notification arrives or `timeout` passes, then drains
     /// all pending notifications. Returns whether it was woken by at least one. An
     /// interrupting signal returns `Ok(false)` so the caller can check its stop flag.
+    ///
+    /// It sleeps in `poll` on the listener's file descriptor and then drains with
+    /// `try_wait` (the pattern of iceoryx2's own `WaitSet`). iceoryx2's `timed_wait` on the
+    /// `ipc` service's unix-datagram event switches the socket to blocking mode, sets
+    /// `SO_RCVTIMEO`, receives, and switches back to non-blocking to drain: 7 system calls
+    /// per wake-up, against 2 or 3 here (`poll`, one or two `recvfrom`).
     pub fn wait(&self, timeout: Duration) -> Result<bool, TransportError> {
+        let mut pfd = libc::pollfd {
+            // SAFETY: only reads the descriptor's number; the listener keeps it open.
+            fd: unsafe { self.port.file_descriptor().native_handle() },
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ms = timeout.as_nanos().div_ceil(1_000_000).min(i32::MAX as u128) as i32;
+        // SAFETY: one valid pollfd, for the duration of the call.
+        let rc = unsafe { libc::poll(&mut pfd, 1, ms) };
+        if rc < 0 {
+            // EINTR (a signal): let the caller look at its stop flag. Anything else: fall
+            // back to iceoryx2's own timed wait, which reports the error.
+            if std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
+                return Ok(false);
+            }
+            return self.timed_wait(timeout);
+        }
+        if rc == 0 {
+            return Ok(false);
+        }
+        let n = self.drain()?;
+        if n == 0 && pfd.revents & (libc::POLLERR | libc::POLLHUP | libc::POLLNVAL) != 0 {
+            // A socket in error stays "ready": never let that turn into a spin.
+            return self.timed_wait(timeout);
+        }
+        Ok(n > 0)
+    }
+
+    fn timed_wait(&self, timeout: Duration) -> Result<bool, TransportError> {
         match self.port.timed_wait(|_| {}, timeout) {
             Ok(n) => Ok(n > 0),
             Err(ListenerWaitError::InterruptSignal) => Ok(false),
