@@ -161,6 +161,10 @@ pub struct GraphConfig {
     /// that on one CPU a producer notifies all its consumers before any of them runs
     /// (0: each task's own `priority`, as in real time).
     pub lockstep_priority: i32,
+    /// Real time: pin vessel i's observer and controller to (their kind's `cpu` + i) mod
+    /// the CPU count, spreading large fleets over every CPU instead of one (false: every
+    /// observer and controller on its kind's `cpu`, as in paper.toml).
+    pub spread_vessels: bool,
     /// Per-kind timing.
     pub tasks: GraphTasks,
 }
@@ -179,6 +183,7 @@ impl Default for GraphConfig {
             lockstep_cpu: Some(0),
             timing_log_s: 60.0,
             lockstep_priority: 80,
+            spread_vessels: false,
             tasks: GraphTasks::default(),
         }
     }
@@ -641,6 +646,14 @@ impl Config {
                 "graph.timing_log_s".into(),
                 g.timing_log_s.to_string(),
                 "must be a number of seconds in 0..=3600 (0 turns the log off)".into(),
+            ));
+        }
+        if g.spread_vessels && (g.tasks.observer.cpu.is_none() || g.tasks.controller.cpu.is_none())
+        {
+            return Err(bad(
+                "graph.spread_vessels".into(),
+                "true".into(),
+                "needs graph.tasks.observer.cpu and graph.tasks.controller.cpu: vessels are spread from their kind's cpu".into(),
             ));
         }
         if g.watchdog_ms == 0 {

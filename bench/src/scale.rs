@@ -38,6 +38,10 @@ pub struct ScaleArgs {
     /// Keep the run folders (printed) instead of removing them.
     #[arg(long)]
     pub keep: bool,
+    /// Spread the per-vessel tasks over every CPU (`graph.spread_vessels = true`) instead
+    /// of the paper's pinning (all observers and controllers on cpu 1).
+    #[arg(long)]
+    pub spread: bool,
 }
 
 struct Row {
@@ -96,6 +100,14 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         t.observer.cpu, t.observer.priority, t.observer.phase_us,
         t.controller.cpu, t.controller.priority, t.controller.phase_us
     );
+    println!(
+        "# placement   {}",
+        if a.spread {
+            "--spread: vessel i's observer and controller on (their cpu + i) mod the cpus (graph.spread_vessels)"
+        } else {
+            "the paper's: every observer and controller on its kind's cpu"
+        }
+    );
     println!("# staggers    the paper's (observers 40 us, controllers 60 us apart) where N vessels fit, else observers over [200, 450) us and controllers over [450, 950) us");
     println!("# cpu         user + system time of the launcher's reaped children (its tasks, start-up and teardown included): cutime + cstime of /proc/<launcher>/stat, last read before it exits; % of {} cpus over the launcher's wall time; 'steady' = the tasks' scheduler runtime (/proc/<pid>/sched) over the middle half of the run, per pinned cpu, % of that cpu", machine.cpus);
     let _ = std::io::stdout().flush();
@@ -103,6 +115,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
     let mut rows = Vec::new();
     for &n in &a.n {
         let mut cfg = Config::paper().with_fleet(n);
+        cfg.graph.spread_vessels = a.spread;
         let staggers = graphrun::fit_staggers(&mut cfg);
         cfg.duration = a.duration;
         let cfg_path = work.path.join(format!("n{n}.toml"));

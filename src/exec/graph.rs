@@ -99,9 +99,17 @@ pub fn lockstep_priority(top: i32, role: Role) -> i32 {
 /// The 2N + 2 task instances of a configuration, in start order.
 pub fn instances(cfg: &Config) -> Vec<TaskInstance> {
     let mut v = Vec::with_capacity(2 * cfg.vessels.len() + 2);
+    let cpus = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     let mut add = |role: Role, index: usize| {
         let t = timing(cfg, role);
         let phase_us = t.phase_us + t.stagger_us * index as f64;
+        let per_vessel = matches!(role, Role::Observer | Role::Controller);
+        let cpu = match t.cpu {
+            Some(c) if cfg.graph.spread_vessels && per_vessel => Some((c + index) % cpus),
+            c => c,
+        };
         v.push(TaskInstance {
             name: task_name(role, index),
             role,
@@ -113,7 +121,7 @@ pub fn instances(cfg: &Config) -> Vec<TaskInstance> {
                 policy: t.policy,
             },
             rt: RtRequest {
-                cpu: t.cpu,
+                cpu,
                 priority: t.priority,
                 mlockall: cfg.graph.mlockall,
                 timer_slack_ns: Some(cfg.graph.timer_slack_ns),
@@ -169,5 +177,26 @@ mod tests {
         let mut c = c;
         c.graph.lockstep_priority = 0;
         assert_eq!(prio(&lockstep_instances(&c), "plant"), (Some(0), Some(80)));
+    }
+
+    #[test]
+    fn spread_vessels_alternates_the_per_vessel_tasks_over_the_cpus() {
+        let cpus = std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1);
+        let mut c = Config::paper();
+        c.graph.spread_vessels = true;
+        let g = instances(&c);
+        let cpu = |name: &str| g.iter().find(|t| t.name == name).unwrap().rt.cpu;
+        for i in 0..5 {
+            assert_eq!(cpu(&format!("observer.{i}")), Some((1 + i) % cpus));
+            assert_eq!(cpu(&format!("controller.{i}")), Some((1 + i) % cpus));
+        }
+        assert_eq!((cpu("plant"), cpu("sensor")), (Some(0), Some(0)));
+        // Lockstep still pins everything to its one cpu.
+        assert!(lockstep_instances(&c).iter().all(|t| t.rt.cpu == Some(0)));
+        c.graph.tasks.observer.cpu = None;
+        let e = c.validate("t").unwrap_err().to_string();
+        assert!(e.contains("graph.spread_vessels"), "{e}");
     }
 }
