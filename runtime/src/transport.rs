@@ -9,8 +9,14 @@
 //!   a sample from shared memory and writes it in place; [`Subscriber::latest`] drains the
 //!   queue and keeps the newest sample *inside* the subscriber, handing out a reference to
 //!   it, so nothing is copied on either side.
-//! * [`Notifier`] / [`Listener`]: an event service to sleep on until a producer says that new
-//!   data is there (a subscriber has no file descriptor of its own).
+//! * [`Notifier`] / [`Listener`]: a wake-up word to sleep on until a producer says that new
+//!   data is there (a subscriber has no file descriptor of its own). Not an iceoryx2 event
+//!   service: a futex word in a small shared-memory file `/dev/shm/<prefix>wake.<name>` of
+//!   the run (removed with the run's other files by [`RunId::cleanup`]). A notify is one
+//!   atomic increment, plus one `futex(FUTEX_WAKE)` only when the listener sleeps; a wait is
+//!   one `futex(FUTEX_WAIT)` with a timeout. iceoryx2's unix-datagram events cost a
+//!   `sendto` per notify and a `poll` and one or two `recvfrom` per wake-up, and its
+//!   semaphore events wait with a timeout by polling (`AdaptiveWait`: yields, then sleeps).
 //!
 //! After setup the hot-path calls (`publish*`, `latest`, `notify`, `wait`) neither allocate
 //! nor take locks (the `ipc` service uses iceoryx2's single-threaded policy) nor log.
@@ -22,16 +28,16 @@
 use core::fmt::Debug;
 use core::time::Duration;
 
+use core::cell::Cell;
+use core::sync::atomic::{AtomicU32, Ordering};
+
 use iceoryx2::node::NodeCreationFailure;
-use iceoryx2::port::listener::{ListenerCreateError, ListenerWaitError};
-use iceoryx2::port::notifier::{NotifierCreateError, NotifierNotifyError};
 use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::port::subscriber::SubscriberCreateError;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
-use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
@@ -77,14 +83,16 @@ pub enum TransportError {
         #[source]
         source: PublishSubscribeOpenOrCreateError,
     },
-    /// An event service could not be opened or created.
-    #[error("cannot open or create event service {service:?}")]
-    EventService {
+    /// The shared-memory file of a wake-up word could not be opened or mapped.
+    #[error("cannot open wake-up word {service:?} ({path:?})")]
+    Wake {
         /// Service name.
         service: String,
-        /// iceoryx2's error.
+        /// The file in /dev/shm.
+        path: std::path::PathBuf,
+        /// The I/O error.
         #[source]
-        source: EventOpenOrCreateError,
+        source: std::io::Error,
     },
     /// A publisher port could not be created.
     #[error("cannot create publisher on {service:?}")]
@@ -104,24 +112,6 @@ pub enum TransportError {
         #[source]
         source: SubscriberCreateError,
     },
-    /// A notifier port could not be created.
-    #[error("cannot create notifier on {service:?}")]
-    NotifierCreate {
-        /// Service name.
-        service: String,
-        /// iceoryx2's error.
-        #[source]
-        source: NotifierCreateError,
-    },
-    /// A listener port could not be created.
-    #[error("cannot create listener on {service:?}")]
-    ListenerCreate {
-        /// Service name.
-        service: String,
-        /// iceoryx2's error.
-        #[source]
-        source: ListenerCreateError,
-    },
     /// No sample could be loaned from the publisher's data segment.
     #[error("cannot loan a sample")]
     Loan(#[from] LoanError),
@@ -131,12 +121,15 @@ pub enum TransportError {
     /// Receiving from a subscriber failed.
     #[error("cannot receive a sample")]
     Receive(#[from] ReceiveError),
-    /// A notification could not be delivered.
-    #[error("cannot notify")]
-    Notify(#[from] NotifierNotifyError),
-    /// Waiting on a listener failed.
-    #[error("cannot wait on listener")]
-    Wait(#[from] ListenerWaitError),
+    /// A futex wait or wake failed (other than by a timeout or a signal).
+    #[error("futex {op} failed")]
+    Futex {
+        /// `wait` or `wake`.
+        op: &'static str,
+        /// The error of the system call.
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 /// Capacity limits and timing of the services a [`Transport`] opens.
@@ -155,14 +148,11 @@ pub struct TransportOptions {
     pub max_subscribers: usize,
     /// Nodes (processes) per service.
     pub max_nodes: usize,
-    /// Notifiers per event service (all producers of one consumer notify its wake event).
+    /// Notifiers per iceoryx2 event service, for code that builds its own (the raw-iceoryx2
+    /// benchmark). [`Notifier`] and [`Listener`] are futex words without limits.
     pub max_notifiers: usize,
-    /// Listeners per event service.
+    /// Listeners per iceoryx2 event service (as `max_notifiers`).
     pub max_listeners: usize,
-    /// Largest event id of an event service. Every notifier here sends the default id 0,
-    /// and a listener's drain scans one counter per id (iceoryx2's default, 255, costs 256
-    /// atomic swaps per wake-up), so 0.
-    pub max_event_id: usize,
     /// How long port creation retries transient states of a service before giving up.
     pub open_timeout: Duration,
 }
@@ -175,7 +165,6 @@ impl Default for TransportOptions {
             max_nodes: 136,
             max_notifiers: 136,
             max_listeners: 4,
-            max_event_id: 0,
             open_timeout: Duration::from_secs(5),
         }
     }
@@ -216,6 +205,7 @@ pub struct Transport {
     node: Node<ipc::Service>,
     options: TransportOptions,
     name: String,
+    prefix: String,
 }
 
 impl Debug for Transport {
@@ -268,6 +258,7 @@ impl Transport {
             node,
             options,
             name: node_name.to_owned(),
+            prefix: run.prefix.clone(),
         })
     }
 
@@ -315,29 +306,6 @@ impl Transport {
         })
     }
 
-    fn event(
-        &self,
-        name: &str,
-    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, TransportError>
-    {
-        let service_name = Self::service_name(name)?;
-        let o = &self.options;
-        retry_transient(o.open_timeout, is_transient_event, || {
-            self.node
-                .service_builder(&service_name)
-                .event()
-                .max_notifiers(o.max_notifiers)
-                .max_listeners(o.max_listeners)
-                .event_id_max_value(o.max_event_id)
-                .max_nodes(o.max_nodes)
-                .open_or_create()
-        })
-        .map_err(|source| TransportError::EventService {
-            service: name.to_owned(),
-            source,
-        })
-    }
-
     /// A latest-value publisher of `T` on service `name` (opened or created).
     pub fn publisher<T: Block>(&self, name: &str) -> Result<Publisher<T>, TransportError> {
         let service = self.pubsub::<T>(name)?;
@@ -375,32 +343,24 @@ impl Transport {
         })
     }
 
-    /// A notifier on event service `name` (opened or created).
+    /// A notifier on wake-up word `name` (opened or created).
     pub fn notifier(&self, name: &str) -> Result<Notifier, TransportError> {
-        let service = self.event(name)?;
-        let port = service.notifier_builder().create().map_err(|source| {
-            TransportError::NotifierCreate {
-                service: name.to_owned(),
-                source,
-            }
-        })?;
         Ok(Notifier {
-            port,
+            word: WakeWord::open(&self.prefix, name)?,
             name: name.to_owned(),
         })
     }
 
-    /// A listener on event service `name` (opened or created).
+    /// A listener on wake-up word `name` (opened or created). Notifications sent before
+    /// it exists are not seen.
     pub fn listener(&self, name: &str) -> Result<Listener, TransportError> {
-        let service = self.event(name)?;
-        let port = service.listener_builder().create().map_err(|source| {
-            TransportError::ListenerCreate {
-                service: name.to_owned(),
-                source,
-            }
-        })?;
+        let word = WakeWord::open(&self.prefix, name)?;
+        let w = word.shared();
+        w.listeners.fetch_add(1, Ordering::SeqCst);
+        let seen = Cell::new(w.seq.load(Ordering::SeqCst));
         Ok(Listener {
-            port,
+            word,
+            seen,
             name: name.to_owned(),
         })
     }
@@ -422,26 +382,6 @@ fn is_transient_pubsub(e: &PublishSubscribeOpenOrCreateError) -> bool {
         ),
         PublishSubscribeOpenOrCreateError::PublishSubscribeCreateError(c) => {
             use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError as C;
-            matches!(c, C::IsBeingCreatedByAnotherInstance | C::AlreadyExists)
-        }
-    }
-}
-
-fn is_transient_event(e: &EventOpenOrCreateError) -> bool {
-    use iceoryx2::service::builder::event::{EventCreateError as C, EventOpenError as O};
-    match e {
-        EventOpenOrCreateError::SystemInFlux => true,
-        EventOpenOrCreateError::EventOpenError(o) => matches!(
-            o,
-            O::IsMarkedForDestruction
-                | O::HangsInCreation
-                | O::ServiceInCorruptedState
-                | O::Interrupt
-                // open_or_create races with another process creating the same service:
-                // it can see the service vanish between "exists" and "open". Try again.
-                | O::DoesNotExist
-        ),
-        EventOpenOrCreateError::EventCreateError(c) => {
             matches!(c, C::IsBeingCreatedByAnotherInstance | C::AlreadyExists)
         }
     }
@@ -608,6 +548,22 @@ impl<T: Block> Subscriber<T> {
         Ok((self.held.as_deref(), self.fresh))
     }
 
+    /// Like [`Subscriber::latest`] with at most one `receive`: for a service with a single
+    /// publisher this is the same (its queue to this subscriber holds one sample, the
+    /// newest), and it saves the `receive` that finds the queue empty, about half the cost
+    /// of `latest` when something new is there. With several publishers (a restart in
+    /// real time) it may return an older sample while a newer one is still queued.
+    #[inline]
+    pub fn latest_once(&mut self) -> Result<Option<&T>, TransportError> {
+        self.fresh = false;
+        if let Some(sample) = self.port.receive()? {
+            self.held = Some(sample);
+            self.fresh = true;
+            self.received += 1;
+        }
+        Ok(self.held.as_deref())
+    }
+
     /// The sample held since the last [`Subscriber::latest`], without looking for news.
     pub fn held(&self) -> Option<&T> {
         self.held.as_deref()
@@ -641,9 +597,98 @@ impl<T: Block> Subscriber<T> {
     }
 }
 
-/// Sends wake-up notifications on one event service.
+/// The shared part of a wake-up word, at the start of its shared-memory file.
+#[repr(C)]
+struct WakeShared {
+    /// Notification count (wrapping): the futex word.
+    seq: AtomicU32,
+    /// Listeners inside a futex wait (a notify calls `FUTEX_WAKE` only when it is not 0).
+    sleepers: AtomicU32,
+    /// Listeners that exist (what [`Notifier::notify`] reports).
+    listeners: AtomicU32,
+}
+
+/// Size of a wake-up word's file and mapping: one page.
+const WAKE_FILE_LEN: usize = 4096;
+
+/// One mapping of a wake-up word's file `/dev/shm/<prefix>wake.<name>` ('/' in the name
+/// as '+'). Every process opens it with `O_CREAT` and sizes it to one page; the zeros of a
+/// new file are a valid initial state, so creation needs no handshake.
+struct WakeWord {
+    ptr: core::ptr::NonNull<WakeShared>,
+}
+
+impl WakeWord {
+    fn path(prefix: &str, name: &str) -> std::path::PathBuf {
+        std::path::Path::new(crate::run::SHM_DIR)
+            .join(format!("{prefix}wake.{}", name.replace('/', "+")))
+    }
+
+    fn open(prefix: &str, name: &str) -> Result<WakeWord, TransportError> {
+        use std::os::unix::fs::OpenOptionsExt;
+        use std::os::unix::io::AsRawFd;
+        if name.is_empty() || name.contains(['+', '\0']) || name.len() > 200 {
+            return Err(TransportError::InvalidName {
+                what: "wake-up word name",
+                name: name.to_owned(),
+            });
+        }
+        let path = Self::path(prefix, name);
+        let err = |source| TransportError::Wake {
+            service: name.to_owned(),
+            path: path.clone(),
+            source,
+        };
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .mode(0o600)
+            .open(&path)
+            .map_err(err)?;
+        // Growing to the same length from several processes is harmless; never shrink.
+        if file.metadata().map_err(err)?.len() < WAKE_FILE_LEN as u64 {
+            file.set_len(WAKE_FILE_LEN as u64).map_err(err)?;
+        }
+        // SAFETY: maps a file of at least WAKE_FILE_LEN bytes, shared, read-write.
+        let p = unsafe {
+            libc::mmap(
+                core::ptr::null_mut(),
+                WAKE_FILE_LEN,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                file.as_raw_fd(),
+                0,
+            )
+        };
+        if p == libc::MAP_FAILED {
+            return Err(err(std::io::Error::last_os_error()));
+        }
+        // The mapping outlives the descriptor.
+        Ok(WakeWord {
+            ptr: core::ptr::NonNull::new(p.cast()).expect("mmap returned a mapping"),
+        })
+    }
+
+    #[inline]
+    fn shared(&self) -> &WakeShared {
+        // SAFETY: the page stays mapped for the life of self; its fields are atomics, which
+        // every process only accesses atomically.
+        unsafe { self.ptr.as_ref() }
+    }
+}
+
+impl Drop for WakeWord {
+    fn drop(&mut self) {
+        // SAFETY: unmaps exactly the mapping made in `open`; nothing refers to it any more.
+        unsafe { libc::munmap(self.ptr.as_ptr().cast(), WAKE_FILE_LEN) };
+    }
+}
+
+/// Sends wake-up notifications on one wake-up word.
 pub struct Notifier {
-    port: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    word: WakeWord,
     name: String,
 }
 
@@ -661,16 +706,46 @@ impl Notifier {
         &self.name
     }
 
-    /// Wakes every listener of the service; returns how many were notified.
+    /// Wakes every listener of the word; returns how many listeners exist.
+    ///
+    /// One atomic increment; the `FUTEX_WAKE` system call only when a listener sleeps. (A
+    /// listener that is awake, e.g. preempted by this notifier, sees the new count when it
+    /// next waits.)
     #[inline]
     pub fn notify(&self) -> Result<usize, TransportError> {
-        Ok(self.port.notify()?)
+        let w = self.word.shared();
+        // SeqCst on both sides: either the listener sees this increment before it sleeps,
+        // or this load sees it as a sleeper (and FUTEX_WAIT rechecks the word in the kernel).
+        w.seq.fetch_add(1, Ordering::SeqCst);
+        if w.sleepers.load(Ordering::SeqCst) != 0 {
+            // SAFETY: FUTEX_WAKE on an aligned u32 of a shared mapping; no other pointer.
+            let rc = unsafe {
+                libc::syscall(
+                    libc::SYS_futex,
+                    w.seq.as_ptr(),
+                    libc::FUTEX_WAKE,
+                    i32::MAX,
+                    core::ptr::null::<libc::timespec>(),
+                    core::ptr::null::<u32>(),
+                    0u32,
+                )
+            };
+            if rc < 0 {
+                return Err(TransportError::Futex {
+                    op: "wake",
+                    source: std::io::Error::last_os_error(),
+                });
+            }
+        }
+        Ok(w.listeners.load(Ordering::Relaxed) as usize)
     }
 }
 
-/// Sleeps until a notification arrives on one event service.
+/// Sleeps until a notification arrives on one wake-up word.
 pub struct Listener {
-    port: iceoryx2::port::listener::Listener<ipc::Service>,
+    word: WakeWord,
+    /// The notification count up to which this listener has been woken.
+    seen: Cell<u32>,
     name: String,
 }
 
@@ -682,65 +757,75 @@ impl Debug for Listener {
     }
 }
 
+impl Drop for Listener {
+    fn drop(&mut self) {
+        self.word.shared().listeners.fetch_sub(1, Ordering::SeqCst);
+    }
+}
+
 impl Listener {
     /// Service name.
     pub fn name(&self) -> &str {
         &self.name
     }
 
-    /// Blocks (no spinning) until a notification arrives or `timeout` passes, then drains
-    /// all pending notifications. Returns whether it was woken by at least one. An
-    /// interrupting signal returns `Ok(false)` so the caller can check its stop flag.
+    /// Blocks (no spinning) until a notification arrives or `timeout` passes, and takes all
+    /// pending notifications. Returns whether there was at least one. An interrupting
+    /// signal returns `Ok(false)` so the caller can check its stop flag.
     ///
-    /// It sleeps in `poll` on the listener's file descriptor and then drains with
-    /// `try_wait` (the pattern of iceoryx2's own `WaitSet`). iceoryx2's `timed_wait` on the
-    /// `ipc` service's unix-datagram event switches the socket to blocking mode, sets
-    /// `SO_RCVTIMEO`, receives, and switches back to non-blocking to drain: 7 system calls
-    /// per wake-up, against 2 or 3 here (`poll`, one or two `recvfrom`).
+    /// Notifications already pending return at once, without a system call; otherwise it
+    /// is one `futex(FUTEX_WAIT)` with a relative (CLOCK_MONOTONIC) timeout.
     pub fn wait(&self, timeout: Duration) -> Result<bool, TransportError> {
-        let mut pfd = libc::pollfd {
-            // SAFETY: only reads the descriptor's number; the listener keeps it open.
-            fd: unsafe { self.port.file_descriptor().native_handle() },
-            events: libc::POLLIN,
-            revents: 0,
-        };
-        let ms = timeout.as_nanos().div_ceil(1_000_000).min(i32::MAX as u128) as i32;
-        // SAFETY: one valid pollfd, for the duration of the call.
-        let rc = unsafe { libc::poll(&mut pfd, 1, ms) };
-        if rc < 0 {
-            // EINTR (a signal): let the caller look at its stop flag. Anything else: fall
-            // back to iceoryx2's own timed wait, which reports the error.
-            if std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
-                return Ok(false);
+        let w = self.word.shared();
+        if self.drain()? > 0 {
+            return Ok(true);
+        }
+        let seen = self.seen.get();
+        w.sleepers.fetch_add(1, Ordering::SeqCst);
+        let mut failed = None;
+        if w.seq.load(Ordering::SeqCst) == seen {
+            let ts = libc::timespec {
+                tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
+                tv_nsec: timeout.subsec_nanos() as libc::c_long,
+            };
+            // SAFETY: FUTEX_WAIT on an aligned u32 of a shared mapping, with a valid
+            // timespec for the duration of the call.
+            let rc = unsafe {
+                libc::syscall(
+                    libc::SYS_futex,
+                    w.seq.as_ptr(),
+                    libc::FUTEX_WAIT,
+                    seen,
+                    &ts as *const libc::timespec,
+                    core::ptr::null::<u32>(),
+                    0u32,
+                )
+            };
+            if rc < 0 {
+                let e = std::io::Error::last_os_error();
+                // Timeout, a signal, or the word changed before the kernel looked: fine.
+                if !matches!(
+                    e.raw_os_error(),
+                    Some(libc::ETIMEDOUT | libc::EINTR | libc::EAGAIN)
+                ) {
+                    failed = Some(e);
+                }
             }
-            return self.timed_wait(timeout);
         }
-        if rc == 0 {
-            return Ok(false);
+        w.sleepers.fetch_sub(1, Ordering::SeqCst);
+        if let Some(source) = failed {
+            return Err(TransportError::Futex { op: "wait", source });
         }
-        let n = self.drain()?;
-        if n == 0 && pfd.revents & (libc::POLLERR | libc::POLLHUP | libc::POLLNVAL) != 0 {
-            // A socket in error stays "ready": never let that turn into a spin.
-            return self.timed_wait(timeout);
-        }
-        Ok(n > 0)
+        Ok(self.drain()? > 0)
     }
 
-    fn timed_wait(&self, timeout: Duration) -> Result<bool, TransportError> {
-        match self.port.timed_wait(|_| {}, timeout) {
-            Ok(n) => Ok(n > 0),
-            Err(ListenerWaitError::InterruptSignal) => Ok(false),
-            Err(e) => Err(e.into()),
-        }
-    }
-
-    /// Drains pending notifications without blocking; returns how many there were.
+    /// Takes pending notifications without blocking; returns how many there were.
+    #[inline]
     pub fn drain(&self) -> Result<u64, TransportError> {
-        match self.port.try_wait(|_| {}) {
-            Ok(n) => Ok(n),
-            Err(ListenerWaitError::InterruptSignal) => Ok(0),
-            Err(e) => Err(e.into()),
-        }
+        let now = self.word.shared().seq.load(Ordering::SeqCst);
+        let n = now.wrapping_sub(self.seen.get());
+        self.seen.set(now);
+        Ok(n as u64)
     }
 }
 
