@@ -364,6 +364,9 @@ impl Status {
     }
 }
 
+/// The wake-up word (`service::wake` of this name) all observers sleep on in lockstep.
+const OBSERVERS_WAKE: &str = "observers";
+
 /// Counts the samples skipped between the last sequence number seen and `seq`.
 #[inline]
 fn count_gap(last: &mut Option<u64>, seq: u64, lost: &mut u64) {
@@ -383,23 +386,36 @@ fn wait_for(
     mut ready: impl FnMut() -> Result<bool>,
     idle: &dyn Fn() -> Result<()>,
 ) -> Result<()> {
-    let start = Instant::now();
-    let mut last_idle = start;
+    if ready()? {
+        return Ok(());
+    }
+    // Not ready at once (most waits in lockstep). The clock is read only after a wait that
+    // timed out (50 ms without a notification) or every 16th wake-up that did not make the
+    // task ready, not on every wake-up: the 10 s bound starts at the first such reading.
+    let mut start: Option<Instant> = None;
+    let mut last_idle = None;
+    let mut futile = 0u32;
     loop {
-        if ready()? {
-            return Ok(());
-        }
         if stop.load(Ordering::Relaxed) {
             bail!("stopped while waiting for {what} of step {k}");
         }
-        listener.wait(Duration::from_millis(50))?;
-        if last_idle.elapsed() >= Duration::from_millis(50) {
+        let woken = listener.wait(Duration::from_millis(50))?;
+        if ready()? {
+            return Ok(());
+        }
+        futile = futile.wrapping_add(woken as u32);
+        if woken && !futile.is_multiple_of(16) {
+            continue;
+        }
+        let now = Instant::now();
+        let start = *start.get_or_insert(now);
+        if !woken || now - *last_idle.get_or_insert(start) >= Duration::from_millis(50) {
             // Waiting for a while: a subscriber that connected after our last publication
             // only gets it once we update our connections (start-up under load).
-            last_idle = Instant::now();
+            last_idle = Some(now);
             idle()?;
         }
-        if start.elapsed() > Duration::from_secs(10) {
+        if now - start > Duration::from_secs(10) {
             bail!("no {what} for step {k} within 10 s: an upstream task is gone or stuck");
         }
     }
@@ -487,7 +503,9 @@ impl Ctx<'_> {
         Ok(())
     }
 
-    /// Completes a lockstep step: jitter holds the wait, exec the work.
+    /// Completes a lockstep step: jitter holds the wait (from the previous step's
+    /// publication, so it includes that send and its notifies), exec the work up to the
+    /// publication's time stamp.
     fn done_lockstep(&mut self, t0: u64, t1: u64, t2: u64, k: u64) {
         self.metrics.record_cycle(t1 - t0, t2 - t1, t2 - t0, false);
         self.timeline.record(k as f64 * self.h(), t1 - t0, false);
@@ -503,7 +521,13 @@ impl Ctx<'_> {
 
     fn listener(&self, tr: &Transport) -> Result<Option<Listener>> {
         Ok(if self.lockstep() {
-            Some(tr.listener(&service::wake(&self.inst.name))?)
+            // The observers share one word: only the sensor wakes them, all at once.
+            let name = if self.inst.role == Role::Observer {
+                OBSERVERS_WAKE
+            } else {
+                &self.inst.name
+            };
+            Some(tr.listener(&service::wake(name))?)
         } else {
             None
         })
@@ -524,40 +548,41 @@ impl Ctx<'_> {
 
     fn sensor(&mut self, tr: &Transport) -> Result<()> {
         let setup = self.cfg.setup();
-        let n = setup.n();
         let h = self.h();
         let mut task = SensorTask::new(&setup);
         let mut plant: Subscriber<PlantBlock> = tr.subscriber(service::PLANT)?;
         let mut out: Publisher<SensorBlock> = tr.publisher(service::SENSOR)?;
         // Observers need this block last (after the plant's); controllers need their
-        // observer's block after it, so only the observers are woken.
-        for i in 0..n {
-            if let Some(w) = self.wake(tr, &task_name(Role::Observer, i))? {
-                out.add_wake(w);
-            }
+        // observer's block after it, so only the observers are woken: all N by one notify
+        // of their shared wake-up word (one FUTEX_WAKE, not N).
+        if let Some(w) = self.wake(tr, OBSERVERS_WAKE)? {
+            out.add_wake(w);
         }
         let mut status = Status::new(tr, &self.inst.name, 50)?;
         if let Some(l) = self.listener(tr)? {
             flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
+            // t0 of a step is t2 of the one before: one clock read fewer per step.
+            let mut t0 = now_ns();
             for k in 0..self.cfg.steps() {
-                let t0 = now_ns();
                 wait_for(
                     &l,
                     self.stop,
                     "plant block",
                     k,
-                    || Ok(plant.latest()?.is_some_and(|p| p.header.step == k)),
+                    || Ok(plant.latest_once()?.is_some_and(|p| p.header.step == k)),
                     &|| Ok(out.update_connections()?),
                 )?;
-                let t1 = now_ns();
+                let (t1, mut t2) = (now_ns(), 0);
                 let p = plant.held().expect("checked");
                 out.publish_with(|b| {
                     task.step(p, h, b);
                     b.header.sample_ns = p.header.sample_ns;
-                    b.header.publish_ns = now_ns();
+                    t2 = now_ns();
+                    b.header.publish_ns = t2;
                 })?;
-                self.done_lockstep(t0, t1, now_ns(), k);
+                self.done_lockstep(t0, t1, t2, k);
                 status.maybe(k, &self.metrics, 0.0)?;
+                t0 = t2;
             }
             return Ok(());
         }
@@ -612,20 +637,21 @@ impl Ctx<'_> {
         let mut status = Status::new(tr, &self.inst.name, 50)?;
         if let Some(l) = self.listener(tr)? {
             flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
+            // t0 of a step is t2 of the one before: one clock read fewer per step.
+            let mut t0 = now_ns();
             for k in 0..self.cfg.steps() {
-                let t0 = now_ns();
                 wait_for(
                     &l,
                     self.stop,
                     "sensor and plant blocks",
                     k,
                     || {
-                        Ok(sensor.latest()?.is_some_and(|s| s.header.step == k)
-                            && plant.latest()?.is_some_and(|p| p.header.step == k))
+                        Ok(sensor.latest_once()?.is_some_and(|s| s.header.step == k)
+                            && plant.latest_once()?.is_some_and(|p| p.header.step == k))
                     },
                     &|| Ok(out.update_connections()?),
                 )?;
-                let t1 = now_ns();
+                let (t1, mut t2) = (now_ns(), 0);
                 let (s, p) = (
                     sensor.held().expect("checked"),
                     plant.held().expect("checked"),
@@ -633,10 +659,12 @@ impl Ctx<'_> {
                 out.publish_with(|b| {
                     task.step(s, p, h, b);
                     b.header.sample_ns = s.header.sample_ns;
-                    b.header.publish_ns = now_ns();
+                    t2 = now_ns();
+                    b.header.publish_ns = t2;
                 })?;
-                self.done_lockstep(t0, t1, now_ns(), k);
+                self.done_lockstep(t0, t1, t2, k);
                 status.maybe(k, &self.metrics, 0.0)?;
+                t0 = t2;
             }
             return Ok(());
         }
@@ -707,20 +735,21 @@ impl Ctx<'_> {
         let mut status = Status::new(tr, &self.inst.name, 50)?;
         if let Some(l) = self.listener(tr)? {
             flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
+            // t0 of a step is t2 of the one before: one clock read fewer per step.
+            let mut t0 = now_ns();
             for k in 0..self.cfg.steps() {
-                let t0 = now_ns();
                 wait_for(
                     &l,
                     self.stop,
                     "sensor and disturbance blocks",
                     k,
                     || {
-                        Ok(sensor.latest()?.is_some_and(|s| s.header.step == k)
-                            && dist.latest()?.is_some_and(|d| d.header.step == k))
+                        Ok(sensor.latest_once()?.is_some_and(|s| s.header.step == k)
+                            && dist.latest_once()?.is_some_and(|d| d.header.step == k))
                     },
                     &|| Ok(out.update_connections()?),
                 )?;
-                let t1 = now_ns();
+                let (t1, mut t2) = (now_ns(), 0);
                 let (s, d) = (
                     sensor.held().expect("checked"),
                     dist.held().expect("checked"),
@@ -728,10 +757,12 @@ impl Ctx<'_> {
                 out.publish_with(|b| {
                     task.step(s, d, h, b);
                     b.header.sample_ns = s.header.sample_ns;
-                    b.header.publish_ns = now_ns();
+                    t2 = now_ns();
+                    b.header.publish_ns = t2;
                 })?;
-                self.done_lockstep(t0, t1, now_ns(), k);
+                self.done_lockstep(t0, t1, t2, k);
                 status.maybe(k, &self.metrics, 0.0)?;
+                t0 = t2;
             }
             return Ok(());
         }
@@ -886,7 +917,7 @@ impl Ctx<'_> {
                         k,
                         || {
                             for s in cmd_subs.iter_mut() {
-                                if s.latest()?.is_none_or(|c| c.header.step != k) {
+                                if s.latest_once()?.is_none_or(|c| c.header.step != k) {
                                     return Ok(false);
                                 }
                             }
@@ -901,9 +932,9 @@ impl Ctx<'_> {
                         latency.record_between(cmds[i].header.sample_ns, cmds[i].header.publish_ns);
                     }
                     for (i, s) in dist_subs.iter_mut().enumerate() {
-                        dists[i] = *s.latest()?.context("disturbance block missing")?;
+                        dists[i] = *s.latest_once()?.context("disturbance block missing")?;
                     }
-                    let sb = sensor.latest()?.context("sensor block missing")?;
+                    let sb = sensor.latest_once()?.context("sensor block missing")?;
                     rec.record(k, h, &block, sb, &dists, &cmds)?;
                     worst = cmds.iter().map(block_ratio).fold(worst, f64::max);
                     task.advance_logical(k, h);
