@@ -48,6 +48,23 @@ fn lockstep_equals_in_process_for_the_paper_configuration() {
 }
 
 #[test]
+fn lockstep_with_futex_wake_ups_equals_in_process_and_leaves_no_wake_file() {
+    let d = TmpDir::new("futex-cfg");
+    let cfg = d.path().join("futex.toml");
+    let toml = paper_toml().replace(
+        "lockstep_wake = \"iceoryx2\"",
+        "lockstep_wake = \"futex\"",
+    );
+    assert!(toml.contains("lockstep_wake = \"futex\""));
+    std::fs::write(&cfg, toml).unwrap();
+    // assert_clean (inside) checks /dev/shm for the run's prefix, wake files included.
+    trajectories_equal(
+        &["--config", cfg.to_str().unwrap(), "--duration", "2"],
+        "futex",
+    );
+}
+
+#[test]
 fn lockstep_equals_in_process_for_every_scenario_and_disturbance() {
     for s in ["1", "2", "3", "4"] {
         for d in ["none", "eq73", "eq74"] {

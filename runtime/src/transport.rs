@@ -9,14 +9,15 @@
 //!   a sample from shared memory and writes it in place; [`Subscriber::latest`] drains the
 //!   queue and keeps the newest sample *inside* the subscriber, handing out a reference to
 //!   it, so nothing is copied on either side.
-//! * [`Notifier`] / [`Listener`]: a wake-up word to sleep on until a producer says that new
-//!   data is there (a subscriber has no file descriptor of its own). Not an iceoryx2 event
-//!   service: a futex word in a small shared-memory file `/dev/shm/<prefix>wake.<name>` of
-//!   the run (removed with the run's other files by [`RunId::cleanup`]). A notify is one
-//!   atomic increment, plus one `futex(FUTEX_WAKE)` only when the listener sleeps; a wait is
-//!   one `futex(FUTEX_WAIT)` with a timeout. iceoryx2's unix-datagram events cost a
-//!   `sendto` per notify and a `poll` and one or two `recvfrom` per wake-up, and its
-//!   semaphore events wait with a timeout by polling (`AdaptiveWait`: yields, then sleeps).
+//! * [`Notifier`] / [`Listener`]: a wake-up to sleep on until a producer says that new data
+//!   is there (a subscriber has no file descriptor of its own), of one of two kinds
+//!   ([`Wake`]): an iceoryx2 event service (the default), or a futex word in a small
+//!   shared-memory file `/dev/shm/<prefix>wake.<name>` of the run (removed with the run's
+//!   other files by [`RunId::cleanup`]). A futex notify is one atomic increment, plus one
+//!   `futex(FUTEX_WAKE)` only when the listener sleeps; a wait is one `futex(FUTEX_WAIT)`
+//!   with a timeout. iceoryx2's unix-datagram events cost a `sendto` per notify and
+//!   listener and a `poll` and one or two `recvfrom` per wake-up, and its semaphore events
+//!   wait with a timeout by polling (`AdaptiveWait`: yields, then sleeps).
 //!
 //! After setup the hot-path calls (`publish*`, `latest`, `notify`, `wait`) neither allocate
 //! nor take locks (the `ipc` service uses iceoryx2's single-threaded policy) nor log.
@@ -32,12 +33,15 @@ use core::cell::Cell;
 use core::sync::atomic::{AtomicU32, Ordering};
 
 use iceoryx2::node::NodeCreationFailure;
+use iceoryx2::port::listener::{ListenerCreateError, ListenerWaitError};
+use iceoryx2::port::notifier::{NotifierCreateError, NotifierNotifyError};
 use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::port::subscriber::SubscriberCreateError;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::port::{LoanError, ReceiveError, SendError};
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
@@ -83,6 +87,39 @@ pub enum TransportError {
         #[source]
         source: PublishSubscribeOpenOrCreateError,
     },
+    /// An event service could not be opened or created.
+    #[error("cannot open or create event service {service:?}")]
+    EventService {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        #[source]
+        source: EventOpenOrCreateError,
+    },
+    /// A notifier port could not be created.
+    #[error("cannot create notifier on {service:?}")]
+    NotifierCreate {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        #[source]
+        source: NotifierCreateError,
+    },
+    /// A listener port could not be created.
+    #[error("cannot create listener on {service:?}")]
+    ListenerCreate {
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        #[source]
+        source: ListenerCreateError,
+    },
+    /// An iceoryx2 notification could not be delivered.
+    #[error("cannot notify")]
+    Notify(#[from] NotifierNotifyError),
+    /// Waiting on an iceoryx2 listener failed.
+    #[error("cannot wait on listener")]
+    Wait(#[from] ListenerWaitError),
     /// The shared-memory file of a wake-up word could not be opened or mapped.
     #[error("cannot open wake-up word {service:?} ({path:?})")]
     Wake {
@@ -148,11 +185,13 @@ pub struct TransportOptions {
     pub max_subscribers: usize,
     /// Nodes (processes) per service.
     pub max_nodes: usize,
-    /// Notifiers per iceoryx2 event service, for code that builds its own (the raw-iceoryx2
-    /// benchmark). [`Notifier`] and [`Listener`] are futex words without limits.
+    /// Notifiers per iceoryx2 event service ([`Wake::Iceoryx2`]; futex words have no limit).
     pub max_notifiers: usize,
-    /// Listeners per iceoryx2 event service (as `max_notifiers`).
+    /// Listeners per iceoryx2 event service (one wake-up may be shared by many listeners,
+    /// e.g. every observer).
     pub max_listeners: usize,
+    /// What [`Notifier`] and [`Listener`] are.
+    pub wake: Wake,
     /// How long port creation retries transient states of a service before giving up.
     pub open_timeout: Duration,
 }
@@ -164,10 +203,26 @@ impl Default for TransportOptions {
             max_subscribers: 128,
             max_nodes: 136,
             max_notifiers: 136,
-            max_listeners: 4,
+            max_listeners: 136,
+            wake: Wake::Iceoryx2,
             open_timeout: Duration::from_secs(5),
         }
     }
+}
+
+/// The mechanism behind [`Notifier`] and [`Listener`]; every process of a run must use
+/// the same.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Wake {
+    /// An iceoryx2 event service (unix datagram): a `sendto` per notify and listener; a
+    /// wait is a `poll` and one or two `recvfrom`.
+    #[default]
+    Iceoryx2,
+    /// A futex word in a shared-memory file of the run, `/dev/shm/<prefix>wake.<name>`: a
+    /// notify is an atomic increment plus one `FUTEX_WAKE` only when a listener sleeps; a
+    /// wait is one `FUTEX_WAIT` with a timeout. (iceoryx2's semaphore events wait with a
+    /// timeout by polling, so they are not an option.)
+    Futex,
 }
 
 /// Payload types the transport can carry: plain, fixed-size, shared-memory-safe data.
@@ -306,6 +361,30 @@ impl Transport {
         })
     }
 
+    fn event(
+        &self,
+        name: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, TransportError>
+    {
+        let service_name = Self::service_name(name)?;
+        let o = &self.options;
+        retry_transient(o.open_timeout, is_transient_event, || {
+            self.node
+                .service_builder(&service_name)
+                .event()
+                .max_notifiers(o.max_notifiers)
+                .max_listeners(o.max_listeners)
+                // Every notifier sends id 0; a drain scans one counter per id.
+                .event_id_max_value(0)
+                .max_nodes(o.max_nodes)
+                .open_or_create()
+        })
+        .map_err(|source| TransportError::EventService {
+            service: name.to_owned(),
+            source,
+        })
+    }
+
     /// A latest-value publisher of `T` on service `name` (opened or created).
     pub fn publisher<T: Block>(&self, name: &str) -> Result<Publisher<T>, TransportError> {
         let service = self.pubsub::<T>(name)?;
@@ -343,10 +422,23 @@ impl Transport {
         })
     }
 
-    /// A notifier on wake-up word `name` (opened or created).
+    /// A notifier on wake-up `name` (opened or created), of the kind of
+    /// [`TransportOptions::wake`].
     pub fn notifier(&self, name: &str) -> Result<Notifier, TransportError> {
+        let inner = match self.options.wake {
+            Wake::Futex => NotifierKind::Futex(WakeWord::open(&self.prefix, name)?),
+            Wake::Iceoryx2 => {
+                let service = self.event(name)?;
+                NotifierKind::Iceoryx2(service.notifier_builder().create().map_err(
+                    |source| TransportError::NotifierCreate {
+                        service: name.to_owned(),
+                        source,
+                    },
+                )?)
+            }
+        };
         Ok(Notifier {
-            word: WakeWord::open(&self.prefix, name)?,
+            inner,
             name: name.to_owned(),
         })
     }
@@ -354,13 +446,26 @@ impl Transport {
     /// A listener on wake-up word `name` (opened or created). Notifications sent before
     /// it exists are not seen.
     pub fn listener(&self, name: &str) -> Result<Listener, TransportError> {
-        let word = WakeWord::open(&self.prefix, name)?;
-        let w = word.shared();
-        w.listeners.fetch_add(1, Ordering::SeqCst);
-        let seen = Cell::new(w.seq.load(Ordering::SeqCst));
+        let inner = match self.options.wake {
+            Wake::Futex => {
+                let word = WakeWord::open(&self.prefix, name)?;
+                let w = word.shared();
+                w.listeners.fetch_add(1, Ordering::SeqCst);
+                let seen = Cell::new(w.seq.load(Ordering::SeqCst));
+                ListenerKind::Futex { word, seen }
+            }
+            Wake::Iceoryx2 => {
+                let service = self.event(name)?;
+                ListenerKind::Iceoryx2(service.listener_builder().create().map_err(
+                    |source| TransportError::ListenerCreate {
+                        service: name.to_owned(),
+                        source,
+                    },
+                )?)
+            }
+        };
         Ok(Listener {
-            word,
-            seen,
+            inner,
             name: name.to_owned(),
         })
     }
@@ -382,6 +487,26 @@ fn is_transient_pubsub(e: &PublishSubscribeOpenOrCreateError) -> bool {
         ),
         PublishSubscribeOpenOrCreateError::PublishSubscribeCreateError(c) => {
             use iceoryx2::service::builder::publish_subscribe::PublishSubscribeCreateError as C;
+            matches!(c, C::IsBeingCreatedByAnotherInstance | C::AlreadyExists)
+        }
+    }
+}
+
+fn is_transient_event(e: &EventOpenOrCreateError) -> bool {
+    use iceoryx2::service::builder::event::{EventCreateError as C, EventOpenError as O};
+    match e {
+        EventOpenOrCreateError::SystemInFlux => true,
+        EventOpenOrCreateError::EventOpenError(o) => matches!(
+            o,
+            O::IsMarkedForDestruction
+                | O::HangsInCreation
+                | O::ServiceInCorruptedState
+                | O::Interrupt
+                // open_or_create races with another process creating the same service:
+                // it can see the service vanish between "exists" and "open". Try again.
+                | O::DoesNotExist
+        ),
+        EventOpenOrCreateError::EventCreateError(c) => {
             matches!(c, C::IsBeingCreatedByAnotherInstance | C::AlreadyExists)
         }
     }
@@ -686,9 +811,15 @@ impl Drop for WakeWord {
     }
 }
 
-/// Sends wake-up notifications on one wake-up word.
+enum NotifierKind {
+    Iceoryx2(iceoryx2::port::notifier::Notifier<ipc::Service>),
+    Futex(WakeWord),
+}
+
+/// Sends wake-up notifications on one wake-up (an iceoryx2 event service or a futex word,
+/// [`Wake`]).
 pub struct Notifier {
-    word: WakeWord,
+    inner: NotifierKind,
     name: String,
 }
 
@@ -713,7 +844,11 @@ impl Notifier {
     /// next waits.)
     #[inline]
     pub fn notify(&self) -> Result<usize, TransportError> {
-        let w = self.word.shared();
+        let word = match &self.inner {
+            NotifierKind::Iceoryx2(port) => return Ok(port.notify()?),
+            NotifierKind::Futex(word) => word,
+        };
+        let w = word.shared();
         // SeqCst on both sides: either the listener sees this increment before it sleeps,
         // or this load sees it as a sleeper (and FUTEX_WAIT rechecks the word in the kernel).
         w.seq.fetch_add(1, Ordering::SeqCst);
@@ -741,11 +876,18 @@ impl Notifier {
     }
 }
 
-/// Sleeps until a notification arrives on one wake-up word.
+enum ListenerKind {
+    Iceoryx2(iceoryx2::port::listener::Listener<ipc::Service>),
+    Futex {
+        word: WakeWord,
+        /// The notification count up to which this listener has been woken.
+        seen: Cell<u32>,
+    },
+}
+
+/// Sleeps until a notification arrives on one wake-up ([`Wake`]).
 pub struct Listener {
-    word: WakeWord,
-    /// The notification count up to which this listener has been woken.
-    seen: Cell<u32>,
+    inner: ListenerKind,
     name: String,
 }
 
@@ -759,7 +901,9 @@ impl Debug for Listener {
 
 impl Drop for Listener {
     fn drop(&mut self) {
-        self.word.shared().listeners.fetch_sub(1, Ordering::SeqCst);
+        if let ListenerKind::Futex { word, .. } = &self.inner {
+            word.shared().listeners.fetch_sub(1, Ordering::SeqCst);
+        }
     }
 }
 
@@ -776,11 +920,15 @@ impl Listener {
     /// Notifications already pending return at once, without a system call; otherwise it
     /// is one `futex(FUTEX_WAIT)` with a relative (CLOCK_MONOTONIC) timeout.
     pub fn wait(&self, timeout: Duration) -> Result<bool, TransportError> {
-        let w = self.word.shared();
+        let (word, seen) = match &self.inner {
+            ListenerKind::Iceoryx2(port) => return ice_wait(port, timeout),
+            ListenerKind::Futex { word, seen } => (word, seen),
+        };
+        let w = word.shared();
         if self.drain()? > 0 {
             return Ok(true);
         }
-        let seen = self.seen.get();
+        let seen = seen.get();
         w.sleepers.fetch_add(1, Ordering::SeqCst);
         let mut failed = None;
         if w.seq.load(Ordering::SeqCst) == seen {
@@ -822,10 +970,73 @@ impl Listener {
     /// Takes pending notifications without blocking; returns how many there were.
     #[inline]
     pub fn drain(&self) -> Result<u64, TransportError> {
-        let now = self.word.shared().seq.load(Ordering::SeqCst);
-        let n = now.wrapping_sub(self.seen.get());
-        self.seen.set(now);
-        Ok(n as u64)
+        match &self.inner {
+            ListenerKind::Iceoryx2(port) => ice_drain(port),
+            ListenerKind::Futex { word, seen } => {
+                let now = word.shared().seq.load(Ordering::SeqCst);
+                let n = now.wrapping_sub(seen.get());
+                seen.set(now);
+                Ok(n as u64)
+            }
+        }
+    }
+}
+
+/// An iceoryx2 listener's wait: it sleeps in `poll` on the listener's file descriptor and
+/// then drains with `try_wait` (the pattern of iceoryx2's own `WaitSet`). iceoryx2's
+/// `timed_wait` on the `ipc` service's unix-datagram event switches the socket to blocking
+/// mode, sets `SO_RCVTIMEO`, receives, and switches back to drain: 7 system calls per
+/// wake-up, against 2 or 3 here (`poll`, one or two `recvfrom`).
+fn ice_wait(
+    port: &iceoryx2::port::listener::Listener<ipc::Service>,
+    timeout: Duration,
+) -> Result<bool, TransportError> {
+    let mut pfd = libc::pollfd {
+        // SAFETY: only reads the descriptor's number; the listener keeps it open.
+        fd: unsafe { port.file_descriptor().native_handle() },
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ms = timeout.as_nanos().div_ceil(1_000_000).min(i32::MAX as u128) as i32;
+    // SAFETY: one valid pollfd, for the duration of the call.
+    let rc = unsafe { libc::poll(&mut pfd, 1, ms) };
+    if rc < 0 {
+        // EINTR (a signal): let the caller look at its stop flag. Anything else: fall back
+        // to iceoryx2's own timed wait, which reports the error.
+        if std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
+            return Ok(false);
+        }
+        return ice_timed_wait(port, timeout);
+    }
+    if rc == 0 {
+        return Ok(false);
+    }
+    let n = ice_drain(port)?;
+    if n == 0 && pfd.revents & (libc::POLLERR | libc::POLLHUP | libc::POLLNVAL) != 0 {
+        // A socket in error stays "ready": never let that turn into a spin.
+        return ice_timed_wait(port, timeout);
+    }
+    Ok(n > 0)
+}
+
+fn ice_timed_wait(
+    port: &iceoryx2::port::listener::Listener<ipc::Service>,
+    timeout: Duration,
+) -> Result<bool, TransportError> {
+    match port.timed_wait(|_| {}, timeout) {
+        Ok(n) => Ok(n > 0),
+        Err(ListenerWaitError::InterruptSignal) => Ok(false),
+        Err(e) => Err(e.into()),
+    }
+}
+
+fn ice_drain(
+    port: &iceoryx2::port::listener::Listener<ipc::Service>,
+) -> Result<u64, TransportError> {
+    match port.try_wait(|_| {}) {
+        Ok(n) => Ok(n),
+        Err(ListenerWaitError::InterruptSignal) => Ok(0),
+        Err(e) => Err(e.into()),
     }
 }
 

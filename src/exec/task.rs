@@ -24,13 +24,15 @@ use flotilla_runtime::clock::now_ns;
 use flotilla_runtime::cycle::{CycleTimer, MissPolicy, Release};
 use flotilla_runtime::metrics::{LatencyRecorder, TaskMetrics, TaskMetricsWire};
 use flotilla_runtime::rt::{self, RtOutcome};
-use flotilla_runtime::transport::{Listener, Publisher, Subscriber, Transport, TransportOptions};
+use flotilla_runtime::transport::{
+    Listener, Publisher, Subscriber, Transport, TransportOptions, Wake,
+};
 use flotilla_runtime::{install_stop_handler, RunId};
 use flotilla_tasks::metrics::ControlMetrics;
 use flotilla_tasks::roles::{ControllerTask, ObserverTask, PlantTask, SensorTask};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Config, FaultConfig};
+use crate::config::{Config, FaultConfig, LockstepWake};
 use crate::exec::graph::{self, task_name, Role, TaskInstance};
 use crate::exec::sea::{Arrival, Sea};
 use crate::exec::timing_log::{self, col, TimingLog, NONE};
@@ -281,7 +283,8 @@ pub fn main(args: &TaskArgs) -> Result<()> {
     outcome
 }
 
-/// The transport limits of a task. Lockstep sizes the data services to the graph: the
+/// The transport limits of a task and its wake-ups (`graph.lockstep_wake`; only lockstep
+/// uses them). Lockstep sizes the data services to the graph: the
 /// most-read block is the sensor's (N observers and N controllers), and a publisher scans
 /// every subscriber slot (128 by default) on each loan and send.
 fn transport_options(cfg: &Config, mode: Mode) -> TransportOptions {
@@ -289,6 +292,10 @@ fn transport_options(cfg: &Config, mode: Mode) -> TransportOptions {
     if mode == Mode::Lockstep {
         o.max_subscribers = 2 * cfg.vessels.len() + 2;
     }
+    o.wake = match cfg.graph.lockstep_wake {
+        LockstepWake::Iceoryx2 => Wake::Iceoryx2,
+        LockstepWake::Futex => Wake::Futex,
+    };
     o
 }
 
