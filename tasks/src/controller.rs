@@ -6,7 +6,7 @@
 //! The barrier function and the finite-time terms are switches ([`Features`]), so the
 //! paper's four scenarios are configurations of one code path.
 
-use crate::math::{finite3, sig, sig3, world_to_body, wrap_angle};
+use crate::math::{finite3, world_to_body, wrap_angle, SigPow};
 use crate::params::{BlfForm, BoundParams, ControllerParams};
 use crate::rbf::Rbf;
 use crate::reference::PoseRef;
@@ -132,6 +132,8 @@ pub struct Controller {
     c3: V3,
     c4: V3,
     tau_max: V3,
+    /// sig^alpha of the finite-time terms.
+    sig: SigPow,
     features: Features,
     bounds: Bounds,
     model: VesselModel,
@@ -162,6 +164,7 @@ impl Controller {
             c3: V3::from(p.c3),
             c4: V3::from(p.c4),
             tau_max: V3::from(p.tau_max),
+            sig: SigPow::new(p.alpha),
             features,
             bounds: Bounds::new(bounds),
             rbf: Rbf::new(&p.rbf),
@@ -191,20 +194,22 @@ impl Controller {
 
     /// The virtual world-frame velocity w (so that P = J^T w) and the barrier gradient
     /// dV1/dz for error z, bounds b, reference velocity deta_d.
+    ///
+    /// The finite-time terms' three sig^alpha are evaluated together ([`SigPow`]) after the
+    /// per-component pass has found their arguments and gains.
     #[inline]
     fn virtual_velocity(&self, z: &V3, b: &BoundsAt, deta_d: &V3) -> (V3, V3) {
-        let a = self.p.alpha;
-        let ft = if self.features.finite_time { 1.0 } else { 0.0 };
         let mut w = *deta_d;
         let mut grad = V3::zeros();
+        // The finite-time term of component j is -gain[j] sig^a(arg[j]).
+        let mut arg = V3::zeros();
+        let mut gain = V3::zeros();
         for j in 0..3 {
             let zj = z[j];
             if !self.features.blf {
                 // Quadratic Lyapunov function 1/2 z^2.
                 w[j] += -self.c1[j] * zj;
-                if ft != 0.0 {
-                    w[j] -= self.c2[j] * sig(zj, a);
-                }
+                (arg[j], gain[j]) = (zj, self.c2[j]);
                 grad[j] = zj;
                 continue;
             }
@@ -219,9 +224,7 @@ impl Controller {
                     // w makes xi' = -c1 xi - c2 sig^a(xi): it carries the beta'/beta term.
                     let xi = (zj / beta).clamp(-XI_MAX, XI_MAX);
                     w[j] += dbeta * xi - self.c1[j] * beta * xi;
-                    if ft != 0.0 {
-                        w[j] -= self.c2[j] * beta * sig(xi, a);
-                    }
+                    (arg[j], gain[j]) = (xi, self.c2[j] * beta);
                     grad[j] = xi / (beta * (1.0 - xi * xi));
                 }
                 BlfForm::Literal => {
@@ -229,11 +232,15 @@ impl Controller {
                     let zc = zj.clamp(-XI_MAX * beta, XI_MAX * beta);
                     let room = beta * beta - zc * zc;
                     w[j] += -self.c1[j] * zc * room;
-                    if ft != 0.0 {
-                        w[j] -= self.c2[j] * sig(zc, a);
-                    }
+                    (arg[j], gain[j]) = (zc, self.c2[j]);
                     grad[j] = zc / room;
                 }
+            }
+        }
+        if self.features.finite_time {
+            let s = self.sig.sig3(&arg);
+            for j in 0..3 {
+                w[j] -= gain[j] * s[j];
             }
         }
         (w, grad)
@@ -276,7 +283,7 @@ impl Controller {
         let couple = world_to_body(sn, cs, &grad) * self.p.coupling_gain;
         let mut tau = -self.c3.component_mul(&z2)
             - if ft != 0.0 {
-                self.c4.component_mul(&sig3(&z2, self.p.alpha))
+                self.c4.component_mul(&self.sig.sig3(&z2))
             } else {
                 V3::zeros()
             }

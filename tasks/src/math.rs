@@ -1,5 +1,7 @@
 //! Small numeric helpers shared by the algorithms.
 
+use std::sync::{Arc, Mutex};
+
 use crate::V3;
 
 /// sig^a(x) = |x|^a sign(x), with sig^a(0) = 0 (never NaN for negative x): the
@@ -19,10 +21,176 @@ pub fn sig(x: f64, a: f64) -> f64 {
     }
 }
 
-/// Component-wise [`sig`].
-#[inline]
+/// Component-wise [`sig`] (to 6e-16 relative, see [`SigPow`]; builds the tables for `a`
+/// on every call: for repeated use keep a [`SigPow`]).
 pub fn sig3(x: &V3, a: f64) -> V3 {
-    V3::new(sig(x.x, a), sig(x.y, a), sig(x.z, a))
+    SigPow::new(a).sig3(x)
+}
+
+/// Number of cells of [1, 2) in [`SigPow`]'s reduction.
+const POW_CELLS: usize = 256;
+
+/// [`SigPow`]'s tables for one exponent a.
+struct PowTables {
+    /// 1/c_i rounded to 10 significant bits, c_i = 1 + (i + 1/2)/256 the centre of the
+    /// i-th cell of [1, 2); 1 for i = 0.
+    invc: [f64; POW_CELLS],
+    /// c_i^a = invc_i^-a.
+    ca: [f64; POW_CELLS],
+    /// 2^(a (e - 1023)) for the biased exponent e of a normal x; 0 where the fast path
+    /// does not apply (e = 0 or 2047, or |a (e - 1023)| >= 1000).
+    ka: [f64; 2048],
+}
+
+/// The tables for exponent a, built on first use and shared by every [`SigPow`] with the
+/// same a (a pure function of a: where it was built first does not matter).
+fn pow_tables(a: f64) -> Arc<PowTables> {
+    static CACHE: Mutex<Vec<(u64, Arc<PowTables>)>> = Mutex::new(Vec::new());
+    let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((_, t)) = cache.iter().find(|(b, _)| *b == a.to_bits()) {
+        return Arc::clone(t);
+    }
+    let mut t = Box::new(PowTables {
+        invc: [0.0; POW_CELLS],
+        ca: [0.0; POW_CELLS],
+        ka: [0.0; 2048],
+    });
+    for i in 0..POW_CELLS {
+        let c = 1.0 + (i as f64 + 0.5) / POW_CELLS as f64;
+        t.invc[i] = if i == 0 {
+            1.0
+        } else {
+            (1024.0 / c).round() / 1024.0
+        };
+        t.ca[i] = t.invc[i].powf(-a);
+    }
+    for (e, ka) in t.ka.iter_mut().enumerate() {
+        // (2^k)^a, not 2^(a k): the product a k would be rounded (by up to 6e-14
+        // relative in the result), pow is accurate for the exact 2^k.
+        let k = e as i32 - 1023;
+        if (1..2047).contains(&e) && (a * k as f64).abs() < 1000.0 {
+            *ka = 2f64.powi(k).powf(a);
+        }
+    }
+    let t: Arc<PowTables> = Arc::from(t);
+    cache.push((a.to_bits(), Arc::clone(&t)));
+    t
+}
+
+/// sig^a(x) = |x|^a sign(x) for a fixed exponent a (the finite-time terms' alpha of eqs
+/// 36 and 46, p/q of eq 58/61), several lanes at a time: the same function as [`sig`] to
+/// the bound below, without libm calls or divisions and branch-free for ordinary
+/// arguments, so that the three components run side by side (SSE2 vectors of two where
+/// LLVM finds them) with a short critical path.
+///
+/// Method, per lane with |x| = 2^k z, z in [1, 2) (normal x): z = c_i (1 + r), c_i the
+/// centre of the cell of [1, 2) (256 cells) that z lies in, 1/c_i = invc_i rounded to 10
+/// significant bits (1 for the first cell, so |x|^a is exact for x = 2^k when 2^(a k) is),
+/// so that r = z invc_i - 1 is computed exactly but for one rounding (z split into its
+/// top 43 and low 10 bits, each product exact) and |r| < 2.5e-3. Then
+///
+/// |x|^a = 2^(a k) c_i^a (1 + r)^a
+///
+/// with (2^k)^a and c_i^a from tables made with `powf` when the exponent is set, and
+/// (1 + r)^a by its binomial series to r^6 (truncation below |C(a, 7)| r^7 < 2e-17 for
+/// |a| <= 2, below 1e-19 for 0 < a <= 1), evaluated by Estrin's scheme.
+///
+/// Error bound: the two table entries (glibc's pow, < 0.52 ulp each), their product and
+/// the final product add at most 4 roundings of about 1.1e-16 relative, the series'
+/// evaluation below 1e-18: below 6e-16 relative (about 3 ulp) for every normal x whose
+/// result is normal and |a k| < 1000 (the test finds 4.4e-16 at most against powf).
+/// Unlike exp(a ln x) in [`sig`] (up to 6e-14 relative for |x| near 1e+-300, the
+/// rounding of a ln x), the error does not grow with |log x|. Zero, subnormal, infinite
+/// and NaN lanes, lanes whose |a k| reaches 1000 (a result near overflow or underflow),
+/// and every lane when |a| > 2 or a is NaN, are computed by [`sig`] itself, so
+/// their results are [`sig`]'s exactly.
+#[derive(Clone)]
+pub struct SigPow {
+    a: f64,
+    /// The binomial coefficients C(a, n), n = 1..=6.
+    c: [f64; 6],
+    /// `None` when |a| > 2 or a is NaN: every lane by [`sig`].
+    t: Option<Arc<PowTables>>,
+}
+
+impl std::fmt::Debug for SigPow {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SigPow").field("a", &self.a).finish()
+    }
+}
+
+impl PartialEq for SigPow {
+    /// The tables are functions of a.
+    fn eq(&self, other: &Self) -> bool {
+        self.a.to_bits() == other.a.to_bits()
+    }
+}
+
+impl SigPow {
+    /// For the exponent `a` (the tables are built once per exponent: 2304 powf).
+    pub fn new(a: f64) -> Self {
+        let mut c = [0.0; 6];
+        let mut cn = 1.0;
+        for (n, cn_out) in c.iter_mut().enumerate() {
+            // C(a, n + 1) = C(a, n) (a - n) / (n + 1).
+            cn = cn * (a - n as f64) / (n + 1) as f64;
+            *cn_out = cn;
+        }
+        let t = (a.abs() <= 2.0).then(|| pow_tables(a));
+        Self { a, c, t }
+    }
+
+    /// The exponent a.
+    pub fn exponent(&self) -> f64 {
+        self.a
+    }
+
+    /// Component-wise sig^a.
+    #[inline]
+    pub fn sig3(&self, x: &V3) -> V3 {
+        let [u, v, w] = self.lanes([x.x, x.y, x.z]);
+        V3::new(u, v, w)
+    }
+
+    /// sig^a of each lane.
+    #[inline]
+    pub fn lanes<const N: usize>(&self, x: [f64; N]) -> [f64; N] {
+        const MANT: u64 = (1 << 52) - 1;
+        const ONE: u64 = 0x3ff0_0000_0000_0000;
+        const SIGN: u64 = 1 << 63;
+        let Some(t) = &self.t else {
+            return x.map(|x| sig(x, self.a));
+        };
+        let c = &self.c;
+        let mut out = [0.0; N];
+        let mut ok = [true; N];
+        for l in 0..N {
+            let bits = x[l].to_bits();
+            let ka = t.ka[((bits >> 52) & 0x7ff) as usize];
+            let i = ((bits >> 44) & (POW_CELLS as u64 - 1)) as usize;
+            let zb = (bits & MANT) | ONE;
+            let z_hi = f64::from_bits(zb & !0x3ff);
+            let z_lo = f64::from_bits(zb) - z_hi;
+            let invc = t.invc[i];
+            let r = (z_hi * invc - 1.0) + z_lo * invc;
+            // (1 + r)^a - 1 = sum_n C(a, n) r^n, n = 1..=6.
+            let r2 = r * r;
+            let b01 = c[0] + c[1] * r;
+            let b23 = c[2] + c[3] * r;
+            let b45 = c[4] + c[5] * r;
+            let bm1 = r * (b01 + (b23 + b45 * r2) * r2);
+            let p = ka * t.ca[i];
+            let v = p + p * bm1;
+            out[l] = f64::from_bits(v.to_bits() | (bits & SIGN));
+            ok[l] = ka != 0.0;
+        }
+        for l in 0..N {
+            if !ok[l] {
+                out[l] = sig(x[l], self.a);
+            }
+        }
+        out
+    }
 }
 
 /// The saturation Delta(a) of eq 21: clamp to [-1, 1].
@@ -139,6 +307,107 @@ mod tests {
         assert_eq!(sig(-0.0, 0.85), 0.0);
         assert!((sig(-4.0, 0.5) + 2.0).abs() < 1e-15);
         assert!((sig(4.0, 0.5) - 2.0).abs() < 1e-15);
+    }
+
+    /// Relative error of `p` against powf (glibc pow, < 1 ulp); lanes with
+    /// |a k| >= 1000 (k the binary exponent of x) are sig's (checked elsewhere): 0 for those.
+    fn sig_pow_error(p: &SigPow, x: f64) -> f64 {
+        let a = p.exponent();
+        if (a * x.abs().log2().floor()).abs() >= 999.0 {
+            return 0.0;
+        }
+        let got = p.lanes([x])[0];
+        let want = x.abs().powf(a).copysign(x);
+        assert_eq!(got.is_sign_negative(), x < 0.0, "sign at {x:e}");
+        ((got - want) / want).abs()
+    }
+
+    #[test]
+    fn sig_pow_matches_powf_over_the_whole_normal_range() {
+        let mut rng = SplitMix64(7);
+        for a in [
+            0.85,
+            0.6,
+            0.5,
+            1.0 / 3.0,
+            0.999,
+            1.0,
+            0.01,
+            1.7,
+            2.0,
+            -0.5,
+            -2.0,
+        ] {
+            let p = SigPow::new(a);
+            let mut worst = 0.0f64;
+            // Random mantissas and exponents over all normal numbers, both signs.
+            for _ in 0..200_000 {
+                let e = (rng.next_u64() % 2046) as i32 - 1022;
+                let x = (1.0 + rng.unit()) * 2f64.powi(e);
+                let x = if rng.next_u64() & 1 == 1 { -x } else { x };
+                worst = worst.max(sig_pow_error(&p, x));
+            }
+            // Dense near 1 (log near 0 from both sides), near the table's cell edges, at
+            // powers of 2 and at the extremes of the normal range.
+            for k in 1..=20_000 {
+                let d = k as f64 * 1e-9;
+                worst = worst.max(sig_pow_error(&p, 1.0 + d));
+                worst = worst.max(sig_pow_error(&p, 1.0 - d));
+                let edge = 1.0 + (k % POW_CELLS) as f64 / POW_CELLS as f64;
+                worst = worst.max(sig_pow_error(&p, edge * (1.0 + 1e-16 * (k % 7) as f64)));
+                worst = worst.max(sig_pow_error(&p, edge * (1.0 - 1e-16 * (k % 7) as f64)));
+                worst = worst.max(sig_pow_error(&p, 2f64.powi((k % 2046) as i32 - 1022)));
+                worst = worst.max(sig_pow_error(&p, f64::MIN_POSITIVE * (1.0 + d)));
+                worst = worst.max(sig_pow_error(&p, f64::MAX * (1.0 - d)));
+            }
+            assert!(worst < 1e-15, "alpha = {a}: worst relative error {worst:e}");
+        }
+        // The controller's typical arguments, against sig (exp(a ln x)) as well.
+        let p = SigPow::new(0.85);
+        let mut worst = 0.0f64;
+        for k in -4000..=4000 {
+            let x = k as f64 * 2.5e-4 + 1e-7;
+            let got = p.lanes([x])[0];
+            worst = worst.max(((got - sig(x, 0.85)) / sig(x, 0.85)).abs());
+        }
+        assert!(worst < 1e-15, "worst relative difference to sig {worst:e}");
+        assert_eq!(p.lanes([1.0, -1.0, 0.25]), [1.0, -1.0, 0.25f64.powf(0.85)]);
+    }
+
+    #[test]
+    fn sig_pow_special_values_are_sigs() {
+        let specials = [
+            0.0,
+            -0.0,
+            f64::MIN_POSITIVE / 3.0,
+            -f64::MIN_POSITIVE / 1e10,
+            5e-324,
+            -5e-324,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            -f64::NAN,
+        ];
+        for a in [0.85, 0.6, 2.0, 1500.0, -0.5] {
+            for &x in &specials {
+                let got = SigPow::new(a).lanes([x, 1.0, x]);
+                let want = sig(x, a);
+                assert_eq!(got[0].to_bits(), want.to_bits(), "sig^{a}({x:e})");
+                assert_eq!(got[2].to_bits(), want.to_bits(), "sig^{a}({x:e})");
+                assert_eq!(got[1], 1.0);
+            }
+            // Results near overflow or underflow: sig as well.
+            for x in [1e300, -1e-300, 3.0, -7.5e-5] {
+                let got = SigPow::new(a).lanes([x])[0];
+                if (a * x.abs().log2().floor()).abs() >= 1000.0 {
+                    assert_eq!(got.to_bits(), sig(x, a).to_bits(), "sig^{a}({x:e})");
+                } else {
+                    let want = sig(x, a);
+                    assert!(((got - want) / want).abs() < 1e-13, "sig^{a}({x:e})");
+                }
+            }
+        }
+        assert_eq!(sig3(&V3::new(0.0, -4.0, 4.0), 0.5), V3::new(0.0, -2.0, 2.0));
     }
 
     #[test]

@@ -8,7 +8,7 @@
 //! converges to what is added to the dynamics; fed the HGO's estimate, as here, C and D are
 //! evaluated at nu_hat and the HGO's error enters the estimate.
 
-use crate::math::sig;
+use crate::math::SigPow;
 use crate::params::ObserverParams;
 use crate::vessel::VesselModel;
 use crate::V3;
@@ -19,7 +19,8 @@ pub struct Tsmdo {
     k1: V3,
     k2: V3,
     k3: V3,
-    expo: f64,
+    /// sig^(p/q) of the K3 term.
+    expo: SigPow,
     eps: f64,
     phi: V3,
     prev_nu: V3,
@@ -35,7 +36,7 @@ impl Tsmdo {
             k1: V3::from(p.k1),
             k2: V3::from(p.k2),
             k3: V3::from(p.k3),
-            expo: p.p / p.q,
+            expo: SigPow::new(p.p / p.q),
             eps: p.epsilon,
             phi: V3::zeros(),
             prev_nu: V3::zeros(),
@@ -45,15 +46,15 @@ impl Tsmdo {
         }
     }
 
-    /// The estimate for the sliding variable Xi (eq 58 with the K3 term).
+    /// The estimate for the sliding variable Xi (eq 58 with the K3 term), the three
+    /// sig^(p/q) together ([`SigPow`]).
     #[inline]
     fn estimate(&self, xi: &V3) -> V3 {
+        let s = self.expo.sig3(xi);
         let mut e = V3::zeros();
         for j in 0..3 {
             let x = xi[j];
-            e[j] = self.k1[j] * x
-                + self.k2[j] * x / (x.abs() + self.eps)
-                + self.k3[j] * sig(x, self.expo);
+            e[j] = self.k1[j] * x + self.k2[j] * x / (x.abs() + self.eps) + self.k3[j] * s[j];
         }
         e
     }
