@@ -51,10 +51,7 @@ fn lockstep_equals_in_process_for_the_paper_configuration() {
 fn lockstep_with_futex_wake_ups_equals_in_process_and_leaves_no_wake_file() {
     let d = TmpDir::new("futex-cfg");
     let cfg = d.path().join("futex.toml");
-    let toml = paper_toml().replace(
-        "lockstep_wake = \"iceoryx2\"",
-        "lockstep_wake = \"futex\"",
-    );
+    let toml = paper_toml().replace("lockstep_wake = \"iceoryx2\"", "lockstep_wake = \"futex\"");
     assert!(toml.contains("lockstep_wake = \"futex\""));
     std::fs::write(&cfg, toml).unwrap();
     // assert_clean (inside) checks /dev/shm for the run's prefix, wake files included.

@@ -429,12 +429,12 @@ impl Transport {
             Wake::Futex => NotifierKind::Futex(WakeWord::open(&self.prefix, name)?),
             Wake::Iceoryx2 => {
                 let service = self.event(name)?;
-                NotifierKind::Iceoryx2(service.notifier_builder().create().map_err(
-                    |source| TransportError::NotifierCreate {
+                NotifierKind::Iceoryx2(service.notifier_builder().create().map_err(|source| {
+                    TransportError::NotifierCreate {
                         service: name.to_owned(),
                         source,
-                    },
-                )?)
+                    }
+                })?)
             }
         };
         Ok(Notifier {
@@ -456,12 +456,12 @@ impl Transport {
             }
             Wake::Iceoryx2 => {
                 let service = self.event(name)?;
-                ListenerKind::Iceoryx2(service.listener_builder().create().map_err(
-                    |source| TransportError::ListenerCreate {
+                ListenerKind::Iceoryx2(service.listener_builder().create().map_err(|source| {
+                    TransportError::ListenerCreate {
                         service: name.to_owned(),
                         source,
-                    },
-                )?)
+                    }
+                })?)
             }
         };
         Ok(Listener {
