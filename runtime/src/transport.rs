@@ -429,12 +429,12 @@ impl Transport {
             Wake::Futex => NotifierKind::Futex(WakeWord::open(&self.prefix, name)?),
             Wake::Iceoryx2 => {
                 let service = self.event(name)?;
-                NotifierKind::Iceoryx2(service.notifier_builder().create().map_err(|source| {
-                    TransportError::NotifierCreate {
+                NotifierKind::Iceoryx2(Box::new(service.notifier_builder().create().map_err(
+                    |source| TransportError::NotifierCreate {
                         service: name.to_owned(),
                         source,
-                    }
-                })?)
+                    },
+                )?))
             }
         };
         Ok(Notifier {
@@ -456,12 +456,12 @@ impl Transport {
             }
             Wake::Iceoryx2 => {
                 let service = self.event(name)?;
-                ListenerKind::Iceoryx2(service.listener_builder().create().map_err(|source| {
-                    TransportError::ListenerCreate {
+                ListenerKind::Iceoryx2(Box::new(service.listener_builder().create().map_err(
+                    |source| TransportError::ListenerCreate {
                         service: name.to_owned(),
                         source,
-                    }
-                })?)
+                    },
+                )?))
             }
         };
         Ok(Listener {
@@ -812,7 +812,8 @@ impl Drop for WakeWord {
 }
 
 enum NotifierKind {
-    Iceoryx2(iceoryx2::port::notifier::Notifier<ipc::Service>),
+    // Boxed: the port is large, and it is made once, at setup.
+    Iceoryx2(Box<iceoryx2::port::notifier::Notifier<ipc::Service>>),
     Futex(WakeWord),
 }
 
@@ -877,7 +878,7 @@ impl Notifier {
 }
 
 enum ListenerKind {
-    Iceoryx2(iceoryx2::port::listener::Listener<ipc::Service>),
+    Iceoryx2(Box<iceoryx2::port::listener::Listener<ipc::Service>>),
     Futex {
         word: WakeWord,
         /// The notification count up to which this listener has been woken.
