@@ -58,6 +58,39 @@ pub struct PlantVessel {
     pub tau_d: [f64; 3],
 }
 
+/// Every block with a [`Header`]: lets generic executor code read and stamp headers.
+pub trait Headed {
+    /// The block's header.
+    fn header(&self) -> &Header;
+    /// The block's header, to stamp.
+    fn header_mut(&mut self) -> &mut Header;
+}
+
+macro_rules! headed {
+    ($($t:ty),*) => {$(
+        impl Headed for $t {
+            #[inline]
+            fn header(&self) -> &Header {
+                &self.header
+            }
+            #[inline]
+            fn header_mut(&mut self) -> &mut Header {
+                &mut self.header
+            }
+        }
+    )*};
+}
+
+headed!(
+    PlantBlock,
+    SensorBlock,
+    CommandBlock,
+    DisturbanceBlock,
+    StatusBlock,
+    ControllerStateBlock,
+    ObserverStateBlock
+);
+
 /// The plant's block: every vessel's true state at time `header.t`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]

@@ -17,15 +17,15 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use flotilla_ipc_types::{
-    service, CommandBlock, ControllerStateBlock, DisturbanceBlock, ObserverStateBlock, PlantBlock,
-    SensorBlock, StatusBlock, FLAG_NUMERIC_ERROR, FLAG_VALID,
+    service, CommandBlock, ControllerStateBlock, DisturbanceBlock, Headed, ObserverStateBlock,
+    PlantBlock, SensorBlock, StatusBlock, FLAG_NUMERIC_ERROR, FLAG_VALID,
 };
 use flotilla_runtime::clock::now_ns;
 use flotilla_runtime::cycle::{CycleTimer, MissPolicy, Release};
 use flotilla_runtime::metrics::{LatencyRecorder, TaskMetrics, TaskMetricsWire};
 use flotilla_runtime::rt::{self, RtOutcome};
 use flotilla_runtime::transport::{
-    Listener, Publisher, Subscriber, Transport, TransportOptions, Wake,
+    Block, Listener, Publisher, Subscriber, Transport, TransportOptions, Wake,
 };
 use flotilla_runtime::{install_stop_handler, RunId};
 use flotilla_tasks::metrics::ControlMetrics;
@@ -540,6 +540,48 @@ impl Ctx<'_> {
         })
     }
 
+    /// The lockstep loop of an observer or a controller: for every step k, wait until
+    /// both inputs are of step k, step on them, publish (stamped with the first input's
+    /// sample time), record the step's timing and publish the status every few steps.
+    fn lockstep_pair<A: Block + Headed, B: Block + Headed, O: Block + Headed + Default>(
+        &mut self,
+        l: &Listener,
+        what: &str,
+        (a, b): (&mut Subscriber<A>, &mut Subscriber<B>),
+        out: &mut Publisher<O>,
+        status: &mut Status,
+        mut step: impl FnMut(&A, &B, &mut O),
+    ) -> Result<()> {
+        flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
+        // t0 of a step is t2 of the one before: one clock read fewer per step.
+        let mut t0 = now_ns();
+        for k in 0..self.cfg.steps() {
+            wait_for(
+                l,
+                self.stop,
+                what,
+                k,
+                || {
+                    Ok(a.latest_once()?.is_some_and(|x| x.header().step == k)
+                        && b.latest_once()?.is_some_and(|y| y.header().step == k))
+                },
+                &|| Ok(out.update_connections()?),
+            )?;
+            let (t1, mut t2) = (now_ns(), 0);
+            let (x, y) = (a.held().expect("checked"), b.held().expect("checked"));
+            out.publish_with(|o| {
+                step(x, y, o);
+                o.header_mut().sample_ns = x.header().sample_ns;
+                t2 = now_ns();
+                o.header_mut().publish_ns = t2;
+            })?;
+            self.done_lockstep(t0, t1, t2, k);
+            status.maybe(k, &self.metrics, 0.0)?;
+            t0 = t2;
+        }
+        Ok(())
+    }
+
     fn run_role(&mut self, tr: &Transport) -> Result<()> {
         let r = match self.inst.role {
             Role::Plant => self.plant(tr),
@@ -643,37 +685,14 @@ impl Ctx<'_> {
         }
         let mut status = Status::new(tr, &self.inst.name, 50)?;
         if let Some(l) = self.listener(tr)? {
-            flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
-            // t0 of a step is t2 of the one before: one clock read fewer per step.
-            let mut t0 = now_ns();
-            for k in 0..self.cfg.steps() {
-                wait_for(
-                    &l,
-                    self.stop,
-                    "sensor and plant blocks",
-                    k,
-                    || {
-                        Ok(sensor.latest_once()?.is_some_and(|s| s.header.step == k)
-                            && plant.latest_once()?.is_some_and(|p| p.header.step == k))
-                    },
-                    &|| Ok(out.update_connections()?),
-                )?;
-                let (t1, mut t2) = (now_ns(), 0);
-                let (s, p) = (
-                    sensor.held().expect("checked"),
-                    plant.held().expect("checked"),
-                );
-                out.publish_with(|b| {
-                    task.step(s, p, h, b);
-                    b.header.sample_ns = s.header.sample_ns;
-                    t2 = now_ns();
-                    b.header.publish_ns = t2;
-                })?;
-                self.done_lockstep(t0, t1, t2, k);
-                status.maybe(k, &self.metrics, 0.0)?;
-                t0 = t2;
-            }
-            return Ok(());
+            return self.lockstep_pair(
+                &l,
+                "sensor and plant blocks",
+                (&mut sensor, &mut plant),
+                &mut out,
+                &mut status,
+                |s, p, b| task.step(s, p, h, b),
+            );
         }
         let mut state: Publisher<ObserverStateBlock> =
             tr.publisher(&service::state(&self.inst.name))?;
@@ -741,37 +760,14 @@ impl Ctx<'_> {
         }
         let mut status = Status::new(tr, &self.inst.name, 50)?;
         if let Some(l) = self.listener(tr)? {
-            flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
-            // t0 of a step is t2 of the one before: one clock read fewer per step.
-            let mut t0 = now_ns();
-            for k in 0..self.cfg.steps() {
-                wait_for(
-                    &l,
-                    self.stop,
-                    "sensor and disturbance blocks",
-                    k,
-                    || {
-                        Ok(sensor.latest_once()?.is_some_and(|s| s.header.step == k)
-                            && dist.latest_once()?.is_some_and(|d| d.header.step == k))
-                    },
-                    &|| Ok(out.update_connections()?),
-                )?;
-                let (t1, mut t2) = (now_ns(), 0);
-                let (s, d) = (
-                    sensor.held().expect("checked"),
-                    dist.held().expect("checked"),
-                );
-                out.publish_with(|b| {
-                    task.step(s, d, h, b);
-                    b.header.sample_ns = s.header.sample_ns;
-                    t2 = now_ns();
-                    b.header.publish_ns = t2;
-                })?;
-                self.done_lockstep(t0, t1, t2, k);
-                status.maybe(k, &self.metrics, 0.0)?;
-                t0 = t2;
-            }
-            return Ok(());
+            return self.lockstep_pair(
+                &l,
+                "sensor and disturbance blocks",
+                (&mut sensor, &mut dist),
+                &mut out,
+                &mut status,
+                |s, d, b| task.step(s, d, h, b),
+            );
         }
         let zero = DisturbanceBlock::default();
         let mut state: Publisher<ControllerStateBlock> =
