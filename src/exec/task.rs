@@ -325,6 +325,40 @@ pub fn nan_due(f: &FaultConfig, task: &str, t: f64, done: &mut bool) -> bool {
     true
 }
 
+/// What publishing one real-time step gave: the step's own time, the publication time
+/// stamped into the block, and the block's flags.
+struct Stamped {
+    step_ns: u64,
+    publish_ns: u64,
+    flags: u32,
+}
+
+/// Publishes one real-time step: runs `step` into the loaned sample (timed), then stamps
+/// the sample time of the input it was computed from and the publication time.
+#[inline]
+fn publish_step<O: Block + Headed + Default>(
+    out: &mut Publisher<O>,
+    sample_ns: u64,
+    step: impl FnOnce(&mut O),
+) -> Result<Stamped> {
+    let mut st = Stamped {
+        step_ns: 0,
+        publish_ns: 0,
+        flags: 0,
+    };
+    out.publish_with(|b| {
+        let s0 = now_ns();
+        step(b);
+        st.step_ns = now_ns() - s0;
+        let h = b.header_mut();
+        h.sample_ns = sample_ns;
+        h.publish_ns = now_ns();
+        st.publish_ns = h.publish_ns;
+        st.flags = h.flags;
+    })?;
+    Ok(st)
+}
+
 /// A timing-log record with the cycle's index, release and wake-up filled in.
 #[inline]
 fn log_record(rec: &mut [u64], rel: &Release) {
@@ -651,14 +685,9 @@ impl Ctx<'_> {
                         timer.metrics_mut().record_stale();
                     }
                     rec[col::IN0] = p.header.seq;
-                    out.publish_with(|b| {
-                        let s0 = now_ns();
-                        task.step(p, h, b);
-                        step_ns = now_ns() - s0;
-                        b.header.sample_ns = p.header.sample_ns;
-                        b.header.publish_ns = now_ns();
-                        rec[col::OUTPUT] = b.header.publish_ns;
-                    })?;
+                    let st = publish_step(&mut out, p.header.sample_ns, |b| task.step(p, h, b))?;
+                    step_ns = st.step_ns;
+                    rec[col::OUTPUT] = st.publish_ns;
                 } else {
                     timer.metrics_mut().record_stale();
                 }
@@ -720,17 +749,11 @@ impl Ctx<'_> {
                         }
                         rec[col::IN0] = s.header.seq;
                         rec[col::IN1] = p.header.seq;
-                        let mut flags = 0;
-                        out.publish_with(|b| {
-                            let s0 = now_ns();
-                            task.step(s, p, h, b);
-                            step_ns = now_ns() - s0;
-                            b.header.sample_ns = s.header.sample_ns;
-                            b.header.publish_ns = now_ns();
-                            rec[col::OUTPUT] = b.header.publish_ns;
-                            flags = b.header.flags;
-                        })?;
-                        if flags & FLAG_NUMERIC_ERROR != 0 && self.faults.len() < 100 {
+                        let st =
+                            publish_step(&mut out, s.header.sample_ns, |b| task.step(s, p, h, b))?;
+                        step_ns = st.step_ns;
+                        rec[col::OUTPUT] = st.publish_ns;
+                        if st.flags & FLAG_NUMERIC_ERROR != 0 && self.faults.len() < 100 {
                             self.faults.push((s.header.t, "non-finite disturbance estimate; held the last finite one and flagged the block".into()));
                         }
                         state.publish_with(|b| task.save(b))?;
@@ -812,7 +835,7 @@ impl Ctx<'_> {
                         s = &*faulty;
                     }
                     let d = d.unwrap_or(&zero);
-                    let mut flags = 0;
+                    let flags;
                     if inject {
                         let mut c = CommandBlock::default();
                         let s0 = now_ns();
@@ -841,15 +864,11 @@ impl Ctx<'_> {
                             }
                         }
                     } else {
-                        out.publish_with(|b| {
-                            let s0 = now_ns();
-                            task.step(s, d, h, b);
-                            step_ns = now_ns() - s0;
-                            b.header.sample_ns = s.header.sample_ns;
-                            b.header.publish_ns = now_ns();
-                            rec[col::OUTPUT] = b.header.publish_ns;
-                            flags = b.header.flags;
-                        })?;
+                        let st =
+                            publish_step(&mut out, s.header.sample_ns, |b| task.step(s, d, h, b))?;
+                        step_ns = st.step_ns;
+                        rec[col::OUTPUT] = st.publish_ns;
+                        flags = st.flags;
                     }
                     if flags & FLAG_NUMERIC_ERROR != 0 && self.faults.len() < 100 {
                         self.faults.push((s.header.t, "non-finite command (NaN or infinity from its inputs); held the last safe command and flagged the block".into()));
