@@ -274,3 +274,51 @@ fn cleanup_stale_removes_what_a_killed_run_left() {
     assert!(run.leftovers().is_empty(), "{:?}", run.leftovers());
     drop(guard);
 }
+
+#[test]
+fn both_wake_kinds_wake_a_listener_and_leave_nothing_behind() {
+    use flotilla_runtime::transport::{TransportOptions, Wake};
+    for wake in [Wake::Iceoryx2, Wake::Futex] {
+        let guard = RunGuard::new(if wake == Wake::Futex { "wkf" } else { "wki" });
+        let run = &guard.0;
+        {
+            let opts = TransportOptions {
+                wake,
+                ..TransportOptions::default()
+            };
+            let a = Transport::open_with(run, "waiter", opts.clone()).unwrap();
+            let b = Transport::open_with(run, "waker", opts).unwrap();
+            let l = a.listener("w/one").unwrap();
+            let l2 = a.listener("w/one").unwrap();
+            let n = b.notifier("w/one").unwrap();
+            assert!(
+                !l.wait(Duration::from_millis(5)).unwrap(),
+                "{wake:?}: nothing yet"
+            );
+            assert_eq!(n.notify().unwrap(), 2, "{wake:?}: both listeners reached");
+            assert!(l.wait(Duration::from_secs(5)).unwrap(), "{wake:?}: woken");
+            assert!(
+                l2.wait(Duration::from_secs(5)).unwrap(),
+                "{wake:?}: second woken"
+            );
+            assert!(
+                !l.wait(Duration::from_millis(5)).unwrap(),
+                "{wake:?}: drained"
+            );
+            let shm: Vec<String> = std::fs::read_dir("/dev/shm")
+                .unwrap()
+                .flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|f| f.starts_with(&run.prefix) && f.contains("wake."))
+                .collect();
+            // A futex word is a file of the run; iceoryx2 events are not.
+            assert_eq!(!shm.is_empty(), wake == Wake::Futex, "{wake:?}: {shm:?}");
+        }
+        run.cleanup();
+        assert!(
+            run.leftovers().is_empty(),
+            "{wake:?}: {:?}",
+            run.leftovers()
+        );
+    }
+}

@@ -1063,3 +1063,22 @@ impl Ctx<'_> {
         result
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_configured_lockstep_wake_reaches_the_transport() {
+        let mut c = Config::paper();
+        assert_eq!(transport_options(&c, Mode::Lockstep).wake, Wake::Iceoryx2);
+        c.graph.lockstep_wake = LockstepWake::Futex;
+        let o = transport_options(&c, Mode::Lockstep);
+        assert_eq!(o.wake, Wake::Futex);
+        assert_eq!(o.max_subscribers, 2 * c.vessels.len() + 2);
+        assert_eq!(
+            transport_options(&c, Mode::Realtime).max_subscribers,
+            TransportOptions::default().max_subscribers
+        );
+    }
+}
