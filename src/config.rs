@@ -201,6 +201,8 @@ pub enum LockstepWake {
     Iceoryx2,
     /// Futex words in a shared-memory file of the run.
     Futex,
+    /// iceoryx2 event services over iceoryx2's semaphore events.
+    Semaphore,
 }
 
 /// Fault injection for tests and studies (off by default).

@@ -230,7 +230,7 @@ pub fn launch_with(
             return Err(e);
         }
     };
-    let mut sup = match Supervisor::spawn_with(specs.clone(), &SpawnOptions::default()) {
+    let mut sup = match Supervisor::spawn_with(specs.clone(), &task_spawn_options()) {
         Ok(s) => s,
         Err(e) => {
             run.cleanup();
@@ -457,7 +457,7 @@ fn supervise(
                     spec.args.push(path.display().to_string());
                 }
             }
-            match sup.add(spec, &SpawnOptions::default()) {
+            match sup.add(spec, &task_spawn_options()) {
                 Ok(pid) => {
                     if let Some(p) = sv.pids.iter_mut().find(|(t, _)| *t == name) {
                         p.1 = pid;
@@ -1082,4 +1082,24 @@ pub fn build_id() -> Option<String> {
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
     }
     Some(format!("{h:016x}"))
+}
+
+/// How task processes are started: [`SpawnOptions::default`], and glibc's restartable
+/// sequences (rseq) off (`GLIBC_TUNABLES=glibc.pthread.rseq=0`, appended to any tunables
+/// of the launcher's environment unless they set rseq themselves). Nothing in Flotilla uses
+/// rseq, and with it registered the kernel updates every process's rseq area on each
+/// return to user space after a switch: a lockstep step, 12 switches, measured 1-4 us
+/// (5-8 %) faster without (docs/BENCHMARKS.md).
+fn task_spawn_options() -> SpawnOptions {
+    let mut o = SpawnOptions::default();
+    let current = std::env::var("GLIBC_TUNABLES").unwrap_or_default();
+    if !current.contains("glibc.pthread.rseq") {
+        let v = if current.is_empty() {
+            "glibc.pthread.rseq=0".to_owned()
+        } else {
+            format!("{current}:glibc.pthread.rseq=0")
+        };
+        o.env.push(("GLIBC_TUNABLES".to_owned(), v));
+    }
+    o
 }

@@ -47,17 +47,36 @@ fn lockstep_equals_in_process_for_the_paper_configuration() {
     trajectories_equal(&[], "paper");
 }
 
+/// The paper configuration with `graph.lockstep_wake = kind`, written into `d`.
+fn wake_config(d: &TmpDir, kind: &str) -> std::path::PathBuf {
+    let cfg = d.path().join(format!("{kind}.toml"));
+    let toml = paper_toml().replace(
+        "lockstep_wake = \"iceoryx2\"",
+        &format!("lockstep_wake = \"{kind}\""),
+    );
+    assert!(toml.contains(&format!("lockstep_wake = \"{kind}\"")));
+    std::fs::write(&cfg, toml).unwrap();
+    cfg
+}
+
 #[test]
 fn lockstep_with_futex_wake_ups_equals_in_process_and_leaves_no_wake_file() {
     let d = TmpDir::new("futex-cfg");
-    let cfg = d.path().join("futex.toml");
-    let toml = paper_toml().replace("lockstep_wake = \"iceoryx2\"", "lockstep_wake = \"futex\"");
-    assert!(toml.contains("lockstep_wake = \"futex\""));
-    std::fs::write(&cfg, toml).unwrap();
+    let cfg = wake_config(&d, "futex");
     // assert_clean (inside) checks /dev/shm for the run's prefix, wake files included.
     trajectories_equal(
         &["--config", cfg.to_str().unwrap(), "--duration", "2"],
         "futex",
+    );
+}
+
+#[test]
+fn lockstep_with_semaphore_events_equals_in_process_and_leaves_nothing() {
+    let d = TmpDir::new("sem-cfg");
+    let cfg = wake_config(&d, "semaphore");
+    trajectories_equal(
+        &["--config", cfg.to_str().unwrap(), "--duration", "2"],
+        "semaphore",
     );
 }
 
@@ -75,11 +94,24 @@ fn lockstep_equals_in_process_for_every_scenario_and_disturbance() {
 
 #[test]
 fn a_lockstep_process_that_dies_ends_the_run_within_a_second_without_orphans() {
+    killed_controller_ends_the_run(None);
+}
+
+#[test]
+fn with_semaphore_events_a_dead_process_still_ends_the_run_within_a_second() {
+    // Its listeners block without a timeout; their ticker threads must still let them see
+    // the stop.
+    let c = TmpDir::new("sem-kill-cfg");
+    killed_controller_ends_the_run(Some(&wake_config(&c, "semaphore")));
+}
+
+fn killed_controller_ends_the_run(config: Option<&std::path::Path>) {
     let d = TmpDir::new("ls-kill");
-    let l = Launch::start(
-        &["launch", "--mode", "lockstep", "--duration", "600"],
-        d.path(),
-    );
+    let mut args = vec!["launch", "--mode", "lockstep", "--duration", "600"];
+    if let Some(c) = config {
+        args.extend(["--config", c.to_str().unwrap()]);
+    }
+    let l = Launch::start(&args, d.path());
     // Wait for the graph to run, then kill one controller.
     let start = Instant::now();
     let victim = loop {

@@ -11,6 +11,7 @@ pub mod cycle;
 pub mod metrics;
 pub mod rt;
 pub mod run;
+pub mod sem_ipc;
 pub mod supervisor;
 pub mod transport;
 

@@ -10,14 +10,17 @@
 //!   queue and keeps the newest sample *inside* the subscriber, handing out a reference to
 //!   it, so nothing is copied on either side.
 //! * [`Notifier`] / [`Listener`]: a wake-up to sleep on until a producer says that new data
-//!   is there (a subscriber has no file descriptor of its own), of one of two kinds
-//!   ([`Wake`]): an iceoryx2 event service (the default), or a futex word in a small
-//!   shared-memory file `/dev/shm/<prefix>wake.<name>` of the run (removed with the run's
-//!   other files by [`RunId::cleanup`]). A futex notify is one atomic increment, plus one
-//!   `futex(FUTEX_WAKE)` only when the listener sleeps; a wait is one `futex(FUTEX_WAIT)`
-//!   with a timeout. iceoryx2's unix-datagram events cost a `sendto` per notify and
-//!   listener and a `poll` and one or two `recvfrom` per wake-up, and its semaphore events
-//!   wait with a timeout by polling (`AdaptiveWait`: yields, then sleeps).
+//!   is there (a subscriber has no file descriptor of its own), of one of three kinds
+//!   ([`Wake`]): an iceoryx2 event service of the `ipc` service (unix datagrams, the
+//!   default), an iceoryx2 event service over iceoryx2's semaphore events
+//!   ([`crate::sem_ipc`]), or a futex word in a small shared-memory file
+//!   `/dev/shm/<prefix>wake.<name>` of the run (removed with the run's other files by
+//!   [`RunId::cleanup`]). A futex notify is one atomic increment, plus one
+//!   `futex(FUTEX_WAKE)` only when a listener sleeps (one call wakes them all); a wait is
+//!   one `futex(FUTEX_WAIT)` with a timeout. A semaphore notify is a `sem_post` per
+//!   listener (a `FUTEX_WAKE` each, when it sleeps), a wait one `sem_wait`, bounded by a
+//!   ticker thread. iceoryx2's unix-datagram events cost a `sendto` per notify and
+//!   listener and a `poll` and one or two `recvfrom` per wake-up.
 //!
 //! After setup the hot-path calls (`publish*`, `latest`, `notify`, `wait`) neither allocate
 //! nor take locks (the `ipc` service uses iceoryx2's single-threaded policy) nor log.
@@ -32,6 +35,7 @@ use core::time::Duration;
 use core::cell::Cell;
 use core::sync::atomic::{AtomicU32, Ordering};
 
+use crate::sem_ipc::{SemIpc, Ticker, TICK, TICK_EVENT};
 use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::port::listener::{ListenerCreateError, ListenerWaitError};
 use iceoryx2::port::notifier::{NotifierCreateError, NotifierNotifyError};
@@ -120,6 +124,9 @@ pub enum TransportError {
     /// Waiting on an iceoryx2 listener failed.
     #[error("cannot wait on listener")]
     Wait(#[from] ListenerWaitError),
+    /// A ticker thread (see [`Wake::Semaphore`]) could not be started.
+    #[error("cannot start a ticker thread")]
+    Thread(#[source] std::io::Error),
     /// The shared-memory file of a wake-up word could not be opened or mapped.
     #[error("cannot open wake-up word {service:?} ({path:?})")]
     Wake {
@@ -220,9 +227,15 @@ pub enum Wake {
     Iceoryx2,
     /// A futex word in a shared-memory file of the run, `/dev/shm/<prefix>wake.<name>`: a
     /// notify is an atomic increment plus one `FUTEX_WAKE` only when a listener sleeps; a
-    /// wait is one `FUTEX_WAIT` with a timeout. (iceoryx2's semaphore events wait with a
-    /// timeout by polling, so they are not an option.)
+    /// wait is one `FUTEX_WAIT` with a timeout.
     Futex,
+    /// An iceoryx2 event service over iceoryx2's semaphore event concept
+    /// ([`crate::sem_ipc::SemIpc`]): a notify is a `sem_post` per listener (a `FUTEX_WAKE`
+    /// only when it sleeps), a wait one `sem_wait` (`FUTEX_WAIT`). iceoryx2's timed wait
+    /// on a semaphore polls, so a listener blocks without a timeout and a ticker thread
+    /// of its process notifies it every [`crate::sem_ipc::TICK`]: timeouts are kept to
+    /// that granularity.
+    Semaphore,
 }
 
 /// Payload types the transport can carry: plain, fixed-size, shared-memory-safe data.
@@ -258,6 +271,10 @@ pub fn quiet_iceoryx2_logs() {
 /// One iceoryx2 node of a process, from which all ports of that process are made.
 pub struct Transport {
     node: Node<ipc::Service>,
+    /// The node of the semaphore-event services, with [`Wake::Semaphore`] only.
+    sem_node: Option<Node<SemIpc>>,
+    /// The iceoryx2 configuration of the nodes (a ticker opens its own from it).
+    config: Config,
     options: TransportOptions,
     name: String,
     prefix: String,
@@ -300,17 +317,15 @@ impl Transport {
             what: "node name",
             name: node_name.to_owned(),
         })?;
-        let node = NodeBuilder::new()
-            .name(&name)
-            .config(&config)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|source| TransportError::Node {
-                node: node_name.to_owned(),
-                source,
-            })?;
+        let node = new_node::<ipc::Service>(&name, &config, node_name)?;
+        let sem_node = match options.wake {
+            Wake::Semaphore => Some(new_node::<SemIpc>(&name, &config, node_name)?),
+            Wake::Iceoryx2 | Wake::Futex => None,
+        };
         Ok(Transport {
             node,
+            sem_node,
+            config,
             options,
             name: node_name.to_owned(),
             prefix: run.prefix.clone(),
@@ -366,23 +381,13 @@ impl Transport {
         name: &str,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, TransportError>
     {
-        let service_name = Self::service_name(name)?;
-        let o = &self.options;
-        retry_transient(o.open_timeout, is_transient_event, || {
-            self.node
-                .service_builder(&service_name)
-                .event()
-                .max_notifiers(o.max_notifiers)
-                .max_listeners(o.max_listeners)
-                // Every notifier sends id 0; a drain scans one counter per id.
-                .event_id_max_value(0)
-                .max_nodes(o.max_nodes)
-                .open_or_create()
-        })
-        .map_err(|source| TransportError::EventService {
-            service: name.to_owned(),
-            source,
-        })
+        open_event(&self.node, name, &self.options, 0)
+    }
+
+    fn sem_node(&self) -> &Node<SemIpc> {
+        self.sem_node
+            .as_ref()
+            .expect("a transport of Wake::Semaphore has its semaphore node")
     }
 
     /// A latest-value publisher of `T` on service `name` (opened or created).
@@ -427,6 +432,15 @@ impl Transport {
     pub fn notifier(&self, name: &str) -> Result<Notifier, TransportError> {
         let inner = match self.options.wake {
             Wake::Futex => NotifierKind::Futex(WakeWord::open(&self.prefix, name)?),
+            Wake::Semaphore => {
+                let service = open_event(self.sem_node(), name, &self.options, SEM_ID_MAX)?;
+                NotifierKind::Semaphore(Box::new(service.notifier_builder().create().map_err(
+                    |source| TransportError::NotifierCreate {
+                        service: name.to_owned(),
+                        source,
+                    },
+                )?))
+            }
             Wake::Iceoryx2 => {
                 let service = self.event(name)?;
                 NotifierKind::Iceoryx2(Box::new(service.notifier_builder().create().map_err(
@@ -454,6 +468,41 @@ impl Transport {
                 let seen = Cell::new(w.seq.load(Ordering::SeqCst));
                 ListenerKind::Futex { word, seen }
             }
+            Wake::Semaphore => {
+                let service = open_event(self.sem_node(), name, &self.options, SEM_ID_MAX)?;
+                let port = service.listener_builder().create().map_err(|source| {
+                    TransportError::ListenerCreate {
+                        service: name.to_owned(),
+                        source,
+                    }
+                })?;
+                // The ticker's node: this node's name with a suffix, same configuration.
+                let config = self.config.clone();
+                let node_name = format!("{}.tick", self.name);
+                let options = self.options.clone();
+                let service_name = name.to_owned();
+                let ticker = Ticker::start(format!("tick {name}"), move || {
+                    let nn =
+                        NodeName::new(&node_name).map_err(|_| TransportError::InvalidName {
+                            what: "node name",
+                            name: node_name.clone(),
+                        })?;
+                    let node = new_node::<SemIpc>(&nn, &config, &node_name)?;
+                    let service = open_event(&node, &service_name, &options, SEM_ID_MAX)?;
+                    let notifier = service.notifier_builder().create().map_err(|source| {
+                        TransportError::NotifierCreate {
+                            service: service_name.clone(),
+                            source,
+                        }
+                    })?;
+                    // The node must outlive the notifier: keep it with the thread.
+                    Ok((node, notifier))
+                })?;
+                ListenerKind::Semaphore {
+                    port: Box::new(port),
+                    _ticker: ticker,
+                }
+            }
             Wake::Iceoryx2 => {
                 let service = self.event(name)?;
                 ListenerKind::Iceoryx2(Box::new(service.listener_builder().create().map_err(
@@ -469,6 +518,50 @@ impl Transport {
             name: name.to_owned(),
         })
     }
+}
+
+/// The largest event id on a semaphore-event service: 0 for notifications,
+/// [`TICK_EVENT`] for ticks.
+const SEM_ID_MAX: usize = 1;
+
+fn new_node<S: iceoryx2::service::Service>(
+    name: &NodeName,
+    config: &Config,
+    node_name: &str,
+) -> Result<Node<S>, TransportError> {
+    NodeBuilder::new()
+        .name(name)
+        .config(config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<S>()
+        .map_err(|source| TransportError::Node {
+            node: node_name.to_owned(),
+            source,
+        })
+}
+
+/// Opens or creates the event service `name` on `node`, with ids 0..=`id_max`.
+fn open_event<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    name: &str,
+    o: &TransportOptions,
+    id_max: usize,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<S>, TransportError> {
+    let service_name = Transport::service_name(name)?;
+    retry_transient(o.open_timeout, is_transient_event, || {
+        node.service_builder(&service_name)
+            .event()
+            .max_notifiers(o.max_notifiers)
+            .max_listeners(o.max_listeners)
+            // A drain scans one counter per id.
+            .event_id_max_value(id_max)
+            .max_nodes(o.max_nodes)
+            .open_or_create()
+    })
+    .map_err(|source| TransportError::EventService {
+        service: name.to_owned(),
+        source,
+    })
 }
 
 fn is_transient_pubsub(e: &PublishSubscribeOpenOrCreateError) -> bool {
@@ -815,6 +908,7 @@ enum NotifierKind {
     // Boxed: the port is large, and it is made once, at setup.
     Iceoryx2(Box<iceoryx2::port::notifier::Notifier<ipc::Service>>),
     Futex(WakeWord),
+    Semaphore(Box<iceoryx2::port::notifier::Notifier<SemIpc>>),
 }
 
 /// Sends wake-up notifications on one wake-up (an iceoryx2 event service or a futex word,
@@ -847,6 +941,7 @@ impl Notifier {
     pub fn notify(&self) -> Result<usize, TransportError> {
         let word = match &self.inner {
             NotifierKind::Iceoryx2(port) => return Ok(port.notify()?),
+            NotifierKind::Semaphore(port) => return Ok(port.notify()?),
             NotifierKind::Futex(word) => word,
         };
         let w = word.shared();
@@ -883,6 +978,11 @@ enum ListenerKind {
         word: WakeWord,
         /// The notification count up to which this listener has been woken.
         seen: Cell<u32>,
+    },
+    Semaphore {
+        port: Box<iceoryx2::port::listener::Listener<SemIpc>>,
+        /// Bounds the wait (see [`Wake::Semaphore`]); stops when the listener drops.
+        _ticker: Ticker,
     },
 }
 
@@ -923,6 +1023,7 @@ impl Listener {
     pub fn wait(&self, timeout: Duration) -> Result<bool, TransportError> {
         let (word, seen) = match &self.inner {
             ListenerKind::Iceoryx2(port) => return ice_wait(port, timeout),
+            ListenerKind::Semaphore { port, .. } => return sem_wait(port, timeout),
             ListenerKind::Futex { word, seen } => (word, seen),
         };
         let w = word.shared();
@@ -973,6 +1074,7 @@ impl Listener {
     pub fn drain(&self) -> Result<u64, TransportError> {
         match &self.inner {
             ListenerKind::Iceoryx2(port) => ice_drain(port),
+            ListenerKind::Semaphore { port, .. } => sem_drain(port).map(|(n, _)| n),
             ListenerKind::Futex { word, seen } => {
                 let now = word.shared().seq.load(Ordering::SeqCst);
                 let n = now.wrapping_sub(seen.get());
@@ -1018,6 +1120,63 @@ fn ice_wait(
         return ice_timed_wait(port, timeout);
     }
     Ok(n > 0)
+}
+
+/// A semaphore-event listener's wait: pending notifications at once, else `sem_wait`s until
+/// a real notification or, on ticks, until `timeout` has passed (the clock is read only on
+/// a tick).
+fn sem_wait(
+    port: &iceoryx2::port::listener::Listener<SemIpc>,
+    timeout: Duration,
+) -> Result<bool, TransportError> {
+    let (n, _) = sem_drain(port)?;
+    if n > 0 {
+        return Ok(true);
+    }
+    let mut start = None;
+    loop {
+        let mut real = 0u64;
+        let mut ticks = 0u64;
+        match port.blocking_wait(|a| {
+            if a.id == TICK_EVENT {
+                ticks += 1;
+            } else {
+                real += 1;
+            }
+        }) {
+            Ok(_) => {}
+            Err(ListenerWaitError::InterruptSignal) => return Ok(false),
+            Err(e) => return Err(e.into()),
+        }
+        if real > 0 {
+            return Ok(true);
+        }
+        if ticks > 0 {
+            let now = std::time::Instant::now();
+            if now - *start.get_or_insert(now) + TICK >= timeout {
+                return Ok(false);
+            }
+        }
+    }
+}
+
+/// Takes pending notifications without blocking: (real notifications, ticks).
+fn sem_drain(
+    port: &iceoryx2::port::listener::Listener<SemIpc>,
+) -> Result<(u64, u64), TransportError> {
+    let mut real = 0u64;
+    let mut ticks = 0u64;
+    match port.try_wait(|a| {
+        if a.id == TICK_EVENT {
+            ticks += 1;
+        } else {
+            real += 1;
+        }
+    }) {
+        Ok(_) => Ok((real, ticks)),
+        Err(ListenerWaitError::InterruptSignal) => Ok((0, 0)),
+        Err(e) => Err(e.into()),
+    }
 }
 
 fn ice_timed_wait(

@@ -65,11 +65,23 @@ type Big = Probe<12_288>;
 
 #[test]
 fn hot_path_does_not_allocate() {
-    let guard = RunGuard::new("hot");
+    use flotilla_runtime::transport::Wake;
+    for wake in [Wake::Iceoryx2, Wake::Futex, Wake::Semaphore] {
+        hot_path_does_not_allocate_with(wake);
+    }
+}
+
+fn hot_path_does_not_allocate_with(wake: flotilla_runtime::transport::Wake) {
+    use flotilla_runtime::transport::TransportOptions;
+    let guard = RunGuard::new(&format!("hot{wake:?}").to_lowercase()[..7]);
     let run = &guard.0;
     {
-        let tp = Transport::open(run, "p").unwrap();
-        let tc = Transport::open(run, "c").unwrap();
+        let opts = TransportOptions {
+            wake,
+            ..TransportOptions::default()
+        };
+        let tp = Transport::open_with(run, "p", opts.clone()).unwrap();
+        let tc = Transport::open_with(run, "c", opts).unwrap();
         let mut publ = tp.publisher::<Big>("hot/data").unwrap();
         publ.add_wake(tp.notifier("hot/wake").unwrap());
         let mut sub = tc.subscriber::<Big>("hot/data").unwrap();
@@ -117,7 +129,7 @@ fn hot_path_does_not_allocate() {
         }
         assert_eq!(
             other_allocs, 0,
-            "allocations outside publish in 1000 cycles"
+            "{wake:?}: allocations outside publish in 1000 cycles"
         );
         // iceoryx2 0.10's `loan_uninit` boxes one small Rc per loaned sample (freed at send);
         // nothing else in publish allocates.

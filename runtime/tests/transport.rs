@@ -276,10 +276,14 @@ fn cleanup_stale_removes_what_a_killed_run_left() {
 }
 
 #[test]
-fn both_wake_kinds_wake_a_listener_and_leave_nothing_behind() {
+fn every_wake_kind_wakes_its_listeners_times_out_and_leaves_nothing_behind() {
     use flotilla_runtime::transport::{TransportOptions, Wake};
-    for wake in [Wake::Iceoryx2, Wake::Futex] {
-        let guard = RunGuard::new(if wake == Wake::Futex { "wkf" } else { "wki" });
+    for wake in [Wake::Iceoryx2, Wake::Futex, Wake::Semaphore] {
+        let guard = RunGuard::new(match wake {
+            Wake::Iceoryx2 => "wki",
+            Wake::Futex => "wkf",
+            Wake::Semaphore => "wks",
+        });
         let run = &guard.0;
         {
             let opts = TransportOptions {
@@ -291,9 +295,20 @@ fn both_wake_kinds_wake_a_listener_and_leave_nothing_behind() {
             let l = a.listener("w/one").unwrap();
             let l2 = a.listener("w/one").unwrap();
             let n = b.notifier("w/one").unwrap();
+            // Nothing sent: the wait ends by its timeout (for semaphore events, by a tick
+            // of the listener's ticker; without it this would block for ever).
+            let t0 = std::time::Instant::now();
             assert!(
                 !l.wait(Duration::from_millis(5)).unwrap(),
                 "{wake:?}: nothing yet"
+            );
+            assert!(
+                !l.wait(Duration::from_millis(60)).unwrap(),
+                "{wake:?}: still nothing"
+            );
+            assert!(
+                t0.elapsed() < Duration::from_secs(10),
+                "{wake:?}: a timed-out wait returned"
             );
             assert_eq!(n.notify().unwrap(), 2, "{wake:?}: both listeners reached");
             assert!(l.wait(Duration::from_secs(5)).unwrap(), "{wake:?}: woken");

@@ -290,11 +290,18 @@ pub fn main(args: &TaskArgs) -> Result<()> {
 fn transport_options(cfg: &Config, mode: Mode) -> TransportOptions {
     let mut o = TransportOptions::default();
     if mode == Mode::Lockstep {
-        o.max_subscribers = 2 * cfg.vessels.len() + 2;
+        let n = cfg.vessels.len();
+        o.max_subscribers = 2 * n + 2;
+        // iceoryx2 scans every listener slot on each notify: the most-listened wake-up is
+        // the observers' (N listeners), the most-notified the plant's (N controllers),
+        // plus one ticker per listener with semaphore events.
+        o.max_listeners = n + 1;
+        o.max_notifiers = n + 2;
     }
     o.wake = match cfg.graph.lockstep_wake {
         LockstepWake::Iceoryx2 => Wake::Iceoryx2,
         LockstepWake::Futex => Wake::Futex,
+        LockstepWake::Semaphore => Wake::Semaphore,
     };
     o
 }
@@ -407,6 +414,20 @@ impl Status {
 
 /// The wake-up word (`service::wake` of this name) all observers sleep on in lockstep.
 const OBSERVERS_WAKE: &str = "observers";
+
+/// The wake-up word all controllers sleep on in lockstep with futex words.
+const CONTROLLERS_WAKE: &str = "controllers";
+
+/// Whether `s` holds a block of step `k`, receiving at most once and not at all when it
+/// already holds one (lockstep: an input that arrived before the task slept is not looked
+/// for again after its wake-up).
+#[inline]
+fn at_step<T: Block + Headed>(s: &mut Subscriber<T>, k: u64) -> Result<bool> {
+    if s.held().is_some_and(|x| x.header().step == k) {
+        return Ok(true);
+    }
+    Ok(s.latest_once()?.is_some_and(|x| x.header().step == k))
+}
 
 /// Counts the samples skipped between the last sequence number seen and `seq`.
 #[inline]
@@ -563,15 +584,28 @@ impl Ctx<'_> {
     fn listener(&self, tr: &Transport) -> Result<Option<Listener>> {
         Ok(if self.lockstep() {
             // The observers share one word: only the sensor wakes them, all at once.
-            let name = if self.inst.role == Role::Observer {
-                OBSERVERS_WAKE
-            } else {
-                &self.inst.name
+            let name = match self.inst.role {
+                Role::Observer => OBSERVERS_WAKE.to_owned(),
+                Role::Controller => self.controller_wake(self.inst.index),
+                _ => self.inst.name.clone(),
             };
-            Some(tr.listener(&service::wake(name))?)
+            Some(tr.listener(&service::wake(&name))?)
         } else {
             None
         })
+    }
+
+    /// The wake-up of controller `i`. With futex words all controllers share one: the
+    /// first observer's notify wakes all N with one `FUTEX_WAKE`, the others' find nobody
+    /// asleep and make no system call; on one CPU the controllers, below the observers in
+    /// priority, run only once every observer has published. iceoryx2 events cost a send
+    /// or a post per listener and notify, so there each controller has its own.
+    fn controller_wake(&self, i: usize) -> String {
+        if self.cfg.graph.lockstep_wake == LockstepWake::Futex {
+            CONTROLLERS_WAKE.to_owned()
+        } else {
+            task_name(Role::Controller, i)
+        }
     }
 
     /// The lockstep loop of an observer or a controller: for every step k, wait until
@@ -595,10 +629,7 @@ impl Ctx<'_> {
                 self.stop,
                 what,
                 k,
-                || {
-                    Ok(a.latest_once()?.is_some_and(|x| x.header().step == k)
-                        && b.latest_once()?.is_some_and(|y| y.header().step == k))
-                },
+                || Ok(at_step(a, k)? && at_step(b, k)?),
                 &|| Ok(out.update_connections()?),
             )?;
             let (t1, mut t2) = (now_ns(), 0);
@@ -652,7 +683,7 @@ impl Ctx<'_> {
                     self.stop,
                     "plant block",
                     k,
-                    || Ok(plant.latest_once()?.is_some_and(|p| p.header.step == k)),
+                    || at_step(&mut plant, k),
                     &|| Ok(out.update_connections()?),
                 )?;
                 let (t1, mut t2) = (now_ns(), 0);
@@ -709,7 +740,7 @@ impl Ctx<'_> {
         let mut sensor: Subscriber<SensorBlock> = tr.subscriber(service::SENSOR)?;
         let mut plant: Subscriber<PlantBlock> = tr.subscriber(service::PLANT)?;
         let mut out: Publisher<DisturbanceBlock> = tr.publisher(&service::disturbance(i))?;
-        if let Some(w) = self.wake(tr, &task_name(Role::Controller, i))? {
+        if let Some(w) = self.wake(tr, &self.controller_wake(i))? {
             out.add_wake(w);
         }
         let mut status = Status::new(tr, &self.inst.name, 50)?;
@@ -939,7 +970,7 @@ impl Ctx<'_> {
                         k,
                         || {
                             for s in cmd_subs.iter_mut() {
-                                if s.latest_once()?.is_none_or(|c| c.header.step != k) {
+                                if !at_step(s, k)? {
                                     return Ok(false);
                                 }
                             }
@@ -1075,7 +1106,12 @@ mod tests {
         c.graph.lockstep_wake = LockstepWake::Futex;
         let o = transport_options(&c, Mode::Lockstep);
         assert_eq!(o.wake, Wake::Futex);
-        assert_eq!(o.max_subscribers, 2 * c.vessels.len() + 2);
+        c.graph.lockstep_wake = LockstepWake::Semaphore;
+        let o = transport_options(&c, Mode::Lockstep);
+        assert_eq!(o.wake, Wake::Semaphore);
+        let n = c.vessels.len();
+        assert_eq!(o.max_subscribers, 2 * n + 2);
+        assert_eq!((o.max_listeners, o.max_notifiers), (n + 1, n + 2));
         assert_eq!(
             transport_options(&c, Mode::Realtime).max_subscribers,
             TransportOptions::default().max_subscribers
