@@ -820,7 +820,10 @@ impl<T: Block> Subscriber<T> {
 struct WakeShared {
     /// Notification count (wrapping): the futex word.
     seq: AtomicU32,
-    /// Listeners inside a futex wait (a notify calls `FUTEX_WAKE` only when it is not 0).
+    /// 1 when a listener may be inside a futex wait: a listener sets it before it sleeps,
+    /// and the notify that finds it set clears it and calls `FUTEX_WAKE` (for all). So of
+    /// several notifies while the woken listeners have not yet run (on one CPU, below the
+    /// notifiers in priority) only the first makes a system call.
     sleepers: AtomicU32,
     /// Listeners that exist (what [`Notifier::notify`] reports).
     listeners: AtomicU32,
@@ -946,9 +949,9 @@ impl Notifier {
         };
         let w = word.shared();
         // SeqCst on both sides: either the listener sees this increment before it sleeps,
-        // or this load sees it as a sleeper (and FUTEX_WAIT rechecks the word in the kernel).
+        // or this swap sees its flag (and FUTEX_WAIT rechecks the word in the kernel).
         w.seq.fetch_add(1, Ordering::SeqCst);
-        if w.sleepers.load(Ordering::SeqCst) != 0 {
+        if w.sleepers.swap(0, Ordering::SeqCst) != 0 {
             // SAFETY: FUTEX_WAKE on an aligned u32 of a shared mapping; no other pointer.
             let rc = unsafe {
                 libc::syscall(
@@ -1031,7 +1034,7 @@ impl Listener {
             return Ok(true);
         }
         let seen = seen.get();
-        w.sleepers.fetch_add(1, Ordering::SeqCst);
+        w.sleepers.store(1, Ordering::SeqCst);
         let mut failed = None;
         if w.seq.load(Ordering::SeqCst) == seen {
             let ts = libc::timespec {
@@ -1062,7 +1065,6 @@ impl Listener {
                 }
             }
         }
-        w.sleepers.fetch_sub(1, Ordering::SeqCst);
         if let Some(source) = failed {
             return Err(TransportError::Futex { op: "wait", source });
         }
