@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Result};
 use clap::Args;
-use flotilla::config::Config;
+use flotilla::config::{Config, LockstepWake};
 use flotilla::exec::inprocess;
 use serde_json::{json, Value};
 
@@ -40,9 +40,20 @@ pub struct ThroughputArgs {
     /// highest), the order before the data-flow priorities, for comparison.
     #[arg(long)]
     pub configured_priorities: bool,
+    /// Lockstep wake-up kinds to run, one after the other for each N (`graph.lockstep_wake`:
+    /// iceoryx2, semaphore, futex); by default the configuration's.
+    #[arg(long, value_delimiter = ',')]
+    pub wake: Vec<String>,
     /// Keep the run folders (printed) instead of removing them.
     #[arg(long)]
     pub keep: bool,
+}
+
+/// The wake-up kind of a name given to `--wake`.
+fn wake_kind(name: &str) -> Result<LockstepWake> {
+    serde_json::from_value(json!(name)).map_err(|_| {
+        anyhow::anyhow!("--wake: unknown kind {name:?} (allowed: iceoryx2, semaphore, futex)")
+    })
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -62,6 +73,11 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
     if !(a.duration.is_finite() && a.duration > 0.0) {
         bail!("--duration must be positive");
     }
+    let kinds: Vec<LockstepWake> = if a.wake.is_empty() {
+        vec![Config::paper().graph.lockstep_wake]
+    } else {
+        a.wake.iter().map(|w| wake_kind(w)).collect::<Result<_>>()?
+    };
     let machine = Machine::read();
     let exe = graphrun::flotilla_exe()?;
     let work = graphrun::WorkDir::new("throughput", a.keep)?;
@@ -111,6 +127,7 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
     let watcher = Watcher::start();
     struct Row {
         n: usize,
+        wake: String,
         procs: u64,
         steps: u64,
         loop_s: f64,
@@ -121,8 +138,13 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         activity: graphrun::Activity,
     }
     let mut rows: Vec<Row> = Vec::new();
-    for &n in &a.n {
+    for (&n, &kind) in a.n.iter().flat_map(|n| kinds.iter().map(move |k| (n, k))) {
         let mut cfg = Config::paper().with_fleet(n);
+        cfg.graph.lockstep_wake = kind;
+        let wake = serde_json::to_value(kind)?
+            .as_str()
+            .unwrap_or("?")
+            .to_owned();
         let staggers = graphrun::fit_staggers(&mut cfg);
         cfg.duration = a.duration;
         if a.configured_priorities || a.equal_priorities {
@@ -135,9 +157,9 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
             t.observer.priority = p;
             t.controller.priority = p;
         }
-        let cfg_path = work.path.join(format!("n{n}.toml"));
+        let cfg_path = work.path.join(format!("n{n}-{wake}.toml"));
         graphrun::write_config(&cfg, &cfg_path)?;
-        let out = work.path.join(format!("lockstep-n{n}"));
+        let out = work.path.join(format!("lockstep-n{n}-{wake}"));
         let t0 = Instant::now();
         let run = graphrun::launch(&LaunchSpec {
             config: &cfg_path,
@@ -156,9 +178,12 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         let ip_wall = median(walls);
         let loop_s = run.report["loop_s"].as_f64().unwrap_or(f64::NAN);
         let factor = run.report["realtime_factor"].as_f64().unwrap_or(f64::NAN);
-        println!("# N = {n:<3}     {}", run.describe_conditions());
         println!(
-            "# N = {n:<3}     lockstep cpu {}, exit {:?}, iceoryx2 files left: {}; foreign real-time processes: {}",
+            "# N = {n:<3}     wake {wake}: {}",
+            run.describe_conditions()
+        );
+        println!(
+            "# N = {n:<3}     wake {wake}: lockstep cpu {}, exit {:?}, iceoryx2 files left: {}; foreign real-time processes: {}",
             cfg.graph
                 .lockstep_cpu
                 .map_or("per task".into(), |c| c.to_string()),
@@ -178,6 +203,7 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         let _ = std::io::stdout().flush();
         rows.push(Row {
             n,
+            wake,
             procs: run.report["processes"].as_u64().unwrap_or(0),
             steps: cfg.steps(),
             loop_s,
@@ -196,8 +222,9 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
 
     println!();
     println!(
-        "{:>4} {:>6} {:>11} {:>9} {:>10} {:>12} {:>9} {:>10} {:>9}",
+        "{:>4} {:>9} {:>6} {:>11} {:>9} {:>10} {:>12} {:>9} {:>10} {:>9}",
         "N",
+        "wake",
         "procs",
         "lockstep s",
         "x real",
@@ -212,8 +239,9 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         let ls = r.steps as f64 / r.loop_s;
         let ip = r.steps as f64 / r.ip_wall;
         println!(
-            "{:>4} {:>6} {:>11.3} {:>9.1} {:>10.0} {:>12.4} {:>9.0} {:>10.0} {:>9.4}",
+            "{:>4} {:>9} {:>6} {:>11.3} {:>9.1} {:>10.0} {:>12.4} {:>9.0} {:>10.0} {:>9.4}",
             r.n,
+            r.wake,
             r.procs,
             r.loop_s,
             r.factor,
@@ -226,8 +254,9 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
     }
     println!();
     println!(
-        "{:>4} {:>10} {:>11} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
+        "{:>4} {:>9} {:>10} {:>11} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10}",
         "N",
+        "wake",
         "us / step",
         "plant wait",
         "sum exec",
@@ -263,8 +292,9 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         let ctl = sum(&|n| n.starts_with("controller."));
         let ip_us = r.ip_wall * 1e6 / r.steps as f64;
         println!(
-            "{:>4} {:>10.2} {:>11.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>10.2}",
+            "{:>4} {:>9} {:>10.2} {:>11.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>10.2}",
             r.n,
+            r.wake,
             wall_us,
             plant_wait,
             all,
@@ -280,6 +310,7 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         let ip = r.steps as f64 / r.ip_wall;
         let mut j = r.run.summary_json();
         j["n"] = json!(r.n);
+        j["wake"] = json!(r.wake);
         j["staggers_us"] = json!({"observer": r.staggers.0, "controller": r.staggers.1});
         j["steps"] = json!(r.steps);
         j["foreign_activity"] = json!(r.activity);
@@ -303,11 +334,13 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         println!("(data-flow priorities: only the plant is preempted, by the sensor inside its publish, which its clock counts as wait; every other exec is the task's own)");
     }
     println!();
-    let paper = rows.iter().find(|r| r.n == 5);
-    let goal = paper.map(|r| r.factor >= 20.0);
-    match paper {
-        Some(r) => println!(
-            "goal: paper setup (N = 5) at least 20x real time through the graph: {:.1}x ({}){}",
+    let paper: Vec<&Row> = rows.iter().filter(|r| r.n == 5).collect();
+    let goal =
+        (!paper.is_empty()).then(|| paper.iter().map(|r| r.factor >= 20.0).collect::<Vec<_>>());
+    for r in &paper {
+        println!(
+            "goal: paper setup (N = 5) at least 20x real time through the graph, wake {}: {:.1}x ({}){}",
+            r.wake,
             r.factor,
             if r.factor >= 20.0 { "met" } else { "NOT met" },
             if conditions_ok {
@@ -315,19 +348,19 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
             } else {
                 " (real-time treatment not granted)"
             }
-        ),
-        None => println!(
-            "goal: paper setup (N = 5) at least 20x real time: not decidable (N = 5 not run)"
-        ),
+        );
+    }
+    if paper.is_empty() {
+        println!("goal: paper setup (N = 5) at least 20x real time: not decidable (N = 5 not run)");
     }
     Ok(json!({
         "bench": "throughput",
         "machine": machine,
         "flotilla": exe,
-        "settings": {"n": a.n, "duration_s": a.duration, "reps_inprocess": a.reps, "equal_priorities": a.equal_priorities, "configured_priorities": a.configured_priorities},
+        "settings": {"n": a.n, "wake": a.wake, "duration_s": a.duration, "reps_inprocess": a.reps, "equal_priorities": a.equal_priorities, "configured_priorities": a.configured_priorities},
         "conditions": {"all_rt_granted": conditions_ok},
         "rows": out_rows,
         "work_dir": work.path, "kept": a.keep,
-        "goals": {"paper_at_least_20x": goal, "paper_realtime_factor": paper.map(|r| r.factor)},
+        "goals": {"paper_at_least_20x": goal, "paper_realtime_factor": paper.iter().map(|r| json!({"wake": r.wake, "factor": r.factor})).collect::<Vec<_>>()},
     }))
 }

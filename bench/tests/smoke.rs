@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Mutex;
 
-use serde_json::Value;
+use serde_json::{json, Value};
 
 /// The benchmarks pin and busy-poll: never run two at once.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -311,6 +311,8 @@ fn throughput_runs_tiny_and_cleans_up() {
         "1",
         "--duration",
         "0.5",
+        "--wake",
+        "futex,semaphore",
         "--json",
         path.to_str().unwrap(),
     ]);
@@ -332,8 +334,12 @@ fn throughput_runs_tiny_and_cleans_up() {
     }
     assert_eq!(v["bench"], "throughput");
     let rows = v["rows"].as_array().expect("rows");
-    assert_eq!(rows.len(), 1);
+    assert_eq!(rows.len(), 2, "one row per wake-up kind");
     assert_runs_clean(rows);
+    assert_eq!(
+        (&rows[0]["wake"], &rows[1]["wake"]),
+        (&json!("futex"), &json!("semaphore"))
+    );
     let r = &rows[0];
     assert_eq!(r["n"], 1);
     assert_eq!(r["processes"], 4);
