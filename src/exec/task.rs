@@ -289,6 +289,10 @@ pub fn main(args: &TaskArgs) -> Result<()> {
 /// every subscriber slot (128 by default) on each loan and send.
 fn transport_options(cfg: &Config, mode: Mode) -> TransportOptions {
     let mut o = TransportOptions::default();
+    // Nodes per service: the sensor block is read by all 2N + 1 other tasks, and with
+    // semaphore events each listener's ticker is a node too (a fleet of more than 66
+    // vessels would not fit the default 136).
+    o.max_nodes = o.max_nodes.max(4 * cfg.vessels.len() + 8);
     if mode == Mode::Lockstep {
         let n = cfg.vessels.len();
         o.max_subscribers = 2 * n + 2;
@@ -1112,6 +1116,10 @@ mod tests {
         let n = c.vessels.len();
         assert_eq!(o.max_subscribers, 2 * n + 2);
         assert_eq!((o.max_listeners, o.max_notifiers), (n + 1, n + 2));
+        let big = Config::paper().with_fleet(100);
+        for mode in [Mode::Lockstep, Mode::Realtime] {
+            assert!(transport_options(&big, mode).max_nodes >= 4 * 100 + 8);
+        }
         assert_eq!(
             transport_options(&c, Mode::Realtime).max_subscribers,
             TransportOptions::default().max_subscribers
