@@ -762,6 +762,7 @@ fn build_report(
         },
     });
     let mut report = report;
+    report["lockstep_wake"] = json!((mode == Mode::Lockstep).then_some(cfg.graph.lockstep_wake));
     let mut soak_ok = true;
     if let Some(o) = soak {
         let (section, ok) = soak_checks(
@@ -1011,7 +1012,8 @@ fn print_report(
     if mode == Mode::Lockstep {
         if let (Some(l), Some(f)) = (r["loop_s"].as_f64(), r["realtime_factor"].as_f64()) {
             let ip = r["inprocess_wall_s"].as_f64().unwrap_or(f64::NAN);
-            println!("lockstep: {} s simulated in {l:.3} s ({f:.1}x real time); in-process {ip:.3} s ({:.0}x slower through the graph)", cfg.duration, l / ip);
+            let wake = r["lockstep_wake"].as_str().unwrap_or("?");
+            println!("lockstep ({wake} wake-ups): {} s simulated in {l:.3} s ({f:.1}x real time); in-process {ip:.3} s ({:.0}x slower through the graph)", cfg.duration, l / ip);
         }
     }
     let opt = |x: Option<f64>| {

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use common::*;
 
-fn trajectories_equal(args: &[&str], name: &str) {
+fn trajectories_equal(args: &[&str], name: &str) -> serde_json::Value {
     let (a, b) = (
         TmpDir::new(&format!("{name}-ls")),
         TmpDir::new(&format!("{name}-ip")),
@@ -40,6 +40,7 @@ fn trajectories_equal(args: &[&str], name: &str) {
     assert_eq!(r["tasks"].as_array().unwrap().len(), 12);
     assert_eq!(r["metrics"], r["timing_vs_convergence"]["inprocess"]);
     assert_clean(&r);
+    r
 }
 
 #[test]
@@ -64,20 +65,22 @@ fn lockstep_with_futex_wake_ups_equals_in_process_and_leaves_no_wake_file() {
     let d = TmpDir::new("futex-cfg");
     let cfg = wake_config(&d, "futex");
     // assert_clean (inside) checks /dev/shm for the run's prefix, wake files included.
-    trajectories_equal(
+    let r = trajectories_equal(
         &["--config", cfg.to_str().unwrap(), "--duration", "2"],
         "futex",
     );
+    assert_eq!(r["lockstep_wake"], "futex");
 }
 
 #[test]
 fn lockstep_with_semaphore_events_equals_in_process_and_leaves_nothing() {
     let d = TmpDir::new("sem-cfg");
     let cfg = wake_config(&d, "semaphore");
-    trajectories_equal(
+    let r = trajectories_equal(
         &["--config", cfg.to_str().unwrap(), "--duration", "2"],
         "semaphore",
     );
+    assert_eq!(r["lockstep_wake"], "semaphore");
 }
 
 #[test]
