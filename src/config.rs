@@ -161,8 +161,9 @@ pub struct GraphConfig {
     /// that on one CPU a producer notifies all its consumers before any of them runs
     /// (0: each task's own `priority`, as in real time).
     pub lockstep_priority: i32,
-    /// Lockstep wake-ups: iceoryx2 event services (as issue 4 asks) or futex words in the
-    /// run's shared memory (fewer system calls per step; see docs/BENCHMARKS.md).
+    /// Lockstep wake-ups: futex words in the run's shared memory (the default, the
+    /// cheapest), or iceoryx2 event services over unix datagrams or over semaphores
+    /// (docs/architecture.md 3.2, docs/BENCHMARKS.md).
     pub lockstep_wake: LockstepWake,
     /// Real time: pin vessel i's observer and controller to (their kind's `cpu` + i) mod
     /// the CPU count, spreading large fleets over every CPU instead of one (false: every
@@ -187,17 +188,17 @@ impl Default for GraphConfig {
             timing_log_s: 60.0,
             lockstep_priority: 80,
             spread_vessels: false,
-            lockstep_wake: LockstepWake::Iceoryx2,
+            lockstep_wake: LockstepWake::Futex,
             tasks: GraphTasks::default(),
         }
     }
 }
 
-/// How lockstep tasks wake each other.
+/// How lockstep tasks wake each other (`runtime::transport::Wake`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LockstepWake {
-    /// iceoryx2 event services (unix datagrams).
+    /// iceoryx2 event services of the `ipc` service (unix datagrams).
     Iceoryx2,
     /// Futex words in a shared-memory file of the run.
     Futex,

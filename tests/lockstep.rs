@@ -45,31 +45,31 @@ fn trajectories_equal(args: &[&str], name: &str) -> serde_json::Value {
 
 #[test]
 fn lockstep_equals_in_process_for_the_paper_configuration() {
-    trajectories_equal(&[], "paper");
+    let r = trajectories_equal(&[], "paper");
+    assert_eq!(r["lockstep_wake"], "futex", "the default wake-up kind");
+}
+
+#[test]
+fn lockstep_with_iceoryx2_datagram_events_equals_in_process() {
+    let d = TmpDir::new("ice-cfg");
+    let cfg = wake_config(&d, "iceoryx2");
+    let r = trajectories_equal(
+        &["--config", cfg.to_str().unwrap(), "--duration", "2"],
+        "iceoryx2",
+    );
+    assert_eq!(r["lockstep_wake"], "iceoryx2");
 }
 
 /// The paper configuration with `graph.lockstep_wake = kind`, written into `d`.
 fn wake_config(d: &TmpDir, kind: &str) -> std::path::PathBuf {
     let cfg = d.path().join(format!("{kind}.toml"));
     let toml = paper_toml().replace(
-        "lockstep_wake = \"iceoryx2\"",
+        "lockstep_wake = \"futex\"",
         &format!("lockstep_wake = \"{kind}\""),
     );
     assert!(toml.contains(&format!("lockstep_wake = \"{kind}\"")));
     std::fs::write(&cfg, toml).unwrap();
     cfg
-}
-
-#[test]
-fn lockstep_with_futex_wake_ups_equals_in_process_and_leaves_no_wake_file() {
-    let d = TmpDir::new("futex-cfg");
-    let cfg = wake_config(&d, "futex");
-    // assert_clean (inside) checks /dev/shm for the run's prefix, wake files included.
-    let r = trajectories_equal(
-        &["--config", cfg.to_str().unwrap(), "--duration", "2"],
-        "futex",
-    );
-    assert_eq!(r["lockstep_wake"], "futex");
 }
 
 #[test]

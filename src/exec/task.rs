@@ -1106,10 +1106,10 @@ mod tests {
     #[test]
     fn the_configured_lockstep_wake_reaches_the_transport() {
         let mut c = Config::paper();
-        assert_eq!(transport_options(&c, Mode::Lockstep).wake, Wake::Iceoryx2);
-        c.graph.lockstep_wake = LockstepWake::Futex;
+        assert_eq!(transport_options(&c, Mode::Lockstep).wake, Wake::Futex);
+        c.graph.lockstep_wake = LockstepWake::Iceoryx2;
         let o = transport_options(&c, Mode::Lockstep);
-        assert_eq!(o.wake, Wake::Futex);
+        assert_eq!(o.wake, Wake::Iceoryx2);
         c.graph.lockstep_wake = LockstepWake::Semaphore;
         let o = transport_options(&c, Mode::Lockstep);
         assert_eq!(o.wake, Wake::Semaphore);
