@@ -5,6 +5,7 @@ mod conditions;
 mod cyclictest;
 mod graph;
 mod graphrun;
+mod ring;
 mod scale;
 mod stats;
 mod throughput;
@@ -54,6 +55,12 @@ enum Cmd {
     Throughput(throughput::ThroughputArgs),
     /// The real-time graph for growing fleets: CPU, jitter, misses, latency; table and PNG.
     Scale(scale::ScaleArgs),
+    /// The bare cost of a lockstep step's wake-ups: P processes on one CPU wake each other in
+    /// a ring (listener i -> notifier i+1), per wake-up kind; us per hop and per round.
+    WakeRing(ring::RingArgs),
+    /// A ring member of `wake-ring` (started by it; not for direct use).
+    #[command(hide = true)]
+    WakeRingPeer(ring::RingPeerArgs),
     /// The pong side of `transport` (started by it; not for direct use).
     #[command(hide = true)]
     TransportPeer(transport::PeerArgs),
@@ -68,6 +75,8 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     let out = match cli.cmd {
         Cmd::TransportPeer(a) => return transport::peer(a),
+        Cmd::WakeRingPeer(a) => return ring::peer(a),
+        Cmd::WakeRing(a) => ring::run(&a)?,
         Cmd::Transport(a) => transport::run(&a)?,
         Cmd::Timer(a) => timer::run(&a)?,
         Cmd::Graph(a) => graph::run(&a)?,

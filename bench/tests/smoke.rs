@@ -412,3 +412,79 @@ fn scale_runs_tiny_plots_and_cleans_up() {
     assert!(v["goals"]["n50_p99_within_2x_of_n5"].is_null());
     assert_work_dir_removed(&v);
 }
+
+#[test]
+fn wake_ring_runs_tiny_and_cleans_up() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let path = json_path("wake-ring");
+    let (stdout, v) = run(&[
+        "wake-ring",
+        "--procs",
+        "3",
+        "--rounds",
+        "200",
+        "--reps",
+        "1",
+        "--wake",
+        "futex,semaphore",
+        "--json",
+        path.to_str().unwrap(),
+    ]);
+    for needle in [
+        "hop us med",
+        "round us min",
+        "# member 0",
+        "# members",
+        "clocksource",
+        "iceoryx2 files left after cleanup: none",
+    ] {
+        assert!(stdout.contains(needle), "missing {needle:?} in\n{stdout}");
+    }
+    assert_eq!(v["bench"], "wake-ring");
+    for k in ["cpus", "kernel", "cpu_model", "clocksource"] {
+        assert!(!v["machine"][k].is_null(), "machine.{k}");
+    }
+    let members = v["conditions"]["members"].as_array().expect("members");
+    assert_eq!(members.len(), 3);
+    for m in members {
+        for k in ["fifo_granted", "affinity_granted"] {
+            assert!(m["rt"][k].is_boolean(), "{k} of {m}");
+        }
+    }
+    let rows = v["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 2, "one row per wake-up kind");
+    assert_eq!(
+        (&rows[0]["wake"], &rows[1]["wake"]),
+        (&json!("futex"), &json!("semaphore"))
+    );
+    for r in rows {
+        assert_eq!(r["reps"], 1, "{r}");
+        for k in ["median", "min"] {
+            let hop = r["hop_us"][k].as_f64().expect(k);
+            let round = r["round_us"][k].as_f64().expect(k);
+            assert!(hop > 0.0, "hop {k} = {hop} in {r}");
+            assert!((round - 3.0 * hop).abs() < 1e-6 * round, "{r}");
+        }
+        assert_eq!(r["round_distribution_us"]["count"], 200, "{r}");
+    }
+
+    // Nothing left behind, and every ring member was reaped.
+    assert_eq!(v["leftovers"], Value::Array(vec![]));
+    let prefix = v["iceoryx2_prefix"].as_str().expect("prefix");
+    assert!(prefix.starts_with("flring-"), "{prefix}");
+    assert!(
+        shm_with_prefix(prefix).is_empty(),
+        "{:?}",
+        shm_with_prefix(prefix)
+    );
+    let root = v["iceoryx2_root"].as_str().expect("root");
+    assert!(!Path::new(root).exists(), "{root} left behind");
+    for m in &members[1..] {
+        let pid = m["pid"].as_u64().expect("pid");
+        let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        assert!(
+            !String::from_utf8_lossy(&cmdline).contains("wake-ring-peer"),
+            "ring member {pid} still there"
+        );
+    }
+}
