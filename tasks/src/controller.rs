@@ -85,7 +85,8 @@ impl Bounds {
     /// beta(t) = beta_inf + (beta_0 - beta_inf) exp(-k t), eq 53.
     #[inline]
     pub fn at(&self, t: f64) -> BoundsAt {
-        let e = (-self.rate * t).exp();
+        // Memoised: every vessel's controller evaluates it at the same t.
+        let e = crate::math::exp_memo(-self.rate * t);
         BoundsAt {
             hi: self.hi_inf + (self.hi0 - self.hi_inf) * e,
             lo: self.lo_inf + (self.lo0 - self.lo_inf) * e,
@@ -193,12 +194,10 @@ impl Controller {
     }
 
     /// The virtual world-frame velocity w (so that P = J^T w) and the barrier gradient
-    /// dV1/dz for error z, bounds b, reference velocity deta_d.
-    ///
-    /// The finite-time terms' three sig^alpha are evaluated together ([`SigPow`]) after the
-    /// per-component pass has found their arguments and gains.
+    /// dV1/dz for error z, bounds b, reference velocity deta_d, without the finite-time
+    /// term; and that term's arguments and gains: with it, w_j = w_j - gain_j sig^a(arg_j).
     #[inline]
-    fn virtual_velocity(&self, z: &V3, b: &BoundsAt, deta_d: &V3) -> (V3, V3) {
+    fn virtual_velocity(&self, z: &V3, b: &BoundsAt, deta_d: &V3) -> (V3, V3, V3, V3) {
         let mut w = *deta_d;
         let mut grad = V3::zeros();
         // The finite-time term of component j is -gain[j] sig^a(arg[j]).
@@ -237,13 +236,7 @@ impl Controller {
                 }
             }
         }
-        if self.features.finite_time {
-            let s = self.sig.sig3(&arg);
-            for j in 0..3 {
-                w[j] -= gain[j] * s[j];
-            }
-        }
-        (w, grad)
+        (w, grad, arg, gain)
     }
 
     /// One control step at time t: measured pose `eta` (heading unwrapped), HGO estimate
@@ -261,14 +254,32 @@ impl Controller {
         let mut z = eta - r.eta;
         z.z = wrap_angle(z.z);
         let b = self.bounds.at(t);
-        let (sn, cs) = eta.z.sin_cos();
-        let (w, grad) = self.virtual_velocity(&z, &b, &r.deta);
-        // Virtual control P = J^-1 w (eq 36) and the DSC filter (eq 25), P_F(0) = P(0).
-        let p = world_to_body(sn, cs, &w);
+        let (sn, cs) = crate::math::sin_cos(eta.z);
+        let (mut w, grad, arg, gain) = self.virtual_velocity(&z, &b, &r.deta);
+        let ft = self.features.finite_time;
         if !self.started {
-            self.pf = p;
+            // P_F(0) = P(0) (eq 25): the first step needs P, and so sig^alpha(arg), before z2.
+            let mut w0 = w;
+            if ft {
+                w0 -= gain.component_mul(&self.sig.sig3(&arg));
+            }
+            self.pf = world_to_body(sn, cs, &w0);
             self.started = true;
         }
+        // z2 (eq 24) and the finite-time terms of eqs 36 and 46: the six sig^alpha
+        // together ([`SigPow`]).
+        let z2 = nu_hat - self.pf;
+        let sig_z2 = if ft {
+            let s = self.sig.lanes([arg.x, arg.y, arg.z, z2.x, z2.y, z2.z]);
+            for j in 0..3 {
+                w[j] -= gain[j] * s[j];
+            }
+            V3::new(s[3], s[4], s[5])
+        } else {
+            V3::zeros()
+        };
+        // Virtual control P = J^-1 w (eq 36) and the DSC filter (eq 25).
+        let p = world_to_body(sn, cs, &w);
         let dpf = (p - self.pf) / self.p.filter_tau;
         // Exact discretisation of eq 25 over h (stable for any h, e.g. a late cycle).
         // (recomputed only when h really changes: logical steps differ from h by rounding)
@@ -276,14 +287,12 @@ impl Controller {
             self.decay_h = h;
             self.decay = (-h / self.p.filter_tau).exp();
         }
-        let z2 = nu_hat - self.pf; // eq 24
         let f_hat = self.rbf.eval(nu_hat);
-        let ft = if self.features.finite_time { 1.0 } else { 0.0 };
         // Eq 46: the coupling J^T dV1/dz cancels the cross term of step 1.
         let couple = world_to_body(sn, cs, &grad) * self.p.coupling_gain;
         let mut tau = -self.c3.component_mul(&z2)
-            - if ft != 0.0 {
-                self.c4.component_mul(&self.sig.sig3(&z2))
+            - if ft {
+                self.c4.component_mul(&sig_z2)
             } else {
                 V3::zeros()
             }

@@ -86,7 +86,7 @@ impl Hgo {
 
     /// The body-frame velocity estimate nu_hat = J^T(psi) eta'_hat of eq 24.
     pub fn body_velocity(deta_hat: &V3, psi: f64) -> V3 {
-        let (s, c) = psi.sin_cos();
+        let (s, c) = crate::math::sin_cos(psi);
         world_to_body(s, c, deta_hat)
     }
 }

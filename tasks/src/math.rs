@@ -1,5 +1,6 @@
 //! Small numeric helpers shared by the algorithms.
 
+use std::cell::Cell;
 use std::sync::{Arc, Mutex};
 
 use crate::V3;
@@ -226,10 +227,79 @@ pub fn rotate_small(s0: f64, c0: f64, psi0: f64, psi1: f64) -> (f64, f64) {
     if d.abs() > 0.05 {
         return psi1.sin_cos();
     }
+    // The nested factors d^2 / ((2n)(2n + 1)) and d^2 / ((2n - 1)(2n)) of the series, with
+    // the divisions as products by the (rounded) reciprocals: each factor is then off by
+    // an ulp more at most, a relative 1e-16 of a correction below 1e-3.
+    const R: [f64; 7] = [
+        1.0 / 6.0,
+        1.0 / 20.0,
+        1.0 / 42.0,
+        1.0 / 12.0,
+        1.0 / 30.0,
+        1.0 / 56.0,
+        0.5,
+    ];
     let d2 = d * d;
-    let sd = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0)));
-    let cd = 1.0 - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0)));
+    let sd = d * (1.0 - d2 * R[0] * (1.0 - d2 * R[1] * (1.0 - d2 * R[2])));
+    let cd = 1.0 - d2 * R[6] * (1.0 - d2 * R[3] * (1.0 - d2 * R[4] * (1.0 - d2 * R[5])));
     (s0 * cd + c0 * sd, c0 * cd - s0 * sd)
+}
+
+/// A per-thread memo of a function of one f64 with up to two results: (bits of x, results)
+/// per slot, direct-mapped by the bits of x.
+type Memo<const N: usize> = [Cell<(u64, f64, f64)>; N];
+
+thread_local! {
+    /// [`sin_cos`]'s memo; every slot starts as x = +0: (sin 0, cos 0) = (0, 1).
+    static SIN_COS_MEMO: Memo<64> = const { [const { Cell::new((0, 0.0, 1.0)) }; 64] };
+    /// [`exp_memo`]'s memo; every slot starts as x = +0: exp 0 = 1.
+    static EXP_MEMO: Memo<8> = const { [const { Cell::new((0, 1.0, 0.0)) }; 8] };
+}
+
+/// Looks x up in `memo`, calling `f` and remembering its result on a miss.
+#[inline(always)]
+fn memoised<const N: usize>(
+    memo: &'static std::thread::LocalKey<Memo<N>>,
+    x: f64,
+    f: impl FnOnce(f64) -> (f64, f64),
+) -> (f64, f64) {
+    let bits = x.to_bits();
+    // Fibonacci hashing: the top log2(N) bits of bits * 2^64 / phi pick the slot.
+    let slot = (bits.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> (64 - N.trailing_zeros())) as usize;
+    memo.with(|m| {
+        let e = &m[slot % N];
+        let (key, a, b) = e.get();
+        if key == bits {
+            (a, b)
+        } else {
+            let (a, b) = f(x);
+            e.set((bits, a, b));
+            (a, b)
+        }
+    })
+}
+
+/// `x.sin_cos()`, remembered per thread in a small direct-mapped table keyed by the bits
+/// of x, so that repeated evaluations at the same angle cost a lookup.
+///
+/// In one process the roles evaluate the same angles several times per step: the
+/// sensor's J(psi) (eq 24), the controller's J(psi) (eqs 36, 46) and the plant's first RK4
+/// stage (eq 2) all rotate by the same measured heading, and every vessel's reference
+/// evaluates the leader's heading at the same time. The result is the same bits as
+/// `x.sin_cos()` for every x (a hit returns what `sin_cos` returned for the same bits; a
+/// miss calls it), so it changes nothing but the time: executors with one role per
+/// process simply miss more often.
+#[inline]
+pub fn sin_cos(x: f64) -> (f64, f64) {
+    memoised(&SIN_COS_MEMO, x, f64::sin_cos)
+}
+
+/// `x.exp()`, remembered per thread like [`sin_cos`]: every controller evaluates the
+/// bounds of eq 53 at the same time, so the fleet computes exp(-k t) once per step. The
+/// same bits as `x.exp()` for every x.
+#[inline]
+pub fn exp_memo(x: f64) -> f64 {
+    memoised(&EXP_MEMO, x, |x| (x.exp(), 0.0)).0
 }
 
 /// The rotation J(psi) of eq 2 applied to a body-frame vector: world = J(psi) body.
@@ -439,6 +509,49 @@ mod tests {
         assert!(worst < 1e-14, "worst error {worst}");
         // Beyond the guard it is sin_cos itself.
         assert_eq!(rotate_small(0.0, 1.0, 0.0, 0.3), 0.3f64.sin_cos());
+    }
+
+    #[test]
+    fn memoised_sin_cos_and_exp_are_the_functions_bit_for_bit() {
+        let same = |x: f64| {
+            let (s, c) = sin_cos(x);
+            let (se, ce) = x.sin_cos();
+            s.to_bits() == se.to_bits() && c.to_bits() == ce.to_bits()
+        };
+        let mut rng = SplitMix64(3);
+        // Fresh angles, repeated ones (hits) and many colliding ones (misses that replace
+        // slots), interleaved; then special values.
+        let xs: Vec<f64> = (0..500).map(|_| 40.0 * (rng.unit() - 0.5)).collect();
+        for round in 0..4 {
+            for (i, &x) in xs.iter().enumerate() {
+                assert!(same(x), "round {round}, x = {x}");
+                if i % 3 == 0 {
+                    assert!(same(xs[i / 2]));
+                }
+            }
+        }
+        for x in [
+            0.0,
+            -0.0,
+            1e-300,
+            -5e-324,
+            1e300,
+            f64::MAX,
+            f64::INFINITY,
+            -f64::INFINITY,
+        ] {
+            assert!(same(x), "x = {x:e}");
+            assert!(same(x), "x = {x:e} (hit)");
+        }
+        assert!(sin_cos(f64::NAN).0.is_nan() && sin_cos(f64::NAN).1.is_nan());
+        for &x in xs
+            .iter()
+            .chain(&[0.0, -0.0, -745.5, 709.9, 1e-310, f64::INFINITY])
+        {
+            for _ in 0..2 {
+                assert_eq!(exp_memo(-x).to_bits(), (-x).exp().to_bits(), "exp({})", -x);
+            }
+        }
     }
 
     #[test]

@@ -77,7 +77,7 @@ pub fn rk4_step_with(
     use crate::math::rotate_small;
     let [d0, dm, d1] = d;
     let psi = s.eta.z;
-    let (s0, c0) = psi.sin_cos();
+    let (s0, c0) = crate::math::sin_cos(psi);
     let k1 = derivative_sc(model, s, s0, c0, tau, d0);
     let s2 = axpy(s, 0.5 * h, &k1);
     let (sn, cs) = rotate_small(s0, c0, psi, s2.eta.z);

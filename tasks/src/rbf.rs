@@ -224,9 +224,18 @@ impl Rbf {
     pub fn update(&mut self, z2: &V3, h: f64) {
         let (keep, pull, push) = self.step_factors(z2, h);
         let mut s = V3::zeros();
-        for (w, &phi) in self.weights.iter_mut().zip(&self.phi) {
-            *w = w.component_mul(&keep) + pull + push * phi;
-            s += w.component_mul(w);
+        if pull == V3::zeros() {
+            // theta_0 = 0 (or delta = 0): the same step without adding zero (which could
+            // only change the sign of an exact zero).
+            for (w, &phi) in self.weights.iter_mut().zip(&self.phi) {
+                *w = w.component_mul(&keep) + push * phi;
+                s += w.component_mul(w);
+            }
+        } else {
+            for (w, &phi) in self.weights.iter_mut().zip(&self.phi) {
+                *w = w.component_mul(&keep) + pull + push * phi;
+                s += w.component_mul(w);
+            }
         }
         self.norms = s.map(f64::sqrt);
     }

@@ -63,7 +63,7 @@ impl Leader {
     #[inline]
     fn at_with(&self, t: f64) -> (PoseRef, (f64, f64)) {
         let psi = self.psi0 + self.omega * t;
-        let (sn, cs) = psi.sin_cos();
+        let (sn, cs) = crate::math::sin_cos(psi);
         let (r, w, s) = (self.radius, self.omega, self.s);
         let p = PoseRef {
             eta: V3::new(
