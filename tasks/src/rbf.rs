@@ -32,6 +32,10 @@ pub struct Rbf {
     weights: Vec<V3>,
     /// Per-axis norms of `weights`, kept current by every change of the weights.
     norms: V3,
+    /// The weights after the step prepared by [`Rbf::eval_step`], and their norms
+    /// ([`Rbf::commit`] makes them current).
+    next: Vec<V3>,
+    next_norms: V3,
     /// Basis values of the last evaluation, one per node.
     phi: Vec<f64>,
     /// Scratch one-dimensional Gaussians per input.
@@ -119,6 +123,8 @@ impl Rbf {
             theta0,
             weights: vec![theta0; nodes],
             norms: V3::zeros(),
+            next: vec![theta0; nodes],
+            next_norms: V3::zeros(),
             phi: vec![0.0; nodes],
             spacing,
         };
@@ -240,6 +246,65 @@ impl Rbf {
         self.norms = s.map(f64::sqrt);
     }
 
+    /// [`Rbf::eval`] and [`Rbf::update`] in one pass over the nodes: returns f_hat at `nu`
+    /// with the current weights (eq 17) and prepares the weights after one step of eq 45
+    /// with `z2` over `h`, which [`Rbf::commit`] makes current (a caller that finds the
+    /// step's results unusable does not commit, and the weights stay as they were).
+    /// The same operations in the same order: `eval_step` then `commit` equals `eval` then
+    /// `update` bit for bit, with one pass over the weights instead of two.
+    pub fn eval_step(&mut self, nu: &V3, z2: &V3, h: f64) -> V3 {
+        self.gaussians(nu);
+        let (keep, pull, push) = self.step_factors(z2, h);
+        if pull == V3::zeros() {
+            self.fused_pass::<false>(&keep, &pull, &push)
+        } else {
+            self.fused_pass::<true>(&keep, &pull, &push)
+        }
+    }
+
+    /// The loop of [`Rbf::eval_step`]; `PULL` false leaves out the zero `pull` as
+    /// [`Rbf::update`] does.
+    #[inline]
+    fn fused_pass<const PULL: bool>(&mut self, keep: &V3, pull: &V3, push: &V3) -> V3 {
+        let mut out = V3::zeros();
+        let mut s = V3::zeros();
+        let [g0, g1, g2] = &self.g;
+        let mut nodes = self
+            .weights
+            .iter()
+            .zip(self.next.iter_mut())
+            .zip(self.phi.iter_mut());
+        for &gu in g0 {
+            for &gv in g1 {
+                let guv = gu * gv;
+                for &gr in g2 {
+                    let Some(((w, next), phi_k)) = nodes.next() else {
+                        break;
+                    };
+                    let phi = guv * gr;
+                    *phi_k = phi;
+                    out += w * phi;
+                    let x = if PULL {
+                        w.component_mul(keep) + pull + push * phi
+                    } else {
+                        w.component_mul(keep) + push * phi
+                    };
+                    s += x.component_mul(&x);
+                    *next = x;
+                }
+            }
+        }
+        self.next_norms = s.map(f64::sqrt);
+        out
+    }
+
+    /// Makes the weights prepared by the last [`Rbf::eval_step`] current.
+    #[inline]
+    pub fn commit(&mut self) {
+        std::mem::swap(&mut self.weights, &mut self.next);
+        self.norms = self.next_norms;
+    }
+
     /// The weights, one row per node.
     pub fn weights(&self) -> &[V3] {
         &self.weights
@@ -348,6 +413,48 @@ mod tests {
         }
         n.set_weights(&[[3.0, 4.0, 0.0]]);
         assert_eq!(n.weight_norms(), n.compute_norms());
+    }
+
+    #[test]
+    fn fused_step_equals_eval_then_update_bit_for_bit() {
+        for p in [
+            RbfParams::default(),
+            RbfParams {
+                centres_u: vec![-2.0, -1.0, 0.0, 1.0, 2.0],
+                centres_v: vec![-0.3, 0.1, 0.5, 0.9],
+                centres_r: vec![0.25],
+                width: 0.7,
+                theta0: [0.3, -0.2, 0.0],
+                ..Default::default()
+            },
+        ] {
+            let mut fused = Rbf::new(&p);
+            let mut split = Rbf::new(&p);
+            for i in 0..2000 {
+                let x = i as f64 * 0.001;
+                let nu = V3::new((7.0 * x).sin(), 0.5 * (3.0 * x).cos(), x - 1.5);
+                let z2 = V3::new((5.0 * x).cos(), -0.7 * x, 0.3 * (11.0 * x).sin());
+                let f = fused.eval_step(&nu, &z2, 0.001);
+                fused.commit();
+                let g = split.eval(&nu);
+                split.update(&z2, 0.001);
+                assert_eq!(f, g);
+                assert_eq!(fused.weight_norms(), split.weight_norms());
+            }
+            assert_eq!(fused.weights(), split.weights());
+        }
+    }
+
+    #[test]
+    fn an_uncommitted_step_leaves_the_weights() {
+        let mut n = Rbf::new(&RbfParams::default());
+        let before = n.weights().to_vec();
+        let norms = n.weight_norms();
+        n.eval_step(&V3::new(0.2, -0.1, 0.4), &V3::new(1.0, 0.5, -2.0), 0.001);
+        assert_eq!(n.weights(), &before[..]);
+        assert_eq!(n.weight_norms(), norms);
+        n.commit();
+        assert_ne!(n.weights(), &before[..]);
     }
 
     #[test]
