@@ -203,32 +203,43 @@ impl Controller {
         // The finite-time term of component j is -gain[j] sig^a(arg[j]).
         let mut arg = V3::zeros();
         let mut gain = V3::zeros();
-        for j in 0..3 {
-            let zj = z[j];
-            if !self.features.blf {
-                // Quadratic Lyapunov function 1/2 z^2.
+        // One loop per form (the form is fixed per run), each straight-line code over the
+        // three components that LLVM can run side by side.
+        if !self.features.blf {
+            // Quadratic Lyapunov function 1/2 z^2.
+            for j in 0..3 {
+                let zj = z[j];
                 w[j] += -self.c1[j] * zj;
                 (arg[j], gain[j]) = (zj, self.c2[j]);
                 grad[j] = zj;
-                continue;
             }
-            let (beta, dbeta) = if zj >= 0.0 {
+            return (w, grad, arg, gain);
+        }
+        // The bound on z_j's side and its rate.
+        let side = |j: usize| {
+            if z[j] >= 0.0 {
                 (b.hi[j], b.dhi[j])
             } else {
                 (-b.lo[j], -b.dlo[j])
-            };
-            match self.p.blf_form {
-                BlfForm::Transformed => {
-                    // xi = z / beta (eq 55), V1 = 1/2 log 1/(1 - xi^2) (eq 56).
-                    // w makes xi' = -c1 xi - c2 sig^a(xi): it carries the beta'/beta term.
-                    let xi = (zj / beta).clamp(-XI_MAX, XI_MAX);
+            }
+        };
+        match self.p.blf_form {
+            BlfForm::Transformed => {
+                // xi = z / beta (eq 55), V1 = 1/2 log 1/(1 - xi^2) (eq 56).
+                // w makes xi' = -c1 xi - c2 sig^a(xi): it carries the beta'/beta term.
+                for j in 0..3 {
+                    let (beta, dbeta) = side(j);
+                    let xi = (z[j] / beta).clamp(-XI_MAX, XI_MAX);
                     w[j] += dbeta * xi - self.c1[j] * beta * xi;
                     (arg[j], gain[j]) = (xi, self.c2[j] * beta);
                     grad[j] = xi / (beta * (1.0 - xi * xi));
                 }
-                BlfForm::Literal => {
-                    // Eq 36 as printed, per component, with V1 = 1/2 log b^2/(b^2 - z^2).
-                    let zc = zj.clamp(-XI_MAX * beta, XI_MAX * beta);
+            }
+            BlfForm::Literal => {
+                // Eq 36 as printed, per component, with V1 = 1/2 log b^2/(b^2 - z^2).
+                for j in 0..3 {
+                    let (beta, _) = side(j);
+                    let zc = z[j].clamp(-XI_MAX * beta, XI_MAX * beta);
                     let room = beta * beta - zc * zc;
                     w[j] += -self.c1[j] * zc * room;
                     (arg[j], gain[j]) = (zc, self.c2[j]);
@@ -287,7 +298,8 @@ impl Controller {
             self.decay_h = h;
             self.decay = (-h / self.p.filter_tau).exp();
         }
-        let f_hat = self.rbf.eval(nu_hat);
+        // f_hat (eq 17) and the network's next weights (eq 45), committed below.
+        let f_hat = self.rbf.eval_step(nu_hat, &z2, h);
         // Eq 46: the coupling J^T dV1/dz cancels the cross term of step 1.
         let couple = world_to_body(sn, cs, &grad) * self.p.coupling_gain;
         let mut tau = -self.c3.component_mul(&z2)
@@ -314,7 +326,7 @@ impl Controller {
         } else {
             // Advance the filter and the network (eq 45) only with finite values.
             self.pf = p + (self.pf - p) * self.decay;
-            self.rbf.update(&z2, h);
+            self.rbf.commit();
             self.last_tau = tau;
         }
         ControlOutput {

@@ -204,6 +204,10 @@ pub fn sat(a: f64) -> f64 {
 #[inline]
 pub fn wrap_angle(a: f64) -> f64 {
     use std::f64::consts::PI;
+    if a > -PI && a <= PI {
+        // Already in range (a % 2 pi would return a itself): no fmod.
+        return a;
+    }
     let mut w = a % (2.0 * PI);
     if w <= -PI {
         w += 2.0 * PI;
@@ -221,9 +225,20 @@ pub fn wrap_angle(a: f64) -> f64 {
 /// below delta^9 / 9! < 6e-18 (sin) and delta^10 / 10! < 3e-20 (cos), absolute, so the
 /// result is sin_cos(psi1) to a few ulp (about 1e-15 absolute, with delta itself exact
 /// when psi1 and psi0 are within a factor of 2). Larger |delta| falls back to sin_cos.
+///
+/// For |delta| <= 2^-8 (the usual case: h r / 2 and h r at h = 1 ms) shorter series do:
+/// delta - delta^3/6 + delta^5/120 and 1 - delta^2/2 + delta^4/24, truncated below
+/// delta^7 / 7! < 3e-21 and delta^6 / 6! < 5e-18 (a fiftieth of an ulp of 1), evaluated
+/// with a short dependency chain (the RK4 stages wait for these values).
 #[inline]
 pub fn rotate_small(s0: f64, c0: f64, psi0: f64, psi1: f64) -> (f64, f64) {
     let d = psi1 - psi0;
+    if d.abs() <= 1.0 / 256.0 {
+        let d2 = d * d;
+        let sd = d + (d * d2) * (-1.0 / 6.0 + d2 * (1.0 / 120.0));
+        let cd = (1.0 - 0.5 * d2) + (d2 * d2) * (1.0 / 24.0);
+        return (s0 * cd + c0 * sd, c0 * cd - s0 * sd);
+    }
     if d.abs() > 0.05 {
         return psi1.sin_cos();
     }
@@ -491,6 +506,12 @@ mod tests {
         }
         assert_eq!(wrap_angle(PI), PI);
         assert_eq!(wrap_angle(-PI), PI);
+        // In range it is the identity, as a % 2 pi is there.
+        for a in [0.0, -0.0, 1e-300, 3.0, -3.1, PI - 1e-15, -PI + 1e-15] {
+            assert_eq!(wrap_angle(a).to_bits(), a.to_bits());
+            assert_eq!((a % (2.0 * PI)).to_bits(), a.to_bits());
+        }
+        assert!(wrap_angle(f64::NAN).is_nan());
     }
 
     #[test]
@@ -507,6 +528,24 @@ mod tests {
             }
         }
         assert!(worst < 1e-14, "worst error {worst}");
+        // The short series of |delta| <= 2^-8, densely, and around the switch.
+        let mut worst = 0.0f64;
+        for i in 0..200 {
+            let psi0 = -12.0 + i as f64 * 0.1237;
+            let (s0, c0) = psi0.sin_cos();
+            for j in -2000..=2000 {
+                let psi1 = psi0 + j as f64 * 2.0e-6;
+                let (s, c) = rotate_small(s0, c0, psi0, psi1);
+                let (se, ce) = psi1.sin_cos();
+                worst = worst.max((s - se).abs()).max((c - ce).abs());
+            }
+            for d in [1.0 / 256.0, -1.0 / 256.0, 1.0001 / 256.0, 0.9999 / 256.0] {
+                let (s, c) = rotate_small(s0, c0, psi0, psi0 + d);
+                let (se, ce) = (psi0 + d).sin_cos();
+                worst = worst.max((s - se).abs()).max((c - ce).abs());
+            }
+        }
+        assert!(worst < 1e-15, "worst error {worst}");
         // Beyond the guard it is sin_cos itself.
         assert_eq!(rotate_small(0.0, 1.0, 0.0, 0.3), 0.3f64.sin_cos());
     }
