@@ -253,6 +253,10 @@ impl Controller {
     /// One control step at time t: measured pose `eta` (heading unwrapped), HGO estimate
     /// `nu_hat`, disturbance estimate `tau_d_hat`, desired pose `r`; `h` the time since the previous step (the nominal
     /// step, or longer after a late cycle; 0 repeats the step without advancing the states).
+    ///
+    /// Always inlined (its one caller is the controller role): the output then goes to the
+    /// role's block from registers, without a round trip through a returned struct.
+    #[inline(always)]
     pub fn step(
         &mut self,
         t: f64,

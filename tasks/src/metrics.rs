@@ -13,7 +13,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::controller::{Bounds, BoundsAt};
+use crate::controller::BoundsAt;
 use crate::params::MetricParams;
 use crate::V3;
 
@@ -150,7 +150,18 @@ impl Accumulator {
             };
             self.overshoot[j] = self.overshoot[j].max(past);
         }
-        self.ratio = self.ratio.max(Bounds::ratio(s.bounds, z));
+        // max(ratio, Bounds::ratio(bounds, z)), dividing only for a component that may raise
+        // it (|z_j| > ratio beta_j; rare after the transient).
+        for j in 0..3 {
+            let beta = if z[j] >= 0.0 {
+                s.bounds.hi[j]
+            } else {
+                -s.bounds.lo[j]
+            };
+            if a[j] > self.ratio * beta {
+                self.ratio = self.ratio.max(a[j] / beta);
+            }
+        }
         let end = s.t + s.dt;
         self.last_settled = a.max() <= self.p.settle_band;
         if !self.last_settled {
@@ -229,7 +240,7 @@ mod tests {
 
     #[test]
     fn integrals_and_times_of_a_known_signal() {
-        let b = Bounds::new(&Default::default());
+        let b = crate::controller::Bounds::new(&Default::default());
         let mut acc = Accumulator::new(&MetricParams::default());
         let h = 0.001;
         // z = 0.5 exp(-3t) on x: IAE = 0.5/3 (1 - e^-15), settles into 0.05 at ln(10)/3.
@@ -254,5 +265,42 @@ mod tests {
         assert_eq!(m.hgo_convergence_s, Some(0.0));
         assert_eq!(m.overshoot.x, 0.0);
         assert!((m.constraint_ratio - 0.5).abs() < 1e-3);
+    }
+
+    #[test]
+    fn constraint_ratio_is_the_running_max_of_bounds_ratio() {
+        let b = crate::controller::Bounds::new(&Default::default());
+        let mut acc = Accumulator::new(&MetricParams::default());
+        let mut rng = crate::math::SplitMix64(11);
+        let mut want = 0.0f64;
+        let zero = V3::zeros();
+        for k in 0..20_000 {
+            let t = k as f64 * 1e-3;
+            let bt = b.at(t);
+            // Mostly inside the bounds, now and then a new maximum, both signs.
+            let scale = if k % 997 == 0 { 1.5 } else { 0.9 };
+            let z = V3::new(
+                scale * (2.0 * rng.unit() - 1.0),
+                scale * (2.0 * rng.unit() - 1.0),
+                scale * (2.0 * rng.unit() - 1.0),
+            )
+            .component_mul(&bt.hi);
+            want = want.max(crate::controller::Bounds::ratio(&bt, &z));
+            acc.push(&Sample {
+                t,
+                dt: 1e-3,
+                z: &z,
+                bounds: &bt,
+                nu: &zero,
+                nu_hat: &zero,
+                tau_d: &zero,
+                tau_d_hat: &zero,
+            });
+        }
+        let got = acc.finish(None).constraint_ratio;
+        assert!(
+            want > 1.0 && ((got - want) / want).abs() < 1e-15,
+            "{got} vs {want}"
+        );
     }
 }

@@ -251,7 +251,8 @@ impl Rbf {
     /// with `z2` over `h`, which [`Rbf::commit`] makes current (a caller that finds the
     /// step's results unusable does not commit, and the weights stay as they were).
     /// The same operations in the same order: `eval_step` then `commit` equals `eval` then
-    /// `update` bit for bit, with one pass over the weights instead of two.
+    /// `update` bit for bit, with one pass over the weights instead of two. (It does not
+    /// keep phi: a later [`Rbf::update`] needs an [`Rbf::eval`] first.)
     pub fn eval_step(&mut self, nu: &V3, z2: &V3, h: f64) -> V3 {
         self.gaussians(nu);
         let (keep, pull, push) = self.step_factors(z2, h);
@@ -269,20 +270,15 @@ impl Rbf {
         let mut out = V3::zeros();
         let mut s = V3::zeros();
         let [g0, g1, g2] = &self.g;
-        let mut nodes = self
-            .weights
-            .iter()
-            .zip(self.next.iter_mut())
-            .zip(self.phi.iter_mut());
+        let mut nodes = self.weights.iter().zip(self.next.iter_mut());
         for &gu in g0 {
             for &gv in g1 {
                 let guv = gu * gv;
                 for &gr in g2 {
-                    let Some(((w, next), phi_k)) = nodes.next() else {
+                    let Some((w, next)) = nodes.next() else {
                         break;
                     };
                     let phi = guv * gr;
-                    *phi_k = phi;
                     out += w * phi;
                     let x = if PULL {
                         w.component_mul(keep) + pull + push * phi
