@@ -62,6 +62,13 @@ impl Hgo {
     /// observer unchanged.
     pub fn step_dt(&mut self, eta: &V3, dt: f64, h: f64) -> V3 {
         let (n, hs) = crate::math::substeps(dt, h);
+        self.step_substeps(eta, n, hs)
+    }
+
+    /// [`Hgo::step_dt`] with the sub-steps already found: `n` Euler steps of `hs`
+    /// ([`crate::math::substeps`] of the interval; the sensor finds them once for all its
+    /// observers, which share the interval).
+    pub fn step_substeps(&mut self, eta: &V3, n: u32, hs: f64) -> V3 {
         let prev = if self.started { self.last_eta } else { *eta };
         self.last_eta = *eta;
         if n == 0 {

@@ -191,6 +191,7 @@ impl SensorTask {
         out.header.flags = FLAG_VALID;
         out.n = plant.n;
         let noisy = self.noise_std != V3::zeros();
+        let (n, hs) = crate::math::substeps(dt, h);
         for (i, hgo) in self.hgos.iter_mut().enumerate() {
             let mut eta = v3(&plant.vessels[i].eta);
             if noisy {
@@ -198,7 +199,7 @@ impl SensorTask {
                     eta[j] += self.noise_std[j] * self.noise.gaussian();
                 }
             }
-            let deta = hgo.step_dt(&eta, dt, h);
+            let deta = hgo.step_substeps(&eta, n, hs);
             let nu_hat = Hgo::body_velocity(&deta, eta.z);
             out.vessels[i].eta = arr(&eta);
             out.vessels[i].nu_hat = arr(&nu_hat);
