@@ -48,9 +48,10 @@ impl Hgo {
         let d2 = (-self.lambda2 * self.m1 - self.lambda1 + eta) / self.m;
         self.lambda1 += d1 * h;
         self.lambda2 += d2 * h;
+        // b sat(lambda2 / b) per axis, the three divisions as one vector operation.
+        let q = self.lambda2.component_div(&self.lambda2_bound);
         for j in 0..3 {
-            let b = self.lambda2_bound[j];
-            self.lambda2[j] = b * sat(self.lambda2[j] / b);
+            self.lambda2[j] = self.lambda2_bound[j] * sat(q[j]);
         }
         deta_hat
     }

@@ -51,10 +51,15 @@ impl Tsmdo {
     #[inline]
     fn estimate(&self, xi: &V3) -> V3 {
         let s = self.expo.sig3(xi);
+        // K2 Xi / (|Xi| + eps) (the smoothed sign), the three divisions as one vector
+        // operation.
+        let k2_sign = self
+            .k2
+            .component_mul(xi)
+            .component_div(&xi.abs().add_scalar(self.eps));
         let mut e = V3::zeros();
         for j in 0..3 {
-            let x = xi[j];
-            e[j] = self.k1[j] * x + self.k2[j] * x / (x.abs() + self.eps) + self.k3[j] * s[j];
+            e[j] = self.k1[j] * xi[j] + k2_sign[j] + self.k3[j] * s[j];
         }
         e
     }
