@@ -85,7 +85,8 @@ impl Bounds {
     /// beta(t) = beta_inf + (beta_0 - beta_inf) exp(-k t), eq 53.
     #[inline]
     pub fn at(&self, t: f64) -> BoundsAt {
-        let e = (-self.rate * t).exp();
+        // Memoised: every vessel's controller evaluates it at the same t.
+        let e = crate::math::exp_memo(-self.rate * t);
         BoundsAt {
             hi: self.hi_inf + (self.hi0 - self.hi_inf) * e,
             lo: self.lo_inf + (self.lo0 - self.lo_inf) * e,
@@ -193,43 +194,52 @@ impl Controller {
     }
 
     /// The virtual world-frame velocity w (so that P = J^T w) and the barrier gradient
-    /// dV1/dz for error z, bounds b, reference velocity deta_d.
-    ///
-    /// The finite-time terms' three sig^alpha are evaluated together ([`SigPow`]) after the
-    /// per-component pass has found their arguments and gains.
+    /// dV1/dz for error z, bounds b, reference velocity deta_d, without the finite-time
+    /// term; and that term's arguments and gains: with it, w_j = w_j - gain_j sig^a(arg_j).
     #[inline]
-    fn virtual_velocity(&self, z: &V3, b: &BoundsAt, deta_d: &V3) -> (V3, V3) {
+    fn virtual_velocity(&self, z: &V3, b: &BoundsAt, deta_d: &V3) -> (V3, V3, V3, V3) {
         let mut w = *deta_d;
         let mut grad = V3::zeros();
         // The finite-time term of component j is -gain[j] sig^a(arg[j]).
         let mut arg = V3::zeros();
         let mut gain = V3::zeros();
-        for j in 0..3 {
-            let zj = z[j];
-            if !self.features.blf {
-                // Quadratic Lyapunov function 1/2 z^2.
+        // One loop per form (the form is fixed per run), each straight-line code over the
+        // three components that LLVM can run side by side.
+        if !self.features.blf {
+            // Quadratic Lyapunov function 1/2 z^2.
+            for j in 0..3 {
+                let zj = z[j];
                 w[j] += -self.c1[j] * zj;
                 (arg[j], gain[j]) = (zj, self.c2[j]);
                 grad[j] = zj;
-                continue;
             }
-            let (beta, dbeta) = if zj >= 0.0 {
+            return (w, grad, arg, gain);
+        }
+        // The bound on z_j's side and its rate.
+        let side = |j: usize| {
+            if z[j] >= 0.0 {
                 (b.hi[j], b.dhi[j])
             } else {
                 (-b.lo[j], -b.dlo[j])
-            };
-            match self.p.blf_form {
-                BlfForm::Transformed => {
-                    // xi = z / beta (eq 55), V1 = 1/2 log 1/(1 - xi^2) (eq 56).
-                    // w makes xi' = -c1 xi - c2 sig^a(xi): it carries the beta'/beta term.
-                    let xi = (zj / beta).clamp(-XI_MAX, XI_MAX);
+            }
+        };
+        match self.p.blf_form {
+            BlfForm::Transformed => {
+                // xi = z / beta (eq 55), V1 = 1/2 log 1/(1 - xi^2) (eq 56).
+                // w makes xi' = -c1 xi - c2 sig^a(xi): it carries the beta'/beta term.
+                for j in 0..3 {
+                    let (beta, dbeta) = side(j);
+                    let xi = (z[j] / beta).clamp(-XI_MAX, XI_MAX);
                     w[j] += dbeta * xi - self.c1[j] * beta * xi;
                     (arg[j], gain[j]) = (xi, self.c2[j] * beta);
                     grad[j] = xi / (beta * (1.0 - xi * xi));
                 }
-                BlfForm::Literal => {
-                    // Eq 36 as printed, per component, with V1 = 1/2 log b^2/(b^2 - z^2).
-                    let zc = zj.clamp(-XI_MAX * beta, XI_MAX * beta);
+            }
+            BlfForm::Literal => {
+                // Eq 36 as printed, per component, with V1 = 1/2 log b^2/(b^2 - z^2).
+                for j in 0..3 {
+                    let (beta, _) = side(j);
+                    let zc = z[j].clamp(-XI_MAX * beta, XI_MAX * beta);
                     let room = beta * beta - zc * zc;
                     w[j] += -self.c1[j] * zc * room;
                     (arg[j], gain[j]) = (zc, self.c2[j]);
@@ -237,18 +247,16 @@ impl Controller {
                 }
             }
         }
-        if self.features.finite_time {
-            let s = self.sig.sig3(&arg);
-            for j in 0..3 {
-                w[j] -= gain[j] * s[j];
-            }
-        }
-        (w, grad)
+        (w, grad, arg, gain)
     }
 
     /// One control step at time t: measured pose `eta` (heading unwrapped), HGO estimate
     /// `nu_hat`, disturbance estimate `tau_d_hat`, desired pose `r`; `h` the time since the previous step (the nominal
     /// step, or longer after a late cycle; 0 repeats the step without advancing the states).
+    ///
+    /// Always inlined (its one caller is the controller role): the output then goes to the
+    /// role's block from registers, without a round trip through a returned struct.
+    #[inline(always)]
     pub fn step(
         &mut self,
         t: f64,
@@ -261,14 +269,32 @@ impl Controller {
         let mut z = eta - r.eta;
         z.z = wrap_angle(z.z);
         let b = self.bounds.at(t);
-        let (sn, cs) = eta.z.sin_cos();
-        let (w, grad) = self.virtual_velocity(&z, &b, &r.deta);
-        // Virtual control P = J^-1 w (eq 36) and the DSC filter (eq 25), P_F(0) = P(0).
-        let p = world_to_body(sn, cs, &w);
+        let (sn, cs) = crate::math::sin_cos(eta.z);
+        let (mut w, grad, arg, gain) = self.virtual_velocity(&z, &b, &r.deta);
+        let ft = self.features.finite_time;
         if !self.started {
-            self.pf = p;
+            // P_F(0) = P(0) (eq 25): the first step needs P, and so sig^alpha(arg), before z2.
+            let mut w0 = w;
+            if ft {
+                w0 -= gain.component_mul(&self.sig.sig3(&arg));
+            }
+            self.pf = world_to_body(sn, cs, &w0);
             self.started = true;
         }
+        // z2 (eq 24) and the finite-time terms of eqs 36 and 46: the six sig^alpha
+        // together ([`SigPow`]).
+        let z2 = nu_hat - self.pf;
+        let sig_z2 = if ft {
+            let s = self.sig.lanes([arg.x, arg.y, arg.z, z2.x, z2.y, z2.z]);
+            for j in 0..3 {
+                w[j] -= gain[j] * s[j];
+            }
+            V3::new(s[3], s[4], s[5])
+        } else {
+            V3::zeros()
+        };
+        // Virtual control P = J^-1 w (eq 36) and the DSC filter (eq 25).
+        let p = world_to_body(sn, cs, &w);
         let dpf = (p - self.pf) / self.p.filter_tau;
         // Exact discretisation of eq 25 over h (stable for any h, e.g. a late cycle).
         // (recomputed only when h really changes: logical steps differ from h by rounding)
@@ -276,14 +302,13 @@ impl Controller {
             self.decay_h = h;
             self.decay = (-h / self.p.filter_tau).exp();
         }
-        let z2 = nu_hat - self.pf; // eq 24
-        let f_hat = self.rbf.eval(nu_hat);
-        let ft = if self.features.finite_time { 1.0 } else { 0.0 };
+        // f_hat (eq 17) and the network's next weights (eq 45), committed below.
+        let f_hat = self.rbf.eval_step(nu_hat, &z2, h);
         // Eq 46: the coupling J^T dV1/dz cancels the cross term of step 1.
         let couple = world_to_body(sn, cs, &grad) * self.p.coupling_gain;
         let mut tau = -self.c3.component_mul(&z2)
-            - if ft != 0.0 {
-                self.c4.component_mul(&self.sig.sig3(&z2))
+            - if ft {
+                self.c4.component_mul(&sig_z2)
             } else {
                 V3::zeros()
             }
@@ -305,7 +330,7 @@ impl Controller {
         } else {
             // Advance the filter and the network (eq 45) only with finite values.
             self.pf = p + (self.pf - p) * self.decay;
-            self.rbf.update(&z2, h);
+            self.rbf.commit();
             self.last_tau = tau;
         }
         ControlOutput {

@@ -48,9 +48,10 @@ impl Hgo {
         let d2 = (-self.lambda2 * self.m1 - self.lambda1 + eta) / self.m;
         self.lambda1 += d1 * h;
         self.lambda2 += d2 * h;
+        // b sat(lambda2 / b) per axis, the three divisions as one vector operation.
+        let q = self.lambda2.component_div(&self.lambda2_bound);
         for j in 0..3 {
-            let b = self.lambda2_bound[j];
-            self.lambda2[j] = b * sat(self.lambda2[j] / b);
+            self.lambda2[j] = self.lambda2_bound[j] * sat(q[j]);
         }
         deta_hat
     }
@@ -62,6 +63,13 @@ impl Hgo {
     /// observer unchanged.
     pub fn step_dt(&mut self, eta: &V3, dt: f64, h: f64) -> V3 {
         let (n, hs) = crate::math::substeps(dt, h);
+        self.step_substeps(eta, n, hs)
+    }
+
+    /// [`Hgo::step_dt`] with the sub-steps already found: `n` Euler steps of `hs`
+    /// ([`crate::math::substeps`] of the interval; the sensor finds them once for all its
+    /// observers, which share the interval).
+    pub fn step_substeps(&mut self, eta: &V3, n: u32, hs: f64) -> V3 {
         let prev = if self.started { self.last_eta } else { *eta };
         self.last_eta = *eta;
         if n == 0 {
@@ -86,7 +94,7 @@ impl Hgo {
 
     /// The body-frame velocity estimate nu_hat = J^T(psi) eta'_hat of eq 24.
     pub fn body_velocity(deta_hat: &V3, psi: f64) -> V3 {
-        let (s, c) = psi.sin_cos();
+        let (s, c) = crate::math::sin_cos(psi);
         world_to_body(s, c, deta_hat)
     }
 }
