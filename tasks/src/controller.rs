@@ -145,6 +145,8 @@ pub struct Controller {
     last_tau: V3,
     decay_h: f64,
     decay: f64,
+    /// 1 / filter_tau (eq 25), for the filter's rate.
+    inv_filter_tau: f64,
 }
 
 /// Largest |xi| the barrier terms are evaluated at, so a sampled error that reached the
@@ -174,6 +176,7 @@ impl Controller {
             started: false,
             last_tau: V3::zeros(),
             decay_h: f64::NAN,
+            inv_filter_tau: 1.0 / p.filter_tau,
             decay: 0.0,
             p: p.clone(),
         }
@@ -295,7 +298,7 @@ impl Controller {
         };
         // Virtual control P = J^-1 w (eq 36) and the DSC filter (eq 25).
         let p = world_to_body(sn, cs, &w);
-        let dpf = (p - self.pf) / self.p.filter_tau;
+        let dpf = (p - self.pf) * self.inv_filter_tau;
         // Exact discretisation of eq 25 over h (stable for any h, e.g. a late cycle).
         // (recomputed only when h really changes: logical steps differ from h by rounding)
         if (h - self.decay_h).abs() > 1e-9 * h || self.decay_h.is_nan() {
