@@ -5,6 +5,7 @@ mod conditions;
 mod cyclictest;
 mod graph;
 mod graphrun;
+mod procs;
 mod ring;
 mod scale;
 mod stats;

@@ -505,7 +505,7 @@ impl Watchdog {
                 let mut since = std::time::Instant::now();
                 while !d.load(Ordering::SeqCst) {
                     std::thread::sleep(Duration::from_millis(100));
-                    let dead = pids.iter().find(|(_, pid)| is_zombie(*pid));
+                    let dead = pids.iter().find(|(_, pid)| crate::procs::is_zombie(*pid));
                     let now = p.load(Ordering::SeqCst);
                     if now != last {
                         last = now;
@@ -573,18 +573,6 @@ impl Drop for Watchdog {
             let _ = h.join();
         }
     }
-}
-
-/// True when our child `pid` has exited and waits to be reaped.
-fn is_zombie(pid: u32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/stat"))
-        .ok()
-        .and_then(|s| {
-            s.rsplit(')')
-                .next()
-                .and_then(|r| r.split_whitespace().next().map(|st| st == "Z"))
-        })
-        .unwrap_or(false)
 }
 
 /// One timed segment: one kind, one repetition.

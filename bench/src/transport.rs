@@ -1082,7 +1082,7 @@ impl Watchdog {
             while !d.load(Ordering::SeqCst) {
                 std::thread::sleep(Duration::from_millis(250));
                 let now = p.load(Ordering::SeqCst);
-                let died = peer_is_zombie(pid);
+                let died = crate::procs::is_zombie(pid);
                 if now != last && !died {
                     last = now;
                     since = std::time::Instant::now();
@@ -1125,18 +1125,6 @@ impl Drop for Watchdog {
             let _ = h.join();
         }
     }
-}
-
-/// True when our child `pid` has exited and waits to be reaped.
-fn peer_is_zombie(pid: u32) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/stat"))
-        .ok()
-        .and_then(|s| {
-            s.rsplit(')')
-                .next()
-                .and_then(|r| r.split_whitespace().next().map(|st| st == "Z"))
-        })
-        .unwrap_or(false)
 }
 
 /// Reads the next control line of the peer; an `E` line becomes an error.
