@@ -313,6 +313,9 @@ fn d_record_every() -> u64 {
     10
 }
 
+/// The number of cpus a cpu set holds (glibc's `CPU_SETSIZE`): cpu indices are below it.
+const MAX_CPU_INDEX: usize = 1024;
+
 impl Config {
     /// The built-in default (the paper's setup).
     pub fn paper() -> Self {
@@ -681,17 +684,24 @@ impl Config {
             ));
         }
         let period_us = self.step * 1e6;
-        let cpus_n = std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1);
-        if let Some(c) = g.lockstep_cpu {
-            if c >= cpus_n {
-                return Err(bad(
-                    "graph.lockstep_cpu".into(),
+        // CPU indices (graph.lockstep_cpu, graph.tasks.<kind>.cpu) are checked against the
+        // range a cpu set can hold, not against this machine: a configuration is valid or
+        // not whatever runs it (the built-in one too, on a 1-cpu machine or under
+        // `taskset`). A task asked for a cpu the machine lacks runs unpinned, with a
+        // warning in its report (`rt::apply`).
+        let cpu_ok = |field: String, c: usize| {
+            if c < MAX_CPU_INDEX {
+                Ok(())
+            } else {
+                Err(bad(
+                    field,
                     c.to_string(),
-                    format!("this machine has {cpus_n} cpus: must be 0..={}", cpus_n - 1),
-                ));
+                    format!("must be a cpu index 0..={} (a cpu this machine lacks leaves the task unpinned, with a warning)", MAX_CPU_INDEX - 1),
+                ))
             }
+        };
+        if let Some(c) = g.lockstep_cpu {
+            cpu_ok("graph.lockstep_cpu".into(), c)?;
         }
         let p = g.lockstep_priority;
         if p != 0 && !(4..=99).contains(&p) {
@@ -701,9 +711,6 @@ impl Config {
                 "must be a SCHED_FIFO priority 4..=99 (the plant gets it minus 3), or 0 for the per-task priorities".into(),
             ));
         }
-        let cpus = std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1);
         for (kind, t) in [
             ("plant", &g.tasks.plant),
             ("sensor", &g.tasks.sensor),
@@ -754,13 +761,7 @@ impl Config {
                 }
             }
             if let Some(c) = t.cpu {
-                if c >= cpus {
-                    return Err(bad(
-                        f("cpu"),
-                        c.to_string(),
-                        format!("this machine has {cpus} cpus: must be 0..={}", cpus - 1),
-                    ));
-                }
+                cpu_ok(f("cpu"), c)?;
             }
             if let Some(p) = t.priority {
                 if !(1..=99).contains(&p) {
@@ -866,6 +867,9 @@ mod tests {
             e.contains("graph.tasks.plant.cpu") && e.contains("4096"),
             "{e}"
         );
+        // A cpu index is not checked against this machine (the task falls back, unpinned).
+        let far = Config::parse(&format!("{base}[graph.tasks.plant]\ncpu = 64\n"), "x");
+        assert_eq!(far.unwrap().graph.tasks.plant.cpu, Some(64));
         let e = err(&format!("{base}[graph.tasks.plant]\nperiod_us = 0\n"));
         assert!(
             e.contains("graph.tasks.plant.period_us") && e.contains("> 0"),

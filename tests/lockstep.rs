@@ -152,3 +152,43 @@ fn killed_controller_ends_the_run(config: Option<&std::path::Path>) {
     );
     assert_clean(&r);
 }
+
+#[test]
+fn the_built_in_configuration_runs_under_a_one_cpu_affinity_mask() {
+    // As under `taskset -c <last>` or in a one-cpu cpuset: the built-in configuration names
+    // cpu 1, and must neither be refused nor panic (it used to count the mask's cpus).
+    use std::os::unix::process::CommandExt;
+    let last = flotilla_runtime::rt::cpu_count() - 1;
+    let restrict = move || {
+        // SAFETY: plain sched_setaffinity on the child between fork and exec, with a
+        // cpu_set_t built on the stack.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(last, &mut set);
+            if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+        }
+        Ok(())
+    };
+    let d = TmpDir::new("one-cpu");
+    for args in [
+        vec!["sim", "--duration", "0.5"],
+        vec!["launch", "--mode", "lockstep", "--duration", "0.5"],
+    ] {
+        let out_dir = d.path().join(args[0]);
+        let mut cmd = bin();
+        cmd.args(&args).arg("--out").arg(&out_dir);
+        // SAFETY: the closure only makes an async-signal-safe system call.
+        unsafe { cmd.pre_exec(restrict) };
+        let out = cmd.output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{args:?} under one cpu: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        if args[0] == "launch" {
+            let r = report(&out_dir);
+            assert_eq!(r["outcome"], "completed");
+            assert_clean(&r);
+        }
+    }
+}

@@ -99,9 +99,9 @@ pub fn lockstep_priority(top: i32, role: Role) -> i32 {
 /// The 2N + 2 task instances of a configuration, in start order.
 pub fn instances(cfg: &Config) -> Vec<TaskInstance> {
     let mut v = Vec::with_capacity(2 * cfg.vessels.len() + 2);
-    let cpus = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1);
+    // Online cpus, not this process's affinity mask (a launcher under `taskset` still
+    // spreads its tasks over the machine).
+    let cpus = flotilla_runtime::rt::cpu_count();
     let mut add = |role: Role, index: usize| {
         let t = timing(cfg, role);
         let phase_us = t.phase_us + t.stagger_us * index as f64;
@@ -181,9 +181,7 @@ mod tests {
 
     #[test]
     fn spread_vessels_alternates_the_per_vessel_tasks_over_the_cpus() {
-        let cpus = std::thread::available_parallelism()
-            .map(|n| n.get())
-            .unwrap_or(1);
+        let cpus = flotilla_runtime::rt::cpu_count();
         let mut c = Config::paper();
         c.graph.spread_vessels = true;
         let g = instances(&c);
