@@ -21,7 +21,7 @@ use crate::exec::inprocess;
 use crate::exec::task::{result_path, Mode, TaskResult};
 use crate::sim::{self, Overrides};
 
-/// Tag of this project's runs in /dev/shm and /tmp/flotilla.
+/// Tag of this project's runs in /dev/shm and /tmp/flotilla-<euid>.
 pub const RUN_TAG: &str = "fl";
 
 /// How a launch ended.
@@ -207,6 +207,10 @@ pub fn launch_with(
         );
     }
     let run = RunId::new_unique(RUN_TAG);
+    // The tasks create it too; doing it here first fails once, with one message, instead of
+    // in every task.
+    std::fs::create_dir_all(&run.root)
+        .with_context(|| format!("cannot create the run's root folder {}", run.root.display()))?;
     // Like cyclictest: keep the CPUs out of deep idle states for the whole run.
     let pm_qos = match flotilla_runtime::rt::request_cpu_latency(0) {
         Ok(f) => Ok(f),

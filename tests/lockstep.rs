@@ -192,3 +192,55 @@ fn the_built_in_configuration_runs_under_a_one_cpu_affinity_mask() {
         }
     }
 }
+
+#[test]
+fn an_unprivileged_user_runs_the_graph_with_warnings_and_a_folder_of_its_own() {
+    // Runs of different users must not share the iceoryx2 root folder (a root-owned
+    // /tmp/flotilla made every other user's run fail), and without privileges the tasks fall
+    // back to SCHED_OTHER with warnings in the report.
+    use std::os::unix::fs::PermissionsExt;
+    use std::os::unix::process::CommandExt;
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: needs root to switch to an unprivileged user");
+        return;
+    }
+    const NOBODY: u32 = 65534;
+    let d = TmpDir::new("nobody");
+    std::fs::set_permissions(d.path(), std::fs::Permissions::from_mode(0o777)).unwrap();
+    let out_dir = d.path().join("run");
+    let mut cmd = bin();
+    cmd.args(["launch", "--mode", "lockstep", "--duration", "0.5", "--out"])
+        .arg(&out_dir)
+        .current_dir(d.path());
+    // SAFETY: only async-signal-safe system calls between fork and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            if libc::setgroups(0, std::ptr::null()) != 0
+                || libc::setgid(NOBODY) != 0
+                || libc::setuid(NOBODY) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let out = cmd.output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "as nobody: {err}");
+    let r = report(&out_dir);
+    assert_eq!(r["outcome"], "completed");
+    let root = r["run"]["root"].as_str().unwrap();
+    assert!(
+        root.starts_with(&format!("/tmp/flotilla-{NOBODY}/")),
+        "{root}"
+    );
+    let t = &r["tasks"][0];
+    assert_eq!(t["rt"]["fifo_granted"], false, "{t}");
+    assert!(
+        t["rt"]["warnings"]
+            .as_array()
+            .is_some_and(|w| !w.is_empty()),
+        "the fallback is reported: {t}"
+    );
+    assert_clean(&r);
+}

@@ -16,8 +16,14 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
 
-/// Folder that holds the root folders of all runs.
-pub const RUNS_DIR: &str = "/tmp/flotilla";
+/// Folder that holds the root folders of this user's runs: `/tmp/flotilla-<euid>`, one per
+/// user, so that runs of different users on one machine never share (or fail to create)
+/// it.
+pub fn runs_dir() -> PathBuf {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    let uid = unsafe { libc::geteuid() };
+    PathBuf::from(format!("/tmp/flotilla-{uid}"))
+}
 
 /// Where POSIX shared memory objects live on Linux.
 pub const SHM_DIR: &str = "/dev/shm";
@@ -42,14 +48,14 @@ impl RunId {
     ///
     /// `tag` (letters and digits only, others dropped, at most [`MAX_TAG_LEN`] kept) groups
     /// runs of one kind for [`cleanup_stale`]. The prefix encodes this process's pid, a
-    /// per-process counter and a random number; the root is `/tmp/flotilla/<prefix>`.
+    /// per-process counter and a random number; the root is `<runs_dir()>/<prefix>`.
     pub fn new_unique(tag: &str) -> RunId {
         let tag = sanitize_tag(tag);
         let pid = std::process::id();
         let counter = COUNTER.fetch_add(1, Ordering::Relaxed);
         let random = random_u16();
         let prefix = format!("fl{tag}-{pid:x}-{counter:x}{random:04x}_");
-        let root = Path::new(RUNS_DIR).join(prefix.trim_end_matches('_'));
+        let root = runs_dir().join(prefix.trim_end_matches('_'));
         RunId { prefix, root }
     }
 
@@ -89,14 +95,14 @@ impl RunId {
 
 /// Removes the leftovers of earlier runs tagged `tag` whose launcher no longer exists.
 ///
-/// Scans `/dev/shm` and `/tmp/flotilla` for names of the form `fl<tag>-<pid>-...` and removes
+/// Scans `/dev/shm` and [`runs_dir`] for names of the form `fl<tag>-<pid>-...` and removes
 /// those whose pid does not name a live process. Runs of live launchers (including this
 /// process) are left alone. Returns the removed paths.
 pub fn cleanup_stale(tag: &str) -> Vec<PathBuf> {
     let tag = sanitize_tag(tag);
     let mut removed = Vec::new();
-    for dir in [Path::new(SHM_DIR), Path::new(RUNS_DIR)] {
-        let Ok(entries) = fs::read_dir(dir) else {
+    for dir in [PathBuf::from(SHM_DIR), runs_dir()] {
+        let Ok(entries) = fs::read_dir(&dir) else {
             continue;
         };
         for entry in entries.flatten() {
@@ -205,7 +211,7 @@ mod tests {
         assert!(a.prefix.starts_with("flunittest-"));
         assert!(a.prefix.ends_with('_'));
         assert_eq!(a.launcher_pid(), Some(std::process::id()));
-        assert!(a.root.starts_with(RUNS_DIR));
+        assert!(a.root.starts_with(runs_dir()));
         assert!(
             a.root.as_os_str().len() < 48,
             "root kept short: {:?}",
@@ -237,7 +243,7 @@ mod tests {
         // A pid that cannot exist (above pid_max's hard limit of 2^22).
         let dead = RunId::from_parts(
             format!("flunitst-{:x}-1_", 0x7fff_fff0u32),
-            Path::new(RUNS_DIR).join(format!("flunitst-{:x}-1", 0x7fff_fff0u32)),
+            runs_dir().join(format!("flunitst-{:x}-1", 0x7fff_fff0u32)),
         );
         let live = RunId::new_unique("unitst");
         for run in [&dead, &live] {

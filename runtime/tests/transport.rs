@@ -234,7 +234,7 @@ fn cleanup_stale_removes_what_a_killed_run_left() {
     let prefix = format!("flstale-{dead_pid:x}-{:x}_", std::process::id());
     let run = flotilla_runtime::RunId::from_parts(
         prefix.clone(),
-        format!("/tmp/flotilla/{}", prefix.trim_end_matches('_')),
+        flotilla_runtime::run::runs_dir().join(prefix.trim_end_matches('_')),
     );
     let guard = RunGuard(run.clone());
     let mut sup = Supervisor::spawn([ChildSpec::new(
