@@ -249,7 +249,6 @@ fn sigint_mid_run_stops_everything_within_a_second_and_writes_the_report() {
 fn a_wrong_graph_is_refused_before_any_process_starts() {
     let d = TmpDir::new("badgraph");
     let good = paper_toml();
-    let cpus = std::thread::available_parallelism().unwrap().get();
     let cases: Vec<(&str, String, Vec<String>)> = vec![
         (
             "unknown task",
@@ -270,12 +269,15 @@ fn a_wrong_graph_is_refused_before_any_process_starts() {
             vec!["graph.tasks.controller.phase_us".into(), "1000".into()],
         ),
         (
-            "missing cpu",
-            good.replace(
-                "cpu = 1\npriority = 78",
-                &format!("cpu = {cpus}\npriority = 78"),
-            ),
-            vec!["graph.tasks.observer.cpu".into(), format!("{cpus}")],
+            // Beyond what a cpu set holds. (A cpu this machine lacks is not refused: the task
+            // runs unpinned, with a warning; tests/lockstep.rs.)
+            "impossible cpu",
+            good.replace("cpu = 1\npriority = 78", "cpu = 1024\npriority = 78"),
+            vec![
+                "graph.tasks.observer.cpu".into(),
+                "1024".into(),
+                "0..=1023".into(),
+            ],
         ),
     ];
     for (what, text, needles) in cases {

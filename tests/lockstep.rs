@@ -244,3 +244,42 @@ fn an_unprivileged_user_runs_the_graph_with_warnings_and_a_folder_of_its_own() {
     );
     assert_clean(&r);
 }
+
+#[test]
+fn a_cpu_the_machine_lacks_leaves_the_task_unpinned_with_a_warning() {
+    // (Real time: lockstep pins every task to graph.lockstep_cpu instead.)
+    let d = TmpDir::new("cpu-lacking");
+    let cpu = flotilla_runtime::rt::cpu_count() + 62;
+    let cfg = d.path().join("cpu.toml");
+    let toml = paper_toml().replace(
+        "cpu = 1\npriority = 78",
+        &format!("cpu = {cpu}\npriority = 78"),
+    );
+    assert!(toml.contains(&format!("cpu = {cpu}")));
+    std::fs::write(&cfg, toml).unwrap();
+    let out_dir = d.path().join("run");
+    let out = launch(
+        &[
+            "launch",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "0.5",
+        ],
+        &out_dir,
+        Duration::from_secs(60),
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let r = report(&out_dir);
+    assert_eq!(r["outcome"], "completed");
+    for t in r["tasks"].as_array().unwrap() {
+        let observer = t["name"].as_str().unwrap().starts_with("observer.");
+        assert_eq!(t["rt"]["affinity_granted"], !observer, "{t}");
+        if observer {
+            let w = t["rt"]["warnings"].to_string();
+            assert!(w.contains(&format!("cpu pinning to {cpu} refused")), "{w}");
+        }
+    }
+    assert_clean(&r);
+}
