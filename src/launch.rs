@@ -196,6 +196,20 @@ pub fn launch_with(
     if mode == Mode::Realtime {
         check_fits(&cfg)?;
     }
+    if mode == Mode::Lockstep && cfg.steps() < 2 {
+        // With one step every task exits right after its only publication, and a consumer
+        // whose first `receive` comes after its producer has gone never maps the producer's
+        // memory: the sample is lost and the run would wait 10 s and fail. From step 1 on,
+        // every consumer has received from every producer at step 0, before any producer
+        // can finish (docs/architecture.md 3.2).
+        anyhow::bail!(
+            "`duration` = {} s is {} step of {} s: a lockstep run needs at least 2 steps (duration >= {} s)",
+            cfg.duration,
+            cfg.steps(),
+            cfg.step,
+            2.0 * cfg.step
+        );
+    }
     let dir = o.out_dir("launch")?;
     let stop = install_stop_handler();
     flotilla_runtime::transport::quiet_iceoryx2_logs();

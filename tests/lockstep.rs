@@ -283,3 +283,31 @@ fn a_cpu_the_machine_lacks_leaves_the_task_unpinned_with_a_warning() {
     }
     assert_clean(&r);
 }
+
+#[test]
+fn a_one_step_lockstep_run_is_refused_and_two_steps_equal_in_process() {
+    let d = TmpDir::new("one-step");
+    let out = bin()
+        .args([
+            "launch",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "0.001",
+            "--out",
+        ])
+        .arg(d.path().join("run"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("`duration`") && err.contains("at least 2 steps"),
+        "{err}"
+    );
+    assert!(
+        !d.path().join("run").join("tasks").exists(),
+        "no process ran"
+    );
+    trajectories_equal(&["--duration", "0.002"], "two-steps");
+}
