@@ -90,11 +90,29 @@ impl Overrides {
                 PathBuf::from("runs").join(format!("{command}-{ts}-{}", std::process::id()))
             }
         };
+        // Never write over an earlier run: its files would be replaced or, worse, mixed
+        // with this run's (a report of one run beside the trajectory of another).
+        if let Some(f) = RUN_FILES.iter().find(|f| dir.join(f).exists()) {
+            anyhow::bail!(
+                "output folder {} already holds a run ({f}); give another --out or remove it (nothing was written)",
+                dir.display()
+            );
+        }
         std::fs::create_dir_all(&dir)
             .with_context(|| format!("cannot create output folder {}", dir.display()))?;
         Ok(dir)
     }
 }
+
+/// Files whose presence marks a folder as holding a run of some command.
+const RUN_FILES: [&str; 6] = [
+    "report.json",
+    "summary.json",
+    "compare.json",
+    "sweep.json",
+    "trajectory.csv",
+    "config.resolved.json",
+];
 
 fn opt(x: Option<f64>) -> String {
     x.map(|v| format!("{v:.3}"))

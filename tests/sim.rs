@@ -224,3 +224,32 @@ fn bad_configurations_stop_with_one_message_naming_the_field() {
     }
     std::fs::remove_dir_all(d).unwrap();
 }
+
+#[test]
+fn an_output_folder_that_holds_a_run_is_never_written_over() {
+    let d = tmp("no-overwrite");
+    let out = d.join("run");
+    let first = bin()
+        .args(["sim", "--duration", "0.2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(first.status.success());
+    let before = std::fs::read(out.join("trajectory.csv")).unwrap();
+    for cmd in [
+        vec!["sim", "--duration", "0.1"],
+        vec!["launch", "--mode", "lockstep", "--duration", "0.1"],
+    ] {
+        let again = bin().args(&cmd).arg("--out").arg(&out).output().unwrap();
+        let err = String::from_utf8_lossy(&again.stderr);
+        assert_eq!(again.status.code(), Some(2), "{cmd:?}: {err}");
+        assert!(err.contains("already holds a run"), "{cmd:?}: {err}");
+        assert!(!out.join("report.json").exists(), "{cmd:?} wrote a report");
+    }
+    assert_eq!(
+        std::fs::read(out.join("trajectory.csv")).unwrap(),
+        before,
+        "the first run's trajectory is untouched"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
