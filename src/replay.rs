@@ -201,6 +201,17 @@ pub fn replay(a: &ReplayArgs) -> Result<bool> {
         );
     }
     let out = a.out.clone().unwrap_or_else(|| dir.join("replay"));
+    // A replay folder may be replayed into again (its files are derived), a run's may not.
+    crate::sim::refuse_if_holds(
+        &out,
+        &[
+            "report.json",
+            "summary.json",
+            "config.resolved.json",
+            "sweep.json",
+            "compare.json",
+        ],
+    )?;
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
 
     let n = cfg.vessels.len();

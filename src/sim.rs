@@ -92,20 +92,26 @@ impl Overrides {
         };
         // Never write over an earlier run: its files would be replaced or, worse, mixed
         // with this run's (a report of one run beside the trajectory of another).
-        if let Some(f) = RUN_FILES.iter().find(|f| dir.join(f).exists()) {
-            anyhow::bail!(
-                "output folder {} already holds a run ({f}); give another --out or remove it (nothing was written)",
-                dir.display()
-            );
-        }
+        refuse_if_holds(&dir, &RUN_FILES)?;
         std::fs::create_dir_all(&dir)
             .with_context(|| format!("cannot create output folder {}", dir.display()))?;
         Ok(dir)
     }
 }
 
+/// Fails, naming the folder and the file, when `dir` holds any of `files`.
+pub fn refuse_if_holds(dir: &std::path::Path, files: &[&str]) -> Result<()> {
+    if let Some(f) = files.iter().find(|f| dir.join(f).exists()) {
+        anyhow::bail!(
+            "output folder {} already holds a run ({f}); give another --out or remove it (nothing was written)",
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
 /// Files whose presence marks a folder as holding a run of some command.
-const RUN_FILES: [&str; 6] = [
+pub const RUN_FILES: [&str; 6] = [
     "report.json",
     "summary.json",
     "compare.json",

@@ -51,6 +51,18 @@ fn a_real_time_run_replays_to_its_trajectory_and_a_tampered_log_does_not() {
     let out = d.path().join("run");
     launch_ok(&["launch", "--duration", "2"], &out);
     assert_reproduced(&out);
+    // Replaying into the run's own folder would write over its trajectory: refused.
+    let before = std::fs::read(out.join("trajectory.csv")).unwrap();
+    let o = bin()
+        .arg("replay")
+        .arg(&out)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("already holds a run"));
+    assert_eq!(std::fs::read(out.join("trajectory.csv")).unwrap(), before);
 
     // The replay follows the log: drop the disturbance estimate controller.0 used at one
     // mid-run cycle (it then steps on a zero estimate) and the trajectory no longer matches.
