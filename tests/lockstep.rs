@@ -51,13 +51,18 @@ fn lockstep_equals_in_process_for_the_paper_configuration() {
 
 #[test]
 fn lockstep_with_iceoryx2_datagram_events_equals_in_process() {
-    let d = TmpDir::new("ice-cfg");
-    let cfg = wake_config(&d, "iceoryx2");
+    equals_in_process_with_wake("iceoryx2");
+}
+
+/// A 2-s lockstep run with `graph.lockstep_wake = kind` equals `sim` and says its kind.
+fn equals_in_process_with_wake(kind: &str) {
+    let d = TmpDir::new(&format!("{kind}-cfg"));
+    let cfg = wake_config(&d, kind);
     let r = trajectories_equal(
         &["--config", cfg.to_str().unwrap(), "--duration", "2"],
-        "iceoryx2",
+        kind,
     );
-    assert_eq!(r["lockstep_wake"], "iceoryx2");
+    assert_eq!(r["lockstep_wake"], kind);
 }
 
 /// The paper configuration with `graph.lockstep_wake = kind`, written into `d`.
@@ -74,13 +79,7 @@ fn wake_config(d: &TmpDir, kind: &str) -> std::path::PathBuf {
 
 #[test]
 fn lockstep_with_semaphore_events_equals_in_process_and_leaves_nothing() {
-    let d = TmpDir::new("sem-cfg");
-    let cfg = wake_config(&d, "semaphore");
-    let r = trajectories_equal(
-        &["--config", cfg.to_str().unwrap(), "--duration", "2"],
-        "semaphore",
-    );
-    assert_eq!(r["lockstep_wake"], "semaphore");
+    equals_in_process_with_wake("semaphore");
 }
 
 #[test]

@@ -353,18 +353,20 @@ mod tests {
         n
     }
 
+    /// A grid of 5 x 4 x 1 centres, unevenly many per input, with its own width.
+    fn uneven_grid() -> RbfParams {
+        RbfParams {
+            centres_u: vec![-2.0, -1.0, 0.0, 1.0, 2.0],
+            centres_v: vec![-0.3, 0.1, 0.5, 0.9],
+            centres_r: vec![0.25],
+            width: 0.7,
+            ..Default::default()
+        }
+    }
+
     #[test]
     fn recurrent_gaussians_match_direct_ones() {
-        for p in [
-            RbfParams::default(),
-            RbfParams {
-                centres_u: vec![-2.0, -1.0, 0.0, 1.0, 2.0],
-                centres_v: vec![-0.3, 0.1, 0.5, 0.9],
-                centres_r: vec![0.25],
-                width: 0.7,
-                ..Default::default()
-            },
-        ] {
+        for p in [RbfParams::default(), uneven_grid()] {
             let mut a = Rbf::new(&p);
             assert!(a.spacing.is_some());
             let mut b = direct(&p);
@@ -416,12 +418,8 @@ mod tests {
         for p in [
             RbfParams::default(),
             RbfParams {
-                centres_u: vec![-2.0, -1.0, 0.0, 1.0, 2.0],
-                centres_v: vec![-0.3, 0.1, 0.5, 0.9],
-                centres_r: vec![0.25],
-                width: 0.7,
                 theta0: [0.3, -0.2, 0.0],
-                ..Default::default()
+                ..uneven_grid()
             },
         ] {
             let mut fused = Rbf::new(&p);
