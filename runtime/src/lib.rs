@@ -13,11 +13,12 @@ pub mod rt;
 pub mod run;
 pub mod sem_ipc;
 pub mod supervisor;
+pub mod ticker;
 pub mod transport;
 
 pub use clock::{now_ns, sleep_until_ns};
 pub use cycle::{Completion, CycleSpec, CycleTimer, MissPolicy, Release};
-pub use metrics::{LatencyRecorder, Percentiles, TaskMetrics, TaskTimingSummary};
+pub use metrics::{CycleBatch, LatencyRecorder, Percentiles, TaskMetrics, TaskTimingSummary};
 pub use rt::{apply as apply_rt, machine_info, MachineInfo, RtOutcome, RtRequest};
 pub use run::{cleanup_stale, RunId};
 pub use supervisor::{

@@ -120,6 +120,77 @@ impl Default for TaskMetrics {
     }
 }
 
+/// Cycles a [`CycleBatch`] holds before it adds them to the histograms.
+pub const CYCLE_BATCH: usize = 256;
+
+/// Records cycles into a [`TaskMetrics`] with the counters at once and the histograms in
+/// batches of [`CYCLE_BATCH`].
+///
+/// Each of a task's three histograms touches its own cache lines on every record. When
+/// eleven other processes run on the same core between two cycles (a lockstep step), those
+/// lines are cold every time, and recording cost about 2-3 us per step of the paper's
+/// graph. A batch stores the cycle in a small array and adds the whole batch one histogram
+/// at a time, with its lines warm. The histograms are behind by fewer than
+/// [`CYCLE_BATCH`] cycles until [`CycleBatch::flush`], which must be called before they
+/// are read; the counters (what a status block reports) are never behind.
+#[derive(Debug)]
+pub struct CycleBatch {
+    pending: Box<[[u64; 3]; CYCLE_BATCH]>,
+    len: usize,
+}
+
+impl Default for CycleBatch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl CycleBatch {
+    /// An empty batch (allocates its array once).
+    pub fn new() -> CycleBatch {
+        CycleBatch {
+            pending: Box::new([[0; 3]; CYCLE_BATCH]),
+            len: 0,
+        }
+    }
+
+    /// [`TaskMetrics::record_cycle`], with the histograms updated at the next full batch or
+    /// [`CycleBatch::flush`] (hot path: no allocation).
+    #[inline]
+    pub fn record(
+        &mut self,
+        m: &mut TaskMetrics,
+        jitter_ns: u64,
+        exec_ns: u64,
+        response_ns: u64,
+        missed: bool,
+    ) {
+        m.cycles += 1;
+        m.deadline_misses += missed as u64;
+        self.pending[self.len] = [jitter_ns, exec_ns, response_ns];
+        self.len += 1;
+        if self.len == CYCLE_BATCH {
+            self.flush(m);
+        }
+    }
+
+    /// Cycles recorded and not yet in the histograms.
+    pub fn pending(&self) -> usize {
+        self.len
+    }
+
+    /// Adds the pending cycles to `m`'s histograms.
+    pub fn flush(&mut self, m: &mut TaskMetrics) {
+        let batch = &self.pending[..self.len];
+        for (h, i) in [(&mut m.jitter, 0), (&mut m.exec, 1), (&mut m.response, 2)] {
+            for c in batch {
+                h.saturating_record(c[i]);
+            }
+        }
+        self.len = 0;
+    }
+}
+
 /// Summary of a [`TaskMetrics`]: counters and percentiles, for reports.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct TaskTimingSummary {
@@ -602,6 +673,37 @@ mod tests {
         assert_eq!(base64_encode(b"Man"), "TWFu");
         assert_eq!(base64_encode(b"Ma"), "TWE=");
         assert!(base64_decode("TW*u").is_err());
+    }
+
+    #[test]
+    fn a_cycle_batch_records_what_record_cycle_records() {
+        // Not a multiple of the batch: two full batches and a part left for the flush.
+        let n = 2 * CYCLE_BATCH as u64 + 77;
+        let (mut direct, mut batched, mut batch) =
+            (TaskMetrics::new(), TaskMetrics::new(), CycleBatch::new());
+        for i in 1..=n {
+            let (j, e, r) = (i * 37 % 5000 + 1, i * 13 % 900 + 1, i * 101 % 70_000 + 1);
+            direct.record_cycle(j, e, r, i % 50 == 0);
+            batch.record(&mut batched, j, e, r, i % 50 == 0);
+            // The counters are never behind.
+            assert_eq!(batched.cycles, i);
+            assert_eq!(batched.deadline_misses, direct.deadline_misses);
+        }
+        assert_eq!(batch.pending(), 77);
+        assert_eq!(batched.jitter.len(), 2 * CYCLE_BATCH as u64);
+        batch.flush(&mut batched);
+        assert_eq!(batch.pending(), 0);
+        assert_eq!(batched.summary(), direct.summary());
+        for (a, b) in [
+            (&batched.jitter, &direct.jitter),
+            (&batched.exec, &direct.exec),
+            (&batched.response, &direct.response),
+        ] {
+            assert_eq!(a, b);
+        }
+        // A flush of nothing changes nothing.
+        batch.flush(&mut batched);
+        assert_eq!(batched.summary(), direct.summary());
     }
 
     #[test]

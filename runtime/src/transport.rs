@@ -17,9 +17,10 @@
 //!   `/dev/shm/<prefix>wake.<name>` of the run (removed with the run's other files by
 //!   [`RunId::cleanup`]). A futex notify is one atomic increment, plus one
 //!   `futex(FUTEX_WAKE)` only when a listener sleeps (one call wakes them all); a wait is
-//!   one `futex(FUTEX_WAIT)` with a timeout. A semaphore notify is a `sem_post` per
-//!   listener (a `FUTEX_WAKE` each, when it sleeps), a wait one `sem_wait`, bounded by a
-//!   ticker thread. iceoryx2's unix-datagram events cost a `sendto` per notify and
+//!   one `futex(FUTEX_WAIT_BITSET)` without a timeout. A semaphore notify is a `sem_post`
+//!   per listener (a `FUTEX_WAKE` each, when it sleeps), a wait one `sem_wait`. The waits
+//!   of both are bounded by a ticker thread of the listening process ([`crate::ticker`]).
+//!   iceoryx2's unix-datagram events cost a `sendto` per notify and
 //!   listener and a `poll` and one or two `recvfrom` per wake-up.
 //!
 //! After setup the hot-path calls (`publish*`, `latest`, `notify`, `wait`) neither allocate
@@ -35,7 +36,8 @@ use core::time::Duration;
 use core::cell::Cell;
 use core::sync::atomic::{AtomicU32, Ordering};
 
-use crate::sem_ipc::{SemIpc, Ticker, TICK, TICK_EVENT};
+use crate::sem_ipc::{SemIpc, TICK_EVENT};
+use crate::ticker::{Ticker, TICK};
 use iceoryx2::node::NodeCreationFailure;
 use iceoryx2::port::listener::{ListenerCreateError, ListenerWaitError};
 use iceoryx2::port::notifier::{NotifierCreateError, NotifierNotifyError};
@@ -227,13 +229,16 @@ pub enum Wake {
     Iceoryx2,
     /// A futex word in a shared-memory file of the run, `/dev/shm/<prefix>wake.<name>`: a
     /// notify is an atomic increment plus one `FUTEX_WAKE` only when a listener sleeps; a
-    /// wait is one `FUTEX_WAIT` with a timeout.
+    /// wait is one `FUTEX_WAIT_BITSET` without a timeout (a timed wait arms and cancels a
+    /// kernel timer each time), bounded by a ticker thread of the listening process that
+    /// wakes this listener alone (its bit) every [`crate::ticker::TICK`]: timeouts are kept
+    /// to that granularity.
     Futex,
     /// An iceoryx2 event service over iceoryx2's semaphore event concept
     /// ([`crate::sem_ipc::SemIpc`]): a notify is a `sem_post` per listener (a `FUTEX_WAKE`
     /// only when it sleeps), a wait one `sem_wait` (`FUTEX_WAIT`). iceoryx2's timed wait
     /// on a semaphore polls, so a listener blocks without a timeout and a ticker thread
-    /// of its process notifies it every [`crate::sem_ipc::TICK`]: timeouts are kept to
+    /// of its process notifies it every [`crate::ticker::TICK`]: timeouts are kept to
     /// that granularity.
     Semaphore,
 }
@@ -464,9 +469,22 @@ impl Transport {
             Wake::Futex => {
                 let word = WakeWord::open(&self.prefix, name)?;
                 let w = word.shared();
-                w.listeners.fetch_add(1, Ordering::SeqCst);
+                // This listener's bit: its ticker wakes it and no other listener of the
+                // word (unless more than 32 share it; an extra wake-up is harmless).
+                let bit = 1u32 << (w.listeners.fetch_add(1, Ordering::SeqCst) % 32);
                 let seen = Cell::new(w.seq.load(Ordering::SeqCst));
-                ListenerKind::Futex { word, seen }
+                // The ticker maps the word again, in its own thread.
+                let (prefix, word_name) = (self.prefix.clone(), name.to_owned());
+                let ticker = Ticker::start(format!("tick {name}"), move || {
+                    let own = WakeWord::open(&prefix, &word_name)?;
+                    Ok(move || own.wake_bits(bit))
+                })?;
+                ListenerKind::Futex {
+                    _ticker: ticker,
+                    word,
+                    seen,
+                    bit,
+                }
             }
             Wake::Semaphore => {
                 let service = open_event(self.sem_node(), name, &self.options, SEM_ID_MAX)?;
@@ -495,8 +513,12 @@ impl Transport {
                             source,
                         }
                     })?;
-                    // The node must outlive the notifier: keep it with the thread.
-                    Ok((node, notifier))
+                    // The node must outlive the notifier: a tuple drops its fields in order.
+                    let held = (notifier, node);
+                    Ok(move || {
+                        // A full buffer or a listener gone: nothing to do until the next tick.
+                        let _ = held.0.notify_with_custom_event_id(TICK_EVENT);
+                    })
                 })?;
                 ListenerKind::Semaphore {
                     port: Box::new(port),
@@ -900,6 +922,28 @@ impl WakeWord {
     }
 }
 
+impl WakeWord {
+    /// Wakes the listeners of this word that sleep with a bit of `bits` (a ticker's
+    /// wake-up of its own listener), without counting a notification: the woken listener
+    /// finds none, reads the clock and sleeps again or returns as timed out.
+    fn wake_bits(&self, bits: u32) {
+        // SAFETY: FUTEX_WAKE_BITSET on an aligned u32 of a shared mapping; the other
+        // arguments are unused by this operation. Errors (none expected) change nothing:
+        // the listener is woken by the next tick or notification.
+        unsafe {
+            libc::syscall(
+                libc::SYS_futex,
+                self.shared().seq.as_ptr(),
+                libc::FUTEX_WAKE_BITSET,
+                i32::MAX,
+                core::ptr::null::<libc::timespec>(),
+                core::ptr::null::<u32>(),
+                bits,
+            )
+        };
+    }
+}
+
 impl Drop for WakeWord {
     fn drop(&mut self) {
         // SAFETY: unmaps exactly the mapping made in `open`; nothing refers to it any more.
@@ -978,9 +1022,13 @@ impl Notifier {
 enum ListenerKind {
     Iceoryx2(Box<iceoryx2::port::listener::Listener<ipc::Service>>),
     Futex {
+        /// Bounds the wait (see [`Wake::Futex`]); stops when the listener drops.
+        _ticker: Ticker,
         word: WakeWord,
         /// The notification count up to which this listener has been woken.
         seen: Cell<u32>,
+        /// This listener's bit of the word's `FUTEX_WAIT_BITSET` waiters.
+        bit: u32,
     },
     Semaphore {
         port: Box<iceoryx2::port::listener::Listener<SemIpc>>,
@@ -1021,54 +1069,66 @@ impl Listener {
     /// pending notifications. Returns whether there was at least one. An interrupting
     /// signal returns `Ok(false)` so the caller can check its stop flag.
     ///
-    /// Notifications already pending return at once, without a system call; otherwise it
-    /// is one `futex(FUTEX_WAIT)` with a relative (CLOCK_MONOTONIC) timeout.
+    /// Notifications already pending return at once, without a system call. Otherwise a
+    /// futex listener sleeps in `futex(FUTEX_WAIT_BITSET)` without a timeout; its ticker
+    /// wakes it every [`TICK`], and only then is the clock read: it returns once `timeout`
+    /// has passed, to within a tick (a semaphore listener likewise).
     pub fn wait(&self, timeout: Duration) -> Result<bool, TransportError> {
-        let (word, seen) = match &self.inner {
+        let (word, seen, bit) = match &self.inner {
             ListenerKind::Iceoryx2(port) => return ice_wait(port, timeout),
             ListenerKind::Semaphore { port, .. } => return sem_wait(port, timeout),
-            ListenerKind::Futex { word, seen } => (word, seen),
+            ListenerKind::Futex {
+                word, seen, bit, ..
+            } => (word, seen, *bit),
         };
         let w = word.shared();
         if self.drain()? > 0 {
             return Ok(true);
         }
-        let seen = seen.get();
-        w.sleepers.store(1, Ordering::SeqCst);
-        let mut failed = None;
-        if w.seq.load(Ordering::SeqCst) == seen {
-            let ts = libc::timespec {
-                tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
-                tv_nsec: timeout.subsec_nanos() as libc::c_long,
-            };
-            // SAFETY: FUTEX_WAIT on an aligned u32 of a shared mapping, with a valid
-            // timespec for the duration of the call.
-            let rc = unsafe {
-                libc::syscall(
-                    libc::SYS_futex,
-                    w.seq.as_ptr(),
-                    libc::FUTEX_WAIT,
-                    seen,
-                    &ts as *const libc::timespec,
-                    core::ptr::null::<u32>(),
-                    0u32,
-                )
+        let mut start = None;
+        loop {
+            w.sleepers.store(1, Ordering::SeqCst);
+            let rc = if w.seq.load(Ordering::SeqCst) == seen.get() {
+                // SAFETY: FUTEX_WAIT_BITSET on an aligned u32 of a shared mapping, no
+                // timeout, a non-zero bit set.
+                unsafe {
+                    libc::syscall(
+                        libc::SYS_futex,
+                        w.seq.as_ptr(),
+                        libc::FUTEX_WAIT_BITSET,
+                        seen.get(),
+                        core::ptr::null::<libc::timespec>(),
+                        core::ptr::null::<u32>(),
+                        bit,
+                    )
+                }
+            } else {
+                0
             };
             if rc < 0 {
                 let e = std::io::Error::last_os_error();
-                // Timeout, a signal, or the word changed before the kernel looked: fine.
-                if !matches!(
-                    e.raw_os_error(),
-                    Some(libc::ETIMEDOUT | libc::EINTR | libc::EAGAIN)
-                ) {
-                    failed = Some(e);
+                match e.raw_os_error() {
+                    // The word changed before the kernel looked: see below.
+                    Some(libc::EAGAIN) => {}
+                    // A signal: let the caller look at its stop flag.
+                    Some(libc::EINTR) => return Ok(self.drain()? > 0),
+                    _ => {
+                        return Err(TransportError::Futex {
+                            op: "wait",
+                            source: e,
+                        })
+                    }
                 }
             }
+            if self.drain()? > 0 {
+                return Ok(true);
+            }
+            // A tick (or a spurious wake-up): only now is the clock read.
+            let now = std::time::Instant::now();
+            if now - *start.get_or_insert(now) + TICK >= timeout {
+                return Ok(false);
+            }
         }
-        if let Some(source) = failed {
-            return Err(TransportError::Futex { op: "wait", source });
-        }
-        Ok(self.drain()? > 0)
     }
 
     /// Takes pending notifications without blocking; returns how many there were.
@@ -1077,7 +1137,7 @@ impl Listener {
         match &self.inner {
             ListenerKind::Iceoryx2(port) => ice_drain(port),
             ListenerKind::Semaphore { port, .. } => sem_drain(port).map(|(n, _)| n),
-            ListenerKind::Futex { word, seen } => {
+            ListenerKind::Futex { word, seen, .. } => {
                 let now = word.shared().seq.load(Ordering::SeqCst);
                 let n = now.wrapping_sub(seen.get());
                 seen.set(now);

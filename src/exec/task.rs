@@ -22,7 +22,7 @@ use flotilla_ipc_types::{
 };
 use flotilla_runtime::clock::now_ns;
 use flotilla_runtime::cycle::{CycleTimer, MissPolicy, Release};
-use flotilla_runtime::metrics::{LatencyRecorder, TaskMetrics, TaskMetricsWire};
+use flotilla_runtime::metrics::{CycleBatch, LatencyRecorder, TaskMetrics, TaskMetricsWire};
 use flotilla_runtime::rt::{self, RtOutcome};
 use flotilla_runtime::transport::{
     Block, Listener, Publisher, Subscriber, Transport, TransportOptions, Wake,
@@ -234,6 +234,7 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         stop,
         timeline: Timeline::new(cfg.duration),
         metrics: TaskMetrics::new(),
+        batch: CycleBatch::new(),
         plant: None,
         completed: false,
         lost: 0,
@@ -244,6 +245,8 @@ pub fn main(args: &TaskArgs) -> Result<()> {
     let outcome = Transport::open_with(&run, &args.name, transport_options(&cfg, args.mode))
         .map_err(anyhow::Error::from)
         .and_then(|tr| ctx.run_role(&tr));
+    // Lockstep cycles still in the batch, however the run ended.
+    ctx.batch.flush(&mut ctx.metrics);
     // The timing log is written whether or not the run went well: a bad run is the one
     // worth replaying.
     let logged = ctx.tlog.write(
@@ -317,6 +320,8 @@ struct Ctx<'a> {
     stop: &'static AtomicBool,
     timeline: Timeline,
     metrics: TaskMetrics,
+    /// Lockstep: `metrics`' histograms in batches (flushed once the role has returned).
+    batch: CycleBatch,
     plant: Option<PlantResult>,
     completed: bool,
     lost: u64,
@@ -573,7 +578,8 @@ impl Ctx<'_> {
     /// publication, so it includes that send and its notifies), exec the work up to the
     /// publication's time stamp.
     fn done_lockstep(&mut self, t0: u64, t1: u64, t2: u64, k: u64) {
-        self.metrics.record_cycle(t1 - t0, t2 - t1, t2 - t0, false);
+        self.batch
+            .record(&mut self.metrics, t1 - t0, t2 - t1, t2 - t0, false);
         self.timeline.record(k as f64 * self.h(), t1 - t0, false);
     }
 
