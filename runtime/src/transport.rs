@@ -920,9 +920,7 @@ impl WakeWord {
         // every process only accesses atomically.
         unsafe { self.ptr.as_ref() }
     }
-}
 
-impl WakeWord {
     /// Wakes the listeners of this word that sleep with a bit of `bits` (a ticker's
     /// wake-up of its own listener), without counting a notification: the woken listener
     /// finds none, reads the clock and sleeps again or returns as timed out.
