@@ -106,6 +106,22 @@ impl Recorder {
         cmds: &[CommandBlock],
     ) -> Result<()> {
         let t = plant.header.t;
+        if !self.t_ix_done {
+            for i in 0..self.accs.len() {
+                if self.t_ix[i].is_none() {
+                    // t_ix from the initial estimation error carried by the linear gain
+                    // (docs): the estimate starts at 0 (Xi(0) = 0), so e_d(0) = -tau_d(0)
+                    // in every executor, whatever time the first recorded step has.
+                    let k1 = V3::from(self.cfg.observer.k1);
+                    let td0 = flotilla_tasks::disturbance::Disturbance::new(&self.cfg.disturbance)
+                        .at(0.0);
+                    let xi0 = (-td0).component_div(&k1);
+                    self.t_ix[i] = finite_time_bound(&self.cfg.observer, &self.model, &xi0);
+                }
+            }
+        }
+        // Whether this step's rows are written (once per step, not per vessel).
+        let write = k.is_multiple_of(self.every) && self.csv.is_some();
         for i in 0..self.accs.len() {
             let p = &plant.vessels[i];
             let c = &cmds[i];
@@ -124,16 +140,6 @@ impl Recorder {
                 v3(&p.tau_d),
                 v3(&d.tau_d_hat),
             );
-            if self.t_ix[i].is_none() && !self.t_ix_done {
-                // t_ix from the initial estimation error carried by the linear gain (docs):
-                // the estimate starts at 0 (Xi(0) = 0), so e_d(0) = -tau_d(0) in every
-                // executor, whatever time the first recorded step has.
-                let k1 = V3::from(self.cfg.observer.k1);
-                let td0 =
-                    flotilla_tasks::disturbance::Disturbance::new(&self.cfg.disturbance).at(0.0);
-                let xi0 = (-td0).component_div(&k1);
-                self.t_ix[i] = finite_time_bound(&self.cfg.observer, &self.model, &xi0);
-            }
             self.accs[i].push(&Sample {
                 t,
                 dt,
@@ -144,7 +150,7 @@ impl Recorder {
                 tau_d: &td,
                 tau_d_hat: &tdh,
             });
-            if k.is_multiple_of(self.every) && self.csv.is_some() {
+            if write {
                 let mut row = Row {
                     t,
                     vessel: i as u32,

@@ -131,6 +131,10 @@ impl Accumulator {
 
     /// Adds one sample; a sample with a non-finite error (a faulty task's output) is
     /// counted in `invalid_samples` and otherwise left out.
+    ///
+    /// Inlined into the recorder (a call per vessel and step), so that the sample's
+    /// vectors need not be built in memory.
+    #[inline]
     pub fn push(&mut self, s: &Sample) {
         let z = s.z;
         if !crate::math::finite3(z) {
