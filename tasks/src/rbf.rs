@@ -42,6 +42,8 @@ pub struct Rbf {
     g: [Vec<f64>; 3],
     /// Recurrences of the three centre lists, when all three are equally spaced.
     spacing: Option<[Spacing; 3]>,
+    /// The CPU has AVX: [`Rbf::eval_step`]'s node loop runs on 256-bit vectors.
+    avx: bool,
 }
 
 /// Largest sum of e_d^2 / c (e_d the offset from the middle centres), and largest
@@ -89,6 +91,114 @@ fn spacing(c: &[f64], inv_width: f64) -> Option<Spacing> {
     })
 }
 
+/// Whether the CPU has AVX (checked once per network, when it is built).
+fn has_avx() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// [`Rbf::fused_pass`] with AVX: each node's three axes in one 256-bit vector (the fourth
+/// lane zero and never stored), about half the instructions per node. Every lane does the
+/// scalar loop's operations on its axis in the same order (multiplications and additions,
+/// no FMA), so the results are the same bits.
+#[cfg(target_arch = "x86_64")]
+mod avx {
+    use std::arch::x86_64::*;
+
+    use crate::V3;
+
+    /// Load/store mask of a node's x, y, z (lanes 0-2).
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn mask3() -> __m256i {
+        _mm256_set_epi64x(0, -1, -1, -1)
+    }
+
+    /// x, y, z of `v` in lanes 0-2, lane 3 zero (from scalars).
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn vec(v: &V3) -> __m256d {
+        _mm256_set_pd(0.0, v.z, v.y, v.x)
+    }
+
+    /// A weight row in lanes 0-2, lane 3 zero.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn load(v: &V3) -> __m256d {
+        // SAFETY: `v` is 3 contiguous f64 (nalgebra's ArrayStorage is `repr(C)`
+        // `[[f64; 3]; 1]`); the mask reads lanes 0-2 only, lane 3 is neither read nor
+        // able to fault.
+        unsafe { _mm256_maskload_pd(v.as_ptr(), mask3()) }
+    }
+
+    /// Lanes 0-2 of `x` into `v`.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn store(v: &mut V3, x: __m256d) {
+        // SAFETY: as in `load`: lanes 0-2 are `v`'s 3 f64, lane 3 is not written.
+        unsafe { _mm256_maskstore_pd(v.as_mut_ptr(), mask3(), x) }
+    }
+
+    /// Lanes 0-2 as a V3.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn to_v3(x: __m256d) -> V3 {
+        let lo = _mm256_castpd256_pd128(x);
+        let hi = _mm256_extractf128_pd::<1>(x);
+        V3::new(
+            _mm_cvtsd_f64(lo),
+            _mm_cvtsd_f64(_mm_unpackhi_pd(lo, lo)),
+            _mm_cvtsd_f64(hi),
+        )
+    }
+
+    /// [`super::Rbf::fused_pass`] over `w` (current weights), `next` and the Gaussians
+    /// `g`: returns f_hat and the per-axis sums of squares of the next weights.
+    #[target_feature(enable = "avx")]
+    pub(super) fn fused_pass<const PULL: bool>(
+        w: &[V3],
+        next: &mut [V3],
+        g: &[Vec<f64>; 3],
+        keep: &V3,
+        pull: &V3,
+        push: &V3,
+    ) -> (V3, V3) {
+        let (keep, pull, push) = (vec(keep), vec(pull), vec(push));
+        let mut out = _mm256_setzero_pd();
+        let mut s = _mm256_setzero_pd();
+        let [g0, g1, g2] = g;
+        let mut nodes = w.iter().zip(next.iter_mut());
+        for &gu in g0 {
+            for &gv in g1 {
+                let guv = gu * gv;
+                for &gr in g2 {
+                    let Some((w, next)) = nodes.next() else {
+                        break;
+                    };
+                    // (gu gv) gr, the scalar product, in every lane.
+                    let phi = _mm256_set1_pd(guv * gr);
+                    let wk = load(w);
+                    out = _mm256_add_pd(out, _mm256_mul_pd(wk, phi));
+                    let mut x = _mm256_mul_pd(wk, keep);
+                    if PULL {
+                        x = _mm256_add_pd(x, pull);
+                    }
+                    x = _mm256_add_pd(x, _mm256_mul_pd(push, phi));
+                    s = _mm256_add_pd(s, _mm256_mul_pd(x, x));
+                    store(next, x);
+                }
+            }
+        }
+        (to_v3(out), to_v3(s))
+    }
+}
+
 impl Rbf {
     /// Builds the network with every weight at theta_0.
     pub fn new(p: &RbfParams) -> Self {
@@ -127,6 +237,7 @@ impl Rbf {
             next_norms: V3::zeros(),
             phi: vec![0.0; nodes],
             spacing,
+            avx: has_avx(),
         };
         net.norms = net.compute_norms();
         net
@@ -256,6 +367,20 @@ impl Rbf {
     pub fn eval_step(&mut self, nu: &V3, z2: &V3, h: f64) -> V3 {
         self.gaussians(nu);
         let (keep, pull, push) = self.step_factors(z2, h);
+        #[cfg(target_arch = "x86_64")]
+        if self.avx {
+            let (w, next, g) = (&self.weights, &mut self.next, &self.g);
+            // SAFETY: `self.avx` is set only when the CPU reports AVX (`Rbf::new`).
+            let (out, s) = unsafe {
+                if pull == V3::zeros() {
+                    avx::fused_pass::<false>(w, next, g, &keep, &pull, &push)
+                } else {
+                    avx::fused_pass::<true>(w, next, g, &keep, &pull, &push)
+                }
+            };
+            self.next_norms = s.map(f64::sqrt);
+            return out;
+        }
         if pull == V3::zeros() {
             self.fused_pass::<false>(&keep, &pull, &push)
         } else {
@@ -436,6 +561,34 @@ mod tests {
                 assert_eq!(fused.weight_norms(), split.weight_norms());
             }
             assert_eq!(fused.weights(), split.weights());
+        }
+    }
+
+    #[test]
+    fn vector_and_scalar_node_loops_agree_bit_for_bit() {
+        for p in [
+            RbfParams::default(),
+            RbfParams {
+                theta0: [0.3, -0.2, 0.0],
+                ..uneven_grid()
+            },
+        ] {
+            let mut vector = Rbf::new(&p);
+            let mut scalar = Rbf::new(&p);
+            scalar.avx = false;
+            for i in 0..2000 {
+                let x = i as f64 * 0.001;
+                let nu = V3::new((7.0 * x).sin(), 0.5 * (3.0 * x).cos(), x - 1.5);
+                let z2 = V3::new((5.0 * x).cos(), -0.7 * x, 0.3 * (11.0 * x).sin());
+                assert_eq!(
+                    vector.eval_step(&nu, &z2, 0.001),
+                    scalar.eval_step(&nu, &z2, 0.001)
+                );
+                vector.commit();
+                scalar.commit();
+                assert_eq!(vector.weight_norms(), scalar.weight_norms());
+            }
+            assert_eq!(vector.weights(), scalar.weights());
         }
     }
 
