@@ -173,6 +173,34 @@ mod avx {
         let mut out = _mm256_setzero_pd();
         let mut s = _mm256_setzero_pd();
         let [g0, g1, g2] = g;
+        if let Ok(gr3) = <&[f64; 3]>::try_from(&g2[..]) {
+            if w.len() == g0.len() * g1.len() * 3 && next.len() == w.len() {
+                // Three centres on the last input (the paper's grid): the innermost loop
+                // unrolled, the same nodes in the same order.
+                let mut rows = w.chunks_exact(3).zip(next.chunks_exact_mut(3));
+                for &gu in g0 {
+                    for &gv in g1 {
+                        let guv = gu * gv;
+                        let Some((w3, next3)) = rows.next() else {
+                            break;
+                        };
+                        for j in 0..3 {
+                            let phi = _mm256_set1_pd(guv * gr3[j]);
+                            let wk = load(&w3[j]);
+                            out = _mm256_add_pd(out, _mm256_mul_pd(wk, phi));
+                            let mut x = _mm256_mul_pd(wk, keep);
+                            if PULL {
+                                x = _mm256_add_pd(x, pull);
+                            }
+                            x = _mm256_add_pd(x, _mm256_mul_pd(push, phi));
+                            s = _mm256_add_pd(s, _mm256_mul_pd(x, x));
+                            store(&mut next3[j], x);
+                        }
+                    }
+                }
+                return (to_v3(out), to_v3(s));
+            }
+        }
         let mut nodes = w.iter().zip(next.iter_mut());
         for &gu in g0 {
             for &gv in g1 {
