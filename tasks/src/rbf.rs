@@ -158,6 +158,31 @@ mod avx {
         )
     }
 
+    /// One node of the pass: `phi` = (gu gv) gr, the scalar product, in every lane; adds
+    /// w phi to `out`, writes the next weights w keep (+ pull) + push phi to `next` and
+    /// adds their squares to `s`.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    fn node<const PULL: bool>(
+        w: &V3,
+        next: &mut V3,
+        phi: f64,
+        (keep, pull, push): (__m256d, __m256d, __m256d),
+        out: &mut __m256d,
+        s: &mut __m256d,
+    ) {
+        let phi = _mm256_set1_pd(phi);
+        let wk = load(w);
+        *out = _mm256_add_pd(*out, _mm256_mul_pd(wk, phi));
+        let mut x = _mm256_mul_pd(wk, keep);
+        if PULL {
+            x = _mm256_add_pd(x, pull);
+        }
+        x = _mm256_add_pd(x, _mm256_mul_pd(push, phi));
+        *s = _mm256_add_pd(*s, _mm256_mul_pd(x, x));
+        store(next, x);
+    }
+
     /// [`super::Rbf::fused_pass`] over `w` (current weights), `next` and the Gaussians
     /// `g`: returns f_hat and the per-axis sums of squares of the next weights.
     #[target_feature(enable = "avx")]
@@ -185,16 +210,8 @@ mod avx {
                             break;
                         };
                         for j in 0..3 {
-                            let phi = _mm256_set1_pd(guv * gr3[j]);
-                            let wk = load(&w3[j]);
-                            out = _mm256_add_pd(out, _mm256_mul_pd(wk, phi));
-                            let mut x = _mm256_mul_pd(wk, keep);
-                            if PULL {
-                                x = _mm256_add_pd(x, pull);
-                            }
-                            x = _mm256_add_pd(x, _mm256_mul_pd(push, phi));
-                            s = _mm256_add_pd(s, _mm256_mul_pd(x, x));
-                            store(&mut next3[j], x);
+                            let f = (keep, pull, push);
+                            node::<PULL>(&w3[j], &mut next3[j], guv * gr3[j], f, &mut out, &mut s);
                         }
                     }
                 }
@@ -209,17 +226,7 @@ mod avx {
                     let Some((w, next)) = nodes.next() else {
                         break;
                     };
-                    // (gu gv) gr, the scalar product, in every lane.
-                    let phi = _mm256_set1_pd(guv * gr);
-                    let wk = load(w);
-                    out = _mm256_add_pd(out, _mm256_mul_pd(wk, phi));
-                    let mut x = _mm256_mul_pd(wk, keep);
-                    if PULL {
-                        x = _mm256_add_pd(x, pull);
-                    }
-                    x = _mm256_add_pd(x, _mm256_mul_pd(push, phi));
-                    s = _mm256_add_pd(s, _mm256_mul_pd(x, x));
-                    store(next, x);
+                    node::<PULL>(w, next, guv * gr, (keep, pull, push), &mut out, &mut s);
                 }
             }
         }
