@@ -573,21 +573,33 @@ mod tests {
         assert_eq!(n.weight_norms(), n.compute_norms());
     }
 
-    #[test]
-    fn fused_step_equals_eval_then_update_bit_for_bit() {
-        for p in [
+    /// The networks of the bit-for-bit tests: the paper's grid and an uneven one.
+    fn bit_for_bit_networks() -> [RbfParams; 2] {
+        [
             RbfParams::default(),
             RbfParams {
                 theta0: [0.3, -0.2, 0.0],
                 ..uneven_grid()
             },
-        ] {
+        ]
+    }
+
+    /// The inputs (nu, z2) of the bit-for-bit tests, 2000 steps.
+    fn bit_for_bit_inputs() -> impl Iterator<Item = (V3, V3)> {
+        (0..2000).map(|i| {
+            let x = i as f64 * 0.001;
+            let nu = V3::new((7.0 * x).sin(), 0.5 * (3.0 * x).cos(), x - 1.5);
+            let z2 = V3::new((5.0 * x).cos(), -0.7 * x, 0.3 * (11.0 * x).sin());
+            (nu, z2)
+        })
+    }
+
+    #[test]
+    fn fused_step_equals_eval_then_update_bit_for_bit() {
+        for p in bit_for_bit_networks() {
             let mut fused = Rbf::new(&p);
             let mut split = Rbf::new(&p);
-            for i in 0..2000 {
-                let x = i as f64 * 0.001;
-                let nu = V3::new((7.0 * x).sin(), 0.5 * (3.0 * x).cos(), x - 1.5);
-                let z2 = V3::new((5.0 * x).cos(), -0.7 * x, 0.3 * (11.0 * x).sin());
+            for (nu, z2) in bit_for_bit_inputs() {
                 let f = fused.eval_step(&nu, &z2, 0.001);
                 fused.commit();
                 let g = split.eval(&nu);
@@ -601,20 +613,16 @@ mod tests {
 
     #[test]
     fn vector_and_scalar_node_loops_agree_bit_for_bit() {
-        for p in [
-            RbfParams::default(),
-            RbfParams {
-                theta0: [0.3, -0.2, 0.0],
-                ..uneven_grid()
-            },
-        ] {
+        if !has_avx() {
+            eprintln!("this CPU has no AVX: only the scalar loop exists here, nothing to compare");
+            return;
+        }
+        for p in bit_for_bit_networks() {
             let mut vector = Rbf::new(&p);
             let mut scalar = Rbf::new(&p);
             scalar.avx = false;
-            for i in 0..2000 {
-                let x = i as f64 * 0.001;
-                let nu = V3::new((7.0 * x).sin(), 0.5 * (3.0 * x).cos(), x - 1.5);
-                let z2 = V3::new((5.0 * x).cos(), -0.7 * x, 0.3 * (11.0 * x).sin());
+            assert!(vector.avx);
+            for (nu, z2) in bit_for_bit_inputs() {
                 assert_eq!(
                     vector.eval_step(&nu, &z2, 0.001),
                     scalar.eval_step(&nu, &z2, 0.001)
