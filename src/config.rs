@@ -130,6 +130,53 @@ impl Default for GraphTasks {
     }
 }
 
+/// Writes what [`de_cpu_or_none`] reads: the index, or `"none"` (a TOML file cannot hold
+/// a null, and an omitted key would mean the default CPU).
+fn ser_cpu_or_none<S: serde::Serializer>(v: &Option<usize>, s: S) -> Result<S::Ok, S::Error> {
+    match v {
+        Some(c) => s.serialize_u64(*c as u64),
+        None => s.serialize_str("none"),
+    }
+}
+
+/// A CPU index, or `"none"` (or JSON's null) for no CPU.
+fn de_cpu_or_none<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<usize>, D::Error> {
+    use serde::de::{Error, Unexpected, Visitor};
+    struct CpuOrNone;
+    impl<'de> Visitor<'de> for CpuOrNone {
+        type Value = Option<usize>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a CPU index (an integer >= 0) or \"none\"")
+        }
+        fn visit_u64<E: Error>(self, v: u64) -> Result<Self::Value, E> {
+            usize::try_from(v)
+                .map(Some)
+                .map_err(|_| E::invalid_value(Unexpected::Unsigned(v), &self))
+        }
+        fn visit_i64<E: Error>(self, v: i64) -> Result<Self::Value, E> {
+            u64::try_from(v)
+                .map_err(|_| E::invalid_value(Unexpected::Signed(v), &self))
+                .and_then(|v| self.visit_u64(v))
+        }
+        fn visit_str<E: Error>(self, v: &str) -> Result<Self::Value, E> {
+            match v {
+                "none" => Ok(None),
+                _ => Err(E::invalid_value(Unexpected::Str(v), &self)),
+            }
+        }
+        fn visit_none<E: Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+        fn visit_unit<E: Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+        fn visit_some<D2: serde::Deserializer<'de>>(self, d: D2) -> Result<Self::Value, D2::Error> {
+            d.deserialize_any(self)
+        }
+    }
+    d.deserialize_any(CpuOrNone)
+}
+
 /// The process graph of the real-time and lockstep executors.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -151,7 +198,13 @@ pub struct GraphConfig {
     pub max_restarts: u32,
     /// Wait before the first restart (ms), doubled for each further one (at most 2 s).
     pub restart_backoff_ms: u64,
-    /// Lockstep runs pin every task to this CPU (none: each task's own `cpu`).
+    /// Lockstep runs pin every task to this CPU; `"none"` (TOML has no null; JSON's null
+    /// reads the same, and "none" is what is written back) leaves each task its own `cpu`,
+    /// as in real time.
+    #[serde(
+        deserialize_with = "de_cpu_or_none",
+        serialize_with = "ser_cpu_or_none"
+    )]
     pub lockstep_cpu: Option<usize>,
     /// Real time: seconds of every task's timing (release, wake-up, completion, inputs
     /// used) logged from the start of the run for `flotilla replay`; 0 turns the log off.
@@ -880,6 +933,47 @@ mod tests {
             e.contains("graph.lockstep_priority") && e.contains("3") && e.contains("4..=99"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn lockstep_cpu_takes_an_index_or_none_and_survives_the_resolved_json() {
+        let base = minimal_fleet();
+        let at = |v: &str| {
+            Config::parse(&format!("{base}[graph]\nlockstep_cpu = {v}\n"), "x")
+                .map(|c| c.graph.lockstep_cpu)
+        };
+        assert_eq!(
+            Config::parse(&base, "x").unwrap().graph.lockstep_cpu,
+            Some(0)
+        );
+        assert_eq!(at("1").unwrap(), Some(1));
+        assert_eq!(at("\"none\"").unwrap(), None);
+        for bad in ["\"x\"", "-1", "1.5"] {
+            let e = at(bad).unwrap_err().to_string();
+            assert!(
+                e.contains("lockstep_cpu") && e.contains(bad) && e.contains("\"none\""),
+                "{bad}: {e}"
+            );
+        }
+        let e = at("4096").unwrap_err().to_string();
+        assert!(
+            e.contains("graph.lockstep_cpu") && e.contains("4096"),
+            "{e}"
+        );
+        // The tasks read the launcher's resolved configuration back from JSON; the sweep
+        // writes TOML. JSON's null reads as none too.
+        for v in ["\"none\"", "1"] {
+            let c = Config::parse(&format!("{base}[graph]\nlockstep_cpu = {v}\n"), "x").unwrap();
+            let json = serde_json::to_string(&c).unwrap();
+            assert_eq!(serde_json::from_str::<Config>(&json).unwrap(), c, "{v}");
+            let toml_text = toml::to_string(&c).unwrap();
+            assert_eq!(Config::parse(&toml_text, "x").unwrap(), c, "{v}");
+            let null = json.replace("\"lockstep_cpu\":\"none\"", "\"lockstep_cpu\":null");
+            if v == "\"none\"" {
+                assert_ne!(null, json);
+                assert_eq!(serde_json::from_str::<Config>(&null).unwrap(), c);
+            }
+        }
     }
 
     #[test]
