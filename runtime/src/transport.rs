@@ -1197,13 +1197,7 @@ fn sem_wait(
     loop {
         let mut real = 0u64;
         let mut ticks = 0u64;
-        match port.blocking_wait(|a| {
-            if a.id == TICK_EVENT {
-                ticks += 1;
-            } else {
-                real += 1;
-            }
-        }) {
+        match port.blocking_wait(|a| count_event(a.id, &mut real, &mut ticks)) {
             Ok(_) => {}
             Err(ListenerWaitError::InterruptSignal) => return Ok(false),
             Err(e) => return Err(e.into()),
@@ -1220,19 +1214,23 @@ fn sem_wait(
     }
 }
 
+/// Counts one semaphore event: a ticker's tick or a real notification.
+#[inline]
+fn count_event(id: EventId, real: &mut u64, ticks: &mut u64) {
+    if id == TICK_EVENT {
+        *ticks += 1;
+    } else {
+        *real += 1;
+    }
+}
+
 /// Takes pending notifications without blocking: (real notifications, ticks).
 fn sem_drain(
     port: &iceoryx2::port::listener::Listener<SemIpc>,
 ) -> Result<(u64, u64), TransportError> {
     let mut real = 0u64;
     let mut ticks = 0u64;
-    match port.try_wait(|a| {
-        if a.id == TICK_EVENT {
-            ticks += 1;
-        } else {
-            real += 1;
-        }
-    }) {
+    match port.try_wait(|a| count_event(a.id, &mut real, &mut ticks)) {
         Ok(_) => Ok((real, ticks)),
         Err(ListenerWaitError::InterruptSignal) => Ok((0, 0)),
         Err(e) => Err(e.into()),
