@@ -516,15 +516,18 @@ mod tests {
 
     #[test]
     fn rotate_small_matches_sin_cos() {
+        // Largest difference of rotate_small from sin_cos in either output.
+        let error = |s0: f64, c0: f64, psi0: f64, psi1: f64| {
+            let (s, c) = rotate_small(s0, c0, psi0, psi1);
+            let (se, ce) = psi1.sin_cos();
+            (s - se).abs().max((c - ce).abs())
+        };
         let mut worst = 0.0f64;
         for i in 0..400 {
             let psi0 = -25.0 + i as f64 * 0.1371;
             let (s0, c0) = psi0.sin_cos();
             for j in -50..=50 {
-                let psi1 = psi0 + j as f64 * 1.1e-3;
-                let (s, c) = rotate_small(s0, c0, psi0, psi1);
-                let (se, ce) = psi1.sin_cos();
-                worst = worst.max((s - se).abs()).max((c - ce).abs());
+                worst = worst.max(error(s0, c0, psi0, psi0 + j as f64 * 1.1e-3));
             }
         }
         assert!(worst < 1e-14, "worst error {worst}");
@@ -534,15 +537,10 @@ mod tests {
             let psi0 = -12.0 + i as f64 * 0.1237;
             let (s0, c0) = psi0.sin_cos();
             for j in -2000..=2000 {
-                let psi1 = psi0 + j as f64 * 2.0e-6;
-                let (s, c) = rotate_small(s0, c0, psi0, psi1);
-                let (se, ce) = psi1.sin_cos();
-                worst = worst.max((s - se).abs()).max((c - ce).abs());
+                worst = worst.max(error(s0, c0, psi0, psi0 + j as f64 * 2.0e-6));
             }
             for d in [1.0 / 256.0, -1.0 / 256.0, 1.0001 / 256.0, 0.9999 / 256.0] {
-                let (s, c) = rotate_small(s0, c0, psi0, psi0 + d);
-                let (se, ce) = (psi0 + d).sin_cos();
-                worst = worst.max((s - se).abs()).max((c - ce).abs());
+                worst = worst.max(error(s0, c0, psi0, psi0 + d));
             }
         }
         assert!(worst < 1e-15, "worst error {worst}");
