@@ -91,6 +91,30 @@ fn spacing(c: &[f64], inv_width: f64) -> Option<Spacing> {
     })
 }
 
+/// Calls `f(w, next, phi)` for every node in the weights' order (the first input's centres
+/// outermost), with phi = (gu gv) gr the node's basis value (eq 17), the one loop of both
+/// node passes.
+#[inline(always)]
+fn for_each_node(
+    g: &[Vec<f64>; 3],
+    w: &[V3],
+    next: &mut [V3],
+    mut f: impl FnMut(&V3, &mut V3, f64),
+) {
+    let mut nodes = w.iter().zip(next.iter_mut());
+    for &gu in &g[0] {
+        for &gv in &g[1] {
+            let guv = gu * gv;
+            for &gr in &g[2] {
+                let Some((w, next)) = nodes.next() else {
+                    return;
+                };
+                f(w, next, guv * gr);
+            }
+        }
+    }
+}
+
 /// Whether the CPU has AVX (checked once per network, when it is built).
 fn has_avx() -> bool {
     #[cfg(target_arch = "x86_64")]
@@ -218,18 +242,9 @@ mod avx {
                 return (to_v3(out), to_v3(s));
             }
         }
-        let mut nodes = w.iter().zip(next.iter_mut());
-        for &gu in g0 {
-            for &gv in g1 {
-                let guv = gu * gv;
-                for &gr in g2 {
-                    let Some((w, next)) = nodes.next() else {
-                        break;
-                    };
-                    node::<PULL>(w, next, guv * gr, (keep, pull, push), &mut out, &mut s);
-                }
-            }
-        }
+        super::for_each_node(g, w, next, |w, next, phi| {
+            node::<PULL>(w, next, phi, (keep, pull, push), &mut out, &mut s)
+        });
         (to_v3(out), to_v3(s))
     }
 }
@@ -429,27 +444,16 @@ impl Rbf {
     fn fused_pass<const PULL: bool>(&mut self, keep: &V3, pull: &V3, push: &V3) -> V3 {
         let mut out = V3::zeros();
         let mut s = V3::zeros();
-        let [g0, g1, g2] = &self.g;
-        let mut nodes = self.weights.iter().zip(self.next.iter_mut());
-        for &gu in g0 {
-            for &gv in g1 {
-                let guv = gu * gv;
-                for &gr in g2 {
-                    let Some((w, next)) = nodes.next() else {
-                        break;
-                    };
-                    let phi = guv * gr;
-                    out += w * phi;
-                    let x = if PULL {
-                        w.component_mul(keep) + pull + push * phi
-                    } else {
-                        w.component_mul(keep) + push * phi
-                    };
-                    s += x.component_mul(&x);
-                    *next = x;
-                }
-            }
-        }
+        for_each_node(&self.g, &self.weights, &mut self.next, |w, next, phi| {
+            out += w * phi;
+            let x = if PULL {
+                w.component_mul(keep) + pull + push * phi
+            } else {
+                w.component_mul(keep) + push * phi
+            };
+            s += x.component_mul(&x);
+            *next = x;
+        });
         self.next_norms = s.map(f64::sqrt);
         out
     }
