@@ -260,7 +260,9 @@ impl ObserverTask {
         }
     }
 
-    /// One step on the sensor block of this step and the plant's applied command.
+    /// One step on the sensor block of this step and the plant's applied command, over the
+    /// time since the previous sensor block (h for the first) in sub-steps no longer than
+    /// the nominal step `h` ([`Tsmdo::step_substeps`]).
     pub fn step(
         &mut self,
         sensor: &SensorBlock,
@@ -273,7 +275,10 @@ impl ObserverTask {
         self.last_t = Some(sensor.header.t);
         let nu_hat = v3(&sensor.vessels[i].nu_hat);
         let applied = v3(&plant.vessels[i].tau_applied);
-        let est = self.obs.step(&self.model, &nu_hat, &applied, dt);
+        let (n, hs) = crate::math::substeps(dt, h);
+        let est = self
+            .obs
+            .step_substeps(&self.model, &nu_hat, &applied, n, hs);
         out.header.seq = self.seq;
         out.header.step = sensor.header.step;
         out.header.t = sensor.header.t;

@@ -90,6 +90,34 @@ impl Tsmdo {
         est
     }
 
+    /// The step over an interval of `n` sub-steps of `hs` (see [`crate::math::substeps`]):
+    /// the velocity is interpolated linearly from the previous one to `nu`, the applied
+    /// command (the interval's average) held. The Euler update of Phi is stable only for
+    /// steps below about 2 m_jj / K1_j (55 ms with the working gains), so an interval
+    /// that long (a stalled machine) must not be one step: it amplifies Xi, and in a
+    /// real-time launch frozen for 0.6 s the estimate swung by up to 130 N for 0.4 s
+    /// afterwards. With `n` = 1 this is exactly [`Tsmdo::step`] over `hs`.
+    pub fn step_substeps(
+        &mut self,
+        model: &VesselModel,
+        nu: &V3,
+        tau_applied: &V3,
+        n: u32,
+        hs: f64,
+    ) -> V3 {
+        if n > 1 && self.started {
+            let prev = self.prev_nu;
+            for j in 1..n {
+                let at = prev + (nu - prev) * (j as f64 / n as f64);
+                self.step(model, &at, tau_applied, hs);
+                if self.faulted {
+                    return self.prev_est;
+                }
+            }
+        }
+        self.step(model, nu, tau_applied, hs)
+    }
+
     /// (Phi, previous velocity, previous estimate, started): what a resumed observer needs.
     pub fn state(&self) -> (V3, V3, V3, bool) {
         (self.phi, self.prev_nu, self.prev_est, self.started)
@@ -204,6 +232,53 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn a_long_interval_in_sub_steps_keeps_the_estimate_where_one_euler_step_throws_it_off() {
+        // Converged on a constant disturbance at 1 kHz, then one 300-ms interval (a stalled
+        // machine) during which the vessel drifts without thrust (the plant's fail-safe).
+        let model = VesselModel::new(&VesselParams::default());
+        let d = Disturbance::new(&DisturbanceParams {
+            kind: DisturbanceKind::Custom,
+            steps: vec![Step {
+                axis: Axis::U,
+                time: 0.0,
+                amplitude: -8.0,
+            }],
+            ..Default::default()
+        });
+        let tau = V3::new(15.0, 2.0, 0.5);
+        let h = 0.001;
+        let mut s = VesselState::default();
+        let mut o = Tsmdo::new(&ObserverParams::default());
+        let mut t = 0.0;
+        while t < 3.0 {
+            o.step(&model, &s.nu, &tau, h);
+            s = rk4_step(&model, &d, &s, &tau, t, h);
+            t += h;
+        }
+        let gap = 0.3;
+        let zero = V3::zeros();
+        for _ in 0..300 {
+            s = rk4_step(&model, &d, &s, &zero, t, h);
+            t += h;
+        }
+        let worst = |mut o: Tsmdo, (n, hs): (u32, f64)| {
+            let mut e = (o.step_substeps(&model, &s.nu, &zero, n, hs) - d.at(t)).amax();
+            let (mut s, mut t) = (s, t);
+            for _ in 0..100 {
+                s = rk4_step(&model, &d, &s, &tau, t, h);
+                t += h;
+                e = e.max((o.step(&model, &s.nu, &tau, h) - d.at(t)).amax());
+            }
+            e
+        };
+        let sub = worst(o.clone(), crate::math::substeps(gap, h));
+        let one = worst(o, (1, gap));
+        // Measured: 0.44 N sub-stepped (within the 1-N tolerance), 8.4 N in one step.
+        assert!(sub < 1.0, "sub-stepped: {sub} N off");
+        assert!(one > 5.0 * sub, "one step: {one} N off (sub-stepped {sub})");
     }
 
     #[test]
