@@ -191,6 +191,9 @@ pub struct GraphConfig {
     pub failsafe: FailSafe,
     /// A task that has not published for this long (ms) is reported as stopped.
     pub watchdog_ms: u64,
+    /// Real time: how long (s) the launcher waits for every task to be ready (ports
+    /// open) before it gives up; T0 is fixed once they all are (the start gate).
+    pub startup_timeout_s: f64,
     /// Restart a controller or observer that dies (the plant and sensor are never restarted:
     /// their death stops the run).
     pub restart: bool,
@@ -234,6 +237,7 @@ impl Default for GraphConfig {
             stale_after: 20,
             failsafe: FailSafe::Zero,
             watchdog_ms: 1000,
+            startup_timeout_s: 30.0,
             restart: true,
             max_restarts: 5,
             restart_backoff_ms: 100,
@@ -267,6 +271,11 @@ pub struct FaultConfig {
     pub nan_task: Option<String>,
     /// When (s) it does.
     pub nan_at_s: f64,
+    /// Real time: a task (any of the graph: `plant`, `sensor`, `observer.<i>`,
+    /// `controller.<i>`) that is this much slower to get ready, as on a loaded machine.
+    pub slow_start_task: Option<String>,
+    /// How much slower (ms).
+    pub slow_start_ms: u64,
 }
 
 /// Timing injection in the real-time executor, for the controllers it names.
@@ -666,6 +675,24 @@ impl Config {
             }
             fin("faults.nan_at_s", self.faults.nan_at_s)?;
         }
+        if let Some(t) = &self.faults.slow_start_task {
+            let n = self.vessels.len();
+            let vessel = |kind: &str| {
+                t.strip_prefix(kind)
+                    .and_then(|i| i.parse::<usize>().ok())
+                    .is_some_and(|i| i < n)
+            };
+            if !(t == "plant" || t == "sensor" || vessel("observer.") || vessel("controller.")) {
+                return Err(bad(
+                    "faults.slow_start_task",
+                    format!("{t:?}"),
+                    &format!(
+                        "must name a task of this graph: plant, sensor, observer.0 ..= observer.{m}, controller.0 ..= controller.{m}",
+                        m = n - 1
+                    ),
+                ));
+            }
+        }
         let inj = &self.inject;
         for (i, t) in inj.tasks.iter().enumerate() {
             let ok = t == "controller"
@@ -734,6 +761,16 @@ impl Config {
                 "graph.watchdog_ms".into(),
                 "0".into(),
                 "must be an integer >= 1 (ms)".into(),
+            ));
+        }
+        if !(g.startup_timeout_s.is_finite()
+            && g.startup_timeout_s > 0.0
+            && g.startup_timeout_s <= 3600.0)
+        {
+            return Err(bad(
+                "graph.startup_timeout_s".into(),
+                g.startup_timeout_s.to_string(),
+                "must be a number of seconds in (0, 3600]".into(),
             ));
         }
         let period_us = self.step * 1e6;
@@ -933,6 +970,26 @@ mod tests {
             e.contains("graph.lockstep_priority") && e.contains("3") && e.contains("4..=99"),
             "{e}"
         );
+        for v in ["0", "-1", "4000"] {
+            let e = err(&format!("{base}[graph]\nstartup_timeout_s = {v}\n"));
+            assert!(
+                e.contains("graph.startup_timeout_s") && e.contains(v) && e.contains("(0, 3600]"),
+                "{e}"
+            );
+        }
+        let e = err(&format!(
+            "{base}[faults]\nslow_start_task = \"controller.9\"\nslow_start_ms = 10\n"
+        ));
+        assert!(
+            e.contains("faults.slow_start_task")
+                && e.contains("controller.9")
+                && e.contains("plant, sensor"),
+            "{e}"
+        );
+        for t in ["plant", "sensor", "observer.0", "controller.0"] {
+            let c = Config::parse(&format!("{base}[faults]\nslow_start_task = \"{t}\"\n"), "x");
+            assert_eq!(c.unwrap().faults.slow_start_task.as_deref(), Some(t));
+        }
     }
 
     #[test]

@@ -147,6 +147,8 @@ struct Supervision {
     restarts: std::collections::BTreeMap<String, u32>,
     /// Current pid of every task.
     pids: Vec<(String, u32)>,
+    /// Real time: from spawning the tasks until the last was ready (the start gate).
+    startup_s: Option<f64>,
 }
 
 /// Refuses a configuration whose cycle is shorter than a task's measured execution time.
@@ -237,24 +239,44 @@ pub fn launch_with(
         Mode::Realtime => graph::instances(&cfg),
         Mode::Lockstep => graph::lockstep_instances(&cfg),
     };
-    // Every process opens its ports before the epoch.
+    // Real time: the start gate fixes T0 once every process is ready (flotilla_runtime::gate).
+    // Lockstep: every step waits for its inputs, so a fixed allowance does.
+    let gated = mode == Mode::Realtime;
     let startup = Duration::from_millis(400 + 40 * tasks.len() as u64);
-    let epoch_ns = now_ns() + startup.as_nanos() as u64;
+    let mut epoch_ns = now_ns() + startup.as_nanos() as u64;
     let started = Instant::now();
-    let specs = match child_specs(&cfg, mode, &dir, &run, epoch_ns, &tasks) {
+    let mut specs = match child_specs(&cfg, mode, &dir, &run, epoch_ns, &tasks) {
         Ok(s) => s,
         Err(e) => {
             run.cleanup();
             return Err(e);
         }
     };
-    let mut sup = match Supervisor::spawn_with(specs.clone(), &task_spawn_options()) {
+    let mut first = specs.clone();
+    let mut options = task_spawn_options();
+    if gated {
+        for s in &mut first {
+            s.args.push("--start-gate".into());
+        }
+        options.pipe_stdin = true;
+    }
+    let mut sup = match Supervisor::spawn_with(first, &options) {
         Ok(s) => s,
         Err(e) => {
             run.cleanup();
             return Err(e.into());
         }
     };
+    let mut gate = Gate::default();
+    if gated {
+        let timeout = Duration::from_secs_f64(cfg.graph.startup_timeout_s);
+        gate = open_gate(&mut sup, &run, &tasks, timeout, stop);
+        epoch_ns = gate.epoch_ns;
+        // Restarts join at the epoch the gate fixed.
+        for s in &mut specs {
+            set_epoch_arg(s, epoch_ns);
+        }
+    }
     let pids = sup.pids();
     eprintln!(
         "flotilla: {} processes ({} mode), run prefix {}, output {}",
@@ -271,9 +293,24 @@ pub fn launch_with(
         pids: pids.clone(),
         ..Default::default()
     };
-    let ending = supervise(
-        &cfg, mode, &mut sup, &run, epoch_ns, &tasks, &specs, &dir, stop, soak, &mut sv,
-    );
+    sv.startup_s = gate.startup_s;
+    let ending = match gate.failure.take() {
+        Some(e) => e,
+        None => supervise(
+            &cfg,
+            mode,
+            &mut sup,
+            &run,
+            epoch_ns,
+            &tasks,
+            &specs,
+            &dir,
+            stop,
+            soak,
+            &mut sv,
+            std::mem::take(&mut gate.early),
+        ),
+    };
     // Children write their results on the way out; give them the grace period, then make sure.
     let stopping = Instant::now();
     let events = sup.terminate_all(Duration::from_millis(700));
@@ -324,6 +361,79 @@ fn backoff(cfg: &Config, n: u32) -> Duration {
     Duration::from_millis((cfg.graph.restart_backoff_ms << n.min(10)).min(2000))
 }
 
+/// What the start gate gave: the epoch, how long start-up took, children that ended
+/// before it opened (handed on to the supervise loop), or why the run cannot start.
+#[derive(Debug, Default)]
+struct Gate {
+    epoch_ns: u64,
+    startup_s: Option<f64>,
+    early: Vec<ChildEvent>,
+    failure: Option<Ending>,
+}
+
+/// Waits until every task announced readiness (or one ended, or the time ran out, or a
+/// stop was requested), then fixes T0 a margin from now (50 ms + 2 ms per task: the
+/// tasks only have to wake and start their timers) and sends it to every task.
+fn open_gate(
+    sup: &mut Supervisor,
+    run: &RunId,
+    tasks: &[TaskInstance],
+    timeout: Duration,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Gate {
+    let spawned = Instant::now();
+    let names: Vec<&str> = tasks.iter().map(|t| t.name.as_str()).collect();
+    let mut gate = Gate::default();
+    loop {
+        let waiting = flotilla_runtime::gate::not_ready(&run.root, names.iter().copied());
+        if waiting.is_empty() {
+            break;
+        }
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            gate.failure = Some(Ending::Interrupted);
+            break;
+        }
+        gate.early.extend(sup.poll());
+        if !gate.early.is_empty() {
+            // The supervise loop reports (or restarts) it; the others start as planned.
+            break;
+        }
+        if spawned.elapsed() > timeout {
+            gate.failure = Some(Ending::Failed(format!(
+                "{} not ready (ports open) within graph.startup_timeout_s = {} s of being started: {}",
+                if waiting.len() == 1 { "a task was" } else { "tasks were" },
+                timeout.as_secs_f64(),
+                waiting.join(", ")
+            )));
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    gate.startup_s = Some(spawned.elapsed().as_secs_f64());
+    let margin = Duration::from_millis(50 + 2 * tasks.len() as u64);
+    gate.epoch_ns = now_ns() + margin.as_nanos() as u64;
+    for name in &names {
+        if let Some(mut stdin) = sup.take_stdin(name) {
+            if gate.failure.is_none() {
+                // A task that died meanwhile shows in the supervise loop; EPIPE is moot.
+                let _ = flotilla_runtime::gate::send_epoch(&mut stdin, gate.epoch_ns);
+            }
+            // Dropped: closed. Without an epoch a waiting task reads end-of-file and
+            // leaves with an error at once, instead of waiting for SIGKILL.
+        }
+    }
+    gate
+}
+
+/// Sets a task command line's `--epoch-ns` value.
+fn set_epoch_arg(spec: &mut ChildSpec, epoch_ns: u64) {
+    if let Some(i) = spec.args.iter().position(|a| a == "--epoch-ns") {
+        if let Some(v) = spec.args.get_mut(i + 1) {
+            *v = epoch_ns.to_string();
+        }
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 fn supervise(
     cfg: &Config,
@@ -337,6 +447,7 @@ fn supervise(
     stop: &std::sync::atomic::AtomicBool,
     soak: Option<&SoakOptions>,
     sv: &mut Supervision,
+    mut early: Vec<ChildEvent>,
 ) -> Ending {
     let tr = Transport::open(run, "launcher");
     let mut next_check = soak.map(|o| o.check_every.max(1.0).min(cfg.duration - 1.0).max(0.5));
@@ -404,7 +515,9 @@ fn supervise(
         }
         let elapsed = t0.elapsed();
         let in_run = elapsed < start_wait + duration;
-        for ev in sup.poll() {
+        let mut events = std::mem::take(&mut early);
+        events.extend(sup.poll());
+        for ev in events {
             if ev.success() {
                 exited += 1;
                 continue;
@@ -682,6 +795,7 @@ fn build_report(
             "jitter_ns": pct_json(&s.jitter), "exec_ns": pct_json(&s.exec), "response_ns": pct_json(&s.response),
             "overhead_ns": overhead.as_ref().map(pct_json),
             "lost_inputs": r.lost_inputs,
+            "ready_s": r.ready_s,
             "restarts": sv.restarts.get(name).copied().unwrap_or(0),
             "resumed": r.resumed,
             "faults": r.faults,
@@ -781,6 +895,7 @@ fn build_report(
     });
     let mut report = report;
     report["lockstep_wake"] = json!((mode == Mode::Lockstep).then_some(cfg.graph.lockstep_wake));
+    report["startup_s"] = json!(sv.startup_s);
     let mut soak_ok = true;
     if let Some(o) = soak {
         let (section, ok) = soak_checks(

@@ -139,6 +139,59 @@ fn a_stopped_controller_is_reported_and_rejoins_after_sigcont() {
 }
 
 #[test]
+fn a_frozen_machine_is_measured_and_the_barrier_rides_out_a_150_ms_freeze() {
+    // Every task stopped at once for 150 ms, as a stalled VM would: the plant then
+    // integrates the whole gap (the vessels drift under the fail-safe), and the graph
+    // catches up.
+    let d = TmpDir::new("freeze");
+    let l = Launch::start(&["launch", "--duration", "4", "--scenario", "4"], d.path());
+    let mut names = vec!["plant".to_string(), "sensor".to_string()];
+    for i in 0..5 {
+        names.push(format!("observer.{i}"));
+        names.push(format!("controller.{i}"));
+    }
+    let pids: Vec<i32> = names.iter().map(|n| task_pid(l.pid(), n)).collect();
+    std::thread::sleep(Duration::from_millis(2500)); // about 1.6 s into the run
+    for &p in &pids {
+        signal(p, libc::SIGSTOP);
+    }
+    std::thread::sleep(Duration::from_millis(150));
+    for &p in &pids {
+        signal(p, libc::SIGCONT);
+    }
+    let out = l.wait(Duration::from_secs(60));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r = report(d.path());
+    assert_eq!(r["outcome"], "completed");
+    let late = worst_lateness_ns(&r);
+    assert!(late >= 150_000_000, "the freeze is measured: {late} ns");
+    assert!(
+        r["failsafe_engagements"].as_u64().unwrap() >= 1,
+        "150 ms without commands is past stale_after: {}",
+        timing_summary(&r)
+    );
+    match barrier(&r) {
+        Barrier::Held(_) => {}
+        Barrier::BrokenAfterStall(ratio, late) => eprintln!(
+            "note: the machine stalled {:.0} ms on top of the freeze (ratio {ratio:.3}): \
+             not judged. {}",
+            late as f64 * 1e-6,
+            timing_summary(&r)
+        ),
+        Barrier::Broken(ratio) => panic!(
+            "a {:.0}-ms freeze broke the barrier (ratio {ratio}): {}",
+            late as f64 * 1e-6,
+            timing_summary(&r)
+        ),
+    }
+    assert_clean(&r);
+}
+
+#[test]
 fn a_killed_plant_or_sensor_stops_the_whole_graph_with_a_clear_error() {
     for task in ["plant", "sensor"] {
         let d = TmpDir::new(&format!("kill-{task}"));

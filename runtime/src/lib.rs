@@ -8,6 +8,7 @@
 
 pub mod clock;
 pub mod cycle;
+pub mod gate;
 pub mod metrics;
 pub mod rt;
 pub mod run;

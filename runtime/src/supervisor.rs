@@ -24,7 +24,7 @@
 use std::io;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::PathBuf;
-use std::process::{Child, ChildStdout, Command, ExitStatus, Stdio};
+use std::process::{Child, ChildStdin, ChildStdout, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Once;
 use std::time::Duration;
@@ -67,6 +67,9 @@ pub struct SpawnOptions {
     /// Pipe each child's stdout to the supervisor (see [`Supervisor::take_stdout`]);
     /// otherwise it is inherited.
     pub capture_stdout: bool,
+    /// Pipe the supervisor to each child's stdin (see [`Supervisor::take_stdin`]);
+    /// otherwise stdin is /dev/null.
+    pub pipe_stdin: bool,
     /// Extra environment variables for every child.
     pub env: Vec<(String, String)>,
 }
@@ -77,6 +80,7 @@ impl Default for SpawnOptions {
             own_process_group: true,
             parent_death_signal: Some(libc::SIGTERM),
             capture_stdout: false,
+            pipe_stdin: false,
             env: Vec::new(),
         }
     }
@@ -209,7 +213,11 @@ impl Supervisor {
         }
         self.slots.retain(|s| s.name != spec.name);
         let mut cmd = Command::new(&spec.program);
-        cmd.args(&spec.args).stdin(Stdio::null());
+        cmd.args(&spec.args).stdin(if options.pipe_stdin {
+            Stdio::piped()
+        } else {
+            Stdio::null()
+        });
         if options.capture_stdout {
             cmd.stdout(Stdio::piped());
         }
@@ -276,6 +284,14 @@ impl Supervisor {
             .iter_mut()
             .find(|s| s.name == name)
             .and_then(|s| s.child.stdout.take())
+    }
+
+    /// The piped stdin of child `name` (with [`SpawnOptions::pipe_stdin`]), once.
+    pub fn take_stdin(&mut self, name: &str) -> Option<ChildStdin> {
+        self.slots
+            .iter_mut()
+            .find(|s| s.name == name)
+            .and_then(|s| s.child.stdin.take())
     }
 
     /// Reaps (waitpid WNOHANG) every child that ended since the last call and reports it.

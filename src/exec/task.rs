@@ -72,6 +72,10 @@ pub struct TaskArgs {
     /// Run folder; the result goes to `<out>/tasks/<name>.json`.
     #[arg(long)]
     pub out: PathBuf,
+    /// Real time: once ready, announce it and wait for the epoch on stdin (the
+    /// launcher's start gate, `flotilla_runtime::gate`); `--epoch-ns` is then replaced.
+    #[arg(long)]
+    pub start_gate: bool,
     /// A restart: join the running graph at the next release instead of the epoch.
     #[arg(long)]
     pub join: bool,
@@ -190,6 +194,11 @@ pub struct TaskResult {
     pub overhead: String,
     /// Seconds from the epoch to the end of the task's loop (lockstep: the time the run took).
     pub loop_s: f64,
+    /// Real time: seconds from the epoch to the moment the task had opened its ports and
+    /// started its cycle timer (negative: before the epoch, as planned; positive: a late
+    /// start, whose first releases ran late). `None` if it never got there.
+    #[serde(default)]
+    pub ready_s: Option<f64>,
     /// Plant only.
     pub plant: Option<PlantResult>,
 }
@@ -241,6 +250,8 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         overhead: LatencyRecorder::new(),
         faults: Vec::new(),
         tlog,
+        ready_ns: None,
+        epoch_ns: args.epoch_ns,
     };
     let outcome = Transport::open_with(&run, &args.name, transport_options(&cfg, args.mode))
         .map_err(anyhow::Error::from)
@@ -253,7 +264,7 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         &timing_log::path(&args.out, &args.name),
         inst.role,
         inst.index,
-        args.epoch_ns,
+        ctx.epoch_ns,
         inst.cycle.period_ns,
     );
     let outcome = outcome.and(logged);
@@ -276,7 +287,10 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         faults: ctx.faults,
         resumed: args.resume.is_some(),
         overhead: ctx.overhead.encode()?,
-        loop_s: now_ns().saturating_sub(args.epoch_ns) as f64 * 1e-9,
+        loop_s: now_ns().saturating_sub(ctx.epoch_ns) as f64 * 1e-9,
+        ready_s: ctx
+            .ready_ns
+            .map(|r| (r as i128 - ctx.epoch_ns as i128) as f64 * 1e-9),
         plant: ctx.plant,
     };
     let path = result_path(&args.out, &args.name);
@@ -329,6 +343,10 @@ struct Ctx<'a> {
     faults: Vec<(f64, String)>,
     /// Real time: every cycle's times and inputs, for `flotilla replay`.
     tlog: TimingLog,
+    /// When the task was ready to start its cycle timer (real time).
+    ready_ns: Option<u64>,
+    /// The epoch T0: `--epoch-ns`, or the one the start gate delivered.
+    epoch_ns: u64,
 }
 
 /// Whether the configured numeric-fault injection hits `task` at time `t` (once: `done`
@@ -501,13 +519,24 @@ impl Ctx<'_> {
         self.args.mode == Mode::Lockstep
     }
 
-    fn timer(&self) -> CycleTimer {
+    /// The real-time cycle timer, once the task is ready: through the start gate when the
+    /// launcher uses it (the epoch is known only then).
+    fn timer(&mut self) -> Result<CycleTimer> {
+        let f = &self.cfg.faults;
+        if f.slow_start_task.as_deref() == Some(self.inst.name.as_str()) {
+            std::thread::sleep(Duration::from_millis(f.slow_start_ms));
+        }
+        self.ready_ns = Some(now_ns());
         if self.args.join {
             // A restarted task joins the running graph at its next release.
-            CycleTimer::new_from_now(self.args.epoch_ns, self.inst.cycle)
-        } else {
-            CycleTimer::new(self.args.epoch_ns, self.inst.cycle)
+            return Ok(CycleTimer::new_from_now(self.epoch_ns, self.inst.cycle));
         }
+        if self.args.start_gate {
+            self.epoch_ns =
+                flotilla_runtime::gate::announce_and_await(&self.args.root, &self.inst.name)
+                    .context("start gate")?;
+        }
+        Ok(CycleTimer::new(self.epoch_ns, self.inst.cycle))
     }
 
     /// The saved state to resume from, if this is a restart.
@@ -535,7 +564,7 @@ impl Ctx<'_> {
     }
 
     fn end_ns(&self) -> u64 {
-        self.args.epoch_ns + (self.cfg.duration * 1e9).round() as u64
+        self.epoch_ns + (self.cfg.duration * 1e9).round() as u64
     }
 
     /// Next real-time release, or None at the end of the run or on a stop request.
@@ -564,7 +593,7 @@ impl Ctx<'_> {
     ) -> Result<()> {
         let c = timer.complete(rel);
         self.overhead.record(c.exec_ns.saturating_sub(step_ns));
-        let t = rel.release_ns.saturating_sub(self.args.epoch_ns) as f64 * 1e-9;
+        let t = rel.release_ns.saturating_sub(self.epoch_ns) as f64 * 1e-9;
         self.timeline
             .record(t, rel.wake_ns - rel.release_ns, c.missed);
         status.maybe(rel.k, timer.metrics(), worst)?;
@@ -630,7 +659,7 @@ impl Ctx<'_> {
         status: &mut Status,
         mut step: impl FnMut(&A, &B, &mut O),
     ) -> Result<()> {
-        flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
+        flotilla_runtime::sleep_until_ns(self.epoch_ns);
         // t0 of a step is t2 of the one before: one clock read fewer per step.
         let mut t0 = now_ns();
         for k in 0..self.cfg.steps() {
@@ -684,7 +713,7 @@ impl Ctx<'_> {
         }
         let mut status = Status::new(tr, &self.inst.name, 50)?;
         if let Some(l) = self.listener(tr)? {
-            flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
+            flotilla_runtime::sleep_until_ns(self.epoch_ns);
             // t0 of a step is t2 of the one before: one clock read fewer per step.
             let mut t0 = now_ns();
             for k in 0..self.cfg.steps() {
@@ -710,7 +739,7 @@ impl Ctx<'_> {
             }
             return Ok(());
         }
-        let mut timer = self.timer();
+        let mut timer = self.timer()?;
         let mut last_seq = None;
         let mut rec = [NONE; 8];
         let r = (|| -> Result<()> {
@@ -771,7 +800,7 @@ impl Ctx<'_> {
                 bail!("saved state is of vessel {}, not {i}", b.vessel);
             }
         }
-        let mut timer = self.timer();
+        let mut timer = self.timer()?;
         let mut last_seq = None;
         let mut rec = [NONE; 8];
         let r = (|| -> Result<()> {
@@ -851,7 +880,7 @@ impl Ctx<'_> {
         );
         let mut in_flight: std::collections::VecDeque<CommandBlock> =
             std::collections::VecDeque::with_capacity(inj.transport_delay_cycles as usize + 1);
-        let mut timer = self.timer();
+        let mut timer = self.timer()?;
         let mut last_seq = None;
         let mut rec = [NONE; 8];
         let r = (|| -> Result<()> {
@@ -965,7 +994,7 @@ impl Ctx<'_> {
         let bounds = flotilla_tasks::controller::Bounds::new(&setup.bounds);
 
         let result = if let Some(l) = self.listener(tr)? {
-            flotilla_runtime::sleep_until_ns(self.args.epoch_ns);
+            flotilla_runtime::sleep_until_ns(self.epoch_ns);
             (|| -> Result<()> {
                 for k in 0..steps {
                     let t0 = now_ns();
@@ -1007,9 +1036,9 @@ impl Ctx<'_> {
                 Ok(())
             })()
         } else {
-            let mut sea = Sea::new(cfg, self.args.epoch_ns);
+            let mut timer = self.timer()?;
+            let mut sea = Sea::new(cfg, self.epoch_ns);
             let mut trec = vec![NONE; timing_log::width(Role::Plant, n)];
-            let mut timer = self.timer();
             let r = (|| -> Result<()> {
                 while let Some(rel) = self.next(&mut timer) {
                     let now = rel.wake_ns;

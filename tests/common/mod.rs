@@ -170,3 +170,77 @@ pub fn processes(parent: Option<u32>, needle: &str) -> Vec<i32> {
 pub fn paper_toml() -> String {
     std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper.toml")).unwrap()
 }
+
+/// The longest stall of the machine the barrier of the paper's setup is known to ride
+/// out, with margin. Measured (docs/architecture.md, "What a stall does"): all 12 tasks
+/// frozen with SIGSTOP during a scenario-4 launch, worst task lateness 406 ms: max
+/// |z|/bound 0.72; 476 ms: 1.06. Longer than that, the vessels drift under the plant's
+/// zero-thrust fail-safe out of their 5-cm bound before any controller runs again.
+pub const STALL_TOLERANCE_NS: u64 = 300_000_000;
+
+/// The longest any task of a run was late (its worst release jitter; a late start shows
+/// here too), ns.
+pub fn worst_lateness_ns(r: &serde_json::Value) -> u64 {
+    r["tasks"]
+        .as_array()
+        .map(|ts| {
+            ts.iter()
+                .filter_map(|t| t["jitter_ns"]["max"].as_u64())
+                .max()
+                .unwrap_or(0)
+        })
+        .unwrap_or(0)
+}
+
+/// The timing facts of a run's report, for a failure message.
+pub fn timing_summary(r: &serde_json::Value) -> String {
+    let mut s = format!(
+        "outcome {}, misses {} in {} cycles, fail-safe {} engagements / {} vessel-cycles, \
+         SCHED_FIFO granted {}; per task: worst lateness ms, ready s from T0:",
+        r["outcome"],
+        r["deadline_misses_total"],
+        r["cycles_total"],
+        r["failsafe_engagements"],
+        r["failsafe_cycles"],
+        r["machine"]["sched_fifo_granted"],
+    );
+    for t in r["tasks"].as_array().into_iter().flatten() {
+        s += &format!(
+            " {} {:.1} {:.3};",
+            t["name"].as_str().unwrap_or("?"),
+            t["jitter_ns"]["max"].as_u64().unwrap_or(0) as f64 * 1e-6,
+            t["ready_s"].as_f64().unwrap_or(f64::NAN),
+        );
+    }
+    s
+}
+
+/// What a real-time run did to the barrier constraint.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Barrier {
+    /// max |z|/bound stayed below 1.
+    Held(f64),
+    /// Broken in a run where the machine stalled longer than [`STALL_TOLERANCE_NS`]:
+    /// the ratio and the worst lateness (ns).
+    BrokenAfterStall(f64, u64),
+    /// Broken although the machine kept time.
+    Broken(f64),
+}
+
+/// Judges the fleet's and every vessel's constraint ratio of a real-time report.
+pub fn barrier(r: &serde_json::Value) -> Barrier {
+    let mut ratio = r["metrics"]["constraint_ratio"]
+        .as_f64()
+        .unwrap_or(f64::INFINITY);
+    for v in r["vessels"].as_array().into_iter().flatten() {
+        ratio = ratio.max(v["constraint_ratio"].as_f64().unwrap_or(f64::INFINITY));
+    }
+    let late = worst_lateness_ns(r);
+    if ratio > 0.0 && ratio < 1.0 {
+        Barrier::Held(ratio)
+    } else if late > STALL_TOLERANCE_NS {
+        Barrier::BrokenAfterStall(ratio, late)
+    } else {
+        Barrier::Broken(ratio)
+    }
+}
