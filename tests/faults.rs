@@ -29,6 +29,7 @@ fn signal(pid: i32, sig: i32) {
 }
 
 fn killed_and_restarted(task: &str) {
+    let _graph = graph_slot();
     let d = TmpDir::new(&format!("kill-{task}"));
     let l = Launch::start(&["launch", "--duration", "6"], d.path());
     let pid = task_pid(l.pid(), task);
@@ -97,6 +98,7 @@ fn a_killed_observer_is_restarted_from_its_state() {
 
 #[test]
 fn a_stopped_controller_is_reported_and_rejoins_after_sigcont() {
+    let _graph = graph_slot();
     let d = TmpDir::new("sigstop");
     let l = Launch::start(&["launch", "--duration", "7"], d.path());
     let pid = task_pid(l.pid(), "controller.1");
@@ -140,6 +142,7 @@ fn a_stopped_controller_is_reported_and_rejoins_after_sigcont() {
 
 #[test]
 fn a_frozen_machine_is_measured_and_the_barrier_rides_out_a_150_ms_freeze() {
+    let _graph = graph_slot();
     // Every task stopped at once for 150 ms, as a stalled VM would: the plant then
     // integrates the whole gap (the vessels drift under the fail-safe), and the graph
     // catches up.
@@ -193,6 +196,7 @@ fn a_frozen_machine_is_measured_and_the_barrier_rides_out_a_150_ms_freeze() {
 
 #[test]
 fn a_killed_plant_or_sensor_stops_the_whole_graph_with_a_clear_error() {
+    let _graph = graph_slot();
     for task in ["plant", "sensor"] {
         let d = TmpDir::new(&format!("kill-{task}"));
         let l = Launch::start(&["launch", "--duration", "30"], d.path());
@@ -221,6 +225,7 @@ fn a_killed_plant_or_sensor_stops_the_whole_graph_with_a_clear_error() {
 
 #[test]
 fn a_non_finite_value_is_held_safe_flagged_and_named_in_the_report() {
+    let _graph = graph_slot();
     let d = TmpDir::new("nan");
     let base = paper_toml();
     let cfg = d.path().join("nan.toml");
@@ -287,6 +292,7 @@ fn a_non_finite_value_is_held_safe_flagged_and_named_in_the_report() {
 
 #[test]
 fn injected_delays_and_stalls_show_in_the_latency_and_the_miss_counts() {
+    let _graph = graph_slot();
     let d = TmpDir::new("inject");
     let base = paper_toml();
     let cfg = d.path().join("inject.toml");

@@ -18,6 +18,7 @@ fn ordered(p: &serde_json::Value) -> bool {
 
 #[test]
 fn a_short_launch_runs_2n_plus_2_processes_reports_and_leaves_nothing() {
+    let _graph = graph_slot();
     let d = TmpDir::new("short");
     let out = launch(
         &["launch", "--duration", "2"],
@@ -103,6 +104,7 @@ fn a_short_launch_runs_2n_plus_2_processes_reports_and_leaves_nothing() {
 
 #[test]
 fn the_barrier_constraint_holds_in_the_real_time_run_of_scenario_4() {
+    let _graph = graph_slot();
     // A run in which the machine stalled longer than the loop can ride out (a frozen VM)
     // does not count, and is run again, up to three attempts; a broken barrier in a run
     // that kept time fails at once.
@@ -184,6 +186,7 @@ fn the_barrier_constraint_holds_in_the_real_time_run_of_scenario_4() {
 
 #[test]
 fn two_launches_at_once_do_not_interfere() {
+    let _graph = graph_slot();
     let (a, b) = (TmpDir::new("twin-a"), TmpDir::new("twin-b"));
     let la = Launch::start(&["launch", "--duration", "2"], a.path());
     let lb = Launch::start(&["launch", "--duration", "2"], b.path());
@@ -245,6 +248,7 @@ fn two_launches_at_once_do_not_interfere() {
 
 #[test]
 fn sigint_mid_run_stops_everything_within_a_second_and_writes_the_report() {
+    let _graph = graph_slot();
     let d = TmpDir::new("sigint");
     let l = Launch::start(&["launch", "--duration", "30"], d.path());
     std::thread::sleep(Duration::from_millis(2500));
@@ -346,6 +350,7 @@ fn a_wrong_graph_is_refused_before_any_process_starts() {
 
 #[test]
 fn what_a_sigkilled_run_leaves_is_cleaned_by_the_next_launch() {
+    let _graph = graph_slot();
     use std::io::BufRead;
     let d = TmpDir::new("sigkill");
     let mut l = Launch::start(&["launch", "--duration", "30"], &d.path().join("first"));
@@ -441,6 +446,7 @@ fn a_period_shorter_than_the_measured_execution_time_is_refused_and_nothing_is_l
 
 #[test]
 fn a_task_slow_to_start_delays_t0_instead_of_starting_late() {
+    let _graph = graph_slot();
     // controller.2 needs 1.5 s more to get ready. With a fixed start-up allowance (880 ms
     // for 12 tasks, before the start gate) it began 0.6 s past T0 and the barrier broke.
     let d = TmpDir::new("slowstart");

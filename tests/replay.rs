@@ -47,6 +47,7 @@ fn assert_reproduced(out: &Path) -> serde_json::Value {
 
 #[test]
 fn a_real_time_run_replays_to_its_trajectory_and_a_tampered_log_does_not() {
+    let _graph = graph_slot();
     let d = TmpDir::new("replay-plain");
     let out = d.path().join("run");
     launch_ok(&["launch", "--duration", "2"], &out);
@@ -101,6 +102,7 @@ fn a_real_time_run_replays_to_its_trajectory_and_a_tampered_log_does_not() {
 
 #[test]
 fn a_run_with_timing_injection_and_a_numeric_fault_replays() {
+    let _graph = graph_slot();
     let d = TmpDir::new("replay-inject");
     let cfg = d.path().join("inject.toml");
     let toml = paper_toml()

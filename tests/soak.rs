@@ -8,6 +8,7 @@ use common::*;
 
 #[test]
 fn a_short_soak_checks_every_property_and_passes() {
+    let _graph = graph_slot();
     let d = TmpDir::new("soak");
     // The miss-rate limit is lifted: a shared test machine decides misses, not the code.
     let out = launch(
@@ -55,6 +56,7 @@ fn a_short_soak_checks_every_property_and_passes() {
 
 #[test]
 fn a_failed_soak_check_exits_1_and_names_it() {
+    let _graph = graph_slot();
     let d = TmpDir::new("soak-fail");
     // The paper's printed gains leave the barrier constraint within a second.
     let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper-literal.toml");

@@ -32,10 +32,26 @@ pub struct RtOutcome {
     pub warnings: Vec<String>,
 }
 
-/// Applies `req` to the calling thread (and, for mlockall, the process). Each part that the
-/// system refuses leaves its `*_granted` false and adds a warning; nothing panics.
+/// Applies `req` to the calling thread (and, for mlockall, the process): memory lock,
+/// then pinning, then SCHED_FIFO, then timer slack. Each part that the system refuses
+/// leaves its `*_granted` false and adds a warning; nothing panics.
 pub fn apply(req: &RtRequest) -> RtOutcome {
     let mut out = RtOutcome::default();
+
+    // Locking faults in every mapped page: done first, before the thread is real-time,
+    // so that this work cannot hold off other real-time threads on the CPU.
+    if req.mlockall {
+        // SAFETY: plain system call with constant flags.
+        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        if rc == 0 {
+            out.mlockall_granted = true;
+        } else {
+            out.warnings.push(format!(
+                "mlockall refused ({}); page faults may add latency",
+                std::io::Error::last_os_error()
+            ));
+        }
+    }
 
     if let Some(cpu) = req.cpu {
         match pin_to_cpu(cpu) {
@@ -65,19 +81,6 @@ pub fn apply(req: &RtRequest) -> RtOutcome {
                     std::io::Error::last_os_error()
                 ));
             }
-        }
-    }
-
-    if req.mlockall {
-        // SAFETY: plain system call with constant flags.
-        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-        if rc == 0 {
-            out.mlockall_granted = true;
-        } else {
-            out.warnings.push(format!(
-                "mlockall refused ({}); page faults may add latency",
-                std::io::Error::last_os_error()
-            ));
         }
     }
 

@@ -224,7 +224,10 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         .into_iter()
         .find(|t| t.name == args.name)
         .with_context(|| format!("no task named {:?} in this graph", args.name))?;
-    let rt_outcome = rt::apply(&inst.rt);
+    // Lockstep tasks become real-time at once (their ticker threads inherit the cpu);
+    // real-time tasks only when ready, so that their start-up (iceoryx2 ports, page
+    // faults) runs under SCHED_OTHER and cannot hold off a running graph's tasks.
+    let rt_outcome = (args.mode == Mode::Lockstep).then(|| rt::apply(&inst.rt));
     let run = RunId::from_parts(args.prefix.clone(), args.root.clone());
     let mut tlog = if args.mode == Mode::Realtime && cfg.graph.timing_log_s > 0.0 {
         let period_s = inst.cycle.period_ns as f64 * 1e-9;
@@ -252,6 +255,7 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         tlog,
         ready_ns: None,
         epoch_ns: args.epoch_ns,
+        rt: rt_outcome,
     };
     let outcome = Transport::open_with(&run, &args.name, transport_options(&cfg, args.mode))
         .map_err(anyhow::Error::from)
@@ -278,7 +282,10 @@ pub fn main(args: &TaskArgs) -> Result<()> {
         policy: inst.cycle.policy,
         period_ns: inst.cycle.period_ns,
         phase_ns: inst.cycle.phase_ns,
-        rt: rt_outcome,
+        rt: ctx.rt.take().unwrap_or_else(|| RtOutcome {
+            warnings: vec!["not applied: the task stopped before it was ready".into()],
+            ..Default::default()
+        }),
         metrics: ctx.metrics.to_wire()?,
         timeline: ctx.timeline,
         completed: ctx.completed,
@@ -347,6 +354,8 @@ struct Ctx<'a> {
     ready_ns: Option<u64>,
     /// The epoch T0: `--epoch-ns`, or the one the start gate delivered.
     epoch_ns: u64,
+    /// What the real-time setup obtained, once applied.
+    rt: Option<RtOutcome>,
 }
 
 /// Whether the configured numeric-fault injection hits `task` at time `t` (once: `done`
@@ -525,6 +534,9 @@ impl Ctx<'_> {
         let f = &self.cfg.faults;
         if f.slow_start_task.as_deref() == Some(self.inst.name.as_str()) {
             std::thread::sleep(Duration::from_millis(f.slow_start_ms));
+        }
+        if self.rt.is_none() {
+            self.rt = Some(rt::apply(&self.inst.rt));
         }
         self.ready_ns = Some(now_ns());
         if self.args.join {
