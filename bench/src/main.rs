@@ -3,6 +3,7 @@
 
 mod conditions;
 mod cyclictest;
+mod freeze;
 mod graph;
 mod graphrun;
 mod procs;
@@ -56,6 +57,9 @@ enum Cmd {
     Throughput(throughput::ThroughputArgs),
     /// The real-time graph for growing fleets: CPU, jitter, misses, latency; table and PNG.
     Scale(scale::ScaleArgs),
+    /// How long a stall of the machine the real-time loop rides out: SIGSTOP to the tasks
+    /// of a scenario-4 launch for each stall length; worst lateness, barrier, fail-safe.
+    Freeze(freeze::FreezeArgs),
     /// The bare cost of a lockstep step's wake-ups: P processes on one CPU wake each other in
     /// a ring (listener i -> notifier i+1), per wake-up kind; us per hop and per round.
     WakeRing(ring::RingArgs),
@@ -83,6 +87,7 @@ fn main() -> Result<()> {
         Cmd::Graph(a) => graph::run(&a)?,
         Cmd::Throughput(a) => throughput::run(&a)?,
         Cmd::Scale(a) => scale::run(&a)?,
+        Cmd::Freeze(a) => freeze::run(&a)?,
         Cmd::Inprocess { reps, n, duration } => {
             let cpu = std::fs::read_to_string("/proc/cpuinfo")
                 .ok()

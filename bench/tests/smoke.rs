@@ -488,3 +488,45 @@ fn wake_ring_runs_tiny_and_cleans_up() {
         );
     }
 }
+
+#[test]
+fn freeze_runs_tiny_measures_the_stall_and_cleans_up() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let path = json_path("freeze");
+    let (stdout, v) = run(&[
+        "freeze",
+        "--stall-ms",
+        "100",
+        "--reps",
+        "1",
+        "--duration",
+        "3",
+        "--json",
+        path.to_str().unwrap(),
+    ]);
+    for needle in ["stall ms", "worst late ms", "max z/bound", "fail-safe"] {
+        assert!(stdout.contains(needle), "missing {needle:?} in\n{stdout}");
+    }
+    assert_eq!(v["bench"], "freeze");
+    let rows = v["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 1);
+    let r = &rows[0];
+    assert_eq!(r["outcome"], "completed", "{r}");
+    assert_eq!(r["exit_code"], 0, "{r}");
+    // The runtime measured the 100-ms stall, and 100 ms without commands (more than
+    // graph.stale_after = 20 cycles) engaged the plant's fail-safe.
+    assert!(r["worst_lateness_ms"].as_f64().unwrap() >= 100.0, "{r}");
+    assert!(r["failsafe_engagements"].as_u64().unwrap() >= 1, "{r}");
+    assert!(r["constraint_ratio"].as_f64().unwrap() > 0.0, "{r}");
+    let prefix = r["run"]["prefix"].as_str().expect("run.prefix");
+    assert!(shm_with_prefix(prefix).is_empty(), "{prefix}");
+    assert_eq!(r["leftovers"], json!([]), "{r}");
+    assert_work_dir_removed(&v);
+    let bad = bench()
+        .args(["freeze", "--which", "plants"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let e = String::from_utf8_lossy(&bad.stderr);
+    assert!(e.contains("--which") && e.contains("controllers"), "{e}");
+}
