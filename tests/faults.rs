@@ -162,13 +162,7 @@ fn a_frozen_machine_is_measured_and_the_barrier_rides_out_a_150_ms_freeze() {
     for &p in &pids {
         signal(p, libc::SIGCONT);
     }
-    let out = l.wait(Duration::from_secs(60));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r = report(d.path());
+    let r = report_of_success(&l.wait(Duration::from_secs(60)), d.path());
     assert_eq!(r["outcome"], "completed");
     let late = worst_lateness_ns(&r);
     assert!(late >= 150_000_000, "the freeze is measured: {late} ns");
@@ -177,20 +171,7 @@ fn a_frozen_machine_is_measured_and_the_barrier_rides_out_a_150_ms_freeze() {
         "150 ms without commands is past stale_after: {}",
         timing_summary(&r)
     );
-    match barrier(&r) {
-        Barrier::Held(_) => {}
-        Barrier::BrokenAfterStall(ratio, late) => eprintln!(
-            "note: the machine stalled {:.0} ms on top of the freeze (ratio {ratio:.3}): \
-             not judged. {}",
-            late as f64 * 1e-6,
-            timing_summary(&r)
-        ),
-        Barrier::Broken(ratio) => panic!(
-            "a {:.0}-ms freeze broke the barrier (ratio {ratio}): {}",
-            late as f64 * 1e-6,
-            timing_summary(&r)
-        ),
-    }
+    assert_barrier(&r);
     assert_clean(&r);
 }
 
@@ -227,13 +208,11 @@ fn a_killed_plant_or_sensor_stops_the_whole_graph_with_a_clear_error() {
 fn a_non_finite_value_is_held_safe_flagged_and_named_in_the_report() {
     let _graph = graph_slot();
     let d = TmpDir::new("nan");
-    let base = paper_toml();
-    let cfg = d.path().join("nan.toml");
-    std::fs::write(
-        &cfg,
-        format!("{base}\n[faults]\nnan_task = \"controller.1\"\nnan_at_s = 1.5\n"),
-    )
-    .unwrap();
+    let cfg = paper_with(
+        d.path(),
+        "nan",
+        "[faults]\nnan_task = \"controller.1\"\nnan_at_s = 1.5\n",
+    );
     let out = launch(
         &[
             "launch",

@@ -217,20 +217,7 @@ fn two_launches_at_once_do_not_interfere() {
     assert!(pids(&ra).is_disjoint(&pids(&rb)));
     for r in [&ra, &rb] {
         assert_eq!(r["outcome"], "completed");
-        match barrier(r) {
-            Barrier::Held(_) => {}
-            Barrier::BrokenAfterStall(ratio, late) => eprintln!(
-                "note: the machine stalled {:.0} ms and the barrier broke (ratio {ratio:.3}) \
-                 in {}: not judged here. {}",
-                late as f64 * 1e-6,
-                r["run"]["prefix"],
-                timing_summary(r)
-            ),
-            Barrier::Broken(ratio) => panic!(
-                "constraint ratio {ratio} without a long stall: {}",
-                timing_summary(r)
-            ),
-        }
+        assert_barrier(r);
         // Each plant took commands from its own five controllers: about one per vessel and
         // cycle (fewer when the machine stalls; never more, which crosstalk would give).
         let plant_cycles = r["tasks"][0]["cycles"].as_u64().unwrap();
@@ -450,15 +437,12 @@ fn a_task_slow_to_start_delays_t0_instead_of_starting_late() {
     // controller.2 needs 1.5 s more to get ready. With a fixed start-up allowance (880 ms
     // for 12 tasks, before the start gate) it began 0.6 s past T0 and the barrier broke.
     let d = TmpDir::new("slowstart");
-    let cfg = d.path().join("slow.toml");
-    std::fs::write(
-        &cfg,
-        format!(
-            "{}\n[faults]\nslow_start_task = \"controller.2\"\nslow_start_ms = 1500\n",
-            paper_toml()
-        ),
-    )
-    .unwrap();
+    let cfg = paper_with(
+        d.path(),
+        "slow",
+        "[faults]\nslow_start_task = \"controller.2\"\nslow_start_ms = 1500\n",
+    );
+    let run = d.path().join("run");
     let out = launch(
         &[
             "launch",
@@ -467,15 +451,10 @@ fn a_task_slow_to_start_delays_t0_instead_of_starting_late() {
             "--duration",
             "2",
         ],
-        &d.path().join("run"),
+        &run,
         Duration::from_secs(60),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r = report(&d.path().join("run"));
+    let r = report_of_success(&out, &run);
     assert_eq!(r["outcome"], "completed");
     let startup = r["startup_s"].as_f64().unwrap();
     assert!(startup >= 1.5, "start-up took {startup} s");
@@ -483,28 +462,22 @@ fn a_task_slow_to_start_delays_t0_instead_of_starting_late() {
         let ready = t["ready_s"].as_f64().unwrap();
         assert!(ready < 0.0, "{} ready {ready} s after T0", t["name"]);
     }
-    match barrier(&r) {
-        Barrier::Held(_) => {}
-        Barrier::BrokenAfterStall(ratio, late) => eprintln!(
-            "note: the machine stalled {:.0} ms (ratio {ratio:.3}): not judged. {}",
-            late as f64 * 1e-6,
-            timing_summary(&r)
-        ),
-        Barrier::Broken(ratio) => panic!("constraint ratio {ratio}: {}", timing_summary(&r)),
-    }
+    assert_barrier(&r);
     assert_clean(&r);
 }
 
 #[test]
 fn a_task_never_ready_fails_the_run_naming_it_and_leaves_nothing() {
     let d = TmpDir::new("neverready");
-    let cfg = d.path().join("never.toml");
+    let cfg = paper_with(
+        d.path(),
+        "never",
+        "[faults]\nslow_start_task = \"observer.3\"\nslow_start_ms = 5000\n",
+    );
+    let text = std::fs::read_to_string(&cfg).unwrap();
     std::fs::write(
         &cfg,
-        format!(
-            "{}\n[faults]\nslow_start_task = \"observer.3\"\nslow_start_ms = 5000\n",
-            paper_toml().replace("startup_timeout_s = 30.0", "startup_timeout_s = 0.5")
-        ),
+        text.replace("startup_timeout_s = 30.0", "startup_timeout_s = 0.5"),
     )
     .unwrap();
     let start = Instant::now();

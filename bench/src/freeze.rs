@@ -12,7 +12,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use serde_json::{json, Value};
 
-use crate::graphrun::flotilla_exe;
+use crate::graphrun::{flotilla_exe, stat_fields};
 
 /// Options of `freeze`.
 #[derive(Args, Debug, Clone)]
@@ -50,14 +50,7 @@ fn tasks_of(launcher: u32) -> Vec<(String, i32)> {
         let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else {
             continue;
         };
-        let ppid = std::fs::read_to_string(format!("/proc/{pid}/stat"))
-            .ok()
-            .and_then(|s| {
-                s.rsplit(") ")
-                    .next()
-                    .and_then(|r| r.split_whitespace().nth(1))
-                    .and_then(|x| x.parse::<u32>().ok())
-            });
+        let ppid = stat_fields(pid as u32).and_then(|(_, f)| f.get(1)?.parse::<u32>().ok());
         if ppid != Some(launcher) {
             continue;
         }

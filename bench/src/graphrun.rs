@@ -112,7 +112,7 @@ fn clk_tck() -> f64 {
 }
 
 /// The fields of /proc/<pid>/stat after the command name (field 3 is index 0).
-fn stat_fields(pid: u32) -> Option<(String, Vec<String>)> {
+pub fn stat_fields(pid: u32) -> Option<(String, Vec<String>)> {
     let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     let open = s.find('(')?;
     let close = s.rfind(')')?;

@@ -257,3 +257,40 @@ pub fn barrier(r: &serde_json::Value) -> Barrier {
         Barrier::Broken(ratio)
     }
 }
+
+/// Asserts that the barrier held in a real-time run; a break after a stall longer than
+/// [`STALL_TOLERANCE_NS`] is only noted, with the run's timing facts.
+pub fn assert_barrier(r: &serde_json::Value) {
+    match barrier(r) {
+        Barrier::Held(_) => {}
+        Barrier::BrokenAfterStall(ratio, late) => eprintln!(
+            "note: the machine stalled {:.0} ms and the barrier broke (ratio {ratio:.3}) in \
+             {}: not judged. {}",
+            late as f64 * 1e-6,
+            r["run"]["prefix"],
+            timing_summary(r)
+        ),
+        Barrier::Broken(ratio) => panic!(
+            "constraint ratio {ratio} without a long stall: {}",
+            timing_summary(r)
+        ),
+    }
+}
+
+/// Asserts that a launch exited 0 (else shows its stderr) and returns the report it wrote
+/// in `dir`.
+pub fn report_of_success(out: &Output, dir: &Path) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    report(dir)
+}
+
+/// Writes configs/paper.toml followed by `extra` to `<dir>/<name>.toml`; returns its path.
+pub fn paper_with(dir: &Path, name: &str, extra: &str) -> PathBuf {
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(&path, format!("{}\n{extra}", paper_toml())).unwrap();
+    path
+}
