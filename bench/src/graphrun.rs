@@ -276,9 +276,11 @@ pub struct LaunchSpec<'a> {
 }
 
 /// The middle half of a real-time run of `processes` tasks lasting `duration` s, after the
-/// launcher's start-up wait (400 ms + 40 ms per process).
+/// launcher's start-up, estimated: the start gate opens once every task is ready (0.09 s
+/// for 12 tasks here, taken as 0.1 s + 5 ms per task) and T0 follows 50 ms + 2 ms per
+/// task later.
 pub fn middle_window(processes: usize, duration: f64) -> (Duration, Duration) {
-    let start = 0.4 + 0.04 * processes as f64;
+    let start = 0.15 + 0.007 * processes as f64;
     (
         Duration::from_secs_f64(start + 0.25 * duration),
         Duration::from_secs_f64(start + 0.75 * duration),
