@@ -121,11 +121,17 @@ impl Default for GraphTasks {
             priority: Some(priority),
             ..TaskTiming::default()
         };
+        // Observers and controllers skip a release that passed entirely instead of running
+        // the backlog on the same inputs (docs/architecture.md 5, "Overload").
+        let skip = |t: TaskTiming| TaskTiming {
+            policy: MissPolicy::Skip,
+            ..t
+        };
         Self {
             plant: t(0.0, 0.0, 0, 80),
             sensor: t(100.0, 0.0, 0, 79),
-            observer: t(200.0, 40.0, 1, 78),
-            controller: t(450.0, 60.0, 1, 77),
+            observer: skip(t(200.0, 40.0, 1, 78)),
+            controller: skip(t(450.0, 60.0, 1, 77)),
         }
     }
 }

@@ -185,10 +185,11 @@ pub fn paper_toml() -> String {
 }
 
 /// The longest stall of the machine the barrier of the paper's setup is known to ride
-/// out, with margin. Measured (docs/architecture.md, "What a stall does"): all 12 tasks
-/// frozen with SIGSTOP during a scenario-4 launch, worst task lateness 406 ms: max
-/// |z|/bound 0.72; 476 ms: 1.06. Longer than that, the vessels drift under the plant's
-/// zero-thrust fail-safe out of their 5-cm bound before any controller runs again.
+/// out, with margin. Measured with `flotilla-bench freeze` (docs/BENCHMARKS.md, "Freezes"):
+/// all 12 tasks of a scenario-4 launch frozen with SIGSTOP, worst task lateness 320-326
+/// ms: max |z|/bound 0.53; 412-422 ms: 0.60-0.83; 518-529 ms: 1.03-1.20. Longer than
+/// that, the vessels drift under the plant's zero-thrust fail-safe out of their 5-cm
+/// bound before any controller runs again.
 pub const STALL_TOLERANCE_NS: u64 = 300_000_000;
 
 /// The longest any task of a run was late (its worst release jitter; a late start shows
