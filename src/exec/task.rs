@@ -194,9 +194,10 @@ pub struct TaskResult {
     pub overhead: String,
     /// Seconds from the epoch to the end of the task's loop (lockstep: the time the run took).
     pub loop_s: f64,
-    /// Real time: seconds from the epoch to the moment the task had opened its ports and
-    /// started its cycle timer (negative: before the epoch, as planned; positive: a late
-    /// start, whose first releases ran late). `None` if it never got there.
+    /// Real time: seconds from the epoch to the moment the task was ready (ports open,
+    /// real-time setup done, about to wait at the start gate; negative: before the epoch,
+    /// as planned; positive: a restart, or a late start whose first releases ran late).
+    /// `None` if it never got there, and in lockstep.
     #[serde(default)]
     pub ready_s: Option<f64>,
     /// Plant only.
