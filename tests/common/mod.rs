@@ -12,7 +12,7 @@ static GRAPH: Mutex<()> = Mutex::new(());
 /// One real-time graph test at a time within a test binary: hold the guard while the
 /// graph runs. The machines have 2 CPUs, and the observers and controllers of every graph
 /// share cpu 1. Two graphs at once (the twin-launch test) cost the controllers 1-3 % of
-/// their deadlines; three at once cost them 10-70 %. The controllers then starve, the
+/// their deadlines; three at once cost them 9-73 %. The controllers then starve, the
 /// plant's fail-safe cuts their vessels' thrust, and the barrier breaks. That was CI's
 /// failure when the barrier and twin-launch tests ran side by side (docs/architecture.md 9).
 pub fn graph_slot() -> MutexGuard<'static, ()> {
