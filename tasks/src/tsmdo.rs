@@ -92,11 +92,12 @@ impl Tsmdo {
 
     /// The step over an interval of `n` sub-steps of `hs` (see [`crate::math::substeps`]):
     /// the velocity is interpolated linearly from the previous one to `nu`, the applied
-    /// command (the interval's average) held. The Euler update of Phi is stable only for
-    /// steps below about 2 m_jj / K1_j (55 ms with the working gains), so an interval
-    /// that long (a stalled machine) must not be one step: it amplifies Xi, and in a
-    /// real-time launch frozen for 0.6 s the estimate swung by up to 130 N for 0.4 s
-    /// afterwards. With `n` = 1 this is exactly [`Tsmdo::step`] over `hs`.
+    /// command (the interval's average) held. Linearised at Xi = 0, the Euler update of
+    /// Phi is stable only for steps below about 2 m_jj / (K1_j + K2_j / eps) (46-50 ms
+    /// with the working gains; the K3 term lowers it further near Xi = 0), so an interval
+    /// that long (a stalled machine) must not be one step: it amplifies Xi (the unit test
+    /// below: 8.4 N off after a 300-ms gap in one step, 0.44 N in sub-steps). With
+    /// `n` = 1 this is exactly [`Tsmdo::step`] over `hs`.
     pub fn step_substeps(
         &mut self,
         model: &VesselModel,
