@@ -1,19 +1,26 @@
-//! Generic real-time machinery of Flotilla: clock, run isolation, iceoryx2 transport, cycle
-//! timer, metrics and histograms, real-time setup and process supervision.
+//! Flotilla's runtime: the [`task::Task`] trait, the graph as data ([`graph`]), the
+//! executors over them (in-process, lockstep, real time, replay; [`exec`]), and the
+//! machinery beneath: clock, run isolation, iceoryx2 transport, cycle timer, metrics and
+//! histograms, real-time setup and process supervision.
 //!
-//! Nothing here knows about vessels, control or the paper; the application composes these
-//! pieces into its executors.
+//! Nothing here knows about vessels, control or the paper: an application registers its
+//! task types ([`app::App`]) and gets the executors.
 
 #![warn(missing_docs)]
 
+pub mod app;
+pub mod block;
 pub mod clock;
 pub mod cycle;
+pub mod exec;
 pub mod gate;
+pub mod graph;
 pub mod metrics;
 pub mod rt;
 pub mod run;
 pub mod sem_ipc;
 pub mod supervisor;
+pub mod task;
 pub mod ticker;
 pub mod transport;
 

@@ -1,0 +1,529 @@
+//! An application: a binary that registers its task types and its graph ([`App`]), and
+//! gets from the runtime the in-process run, the task processes of a launch (lockstep
+//! and real time) and replay.
+//!
+//! ```
+//! use flotilla_runtime::app::{App, BuildEnv, RunOptions};
+//! use flotilla_runtime::block::{PortType, Tick};
+//! use flotilla_runtime::graph::{Edge, GraphSpec, TaskSpec};
+//! use flotilla_runtime::task::{boxed, AnyTask, Inputs, StepContext, Task};
+//!
+//! /// Counts its releases.
+//! struct Counter(u64);
+//! impl Task for Counter {
+//!     type Output = Tick;
+//!     fn inputs(&self) -> Vec<PortType> { vec![] }
+//!     fn step(&mut self, ctx: &StepContext, _: &Inputs<'_>, out: &mut Tick) {
+//!         self.0 += 1;
+//!         out.header.t = ctx.t;
+//!     }
+//! }
+//! /// Remembers the tick of the counter's sample it read.
+//! struct Reader(u64);
+//! impl Task for Reader {
+//!     type Output = Tick;
+//!     fn inputs(&self) -> Vec<PortType> { vec![PortType::of::<Tick>()] }
+//!     fn step(&mut self, _: &StepContext, i: &Inputs<'_>, _: &mut Tick) {
+//!         self.0 = i.get::<Tick>(0).map_or(u64::MAX, |b| b.header.step);
+//!     }
+//! }
+//!
+//! struct Demo;
+//! impl App for Demo {
+//!     type Config = f64; // the run's duration
+//!     fn graph(_: &f64) -> GraphSpec {
+//!         let task = |name: &str, period_ns, inputs: Vec<Edge>| TaskSpec {
+//!             name: name.into(), kind: name.into(), index: 0, period_ns, phase_ns: 0,
+//!             deadline_ns: 0, policy: Default::default(), cpu: None, priority: None,
+//!             inputs, output: name.into(),
+//!         };
+//!         GraphSpec { tick_ns: 1_000_000, tasks: vec![
+//!             task("counter", 1_000_000, vec![]),
+//!             task("reader", 4_000_000, vec![Edge::on("counter")]),
+//!         ]}
+//!     }
+//!     fn build(_: &f64, spec: &TaskSpec, _: &BuildEnv) -> Result<Box<dyn AnyTask>, String> {
+//!         Ok(match spec.kind.as_str() {
+//!             "counter" => boxed(Counter(0)),
+//!             _ => boxed(Reader(0)),
+//!         })
+//!     }
+//!     fn run_options(d: &f64) -> RunOptions { RunOptions::new(*d) }
+//! }
+//!
+//! let run = flotilla_runtime::app::run_inprocess::<Demo>(&0.01, &BuildEnv::default()).unwrap();
+//! assert_eq!(run.outcome.steps, vec![10, 3]); // 1 kHz and 250 Hz over 10 ms
+//! let reader = run.tasks[1].as_any().downcast_ref::<Reader>().unwrap();
+//! assert_eq!(reader.0, 8); // the counter's release of tick 8, read at tick 8
+//! ```
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::time::Duration;
+
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::block::{PortType, StateBlob};
+use crate::cycle::MissPolicy;
+use crate::exec::inject::Injection;
+use crate::exec::inprocess::{self, Outcome};
+use crate::exec::process::{Collected, Mode, ProcessEnv, ProcessError, Start, Timeline};
+use crate::graph::{Graph, GraphError, GraphSpec, TaskSpec};
+use crate::metrics::TaskMetricsWire;
+use crate::rt::{RtOutcome, RtRequest};
+use crate::run::RunId;
+use crate::task::AnyTask;
+use crate::transport::{Transport, TransportOptions, Wake};
+
+/// What a task's factory is told about the run it is built for.
+#[derive(Debug, Clone, Default)]
+pub struct BuildEnv {
+    /// The run folder, for tasks of the application that write files (a recorder).
+    pub out: Option<PathBuf>,
+    /// The executor: `None` in-process (and in replay), else the process graph's mode.
+    pub mode: Option<Mode>,
+}
+
+/// Run-wide options an application derives from its configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunOptions {
+    /// Length of the run (s).
+    pub duration_s: f64,
+    /// mlockall in every task.
+    pub mlockall: bool,
+    /// Timer slack of every task (ns).
+    pub timer_slack_ns: Option<u64>,
+    /// Real time: seconds of timing log per task, for replay (0: off).
+    pub timing_log_s: f64,
+    /// Lockstep: pin every task to this cpu (`None`: each its own).
+    pub lockstep_cpu: Option<usize>,
+    /// Lockstep: SCHED_FIFO priorities in data-flow order below this (0: the tasks' own).
+    pub lockstep_priority: i32,
+    /// Lockstep wake-ups.
+    pub wake: Wake,
+    /// Timing faults.
+    pub inject: Injection,
+    /// Fault injection: this task sleeps this long before it is ready.
+    pub slow_start: Option<(String, u64)>,
+    /// Status blocks every this many cycles.
+    pub status_every: u64,
+}
+
+impl RunOptions {
+    /// Defaults for a run of `duration_s`: no mlockall, no timing log, lockstep on cpu 0
+    /// with priorities from 80, futex wake-ups, no faults.
+    pub fn new(duration_s: f64) -> RunOptions {
+        RunOptions {
+            duration_s,
+            mlockall: false,
+            timer_slack_ns: Some(1),
+            timing_log_s: 0.0,
+            lockstep_cpu: Some(0),
+            lockstep_priority: 80,
+            wake: Wake::Futex,
+            inject: Injection::default(),
+            slow_start: None,
+            status_every: 50,
+        }
+    }
+}
+
+/// An application of the runtime: its configuration, its graph and its task types.
+pub trait App: 'static {
+    /// The configuration (written by the launcher as JSON for its task processes).
+    type Config: Serialize + DeserializeOwned + Clone;
+    /// The graph of a configuration.
+    fn graph(cfg: &Self::Config) -> GraphSpec;
+    /// Builds the task `spec` describes (by its `kind` and `index`).
+    fn build(cfg: &Self::Config, spec: &TaskSpec, env: &BuildEnv) -> Result<Box<dyn AnyTask>, String>;
+    /// Run-wide options.
+    fn run_options(cfg: &Self::Config) -> RunOptions;
+}
+
+/// Why an application's run could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    /// The graph was refused.
+    #[error(transparent)]
+    Graph(#[from] GraphError),
+    /// A task could not be built.
+    #[error("graph: task {task:?}: {msg}")]
+    Build {
+        /// Task.
+        task: String,
+        /// Why.
+        msg: String,
+    },
+    /// A file could not be read or written.
+    #[error("{what} {path}: {source}")]
+    Io {
+        /// What was done.
+        what: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A file holds something else.
+    #[error("{path}: {msg}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        msg: String,
+    },
+    /// The task's loop failed.
+    #[error(transparent)]
+    Process(#[from] ProcessError),
+    /// A port could not be opened.
+    #[error(transparent)]
+    Transport(#[from] crate::transport::TransportError),
+}
+
+/// Builds every task of `cfg`'s graph and validates the graph with their port types:
+/// nothing has started when this refuses.
+pub fn build<A: App>(cfg: &A::Config, env: &BuildEnv) -> Result<(Graph, Vec<Box<dyn AnyTask>>), AppError> {
+    let spec = A::graph(cfg);
+    let structure = Graph::structure(spec.clone())?;
+    let mut tasks = Vec::with_capacity(spec.tasks.len());
+    for t in &structure.spec.tasks {
+        tasks.push(A::build(cfg, t, env).map_err(|msg| AppError::Build {
+            task: t.name.clone(),
+            msg,
+        })?);
+    }
+    let ports: Vec<(Vec<PortType>, PortType)> = tasks
+        .iter()
+        .map(|t| (t.input_types(), t.output_type()))
+        .collect();
+    let graph = Graph::new(spec, &ports)?;
+    Ok((graph, tasks))
+}
+
+/// An in-process run: the outcome and the tasks afterwards (for the application to read
+/// its results from, with `as_any().downcast_ref`).
+pub struct InProcessRun {
+    /// The graph.
+    pub graph: Graph,
+    /// What the run did.
+    pub outcome: Outcome,
+    /// The tasks, in graph order.
+    pub tasks: Vec<Box<dyn AnyTask>>,
+}
+
+/// Runs `cfg` in-process (the oracle).
+pub fn run_inprocess<A: App>(cfg: &A::Config, env: &BuildEnv) -> Result<InProcessRun, AppError> {
+    let (graph, mut tasks) = build::<A>(cfg, env)?;
+    let o = A::run_options(cfg);
+    let ticks = graph.ticks(o.duration_s);
+    let inject = o.inject.is_active().then_some(&o.inject);
+    let outcome = inprocess::run(&graph, &mut tasks, ticks, inject);
+    Ok(InProcessRun {
+        graph,
+        outcome,
+        tasks,
+    })
+}
+
+/// What a task process reports to the launcher (`<out>/tasks/<name>.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TaskResult {
+    /// Task name.
+    pub name: String,
+    /// Task type.
+    pub kind: String,
+    /// Instance index within its kind.
+    pub index: usize,
+    /// Process id.
+    pub pid: u32,
+    /// CPU asked for.
+    pub cpu: Option<usize>,
+    /// SCHED_FIFO priority asked for.
+    pub priority: Option<i32>,
+    /// Miss policy.
+    pub policy: MissPolicy,
+    /// Period (ns).
+    pub period_ns: u64,
+    /// Phase (ns).
+    pub phase_ns: u64,
+    /// What the real-time setup obtained.
+    pub rt: RtOutcome,
+    /// Timing counters and histograms (lockstep: `jitter` holds the wait for inputs).
+    pub metrics: TaskMetricsWire,
+    /// Misses and jitter over time.
+    pub timeline: Timeline,
+    /// The task ran to the end of the run.
+    pub completed: bool,
+    /// Why the task stopped early, if it did.
+    pub error: Option<String>,
+    /// Input samples never seen: gaps in the sequence numbers of the blocks it read.
+    pub lost_inputs: u64,
+    /// Numeric faults: (time s, what happened); the task held its safe output.
+    pub faults: Vec<(f64, String)>,
+    /// The task was a restart that resumed from a saved state.
+    pub resumed: bool,
+    /// Real time: execution time minus the task's own step, encoded histogram.
+    pub overhead: String,
+    /// The output's sample-to-publication latency, encoded histogram.
+    pub latency: String,
+    /// Fresh inputs' publication to this task's wake-up, encoded histogram.
+    pub pickup: String,
+    /// Seconds from the epoch to the end of the task's loop.
+    pub loop_s: f64,
+    /// Real time: seconds from the epoch to the moment the task was ready; `None` in
+    /// lockstep or if it never got there.
+    #[serde(default)]
+    pub ready_s: Option<f64>,
+    /// Outputs published.
+    pub published: u64,
+    /// Releases stalled or outputs dropped by the injection.
+    pub injected: u64,
+    /// The digest of its published outputs (in-process equal, [`crate::block::combine`]).
+    pub digest: u64,
+    /// What the task itself reports ([`crate::task::Task::report`]).
+    pub extras: Option<serde_json::Value>,
+}
+
+/// Path of a task's result file.
+pub fn result_path(out: &Path, name: &str) -> PathBuf {
+    out.join("tasks").join(format!("{name}.json"))
+}
+
+/// Arguments of a task process (set by the launcher, not meant to be typed).
+#[derive(Debug, Clone, clap::Args)]
+pub struct TaskArgs {
+    /// Task name.
+    #[arg(long)]
+    pub name: String,
+    /// Resolved configuration (JSON written by the launcher).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// iceoryx2 prefix of the run.
+    #[arg(long)]
+    pub prefix: String,
+    /// Root folder of the run.
+    #[arg(long)]
+    pub root: PathBuf,
+    /// Common epoch T0 (CLOCK_MONOTONIC ns).
+    #[arg(long)]
+    pub epoch_ns: u64,
+    /// Stepping mode.
+    #[arg(long, value_enum)]
+    pub mode: Mode,
+    /// Run folder; the result goes to `<out>/tasks/<name>.json`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Real time: once ready, announce it and wait for the epoch on stdin.
+    #[arg(long)]
+    pub start_gate: bool,
+    /// A restart: join the running graph at the next release instead of the epoch.
+    #[arg(long)]
+    pub join: bool,
+    /// A restart: resume from this saved state.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
+}
+
+/// The real-time requests of every task in `mode`: lockstep pins them to
+/// `lockstep_cpu` and gives them data-flow priorities ([`Graph::lockstep_priorities`]).
+pub fn rt_requests(graph: &Graph, o: &RunOptions, mode: Mode) -> Vec<RtRequest> {
+    let prio = graph.lockstep_priorities(o.lockstep_priority);
+    graph
+        .spec
+        .tasks
+        .iter()
+        .enumerate()
+        .map(|(i, t)| {
+            let mut r = t.rt(o.mlockall, o.timer_slack_ns);
+            if mode == Mode::Lockstep {
+                if let Some(c) = o.lockstep_cpu {
+                    r.cpu = Some(c);
+                }
+                if o.lockstep_priority != 0 {
+                    r.priority = Some(prio[i]);
+                }
+            }
+            r
+        })
+        .collect()
+}
+
+/// The transport limits of a graph's processes, derived from its edges: a publisher
+/// scans every subscriber slot on each loan and send, a notifier every listener slot.
+pub fn transport_options(graph: &Graph, o: &RunOptions, mode: Mode) -> TransportOptions {
+    let mut t = TransportOptions::default();
+    let n = graph.len();
+    t.max_nodes = t.max_nodes.max(2 * n + 8);
+    if mode == Mode::Lockstep {
+        let readers = (0..n)
+            .map(|p| {
+                graph.consumers(p).len() + graph.acks.iter().filter(|a| a.contains(&p)).count()
+            })
+            .max()
+            .unwrap_or(0);
+        t.max_subscribers = readers + 2;
+        let shared = o.wake == Wake::Futex;
+        let mut listeners = std::collections::BTreeMap::<String, usize>::new();
+        for i in 0..n {
+            *listeners.entry(graph.wake_name(i, shared)).or_default() += 1;
+        }
+        t.max_listeners = listeners.values().copied().max().unwrap_or(1) + 1;
+        t.max_notifiers = n + 2;
+    }
+    t.wake = o.wake;
+    t
+}
+
+/// Loads a run's resolved configuration (JSON).
+pub fn read_config<C: DeserializeOwned>(path: &Path) -> Result<C, AppError> {
+    let text = std::fs::read(path).map_err(|source| AppError::Io {
+        what: "cannot read",
+        path: path.into(),
+        source,
+    })?;
+    serde_json::from_slice(&text).map_err(|e| AppError::Format {
+        path: path.into(),
+        msg: format!("not a configuration of this build: {e}"),
+    })
+}
+
+/// A task process: builds the graph, runs the task named in `args` with the generic loop
+/// and writes its result (also when the loop failed: the error is in it).
+pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(), AppError> {
+    crate::transport::quiet_iceoryx2_logs();
+    let cfg: A::Config = read_config(&args.config)?;
+    let env = BuildEnv {
+        out: Some(args.out.clone()),
+        mode: Some(args.mode),
+    };
+    let (graph, mut tasks) = build::<A>(&cfg, &env)?;
+    let me = graph.find(&args.name).ok_or_else(|| AppError::Build {
+        task: args.name.clone(),
+        msg: "no task of this name in the graph".into(),
+    })?;
+    let o = A::run_options(&cfg);
+    let rts = rt_requests(&graph, &o, args.mode);
+    let spec = graph.spec.tasks[me].clone();
+    let out_types: Vec<PortType> = tasks.iter().map(|t| t.output_type()).collect();
+    let mut task = tasks.swap_remove(me);
+    drop(tasks);
+    // Lockstep tasks become real-time at once (their ticker threads inherit the cpu).
+    let rt_now = (args.mode == Mode::Lockstep).then(|| crate::rt::apply(&rts[me]));
+    let resume = match &args.resume {
+        None => None,
+        Some(p) => {
+            let bytes = std::fs::read(p).map_err(|source| AppError::Io {
+                what: "cannot read saved state",
+                path: p.clone(),
+                source,
+            })?;
+            Some(StateBlob::from_file_bytes(&bytes).ok_or_else(|| AppError::Format {
+                path: p.clone(),
+                msg: "not a saved state of this build".into(),
+            })?)
+        }
+    };
+    let resumed = resume.is_some();
+    let period_s = spec.period_ns as f64 * 1e-9;
+    let log_records = if args.mode == Mode::Realtime && o.timing_log_s > 0.0 {
+        (o.timing_log_s.min(o.duration_s) / period_s).ceil() as usize + 2
+    } else {
+        0
+    };
+    let run = RunId::from_parts(args.prefix.clone(), args.root.clone());
+    let mut collected = Collected::new(o.duration_s, spec.inputs.len(), log_records);
+    collected.rt = rt_now;
+    let slow_start = match &o.slow_start {
+        Some((n, ms)) if *n == spec.name => Duration::from_millis(*ms),
+        _ => Duration::ZERO,
+    };
+    let mut epoch_ns = args.epoch_ns;
+    let outcome = match Transport::open_with(&run, &spec.name, transport_options(&graph, &o, args.mode)) {
+        Err(e) => Err(AppError::from(e)),
+        Ok(tr) => {
+            let mut penv = ProcessEnv {
+                graph: &graph,
+                me,
+                output_types: &out_types,
+                mode: args.mode,
+                transport: &tr,
+                epoch_ns: args.epoch_ns,
+                ticks: graph.ticks(o.duration_s),
+                stop,
+                start: Start {
+                    gate_root: args.start_gate.then(|| args.root.clone()),
+                    join: args.join,
+                    resume,
+                    slow_start,
+                },
+                rt: rts[me].clone(),
+                inject: Some(&o.inject),
+                timing_log_records: log_records,
+                shared_wake: o.wake == Wake::Futex,
+                status_every: o.status_every,
+                out: collected,
+            };
+            let r = task.run_process(&mut penv);
+            epoch_ns = penv.epoch_ns;
+            collected = penv.out;
+            r.map_err(AppError::from)
+        }
+    };
+    let logged = collected
+        .write_log(&args.out, &spec.name, me, epoch_ns, spec.period_ns)
+        .map_err(|e| AppError::Format {
+            path: args.out.join("timing"),
+            msg: e.to_string(),
+        });
+    let outcome = outcome.and(logged);
+    let enc = |r: &crate::metrics::LatencyRecorder| r.encode().unwrap_or_default();
+    let result = TaskResult {
+        name: spec.name.clone(),
+        kind: spec.kind.clone(),
+        index: spec.index,
+        pid: std::process::id(),
+        cpu: rts[me].cpu,
+        priority: rts[me].priority,
+        policy: spec.policy,
+        period_ns: spec.period_ns,
+        phase_ns: spec.phase_ns,
+        rt: collected.rt.take().unwrap_or_else(|| RtOutcome {
+            warnings: vec!["not applied: the task stopped before it was ready".into()],
+            ..Default::default()
+        }),
+        metrics: collected.metrics.to_wire().unwrap_or_else(|_| {
+            crate::metrics::TaskMetrics::new()
+                .to_wire()
+                .expect("an empty histogram encodes")
+        }),
+        timeline: collected.timeline,
+        completed: collected.completed,
+        error: outcome.as_ref().err().map(|e| e.to_string()),
+        lost_inputs: collected.lost_inputs,
+        faults: collected.faults,
+        resumed,
+        overhead: enc(&collected.overhead),
+        latency: enc(&collected.latency),
+        pickup: enc(&collected.pickup),
+        loop_s: crate::clock::now_ns().saturating_sub(epoch_ns) as f64 * 1e-9,
+        ready_s: collected
+            .ready_ns
+            .map(|r| (r as i128 - epoch_ns as i128) as f64 * 1e-9),
+        published: collected.published,
+        injected: collected.injected,
+        digest: collected.digest.finish(),
+        extras: task.report(),
+    };
+    let path = result_path(&args.out, &spec.name);
+    let write = || -> std::io::Result<()> {
+        std::fs::create_dir_all(path.parent().expect("has parent"))?;
+        std::fs::write(&path, serde_json::to_vec(&result).map_err(std::io::Error::other)?)
+    };
+    write().map_err(|source| AppError::Io {
+        what: "cannot write",
+        path: path.clone(),
+        source,
+    })?;
+    outcome
+}

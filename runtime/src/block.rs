@@ -1,0 +1,399 @@
+//! The blocks tasks exchange: the common [`Header`], the [`Message`] trait every block
+//! implements, the runtime's own blocks ([`StatusBlock`], [`Tick`], [`StateBlob`]) and the
+//! [`Digest`] that fingerprints what a run published.
+//!
+//! A block is `#[repr(C)]`, fixed-size plain data with an iceoryx2 type name that carries
+//! a layout version, so processes of different builds refuse to connect instead of
+//! misreading memory. Its first field is a [`Header`].
+
+use core::any::TypeId;
+
+pub use iceoryx2::prelude::ZeroCopySend;
+
+pub use crate::transport::Block;
+
+/// Header flag: the block holds valid data.
+pub const FLAG_VALID: u32 = 1;
+/// Header flag: the producer's state became NaN or infinite; it holds its safe output.
+pub const FLAG_NUMERIC_ERROR: u32 = 1 << 1;
+/// Header flag: the producer stepped on an input older than expected.
+pub const FLAG_STALE_INPUT: u32 = 1 << 2;
+/// Header flag: the block is the task's safe output (published when it stops).
+pub const FLAG_SAFE_OUTPUT: u32 = 1 << 4;
+
+/// Common header of every block.
+///
+/// The executor stamps `seq`, `step`, `source`, `publish_ns` and `sample_ns`; the task
+/// fills `t` (its own notion of the block's time) and `flags`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("flotilla::Header::v1")]
+pub struct Header {
+    /// Sequence number of this publication, counting from 0 per publisher.
+    pub seq: u64,
+    /// The base tick the producing release belongs to (its logical time is
+    /// `step * tick`).
+    pub step: u64,
+    /// Time of the block in seconds, as the task defines it (logical time in-process and
+    /// in lockstep).
+    pub t: f64,
+    /// CLOCK_MONOTONIC time at which the block was published, in ns (0 in-process).
+    pub publish_ns: u64,
+    /// CLOCK_MONOTONIC time of the sample this block derives from (the first input's, or
+    /// the release of a task without inputs), in ns; 0 in-process.
+    pub sample_ns: u64,
+    /// Index of the publishing task in the graph.
+    pub source: u32,
+    /// Status flags, see the `FLAG_*` constants.
+    pub flags: u32,
+}
+
+/// A block a task publishes or reads: plain data that starts with a [`Header`].
+///
+/// [`Message::digest`] feeds the block into a run's [`Digest`]; the default hashes every
+/// byte except the two clock stamps of the header. A block with large unused arrays may
+/// hash only what it uses.
+pub trait Message: Block + Default + Send + Sync {
+    /// The block's header.
+    fn header(&self) -> &Header;
+    /// The block's header, to stamp.
+    fn header_mut(&mut self) -> &mut Header;
+    /// Feeds the block's payload (not its clock stamps) into `d`.
+    fn digest(&self, d: &mut Digest) {
+        d.block_without_stamps(self);
+    }
+}
+
+/// Implements [`Message`] for blocks whose header field is named `header`.
+#[macro_export]
+macro_rules! message {
+    ($($t:ty),* $(,)?) => {$(
+        impl $crate::block::Message for $t {
+            #[inline]
+            fn header(&self) -> &$crate::block::Header {
+                &self.header
+            }
+            #[inline]
+            fn header_mut(&mut self) -> &mut $crate::block::Header {
+                &mut self.header
+            }
+        }
+    )*};
+}
+
+/// The output of a task that publishes nothing but its progress (a sink such as a
+/// recorder): a bare header.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("flotilla::Tick::v1")]
+pub struct Tick {
+    /// Common header.
+    pub header: Header,
+}
+
+/// A task's heartbeat and running counters, published every few cycles on
+/// `status/<task>` for the launcher's progress line and watchdog.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("flotilla::StatusBlock::v1")]
+pub struct StatusBlock {
+    /// Common header (`step` is the task's last completed tick).
+    pub header: Header,
+    /// Completed cycles.
+    pub cycles: u64,
+    /// Deadline misses so far.
+    pub deadline_misses: u64,
+    /// Skipped releases so far.
+    pub skipped: u64,
+    /// Stale inputs so far.
+    pub stale_inputs: u64,
+    /// A figure of the task's own choosing ([`crate::task::Task::gauge`]), the worst so
+    /// far; 0 for most tasks.
+    pub gauge: f64,
+}
+
+/// Bytes a [`StateBlob`] holds.
+pub const STATE_BYTES: usize = 16 * 1024;
+
+/// A task's saved state ([`crate::task::Task::save`]): a typed plain-data value written
+/// into fixed-size bytes, tagged with its type name so that a state of another type or
+/// layout is refused on restore. Published on `state/<task>` after every real-time step
+/// of a task that has state, and kept by the launcher for a restart.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("flotilla::StateBlob::v1")]
+pub struct StateBlob {
+    /// Common header.
+    pub header: Header,
+    /// FNV-1a hash of the stored value's type name (0: empty).
+    pub type_hash: u64,
+    /// Valid bytes in `bytes`.
+    pub len: u32,
+    /// The value's bytes.
+    pub bytes: [u8; STATE_BYTES],
+}
+
+impl Default for StateBlob {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            type_hash: 0,
+            len: 0,
+            bytes: [0; STATE_BYTES],
+        }
+    }
+}
+
+/// Plain data that may be stored as bytes and read back (every bit pattern of its fields
+/// is a valid value).
+///
+/// # Safety
+///
+/// Implement only for `#[repr(C)]` types made of integers, floats and arrays of them.
+pub unsafe trait PlainData: Copy + ZeroCopySend {}
+
+fn fnv1a(s: &str) -> u64 {
+    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+fn type_name_of<T: ZeroCopySend>() -> &'static str {
+    // SAFETY: type_name only returns a static string.
+    unsafe { <T as ZeroCopySend>::type_name() }
+}
+
+impl StateBlob {
+    /// Stores `v`; false when it does not fit (the blob is left empty).
+    pub fn put<T: PlainData>(&mut self, v: &T) -> bool {
+        let n = core::mem::size_of::<T>();
+        if n > STATE_BYTES {
+            self.len = 0;
+            self.type_hash = 0;
+            return false;
+        }
+        // SAFETY: T is plain data, so all of its bytes are initialised values.
+        let src = unsafe { core::slice::from_raw_parts(v as *const T as *const u8, n) };
+        self.bytes[..n].copy_from_slice(src);
+        self.len = n as u32;
+        self.type_hash = fnv1a(type_name_of::<T>());
+        true
+    }
+
+    /// The stored value, if it is a `T` of this layout.
+    pub fn get<T: PlainData>(&self) -> Option<T> {
+        let n = core::mem::size_of::<T>();
+        if self.type_hash != fnv1a(type_name_of::<T>()) || self.len as usize != n {
+            return None;
+        }
+        // SAFETY: the length matches and every bit pattern is a valid T (PlainData).
+        Some(unsafe { core::ptr::read_unaligned(self.bytes.as_ptr() as *const T) })
+    }
+
+    /// Whether the blob holds a value.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The blob as file bytes: its type name, a NUL, then the used part.
+    pub fn to_file_bytes(&self) -> Vec<u8> {
+        let name = type_name_of::<StateBlob>();
+        let mut out = Vec::with_capacity(name.len() + 13 + self.len as usize);
+        out.extend_from_slice(name.as_bytes());
+        out.push(0);
+        out.extend_from_slice(&self.type_hash.to_le_bytes());
+        out.extend_from_slice(&self.len.to_le_bytes());
+        out.extend_from_slice(&self.bytes[..self.len as usize]);
+        out
+    }
+
+    /// Reads what [`StateBlob::to_file_bytes`] wrote; `None` for anything else.
+    pub fn from_file_bytes(bytes: &[u8]) -> Option<StateBlob> {
+        let name = type_name_of::<StateBlob>();
+        let rest = bytes.strip_prefix(name.as_bytes())?.strip_prefix(&[0u8])?;
+        if rest.len() < 12 {
+            return None;
+        }
+        let type_hash = u64::from_le_bytes(rest[..8].try_into().ok()?);
+        let len = u32::from_le_bytes(rest[8..12].try_into().ok()?);
+        let body = &rest[12..];
+        if body.len() != len as usize || body.len() > STATE_BYTES {
+            return None;
+        }
+        let mut b = StateBlob {
+            type_hash,
+            len,
+            ..StateBlob::default()
+        };
+        b.bytes[..body.len()].copy_from_slice(body);
+        Some(b)
+    }
+}
+
+crate::message!(Tick, StatusBlock, StateBlob);
+
+/// The type of a port: a block type's name, size and identity, and how to open a
+/// subscriber for it. Made with [`PortType::of`]; edges are type-checked by it.
+#[derive(Clone, Copy)]
+pub struct PortType {
+    /// The block's iceoryx2 type name (with its layout version).
+    pub name: &'static str,
+    /// Size of the block in bytes.
+    pub size: usize,
+    pub(crate) id: TypeId,
+    pub(crate) open: crate::exec::ports::OpenSubscriber,
+}
+
+impl core::fmt::Debug for PortType {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "{} ({} bytes)", self.name, self.size)
+    }
+}
+
+impl PartialEq for PortType {
+    fn eq(&self, o: &Self) -> bool {
+        self.id == o.id
+    }
+}
+
+impl PortType {
+    /// The port type of block `T`.
+    pub fn of<T: Message>() -> PortType {
+        PortType {
+            name: type_name_of::<T>(),
+            size: core::mem::size_of::<T>(),
+            id: TypeId::of::<T>(),
+            open: crate::exec::ports::open_subscriber::<T>,
+        }
+    }
+}
+
+/// A run's determinism fingerprint: an xxh3 hash over published blocks, their payload
+/// only (clock stamps left out). One per task, combined in graph order
+/// ([`combine`]), so that every executor, whatever its process layout, computes the same
+/// value for the same outputs.
+pub struct Digest {
+    h: xxhash_rust::xxh3::Xxh3,
+}
+
+impl Default for Digest {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Digest {
+    /// An empty digest.
+    pub fn new() -> Digest {
+        Digest {
+            h: xxhash_rust::xxh3::Xxh3::new(),
+        }
+    }
+
+    /// Feeds raw bytes.
+    #[inline]
+    pub fn bytes(&mut self, b: &[u8]) {
+        self.h.update(b);
+    }
+
+    /// Feeds the bytes of a plain value.
+    #[inline]
+    pub fn value<T: Copy>(&mut self, v: &T) {
+        // SAFETY: reads the value's own bytes for hashing; T is Copy plain data here
+        // (every caller passes a repr(C) block or a part of one).
+        let b = unsafe {
+            core::slice::from_raw_parts(v as *const T as *const u8, core::mem::size_of::<T>())
+        };
+        self.h.update(b);
+    }
+
+    /// Feeds a header without its clock stamps.
+    #[inline]
+    pub fn header(&mut self, h: &Header) {
+        self.value(&[h.seq, h.step, h.t.to_bits()]);
+        self.value(&[h.source, h.flags]);
+    }
+
+    /// Feeds a whole block except the two clock stamps of its header.
+    pub fn block_without_stamps<T: Message>(&mut self, b: &T) {
+        let base = b as *const T as usize;
+        let hdr = b.header() as *const Header as usize;
+        let size = core::mem::size_of::<T>();
+        // SAFETY: the bytes of a repr(C) plain-data block; the header lies inside it.
+        let all = unsafe { core::slice::from_raw_parts(base as *const u8, size) };
+        let off = hdr - base;
+        let stamps = off + core::mem::offset_of!(Header, publish_ns);
+        self.h.update(&all[..stamps]);
+        self.h.update(&all[stamps + 16..]);
+    }
+
+    /// The hash so far.
+    pub fn finish(&self) -> u64 {
+        self.h.digest()
+    }
+}
+
+/// Combines per-task digests (in graph order) into a run's `output_digest`, as 16 hex
+/// digits.
+pub fn combine(per_task: &[u64]) -> String {
+    let mut d = Digest::new();
+    for v in per_task {
+        d.value(v);
+    }
+    format!("{:016x}", d.finish())
+}
+
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_state_blob_returns_only_its_own_type() {
+        #[repr(C)]
+        #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+        #[type_name("test::A::v1")]
+        struct A {
+            x: f64,
+            n: u32,
+        }
+        unsafe impl PlainData for A {}
+        #[repr(C)]
+        #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+        #[type_name("test::B::v1")]
+        struct B {
+            x: f64,
+            n: u32,
+        }
+        unsafe impl PlainData for B {}
+        let mut s = StateBlob::default();
+        assert!(s.put(&A { x: 1.5, n: 7 }));
+        assert_eq!(s.get::<A>(), Some(A { x: 1.5, n: 7 }));
+        assert_eq!(s.get::<B>(), None);
+        let back = StateBlob::from_file_bytes(&s.to_file_bytes()).unwrap();
+        assert_eq!(back.get::<A>(), Some(A { x: 1.5, n: 7 }));
+        assert!(StateBlob::from_file_bytes(b"garbage").is_none());
+    }
+
+    #[test]
+    fn the_digest_ignores_clock_stamps_and_sees_every_other_bit() {
+        let mut a = StatusBlock::default();
+        a.cycles = 3;
+        let d = |b: &StatusBlock| {
+            let mut d = Digest::new();
+            b.digest(&mut d);
+            d.finish()
+        };
+        let base = d(&a);
+        let mut b = a;
+        b.header.publish_ns = 123;
+        b.header.sample_ns = 456;
+        assert_eq!(d(&b), base);
+        let mut c = a;
+        c.gauge = f64::from_bits(1);
+        assert_ne!(d(&c), base);
+        let mut e = a;
+        e.header.seq ^= 1;
+        assert_ne!(d(&e), base);
+    }
+}

@@ -1,0 +1,157 @@
+//! Timing faults injected into a task's publications, the same model in every executor:
+//! dropped outputs, a transport delay of whole releases, stalls (the task does not run
+//! for a burst of releases) and, in real time, extra execution delays.
+
+use serde::{Deserialize, Serialize};
+
+/// A fault model for the tasks named in `tasks`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Injection {
+    /// Tasks it applies to (by name, or a kind followed by `*`, e.g. `controller.*`).
+    pub tasks: Vec<String>,
+    /// Probability of an extra delay before a release's publication (real time only).
+    pub delay_prob: f64,
+    /// That delay (us).
+    pub delay_us: f64,
+    /// Probability that an output is computed but never published.
+    pub drop_prob: f64,
+    /// Releases between computing an output and publishing it.
+    pub transport_delay_cycles: u32,
+    /// Probability per release that the task stalls.
+    pub stall_prob: f64,
+    /// Releases a stall lasts.
+    pub stall_cycles: u32,
+    /// Seed of the random choices.
+    pub seed: u64,
+}
+
+impl Default for Injection {
+    fn default() -> Self {
+        Self {
+            tasks: Vec::new(),
+            delay_prob: 0.0,
+            delay_us: 0.0,
+            drop_prob: 0.0,
+            transport_delay_cycles: 0,
+            stall_prob: 0.0,
+            stall_cycles: 0,
+            seed: 1,
+        }
+    }
+}
+
+impl Injection {
+    /// Whether the model applies to task `name`.
+    pub fn applies_to(&self, name: &str) -> bool {
+        self.tasks.iter().any(|t| {
+            t == name
+                || t.strip_suffix('*')
+                    .is_some_and(|prefix| name.starts_with(prefix))
+        })
+    }
+
+    /// Whether it does anything at all.
+    pub fn is_active(&self) -> bool {
+        !self.tasks.is_empty()
+            && (self.delay_prob > 0.0
+                || self.drop_prob > 0.0
+                || self.transport_delay_cycles > 0
+                || self.stall_prob > 0.0)
+    }
+
+    /// The random stream of task `index` (each task its own, reproducible).
+    pub fn rng(&self, index: usize) -> SplitMix64 {
+        SplitMix64(self.seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5DEE_CE66)
+    }
+}
+
+/// A small, fast, reproducible random stream.
+#[derive(Debug, Clone)]
+pub struct SplitMix64(pub u64);
+
+impl SplitMix64 {
+    /// The next 64 random bits.
+    #[inline]
+    pub fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// A uniform number in [0, 1).
+    #[inline]
+    pub fn unit(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+}
+
+/// What the model decides for one release.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Decision {
+    /// Logical time: the task does not run (a stall began or goes on).
+    pub stalled: bool,
+    /// Real time: a stall begins; the task freezes for this many periods after this
+    /// release's publication.
+    pub freeze_cycles: u32,
+    /// The output computed now is not published.
+    pub dropped: bool,
+    /// Sleep this long before publishing (real time).
+    pub delay_ns: u64,
+}
+
+/// The model's state for one task.
+#[derive(Debug, Clone)]
+pub struct Injector {
+    model: Injection,
+    rng: SplitMix64,
+    stalled_left: u32,
+    realtime: bool,
+    /// Releases that were stalled or whose output was dropped.
+    pub hits: u64,
+}
+
+impl Injector {
+    /// The injector of task `index` under `model`.
+    pub fn new(model: &Injection, index: usize, realtime: bool) -> Injector {
+        Injector {
+            rng: model.rng(index),
+            model: model.clone(),
+            stalled_left: 0,
+            realtime,
+            hits: 0,
+        }
+    }
+
+    /// Releases between computing and publishing.
+    pub fn transport_delay(&self) -> usize {
+        self.model.transport_delay_cycles as usize
+    }
+
+    /// Decides one release.
+    #[inline]
+    pub fn decide(&mut self) -> Decision {
+        let mut d = Decision::default();
+        if self.stalled_left > 0 {
+            self.stalled_left -= 1;
+            d.stalled = true;
+        } else if self.model.stall_prob > 0.0 && self.rng.unit() < self.model.stall_prob {
+            if self.realtime {
+                d.freeze_cycles = self.model.stall_cycles;
+            } else {
+                self.stalled_left = self.model.stall_cycles.saturating_sub(1);
+                d.stalled = true;
+            }
+        }
+        if !d.stalled {
+            if self.model.delay_prob > 0.0 && self.rng.unit() < self.model.delay_prob {
+                d.delay_ns = (self.model.delay_us * 1e3) as u64;
+            }
+            d.dropped = self.model.drop_prob > 0.0 && self.rng.unit() < self.model.drop_prob;
+        }
+        self.hits += (d.stalled || d.dropped || d.freeze_cycles > 0) as u64;
+        d
+    }
+}

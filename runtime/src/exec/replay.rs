@@ -1,0 +1,202 @@
+//! Replay: re-runs the timing a real-time run recorded, in one process.
+//!
+//! Every real-time task logs, per cycle, its release, wake-up, publication and
+//! completion times and the sequence number of each input sample its step used
+//! ([`crate::exec::timing_log`]). Tasks are deterministic, so stepping every logged
+//! release in the order the outputs were published, each on exactly the samples it used
+//! and with the same clock, reproduces every published block: the replay's digest equals
+//! the run's `output_digest`.
+//!
+//! A run in which a task was restarted (it resumed from a state the log does not hold) or
+//! whose timing faults were injected cannot be replayed.
+
+use core::any::Any;
+use std::path::Path;
+
+use crate::block::{combine, Digest};
+use crate::exec::timing_log::{self, col, LoadedLog, FLAG_RESTARTED, FLAG_TRUNCATED, NONE};
+use crate::graph::Graph;
+use crate::task::{AnyTask, Clock, InputSource, Inputs, StepContext};
+
+/// Why a run cannot be replayed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// A log is missing or unreadable.
+    #[error(transparent)]
+    Log(#[from] timing_log::TimingLogError),
+    /// A task was restarted.
+    #[error("task {0:?} was restarted during the run: its state at the restart is not in the log, so the run cannot be replayed")]
+    Restarted(String),
+    /// A step used a sample the replay has not produced.
+    #[error("task {task:?} used sample {seq} of {topic:?}, which the replay has not produced before it (the timing log is inconsistent, or the sample is more than {RING} samples old)")]
+    Missing {
+        /// The consumer.
+        task: String,
+        /// The topic.
+        topic: String,
+        /// The sample.
+        seq: u64,
+    },
+}
+
+/// Samples kept per publisher: a consumer uses a sample at most a few cycles older than
+/// its publisher's newest.
+pub const RING: usize = 1024;
+
+/// What a replay did.
+#[derive(Debug, Clone)]
+pub struct ReplayOutcome {
+    /// Steps replayed per task.
+    pub steps: Vec<u64>,
+    /// Per task: the digest of its replayed outputs.
+    pub digests: Vec<u64>,
+    /// The replay's `output_digest`.
+    pub output_digest: String,
+    /// Some log was truncated: only its logged beginning was replayed.
+    pub truncated: bool,
+}
+
+struct Rings<'a> {
+    slots: &'a [Vec<(u64, Box<dyn Any + Send>)>],
+    producers: &'a [usize],
+    seqs: &'a [u64],
+    fresh: &'a [bool],
+}
+
+impl InputSource for Rings<'_> {
+    fn count(&self) -> usize {
+        self.producers.len()
+    }
+    fn block(&self, i: usize) -> Option<&dyn Any> {
+        let s = self.seqs[i];
+        if s == NONE {
+            return None;
+        }
+        let (seq, b) = &self.slots[self.producers[i]][(s % RING as u64) as usize];
+        (*seq == s).then_some(&**b as &dyn Any)
+    }
+    fn fresh(&self, i: usize) -> bool {
+        self.fresh[i]
+    }
+}
+
+/// Replays the logs in `dir/timing/` of a run of `graph` (built fresh, for example with
+/// [`crate::app::build`]).
+pub fn replay(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], dir: &Path) -> Result<ReplayOutcome, ReplayError> {
+    let n = graph.len();
+    let mut logs = Vec::with_capacity(n);
+    let mut truncated = false;
+    for (i, t) in graph.spec.tasks.iter().enumerate() {
+        let l = LoadedLog::read(&timing_log::path(dir, &t.name), i, t.inputs.len())?;
+        if l.flags & FLAG_RESTARTED != 0 {
+            return Err(ReplayError::Restarted(t.name.clone()));
+        }
+        truncated |= l.flags & FLAG_TRUNCATED != 0;
+        logs.push(l);
+    }
+    // Every published output, in publication order.
+    let mut events: Vec<(u64, usize, usize)> = Vec::new();
+    for (i, l) in logs.iter().enumerate() {
+        for r in 0..l.len() {
+            let out = l.record(r)[col::OUTPUT];
+            if out != NONE {
+                events.push((out, i, r));
+            }
+        }
+    }
+    events.sort_unstable();
+    let producers: Vec<Vec<usize>> = graph
+        .inputs
+        .iter()
+        .map(|v| v.iter().map(|i| i.producer).collect())
+        .collect();
+    let mut slots: Vec<Vec<(u64, Box<dyn Any + Send>)>> = tasks
+        .iter()
+        .map(|t| (0..RING).map(|_| (NONE, t.new_output())).collect())
+        .collect();
+    let mut blocks: Vec<Box<dyn Any + Send>> = tasks.iter().map(|t| t.new_output()).collect();
+    let mut published = vec![0u64; n];
+    let mut digests: Vec<Digest> = (0..n).map(|_| Digest::new()).collect();
+    let mut steps = vec![0u64; n];
+    let tick_s = graph.tick_s();
+    for t in tasks.iter_mut() {
+        t.on_start();
+    }
+    for (_, i, r) in events {
+        let rec = logs[i].record(r);
+        let m = producers[i].len();
+        let seqs: Vec<u64> = (0..m).map(|j| rec[col::INPUTS + j]).collect();
+        let fresh: Vec<bool> = (0..m)
+            .map(|j| {
+                let s = seqs[j];
+                s != NONE && (r == 0 || logs[i].record(r - 1)[col::INPUTS + j] != s)
+            })
+            .collect();
+        for (j, &s) in seqs.iter().enumerate() {
+            if s != NONE {
+                let p = producers[i][j];
+                if slots[p][(s % RING as u64) as usize].0 != s {
+                    return Err(ReplayError::Missing {
+                        task: graph.spec.tasks[i].name.clone(),
+                        topic: graph.spec.tasks[i].inputs[j].topic.clone(),
+                        seq: s,
+                    });
+                }
+            }
+        }
+        let src = Rings {
+            slots: &slots,
+            producers: &producers[i],
+            seqs: &seqs,
+            fresh: &fresh,
+        };
+        let ctx = StepContext {
+            tick: rec[col::TICK],
+            k: rec[col::K],
+            t: rec[col::TICK] as f64 * tick_s,
+            period_s: graph.spec.tasks[i].period_ns as f64 * 1e-9,
+            clock: Clock::Wall {
+                release_ns: rec[col::RELEASE],
+                wake_ns: rec[col::WAKE],
+                epoch_ns: logs[i].epoch_ns,
+            },
+        };
+        let sample_ns = graph.inputs[i]
+            .iter()
+            .enumerate()
+            .find(|(_, inp)| !inp.delay)
+            .and_then(|(j, _)| {
+                src.block(j)
+                    .map(|b| {
+                        let mut copy = tasks[producers[i][j]].new_output();
+                        tasks[producers[i][j]].copy_any(b, &mut *copy);
+                        tasks[producers[i][j]].header_mut_any(&mut *copy).sample_ns
+                    })
+            })
+            .unwrap_or(rec[col::RELEASE]);
+        let task = &mut tasks[i];
+        task.step_any(&ctx, &Inputs::new(&src), &mut *blocks[i]);
+        let h = task.header_mut_any(&mut *blocks[i]);
+        h.seq = published[i];
+        h.step = rec[col::TICK];
+        h.source = i as u32;
+        h.sample_ns = sample_ns;
+        h.publish_ns = rec[col::OUTPUT];
+        task.digest_any(&*blocks[i], &mut digests[i]);
+        let slot = &mut slots[i][(published[i] % RING as u64) as usize];
+        slot.0 = published[i];
+        task.copy_any(&*blocks[i], &mut *slot.1);
+        published[i] += 1;
+        steps[i] += 1;
+    }
+    for t in tasks.iter_mut() {
+        t.on_stop();
+    }
+    let digests: Vec<u64> = digests.iter().map(|d| d.finish()).collect();
+    Ok(ReplayOutcome {
+        steps,
+        output_digest: combine(&digests),
+        digests,
+        truncated,
+    })
+}

@@ -1,0 +1,317 @@
+//! The [`Task`] trait: what a user writes to run a loop under Flotilla, and its
+//! type-erased form [`AnyTask`] that executors hold.
+//!
+//! A task is a deterministic state machine: at each of its releases it gets the logical
+//! time, its latest inputs and its output block to fill. It does no I/O, reads no clock and
+//! allocates nothing per step; the executor (in-process, lockstep, real time, replay)
+//! decides when it runs and what it reads. The same task value runs unchanged under every
+//! executor, which is why their results can be compared bit for bit.
+
+use core::any::Any;
+
+use crate::block::{Digest, Header, Message, PortType, StateBlob};
+
+/// How time passes for the executor that runs a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Clock {
+    /// Logical time (in-process, lockstep): the step covers exactly one period.
+    Logical,
+    /// Real time: the release, its wake-up and the run's epoch (CLOCK_MONOTONIC ns).
+    Wall {
+        /// Planned release of this cycle.
+        release_ns: u64,
+        /// When the task actually woke.
+        wake_ns: u64,
+        /// The run's common epoch T0.
+        epoch_ns: u64,
+    },
+}
+
+/// What a task is told at each step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepContext {
+    /// The base tick of this release (logical time `tick * tick_s`).
+    pub tick: u64,
+    /// This task's release index (0, 1, 2, ...).
+    pub k: u64,
+    /// The logical time of the release (s).
+    pub t: f64,
+    /// The task's own period (s).
+    pub period_s: f64,
+    /// The executor's clock.
+    pub clock: Clock,
+}
+
+impl StepContext {
+    /// Real time: seconds from the epoch to this release; `None` at logical time.
+    pub fn elapsed_s(&self) -> Option<f64> {
+        match self.clock {
+            Clock::Logical => None,
+            Clock::Wall {
+                release_ns,
+                epoch_ns,
+                ..
+            } => Some(release_ns.saturating_sub(epoch_ns) as f64 * 1e-9),
+        }
+    }
+
+    /// Real time: seconds from the epoch to a CLOCK_MONOTONIC instant (e.g. an input's
+    /// `publish_ns`); `None` at logical time.
+    pub fn since_epoch_s(&self, ns: u64) -> Option<f64> {
+        match self.clock {
+            Clock::Logical => None,
+            Clock::Wall { epoch_ns, .. } => Some(ns.saturating_sub(epoch_ns) as f64 * 1e-9),
+        }
+    }
+}
+
+/// Where a step's inputs come from; each executor implements it over its own storage.
+pub trait InputSource {
+    /// Number of inputs.
+    fn count(&self) -> usize;
+    /// Input `i`'s newest block, if one has arrived.
+    fn block(&self, i: usize) -> Option<&dyn Any>;
+    /// Whether input `i` is new since this task's previous step.
+    fn fresh(&self, i: usize) -> bool;
+}
+
+/// A step's inputs, in the order of the task's [`Task::inputs`] (and of its `inputs` in
+/// the graph description). Reading is zero-copy: a block is the executor's own (a
+/// shared-memory sample in the process graph).
+#[derive(Clone, Copy)]
+pub struct Inputs<'a> {
+    src: &'a dyn InputSource,
+}
+
+impl<'a> Inputs<'a> {
+    /// Inputs over an executor's storage.
+    pub fn new(src: &'a dyn InputSource) -> Inputs<'a> {
+        Inputs { src }
+    }
+
+    /// Input `i` as a `T`; `None` before its first sample (or if `i` is not a `T`: the
+    /// graph is type-checked before it starts, so this does not happen in a running one).
+    #[inline]
+    pub fn get<T: Message>(&self, i: usize) -> Option<&'a T> {
+        self.src.block(i).and_then(|b| b.downcast_ref::<T>())
+    }
+
+    /// Input `i`'s header.
+    #[inline]
+    pub fn header<T: Message>(&self, i: usize) -> Option<&'a Header> {
+        self.get::<T>(i).map(|b| b.header())
+    }
+
+    /// Whether input `i` is new since this task's previous step.
+    #[inline]
+    pub fn fresh(&self, i: usize) -> bool {
+        self.src.fresh(i)
+    }
+
+    /// Number of inputs.
+    #[inline]
+    pub fn len(&self) -> usize {
+        self.src.count()
+    }
+
+    /// Whether there are no inputs.
+    #[inline]
+    pub fn is_empty(&self) -> bool {
+        self.src.count() == 0
+    }
+}
+
+/// A loop that Flotilla runs: typed input blocks in, one typed output block out, at the
+/// task's own period.
+///
+/// Lifecycle: [`Task::restore`] (restarts only), [`Task::on_start`], then
+/// [`Task::step`] at every release, then [`Task::on_stop`]. When the task stops or is told
+/// to stop (SIGTERM), the executor publishes [`Task::safe_output`] so that downstream
+/// tasks see a defined value and not the last one computed.
+///
+/// A task never reads a clock, sleeps, allocates or does I/O in `step`: device I/O
+/// belongs in a thread of the application that hands samples to the task without locks
+/// (see `examples/servo`).
+pub trait Task: Send + 'static {
+    /// The block this task publishes.
+    type Output: Message;
+
+    /// The block types of the task's inputs, in order. The graph's edges give each one a
+    /// topic; the launcher checks each against its producer's output type before starting.
+    fn inputs(&self) -> Vec<PortType>;
+
+    /// One release: read `inputs`, fill `out`. `out` holds this task's previous output
+    /// (its default before the first step) in-process; in shared memory it holds whatever
+    /// the sample held: fill every field you publish.
+    fn step(&mut self, ctx: &StepContext, inputs: &Inputs<'_>, out: &mut Self::Output);
+
+    /// Called once before the first step.
+    fn on_start(&mut self) {}
+
+    /// Called once after the last step (or on a stop request).
+    fn on_stop(&mut self) {}
+
+    /// The output published when the task stops: by default the block's `Default`
+    /// (zeros). A controller would publish zero thrust, a setpoint generator hold.
+    fn safe_output(&self, out: &mut Self::Output) {
+        *out = Self::Output::default();
+    }
+
+    /// Saves the task's state for a restart or a replay; false (the default) for a task
+    /// without state.
+    fn save(&self, _state: &mut StateBlob) -> bool {
+        false
+    }
+
+    /// Resumes from a state [`Task::save`] wrote. The default accepts only an empty one.
+    fn restore(&mut self, state: &StateBlob) -> Result<(), String> {
+        if state.is_empty() {
+            Ok(())
+        } else {
+            Err("this task keeps no state".into())
+        }
+    }
+
+    /// A figure the task publishes in its status block (the worst so far is kept), e.g.
+    /// a constraint ratio; 0 by default.
+    fn gauge(&self) -> f64 {
+        0.0
+    }
+
+    /// What a flagged output ([`crate::block::FLAG_NUMERIC_ERROR`]) means for this task,
+    /// for the report's list of faults.
+    fn fault_note(&self) -> &'static str {
+        "the task flagged a numeric fault in its output and held its safe value"
+    }
+
+    /// What the task adds to its row of the report, once it has stopped (JSON).
+    fn report(&mut self) -> Option<serde_json::Value> {
+        None
+    }
+}
+
+/// A [`Task`] behind a type-erased, object-safe interface, as executors hold it. Made with
+/// [`boxed`].
+pub trait AnyTask: Send {
+    /// Input port types, in order.
+    fn input_types(&self) -> Vec<PortType>;
+    /// Output port type.
+    fn output_type(&self) -> PortType;
+    /// A fresh output block (its `Default`), boxed.
+    fn new_output(&self) -> Box<dyn Any + Send>;
+    /// One step writing into `out` (a block made by [`AnyTask::new_output`]).
+    fn step_any(&mut self, ctx: &StepContext, inputs: &Inputs<'_>, out: &mut dyn Any);
+    /// The safe output written into `out`.
+    fn safe_any(&self, out: &mut dyn Any);
+    /// Feeds `out` into `d`.
+    fn digest_any(&self, out: &dyn Any, d: &mut Digest);
+    /// Copies one output block into another (both of the task's output type).
+    fn copy_any(&self, from: &dyn Any, to: &mut dyn Any);
+    /// The header of `out`.
+    fn header_mut_any<'a>(&self, out: &'a mut dyn Any) -> &'a mut Header;
+    /// [`Task::on_start`].
+    fn on_start(&mut self);
+    /// [`Task::on_stop`].
+    fn on_stop(&mut self);
+    /// [`Task::save`].
+    fn save(&self, state: &mut StateBlob) -> bool;
+    /// [`Task::restore`].
+    fn restore(&mut self, state: &StateBlob) -> Result<(), String>;
+    /// [`Task::gauge`].
+    fn gauge(&self) -> f64;
+    /// [`Task::report`].
+    fn report(&mut self) -> Option<serde_json::Value>;
+    /// The task itself, for an application that wants its concrete type back
+    /// (`downcast_ref`).
+    fn as_any(&self) -> &dyn Any;
+    /// The task itself, mutably.
+    fn as_any_mut(&mut self) -> &mut dyn Any;
+    /// Runs this task as one process of the graph (lockstep or real time): the generic
+    /// loop of [`crate::exec::process`], monomorphised for the task's output type.
+    fn run_process(
+        &mut self,
+        env: &mut crate::exec::process::ProcessEnv<'_>,
+    ) -> Result<(), crate::exec::process::ProcessError>;
+}
+
+/// Boxes a task for an executor.
+pub fn boxed<T: Task>(t: T) -> Box<dyn AnyTask> {
+    Box::new(Erased(t))
+}
+
+struct Erased<T>(T);
+
+impl<T: Task> AnyTask for Erased<T> {
+    fn input_types(&self) -> Vec<PortType> {
+        self.0.inputs()
+    }
+    fn output_type(&self) -> PortType {
+        PortType::of::<T::Output>()
+    }
+    fn new_output(&self) -> Box<dyn Any + Send> {
+        Box::new(T::Output::default())
+    }
+    #[inline]
+    fn step_any(&mut self, ctx: &StepContext, inputs: &Inputs<'_>, out: &mut dyn Any) {
+        let out = out
+            .downcast_mut::<T::Output>()
+            .expect("the executor passes the task's own output type");
+        self.0.step(ctx, inputs, out);
+    }
+    fn safe_any(&self, out: &mut dyn Any) {
+        if let Some(o) = out.downcast_mut::<T::Output>() {
+            self.0.safe_output(o);
+        }
+    }
+    #[inline]
+    fn digest_any(&self, out: &dyn Any, d: &mut Digest) {
+        if let Some(o) = out.downcast_ref::<T::Output>() {
+            o.digest(d);
+        }
+    }
+    #[inline]
+    fn copy_any(&self, from: &dyn Any, to: &mut dyn Any) {
+        if let (Some(f), Some(t)) = (
+            from.downcast_ref::<T::Output>(),
+            to.downcast_mut::<T::Output>(),
+        ) {
+            *t = *f;
+        }
+    }
+    #[inline]
+    fn header_mut_any<'a>(&self, out: &'a mut dyn Any) -> &'a mut Header {
+        out.downcast_mut::<T::Output>()
+            .expect("the executor passes the task's own output type")
+            .header_mut()
+    }
+    fn on_start(&mut self) {
+        self.0.on_start()
+    }
+    fn on_stop(&mut self) {
+        self.0.on_stop()
+    }
+    fn save(&self, state: &mut StateBlob) -> bool {
+        self.0.save(state)
+    }
+    fn restore(&mut self, state: &StateBlob) -> Result<(), String> {
+        self.0.restore(state)
+    }
+    fn gauge(&self) -> f64 {
+        self.0.gauge()
+    }
+    fn report(&mut self) -> Option<serde_json::Value> {
+        self.0.report()
+    }
+    fn as_any(&self) -> &dyn Any {
+        &self.0
+    }
+    fn as_any_mut(&mut self) -> &mut dyn Any {
+        &mut self.0
+    }
+    fn run_process(
+        &mut self,
+        env: &mut crate::exec::process::ProcessEnv<'_>,
+    ) -> Result<(), crate::exec::process::ProcessError> {
+        crate::exec::process::run::<T>(&mut self.0, env)
+    }
+}
