@@ -110,6 +110,8 @@ pub struct GraphTasks {
     pub observer: TaskTiming,
     /// Each controller.
     pub controller: TaskTiming,
+    /// The recorder (trajectory.csv and the control metrics; last in every tick).
+    pub recorder: TaskTiming,
 }
 
 impl Default for GraphTasks {
@@ -132,6 +134,7 @@ impl Default for GraphTasks {
             sensor: t(100.0, 0.0, 0, 79),
             observer: skip(t(200.0, 40.0, 1, 78)),
             controller: skip(t(450.0, 60.0, 1, 77)),
+            recorder: skip(t(900.0, 0.0, 0, 70)),
         }
     }
 }
@@ -366,6 +369,22 @@ pub struct Config {
     /// Timing injection (real-time executor).
     #[serde(default)]
     pub inject: InjectConfig,
+    /// In-process studies only (never in a file): graph variants and timing faults.
+    #[serde(skip)]
+    pub study: Study,
+}
+
+/// A study's variant of the paper graph (`flotilla sweep`), in-process only.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Study {
+    /// Put a link task (`link.<i>`, a relay) between each controller and the plant, where
+    /// drops and transport delays are injected.
+    pub links: bool,
+    /// Each observer integrates its controller's computed command instead of the one the
+    /// plant applied (what a naive design would feed it).
+    pub observer_computed: bool,
+    /// Timing faults of the study.
+    pub inject: Vec<flotilla_runtime::exec::inject::Injection>,
 }
 
 fn d_scenario() -> u8 {
@@ -448,6 +467,8 @@ impl Config {
             controller: self.controller.clone(),
             hgo: self.hgo.clone(),
             observer: self.observer.clone(),
+            stale_after: self.graph.stale_after as u64,
+            failsafe_zero: self.graph.failsafe == FailSafe::Zero,
         }
     }
 
@@ -804,7 +825,7 @@ impl Config {
             return Err(bad(
                 "graph.lockstep_priority".into(),
                 p.to_string(),
-                "must be a SCHED_FIFO priority 4..=99 (the plant gets it minus 3), or 0 for the per-task priorities".into(),
+                "must be a SCHED_FIFO priority 4..=99 (data-flow order below it, the plant last), or 0 for the per-task priorities".into(),
             ));
         }
         for (kind, t) in [
@@ -812,6 +833,7 @@ impl Config {
             ("sensor", &g.tasks.sensor),
             ("observer", &g.tasks.observer),
             ("controller", &g.tasks.controller),
+            ("recorder", &g.tasks.recorder),
         ] {
             let f = |x: &str| format!("graph.tasks.{kind}.{x}");
             if let Some(p) = t.period_us {

@@ -1,12 +1,16 @@
-//! `flotilla launch`: starts the 2N + 2 processes of the graph (the same binary, as
-//! `flotilla task ...`) with one common epoch, supervises them, stops them all on Ctrl-C or
+//! `flotilla launch`: starts the processes of the graph (2N + 3: the same binary, as
+//! `flotilla task ...`, each running the runtime's generic loop) with one common epoch, supervises them, stops them all on Ctrl-C or
 //! SIGTERM within a second, and writes the report.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
-use flotilla_ipc_types::{service, ControllerStateBlock, ObserverStateBlock, StatusBlock};
+use flotilla_ipc_types::{service, StatusBlock};
+use flotilla_runtime::app::{result_path, TaskResult};
+use flotilla_runtime::block::StateBlob;
+pub use flotilla_runtime::exec::process::Mode;
+use flotilla_tasks::roles::PlantReport;
 use flotilla_runtime::clock::now_ns;
 use flotilla_runtime::metrics::{LatencyRecorder, Percentiles, TaskMetrics};
 use flotilla_runtime::rt::machine_info;
@@ -18,7 +22,7 @@ use serde_json::json;
 use crate::config::Config;
 use crate::exec::graph::{self, Role, TaskInstance};
 use crate::exec::inprocess;
-use crate::exec::task::{result_path, Mode, TaskResult};
+use crate::record::RecorderResult;
 use crate::sim::{self, Overrides};
 
 /// Tag of this project's runs in /dev/shm and /tmp/flotilla-<euid>.
@@ -155,7 +159,7 @@ struct Supervision {
 fn check_fits(cfg: &Config) -> Result<()> {
     {
         // A cycle shorter than the work it must hold is refused before anything starts.
-        let med = inprocess::measure_step_ns(cfg, 200);
+        let med = inprocess::measure_step_ns(cfg, 200)?;
         let period = graph::period_ns(cfg);
         for (kind, ns) in ["plant", "sensor", "observer", "controller"]
             .iter()
@@ -235,10 +239,7 @@ pub fn launch_with(
             Err(e)
         }
     };
-    let tasks = match mode {
-        Mode::Realtime => graph::instances(&cfg),
-        Mode::Lockstep => graph::lockstep_instances(&cfg),
-    };
+    let tasks = graph::instances(&cfg, mode);
     // Real time: the start gate fixes T0 once every process is ready (flotilla_runtime::gate).
     // Lockstep: every step waits for its inputs, so a fixed allowance does.
     let gated = mode == Mode::Realtime;
@@ -356,6 +357,56 @@ pub fn launch_with(
     Ok((ending, soak_ok))
 }
 
+/// What the plant, the controllers and the recorder report together: the run's control
+/// figures and the sensor-to-actuator path.
+struct PlantView {
+    latency: LatencyRecorder,
+    pickup: LatencyRecorder,
+    vessels: Vec<flotilla_tasks::metrics::ControlMetrics>,
+    fleet: flotilla_tasks::metrics::ControlMetrics,
+    dropped_rows: u64,
+    failsafe_engagements: u64,
+    failsafe_cycles: u64,
+    true_constraint_ratio: f64,
+    failsafe_constraint_ratio: f64,
+}
+
+/// The plant's, controllers' and recorder's results as one view; `None` when the plant or
+/// the recorder left none.
+fn plant_view(results: &[(String, Option<TaskResult>)]) -> Result<Option<PlantView>> {
+    let get = |name: &str| results.iter().find(|(n, _)| n == name).and_then(|(_, r)| r.as_ref());
+    let (Some(p), Some(rec)) = (get("plant"), get("recorder")) else {
+        return Ok(None);
+    };
+    let pr: PlantReport = match p.extras.clone().map(serde_json::from_value) {
+        Some(Ok(r)) => r,
+        _ => return Ok(None),
+    };
+    let rr: RecorderResult = match rec.extras.clone().map(serde_json::from_value) {
+        Some(Ok(r)) => r,
+        _ => return Ok(None),
+    };
+    // Sensor to actuator: a command acts from its publication (the sea), so the
+    // controllers' sample-to-publication latency is the path's.
+    let mut latency = LatencyRecorder::new();
+    for (_, r) in results {
+        if let Some(r) = r.as_ref().filter(|r| r.kind == "controller") {
+            latency.merge(&LatencyRecorder::decode(&r.latency)?)?;
+        }
+    }
+    Ok(Some(PlantView {
+        latency,
+        pickup: LatencyRecorder::decode(&p.pickup)?,
+        vessels: rr.vessels,
+        fleet: rr.fleet,
+        dropped_rows: rr.dropped_rows,
+        failsafe_engagements: pr.failsafe_engagements,
+        failsafe_cycles: pr.failsafe_cycles,
+        true_constraint_ratio: pr.true_constraint_ratio,
+        failsafe_constraint_ratio: pr.failsafe_constraint_ratio,
+    }))
+}
+
 /// Restart delay before attempt `n` (0-based): the backoff doubled each time, at most 2 s.
 fn backoff(cfg: &Config, n: u32) -> Duration {
     Duration::from_millis((cfg.graph.restart_backoff_ms << n.min(10)).min(2000))
@@ -467,21 +518,11 @@ fn supervise(
             && cfg.graph.restart
             && matches!(t.role, Role::Controller | Role::Observer)
     };
-    let mut ctrl_state: Vec<(String, Subscriber<ControllerStateBlock>)> = Vec::new();
-    let mut obs_state: Vec<(String, Subscriber<ObserverStateBlock>)> = Vec::new();
+    let mut saved_state: Vec<(String, Subscriber<StateBlob>)> = Vec::new();
     if let Ok(tr) = &tr {
         for t in tasks.iter().filter(|t| restartable(t)) {
-            match t.role {
-                Role::Controller => {
-                    if let Ok(s) = tr.subscriber(&service::state(&t.name)) {
-                        ctrl_state.push((t.name.clone(), s));
-                    }
-                }
-                _ => {
-                    if let Ok(s) = tr.subscriber(&service::state(&t.name)) {
-                        obs_state.push((t.name.clone(), s));
-                    }
-                }
+            if let Ok(s) = tr.subscriber(&service::state(&t.name)) {
+                saved_state.push((t.name.clone(), s));
             }
         }
     }
@@ -507,10 +548,7 @@ fn supervise(
             eprintln!();
             return Ending::Interrupted;
         }
-        for (_, s) in ctrl_state.iter_mut() {
-            let _ = s.latest();
-        }
-        for (_, s) in obs_state.iter_mut() {
+        for (_, s) in saved_state.iter_mut() {
             let _ = s.latest();
         }
         let elapsed = t0.elapsed();
@@ -562,16 +600,10 @@ fn supervise(
             let (name, _) = pending.remove(i);
             let n = sv.restarts.entry(name.clone()).or_insert(0);
             *n += 1;
-            let saved = ctrl_state
+            let saved = saved_state
                 .iter()
                 .find(|(t, _)| *t == name)
-                .and_then(|(_, s)| s.held().map(flotilla_ipc_types::save_block))
-                .or_else(|| {
-                    obs_state
-                        .iter()
-                        .find(|(t, _)| *t == name)
-                        .and_then(|(_, s)| s.held().map(flotilla_ipc_types::save_block))
-                });
+                .and_then(|(_, s)| s.held().map(|b| b.to_file_bytes()));
             let mut spec = specs
                 .iter()
                 .find(|s| s.name == name)
@@ -664,7 +696,7 @@ fn supervise(
                     }
                 }
                 misses += s.deadline_misses;
-                worst = worst.max(s.worst_ratio);
+                worst = worst.max(s.gauge);
                 if name == "plant" {
                     step = s.header.step;
                 }
@@ -806,18 +838,21 @@ fn build_report(
         .iter()
         .find(|(n, _)| n == "plant")
         .and_then(|(_, r)| r.as_ref());
-    let plant = plant_result.and_then(|r| r.plant.clone());
+    let plant = plant_view(&results)?;
     let loop_s = plant_result.map(|r| r.loop_s);
     let (latency, pickup) = match &plant {
         Some(p) => {
-            let l = LatencyRecorder::decode(&p.latency)?;
-            let k = LatencyRecorder::decode(&p.pickup)?;
-            l.write_hgrm(&hist_dir.join("latency.hgrm"))?;
-            k.write_hgrm(&hist_dir.join("pickup.hgrm"))?;
-            (Some(l.percentiles()), Some(k.percentiles()))
+            p.latency.write_hgrm(&hist_dir.join("latency.hgrm"))?;
+            p.pickup.write_hgrm(&hist_dir.join("pickup.hgrm"))?;
+            (Some(p.latency.percentiles()), Some(p.pickup.percentiles()))
         }
         None => (None, None),
     };
+    let digests: Vec<u64> = results.iter().map(|(_, r)| r.as_ref().map_or(0, |r| r.digest)).collect();
+    let output_digest = results
+        .iter()
+        .all(|(_, r)| r.is_some())
+        .then(|| flotilla_runtime::block::combine(&digests));
     // The same configuration at ideal timing, for comparison.
     let ideal = inprocess::run(cfg, None)?;
     let rt_fleet = plant.as_ref().map(|p| p.fleet.clone());
@@ -896,6 +931,8 @@ fn build_report(
     let mut report = report;
     report["lockstep_wake"] = json!((mode == Mode::Lockstep).then_some(cfg.graph.lockstep_wake));
     report["startup_s"] = json!(sv.startup_s);
+    report["output_digest"] = json!(output_digest);
+    report["inprocess_output_digest"] = json!(ideal.output_digest);
     let mut soak_ok = true;
     if let Some(o) = soak {
         let (section, ok) = soak_checks(

@@ -5,6 +5,7 @@
 pub mod config;
 pub mod exec;
 pub mod launch;
+pub mod paper;
 pub mod plots;
 pub mod record;
 pub mod replay;

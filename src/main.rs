@@ -1,7 +1,8 @@
 //! `flotilla`: formation control of autonomous surface vessels as a real-time process
 //! graph over iceoryx2 shared memory. See README.md.
 
-use flotilla::exec::task::{self, Mode, TaskArgs};
+use flotilla::launch::Mode;
+use flotilla_runtime::app::TaskArgs;
 use flotilla::launch::{self, Ending};
 use flotilla::sim;
 
@@ -28,7 +29,7 @@ enum Cmd {
         #[arg(long)]
         compare: bool,
     },
-    /// Launch the process graph (2N + 2 processes over iceoryx2) and print the report.
+    /// Launch the process graph (2N + 3 processes over iceoryx2) and print the report.
     Launch {
         #[command(flatten)]
         o: sim::Overrides,
@@ -86,7 +87,11 @@ fn main() {
             Ok(false) => std::process::exit(1),
             Err(e) => Err(e),
         },
-        Cmd::Task(a) => task::main(&a),
+        Cmd::Task(a) => {
+            let stop = flotilla_runtime::install_stop_handler();
+            flotilla_runtime::app::task_main::<flotilla::paper::Paper>(&a, stop)
+                .map_err(anyhow::Error::from)
+        }
     };
     if let Err(e) = r {
         eprintln!("flotilla: error: {e:#}");

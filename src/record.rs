@@ -228,3 +228,145 @@ pub fn block_ratio(c: &CommandBlock) -> f64 {
     };
     flotilla_tasks::controller::Bounds::ratio(&b, &v3(&c.z))
 }
+
+/// What the recorder reports at the end of a run.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct RecorderResult {
+    /// Per-vessel metrics.
+    pub vessels: Vec<ControlMetrics>,
+    /// Fleet aggregate.
+    pub fleet: ControlMetrics,
+    /// Trajectory rows that did not fit in the buffer.
+    pub dropped_rows: u64,
+    /// The first error writing trajectory.csv, if any.
+    pub error: Option<String>,
+}
+
+/// The recorder as a task of the graph: last in every tick, it reads the plant, sensor,
+/// disturbance and command blocks of the tick and feeds [`Recorder`]. In-process it
+/// streams `trajectory.csv`; in the process graph it buffers the rows (no I/O in the
+/// cycle) and writes them when it stops. In real time it records each new plant block
+/// once, with the interval since the previous one.
+pub struct RecorderTask {
+    rec: Option<Recorder>,
+    n: usize,
+    h: f64,
+    dists: Vec<DisturbanceBlock>,
+    cmds: Vec<CommandBlock>,
+    last_t: f64,
+    worst: f64,
+    error: Option<String>,
+    result: Option<RecorderResult>,
+}
+
+impl RecorderTask {
+    /// The recorder of `cfg`, writing into `env.out` when given.
+    pub fn new(cfg: &Config, env: &flotilla_runtime::app::BuildEnv) -> Result<Self> {
+        let n = cfg.vessels.len();
+        let buffered = env.mode.is_some();
+        let rows = if buffered {
+            (cfg.steps() / cfg.record_every.max(1) + 2) as usize * n
+        } else {
+            0
+        };
+        Ok(Self {
+            rec: Some(Recorder::with_buffer(
+                cfg,
+                env.out.as_deref(),
+                cfg.record_every,
+                rows,
+            )?),
+            n,
+            h: cfg.step,
+            dists: vec![DisturbanceBlock::default(); n],
+            cmds: vec![CommandBlock::default(); n],
+            last_t: 0.0,
+            worst: 0.0,
+            error: None,
+            result: None,
+        })
+    }
+
+    /// The result, once the task has stopped.
+    pub fn result(&self) -> Option<&RecorderResult> {
+        self.result.as_ref()
+    }
+}
+
+impl flotilla_runtime::task::Task for RecorderTask {
+    type Output = flotilla_runtime::block::Tick;
+
+    fn inputs(&self) -> Vec<flotilla_runtime::block::PortType> {
+        use flotilla_runtime::block::PortType;
+        let mut v = vec![PortType::of::<PlantBlock>(), PortType::of::<SensorBlock>()];
+        v.extend((0..self.n).map(|_| PortType::of::<DisturbanceBlock>()));
+        v.extend((0..self.n).map(|_| PortType::of::<CommandBlock>()));
+        v
+    }
+
+    fn step(
+        &mut self,
+        ctx: &flotilla_runtime::task::StepContext,
+        inputs: &flotilla_runtime::task::Inputs<'_>,
+        out: &mut flotilla_runtime::block::Tick,
+    ) {
+        let plant = inputs.get::<PlantBlock>(0).expect("a plain input is present");
+        let sensor = inputs.get::<SensorBlock>(1).expect("a plain input is present");
+        out.header.t = plant.header.t;
+        let realtime = matches!(ctx.clock, flotilla_runtime::task::Clock::Wall { .. });
+        if realtime && !inputs.fresh(0) {
+            return; // the same plant block again: recorded already
+        }
+        for i in 0..self.n {
+            self.dists[i] = *inputs
+                .get::<DisturbanceBlock>(2 + i)
+                .expect("a plain input is present");
+            self.cmds[i] = *inputs
+                .get::<CommandBlock>(2 + self.n + i)
+                .expect("a plain input is present");
+        }
+        let dt = if realtime {
+            plant.header.t - self.last_t
+        } else {
+            self.h
+        };
+        self.last_t = plant.header.t;
+        self.worst = self.cmds.iter().map(block_ratio).fold(self.worst, f64::max);
+        if let Some(rec) = self.rec.as_mut() {
+            if let Err(e) = rec.record(plant.header.step, dt, plant, sensor, &self.dists, &self.cmds)
+            {
+                if self.error.is_none() {
+                    self.error = Some(format!("{e:#}"));
+                }
+            }
+        }
+    }
+
+    fn on_stop(&mut self) {
+        if let Some(rec) = self.rec.take() {
+            let dropped_rows = rec.dropped_rows;
+            match rec.finish() {
+                Ok((vessels, fleet)) => {
+                    self.result = Some(RecorderResult {
+                        vessels,
+                        fleet,
+                        dropped_rows,
+                        error: self.error.take(),
+                    })
+                }
+                Err(e) => self.error = Some(format!("{e:#}")),
+            }
+        }
+    }
+
+    fn gauge(&self) -> f64 {
+        self.worst
+    }
+
+    fn report(&mut self) -> Option<serde_json::Value> {
+        match &self.result {
+            Some(r) => serde_json::to_value(r).ok(),
+            None => Some(serde_json::json!({ "error": self.error })),
+        }
+    }
+}

@@ -142,6 +142,7 @@ pub fn summary_json(cfg: &Config, r: &RunResult, executor: &str) -> serde_json::
         "vessels_n": cfg.vessels.len(),
         "wall_time_s": r.wall_s,
         "config_hash": cfg.hash(),
+        "output_digest": r.output_digest,
         "metrics": metrics_json(&r.fleet),
         "vessels": r.vessels.iter().map(metrics_json).collect::<Vec<_>>(),
     })

@@ -137,7 +137,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
     cfg.duration = a.duration as f64;
     let cfg_path = work.path.join("paper.toml");
     graphrun::write_config(&cfg, &cfg_path)?;
-    let instances = fgraph::instances(&cfg);
+    let instances = fgraph::instances(&cfg, flotilla::launch::Mode::Realtime);
     let threads = instances.len();
     let period_us = (cfg.step * 1e6).round() as u64;
     if a.hist_us as u64 <= period_us {

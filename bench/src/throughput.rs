@@ -95,7 +95,7 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
     if a.configured_priorities {
         probe.graph.lockstep_priority = 0;
     }
-    let g = flotilla::exec::graph::lockstep_instances(&probe);
+    let g = flotilla::exec::graph::instances(&probe, flotilla::launch::Mode::Lockstep);
     let prio = |name: &str| {
         g.iter()
             .find(|t| t.name == name)

@@ -13,35 +13,13 @@ pub const LAYOUT_VERSION: u32 = 1;
 /// Largest fleet a block can describe; configurations with more vessels are refused.
 pub const MAX_VESSELS: usize = 128;
 
-/// Header flag: the block holds valid data.
-pub const FLAG_VALID: u32 = 1;
-/// Header flag: the producer's state became NaN or infinite; it holds its safe output.
-pub const FLAG_NUMERIC_ERROR: u32 = 1 << 1;
-/// Header flag: the producer stepped on an input older than expected.
-pub const FLAG_STALE_INPUT: u32 = 1 << 2;
+pub use flotilla_runtime::block::{
+    Header, Message, PlainData, StatusBlock, FLAG_NUMERIC_ERROR, FLAG_SAFE_OUTPUT,
+    FLAG_STALE_INPUT, FLAG_VALID,
+};
+
 /// Header flag: the plant applies the fail-safe for this vessel (commands are stale).
 pub const FLAG_FAILSAFE: u32 = 1 << 3;
-
-/// Common header of every state block.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("flotilla::Header::v1")]
-pub struct Header {
-    /// Sequence number of this publication, counting from 0 per publisher.
-    pub seq: u64,
-    /// Logical step index k the block belongs to (time t = k * h).
-    pub step: u64,
-    /// Logical time of the block in seconds (k * h in lockstep and in-process runs).
-    pub t: f64,
-    /// CLOCK_MONOTONIC time at which the block was published, in ns (0 in-process).
-    pub publish_ns: u64,
-    /// CLOCK_MONOTONIC time of the sensor sample this block derives from, in ns.
-    pub sample_ns: u64,
-    /// Identifier of the publishing task (its index in the process graph).
-    pub source: u32,
-    /// Status flags, see the `FLAG_*` constants.
-    pub flags: u32,
-}
 
 /// True state of one vessel as published by the plant.
 #[repr(C)]
@@ -58,38 +36,77 @@ pub struct PlantVessel {
     pub tau_d: [f64; 3],
 }
 
-/// Every block with a [`Header`]: lets generic executor code read and stamp headers.
-pub trait Headed {
-    /// The block's header.
-    fn header(&self) -> &Header;
-    /// The block's header, to stamp.
-    fn header_mut(&mut self) -> &mut Header;
-}
+flotilla_runtime::message!(ControllerStateBlock, ObserverStateBlock);
 
-macro_rules! headed {
-    ($($t:ty),*) => {$(
-        impl Headed for $t {
-            #[inline]
-            fn header(&self) -> &Header {
-                &self.header
-            }
-            #[inline]
-            fn header_mut(&mut self) -> &mut Header {
-                &mut self.header
-            }
+/// Feeds the used entries of a fleet array into a digest, field by field (the blocks have
+/// padding, whose bytes are undefined).
+macro_rules! digest_vessels {
+    ($d:expr, $n:expr, $arr:expr, $($f:ident),*) => {
+        for v in $arr.iter().take(($n as usize).min(MAX_VESSELS)) {
+            $( $d.value(&v.$f); )*
         }
-    )*};
+    };
 }
 
-headed!(
-    PlantBlock,
-    SensorBlock,
-    CommandBlock,
-    DisturbanceBlock,
-    StatusBlock,
-    ControllerStateBlock,
-    ObserverStateBlock
-);
+impl Message for PlantBlock {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn digest(&self, d: &mut flotilla_runtime::block::Digest) {
+        d.header(&self.header);
+        d.value(&self.n);
+        let n = (self.n as usize).min(MAX_VESSELS);
+        for f in &self.vessel_flags[..n] {
+            d.value(f);
+        }
+        digest_vessels!(d, self.n, self.vessels, eta, nu, tau_applied, tau_d);
+    }
+}
+
+impl Message for SensorBlock {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn digest(&self, d: &mut flotilla_runtime::block::Digest) {
+        d.header(&self.header);
+        d.value(&self.n);
+        digest_vessels!(d, self.n, self.vessels, eta, nu_hat);
+    }
+}
+
+impl Message for CommandBlock {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn digest(&self, d: &mut flotilla_runtime::block::Digest) {
+        d.header(&self.header);
+        d.value(&self.vessel);
+        d.value(&[self.tau, self.eta_d, self.z, self.lo, self.hi, self.theta_norm]);
+    }
+}
+
+impl Message for DisturbanceBlock {
+    fn header(&self) -> &Header {
+        &self.header
+    }
+    fn header_mut(&mut self) -> &mut Header {
+        &mut self.header
+    }
+    fn digest(&self, d: &mut flotilla_runtime::block::Digest) {
+        d.header(&self.header);
+        d.value(&self.vessel);
+        d.value(&self.tau_d_hat);
+    }
+}
 
 /// The plant's block: every vessel's true state at time `header.t`.
 #[repr(C)]
@@ -187,26 +204,6 @@ impl Default for SensorBlock {
     }
 }
 
-/// A task's heartbeat and running counters, published a few times per second for the
-/// launcher's progress line and watchdog.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("flotilla::StatusBlock::v1")]
-pub struct StatusBlock {
-    /// Common header (`step` is the task's last completed cycle).
-    pub header: Header,
-    /// Completed cycles.
-    pub cycles: u64,
-    /// Deadline misses so far.
-    pub deadline_misses: u64,
-    /// Skipped releases so far.
-    pub skipped: u64,
-    /// Stale inputs so far.
-    pub stale_inputs: u64,
-    /// Worst constraint ratio max |z| / bound seen so far (plant only; 0 elsewhere).
-    pub worst_ratio: f64,
-}
-
 /// Largest RBF network a controller state block can carry (8 centres per input).
 pub const MAX_RBF_NODES: usize = 512;
 
@@ -270,44 +267,10 @@ pub struct ObserverStateBlock {
     pub last_t: f64,
 }
 
-/// Plain-data blocks that may be saved to and loaded from raw bytes (every bit pattern of
-/// their fields is a valid value).
-///
-/// # Safety
-///
-/// Implement only for `#[repr(C)]` types made of integers, floats and arrays of them.
-pub unsafe trait PlainData: Copy {}
 // SAFETY: both are repr(C) structs of u32, u64, f64 and arrays of them.
 unsafe impl PlainData for ControllerStateBlock {}
 // SAFETY: as above.
 unsafe impl PlainData for ObserverStateBlock {}
-
-/// The bytes of a plain-data block, prefixed by its type name (which carries the layout
-/// version) so that a block of another build is refused on load.
-pub fn save_block<T: PlainData + ZeroCopySend>(v: &T) -> Vec<u8> {
-    // SAFETY: type_name returns a static string; T is plain data, so its bytes are defined.
-    let name = unsafe { <T as ZeroCopySend>::type_name() };
-    let body = unsafe {
-        core::slice::from_raw_parts(v as *const T as *const u8, core::mem::size_of::<T>())
-    };
-    let mut out = Vec::with_capacity(name.len() + 1 + body.len());
-    out.extend_from_slice(name.as_bytes());
-    out.push(0);
-    out.extend_from_slice(body);
-    out
-}
-
-/// Loads what [`save_block`] wrote; `None` for another type, layout or size.
-pub fn load_block<T: PlainData + ZeroCopySend>(bytes: &[u8]) -> Option<T> {
-    // SAFETY: type_name returns a static string.
-    let name = unsafe { <T as ZeroCopySend>::type_name() };
-    let rest = bytes.strip_prefix(name.as_bytes())?.strip_prefix(&[0u8])?;
-    if rest.len() != core::mem::size_of::<T>() {
-        return None;
-    }
-    // SAFETY: the length matches and every bit pattern is a valid T (PlainData).
-    Some(unsafe { core::ptr::read_unaligned(rest.as_ptr() as *const T) })
-}
 
 /// Service names of the process graph, relative to the run's prefix.
 pub mod service {
@@ -364,7 +327,7 @@ mod tests {
     }
 
     #[test]
-    fn state_blocks_round_trip_and_refuse_other_layouts() {
+    fn state_blocks_round_trip_through_a_state_blob_and_refuse_other_types() {
         let mut b = ObserverStateBlock {
             vessel: 3,
             started: 1,
@@ -372,22 +335,11 @@ mod tests {
             ..Default::default()
         };
         b.header.seq = 42;
-        let bytes = save_block(&b);
-        assert_eq!(load_block::<ObserverStateBlock>(&bytes), Some(b));
-        assert!(
-            load_block::<ControllerStateBlock>(&bytes).is_none(),
-            "another type"
-        );
-        let mut other = bytes.clone();
-        other[bytes.iter().position(|&c| c == 0).unwrap() - 1] = b'9'; // "...::v9"
-        assert!(
-            load_block::<ObserverStateBlock>(&other).is_none(),
-            "another layout version"
-        );
-        assert!(
-            load_block::<ObserverStateBlock>(&bytes[..bytes.len() - 1]).is_none(),
-            "truncated"
-        );
+        let mut blob = flotilla_runtime::block::StateBlob::default();
+        assert!(blob.put(&b));
+        assert_eq!(blob.get::<ObserverStateBlock>(), Some(b));
+        assert!(blob.get::<ControllerStateBlock>().is_none(), "another type");
+        assert!(blob.put(&ControllerStateBlock::default()), "the largest state fits");
     }
 
     #[test]

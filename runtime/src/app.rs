@@ -102,8 +102,8 @@ pub struct RunOptions {
     pub lockstep_priority: i32,
     /// Lockstep wake-ups.
     pub wake: Wake,
-    /// Timing faults.
-    pub inject: Injection,
+    /// Timing faults: models for the tasks they name (the first that names a task).
+    pub inject: Vec<Injection>,
     /// Fault injection: this task sleeps this long before it is ready.
     pub slow_start: Option<(String, u64)>,
     /// Status blocks every this many cycles.
@@ -122,7 +122,7 @@ impl RunOptions {
             lockstep_cpu: Some(0),
             lockstep_priority: 80,
             wake: Wake::Futex,
-            inject: Injection::default(),
+            inject: Vec::new(),
             slow_start: None,
             status_every: 50,
         }
@@ -217,8 +217,7 @@ pub fn run_inprocess<A: App>(cfg: &A::Config, env: &BuildEnv) -> Result<InProces
     let (graph, mut tasks) = build::<A>(cfg, env)?;
     let o = A::run_options(cfg);
     let ticks = graph.ticks(o.duration_s);
-    let inject = o.inject.is_active().then_some(&o.inject);
-    let outcome = inprocess::run(&graph, &mut tasks, ticks, inject);
+    let outcome = inprocess::run(&graph, &mut tasks, ticks, &o.inject);
     Ok(InProcessRun {
         graph,
         outcome,
@@ -458,7 +457,7 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
                     slow_start,
                 },
                 rt: rts[me].clone(),
-                inject: Some(&o.inject),
+                inject: &o.inject,
                 timing_log_records: log_records,
                 shared_wake: o.wake == Wake::Futex,
                 status_every: o.status_every,

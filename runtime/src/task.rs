@@ -315,3 +315,26 @@ impl<T: Task> AnyTask for Erased<T> {
         crate::exec::process::run::<T>(&mut self.0, env)
     }
 }
+
+/// A task that republishes its one input: a link in a graph, e.g. the transport between a
+/// controller and its plant, where timing faults can be injected without touching
+/// either end.
+pub struct Relay<T: Message>(core::marker::PhantomData<fn() -> T>);
+
+impl<T: Message> Default for Relay<T> {
+    fn default() -> Self {
+        Relay(core::marker::PhantomData)
+    }
+}
+
+impl<T: Message> Task for Relay<T> {
+    type Output = T;
+    fn inputs(&self) -> Vec<PortType> {
+        vec![PortType::of::<T>()]
+    }
+    fn step(&mut self, _: &StepContext, inputs: &Inputs<'_>, out: &mut T) {
+        if let Some(b) = inputs.get::<T>(0) {
+            *out = *b;
+        }
+    }
+}

@@ -1,14 +1,18 @@
-//! The process graph of a configuration: one task instance per process (plant, sensor,
-//! one observer and one controller per vessel), each with its cycle and real-time request.
+//! The paper's process graph as the launcher sees it: one instance per task of the graph
+//! description ([`crate::paper`]), with its role, cycle and real-time request in a mode.
 
+use flotilla_runtime::app::{rt_requests, App};
 use flotilla_runtime::cycle::CycleSpec;
+use flotilla_runtime::exec::process::Mode;
+use flotilla_runtime::graph::Graph;
 use flotilla_runtime::rt::RtRequest;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Config, TaskTiming};
+use crate::config::Config;
+use crate::paper::Paper;
 
 /// What a process does.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Role {
     /// The fleet's dynamics.
@@ -19,124 +23,67 @@ pub enum Role {
     Observer,
     /// A vessel's controller.
     Controller,
+    /// The recorder (trajectory and metrics).
+    Recorder,
+    /// A link between a controller and the plant (studies).
+    Link,
+}
+
+impl Role {
+    /// The role of a task kind.
+    pub fn of_kind(kind: &str) -> Role {
+        match kind {
+            "plant" => Role::Plant,
+            "sensor" => Role::Sensor,
+            "observer" => Role::Observer,
+            "controller" => Role::Controller,
+            "link" => Role::Link,
+            _ => Role::Recorder,
+        }
+    }
 }
 
 /// One process of the graph.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TaskInstance {
-    /// Unique name: `plant`, `sensor`, `observer.<i>`, `controller.<i>`.
+    /// Unique name: `plant`, `sensor`, `observer.<i>`, `controller.<i>`, `recorder`.
     pub name: String,
     /// Role.
     pub role: Role,
-    /// Vessel index (0 for plant and sensor).
+    /// Vessel index (0 for plant, sensor and recorder).
     pub index: usize,
     /// Cycle timing.
     pub cycle: CycleSpec,
-    /// Real-time treatment asked for.
+    /// Real-time treatment asked for in this mode.
     pub rt: RtRequest,
 }
 
-/// The task name of a role and vessel index.
-pub fn task_name(role: Role, index: usize) -> String {
-    match role {
-        Role::Plant => "plant".into(),
-        Role::Sensor => "sensor".into(),
-        Role::Observer => format!("observer.{index}"),
-        Role::Controller => format!("controller.{index}"),
-    }
-}
-
-fn timing(cfg: &Config, role: Role) -> &TaskTiming {
-    let t = &cfg.graph.tasks;
-    match role {
-        Role::Plant => &t.plant,
-        Role::Sensor => &t.sensor,
-        Role::Observer => &t.observer,
-        Role::Controller => &t.controller,
-    }
-}
-
-/// Cycle period of every task (the control step) in ns.
+/// Cycle period of the control step in ns.
 pub fn period_ns(cfg: &Config) -> u64 {
     (cfg.step * 1e9).round() as u64
 }
 
-/// The task instances of a lockstep run: those of [`instances`], all pinned to
-/// `graph.lockstep_cpu` when it is set (a lockstep step is a chain of wake-ups, and a
-/// wake-up on the same core costs a fraction of one across cores), with the priorities of
-/// [`lockstep_priority`] unless `graph.lockstep_priority` is 0.
-pub fn lockstep_instances(cfg: &Config) -> Vec<TaskInstance> {
-    let mut v = instances(cfg);
-    for t in &mut v {
-        if let Some(cpu) = cfg.graph.lockstep_cpu {
-            t.rt.cpu = Some(cpu);
-        }
-        if cfg.graph.lockstep_priority != 0 {
-            t.rt.priority = Some(lockstep_priority(cfg.graph.lockstep_priority, t.role));
-        }
-    }
-    v
+/// The validated structure of a configuration's graph.
+pub fn graph(cfg: &Config) -> Result<Graph, flotilla_runtime::graph::GraphError> {
+    Graph::structure(cfg.graph_spec())
 }
 
-/// A lockstep task's SCHED_FIFO priority: data-flow order below `top`, the plant last.
-///
-/// On one CPU a notify preempts the notifier only if the woken task has a higher priority.
-/// With sensor > observers > controllers > plant, the sensor notifies all observers before
-/// the first runs, each observer and controller runs once its inputs are complete, and the
-/// plant, preempted by the sensor right after publishing, resumes only when every
-/// controller has published: it finds all N commands without sleeping. One switch per task
-/// and step, none futile. (The real-time order, plant highest, would wake the plant after
-/// each of the N commands.)
-pub fn lockstep_priority(top: i32, role: Role) -> i32 {
-    match role {
-        Role::Sensor => top,
-        Role::Observer => top - 1,
-        Role::Controller => top - 2,
-        Role::Plant => top - 3,
-    }
-}
-
-/// The 2N + 2 task instances of a configuration, in start order.
-pub fn instances(cfg: &Config) -> Vec<TaskInstance> {
-    let mut v = Vec::with_capacity(2 * cfg.vessels.len() + 2);
-    // Online cpus, not this process's affinity mask (a launcher under `taskset` still
-    // spreads its tasks over the machine).
-    let cpus = flotilla_runtime::rt::cpu_count();
-    let mut add = |role: Role, index: usize| {
-        let t = timing(cfg, role);
-        let phase_us = t.phase_us + t.stagger_us * index as f64;
-        let per_vessel = matches!(role, Role::Observer | Role::Controller);
-        let cpu = match t.cpu {
-            Some(c) if cfg.graph.spread_vessels && per_vessel => Some((c + index) % cpus),
-            c => c,
-        };
-        v.push(TaskInstance {
-            name: task_name(role, index),
-            role,
-            index,
-            cycle: CycleSpec {
-                period_ns: period_ns(cfg),
-                phase_ns: (phase_us * 1e3).round() as u64,
-                deadline_ns: t.deadline_us.map(|d| (d * 1e3).round() as u64).unwrap_or(0),
-                policy: t.policy,
-            },
-            rt: RtRequest {
-                cpu,
-                priority: t.priority,
-                mlockall: cfg.graph.mlockall,
-                timer_slack_ns: Some(cfg.graph.timer_slack_ns),
-            },
-        });
-    };
-    add(Role::Plant, 0);
-    add(Role::Sensor, 0);
-    for i in 0..cfg.vessels.len() {
-        add(Role::Observer, i);
-    }
-    for i in 0..cfg.vessels.len() {
-        add(Role::Controller, i);
-    }
-    v
+/// The task instances of a configuration in `mode`, in start order.
+pub fn instances(cfg: &Config, mode: Mode) -> Vec<TaskInstance> {
+    let g = graph(cfg).expect("the paper's graph template is valid");
+    let rts = rt_requests(&g, &Paper::run_options(cfg), mode);
+    g.spec
+        .tasks
+        .iter()
+        .zip(rts)
+        .map(|(t, rt)| TaskInstance {
+            name: t.name.clone(),
+            role: Role::of_kind(&t.kind),
+            index: t.index,
+            cycle: t.cycle(),
+            rt,
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -144,12 +91,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_paper_graph_has_twelve_processes_with_staggered_phases() {
+    fn the_paper_graph_has_thirteen_processes_with_staggered_phases() {
         let c = Config::paper();
-        let g = instances(&c);
-        assert_eq!(g.len(), 12);
+        let g = instances(&c, Mode::Realtime);
+        assert_eq!(g.len(), 13);
         let names: std::collections::BTreeSet<_> = g.iter().map(|t| t.name.clone()).collect();
-        assert_eq!(names.len(), 12);
+        assert_eq!(names.len(), 13);
         let c3 = g.iter().find(|t| t.name == "controller.3").unwrap();
         assert_eq!(c3.cycle.phase_ns, 450_000 + 3 * 60_000);
         assert!(g
@@ -164,19 +111,23 @@ mod tests {
             let t = g.iter().find(|t| t.name == name).unwrap();
             (t.rt.cpu, t.rt.priority)
         };
-        let ls = lockstep_instances(&c);
+        let ls = instances(&c, Mode::Lockstep);
         assert_eq!(prio(&ls, "sensor"), (Some(0), Some(80)));
         assert_eq!(prio(&ls, "observer.4"), (Some(0), Some(79)));
         assert_eq!(prio(&ls, "controller.0"), (Some(0), Some(78)));
-        assert_eq!(prio(&ls, "plant"), (Some(0), Some(77)));
-        let rt = instances(&c);
+        assert_eq!(prio(&ls, "recorder"), (Some(0), Some(77)));
+        assert_eq!(prio(&ls, "plant"), (Some(0), Some(76)));
+        let rt = instances(&c, Mode::Realtime);
         assert_eq!(prio(&rt, "plant"), (Some(0), Some(80)));
         assert_eq!(prio(&rt, "sensor"), (Some(0), Some(79)));
         assert_eq!(prio(&rt, "observer.4"), (Some(1), Some(78)));
         assert_eq!(prio(&rt, "controller.0"), (Some(1), Some(77)));
         let mut c = c;
         c.graph.lockstep_priority = 0;
-        assert_eq!(prio(&lockstep_instances(&c), "plant"), (Some(0), Some(80)));
+        assert_eq!(
+            prio(&instances(&c, Mode::Lockstep), "plant"),
+            (Some(0), Some(80))
+        );
     }
 
     #[test]
@@ -184,7 +135,7 @@ mod tests {
         let cpus = flotilla_runtime::rt::cpu_count();
         let mut c = Config::paper();
         c.graph.spread_vessels = true;
-        let g = instances(&c);
+        let g = instances(&c, Mode::Realtime);
         let cpu = |name: &str| g.iter().find(|t| t.name == name).unwrap().rt.cpu;
         for i in 0..5 {
             assert_eq!(cpu(&format!("observer.{i}")), Some((1 + i) % cpus));
@@ -192,7 +143,9 @@ mod tests {
         }
         assert_eq!((cpu("plant"), cpu("sensor")), (Some(0), Some(0)));
         // Lockstep still pins everything to its one cpu.
-        assert!(lockstep_instances(&c).iter().all(|t| t.rt.cpu == Some(0)));
+        assert!(instances(&c, Mode::Lockstep)
+            .iter()
+            .all(|t| t.rt.cpu == Some(0)));
         c.graph.tasks.observer.cpu = None;
         let e = c.validate("t").unwrap_err().to_string();
         assert!(e.contains("graph.spread_vessels"), "{e}");

@@ -1,8 +1,6 @@
-//! The executors that run the roles of `flotilla-tasks`: in-process (the oracle), and the
-//! process graph (lockstep and real-time) built on `flotilla-runtime`.
+//! The paper on the runtime's executors: the in-process run and studies
+//! ([`inprocess`]) and the process graph as the launcher sees it ([`graph`]). The loops
+//! themselves are the runtime's (`flotilla_runtime::exec`).
 
 pub mod graph;
 pub mod inprocess;
-pub mod sea;
-pub mod task;
-pub mod timing_log;

@@ -16,6 +16,7 @@ pub mod plant;
 pub mod rbf;
 pub mod reference;
 pub mod roles;
+pub mod sea;
 pub mod tsmdo;
 pub mod vessel;
 

@@ -1,15 +1,18 @@
 //! The four roles of the process graph as deterministic state machines over the state
 //! blocks of `ipc-types`: plant, sensor/HGO, controller_i and disturbance observer_i.
 //!
-//! Every executor (in-process, lockstep, real-time) calls exactly these functions with
-//! exactly these blocks, so any difference between their results comes from timing alone.
-//! Roles fill a block's `seq`, `step`, `t`, `source` and `flags`; the executor stamps the
-//! clock fields (`publish_ns`, `sample_ns`).
+//! Each implements the runtime's [`Task`] trait, so every executor (in-process, lockstep,
+//! real time, replay) runs exactly this code on exactly these blocks, and any difference
+//! between their results comes from timing alone. A role fills a block's `t` and `flags`
+//! (and its own `seq`, which the executor then overwrites); the executor stamps `seq`,
+//! `step`, `source` and the clock fields.
 
 use flotilla_ipc_types::{
     CommandBlock, ControllerStateBlock, DisturbanceBlock, ObserverStateBlock, PlantBlock,
     SensorBlock, FLAG_NUMERIC_ERROR, FLAG_VALID, MAX_RBF_NODES,
 };
+use flotilla_runtime::block::{PortType, StateBlob};
+use flotilla_runtime::task::{Clock, Inputs, StepContext, Task};
 
 use crate::controller::{Controller, Features};
 use crate::disturbance::{Disturbance, DisturbanceParams};
@@ -47,6 +50,10 @@ pub struct Setup {
     pub hgo: HgoParams,
     /// Disturbance observer.
     pub observer: ObserverParams,
+    /// Real time: cycles without a fresh command before the plant's fail-safe.
+    pub stale_after: u64,
+    /// Real time: the fail-safe holds zero thrust (else the last command).
+    pub failsafe_zero: bool,
 }
 
 impl Setup {
@@ -159,6 +166,7 @@ impl PlantTask {
 /// The sensor role: samples every pose (optionally noisy) and runs one HGO per vessel.
 #[derive(Debug, Clone)]
 pub struct SensorTask {
+    h: f64,
     hgos: Vec<Hgo>,
     last_t: Option<f64>,
     noise_std: V3,
@@ -170,6 +178,7 @@ impl SensorTask {
     /// One HGO per vessel.
     pub fn new(s: &Setup) -> Self {
         Self {
+            h: s.step,
             hgos: vec![Hgo::new(&s.hgo); s.n()],
             last_t: None,
             noise_std: v3(&s.hgo.noise_std),
@@ -211,6 +220,8 @@ impl SensorTask {
 /// The disturbance observer role of vessel i.
 #[derive(Debug, Clone)]
 pub struct ObserverTask {
+    h: f64,
+    computed: bool,
     i: usize,
     last_t: Option<f64>,
     model: VesselModel,
@@ -252,12 +263,21 @@ impl ObserverTask {
     /// The observer of vessel `i`.
     pub fn new(s: &Setup, i: usize) -> Self {
         Self {
+            h: s.step,
+            computed: false,
             i,
             last_t: None,
             model: VesselModel::new(&s.vessel),
             obs: Tsmdo::new(&s.observer),
             seq: 0,
         }
+    }
+
+    /// A study variant: integrate the controller's computed command (a third input, its
+    /// command block over a delay edge) instead of the one the plant applied.
+    pub fn with_computed(mut self, computed: bool) -> Self {
+        self.computed = computed;
+        self
     }
 
     /// One step on the sensor block of this step and the plant's applied command, over the
@@ -297,6 +317,8 @@ impl ObserverTask {
 /// The controller role of vessel i.
 #[derive(Debug, Clone)]
 pub struct ControllerTask {
+    h: f64,
+    nan_at: Option<f64>,
     i: usize,
     last_t: Option<f64>,
     leader: Leader,
@@ -344,6 +366,8 @@ impl ControllerTask {
     /// The controller of vessel `i`.
     pub fn new(s: &Setup, i: usize) -> Self {
         Self {
+            h: s.step,
+            nan_at: None,
             i,
             last_t: None,
             leader: Leader::new(&s.reference),
@@ -356,6 +380,12 @@ impl ControllerTask {
             ),
             seq: 0,
         }
+    }
+
+    /// Fault injection: a non-finite measurement once the sensor's time reaches `t` (s).
+    pub fn with_nan_at(mut self, t: Option<f64>) -> Self {
+        self.nan_at = t;
+        self
     }
 
     /// One step at the sensor block's time with the observer's estimate.
@@ -393,5 +423,229 @@ impl ControllerTask {
         out.hi = arr(&o.bounds.hi);
         out.theta_norm = arr(&o.theta_norm);
         self.seq += 1;
+    }
+}
+
+/// The plant's counters and figures over a run, for the report.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct PlantReport {
+    /// Times a vessel's commands went stale and the fail-safe was engaged.
+    pub failsafe_engagements: u64,
+    /// Vessel-cycles spent under the fail-safe.
+    pub failsafe_cycles: u64,
+    /// Real time: max |z| / bound from the true state at the plant's own times.
+    pub true_constraint_ratio: f64,
+    /// The same over the cycles a vessel spent under the fail-safe (0 if none).
+    pub failsafe_constraint_ratio: f64,
+    /// Real time: commands applied before their publication time (expected 0).
+    pub commands_applied_early: u64,
+}
+
+/// The plant as a task: one delay-edge input per vessel (its command). At logical time
+/// each release advances one step with the commands of the previous tick and publishes the
+/// state; under a wall clock it is the sea ([`crate::sea::Sea`]).
+#[derive(Debug, Clone)]
+pub struct PlantProcess {
+    task: PlantTask,
+    setup: Setup,
+    sea: crate::sea::Sea,
+    leader: Leader,
+    bounds: crate::controller::Bounds,
+    report: PlantReport,
+}
+
+impl PlantProcess {
+    /// The plant of a setup.
+    pub fn new(s: &Setup) -> Self {
+        Self {
+            task: PlantTask::new(s),
+            sea: crate::sea::Sea::new(s.n(), s.step, s.stale_after, s.failsafe_zero),
+            leader: Leader::new(&s.reference),
+            bounds: crate::controller::Bounds::new(&s.bounds),
+            setup: s.clone(),
+            report: PlantReport::default(),
+        }
+    }
+
+    /// The plant inside.
+    pub fn plant(&self) -> &PlantTask {
+        &self.task
+    }
+}
+
+impl Task for PlantProcess {
+    type Output = PlantBlock;
+
+    fn inputs(&self) -> Vec<PortType> {
+        vec![PortType::of::<CommandBlock>(); self.setup.n()]
+    }
+
+    fn step(&mut self, ctx: &StepContext, inputs: &Inputs<'_>, out: &mut PlantBlock) {
+        let n = self.setup.n();
+        let h = self.setup.step;
+        match ctx.clock {
+            Clock::Logical => {
+                if ctx.k > 0 {
+                    for i in 0..n {
+                        if let Some(c) = inputs.get::<CommandBlock>(i) {
+                            self.task.set_command(i, &c.tau);
+                        }
+                    }
+                    self.task.advance_logical(ctx.k - 1, h);
+                }
+                self.task.publish(ctx.k, out);
+            }
+            Clock::Wall { .. } => {
+                let t_now = self.sea.begin(ctx.elapsed_s().unwrap_or(0.0));
+                for i in 0..n {
+                    let c = inputs.get::<CommandBlock>(i).filter(|_| inputs.fresh(i));
+                    let tc = c.map_or(0.0, |c| {
+                        ctx.since_epoch_s(c.header.publish_ns).unwrap_or(0.0)
+                    });
+                    if let crate::sea::Arrival::Stale { engaged } =
+                        self.sea.vessel(&mut self.task, i, ctx.k, c, tc)
+                    {
+                        self.report.failsafe_engagements += engaged as u64;
+                    }
+                }
+                self.sea.end(&mut self.task, ctx.k, out);
+                // The constraint as the sea sees it: true pose against the desired one.
+                let b = self.bounds.at(t_now);
+                for (i, st) in self.task.plant.states.iter().enumerate() {
+                    let d = self.leader.desired(t_now, &self.setup.vessels[i].offset);
+                    let mut z = st.eta - d.eta;
+                    z.z = crate::math::wrap_angle(z.z);
+                    let r = crate::controller::Bounds::ratio(&b, &z);
+                    self.report.true_constraint_ratio = self.report.true_constraint_ratio.max(r);
+                    if self.sea.failsafe[i] {
+                        self.report.failsafe_constraint_ratio =
+                            self.report.failsafe_constraint_ratio.max(r);
+                        self.report.failsafe_cycles += 1;
+                    }
+                }
+                self.report.commands_applied_early = self.sea.early;
+            }
+        }
+    }
+
+    fn gauge(&self) -> f64 {
+        self.report.true_constraint_ratio
+    }
+
+    fn report(&mut self) -> Option<serde_json::Value> {
+        serde_json::to_value(&self.report).ok()
+    }
+}
+
+impl Task for SensorTask {
+    type Output = SensorBlock;
+
+    fn inputs(&self) -> Vec<PortType> {
+        vec![PortType::of::<PlantBlock>()]
+    }
+
+    fn step(&mut self, _: &StepContext, inputs: &Inputs<'_>, out: &mut SensorBlock) {
+        let plant = inputs.get::<PlantBlock>(0).expect("a plain input is present");
+        let h = self.h;
+        SensorTask::step(self, plant, h, out);
+    }
+}
+
+impl Task for ObserverTask {
+    type Output = DisturbanceBlock;
+
+    fn inputs(&self) -> Vec<PortType> {
+        let mut v = vec![PortType::of::<SensorBlock>(), PortType::of::<PlantBlock>()];
+        if self.computed {
+            v.push(PortType::of::<CommandBlock>());
+        }
+        v
+    }
+
+    fn step(&mut self, _: &StepContext, inputs: &Inputs<'_>, out: &mut DisturbanceBlock) {
+        let s = inputs.get::<SensorBlock>(0).expect("a plain input is present");
+        let p = inputs.get::<PlantBlock>(1).expect("a plain input is present");
+        let h = self.h;
+        if self.computed {
+            let mut fed = Box::new(*p);
+            fed.vessels[self.i].tau_applied =
+                inputs.get::<CommandBlock>(2).map_or([0.0; 3], |c| c.tau);
+            ObserverTask::step(self, s, &fed, h, out);
+        } else {
+            ObserverTask::step(self, s, p, h, out);
+        }
+    }
+
+    fn save(&self, state: &mut StateBlob) -> bool {
+        let mut b = ObserverStateBlock::default();
+        ObserverTask::save(self, &mut b);
+        state.put(&b)
+    }
+
+    fn restore(&mut self, state: &StateBlob) -> Result<(), String> {
+        let b = state
+            .get::<ObserverStateBlock>()
+            .ok_or("not an observer's state")?;
+        if ObserverTask::restore(self, &b) {
+            Ok(())
+        } else {
+            Err(format!("the state is of vessel {}, not {}", b.vessel, self.i))
+        }
+    }
+
+    fn fault_note(&self) -> &'static str {
+        "non-finite disturbance estimate; held the last finite one and flagged the block"
+    }
+}
+
+impl Task for ControllerTask {
+    type Output = CommandBlock;
+
+    fn inputs(&self) -> Vec<PortType> {
+        vec![PortType::of::<SensorBlock>(), PortType::of::<DisturbanceBlock>()]
+    }
+
+    fn step(&mut self, _: &StepContext, inputs: &Inputs<'_>, out: &mut CommandBlock) {
+        let s = inputs.get::<SensorBlock>(0).expect("a plain input is present");
+        let d = inputs.get::<DisturbanceBlock>(1).expect("a plain input is present");
+        let h = self.h;
+        if self.nan_at.is_some_and(|t| s.header.t >= t) {
+            // Fault injection (configured): a non-finite measurement for this vessel, once.
+            self.nan_at = None;
+            let mut faulty = Box::new(*s);
+            faulty.vessels[self.i].eta[0] = f64::NAN;
+            ControllerTask::step(self, &faulty, d, h, out);
+        } else {
+            ControllerTask::step(self, s, d, h, out);
+        }
+    }
+
+    fn safe_output(&self, out: &mut CommandBlock) {
+        *out = CommandBlock {
+            vessel: self.i as u32,
+            ..Default::default()
+        };
+        out.header.t = self.last_t.unwrap_or(0.0);
+    }
+
+    fn save(&self, state: &mut StateBlob) -> bool {
+        let mut b = Box::<ControllerStateBlock>::default();
+        ControllerTask::save(self, &mut b);
+        state.put(&*b)
+    }
+
+    fn restore(&mut self, state: &StateBlob) -> Result<(), String> {
+        let b = state
+            .get::<ControllerStateBlock>()
+            .ok_or("not a controller's state")?;
+        if ControllerTask::restore(self, &b) {
+            Ok(())
+        } else {
+            Err(format!("the state is of vessel {}, not {}", b.vessel, self.i))
+        }
+    }
+
+    fn fault_note(&self) -> &'static str {
+        "non-finite command (NaN or infinity from its inputs); held the last safe command and flagged the block"
     }
 }

@@ -64,12 +64,13 @@ struct Faulty {
 }
 
 /// Runs `tasks` (in graph order: `tasks[i]` is the graph's task i) for `ticks` base
-/// ticks, with the timing faults of `inject` on the tasks it names.
+/// ticks, with the timing faults of `inject` (the first model that names a task applies
+/// to it).
 pub fn run(
     graph: &Graph,
     tasks: &mut [Box<dyn AnyTask>],
     ticks: u64,
-    inject: Option<&Injection>,
+    inject: &[Injection],
 ) -> Outcome {
     let n = graph.len();
     assert_eq!(tasks.len(), n, "one task per graph task");
@@ -89,7 +90,9 @@ pub fn run(
     let mut steps = vec![0u64; n];
     let mut faulty: Vec<Option<Faulty>> = (0..n)
         .map(|i| {
-            let m = inject.filter(|m| m.is_active() && m.applies_to(&graph.spec.tasks[i].name))?;
+            let m = inject
+                .iter()
+                .find(|m| m.is_active() && m.applies_to(&graph.spec.tasks[i].name))?;
             let inj = Injector::new(m, i, false);
             let depth = inj.transport_delay();
             Some(Faulty {

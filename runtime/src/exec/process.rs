@@ -150,8 +150,8 @@ pub struct ProcessEnv<'a> {
     pub start: Start,
     /// Real-time treatment (applied when ready in real time; in lockstep already applied).
     pub rt: RtRequest,
-    /// Timing faults.
-    pub inject: Option<&'a Injection>,
+    /// Timing faults (the first model that names this task applies).
+    pub inject: &'a [Injection],
     /// Real time: cycles of timing log to keep (0: off).
     pub timing_log_records: usize,
     /// Lockstep: tasks of one kind share one wake-up word.
@@ -580,7 +580,8 @@ fn realtime<T: Task>(
     }
     let mut injector = env
         .inject
-        .filter(|m| m.is_active() && m.applies_to(&spec.name))
+        .iter()
+        .find(|m| m.is_active() && m.applies_to(&spec.name))
         .map(|m| Injector::new(m, me, true));
     let depth = injector.as_ref().map_or(0, |i| i.transport_delay());
     let mut in_flight: std::collections::VecDeque<T::Output> =

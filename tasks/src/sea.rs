@@ -2,13 +2,12 @@
 //! each cycle samples the fleet at its release time, integrating each vessel over the time
 //! that really passed and switching to each new command at the moment it was published
 //! (zero-order hold from publication), with the fail-safe after `graph.stale_after`
-//! cycles without a fresh command. The real-time executor and
-//! `flotilla replay` both run this code, so a replay does the same arithmetic.
+//! cycles without a fresh command. It is the plant task's behaviour under a wall clock
+//! (`Clock::Wall`), so the real-time executor and replay run the same arithmetic.
 
 use flotilla_ipc_types::{CommandBlock, PlantBlock, FLAG_FAILSAFE};
-use flotilla_tasks::roles::PlantTask;
 
-use crate::config::{Config, FailSafe};
+use crate::roles::PlantTask;
 
 /// What a vessel's command did this cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -36,10 +35,9 @@ type Pending = ([(f64, [f64; 3]); MAX_PENDING], usize);
 /// The real-time plant's per-vessel bookkeeping between cycles.
 #[derive(Debug, Clone)]
 pub struct Sea {
-    epoch_ns: u64,
     h: f64,
     stale_after: u64,
-    mode: FailSafe,
+    zero_on_failsafe: bool,
     last_seq: Vec<u64>,
     last_fresh: Vec<u64>,
     /// Per vessel: the fail-safe is engaged.
@@ -55,14 +53,14 @@ pub struct Sea {
 }
 
 impl Sea {
-    /// The sea of a configuration's fleet, with the run's epoch.
-    pub fn new(cfg: &Config, epoch_ns: u64) -> Self {
-        let n = cfg.vessels.len();
+    /// The sea of a fleet of `n` vessels at nominal step `h`: the fail-safe engages after
+    /// `stale_after` cycles without a fresh command and then holds zero thrust
+    /// (`zero_on_failsafe`) or the last command.
+    pub fn new(n: usize, h: f64, stale_after: u64, zero_on_failsafe: bool) -> Self {
         Self {
-            epoch_ns,
-            h: cfg.step,
-            stale_after: cfg.graph.stale_after as u64,
-            mode: cfg.graph.failsafe,
+            h,
+            stale_after,
+            zero_on_failsafe,
             last_seq: vec![u64::MAX; n],
             last_fresh: vec![0; n],
             failsafe: vec![false; n],
@@ -74,12 +72,12 @@ impl Sea {
         }
     }
 
-    /// Starts the cycle released at `release_ns`; returns the plant's time now (s since
-    /// the epoch). The fleet is sampled at the release, not at the process's (later,
-    /// jittery) wake-up: the sea's sensors are clocked, and the plant process computes
-    /// the state at that instant exactly, because it knows when every command arrived.
-    pub fn begin(&mut self, release_ns: u64) -> f64 {
-        self.t_now = release_ns.saturating_sub(self.epoch_ns) as f64 * 1e-9;
+    /// Starts the cycle released at `t_now` (s since the epoch). The fleet is sampled at
+    /// the release, not at the process's (later, jittery) wake-up: the sea's sensors are
+    /// clocked, and the plant process computes the state at that instant exactly, because
+    /// it knows when every command arrived.
+    pub fn begin(&mut self, t_now: f64) -> f64 {
+        self.t_now = t_now;
         self.t_now
     }
 
@@ -88,8 +86,8 @@ impl Sea {
         c.header.seq != self.last_seq[i]
     }
 
-    /// Advances vessel `i` over cycle `k`: a fresh command `c` (see [`Sea::is_fresh`])
-    /// takes effect at its publication (zero-order hold from then on; later than the
+    /// Advances vessel `i` over cycle `k`: a fresh command `c` (see [`Sea::is_fresh`]),
+    /// published at `c_publish_s` (s since the epoch), takes effect at its publication (zero-order hold from then on; later than the
     /// cycle's time, it waits for the next cycle); without one the vessel holds its
     /// command, or gets the fail-safe after `graph.stale_after` cycles.
     pub fn vessel(
@@ -98,6 +96,7 @@ impl Sea {
         i: usize,
         k: u64,
         c: Option<&CommandBlock>,
+        c_publish_s: f64,
     ) -> Arrival {
         let (t_prev, t_now, h) = (self.t_prev, self.t_now, self.h);
         let arrival = match c {
@@ -110,8 +109,7 @@ impl Sea {
                 self.last_seq[i] = c.header.seq;
                 self.last_fresh[i] = k;
                 self.failsafe[i] = false;
-                let tc =
-                    (c.header.publish_ns.saturating_sub(self.epoch_ns) as f64 * 1e-9).max(t_prev);
+                let tc = c_publish_s.max(t_prev);
                 let (q, len) = &mut self.pending[i];
                 if *len == MAX_PENDING {
                     // Never seen: it needs a plant more than MAX_PENDING commands behind.
@@ -130,7 +128,7 @@ impl Sea {
                 if engaged {
                     self.failsafe[i] = true;
                 }
-                if self.failsafe[i] && self.mode == FailSafe::Zero {
+                if self.failsafe[i] && self.zero_on_failsafe {
                     task.set_command(i, &[0.0; 3]);
                 }
                 Arrival::Stale { engaged }

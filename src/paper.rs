@@ -1,0 +1,197 @@
+//! The paper's application on the runtime: its task types, and its graph as a template
+//! expanded per vessel from `[graph]` of the configuration (docs/architecture.md 2).
+//!
+//! Tasks (start order), their inputs and output topics:
+//!
+//! | task | kind | inputs | output |
+//! |---|---|---|---|
+//! | `plant` | plant | `command/<i>` for every i (delay edges: the cycle's close) | `plant` |
+//! | `sensor` | sensor | `plant` | `sensor` |
+//! | `observer.<i>` | observer | `sensor`, `plant` | `disturbance/<i>` |
+//! | `controller.<i>` | controller | `sensor`, `disturbance/<i>` | `command/<i>` |
+//! | `recorder` | recorder | `plant`, `sensor`, every `disturbance/<i>`, every `command/<i>` | `recorder` |
+
+use flotilla_runtime::app::{App, BuildEnv, RunOptions};
+use flotilla_runtime::exec::inject::Injection;
+use flotilla_runtime::exec::process::Mode;
+use flotilla_runtime::graph::{Edge, GraphSpec, TaskSpec};
+use flotilla_runtime::task::{boxed, AnyTask};
+use flotilla_runtime::transport::Wake;
+use flotilla_tasks::roles::{ControllerTask, ObserverTask, PlantProcess, SensorTask};
+
+use crate::config::{Config, LockstepWake, TaskTiming};
+use crate::record::RecorderTask;
+
+/// The paper's application.
+pub struct Paper;
+
+/// The output topic of a task kind and vessel.
+pub fn topic(kind: &str, i: usize) -> String {
+    match kind {
+        "observer" => format!("disturbance/{i}"),
+        "controller" => format!("command/{i}"),
+        k => k.to_string(),
+    }
+}
+
+/// The task name of a kind and vessel.
+pub fn task_name(kind: &str, i: usize) -> String {
+    match kind {
+        "observer" | "controller" => format!("{kind}.{i}"),
+        k => k.to_string(),
+    }
+}
+
+impl Config {
+    /// The process graph of this configuration, as data.
+    pub fn graph_spec(&self) -> GraphSpec {
+        let n = self.vessels.len();
+        let tick_ns = (self.step * 1e9).round() as u64;
+        let cpus = flotilla_runtime::rt::cpu_count();
+        let g = &self.graph;
+        let task = |kind: &str, i: usize, t: &TaskTiming, inputs: Vec<Edge>| {
+            let per_vessel = matches!(kind, "observer" | "controller");
+            let cpu = match t.cpu {
+                Some(c) if g.spread_vessels && per_vessel => Some((c + i) % cpus),
+                c => c,
+            };
+            let period_ns = t
+                .period_us
+                .map(|p| (p * 1e3).round() as u64)
+                .unwrap_or(tick_ns);
+            TaskSpec {
+                name: task_name(kind, i),
+                kind: kind.into(),
+                index: i,
+                period_ns,
+                phase_ns: ((t.phase_us + t.stagger_us * i as f64) * 1e3).round() as u64,
+                deadline_ns: t.deadline_us.map(|d| (d * 1e3).round() as u64).unwrap_or(0),
+                policy: t.policy,
+                cpu,
+                priority: t.priority,
+                inputs,
+                output: topic(kind, i),
+            }
+        };
+        let tt = &g.tasks;
+        let mut tasks = Vec::with_capacity(2 * n + 3);
+        let to_plant = |i: usize| {
+            if self.study.links {
+                format!("link/{i}")
+            } else {
+                topic("controller", i)
+            }
+        };
+        tasks.push(task(
+            "plant",
+            0,
+            &tt.plant,
+            (0..n).map(|i| Edge::delayed(to_plant(i))).collect(),
+        ));
+        tasks.push(task("sensor", 0, &tt.sensor, vec![Edge::on("plant")]));
+        for i in 0..n {
+            let mut inputs = vec![Edge::on("sensor"), Edge::on("plant")];
+            if self.study.observer_computed {
+                inputs.push(Edge::delayed(topic("controller", i)));
+            }
+            tasks.push(task("observer", i, &tt.observer, inputs));
+        }
+        for i in 0..n {
+            tasks.push(task(
+                "controller",
+                i,
+                &tt.controller,
+                vec![Edge::on("sensor"), Edge::on(topic("observer", i))],
+            ));
+        }
+        if self.study.links {
+            for i in 0..n {
+                let mut l = task("controller", i, &tt.controller, vec![Edge::on(topic("controller", i))]);
+                l.name = format!("link.{i}");
+                l.kind = "link".into();
+                l.output = format!("link/{i}");
+                tasks.push(l);
+            }
+        }
+        let mut rec = vec![Edge::on("plant"), Edge::on("sensor")];
+        rec.extend((0..n).map(|i| Edge::on(topic("observer", i))));
+        rec.extend((0..n).map(|i| Edge::on(topic("controller", i))));
+        tasks.push(task("recorder", 0, &tt.recorder, rec));
+        GraphSpec { tick_ns, tasks }
+    }
+}
+
+impl App for Paper {
+    type Config = Config;
+
+    fn graph(cfg: &Config) -> GraphSpec {
+        cfg.graph_spec()
+    }
+
+    fn build(cfg: &Config, spec: &TaskSpec, env: &BuildEnv) -> Result<Box<dyn AnyTask>, String> {
+        let s = cfg.setup();
+        let i = spec.index;
+        Ok(match spec.kind.as_str() {
+            "plant" => boxed(PlantProcess::new(&s)),
+            "sensor" => boxed(SensorTask::new(&s)),
+            "observer" => boxed(ObserverTask::new(&s, i).with_computed(cfg.study.observer_computed)),
+            "link" => boxed(flotilla_runtime::task::Relay::<flotilla_ipc_types::CommandBlock>::default()),
+            "controller" => {
+                let nan = (cfg.faults.nan_task.as_deref() == Some(spec.name.as_str()))
+                    .then_some(cfg.faults.nan_at_s);
+                boxed(ControllerTask::new(&s, i).with_nan_at(nan))
+            }
+            "recorder" => boxed(RecorderTask::new(cfg, env).map_err(|e| format!("{e:#}"))?),
+            k => {
+                return Err(format!(
+                    "`kind` {k:?} is not a task type of flotilla (known: plant, sensor, observer, controller, recorder, link)"
+                ))
+            }
+        })
+    }
+
+    fn run_options(cfg: &Config) -> RunOptions {
+        let g = &cfg.graph;
+        let mut o = RunOptions::new(cfg.duration);
+        o.mlockall = g.mlockall;
+        o.timer_slack_ns = Some(g.timer_slack_ns);
+        o.timing_log_s = g.timing_log_s;
+        o.lockstep_cpu = g.lockstep_cpu;
+        o.lockstep_priority = g.lockstep_priority;
+        o.wake = match g.lockstep_wake {
+            LockstepWake::Futex => Wake::Futex,
+            LockstepWake::Semaphore => Wake::Semaphore,
+            LockstepWake::Iceoryx2 => Wake::Iceoryx2,
+        };
+        let inj = &cfg.inject;
+        o.inject = vec![Injection {
+            tasks: inj
+                .tasks
+                .iter()
+                .map(|t| if t == "controller" { "controller.*".into() } else { t.clone() })
+                .collect(),
+            delay_prob: inj.delay_prob,
+            delay_us: inj.delay_us,
+            drop_prob: inj.drop_prob,
+            transport_delay_cycles: inj.transport_delay_cycles,
+            stall_prob: inj.stall_prob,
+            stall_cycles: inj.stall_cycles,
+            seed: inj.seed,
+        }];
+        o.inject.extend(cfg.study.inject.iter().cloned());
+        o.slow_start = cfg
+            .faults
+            .slow_start_task
+            .clone()
+            .map(|t| (t, cfg.faults.slow_start_ms));
+        o
+    }
+}
+
+/// The build environment of a run of `mode` writing into `out`.
+pub fn env(out: Option<&std::path::Path>, mode: Option<Mode>) -> BuildEnv {
+    BuildEnv {
+        out: out.map(|p| p.to_path_buf()),
+        mode,
+    }
+}
