@@ -10,11 +10,13 @@
 
 pub mod app;
 pub mod block;
+pub mod cli;
 pub mod clock;
 pub mod cycle;
 pub mod exec;
 pub mod gate;
 pub mod graph;
+pub mod launch;
 pub mod metrics;
 pub mod rt;
 pub mod run;
