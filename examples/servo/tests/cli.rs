@@ -1,0 +1,288 @@
+//! The `servo` binary end to end, as real processes: sim against lockstep, a changed gain,
+//! a real-time launch and its replay, refused graphs. Every test uses its own run folder
+//! under the temp folder and short runs, and checks that no process and nothing in
+//! `/dev/shm` of its launch is left behind.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const SERVO: &str = env!("CARGO_BIN_EXE_servo");
+const DEFAULT: &str = include_str!("../servo.toml");
+
+/// A fresh folder for one test.
+fn folder(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("servo-test-{}-{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Files and folders a launcher of pid `pid` left in `/dev/shm` and the runs folders.
+fn leftovers(pid: u32) -> Vec<PathBuf> {
+    let prefix = format!("flservo-{pid:x}-");
+    let mut dirs = vec![PathBuf::from("/dev/shm")];
+    if let Ok(rd) = std::fs::read_dir("/tmp") {
+        dirs.extend(rd.flatten().map(|e| e.path()).filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().starts_with("flotilla-"))
+        }));
+    }
+    let mut out = Vec::new();
+    for d in dirs {
+        if let Ok(rd) = std::fs::read_dir(&d) {
+            out.extend(
+                rd.flatten()
+                    .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+                    .map(|e| e.path()),
+            );
+        }
+    }
+    out
+}
+
+/// Processes whose command line mentions `dir` (the task processes of a launch into it).
+fn processes_in(dir: &Path) -> Vec<u32> {
+    let needle = dir.display().to_string();
+    let mut pids = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
+            if String::from_utf8_lossy(&cmd).contains(&needle) && pid != std::process::id() {
+                pids.push(pid);
+            }
+        }
+    }
+    pids
+}
+
+/// Runs `servo args...`, then checks that it left nothing behind.
+fn servo(args: &[&str], dir: &Path) -> Output {
+    let child = Command::new(SERVO)
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        leftovers(pid),
+        Vec::<PathBuf>::new(),
+        "servo {args:?} left files behind"
+    );
+    assert_eq!(
+        processes_in(dir),
+        Vec::<u32>::new(),
+        "servo {args:?} left processes behind"
+    );
+    out
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    let t = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&t).unwrap()
+}
+
+fn sim_digest(dir: &Path, extra: &[&str]) -> String {
+    let out_dir = dir.display().to_string();
+    let mut args = vec!["sim", "--duration", "0.5", "--out", &out_dir];
+    args.extend_from_slice(extra);
+    let o = servo(&args, dir);
+    assert!(o.status.success(), "sim failed: {}", text(&o.stderr));
+    json(&dir.join("summary.json"))["output_digest"]
+        .as_str()
+        .unwrap()
+        .to_string()
+}
+
+#[test]
+fn sim_and_lockstep_publish_the_same_blocks() {
+    let d = folder("lockstep");
+    let sim = sim_digest(&d.join("sim"), &[]);
+    let run = d.join("lockstep");
+    let run_s = run.display().to_string();
+    let o = servo(
+        &[
+            "launch",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "0.5",
+            "--out",
+            &run_s,
+        ],
+        &run,
+    );
+    assert!(
+        o.status.success(),
+        "lockstep failed: {}{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    let r = json(&run.join("report.json"));
+    assert_eq!(r["outcome"], "completed");
+    assert_eq!(r["mode"], "lockstep");
+    assert_eq!(
+        r["output_digest"].as_str().unwrap(),
+        sim,
+        "lockstep differs from sim"
+    );
+    // Each task's digest equals sim's too.
+    let s = json(&d.join("sim").join("summary.json"));
+    for (a, b) in r["tasks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(s["tasks"].as_array().unwrap())
+    {
+        assert_eq!(a["name"], b["name"]);
+        assert_eq!(a["digest"], b["digest"], "task {}", a["name"]);
+        assert_eq!(a["cycles"], b["steps"], "task {}", a["name"]);
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn a_changed_gain_changes_the_digest() {
+    let d = folder("gain");
+    let base = sim_digest(&d.join("a"), &[]);
+    let cfg = d.join("kp.toml");
+    std::fs::write(&cfg, DEFAULT.replace("kp = 0.9 ", "kp = 1.2 ")).unwrap();
+    let changed = sim_digest(&d.join("b"), &["--config", cfg.to_str().unwrap()]);
+    assert_ne!(base, changed);
+    // And the same file with the default gain gives the default digest.
+    let same = d.join("same.toml");
+    std::fs::write(&same, DEFAULT).unwrap();
+    assert_eq!(
+        sim_digest(&d.join("c"), &["--config", same.to_str().unwrap()]),
+        base
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn a_real_time_launch_runs_every_task_at_its_own_rate_and_its_replay_reproduces_it() {
+    let d = folder("realtime");
+    let run = d.join("rt");
+    let run_s = run.display().to_string();
+    let o = servo(&["launch", "--duration", "1", "--out", &run_s], &run);
+    assert!(
+        o.status.success(),
+        "launch failed: {}{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    let r = json(&run.join("report.json"));
+    assert_eq!(r["version"], 1);
+    assert_eq!(r["outcome"], "completed");
+    assert_eq!(r["mode"], "realtime");
+    let tasks = r["tasks"].as_array().unwrap();
+    assert_eq!(tasks.len(), 5);
+    let mut periods: Vec<u64> = tasks
+        .iter()
+        .map(|t| t["period_ns"].as_u64().unwrap())
+        .collect();
+    for t in tasks {
+        let expected = (1e9 / t["period_ns"].as_f64().unwrap()).round() as u64;
+        assert_eq!(
+            t["cycles"].as_u64().unwrap(),
+            expected,
+            "task {}",
+            t["name"]
+        );
+        assert_eq!(t["completed"], true);
+    }
+    periods.sort_unstable();
+    periods.dedup();
+    assert_eq!(periods, [500_000, 1_000_000, 4_000_000, 10_000_000]);
+    let by_name = |n: &str| tasks.iter().find(|t| t["name"] == n).unwrap();
+    assert!(by_name("controller")["extras"]["final_error_rad"].is_f64());
+    assert!(by_name("plant")["extras"]["final_angle_rad"].is_f64());
+
+    let o = servo(&["replay", &run_s], &run);
+    assert!(
+        o.status.success(),
+        "replay failed: {}{}",
+        text(&o.stdout),
+        text(&o.stderr)
+    );
+    let digest = r["output_digest"].as_str().unwrap();
+    assert!(
+        text(&o.stdout).contains(&format!("output_digest {digest} (run: {digest})")),
+        "{}",
+        text(&o.stdout)
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn a_bad_graph_exits_2_with_one_line_naming_the_task_and_field_and_starts_nothing() {
+    let d = folder("bad");
+    let cases = [
+        (
+            "cycle",
+            DEFAULT.replace(
+                r#"inputs = [{ topic = "command", delay = true }]"#,
+                r#"inputs = [{ topic = "command" }]"#,
+            ),
+            r#"task "encoder": `inputs` close a cycle without a delay"#,
+        ),
+        (
+            "producer",
+            DEFAULT.replace(r#"topic = "counts""#, r#"topic = "count""#),
+            r#"task "kalman": `inputs` topic "count" has no producer"#,
+        ),
+        (
+            "field",
+            DEFAULT.replace("kp = 0.9 ", "kpp = 0.9 "),
+            "unknown field `kpp`",
+        ),
+        (
+            "period",
+            DEFAULT.replace("period_us = 4000", "period_us = 4100"),
+            r#"task "controller": `period_us` = 4100"#,
+        ),
+    ];
+    for (name, toml, expected) in cases {
+        let cfg = d.join(format!("{name}.toml"));
+        std::fs::write(&cfg, toml).unwrap();
+        let cfg_s = cfg.display().to_string();
+        for mode in ["realtime", "lockstep"] {
+            let run = d.join(format!("{name}-{mode}"));
+            let run_s = run.display().to_string();
+            let o = servo(
+                &[
+                    "launch",
+                    "--mode",
+                    mode,
+                    "--duration",
+                    "0.5",
+                    "--out",
+                    &run_s,
+                    "--config",
+                    &cfg_s,
+                ],
+                &run,
+            );
+            let err = text(&o.stderr);
+            assert_eq!(o.status.code(), Some(2), "{name} {mode}: {err}");
+            assert_eq!(err.lines().count(), 1, "{name} {mode}: not one line: {err}");
+            assert!(err.contains(expected), "{name} {mode}: {err}");
+            assert!(
+                err.contains(&cfg_s),
+                "{name} {mode}: the file is not named: {err}"
+            );
+            assert!(
+                !run.join("report.json").exists(),
+                "{name} {mode}: something ran"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
