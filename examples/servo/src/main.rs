@@ -11,6 +11,10 @@
 //! ```
 
 mod config;
+// The lock-free hand-over from a device thread to a task; a rig's encoder task would use
+// it (see the README), the simulated servo does not.
+#[allow(dead_code)]
+mod device;
 mod tasks;
 
 use std::path::Path;
