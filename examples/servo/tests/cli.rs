@@ -286,3 +286,36 @@ fn a_bad_graph_exits_2_with_one_line_naming_the_task_and_field_and_starts_nothin
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn an_interrupted_launch_stops_its_tasks_and_still_writes_the_report() {
+    let d = folder("interrupt");
+    let run = d.join("rt");
+    let run_s = run.display().to_string();
+    let child = Command::new(SERVO)
+        .args(["launch", "--duration", "5", "--out", &run_s])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    std::thread::sleep(std::time::Duration::from_millis(1200));
+    let k = Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(k.success());
+    let started = std::time::Instant::now();
+    let o = child.wait_with_output().unwrap();
+    assert!(
+        started.elapsed().as_secs_f64() < 3.0,
+        "the launcher took long to stop"
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o.stderr));
+    assert_eq!(leftovers(pid), Vec::<PathBuf>::new());
+    assert_eq!(processes_in(&run), Vec::<u32>::new());
+    let r = json(&run.join("report.json"));
+    assert_eq!(r["outcome"], "interrupted");
+    assert_eq!(r["tasks"].as_array().unwrap().len(), 5);
+    let _ = std::fs::remove_dir_all(&d);
+}
