@@ -134,7 +134,7 @@ impl Default for GraphTasks {
             sensor: t(100.0, 0.0, 0, 79),
             observer: skip(t(200.0, 40.0, 1, 78)),
             controller: skip(t(450.0, 60.0, 1, 77)),
-            recorder: skip(t(900.0, 0.0, 0, 70)),
+            recorder: skip(t(0.0, 0.0, 0, 70)),
         }
     }
 }

@@ -9,14 +9,14 @@ use anyhow::{Context, Result};
 use flotilla_ipc_types::{service, StatusBlock};
 use flotilla_runtime::app::{result_path, TaskResult};
 use flotilla_runtime::block::StateBlob;
-pub use flotilla_runtime::exec::process::Mode;
-use flotilla_tasks::roles::PlantReport;
 use flotilla_runtime::clock::now_ns;
+pub use flotilla_runtime::exec::process::Mode;
 use flotilla_runtime::metrics::{LatencyRecorder, Percentiles, TaskMetrics};
 use flotilla_runtime::rt::machine_info;
 use flotilla_runtime::supervisor::{ChildEvent, ChildSpec, SpawnOptions, Supervisor};
 use flotilla_runtime::transport::{Subscriber, Transport};
 use flotilla_runtime::{cleanup_stale, install_stop_handler, RunId};
+use flotilla_tasks::roles::PlantReport;
 use serde_json::json;
 
 use crate::config::Config;
@@ -374,7 +374,12 @@ struct PlantView {
 /// The plant's, controllers' and recorder's results as one view; `None` when the plant or
 /// the recorder left none.
 fn plant_view(results: &[(String, Option<TaskResult>)]) -> Result<Option<PlantView>> {
-    let get = |name: &str| results.iter().find(|(n, _)| n == name).and_then(|(_, r)| r.as_ref());
+    let get = |name: &str| {
+        results
+            .iter()
+            .find(|(n, _)| n == name)
+            .and_then(|(_, r)| r.as_ref())
+    };
     let (Some(p), Some(rec)) = (get("plant"), get("recorder")) else {
         return Ok(None);
     };
@@ -848,7 +853,10 @@ fn build_report(
         }
         None => (None, None),
     };
-    let digests: Vec<u64> = results.iter().map(|(_, r)| r.as_ref().map_or(0, |r| r.digest)).collect();
+    let digests: Vec<u64> = results
+        .iter()
+        .map(|(_, r)| r.as_ref().map_or(0, |r| r.digest))
+        .collect();
     let output_digest = results
         .iter()
         .all(|(_, r)| r.is_some())
@@ -1058,7 +1066,23 @@ fn soak_checks(
         .iter()
         .filter_map(|(_, r)| r.as_ref().map(|r| r.metrics.skipped))
         .sum();
-    add("no sample lost beyond misses and stale inputs", lost <= misses + stale + skipped, format!("{lost} samples overwritten unseen; {misses} misses, {skipped} skipped releases, {stale} stale inputs counted"));
+    // Each late release of a consumer can miss one sample on each of its inputs, and each
+    // late release of a producer (a backlog published back to back) one sample for each
+    // of its readers.
+    let bound: u64 = match graph::graph(cfg) {
+        Ok(g) => results
+            .iter()
+            .filter_map(|(name, r)| Some((g.find(name)?, r.as_ref()?)))
+            .map(|(i, r)| {
+                let m = &r.metrics;
+                let late = m.deadline_misses + m.skipped;
+                g.inputs[i].len() as u64 * (late + m.stale_inputs)
+                    + g.consumers(i).len() as u64 * late
+            })
+            .sum(),
+        Err(_) => misses + stale + skipped,
+    };
+    add("no sample lost beyond misses and stale inputs", lost <= bound, format!("{lost} samples overwritten unseen, at most {bound} explained by lateness; {misses} misses, {skipped} skipped releases, {stale} stale inputs counted"));
     let ratio = fleet.map(|f| f.constraint_ratio).unwrap_or(f64::INFINITY);
     add(
         "barrier constraint held",

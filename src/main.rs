@@ -2,9 +2,9 @@
 //! graph over iceoryx2 shared memory. See README.md.
 
 use flotilla::launch::Mode;
-use flotilla_runtime::app::TaskArgs;
 use flotilla::launch::{self, Ending};
 use flotilla::sim;
+use flotilla_runtime::app::TaskArgs;
 
 use clap::{Parser, Subcommand};
 

@@ -106,7 +106,12 @@ impl Config {
         }
         if self.study.links {
             for i in 0..n {
-                let mut l = task("controller", i, &tt.controller, vec![Edge::on(topic("controller", i))]);
+                let mut l = task(
+                    "controller",
+                    i,
+                    &tt.controller,
+                    vec![Edge::on(topic("controller", i))],
+                );
                 l.name = format!("link.{i}");
                 l.kind = "link".into();
                 l.output = format!("link/{i}");
@@ -168,7 +173,13 @@ impl App for Paper {
             tasks: inj
                 .tasks
                 .iter()
-                .map(|t| if t == "controller" { "controller.*".into() } else { t.clone() })
+                .map(|t| {
+                    if t == "controller" {
+                        "controller.*".into()
+                    } else {
+                        t.clone()
+                    }
+                })
                 .collect(),
             delay_prob: inj.delay_prob,
             delay_us: inj.delay_us,

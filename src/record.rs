@@ -310,8 +310,12 @@ impl flotilla_runtime::task::Task for RecorderTask {
         inputs: &flotilla_runtime::task::Inputs<'_>,
         out: &mut flotilla_runtime::block::Tick,
     ) {
-        let plant = inputs.get::<PlantBlock>(0).expect("a plain input is present");
-        let sensor = inputs.get::<SensorBlock>(1).expect("a plain input is present");
+        let plant = inputs
+            .get::<PlantBlock>(0)
+            .expect("a plain input is present");
+        let sensor = inputs
+            .get::<SensorBlock>(1)
+            .expect("a plain input is present");
         out.header.t = plant.header.t;
         let realtime = matches!(ctx.clock, flotilla_runtime::task::Clock::Wall { .. });
         if realtime && !inputs.fresh(0) {
@@ -333,8 +337,14 @@ impl flotilla_runtime::task::Task for RecorderTask {
         self.last_t = plant.header.t;
         self.worst = self.cmds.iter().map(block_ratio).fold(self.worst, f64::max);
         if let Some(rec) = self.rec.as_mut() {
-            if let Err(e) = rec.record(plant.header.step, dt, plant, sensor, &self.dists, &self.cmds)
-            {
+            if let Err(e) = rec.record(
+                plant.header.step,
+                dt,
+                plant,
+                sensor,
+                &self.dists,
+                &self.cmds,
+            ) {
                 if self.error.is_none() {
                     self.error = Some(format!("{e:#}"));
                 }

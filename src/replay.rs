@@ -155,14 +155,6 @@ pub fn replay(a: &ReplayArgs) -> Result<bool> {
     )?;
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
 
-    if cfg.inject.tasks.iter().any(|_| true)
-        && (cfg.inject.drop_prob > 0.0
-            || cfg.inject.delay_prob > 0.0
-            || cfg.inject.stall_prob > 0.0
-            || cfg.inject.transport_delay_cycles > 0)
-    {
-        bail!("{} was run with timing faults injected ([inject]): such a run cannot be replayed", dir.display());
-    }
     let (graph, mut tasks) = flotilla_runtime::app::build::<Paper>(&cfg, &env(Some(&out), None))
         .map_err(anyhow::Error::from)?;
     for t in &graph.spec.tasks {
@@ -177,7 +169,8 @@ pub fn replay(a: &ReplayArgs) -> Result<bool> {
             );
         }
     }
-    let r = flotilla_runtime::exec::replay::replay(&graph, &mut tasks, dir)?;
+    let inject = <Paper as flotilla_runtime::app::App>::run_options(&cfg).inject;
+    let r = flotilla_runtime::exec::replay::replay(&graph, &mut tasks, dir, &inject)?;
     let truncated = r.truncated;
     let steps: u64 = r.steps.iter().sum();
     let recorded_digest = std::fs::read(dir.join("report.json"))
@@ -238,14 +231,13 @@ pub fn replay(a: &ReplayArgs) -> Result<bool> {
         );
     }
     println!(
-        "{}: wrote {}/replay.json and trajectory.csv{}",
+        "{}: wrote {}/replay.json and trajectory.csv",
         if matched {
             "reproduced"
         } else {
             "NOT reproduced"
         },
-        out.display(),
-        ""
+        out.display()
     );
     Ok(matched)
 }

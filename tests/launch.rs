@@ -36,9 +36,9 @@ fn a_short_launch_runs_2n_plus_2_processes_reports_and_leaves_nothing() {
     let r = report(d.path());
     assert_eq!(r["outcome"], "completed");
     let tasks = r["tasks"].as_array().unwrap();
-    assert_eq!(tasks.len(), 12);
+    assert_eq!(tasks.len(), 13);
     let pids: BTreeSet<u64> = tasks.iter().map(|t| t["pid"].as_u64().unwrap()).collect();
-    assert_eq!(pids.len(), 12, "12 distinct processes");
+    assert_eq!(pids.len(), 13, "13 distinct processes");
     assert!(!pids.contains(&(std::process::id() as u64)));
     for t in tasks {
         for k in [
@@ -258,7 +258,7 @@ fn sigint_mid_run_stops_everything_within_a_second_and_writes_the_report() {
     );
     // Every task wrote its partial result; the run stopped long before its 30 s.
     let tasks = r["tasks"].as_array().unwrap();
-    assert_eq!(tasks.len(), 12);
+    assert_eq!(tasks.len(), 13);
     for t in tasks {
         let c = t["cycles"].as_u64().expect("partial result");
         assert!(c > 100 && c < 20_000, "{}: {c}", t["name"]);

@@ -37,8 +37,18 @@ fn trajectories_equal(args: &[&str], name: &str) -> serde_json::Value {
     );
     let r = report(a.path());
     assert_eq!(r["mode"], "lockstep");
-    assert_eq!(r["tasks"].as_array().unwrap().len(), 12);
+    assert_eq!(r["tasks"].as_array().unwrap().len(), 13);
     assert_eq!(r["metrics"], r["timing_vs_convergence"]["inprocess"]);
+    // The determinism fingerprint: every published block, equal across the executors.
+    let sim: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(b.path().join("summary.json")).unwrap()).unwrap();
+    let digest = r["output_digest"].as_str().expect("a lockstep digest");
+    assert_eq!(digest.len(), 16);
+    assert_eq!(
+        r["output_digest"], sim["output_digest"],
+        "{name}: lockstep digest"
+    );
+    assert_eq!(r["output_digest"], r["inprocess_output_digest"]);
     assert_clean(&r);
     r
 }

@@ -38,6 +38,9 @@ fn assert_reproduced(out: &Path) -> serde_json::Value {
     let c = &doc["comparison"];
     assert_eq!(doc["matched"], true, "{doc}");
     assert_eq!(doc["same_build"], true, "{doc}");
+    // Every block every task published, reproduced: the run's output digest.
+    assert_eq!(doc["digest_matched"], true, "{doc}");
+    assert_eq!(doc["output_digest"], report(out)["output_digest"], "{doc}");
     assert!(c["rows_recorded"].as_u64().unwrap() > 0);
     assert_eq!(c["rows_compared"], c["rows_recorded"], "{doc}");
     assert!(c["max_abs_diff"].as_f64().unwrap() <= 1e-9, "{doc}");
@@ -65,20 +68,23 @@ fn a_real_time_run_replays_to_its_trajectory_and_a_tampered_log_does_not() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("already holds a run"));
     assert_eq!(std::fs::read(out.join("trajectory.csv")).unwrap(), before);
 
-    // The replay follows the log: drop the disturbance estimate controller.0 used at one
-    // mid-run cycle (it then steps on a zero estimate) and the trajectory no longer matches.
+    // The replay follows the log: give controller.0 the previous disturbance estimate at
+    // one mid-run cycle and the trajectory no longer matches.
     let p = out.join("timing/controller.0.bin");
     let mut b = std::fs::read(&p).unwrap();
     let word = |i: usize| u64::from_le_bytes(b[i * 8..i * 8 + 8].try_into().unwrap());
     let (width, records) = (word(4) as usize, word(5) as usize);
     assert!(records > 1500, "{records} records");
-    let (k_col, in1_col) = (0, 6);
+    // Record words: k, release, wake, output, done, tick, step, then one seq per input
+    // (sensor, disturbance).
+    let (k_col, in1_col) = (0, 8);
     let r = (1000..records)
-        .find(|&r| word(9 + r * width + in1_col) != u64::MAX)
+        .find(|&r| word(9 + r * width + in1_col) != u64::MAX && word(9 + r * width + 6) != u64::MAX)
         .expect("a cycle that used an estimate");
     let k = word(9 + r * width + k_col);
     let at = (9 + r * width + in1_col) * 8;
-    b[at..at + 8].copy_from_slice(&u64::MAX.to_le_bytes());
+    let older = word(9 + r * width + in1_col) - 1;
+    b[at..at + 8].copy_from_slice(&older.to_le_bytes());
     std::fs::write(&p, &b).unwrap();
     let o = replay(&out);
     assert_eq!(
@@ -91,12 +97,22 @@ fn a_real_time_run_replays_to_its_trajectory_and_a_tampered_log_does_not() {
     let doc = replay_doc(&out);
     assert_eq!(doc["matched"], false);
     let first = doc["comparison"]["first_mismatch"].as_array().unwrap();
-    // Rows are recorded every `record_every` cycles for 5 vessels; the first difference
-    // is at or after the tampered cycle.
-    let row = first[0].as_u64().unwrap();
+    // The first difference is at or after the tampered cycle (rows are read by their time:
+    // a late recorder may have skipped a plant block, so row numbers are not times).
+    let row = first[0].as_u64().unwrap() as usize;
+    let text = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
+    let t: f64 = text
+        .lines()
+        .nth(row + 1)
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
     assert!(
-        row as f64 >= (k as f64 / 10.0 - 2.0) * 5.0,
-        "row {row} k {k}"
+        t >= k as f64 * 1e-3 - 0.02,
+        "row {row} at t = {t}, tampered k {k}"
     );
 }
 

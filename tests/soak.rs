@@ -44,11 +44,11 @@ fn a_short_soak_checks_every_property_and_passes() {
         ]
     );
     assert!(checks.iter().all(|c| c["pass"] == true), "{checks:?}");
-    // Resource checks while all 12 ran: at 1, 2, 3 and 4 s.
+    // Resource checks while all 13 ran: at 1, 2, 3 and 4 s.
     let res = r["soak"]["resources"].as_array().unwrap();
     assert!(res.len() >= 3, "{res:?}");
     for c in res {
-        assert_eq!(c["tasks"].as_array().unwrap().len(), 12);
+        assert_eq!(c["tasks"].as_array().unwrap().len(), 13);
     }
     assert!(stdout.contains("soak: every check passed"));
     assert_clean(&r);

@@ -448,18 +448,30 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
             overhead,
         });
     }
-    let plant_path = spec.out.join("tasks").join("plant.json");
-    let (mut latency, mut pickup) = (None, None);
-    if let Ok(text) = std::fs::read_to_string(&plant_path) {
-        let v: Value = serde_json::from_str(&text)?;
-        let dec = |k: &str| {
-            v["plant"][k]
-                .as_str()
-                .map(LatencyRecorder::decode)
-                .transpose()
+    // Sensor to actuator: the controllers' sample-to-publication latency (the plant
+    // applies a command from its publication); pickup: the plant's.
+    let (mut latency, mut pickup): (Option<LatencyRecorder>, Option<LatencyRecorder>) =
+        (None, None);
+    for entry in std::fs::read_dir(spec.out.join("tasks"))?.flatten() {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        let is_controller = name.starts_with("controller.");
+        if !(is_controller || name == "plant.json") {
+            continue;
+        }
+        let v: Value = serde_json::from_str(&std::fs::read_to_string(entry.path())?)?;
+        let key = if is_controller { "latency" } else { "pickup" };
+        let Some(h) = v[key].as_str().map(LatencyRecorder::decode).transpose()? else {
+            continue;
         };
-        latency = dec("latency")?;
-        pickup = dec("pickup")?;
+        let slot = if is_controller {
+            &mut latency
+        } else {
+            &mut pickup
+        };
+        match slot {
+            Some(acc) => acc.merge(&h)?,
+            None => *slot = Some(h),
+        }
     }
     let prefix = report["run"]["prefix"].as_str().unwrap_or("").to_owned();
     let root = report["run"]["root"].as_str().unwrap_or("").to_owned();

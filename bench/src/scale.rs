@@ -1,4 +1,4 @@
-//! `flotilla-bench scale`: the real-time graph (`flotilla launch`, 2N + 2 processes at the
+//! `flotilla-bench scale`: the real-time graph (`flotilla launch`, 2N + 3 processes at the
 //! control step) for growing fleets on this machine: CPU use, release jitter, deadline
 //! misses and sensor-to-actuator latency against N, as a table and a PNG plot.
 //!
@@ -26,7 +26,7 @@ use crate::graphrun::{self, pct_us_json, LaunchSpec, Watcher};
 /// Options of `flotilla-bench scale`.
 #[derive(Debug, Clone, Args)]
 pub struct ScaleArgs {
-    /// Fleet sizes (N vessels, 2N + 2 processes).
+    /// Fleet sizes (N vessels, 2N + 3 processes).
     #[arg(long, value_delimiter = ',', default_value = "1,5,10,20,50")]
     pub n: Vec<usize>,
     /// Seconds of each real-time run.
@@ -87,7 +87,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         .plot
         .clone()
         .unwrap_or_else(|| std::env::temp_dir().join("flotilla-bench-scale.png"));
-    println!("flotilla-bench scale: the real-time graph (`flotilla launch`) for growing fleets, 2N + 2 processes at the control step");
+    println!("flotilla-bench scale: the real-time graph (`flotilla launch`) for growing fleets, 2N + 3 processes at the control step");
     machine.print();
     println!("# flotilla    {}", exe.display());
     let paper = Config::paper();
@@ -128,7 +128,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
             out: &out,
             lockstep: false,
             timeout: Duration::from_secs_f64(a.duration * 3.0 + 90.0),
-            window: Some(graphrun::middle_window(2 * n + 2, a.duration)),
+            window: Some(graphrun::middle_window(2 * n + 3, a.duration)),
         })?;
         watcher.sample();
         let activity = watcher.between(t0, Instant::now());
@@ -419,7 +419,7 @@ fn plot(path: &Path, rows: &[Row], duration: f64, cpus: usize) -> Result<()> {
             .margin(15)
             .x_label_area_size(45)
             .y_label_area_size(80);
-        let desc = "vessels N (2N + 2 processes)";
+        let desc = "vessels N (2N + 3 processes)";
         if *log {
             let y_min = ys().filter(|v| *v > 0.0).fold(f64::INFINITY, f64::min);
             // Whole decades, so that the axis has labelled powers of ten.

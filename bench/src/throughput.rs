@@ -23,7 +23,7 @@ use crate::graphrun::{self, LaunchSpec, Watcher};
 /// Options of `flotilla-bench throughput`.
 #[derive(Debug, Clone, Args)]
 pub struct ThroughputArgs {
-    /// Fleet sizes (N vessels, 2N + 2 processes).
+    /// Fleet sizes (N vessels, 2N + 3 processes).
     #[arg(long, value_delimiter = ',', default_value = "1,5,10,20")]
     pub n: Vec<usize>,
     /// Simulated seconds per run.

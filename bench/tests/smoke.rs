@@ -278,7 +278,7 @@ fn graph_runs_tiny_and_cleans_up() {
     assert_runs_clean(runs);
     assert!(v["cyclictest"].is_null());
     let tasks = v["tasks"].as_array().expect("tasks");
-    assert_eq!(tasks.len(), 12);
+    assert_eq!(tasks.len(), 13);
     for t in tasks {
         for k in ["p50", "p99", "p999", "max"] {
             assert!(t["jitter_us"][k].is_number(), "{k} of {t}");
@@ -342,7 +342,7 @@ fn throughput_runs_tiny_and_cleans_up() {
     );
     let r = &rows[0];
     assert_eq!(r["n"], 1);
-    assert_eq!(r["processes"], 4);
+    assert_eq!(r["processes"], 5);
     assert_eq!(r["steps"], 500);
     for k in ["loop_s", "realtime_factor", "steps_per_s"] {
         assert!(r["lockstep"][k].as_f64().unwrap() > 0.0, "lockstep.{k}");
@@ -397,7 +397,7 @@ fn scale_runs_tiny_plots_and_cleans_up() {
     let rows = v["rows"].as_array().expect("rows");
     assert_eq!(rows.len(), 2);
     assert_runs_clean(rows);
-    for (r, procs) in rows.iter().zip([4, 6]) {
+    for (r, procs) in rows.iter().zip([5, 7]) {
         assert_eq!(r["processes"], procs);
         assert!(r["cpu_tasks_s"].as_f64().unwrap() > 0.0, "{r}");
         assert!(r["jitter_p99_worst_task_us"].as_f64().unwrap() > 0.0);

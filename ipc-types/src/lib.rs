@@ -90,7 +90,14 @@ impl Message for CommandBlock {
     fn digest(&self, d: &mut flotilla_runtime::block::Digest) {
         d.header(&self.header);
         d.value(&self.vessel);
-        d.value(&[self.tau, self.eta_d, self.z, self.lo, self.hi, self.theta_norm]);
+        d.value(&[
+            self.tau,
+            self.eta_d,
+            self.z,
+            self.lo,
+            self.hi,
+            self.theta_norm,
+        ]);
     }
 }
 
@@ -339,7 +346,10 @@ mod tests {
         assert!(blob.put(&b));
         assert_eq!(blob.get::<ObserverStateBlock>(), Some(b));
         assert!(blob.get::<ControllerStateBlock>().is_none(), "another type");
-        assert!(blob.put(&ControllerStateBlock::default()), "the largest state fits");
+        assert!(
+            blob.put(&ControllerStateBlock::default()),
+            "the largest state fits"
+        );
     }
 
     #[test]

@@ -136,7 +136,11 @@ pub trait App: 'static {
     /// The graph of a configuration.
     fn graph(cfg: &Self::Config) -> GraphSpec;
     /// Builds the task `spec` describes (by its `kind` and `index`).
-    fn build(cfg: &Self::Config, spec: &TaskSpec, env: &BuildEnv) -> Result<Box<dyn AnyTask>, String>;
+    fn build(
+        cfg: &Self::Config,
+        spec: &TaskSpec,
+        env: &BuildEnv,
+    ) -> Result<Box<dyn AnyTask>, String>;
     /// Run-wide options.
     fn run_options(cfg: &Self::Config) -> RunOptions;
 }
@@ -183,7 +187,10 @@ pub enum AppError {
 
 /// Builds every task of `cfg`'s graph and validates the graph with their port types:
 /// nothing has started when this refuses.
-pub fn build<A: App>(cfg: &A::Config, env: &BuildEnv) -> Result<(Graph, Vec<Box<dyn AnyTask>>), AppError> {
+pub fn build<A: App>(
+    cfg: &A::Config,
+    env: &BuildEnv,
+) -> Result<(Graph, Vec<Box<dyn AnyTask>>), AppError> {
     let spec = A::graph(cfg);
     let structure = Graph::structure(spec.clone())?;
     let mut tasks = Vec::with_capacity(spec.tasks.len());
@@ -417,10 +424,12 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
                 path: p.clone(),
                 source,
             })?;
-            Some(StateBlob::from_file_bytes(&bytes).ok_or_else(|| AppError::Format {
-                path: p.clone(),
-                msg: "not a saved state of this build".into(),
-            })?)
+            Some(
+                StateBlob::from_file_bytes(&bytes).ok_or_else(|| AppError::Format {
+                    path: p.clone(),
+                    msg: "not a saved state of this build".into(),
+                })?,
+            )
         }
     };
     let resumed = resume.is_some();
@@ -438,37 +447,38 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
         _ => Duration::ZERO,
     };
     let mut epoch_ns = args.epoch_ns;
-    let outcome = match Transport::open_with(&run, &spec.name, transport_options(&graph, &o, args.mode)) {
-        Err(e) => Err(AppError::from(e)),
-        Ok(tr) => {
-            let mut penv = ProcessEnv {
-                graph: &graph,
-                me,
-                output_types: &out_types,
-                mode: args.mode,
-                transport: &tr,
-                epoch_ns: args.epoch_ns,
-                ticks: graph.ticks(o.duration_s),
-                stop,
-                start: Start {
-                    gate_root: args.start_gate.then(|| args.root.clone()),
-                    join: args.join,
-                    resume,
-                    slow_start,
-                },
-                rt: rts[me].clone(),
-                inject: &o.inject,
-                timing_log_records: log_records,
-                shared_wake: o.wake == Wake::Futex,
-                status_every: o.status_every,
-                out: collected,
-            };
-            let r = task.run_process(&mut penv);
-            epoch_ns = penv.epoch_ns;
-            collected = penv.out;
-            r.map_err(AppError::from)
-        }
-    };
+    let outcome =
+        match Transport::open_with(&run, &spec.name, transport_options(&graph, &o, args.mode)) {
+            Err(e) => Err(AppError::from(e)),
+            Ok(tr) => {
+                let mut penv = ProcessEnv {
+                    graph: &graph,
+                    me,
+                    output_types: &out_types,
+                    mode: args.mode,
+                    transport: &tr,
+                    epoch_ns: args.epoch_ns,
+                    ticks: graph.ticks(o.duration_s),
+                    stop,
+                    start: Start {
+                        gate_root: args.start_gate.then(|| args.root.clone()),
+                        join: args.join,
+                        resume,
+                        slow_start,
+                    },
+                    rt: rts[me].clone(),
+                    inject: &o.inject,
+                    timing_log_records: log_records,
+                    shared_wake: o.wake == Wake::Futex,
+                    status_every: o.status_every,
+                    out: collected,
+                };
+                let r = task.run_process(&mut penv);
+                epoch_ns = penv.epoch_ns;
+                collected = penv.out;
+                r.map_err(AppError::from)
+            }
+        };
     let logged = collected
         .write_log(&args.out, &spec.name, me, epoch_ns, spec.period_ns)
         .map_err(|e| AppError::Format {
@@ -517,7 +527,10 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
     let path = result_path(&args.out, &spec.name);
     let write = || -> std::io::Result<()> {
         std::fs::create_dir_all(path.parent().expect("has parent"))?;
-        std::fs::write(&path, serde_json::to_vec(&result).map_err(std::io::Error::other)?)
+        std::fs::write(
+            &path,
+            serde_json::to_vec(&result).map_err(std::io::Error::other)?,
+        )
     };
     write().map_err(|source| AppError::Io {
         what: "cannot write",

@@ -343,7 +343,6 @@ pub fn combine(per_task: &[u64]) -> String {
     format!("{:016x}", d.finish())
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -377,8 +376,10 @@ mod tests {
 
     #[test]
     fn the_digest_ignores_clock_stamps_and_sees_every_other_bit() {
-        let mut a = StatusBlock::default();
-        a.cycles = 3;
+        let a = StatusBlock {
+            cycles: 3,
+            ..Default::default()
+        };
         let d = |b: &StatusBlock| {
             let mut d = Digest::new();
             b.digest(&mut d);

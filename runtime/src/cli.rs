@@ -326,7 +326,9 @@ fn replay<A: CliApp>(dir: &Path) -> Result<ExitCode, String> {
     let (graph, mut tasks) = app::build::<A>(&cfg, &BuildEnv::default())
         .map_err(|e| format!("{}: {e}", cfg_path.display()))?;
     let t0 = std::time::Instant::now();
-    let o = crate::exec::replay::replay(&graph, &mut tasks, dir)
+    // The run's injected timing faults replay too (each injector is deterministic).
+    let inject = A::run_options(&cfg).inject;
+    let o = crate::exec::replay::replay(&graph, &mut tasks, dir, &inject)
         .map_err(|e| format!("{}: {e}", dir.display()))?;
     let wall = t0.elapsed().as_secs_f64();
     let total: u64 = o.steps.iter().sum();

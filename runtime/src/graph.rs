@@ -145,7 +145,9 @@ pub enum GraphError {
         tick_ns: u64,
     },
     /// A phase at or beyond the period.
-    #[error("graph: task {task:?}: `phase_ns` = {phase_ns} must be below its period ({period_ns} ns)")]
+    #[error(
+        "graph: task {task:?}: `phase_ns` = {phase_ns} must be below its period ({period_ns} ns)"
+    )]
     Phase {
         /// Task.
         task: String,
@@ -203,7 +205,9 @@ pub enum GraphError {
         found: &'static str,
     },
     /// A task given more or fewer inputs than its type reads.
-    #[error("graph: task {task:?}: `inputs` lists {given} topics, its type {kind:?} reads {declared}")]
+    #[error(
+        "graph: task {task:?}: `inputs` lists {given} topics, its type {kind:?} reads {declared}"
+    )]
     InputCount {
         /// Task.
         task: String,
@@ -273,8 +277,7 @@ pub struct Graph {
 fn name_ok(n: &str) -> bool {
     !n.is_empty()
         && n.len() <= 64
-        && n
-            .chars()
+        && n.chars()
             .all(|c| c.is_ascii_alphanumeric() || matches!(c, '.' | '_' | '-'))
 }
 
@@ -342,7 +345,10 @@ impl Graph {
                 }
             }
             if !topic_ok(&t.output) {
-                return Err(GraphError::BadName(format!("{} (output {:?})", t.name, t.output)));
+                return Err(GraphError::BadName(format!(
+                    "{} (output {:?})",
+                    t.name, t.output
+                )));
             }
             if let Some(&first) = producer.get(t.output.as_str()) {
                 return Err(GraphError::TwoProducers {
@@ -562,7 +568,8 @@ impl Graph {
     pub fn wanted(&self, c: usize, j: usize, tick: u64) -> Option<u64> {
         let inp = self.inputs[c][j];
         if inp.delay {
-            tick.checked_sub(1).map(|t| self.last_release(inp.producer, t))
+            tick.checked_sub(1)
+                .map(|t| self.last_release(inp.producer, t))
         } else {
             Some(self.last_release(inp.producer, tick))
         }
@@ -669,7 +676,11 @@ impl Graph {
             }
             // Plain edge: c's releases in [prev, r - 1] read the sample of `prev`; delay
             // edge: those in [prev + 1, r].
-            let (lo, hi) = if inp.delay { (prev + 1, r) } else { (prev, r - 1) };
+            let (lo, hi) = if inp.delay {
+                (prev + 1, r)
+            } else {
+                (prev, r - 1)
+            };
             let last = self.last_release(c, hi);
             if last >= lo {
                 best = best.max(Some(last));
@@ -722,9 +733,8 @@ impl Graph {
     /// higher priority, so every task then runs once per tick, when its inputs are
     /// complete, and a head finds all of its inputs without sleeping.
     pub fn lockstep_priorities(&self, top: i32) -> Vec<i32> {
-        let head = |i: usize| {
-            !self.inputs[i].is_empty() && self.inputs[i].iter().all(|inp| inp.delay)
-        };
+        let head =
+            |i: usize| !self.inputs[i].is_empty() && self.inputs[i].iter().all(|inp| inp.delay);
         let mut ranked: Vec<usize> = self.order.iter().copied().filter(|&i| !head(i)).collect();
         ranked.extend(self.order.iter().copied().filter(|&i| head(i)));
         let mut prio = vec![0; self.len()];
@@ -802,7 +812,11 @@ mod tests {
                 task("plant", 1000, &[Edge::delayed("controller")]),
                 task("sensor", 1000, &[Edge::on("plant")]),
                 task("observer", 1000, &[Edge::on("sensor"), Edge::on("plant")]),
-                task("controller", 1000, &[Edge::on("sensor"), Edge::on("observer")]),
+                task(
+                    "controller",
+                    1000,
+                    &[Edge::on("sensor"), Edge::on("observer")],
+                ),
                 task(
                     "recorder",
                     1000,
@@ -858,15 +872,40 @@ mod tests {
 
     #[test]
     fn every_bad_graph_is_refused_naming_the_task_and_field() {
-        let cases: Vec<(Box<dyn Fn(&mut GraphSpec)>, &str)> = vec![
-            (Box::new(|s| s.tasks[1].inputs[0].topic = "nothing".into()), "task \"sensor\": `inputs` topic \"nothing\" has no producer"),
-            (Box::new(|s| s.tasks[2].output = "sensor".into()), "task \"observer\": `output` \"sensor\" is already published by task \"sensor\""),
-            (Box::new(|s| s.tasks[0].inputs[0].delay = false), "close a cycle without a delay"),
-            (Box::new(|s| s.tasks[2].period_ns = 1500), "task \"observer\": `period_ns` = 1500 is not a positive multiple"),
-            (Box::new(|s| s.tasks[3].name = "sensor".into()), "task \"sensor\": `name` is used by two tasks"),
-            (Box::new(|s| s.tasks[1].phase_ns = 1000), "task \"sensor\": `phase_ns`"),
-            (Box::new(|s| s.tasks[1].deadline_ns = 2000), "task \"sensor\": `deadline_ns`"),
-            (Box::new(|s| s.tasks[1].priority = Some(0)), "task \"sensor\": `priority`"),
+        type Case = (Box<dyn Fn(&mut GraphSpec)>, &'static str);
+        let cases: Vec<Case> = vec![
+            (
+                Box::new(|s| s.tasks[1].inputs[0].topic = "nothing".into()),
+                "task \"sensor\": `inputs` topic \"nothing\" has no producer",
+            ),
+            (
+                Box::new(|s| s.tasks[2].output = "sensor".into()),
+                "task \"observer\": `output` \"sensor\" is already published by task \"sensor\"",
+            ),
+            (
+                Box::new(|s| s.tasks[0].inputs[0].delay = false),
+                "close a cycle without a delay",
+            ),
+            (
+                Box::new(|s| s.tasks[2].period_ns = 1500),
+                "task \"observer\": `period_ns` = 1500 is not a positive multiple",
+            ),
+            (
+                Box::new(|s| s.tasks[3].name = "sensor".into()),
+                "task \"sensor\": `name` is used by two tasks",
+            ),
+            (
+                Box::new(|s| s.tasks[1].phase_ns = 1000),
+                "task \"sensor\": `phase_ns`",
+            ),
+            (
+                Box::new(|s| s.tasks[1].deadline_ns = 2000),
+                "task \"sensor\": `deadline_ns`",
+            ),
+            (
+                Box::new(|s| s.tasks[1].priority = Some(0)),
+                "task \"sensor\": `priority`",
+            ),
             (Box::new(|s| s.tick_ns = 0), "`tick_ns`"),
         ];
         for (f, want) in cases {

@@ -129,6 +129,10 @@ impl<'a> Inputs<'a> {
 /// to stop (SIGTERM), the executor publishes [`Task::safe_output`] so that downstream
 /// tasks see a defined value and not the last one computed.
 ///
+/// Every executor steps a task at a release only once each of its plain inputs has a
+/// sample (a release before that counts as stale and publishes nothing); a delay input is
+/// absent at tick 0. So a plain input's `Inputs::get` is never `None` inside `step`.
+///
 /// A task never reads a clock, sleeps, allocates or does I/O in `step`: device I/O
 /// belongs in a thread of the application that hands samples to the task without locks
 /// (see `examples/servo`).

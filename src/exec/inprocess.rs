@@ -113,6 +113,8 @@ pub fn run(cfg: &Config, out: Option<&Path>) -> Result<RunResult> {
 /// reach the plant on time (dropped or stalled).
 pub fn run_with(cfg: &Config, out: Option<&Path>, tm: &TimingModel) -> Result<(RunResult, f64)> {
     let mut cfg = cfg.clone();
+    // `[inject]` is the real-time executor's; in-process timing faults are a study's.
+    cfg.inject.tasks.clear();
     if !tm.is_ideal() {
         cfg.study = tm.study(cfg.step);
     }
@@ -152,8 +154,8 @@ pub fn run_with(cfg: &Config, out: Option<&Path>, tm: &TimingModel) -> Result<(R
 /// controller — over `steps` in-process steps of this configuration: what a cycle must at
 /// least fit before a real-time launch is worth starting.
 pub fn measure_step_ns(cfg: &Config, steps: u64) -> Result<[u64; 4]> {
-    let (graph, mut tasks) =
-        flotilla_runtime::app::build::<Paper>(cfg, &env(None, None)).map_err(anyhow::Error::from)?;
+    let (graph, mut tasks) = flotilla_runtime::app::build::<Paper>(cfg, &env(None, None))
+        .map_err(anyhow::Error::from)?;
     let med = flotilla_runtime::exec::inprocess::measure_step_ns(&graph, &mut tasks, steps);
     let of = |kind: &str| {
         graph

@@ -545,7 +545,9 @@ impl Task for SensorTask {
     }
 
     fn step(&mut self, _: &StepContext, inputs: &Inputs<'_>, out: &mut SensorBlock) {
-        let plant = inputs.get::<PlantBlock>(0).expect("a plain input is present");
+        let plant = inputs
+            .get::<PlantBlock>(0)
+            .expect("a plain input is present");
         let h = self.h;
         SensorTask::step(self, plant, h, out);
     }
@@ -563,8 +565,12 @@ impl Task for ObserverTask {
     }
 
     fn step(&mut self, _: &StepContext, inputs: &Inputs<'_>, out: &mut DisturbanceBlock) {
-        let s = inputs.get::<SensorBlock>(0).expect("a plain input is present");
-        let p = inputs.get::<PlantBlock>(1).expect("a plain input is present");
+        let s = inputs
+            .get::<SensorBlock>(0)
+            .expect("a plain input is present");
+        let p = inputs
+            .get::<PlantBlock>(1)
+            .expect("a plain input is present");
         let h = self.h;
         if self.computed {
             let mut fed = Box::new(*p);
@@ -589,7 +595,10 @@ impl Task for ObserverTask {
         if ObserverTask::restore(self, &b) {
             Ok(())
         } else {
-            Err(format!("the state is of vessel {}, not {}", b.vessel, self.i))
+            Err(format!(
+                "the state is of vessel {}, not {}",
+                b.vessel, self.i
+            ))
         }
     }
 
@@ -602,12 +611,19 @@ impl Task for ControllerTask {
     type Output = CommandBlock;
 
     fn inputs(&self) -> Vec<PortType> {
-        vec![PortType::of::<SensorBlock>(), PortType::of::<DisturbanceBlock>()]
+        vec![
+            PortType::of::<SensorBlock>(),
+            PortType::of::<DisturbanceBlock>(),
+        ]
     }
 
     fn step(&mut self, _: &StepContext, inputs: &Inputs<'_>, out: &mut CommandBlock) {
-        let s = inputs.get::<SensorBlock>(0).expect("a plain input is present");
-        let d = inputs.get::<DisturbanceBlock>(1).expect("a plain input is present");
+        let s = inputs
+            .get::<SensorBlock>(0)
+            .expect("a plain input is present");
+        let d = inputs
+            .get::<DisturbanceBlock>(1)
+            .expect("a plain input is present");
         let h = self.h;
         if self.nan_at.is_some_and(|t| s.header.t >= t) {
             // Fault injection (configured): a non-finite measurement for this vessel, once.
@@ -641,7 +657,10 @@ impl Task for ControllerTask {
         if ControllerTask::restore(self, &b) {
             Ok(())
         } else {
-            Err(format!("the state is of vessel {}, not {}", b.vessel, self.i))
+            Err(format!(
+                "the state is of vessel {}, not {}",
+                b.vessel, self.i
+            ))
         }
     }
 

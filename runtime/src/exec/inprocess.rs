@@ -125,10 +125,16 @@ pub fn run(
                 period_s: period_s[i],
                 clock: Clock::Logical,
             };
+            let mut absent = false;
             for (j, &p) in producers[i].iter().enumerate() {
                 let seq = if published[p] { pubs[p] - 1 } else { u64::MAX };
                 fresh[i][j] = seq != seen[i][j];
                 seen[i][j] = seq;
+                absent |= !published[p] && !graph.inputs[i][j].delay;
+            }
+            if absent {
+                // As in every executor: a task steps once each plain input has a sample.
+                continue;
             }
             let mut mine = blocks[i].take().expect("each task's block is in place");
             let src = Src {

@@ -16,7 +16,9 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 
-use crate::block::{Digest, Message, StateBlob, StatusBlock, FLAG_NUMERIC_ERROR, FLAG_SAFE_OUTPUT, FLAG_VALID};
+use crate::block::{
+    Digest, Message, StateBlob, StatusBlock, FLAG_NUMERIC_ERROR, FLAG_SAFE_OUTPUT, FLAG_VALID,
+};
 use crate::clock::{now_ns, sleep_until_ns};
 use crate::cycle::{CycleTimer, Release};
 use crate::exec::inject::{Injection, Injector};
@@ -267,7 +269,13 @@ struct Status {
 
 impl Status {
     #[inline]
-    fn maybe(&mut self, k: u64, tick: u64, m: &TaskMetrics, gauge: f64) -> Result<(), TransportError> {
+    fn maybe(
+        &mut self,
+        k: u64,
+        tick: u64,
+        m: &TaskMetrics,
+        gauge: f64,
+    ) -> Result<(), TransportError> {
         self.gauge = self.gauge.max(gauge);
         if !k.is_multiple_of(self.every) && !self.first {
             return Ok(());
@@ -358,7 +366,10 @@ fn at_least(s: &mut dyn ErasedSubscriber, w: u64) -> Result<bool, TransportError
     Ok(s.held_header().is_some_and(|h| h.step >= w))
 }
 
-fn open_inputs(env: &ProcessEnv<'_>, types: &[crate::block::PortType]) -> Result<Ports, TransportError> {
+fn open_inputs(
+    env: &ProcessEnv<'_>,
+    types: &[crate::block::PortType],
+) -> Result<Ports, TransportError> {
     let spec = &env.graph.spec.tasks[env.me];
     let mut subs = Vec::with_capacity(types.len());
     for (e, t) in spec.inputs.iter().zip(types) {
@@ -462,6 +473,7 @@ fn lockstep<T: Task>(
     let mut t0 = now_ns();
     let mut tick = 0u64;
     let mut k = 0u64;
+    let mut prev_want: Vec<Option<u64>> = vec![None; ports.subs.len()];
     let r = (|| -> Result<(), ProcessError> {
         while tick < env.ticks {
             for j in 0..ports.subs.len() {
@@ -492,8 +504,11 @@ fn lockstep<T: Task>(
                 &|| out.update_connections(),
             )?;
             let t1 = now_ns();
-            for j in 0..ports.subs.len() {
-                ports.fresh[j] = ports.want[j].is_some();
+            for ((fresh, want), prev) in ports.fresh.iter_mut().zip(&ports.want).zip(&mut prev_want)
+            {
+                // New since the previous release, as in-process: the wanted tick moved.
+                *fresh = want.is_some() && want != prev;
+                *prev = *want;
             }
             let ctx = StepContext {
                 tick,
@@ -506,7 +521,9 @@ fn lockstep<T: Task>(
             let sample_ns = first_sample_ns(g, me, ports).unwrap_or(t1);
             let t2 = stamp_and_publish(env, me, tick, sample_ns, block, out)?;
             batch.record(&mut env.out.metrics, t1 - t0, t2 - t1, t2 - t0, false);
-            env.out.timeline.record(tick as f64 * tick_s, t1 - t0, false);
+            env.out
+                .timeline
+                .record(tick as f64 * tick_s, t1 - t0, false);
             status.maybe(k, tick, &env.out.metrics, task.gauge())?;
             t0 = t2;
             tick += period;
@@ -644,7 +661,11 @@ fn realtime<T: Task>(
                             last_seq[j] = h.seq;
                             env.out.pickup.record_between(h.publish_ns, rel.wake_ns);
                         } else {
-                            stale = true;
+                            // Nothing new: stale, unless the producer is slower and its
+                            // sample is less than one of its periods behind.
+                            let p = g.inputs[me][j].producer;
+                            let pp = g.period_ticks[p];
+                            stale |= pp <= period || h.step + pp < g.last_release(p, tick);
                         }
                     }
                     None => {
@@ -677,7 +698,9 @@ fn realtime<T: Task>(
                 let sample_ns = first_sample_ns(g, me, ports).unwrap_or(rel.release_ns);
                 let s0 = now_ns();
                 task.step(&ctx, &Inputs::new(&*ports), block);
-                step_ns = now_ns() - s0;
+                let s1 = now_ns();
+                step_ns = s1 - s0;
+                rec[col::STEP] = s1;
                 if block.header().flags & FLAG_NUMERIC_ERROR != 0 && env.out.faults.len() < 100 {
                     env.out
                         .faults

@@ -7,13 +7,16 @@
 //! and with the same clock, reproduces every published block: the replay's digest equals
 //! the run's `output_digest`.
 //!
-//! A run in which a task was restarted (it resumed from a state the log does not hold) or
-//! whose timing faults were injected cannot be replayed.
+//! Injected timing faults replay too: each task's injector is deterministic (its seed and
+//! index), so the replay makes the same decisions for the same steps, and the logged
+//! publication times stamp what was published. A run in which a task was restarted (it
+//! resumed from a state the log does not hold) cannot be replayed.
 
 use core::any::Any;
 use std::path::Path;
 
 use crate::block::{combine, Digest};
+use crate::exec::inject::{Injection, Injector};
 use crate::exec::timing_log::{self, col, LoadedLog, FLAG_RESTARTED, FLAG_TRUNCATED, NONE};
 use crate::graph::Graph;
 use crate::task::{AnyTask, Clock, InputSource, Inputs, StepContext};
@@ -27,6 +30,14 @@ pub enum ReplayError {
     /// A task was restarted.
     #[error("task {0:?} was restarted during the run: its state at the restart is not in the log, so the run cannot be replayed")]
     Restarted(String),
+    /// A logged step lacks a plain input (no executor steps without one).
+    #[error("task {task:?} stepped without a sample of {topic:?} in the log: the timing log is inconsistent")]
+    Absent {
+        /// The consumer.
+        task: String,
+        /// The topic.
+        topic: String,
+    },
     /// A step used a sample the replay has not produced.
     #[error("task {task:?} used sample {seq} of {topic:?}, which the replay has not produced before it (the timing log is inconsistent, or the sample is more than {RING} samples old)")]
     Missing {
@@ -42,6 +53,9 @@ pub enum ReplayError {
 /// Samples kept per publisher: a consumer uses a sample at most a few cycles older than
 /// its publisher's newest.
 pub const RING: usize = 1024;
+
+/// Outputs computed and not yet published (a transport delay).
+type InFlight = std::collections::VecDeque<Box<dyn Any + Send>>;
 
 /// What a replay did.
 #[derive(Debug, Clone)]
@@ -82,7 +96,12 @@ impl InputSource for Rings<'_> {
 
 /// Replays the logs in `dir/timing/` of a run of `graph` (built fresh, for example with
 /// [`crate::app::build`]).
-pub fn replay(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], dir: &Path) -> Result<ReplayOutcome, ReplayError> {
+pub fn replay(
+    graph: &Graph,
+    tasks: &mut [Box<dyn AnyTask>],
+    dir: &Path,
+    inject: &[Injection],
+) -> Result<ReplayOutcome, ReplayError> {
     let n = graph.len();
     let mut logs = Vec::with_capacity(n);
     let mut truncated = false;
@@ -94,17 +113,26 @@ pub fn replay(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], dir: &Path) -> Resu
         truncated |= l.flags & FLAG_TRUNCATED != 0;
         logs.push(l);
     }
-    // Every published output, in publication order.
+    // Every step, in the order they were computed: a consumer read each of its samples
+    // after its publication, which followed the producer's step.
     let mut events: Vec<(u64, usize, usize)> = Vec::new();
     for (i, l) in logs.iter().enumerate() {
         for r in 0..l.len() {
-            let out = l.record(r)[col::OUTPUT];
-            if out != NONE {
-                events.push((out, i, r));
+            let at = l.record(r)[col::STEP];
+            if at != NONE {
+                events.push((at, i, r));
             }
         }
     }
     events.sort_unstable();
+    let mut injectors: Vec<Option<(Injector, InFlight)>> = (0..n)
+        .map(|i| {
+            inject
+                .iter()
+                .find(|m| m.is_active() && m.applies_to(&graph.spec.tasks[i].name))
+                .map(|m| (Injector::new(m, i, true), std::collections::VecDeque::new()))
+        })
+        .collect();
     let producers: Vec<Vec<usize>> = graph
         .inputs
         .iter()
@@ -133,6 +161,13 @@ pub fn replay(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], dir: &Path) -> Resu
             })
             .collect();
         for (j, &s) in seqs.iter().enumerate() {
+            if s == NONE && !graph.inputs[i][j].delay {
+                // A step always had its plain inputs (the executors' rule).
+                return Err(ReplayError::Absent {
+                    task: graph.spec.tasks[i].name.clone(),
+                    topic: graph.spec.tasks[i].inputs[j].topic.clone(),
+                });
+            }
             if s != NONE {
                 let p = producers[i][j];
                 if slots[p][(s % RING as u64) as usize].0 != s {
@@ -166,28 +201,51 @@ pub fn replay(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], dir: &Path) -> Resu
             .enumerate()
             .find(|(_, inp)| !inp.delay)
             .and_then(|(j, _)| {
-                src.block(j)
-                    .map(|b| {
-                        let mut copy = tasks[producers[i][j]].new_output();
-                        tasks[producers[i][j]].copy_any(b, &mut *copy);
-                        tasks[producers[i][j]].header_mut_any(&mut *copy).sample_ns
-                    })
+                src.block(j).map(|b| {
+                    let mut copy = tasks[producers[i][j]].new_output();
+                    tasks[producers[i][j]].copy_any(b, &mut *copy);
+                    tasks[producers[i][j]].header_mut_any(&mut *copy).sample_ns
+                })
             })
             .unwrap_or(rec[col::RELEASE]);
         let task = &mut tasks[i];
         task.step_any(&ctx, &Inputs::new(&src), &mut *blocks[i]);
+        steps[i] += 1;
         let h = task.header_mut_any(&mut *blocks[i]);
-        h.seq = published[i];
         h.step = rec[col::TICK];
         h.source = i as u32;
         h.sample_ns = sample_ns;
-        h.publish_ns = rec[col::OUTPUT];
-        task.digest_any(&*blocks[i], &mut digests[i]);
-        let slot = &mut slots[i][(published[i] % RING as u64) as usize];
-        slot.0 = published[i];
-        task.copy_any(&*blocks[i], &mut *slot.1);
-        published[i] += 1;
-        steps[i] += 1;
+        // What this cycle published: the step's output, or (faults injected) one computed
+        // earlier, or nothing.
+        let mut out: Box<dyn Any + Send> = task.new_output();
+        let publish = match injectors[i].as_mut() {
+            None => {
+                task.copy_any(&*blocks[i], &mut *out);
+                true
+            }
+            Some((inj, queue)) => {
+                let d = inj.decide();
+                let mut b = task.new_output();
+                task.copy_any(&*blocks[i], &mut *b);
+                queue.push_back(b);
+                if queue.len() > inj.transport_delay() {
+                    out = queue.pop_front().expect("non-empty");
+                    !d.dropped
+                } else {
+                    false
+                }
+            }
+        };
+        if publish {
+            let h = task.header_mut_any(&mut *out);
+            h.seq = published[i];
+            h.publish_ns = rec[col::OUTPUT];
+            task.digest_any(&*out, &mut digests[i]);
+            let slot = &mut slots[i][(published[i] % RING as u64) as usize];
+            slot.0 = published[i];
+            slot.1 = out;
+            published[i] += 1;
+        }
     }
     for t in tasks.iter_mut() {
         t.on_stop();

@@ -52,8 +52,12 @@ pub mod col {
     pub const DONE: usize = 4;
     /// The base tick of the release.
     pub const TICK: usize = 5;
+    /// Time the step returned (ns; `NONE`: the task did not step). Without injected
+    /// faults the step's output is published at once (`OUTPUT`); with them it may be
+    /// published later, in another cycle, or never.
+    pub const STEP: usize = 6;
     /// First of one word per input: the seq of the sample the step used (`NONE`: absent).
-    pub const INPUTS: usize = 6;
+    pub const INPUTS: usize = 7;
 }
 
 /// Record width of a task with `inputs` inputs.
@@ -128,9 +132,8 @@ impl TimingLog {
             bytes.extend_from_slice(&w.to_le_bytes());
         }
         if let Some(dir) = path.parent() {
-            std::fs::create_dir_all(dir).map_err(|e| {
-                TimingLogError(format!("cannot create {}: {e}", dir.display()))
-            })?;
+            std::fs::create_dir_all(dir)
+                .map_err(|e| TimingLogError(format!("cannot create {}: {e}", dir.display())))?;
         }
         std::fs::write(path, bytes)
             .map_err(|e| TimingLogError(format!("cannot write {}: {e}", path.display())))
@@ -256,7 +259,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("flotilla-tlog-off-{}", std::process::id()));
         let p = path(&dir, "sensor");
         let mut log = TimingLog::new(width(1), 0);
-        log.push(&[0; 7]);
+        log.push(&[0; 8]);
         log.write(&p, 0, 0, 1).unwrap();
         assert!(!p.exists());
     }
