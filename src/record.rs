@@ -96,14 +96,14 @@ impl Recorder {
 
     /// Records logical step `k`: the plant state at t_k, the sensor block and estimates
     /// computed from it, and the commands applied over [t_k, t_k + dt).
-    pub fn record(
+    pub fn record<'b>(
         &mut self,
         k: u64,
         dt: f64,
         plant: &PlantBlock,
         sensor: &SensorBlock,
-        dist: &[DisturbanceBlock],
-        cmds: &[CommandBlock],
+        dist: impl Fn(usize) -> &'b DisturbanceBlock,
+        cmds: impl Fn(usize) -> &'b CommandBlock,
     ) -> Result<()> {
         let t = plant.header.t;
         if !self.t_ix_done {
@@ -124,9 +124,9 @@ impl Recorder {
         let write = k.is_multiple_of(self.every) && self.csv.is_some();
         for i in 0..self.accs.len() {
             let p = &plant.vessels[i];
-            let c = &cmds[i];
+            let c = cmds(i);
             let s = &sensor.vessels[i];
-            let d = &dist[i];
+            let d = dist(i);
             let bounds = BoundsAt {
                 lo: v3(&c.lo),
                 hi: v3(&c.hi),
@@ -251,8 +251,8 @@ pub struct RecorderTask {
     rec: Option<Recorder>,
     n: usize,
     h: f64,
-    dists: Vec<DisturbanceBlock>,
-    cmds: Vec<CommandBlock>,
+    /// The worst ratio for the status block (the process graph's progress line).
+    gauge_on: bool,
     last_t: f64,
     worst: f64,
     error: Option<String>,
@@ -278,8 +278,7 @@ impl RecorderTask {
             )?),
             n,
             h: cfg.step,
-            dists: vec![DisturbanceBlock::default(); n],
-            cmds: vec![CommandBlock::default(); n],
+            gauge_on: buffered,
             last_t: 0.0,
             worst: 0.0,
             error: None,
@@ -321,30 +320,30 @@ impl flotilla_runtime::task::Task for RecorderTask {
         if realtime && !inputs.fresh(0) {
             return; // the same plant block again: recorded already
         }
-        for i in 0..self.n {
-            self.dists[i] = *inputs
+        let n = self.n;
+        let dist = |i: usize| {
+            inputs
                 .get::<DisturbanceBlock>(2 + i)
-                .expect("a plain input is present");
-            self.cmds[i] = *inputs
-                .get::<CommandBlock>(2 + self.n + i)
-                .expect("a plain input is present");
-        }
+                .expect("a plain input is present")
+        };
+        let cmd = |i: usize| {
+            inputs
+                .get::<CommandBlock>(2 + n + i)
+                .expect("a plain input is present")
+        };
         let dt = if realtime {
             plant.header.t - self.last_t
         } else {
             self.h
         };
         self.last_t = plant.header.t;
-        self.worst = self.cmds.iter().map(block_ratio).fold(self.worst, f64::max);
+        if self.gauge_on {
+            self.worst = (0..n)
+                .map(|i| block_ratio(cmd(i)))
+                .fold(self.worst, f64::max);
+        }
         if let Some(rec) = self.rec.as_mut() {
-            if let Err(e) = rec.record(
-                plant.header.step,
-                dt,
-                plant,
-                sensor,
-                &self.dists,
-                &self.cmds,
-            ) {
+            if let Err(e) = rec.record(plant.header.step, dt, plant, sensor, dist, cmd) {
                 if self.error.is_none() {
                     self.error = Some(format!("{e:#}"));
                 }

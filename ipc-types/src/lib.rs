@@ -38,16 +38,6 @@ pub struct PlantVessel {
 
 flotilla_runtime::message!(ControllerStateBlock, ObserverStateBlock);
 
-/// Feeds the used entries of a fleet array into a digest, field by field (the blocks have
-/// padding, whose bytes are undefined).
-macro_rules! digest_vessels {
-    ($d:expr, $n:expr, $arr:expr, $($f:ident),*) => {
-        for v in $arr.iter().take(($n as usize).min(MAX_VESSELS)) {
-            $( $d.value(&v.$f); )*
-        }
-    };
-}
-
 impl Message for PlantBlock {
     fn header(&self) -> &Header {
         &self.header
@@ -59,10 +49,9 @@ impl Message for PlantBlock {
         d.header(&self.header);
         d.value(&self.n);
         let n = (self.n as usize).min(MAX_VESSELS);
-        for f in &self.vessel_flags[..n] {
-            d.value(f);
-        }
-        digest_vessels!(d, self.n, self.vessels, eta, nu, tau_applied, tau_d);
+        // PlantVessel is 12 f64s: no padding.
+        d.slice(&self.vessel_flags[..n]);
+        d.slice(&self.vessels[..n]);
     }
 }
 
@@ -76,7 +65,8 @@ impl Message for SensorBlock {
     fn digest(&self, d: &mut flotilla_runtime::block::Digest) {
         d.header(&self.header);
         d.value(&self.n);
-        digest_vessels!(d, self.n, self.vessels, eta, nu_hat);
+        // SensorVessel is 6 f64s: no padding.
+        d.slice(&self.vessels[..(self.n as usize).min(MAX_VESSELS)]);
     }
 }
 

@@ -273,8 +273,15 @@ impl PortType {
 /// ([`combine`]), so that every executor, whatever its process layout, computes the same
 /// value for the same outputs.
 pub struct Digest {
-    h: xxhash_rust::xxh3::Xxh3,
+    state: u64,
+    total: u64,
+    len: usize,
+    buf: Box<[u8; DIGEST_BUF]>,
 }
+
+/// Bytes a [`Digest`] gathers before it hashes them (one xxh3 call per this many bytes
+/// instead of one per field: the paper's blocks feed 40 small pieces per tick).
+const DIGEST_BUF: usize = 4096;
 
 impl Default for Digest {
     fn default() -> Self {
@@ -283,28 +290,53 @@ impl Default for Digest {
 }
 
 impl Digest {
-    /// An empty digest.
+    /// An empty digest (allocates its buffer once).
     pub fn new() -> Digest {
         Digest {
-            h: xxhash_rust::xxh3::Xxh3::new(),
+            state: 0,
+            total: 0,
+            len: 0,
+            buf: Box::new([0; DIGEST_BUF]),
+        }
+    }
+
+    fn flush(&mut self) {
+        if self.len > 0 {
+            self.state = xxhash_rust::xxh3::xxh3_64_with_seed(&self.buf[..self.len], self.state);
+            self.len = 0;
         }
     }
 
     /// Feeds raw bytes.
     #[inline]
     pub fn bytes(&mut self, b: &[u8]) {
-        self.h.update(b);
+        self.total += b.len() as u64;
+        if self.len + b.len() > DIGEST_BUF {
+            self.flush();
+            if b.len() > DIGEST_BUF {
+                self.state = xxhash_rust::xxh3::xxh3_64_with_seed(b, self.state);
+                return;
+            }
+        }
+        self.buf[self.len..self.len + b.len()].copy_from_slice(b);
+        self.len += b.len();
     }
 
     /// Feeds the bytes of a plain value.
     #[inline]
     pub fn value<T: Copy>(&mut self, v: &T) {
-        // SAFETY: reads the value's own bytes for hashing; T is Copy plain data here
-        // (every caller passes a repr(C) block or a part of one).
+        self.slice(core::slice::from_ref(v));
+    }
+
+    /// Feeds the bytes of a slice of plain values (without padding).
+    #[inline]
+    pub fn slice<T: Copy>(&mut self, v: &[T]) {
+        // SAFETY: reads the values' own bytes for hashing; every caller passes repr(C)
+        // plain data without padding (a block or a part of one).
         let b = unsafe {
-            core::slice::from_raw_parts(v as *const T as *const u8, core::mem::size_of::<T>())
+            core::slice::from_raw_parts(v.as_ptr() as *const u8, core::mem::size_of_val(v))
         };
-        self.h.update(b);
+        self.bytes(b);
     }
 
     /// Feeds a header without its clock stamps.
@@ -323,13 +355,13 @@ impl Digest {
         let all = unsafe { core::slice::from_raw_parts(base as *const u8, size) };
         let off = hdr - base;
         let stamps = off + core::mem::offset_of!(Header, publish_ns);
-        self.h.update(&all[..stamps]);
-        self.h.update(&all[stamps + 16..]);
+        self.bytes(&all[..stamps]);
+        self.bytes(&all[stamps + 16..]);
     }
 
     /// The hash so far.
     pub fn finish(&self) -> u64 {
-        self.h.digest()
+        xxhash_rust::xxh3::xxh3_64_with_seed(&self.buf[..self.len], self.state ^ self.total)
     }
 }
 
