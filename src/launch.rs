@@ -1,43 +1,32 @@
-//! `flotilla launch`: starts the processes of the graph (2N + 3: the same binary, as
-//! `flotilla task ...`, each running the runtime's generic loop) with one common epoch, supervises them, stops them all on Ctrl-C or
-//! SIGTERM within a second, and writes the report.
+//! `flotilla launch` and `flotilla soak`: the paper's side of a launch. The runtime's
+//! launcher (`flotilla_runtime::launch`) starts the processes of the graph (2N + 3: the
+//! same binary, as `flotilla task ...`), gates, supervises, restarts, tears down and
+//! cleans up; this module refuses a cycle too short for its work beforehand, tells the
+//! launcher which tasks may be restarted and how, and afterwards builds the paper's
+//! report (figures against the in-process run, soak verdicts), plots and report.md.
 
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use anyhow::{Context, Result};
-use flotilla_ipc_types::{service, StatusBlock};
-use flotilla_runtime::app::{result_path, TaskResult};
-use flotilla_runtime::block::StateBlob;
-use flotilla_runtime::clock::now_ns;
+use anyhow::Result;
+use flotilla_runtime::app::TaskResult;
 pub use flotilla_runtime::exec::process::Mode;
+pub use flotilla_runtime::launch::{build_id, Ending};
+use flotilla_runtime::launch::{LaunchOptions, Launched, Outage, ResourceCheck, Restart};
 use flotilla_runtime::metrics::{LatencyRecorder, Percentiles, TaskMetrics};
 use flotilla_runtime::rt::machine_info;
-use flotilla_runtime::supervisor::{ChildEvent, ChildSpec, SpawnOptions, Supervisor};
-use flotilla_runtime::transport::{Subscriber, Transport};
-use flotilla_runtime::{cleanup_stale, install_stop_handler, RunId};
 use flotilla_tasks::roles::PlantReport;
 use serde_json::json;
 
 use crate::config::Config;
-use crate::exec::graph::{self, Role, TaskInstance};
+use crate::exec::graph::{self, Role};
 use crate::exec::inprocess;
+use crate::paper::Paper;
 use crate::record::RecorderResult;
 use crate::sim::{self, Overrides};
 
 /// Tag of this project's runs in /dev/shm and /tmp/flotilla-<euid>.
 pub const RUN_TAG: &str = "fl";
-
-/// How a launch ended.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Ending {
-    /// Every task ran to the end.
-    Completed,
-    /// Ctrl-C or SIGTERM.
-    Interrupted,
-    /// A task failed, died or stopped publishing.
-    Failed(String),
-}
 
 /// What `flotilla soak` checks, beside everything `launch` reports.
 #[derive(Debug, Clone, clap::Args)]
@@ -54,105 +43,8 @@ pub struct SoakOptions {
     pub max_rss_growth_kib: u64,
 }
 
-/// Resident memory (KiB) and open file descriptors of one process, from /proc.
-fn resources(pid: u32) -> Option<(u64, u64)> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let rss = status
-        .lines()
-        .find(|l| l.starts_with("VmRSS:"))?
-        .split_whitespace()
-        .nth(1)?
-        .parse()
-        .ok()?;
-    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count() as u64;
-    Some((rss, fds))
-}
-
-/// One resource check of every task.
-#[derive(Debug, Clone, serde::Serialize)]
-struct Check {
-    t_s: f64,
-    /// (task, rss KiB, fds); None when the process was gone.
-    tasks: Vec<(String, Option<(u64, u64)>)>,
-}
-
 fn pct_json(p: &Percentiles) -> serde_json::Value {
     json!({"p50": p.p50, "p99": p.p99, "p999": p.p999, "max": p.max, "mean": p.mean, "count": p.count})
-}
-
-/// The command line of every task (the same binary, `flotilla task ...`).
-fn child_specs(
-    cfg: &Config,
-    mode: Mode,
-    dir: &Path,
-    run: &RunId,
-    epoch_ns: u64,
-    tasks: &[TaskInstance],
-) -> Result<Vec<ChildSpec>> {
-    let exe = std::env::current_exe().context("cannot find the flotilla executable")?;
-    let cfg_path = dir.join("config.resolved.json");
-    std::fs::write(&cfg_path, serde_json::to_vec_pretty(cfg)?)
-        .with_context(|| format!("cannot write {}", cfg_path.display()))?;
-    std::fs::create_dir_all(dir.join("tasks"))?;
-    let mode_s = match mode {
-        Mode::Realtime => "realtime",
-        Mode::Lockstep => "lockstep",
-    };
-    Ok(tasks
-        .iter()
-        .map(|t| {
-            ChildSpec::new(
-                t.name.clone(),
-                exe.clone(),
-                [
-                    "task".to_string(),
-                    "--name".into(),
-                    t.name.clone(),
-                    "--config".into(),
-                    cfg_path.display().to_string(),
-                    "--prefix".into(),
-                    run.prefix.clone(),
-                    "--root".into(),
-                    run.root.display().to_string(),
-                    "--epoch-ns".into(),
-                    epoch_ns.to_string(),
-                    "--mode".into(),
-                    mode_s.into(),
-                    "--out".into(),
-                    dir.display().to_string(),
-                ],
-            )
-        })
-        .collect())
-}
-
-/// One outage of a task: it died or went silent, and (perhaps) came back.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct Outage {
-    /// Task name.
-    pub task: String,
-    /// What happened.
-    pub cause: String,
-    /// When the launcher noticed (s since the epoch).
-    pub noticed_s: f64,
-    /// The process died (else it went silent).
-    pub died: bool,
-    /// When a replacement was started (s), for a death.
-    pub restarted_s: Option<f64>,
-    /// When the task published again (s).
-    pub recovered_s: Option<f64>,
-}
-
-/// What supervision collects beside the ending.
-#[derive(Default)]
-struct Supervision {
-    checks: Vec<Check>,
-    outages: Vec<Outage>,
-    restarts: std::collections::BTreeMap<String, u32>,
-    /// Current pid of every task.
-    pids: Vec<(String, u32)>,
-    /// Real time: from spawning the tasks until the last was ready (the start gate).
-    startup_s: Option<f64>,
 }
 
 /// Refuses a configuration whose cycle is shorter than a task's measured execution time.
@@ -191,6 +83,35 @@ pub fn launch(o: &Overrides, mode: Mode) -> Result<Ending> {
     launch_with(o, mode, None).map(|(e, _)| e)
 }
 
+/// How the runtime's launcher runs the paper's graph: observers and controllers restart
+/// (real time, `graph.restart`) from their saved state, the watchdog and the start-up
+/// timeout from `[graph]`, resource checks for a soak, the PM QoS request, the progress
+/// line from the plant's status with the worst |z|/bound.
+fn launch_options(cfg: &Config, mode: Mode, soak: Option<&SoakOptions>) -> Result<LaunchOptions> {
+    let g = &cfg.graph;
+    let mut o = LaunchOptions::current_exe("flotilla")?;
+    o.tag = RUN_TAG.into();
+    o.startup_timeout = Duration::from_secs_f64(g.startup_timeout_s);
+    o.startup_timeout_setting = Some("graph.startup_timeout_s".into());
+    o.watchdog = Some(Duration::from_millis(g.watchdog_ms));
+    o.restart = Restart {
+        tasks: graph::instances(cfg, mode)
+            .into_iter()
+            .filter(|t| g.restart && matches!(t.role, Role::Controller | Role::Observer))
+            .map(|t| t.name)
+            .collect(),
+        max_restarts: g.max_restarts,
+        backoff: Duration::from_millis(g.restart_backoff_ms),
+        max_backoff: Duration::from_secs(2),
+    };
+    o.silent_note = "; the plant applies the fail-safe".into();
+    o.resource_checks = soak.map(|s| s.check_every);
+    o.progress.clock = Some("plant".into());
+    o.progress.gauge = "|z|/bound".into();
+    o.cpu_latency = true;
+    Ok(o)
+}
+
 /// [`launch`], with the soak checks when `soak` is given; the bool is "every soak check
 /// passed" (true without soak).
 pub fn launch_with(
@@ -217,135 +138,9 @@ pub fn launch_with(
         );
     }
     let dir = o.out_dir("launch")?;
-    let stop = install_stop_handler();
-    flotilla_runtime::transport::quiet_iceoryx2_logs();
-    let removed = cleanup_stale(RUN_TAG);
-    if !removed.is_empty() {
-        eprintln!(
-            "flotilla: removed {} leftovers of earlier runs that were killed",
-            removed.len()
-        );
-    }
-    let run = RunId::new_unique(RUN_TAG);
-    // The tasks create it too; doing it here first fails once, with one message, instead of
-    // in every task.
-    std::fs::create_dir_all(&run.root)
-        .with_context(|| format!("cannot create the run's root folder {}", run.root.display()))?;
-    // Like cyclictest: keep the CPUs out of deep idle states for the whole run.
-    let pm_qos = match flotilla_runtime::rt::request_cpu_latency(0) {
-        Ok(f) => Ok(f),
-        Err(e) => {
-            eprintln!("flotilla: warning: {e}; wake-ups from idle may be slower");
-            Err(e)
-        }
-    };
-    let tasks = graph::instances(&cfg, mode);
-    // Real time: the start gate fixes T0 once every process is ready (flotilla_runtime::gate).
-    // Lockstep: every step waits for its inputs, so a fixed allowance does.
-    let gated = mode == Mode::Realtime;
-    let startup = Duration::from_millis(400 + 40 * tasks.len() as u64);
-    let mut epoch_ns = now_ns() + startup.as_nanos() as u64;
-    let started = Instant::now();
-    let mut specs = match child_specs(&cfg, mode, &dir, &run, epoch_ns, &tasks) {
-        Ok(s) => s,
-        Err(e) => {
-            run.cleanup();
-            return Err(e);
-        }
-    };
-    let mut first = specs.clone();
-    let mut options = task_spawn_options();
-    if gated {
-        for s in &mut first {
-            s.args.push("--start-gate".into());
-        }
-        options.pipe_stdin = true;
-    }
-    let mut sup = match Supervisor::spawn_with(first, &options) {
-        Ok(s) => s,
-        Err(e) => {
-            run.cleanup();
-            return Err(e.into());
-        }
-    };
-    let mut gate = Gate::default();
-    if gated {
-        let timeout = Duration::from_secs_f64(cfg.graph.startup_timeout_s);
-        gate = open_gate(&mut sup, &run, &tasks, timeout, stop);
-        epoch_ns = gate.epoch_ns;
-        // Restarts join at the epoch the gate fixed.
-        for s in &mut specs {
-            set_epoch_arg(s, epoch_ns);
-        }
-    }
-    let pids = sup.pids();
-    eprintln!(
-        "flotilla: {} processes ({} mode), run prefix {}, output {}",
-        pids.len(),
-        if mode == Mode::Realtime {
-            "real-time"
-        } else {
-            "lockstep"
-        },
-        run.prefix,
-        dir.display()
-    );
-    let mut sv = Supervision {
-        pids: pids.clone(),
-        ..Default::default()
-    };
-    sv.startup_s = gate.startup_s;
-    let ending = match gate.failure.take() {
-        Some(e) => e,
-        None => supervise(
-            &cfg,
-            mode,
-            &mut sup,
-            &run,
-            epoch_ns,
-            &tasks,
-            &specs,
-            &dir,
-            stop,
-            soak,
-            &mut sv,
-            std::mem::take(&mut gate.early),
-        ),
-    };
-    // Children write their results on the way out; give them the grace period, then make sure.
-    let stopping = Instant::now();
-    let events = sup.terminate_all(Duration::from_millis(700));
-    let stop_ms = stopping.elapsed().as_secs_f64() * 1e3;
-    // A run whose tasks all exited cleanly but one left no result did not really complete.
-    let mut ending = ending;
-    if ending == Ending::Completed {
-        if let Some(t) = tasks.iter().find(|t| !result_path(&dir, &t.name).exists()) {
-            ending = Ending::Failed(format!("task {} wrote no result", t.name));
-        }
-    }
-    drop(sup);
-    let wall = started.elapsed().as_secs_f64();
-    let report = build_report(
-        &cfg,
-        mode,
-        &dir,
-        &run,
-        &tasks,
-        &sv,
-        &ending,
-        &events,
-        wall,
-        stop_ms,
-        soak,
-        pm_qos.is_ok(),
-    );
-    drop(pm_qos);
-    run.cleanup();
-    let left = run.leftovers();
-    if !left.is_empty() {
-        eprintln!("flotilla: warning: could not remove {left:?}");
-    }
-    let soak_ok = report?;
+    let opts = launch_options(&cfg, mode, soak)?;
+    let launched = flotilla_runtime::launch::run::<Paper>(&cfg, mode, &dir, &opts)?;
+    let soak_ok = build_report(&cfg, &dir, &launched, soak)?;
     match crate::plots::write_plots(&dir) {
         Ok(p) => println!("wrote {} plots in {}/plots", p.len(), dir.display()),
         Err(e) => eprintln!("flotilla: warning: no plots: {e:#}"),
@@ -354,7 +149,7 @@ pub fn launch_with(
         Ok(p) => println!("wrote {}", p.display()),
         Err(e) => eprintln!("flotilla: warning: no report.md: {e:#}"),
     }
-    Ok((ending, soak_ok))
+    Ok((launched.ending, soak_ok))
 }
 
 /// What the plant, the controllers and the recorder report together: the run's control
@@ -412,377 +207,26 @@ fn plant_view(results: &[(String, Option<TaskResult>)]) -> Result<Option<PlantVi
     }))
 }
 
-/// Restart delay before attempt `n` (0-based): the backoff doubled each time, at most 2 s.
-fn backoff(cfg: &Config, n: u32) -> Duration {
-    Duration::from_millis((cfg.graph.restart_backoff_ms << n.min(10)).min(2000))
-}
-
-/// What the start gate gave: the epoch, how long start-up took, children that ended
-/// before it opened (handed on to the supervise loop), or why the run cannot start.
-#[derive(Debug, Default)]
-struct Gate {
-    epoch_ns: u64,
-    startup_s: Option<f64>,
-    early: Vec<ChildEvent>,
-    failure: Option<Ending>,
-}
-
-/// Waits until every task announced readiness (or one ended, or the time ran out, or a
-/// stop was requested), then fixes T0 a margin from now (50 ms + 2 ms per task: the
-/// tasks only have to wake and start their timers) and sends it to every task.
-fn open_gate(
-    sup: &mut Supervisor,
-    run: &RunId,
-    tasks: &[TaskInstance],
-    timeout: Duration,
-    stop: &std::sync::atomic::AtomicBool,
-) -> Gate {
-    let spawned = Instant::now();
-    let names: Vec<&str> = tasks.iter().map(|t| t.name.as_str()).collect();
-    let mut gate = Gate::default();
-    loop {
-        let waiting = flotilla_runtime::gate::not_ready(&run.root, names.iter().copied());
-        if waiting.is_empty() {
-            break;
-        }
-        if stop.load(std::sync::atomic::Ordering::Relaxed) {
-            gate.failure = Some(Ending::Interrupted);
-            break;
-        }
-        gate.early.extend(sup.poll());
-        if !gate.early.is_empty() {
-            // The supervise loop reports (or restarts) it; the others start as planned.
-            break;
-        }
-        if spawned.elapsed() > timeout {
-            gate.failure = Some(Ending::Failed(format!(
-                "{} not ready (ports open) within graph.startup_timeout_s = {} s of being started: {}",
-                if waiting.len() == 1 { "a task was" } else { "tasks were" },
-                timeout.as_secs_f64(),
-                waiting.join(", ")
-            )));
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    gate.startup_s = Some(spawned.elapsed().as_secs_f64());
-    let margin = Duration::from_millis(50 + 2 * tasks.len() as u64);
-    gate.epoch_ns = now_ns() + margin.as_nanos() as u64;
-    for name in &names {
-        if let Some(mut stdin) = sup.take_stdin(name) {
-            if gate.failure.is_none() {
-                // A task that died meanwhile shows in the supervise loop; EPIPE is moot.
-                let _ = flotilla_runtime::gate::send_epoch(&mut stdin, gate.epoch_ns);
-            }
-            // Dropped: closed. Without an epoch a waiting task reads end-of-file and
-            // leaves with an error at once, instead of waiting for SIGKILL.
-        }
-    }
-    gate
-}
-
-/// Sets a task command line's `--epoch-ns` value.
-fn set_epoch_arg(spec: &mut ChildSpec, epoch_ns: u64) {
-    if let Some(i) = spec.args.iter().position(|a| a == "--epoch-ns") {
-        if let Some(v) = spec.args.get_mut(i + 1) {
-            *v = epoch_ns.to_string();
-        }
-    }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn supervise(
-    cfg: &Config,
-    mode: Mode,
-    sup: &mut Supervisor,
-    run: &RunId,
-    epoch_ns: u64,
-    tasks: &[TaskInstance],
-    specs: &[ChildSpec],
-    dir: &Path,
-    stop: &std::sync::atomic::AtomicBool,
-    soak: Option<&SoakOptions>,
-    sv: &mut Supervision,
-    mut early: Vec<ChildEvent>,
-) -> Ending {
-    let tr = Transport::open(run, "launcher");
-    let mut next_check = soak.map(|o| o.check_every.max(1.0).min(cfg.duration - 1.0).max(0.5));
-    let mut status: Vec<(String, Option<Subscriber<StatusBlock>>, u64, Instant)> = tasks
-        .iter()
-        .map(|t| {
-            let s = tr
-                .as_ref()
-                .ok()
-                .and_then(|tr| tr.subscriber(&service::status(&t.name)).ok());
-            (t.name.clone(), s, u64::MAX, Instant::now())
-        })
-        .collect();
-    // The latest state of every restartable task, kept to resume a replacement from.
-    let restartable = |t: &TaskInstance| {
-        mode == Mode::Realtime
-            && cfg.graph.restart
-            && matches!(t.role, Role::Controller | Role::Observer)
-    };
-    let mut saved_state: Vec<(String, Subscriber<StateBlob>)> = Vec::new();
-    if let Ok(tr) = &tr {
-        for t in tasks.iter().filter(|t| restartable(t)) {
-            if let Ok(s) = tr.subscriber(&service::state(&t.name)) {
-                saved_state.push((t.name.clone(), s));
-            }
-        }
-    }
-    let mut pending: Vec<(String, Instant)> = Vec::new();
-    let duration = Duration::from_secs_f64(cfg.duration);
-    let start_wait = Duration::from_nanos(epoch_ns.saturating_sub(now_ns()));
-    let t0 = Instant::now();
-    let since_epoch = |t0: Instant| t0.elapsed().as_secs_f64() - start_wait.as_secs_f64();
-    let hard_end =
-        start_wait + duration + Duration::from_secs(if mode == Mode::Lockstep { 3600 } else { 10 });
-    // Lockstep tasks may legitimately wait on a loaded machine; a dead one is noticed by
-    // its exit, a stuck one by its own 10 s input timeout.
-    let watchdog = match mode {
-        Mode::Realtime => Duration::from_millis(cfg.graph.watchdog_ms),
-        Mode::Lockstep => Duration::from_millis(cfg.graph.watchdog_ms.max(15_000)),
-    };
-    let mut last_progress = Instant::now();
-    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let mut exited = 0usize;
-    loop {
-        std::thread::sleep(Duration::from_millis(20));
-        if stop.load(std::sync::atomic::Ordering::Relaxed) {
-            eprintln!();
-            return Ending::Interrupted;
-        }
-        for (_, s) in saved_state.iter_mut() {
-            let _ = s.latest();
-        }
-        let elapsed = t0.elapsed();
-        let in_run = elapsed < start_wait + duration;
-        let mut events = std::mem::take(&mut early);
-        events.extend(sup.poll());
-        for ev in events {
-            if ev.success() {
-                exited += 1;
-                continue;
-            }
-            let what = match &ev {
-                ChildEvent::Exited { name, code } => format!("task {name} exited with code {code}"),
-                ChildEvent::Signaled { name, signal } => {
-                    format!("task {name} was killed by signal {signal}")
-                }
-            };
-            let task = tasks.iter().find(|t| t.name == ev.name());
-            let n = sv.restarts.get(ev.name()).copied().unwrap_or(0);
-            if let Some(t) = task.filter(|t| restartable(t) && in_run && n < cfg.graph.max_restarts)
-            {
-                eprintln!(
-                    "\rflotilla: {what}; restarting it in {} ms (restart {} of at most {})",
-                    backoff(cfg, n).as_millis(),
-                    n + 1,
-                    cfg.graph.max_restarts
-                );
-                sv.outages.push(Outage {
-                    task: t.name.clone(),
-                    cause: what,
-                    died: true,
-                    noticed_s: since_epoch(t0),
-                    restarted_s: None,
-                    recovered_s: None,
-                });
-                pending.push((t.name.clone(), Instant::now() + backoff(cfg, n)));
-                continue;
-            }
-            eprintln!();
-            return Ending::Failed(what);
-        }
-        // Restarts that are due: resume from the last published state.
-        let mut i = 0;
-        while i < pending.len() {
-            if Instant::now() < pending[i].1 {
-                i += 1;
-                continue;
-            }
-            let (name, _) = pending.remove(i);
-            let n = sv.restarts.entry(name.clone()).or_insert(0);
-            *n += 1;
-            let saved = saved_state
-                .iter()
-                .find(|(t, _)| *t == name)
-                .and_then(|(_, s)| s.held().map(|b| b.to_file_bytes()));
-            let mut spec = specs
-                .iter()
-                .find(|s| s.name == name)
-                .expect("known task")
-                .clone();
-            spec.args.push("--join".into());
-            if let Some(bytes) = saved {
-                let path = dir.join("resume").join(format!("{name}-{n}.state"));
-                if std::fs::create_dir_all(path.parent().expect("has parent"))
-                    .and_then(|_| std::fs::write(&path, bytes))
-                    .is_ok()
-                {
-                    spec.args.push("--resume".into());
-                    spec.args.push(path.display().to_string());
-                }
-            }
-            match sup.add(spec, &task_spawn_options()) {
-                Ok(pid) => {
-                    if let Some(p) = sv.pids.iter_mut().find(|(t, _)| *t == name) {
-                        p.1 = pid;
-                    }
-                    if let Some(o) = sv.outages.iter_mut().rev().find(|o| o.task == name) {
-                        o.restarted_s = Some(since_epoch(t0));
-                    }
-                }
-                Err(e) => return Ending::Failed(format!("cannot restart {name}: {e}")),
-            }
-        }
-        if exited == tasks.len() {
-            if tty {
-                eprintln!();
-            }
-            return Ending::Completed;
-        }
-        if elapsed > hard_end {
-            return Ending::Failed(format!(
-                "the run did not end within {:.0} s of its planned end",
-                (hard_end - start_wait - duration).as_secs_f64()
-            ));
-        }
-        if let (Some(o), Some(at)) = (soak, next_check) {
-            let run_s = since_epoch(t0);
-            if run_s >= at {
-                // Checks while every task runs: the last one a second before the end.
-                let last = cfg.duration - 1.0;
-                let next = at + o.check_every.max(1.0);
-                next_check = if at >= last {
-                    None
-                } else if next > last {
-                    Some(last)
-                } else {
-                    Some(next)
-                };
-                let c = Check {
-                    t_s: run_s,
-                    tasks: sv
-                        .pids
-                        .iter()
-                        .map(|(n, p)| (n.clone(), resources(*p)))
-                        .collect(),
-                };
-                let alive = c.tasks.iter().filter(|t| t.1.is_some()).count();
-                let rss: u64 = c.tasks.iter().filter_map(|t| t.1.map(|r| r.0)).sum();
-                let fds: u64 = c.tasks.iter().filter_map(|t| t.1.map(|r| r.1)).sum();
-                eprintln!("\rsoak check at {run_s:.0} s: {alive}/{} processes alive, resident {:.1} MiB, {fds} open descriptors", c.tasks.len(), rss as f64 / 1024.0);
-                sv.checks.push(c);
-            }
-        }
-        // Watchdog, recoveries and progress from the status blocks.
-        let (mut misses, mut worst, mut step) = (0u64, 0.0f64, 0u64);
-        for (name, sub, last_seq, last_change) in status.iter_mut() {
-            let Some(sub) = sub else { continue };
-            if let Ok(Some(s)) = sub.latest() {
-                if s.header.seq != *last_seq {
-                    *last_seq = s.header.seq;
-                    *last_change = Instant::now();
-                    if let Some(o) = sv
-                        .outages
-                        .iter_mut()
-                        .rev()
-                        .find(|o| o.task == *name && o.recovered_s.is_none())
-                    {
-                        // A replaced task is back once its replacement publishes; a
-                        // silent one once it publishes again.
-                        let back = !o.died || o.restarted_s.is_some();
-                        if back {
-                            o.recovered_s = Some(since_epoch(t0));
-                            eprintln!("\rflotilla: task {name} publishes again ({:.3} s after the outage was noticed)", since_epoch(t0) - o.noticed_s);
-                        }
-                    }
-                }
-                misses += s.deadline_misses;
-                worst = worst.max(s.gauge);
-                if name == "plant" {
-                    step = s.header.step;
-                }
-            }
-            let running = elapsed > start_wait + Duration::from_millis(500)
-                && (mode == Mode::Lockstep || in_run);
-            let silent = last_change.elapsed() > watchdog + Duration::from_millis(500);
-            if running && silent {
-                let task = tasks.iter().find(|t| t.name == *name).expect("known");
-                let restarting = pending.iter().any(|(p, _)| p == name);
-                if restartable(task) {
-                    let open = sv
-                        .outages
-                        .iter()
-                        .any(|o| o.task == *name && o.recovered_s.is_none());
-                    if !open && !restarting {
-                        eprintln!("\rflotilla: task {name} stopped publishing (silent for more than {} ms); the plant applies the fail-safe", watchdog.as_millis());
-                        sv.outages.push(Outage {
-                            task: name.clone(),
-                            cause: format!(
-                                "stopped publishing for more than {} ms",
-                                watchdog.as_millis()
-                            ),
-                            died: false,
-                            noticed_s: since_epoch(t0),
-                            restarted_s: None,
-                            recovered_s: None,
-                        });
-                    }
-                } else {
-                    return Ending::Failed(format!(
-                        "task {name} stopped publishing (silent for more than {} ms)",
-                        watchdog.as_millis()
-                    ));
-                }
-            }
-        }
-        if last_progress.elapsed() > Duration::from_millis(if tty { 250 } else { 5000 }) {
-            last_progress = Instant::now();
-            let t = step as f64 * cfg.step;
-            let line = format!(
-                "  t = {t:6.2} / {:.1} s   deadline misses {misses}   worst |z|/bound {worst:.3}",
-                cfg.duration
-            );
-            if tty {
-                eprint!("\r{line}");
-            } else {
-                eprintln!("{line}");
-            }
-        }
-    }
-}
-
-fn read_results(dir: &Path, tasks: &[TaskInstance]) -> Vec<(String, Option<TaskResult>)> {
-    tasks
-        .iter()
-        .map(|t| {
-            let r = std::fs::read(result_path(dir, &t.name))
-                .ok()
-                .and_then(|b| serde_json::from_slice::<TaskResult>(&b).ok());
-            (t.name.clone(), r)
-        })
-        .collect()
-}
-
-#[allow(clippy::too_many_arguments)]
+/// The paper's `report.json` of a launch: every task's row, the control figures against
+/// the in-process run of the same configuration, the machine, the soak verdicts; printed
+/// too. Returns whether every soak check passed (true without soak).
 fn build_report(
     cfg: &Config,
-    mode: Mode,
     dir: &Path,
-    run: &RunId,
-    tasks: &[TaskInstance],
-    sv: &Supervision,
-    ending: &Ending,
-    events: &[ChildEvent],
-    wall_s: f64,
-    stop_ms: f64,
+    l: &Launched,
     soak: Option<&SoakOptions>,
-    pm_qos: bool,
 ) -> Result<bool> {
-    let results = read_results(dir, tasks);
+    let mode = l.mode;
+    let (run, sv, ending) = (&l.run, &l.supervision, &l.ending);
+    let (wall_s, stop_ms, pm_qos) = (l.wall_s, l.teardown_ms, l.cpu_latency_granted);
+    let events = &l.teardown_events;
+    let tasks = graph::instances(cfg, mode);
+    let results: Vec<(String, Option<TaskResult>)> = l
+        .names
+        .iter()
+        .cloned()
+        .zip(l.results.iter().cloned())
+        .collect();
     let hist_dir = dir.join("histograms");
     std::fs::create_dir_all(&hist_dir)?;
     let mut task_rows = Vec::new();
@@ -991,7 +435,7 @@ fn soak_checks(
     cfg: &Config,
     ending: &Ending,
     results: &[(String, Option<TaskResult>)],
-    checks: &[Check],
+    checks: &[ResourceCheck],
     outages: &[Outage],
     cycles: u64,
     misses: u64,
@@ -1264,38 +708,4 @@ fn print_report(
         "wrote {}/report.json, trajectory.csv and histograms/*.hgrm",
         dir.display()
     );
-}
-
-/// A fingerprint of the running `flotilla` executable (FNV-1a 64 of its bytes, hex), so
-/// `flotilla replay` can tell whether a run was recorded by the same build; None if the
-/// executable cannot be read.
-pub fn build_id() -> Option<String> {
-    let exe = std::env::current_exe().ok()?;
-    let bytes = std::fs::read(exe).ok()?;
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    Some(format!("{h:016x}"))
-}
-
-/// How task processes are started: [`SpawnOptions::default`], and glibc's restartable
-/// sequences (rseq) off (`GLIBC_TUNABLES=glibc.pthread.rseq=0`, appended to any tunables
-/// of the launcher's environment unless they set rseq themselves). Nothing in Flotilla uses
-/// rseq, and with it registered the kernel updates every process's rseq area on each
-/// return to user space after a switch: a lockstep step, 12 switches, measured 1-4 us
-/// (5-8 %) faster without (docs/BENCHMARKS.md).
-fn task_spawn_options() -> SpawnOptions {
-    let mut o = SpawnOptions::default();
-    let current = std::env::var("GLIBC_TUNABLES").unwrap_or_default();
-    if !current.contains("glibc.pthread.rseq") {
-        let v = if current.is_empty() {
-            "glibc.pthread.rseq=0".to_owned()
-        } else {
-            format!("{current}:glibc.pthread.rseq=0")
-        };
-        o.env.push(("GLIBC_TUNABLES".to_owned(), v));
-    }
-    o
 }

@@ -28,7 +28,7 @@ use clap::{Args, CommandFactory, FromArgMatches, Parser, Subcommand};
 
 use crate::app::{self, App, BuildEnv, TaskArgs};
 use crate::exec::process::Mode;
-use crate::launch::{self, ChildCommand, Report};
+use crate::launch::{self, LaunchOptions, Report};
 
 /// What [`main`] needs to know of an application beyond [`App`].
 pub trait CliApp: App {
@@ -45,6 +45,13 @@ pub trait CliApp: App {
 
     /// Sets the run's length (s), for `--duration`.
     fn set_duration(cfg: &mut Self::Config, duration_s: f64);
+
+    /// Adjusts how `launch` starts and supervises the tasks of `cfg` (which are
+    /// restartable, the watchdog, the start-up timeout, ...). By default: as
+    /// [`LaunchOptions::current_exe`] gives them.
+    fn launch_options(cfg: &Self::Config, options: &mut LaunchOptions) {
+        let _ = (cfg, options);
+    }
 }
 
 #[derive(Debug, Parser)]
@@ -259,9 +266,9 @@ fn default_out(name: &str, mode: Mode) -> PathBuf {
 fn launch_cmd<A: CliApp>(c: &Common, mode: Mode) -> Result<ExitCode, String> {
     let (cfg, source) = config::<A>(c)?;
     let out = c.out.clone().unwrap_or_else(|| default_out(A::NAME, mode));
-    let mut cmd = ChildCommand::current_exe(A::NAME).map_err(|e| e.to_string())?;
-    cmd.verbose = true;
-    let r = launch::launch::<A>(&cfg, mode, &out, &cmd).map_err(|e| match e {
+    let mut opts = LaunchOptions::current_exe(A::NAME).map_err(|e| e.to_string())?;
+    A::launch_options(&cfg, &mut opts);
+    let r = launch::launch::<A>(&cfg, mode, &out, &opts).map_err(|e| match e {
         launch::LaunchError::App(e) => format!("{source}: {e}"),
         e => e.to_string(),
     })?;

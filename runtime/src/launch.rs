@@ -1,11 +1,12 @@
-//! The generic launcher: one process per task of an [`App`]'s graph, started, gated,
-//! supervised and cleaned up, and their results gathered into a [`Report`].
+//! The launcher: one process per task of an [`App`]'s graph, started, gated, supervised,
+//! torn down and cleaned up, and their results handed to the application.
 //!
-//! [`launch`] validates the graph (building every task with [`app::build`]) before it
-//! starts anything, so a refused graph leaves no process and nothing in `/dev/shm`. It then
-//! writes `<out>/config.resolved.json`, makes a unique [`RunId`], and starts one child per
-//! task: the program of [`ChildCommand`] (by default the running executable) with the
-//! hidden subcommand
+//! [`run`] validates the graph (building every task with [`app::build`]) before it starts
+//! anything, so a refused graph leaves no process and nothing in `/dev/shm`. It then
+//! writes `<out>/config.resolved.json`, removes the leftovers of killed runs
+//! ([`cleanup_stale`]), makes a unique [`RunId`], and starts one child per task: the
+//! program of [`LaunchOptions`] (by default the running executable) with the hidden
+//! subcommand
 //!
 //! ```text
 //! task --name N --config <out>/config.resolved.json --prefix P --root R
@@ -15,15 +16,24 @@
 //! which the application hands to [`app::task_main`] (as [`crate::cli`] does). In real
 //! time the children pass the start gate ([`crate::gate`]): once the last is ready, the
 //! epoch is fixed 50 ms + 2 ms per task later and sent to all of them. In lockstep the
-//! epoch is fixed ~200 ms ahead and every step waits for its inputs anyway.
+//! epoch is fixed 400 ms + 40 ms per task ahead and every step waits for its inputs anyway.
 //!
-//! The launcher then waits for every child. A child that fails ends the run (the others
-//! are terminated); Ctrl-C or SIGTERM terminates the children too. In every case the run's
-//! shared memory and root folder are removed, every `<out>/tasks/<name>.json`
-//! ([`TaskResult`]) is read, and `<out>/report.json` ([`Report`]) is written.
+//! The supervise loop then follows every child ([`supervise`]): a restartable task
+//! ([`Restart`], real time only) that dies is restarted from its latest state, any other
+//! failure ends the run, a task whose status block stops changing is an outage
+//! (restartable) or a failure; Ctrl-C or SIGTERM ends it too. Teardown sends SIGTERM, waits
+//! [`LaunchOptions::teardown_grace`] and SIGKILLs what remains. In every case the run's
+//! shared memory and root folder are removed and every `<out>/tasks/<name>.json`
+//! ([`TaskResult`]) is read.
+//!
+//! The application gets all of it as a [`Launched`] and builds its own report from it;
+//! [`launch`] is the runtime's plain one: [`run`], then `<out>/report.json` ([`Report`]).
+
+mod resources;
+mod spawn;
+mod supervise;
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
@@ -32,9 +42,14 @@ use crate::app::{self, App, AppError, BuildEnv, TaskResult};
 use crate::block::combine;
 use crate::clock::now_ns;
 use crate::exec::process::Mode;
+use crate::graph::TaskSpec;
 use crate::metrics::TaskMetrics;
 use crate::run::{cleanup_stale, RunId};
-use crate::supervisor::{install_stop_handler, ChildEvent, ChildSpec, SpawnOptions, Supervisor};
+use crate::supervisor::{install_stop_handler, ChildEvent, Supervisor};
+
+pub use resources::{resources, ResourceCheck};
+pub use spawn::{build_id, task_spawn_options};
+pub use supervise::{Outage, Supervision};
 
 /// The version of the [`Report`] layout; bumped when a field changes meaning.
 pub const REPORT_VERSION: u32 = 1;
@@ -224,10 +239,56 @@ pub enum LaunchError {
     Spawn(#[from] crate::supervisor::SupervisorError),
 }
 
-/// The program a task process runs, and arguments it gets before `task ...`.
+/// Restarts of tasks that die (real time only: a lockstep run never restarts anything).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Restart {
+    /// The names of the tasks that may be restarted; the death of any other ends the run.
+    pub tasks: Vec<String>,
+    /// Most restarts per task.
+    pub max_restarts: u32,
+    /// Wait before the first restart, doubled for each further one.
+    pub backoff: Duration,
+    /// Longest wait before a restart.
+    pub max_backoff: Duration,
+}
+
+impl Default for Restart {
+    /// No task restartable; 5 restarts, 100 ms doubled up to 2 s, should some be.
+    fn default() -> Restart {
+        Restart {
+            tasks: Vec::new(),
+            max_restarts: 5,
+            backoff: Duration::from_millis(100),
+            max_backoff: Duration::from_secs(2),
+        }
+    }
+}
+
+/// The progress line the supervise loop prints (with [`LaunchOptions::verbose`]): run
+/// time, deadline misses summed over the tasks, the worst status `gauge`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Progress {
+    /// The task whose status block gives the run time (`None`: the furthest task).
+    pub clock: Option<String>,
+    /// What the tasks' [`crate::task::Task::gauge`] measures, for the line.
+    pub gauge: String,
+}
+
+impl Default for Progress {
+    fn default() -> Progress {
+        Progress {
+            clock: None,
+            gauge: "gauge".into(),
+        }
+    }
+}
+
+/// How [`run`] starts and supervises the task processes.
 #[derive(Debug, Clone)]
-pub struct ChildCommand {
-    /// The executable (by default the running one).
+pub struct LaunchOptions {
+    /// The application's name, opening the launcher's lines on stderr (`"NAME: ..."`).
+    pub name: String,
+    /// The executable of the task processes (by default the running one).
     pub program: PathBuf,
     /// Arguments before the `task` subcommand (e.g. a global flag).
     pub leading_args: Vec<String>,
@@ -235,26 +296,88 @@ pub struct ChildCommand {
     pub tag: String,
     /// Real time: how long the children may take to become ready.
     pub startup_timeout: Duration,
-    /// Print a line when the children have started and when they end.
+    /// The setting `startup_timeout` comes from, named in the failure (e.g.
+    /// `graph.startup_timeout_s`).
+    pub startup_timeout_setting: Option<String>,
+    /// A task whose status block has not changed for this long (plus 500 ms) is silent;
+    /// in lockstep at least 15 s. `None`: 1 s, or two status intervals of the slowest task
+    /// if longer.
+    pub watchdog: Option<Duration>,
+    /// Which tasks are restarted when they die, and how.
+    pub restart: Restart,
+    /// Appended to the line announcing that a restartable task went silent (what covers
+    /// for it meanwhile).
+    pub silent_note: String,
+    /// Seconds between resource checks of every process ([`ResourceCheck`]); `None`: none.
+    pub resource_checks: Option<f64>,
+    /// The progress line.
+    pub progress: Progress,
+    /// Hold a PM QoS request for 0 us CPU wake-up latency for the whole run
+    /// ([`crate::rt::request_cpu_latency`]), as cyclictest does.
+    pub cpu_latency: bool,
+    /// How long the children get to write their results after SIGTERM, before SIGKILL.
+    pub teardown_grace: Duration,
+    /// Print the start line, removed leftovers and the progress line.
     pub verbose: bool,
 }
 
-impl ChildCommand {
-    /// The running executable, with tag `tag`, a 10-s start-up timeout, verbose.
-    pub fn current_exe(tag: &str) -> Result<ChildCommand, LaunchError> {
+impl LaunchOptions {
+    /// The running executable for an application called `name` (also the run tag): a
+    /// 10-s start-up timeout, nothing restartable, no resource checks, no PM QoS request,
+    /// 700 ms of teardown grace, verbose.
+    pub fn current_exe(name: &str) -> Result<LaunchOptions, LaunchError> {
         let program = std::env::current_exe().map_err(|source| LaunchError::Io {
             what: "cannot find the running executable",
             path: PathBuf::from("/proc/self/exe"),
             source,
         })?;
-        Ok(ChildCommand {
+        Ok(LaunchOptions {
+            name: name.to_string(),
             program,
             leading_args: Vec::new(),
-            tag: tag.to_string(),
+            tag: name.to_string(),
             startup_timeout: Duration::from_secs(10),
+            startup_timeout_setting: None,
+            watchdog: None,
+            restart: Restart::default(),
+            silent_note: String::new(),
+            resource_checks: None,
+            progress: Progress::default(),
+            cpu_latency: false,
+            teardown_grace: Duration::from_millis(700),
             verbose: true,
         })
     }
+}
+
+/// Everything a launch did, for the application's report.
+#[derive(Debug)]
+pub struct Launched {
+    /// How the graph was stepped.
+    pub mode: Mode,
+    /// How the run ended (a run whose tasks all exited cleanly but one wrote no result
+    /// is [`Ending::Failed`]).
+    pub ending: Ending,
+    /// The tasks of the validated graph, in graph order.
+    pub tasks: Vec<TaskSpec>,
+    /// Their names.
+    pub names: Vec<String>,
+    /// Every task's result (`None` when it wrote none), in graph order.
+    pub results: Vec<Option<TaskResult>>,
+    /// Outages, restarts, pids, resource checks and start-up time.
+    pub supervision: Supervision,
+    /// The epoch T0 (CLOCK_MONOTONIC ns).
+    pub epoch_ns: u64,
+    /// The children's ends reaped at teardown (after SIGTERM, or SIGKILL).
+    pub teardown_events: Vec<ChildEvent>,
+    /// How long the teardown took (ms).
+    pub teardown_ms: f64,
+    /// Wall-clock time from the first spawn to the last child reaped (s).
+    pub wall_s: f64,
+    /// The run's identity (its shared memory and root folder are gone).
+    pub run: RunId,
+    /// The PM QoS request of [`LaunchOptions::cpu_latency`] was granted.
+    pub cpu_latency_granted: bool,
 }
 
 /// Removes the run's shared memory and root folder when dropped, whatever happened.
@@ -277,51 +400,34 @@ fn io_err<'a>(
     }
 }
 
-fn mode_arg(mode: Mode) -> &'static str {
-    match mode {
-        Mode::Realtime => "realtime",
-        Mode::Lockstep => "lockstep",
-    }
-}
-
-/// How task processes are started: [`SpawnOptions::default`] (own process group,
-/// parent-death signal) with glibc's rseq off, as the paper's launcher does (nothing uses
-/// it, and it costs a few us per context switch).
-fn spawn_options(pipe_stdin: bool) -> SpawnOptions {
-    let mut o = SpawnOptions {
-        pipe_stdin,
-        ..SpawnOptions::default()
-    };
-    let current = std::env::var("GLIBC_TUNABLES").unwrap_or_default();
-    if !current.contains("glibc.pthread.rseq") {
-        let v = if current.is_empty() {
-            "glibc.pthread.rseq=0".to_owned()
-        } else {
-            format!("{current}:glibc.pthread.rseq=0")
-        };
-        o.env.push(("GLIBC_TUNABLES".to_owned(), v));
-    }
-    o
+/// The default watchdog: 1 s, or two status intervals of the slowest task if longer.
+fn default_watchdog(graph: &crate::graph::Graph, status_every: u64) -> Duration {
+    let slowest = graph
+        .spec
+        .tasks
+        .iter()
+        .map(|t| t.period_ns)
+        .max()
+        .unwrap_or(0);
+    Duration::from_secs(1).max(Duration::from_nanos(
+        2 * status_every.max(1).saturating_mul(slowest),
+    ))
 }
 
 /// Launches `cfg`'s graph as one process per task in `mode`, with the run folder `out`,
-/// and returns its report (also written to `<out>/report.json`).
+/// and returns what it did, for the application's report.
 ///
-/// `Err` only when nothing was started (a refused graph, a too short lockstep run, an
-/// unwritable folder) or when the report could not be written; a run that started and
-/// failed or was interrupted is `Ok` with that [`Report::outcome`].
-pub fn launch<A: App>(
+/// `Err` only when nothing was started (a refused graph, a too short run, an unwritable
+/// folder, children that could not be spawned); a run that started and failed or was
+/// interrupted is `Ok` with that [`Launched::ending`].
+pub fn run<A: App>(
     cfg: &A::Config,
     mode: Mode,
     out: &Path,
-    cmd: &ChildCommand,
-) -> Result<Report, LaunchError> {
-    // Validate everything before anything starts.
-    let env = BuildEnv {
-        out: Some(out.to_path_buf()),
-        mode: Some(mode),
-    };
-    let (graph, tasks) = app::build::<A>(cfg, &env)?;
+    opts: &LaunchOptions,
+) -> Result<Launched, LaunchError> {
+    // Validate everything before anything starts (built as in-process: no run folder).
+    let (graph, tasks) = app::build::<A>(cfg, &BuildEnv::default())?;
     drop(tasks);
     let o = A::run_options(cfg);
     let ticks = graph.ticks(o.duration_s);
@@ -347,6 +453,7 @@ pub fn launch<A: App>(
         )));
     }
     let names: Vec<String> = graph.spec.tasks.iter().map(|t| t.name.clone()).collect();
+    let who = &opts.name;
 
     // The run folder: the resolved configuration, no results of an earlier run.
     std::fs::create_dir_all(out.join("tasks")).map_err(io_err("cannot create", out))?;
@@ -364,96 +471,161 @@ pub fn launch<A: App>(
 
     let stop = install_stop_handler();
     crate::transport::quiet_iceoryx2_logs();
-    let removed = cleanup_stale(&cmd.tag);
-    if !removed.is_empty() && cmd.verbose {
+    let removed = cleanup_stale(&opts.tag);
+    if !removed.is_empty() && opts.verbose {
         eprintln!(
-            "launch: removed {} leftovers of earlier runs that were killed",
+            "{who}: removed {} leftovers of earlier runs that were killed",
             removed.len()
         );
     }
-    let run = Cleanup(RunId::new_unique(&cmd.tag));
-    std::fs::create_dir_all(&run.0.root).map_err(io_err("cannot create", &run.0.root))?;
+    let run = Cleanup(RunId::new_unique(&opts.tag));
+    // The tasks create it too; doing it here first fails once, with one message, instead of
+    // in every task.
+    std::fs::create_dir_all(&run.0.root)
+        .map_err(io_err("cannot create the run's root folder", &run.0.root))?;
+    // Like cyclictest: keep the CPUs out of deep idle states for the whole run.
+    let pm_qos = match opts.cpu_latency.then(|| crate::rt::request_cpu_latency(0)) {
+        Some(Ok(f)) => Some(f),
+        Some(Err(e)) => {
+            eprintln!("{who}: warning: {e}; wake-ups from idle may be slower");
+            None
+        }
+        None => None,
+    };
 
+    // Real time: the start gate fixes T0 once every process is ready. Lockstep: every
+    // step waits for its inputs, so a fixed allowance does.
     let gated = mode == Mode::Realtime;
-    let epoch_ns = now_ns() + 200_000_000 + 20_000_000 * names.len() as u64;
-    let specs: Vec<ChildSpec> = names
-        .iter()
-        .map(|n| {
-            let mut args = cmd.leading_args.clone();
-            args.extend(
-                [
-                    "task",
-                    "--name",
-                    n,
-                    "--config",
-                    &cfg_path.display().to_string(),
-                    "--prefix",
-                    &run.0.prefix,
-                    "--root",
-                    &run.0.root.display().to_string(),
-                    "--epoch-ns",
-                    &epoch_ns.to_string(),
-                    "--mode",
-                    mode_arg(mode),
-                    "--out",
-                    &out.display().to_string(),
-                ]
-                .map(String::from),
-            );
-            if gated {
-                args.push("--start-gate".into());
-            }
-            ChildSpec::new(n.clone(), cmd.program.clone(), args)
-        })
-        .collect();
+    let mut epoch_ns = now_ns() + (400 + 40 * names.len() as u64) * 1_000_000;
     let started = Instant::now();
-    let mut sup = Supervisor::spawn_with(specs, &spawn_options(gated))?;
-    if cmd.verbose {
+    let mut specs = spawn::child_specs(opts, &names, mode, &cfg_path, out, &run.0, epoch_ns);
+    let mut first = specs.clone();
+    let mut spawn_options = task_spawn_options();
+    if gated {
+        for s in &mut first {
+            s.args.push("--start-gate".into());
+        }
+        spawn_options.pipe_stdin = true;
+    }
+    let mut sup = Supervisor::spawn_with(first, &spawn_options)?;
+    let mut gate = spawn::Gate::default();
+    if gated {
+        gate = spawn::open_gate(&mut sup, &run.0, &names, opts, stop);
+        epoch_ns = gate.epoch_ns;
+        // Restarts join at the epoch the gate fixed.
+        for s in &mut specs {
+            spawn::set_epoch_arg(s, epoch_ns);
+        }
+    }
+    let pids = sup.pids();
+    if opts.verbose {
         eprintln!(
-            "launch: {} task processes ({}), run prefix {}, output {}",
-            names.len(),
-            mode_arg(mode),
+            "{who}: {} processes ({} mode), run prefix {}, output {}",
+            pids.len(),
+            if gated { "real-time" } else { "lockstep" },
             run.0.prefix,
             out.display()
         );
     }
-
-    let mut early = Vec::new();
-    let mut ending = None;
-    let mut startup_s = None;
-    let mut epoch = epoch_ns;
-    if gated {
-        let g = open_gate(&mut sup, &run.0, &names, cmd.startup_timeout, stop);
-        early = g.early;
-        ending = g.failure;
-        startup_s = Some(g.startup_s);
-        epoch = g.epoch_ns;
-    }
-    let ending = match ending {
-        Some(e) => e,
-        None => supervise(&mut sup, &names, mode, epoch, o.duration_s, stop, early),
+    let mut sv = Supervision {
+        pids,
+        startup_s: gate.startup_s,
+        ..Default::default()
     };
-    // Children write their results on the way out: a grace period, then SIGKILL.
-    let _ = sup.terminate_all(Duration::from_millis(700));
+    let watchdog = opts
+        .watchdog
+        .unwrap_or_else(|| default_watchdog(&graph, o.status_every));
+    let plan = supervise::Plan {
+        names: &names,
+        restartable: names
+            .iter()
+            .map(|n| gated && opts.restart.tasks.contains(n))
+            .collect(),
+        mode,
+        epoch_ns,
+        duration_s: o.duration_s,
+        tick_s: graph.spec.tick_ns as f64 * 1e-9,
+        // Lockstep tasks may legitimately wait on a loaded machine; a dead one is noticed
+        // by its exit, a stuck one by its own 10 s input timeout.
+        watchdog: match mode {
+            Mode::Realtime => watchdog,
+            Mode::Lockstep => watchdog.max(Duration::from_secs(15)),
+        },
+        specs: &specs,
+        out,
+        opts,
+    };
+    let ending = match gate.failure.take() {
+        Some(e) => e,
+        None => supervise::supervise(
+            &mut sup,
+            &run.0,
+            &plan,
+            stop,
+            &mut sv,
+            std::mem::take(&mut gate.early),
+        ),
+    };
+    // Children write their results on the way out: the grace period, then SIGKILL.
+    let stopping = Instant::now();
+    let teardown_events = sup.terminate_all(opts.teardown_grace);
+    let teardown_ms = stopping.elapsed().as_secs_f64() * 1e3;
     drop(sup);
     let wall_s = started.elapsed().as_secs_f64();
+    let cpu_latency_granted = pm_qos.is_some();
+    drop(pm_qos);
     let id = run.0.clone();
-    drop(run); // the shared memory and root folder go now, before the report is read
+    drop(run); // the shared memory and root folder go now, before the results are read
     let left = id.leftovers();
     if !left.is_empty() {
-        eprintln!("launch: warning: could not remove {left:?}");
+        eprintln!("{who}: warning: could not remove {left:?}");
     }
-    let prefix = id.prefix;
 
-    let results: Vec<Option<TaskResult>> = names
-        .iter()
-        .map(|n| app::read_config::<TaskResult>(&app::result_path(out, n)).ok())
-        .collect();
+    let results = read_results(out, &names);
     let mut ending = ending;
     if ending.is_completed() {
         if let Some(i) = results.iter().position(|r| r.is_none()) {
             ending = Ending::Failed(format!("task {} wrote no result", names[i]));
-        } else if let Some(r) = results.iter().flatten().find(|r| !r.completed) {
+        }
+    }
+    Ok(Launched {
+        mode,
+        ending,
+        tasks: graph.spec.tasks.clone(),
+        names,
+        results,
+        supervision: sv,
+        epoch_ns,
+        teardown_events,
+        teardown_ms,
+        wall_s,
+        run: id,
+        cpu_latency_granted,
+    })
+}
+
+/// Every task's `<out>/tasks/<name>.json`, in the order of `names` (`None`: none, or not
+/// readable).
+pub fn read_results(out: &Path, names: &[String]) -> Vec<Option<TaskResult>> {
+    names
+        .iter()
+        .map(|n| app::read_config::<TaskResult>(&app::result_path(out, n)).ok())
+        .collect()
+}
+
+/// Launches `cfg`'s graph ([`run`]) and writes the runtime's plain report,
+/// `<out>/report.json` ([`Report`]); a completed run in which a task did not complete is
+/// failed.
+pub fn launch<A: App>(
+    cfg: &A::Config,
+    mode: Mode,
+    out: &Path,
+    opts: &LaunchOptions,
+) -> Result<Report, LaunchError> {
+    let l = run::<A>(cfg, mode, out, opts)?;
+    let mut ending = l.ending;
+    if ending.is_completed() {
+        if let Some(r) = l.results.iter().flatten().find(|r| !r.completed) {
             ending = Ending::Failed(format!(
                 "task {} did not complete: {}",
                 r.name,
@@ -461,26 +633,26 @@ pub fn launch<A: App>(
             ));
         }
     }
-    let digests: Option<Vec<u64>> = results
+    let digests: Option<Vec<u64>> = l
+        .results
         .iter()
         .map(|r| r.as_ref().map(|r| r.digest))
         .collect();
-    let rows = graph
-        .spec
+    let rows = l
         .tasks
         .iter()
-        .zip(results)
+        .zip(l.results)
         .map(|(t, r)| row(t, r))
         .collect();
     let report = Report {
         version: REPORT_VERSION,
         mode,
         outcome: ending,
-        duration_s: o.duration_s,
-        wall_s,
-        startup_s,
+        duration_s: A::run_options(cfg).duration_s,
+        wall_s: l.wall_s,
+        startup_s: l.supervision.startup_s,
         output_digest: digests.map(|d| combine(&d)),
-        prefix,
+        prefix: l.run.prefix,
         tasks: rows,
     };
     let path = out.join(REPORT_FILE);
@@ -492,7 +664,7 @@ pub fn launch<A: App>(
     Ok(report)
 }
 
-fn row(t: &crate::graph::TaskSpec, r: Option<TaskResult>) -> TaskRow {
+fn row(t: &TaskSpec, r: Option<TaskResult>) -> TaskRow {
     let mut row = TaskRow {
         name: t.name.clone(),
         kind: t.kind.clone(),
@@ -531,110 +703,4 @@ fn row(t: &crate::graph::TaskSpec, r: Option<TaskResult>) -> TaskRow {
         row.extras = r.extras;
     }
     row
-}
-
-struct Gate {
-    epoch_ns: u64,
-    startup_s: f64,
-    early: Vec<ChildEvent>,
-    failure: Option<Ending>,
-}
-
-/// Waits until every task announced readiness (or one ended, or the time ran out, or a
-/// stop was requested), then fixes the epoch 50 ms + 2 ms per task from now and sends it
-/// to every task (closing their stdin, so that a task left waiting reads end-of-file).
-fn open_gate(
-    sup: &mut Supervisor,
-    run: &RunId,
-    names: &[String],
-    timeout: Duration,
-    stop: &AtomicBool,
-) -> Gate {
-    let spawned = Instant::now();
-    let mut early = Vec::new();
-    let mut failure = None;
-    loop {
-        let waiting = crate::gate::not_ready(&run.root, names.iter().map(String::as_str));
-        if waiting.is_empty() {
-            break;
-        }
-        if stop.load(Ordering::Relaxed) {
-            failure = Some(Ending::Interrupted);
-            break;
-        }
-        early.extend(sup.poll());
-        if !early.is_empty() {
-            break; // the supervise loop reports it
-        }
-        if spawned.elapsed() > timeout {
-            failure = Some(Ending::Failed(format!(
-                "not ready within {} s of being started: {}",
-                timeout.as_secs_f64(),
-                waiting.join(", ")
-            )));
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    let startup_s = spawned.elapsed().as_secs_f64();
-    let epoch_ns = now_ns() + (50 + 2 * names.len() as u64) * 1_000_000;
-    for n in names {
-        if let Some(mut stdin) = sup.take_stdin(n) {
-            if failure.is_none() {
-                let _ = crate::gate::send_epoch(&mut stdin, epoch_ns);
-            }
-        }
-    }
-    Gate {
-        epoch_ns,
-        startup_s,
-        early,
-        failure,
-    }
-}
-
-/// Waits for every child: the first one that fails ends the run, as does a stop request
-/// or a run that overstays its end (real time: by 10 s).
-fn supervise(
-    sup: &mut Supervisor,
-    names: &[String],
-    mode: Mode,
-    epoch_ns: u64,
-    duration_s: f64,
-    stop: &AtomicBool,
-    mut early: Vec<ChildEvent>,
-) -> Ending {
-    let slack_s = match mode {
-        Mode::Realtime => 10.0,
-        Mode::Lockstep => 600.0 + 100.0 * duration_s,
-    };
-    let end_ns = epoch_ns + ((duration_s + slack_s) * 1e9) as u64;
-    let mut exited = 0;
-    loop {
-        let mut events = std::mem::take(&mut early);
-        events.extend(sup.poll());
-        for ev in events {
-            match ev {
-                e if e.success() => exited += 1,
-                ChildEvent::Exited { name, code } => {
-                    return Ending::Failed(format!("task {name} exited with code {code}"))
-                }
-                ChildEvent::Signaled { name, signal } => {
-                    return Ending::Failed(format!("task {name} was killed by signal {signal}"))
-                }
-            }
-        }
-        if exited == names.len() {
-            return Ending::Completed;
-        }
-        if stop.load(Ordering::Relaxed) {
-            return Ending::Interrupted;
-        }
-        if now_ns() > end_ns {
-            return Ending::Failed(format!(
-                "the run did not end within {slack_s:.0} s of its planned end"
-            ));
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }

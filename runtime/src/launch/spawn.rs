@@ -1,0 +1,176 @@
+//! Starting the task processes: their command lines, how they are spawned, and the start
+//! gate that fixes the common epoch once every one of them is ready.
+
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use crate::clock::now_ns;
+use crate::exec::process::Mode;
+use crate::run::RunId;
+use crate::supervisor::{ChildEvent, ChildSpec, SpawnOptions, Supervisor};
+
+use super::{Ending, LaunchOptions};
+
+/// The `--mode` argument of a task process.
+pub(super) fn mode_arg(mode: Mode) -> &'static str {
+    match mode {
+        Mode::Realtime => "realtime",
+        Mode::Lockstep => "lockstep",
+    }
+}
+
+/// The command line of every task: `[leading args] task --name N --config C --prefix P
+/// --root R --epoch-ns E --mode M --out O` (without `--start-gate`, which only the first
+/// start gets, nor `--join`/`--resume`, which only restarts get).
+pub(super) fn child_specs(
+    o: &LaunchOptions,
+    names: &[String],
+    mode: Mode,
+    cfg_path: &Path,
+    out: &Path,
+    run: &RunId,
+    epoch_ns: u64,
+) -> Vec<ChildSpec> {
+    names
+        .iter()
+        .map(|n| {
+            let mut args = o.leading_args.clone();
+            args.extend(
+                [
+                    "task",
+                    "--name",
+                    n,
+                    "--config",
+                    &cfg_path.display().to_string(),
+                    "--prefix",
+                    &run.prefix,
+                    "--root",
+                    &run.root.display().to_string(),
+                    "--epoch-ns",
+                    &epoch_ns.to_string(),
+                    "--mode",
+                    mode_arg(mode),
+                    "--out",
+                    &out.display().to_string(),
+                ]
+                .map(String::from),
+            );
+            ChildSpec::new(n.clone(), o.program.clone(), args)
+        })
+        .collect()
+}
+
+/// Sets a task command line's `--epoch-ns` value (restarts join at the gate's epoch).
+pub(super) fn set_epoch_arg(spec: &mut ChildSpec, epoch_ns: u64) {
+    if let Some(i) = spec.args.iter().position(|a| a == "--epoch-ns") {
+        if let Some(v) = spec.args.get_mut(i + 1) {
+            *v = epoch_ns.to_string();
+        }
+    }
+}
+
+/// How task processes are started: [`SpawnOptions::default`] (own process group,
+/// parent-death signal), and glibc's restartable sequences (rseq) off
+/// (`GLIBC_TUNABLES=glibc.pthread.rseq=0`, appended to any tunables of the launcher's
+/// environment unless they set rseq themselves). Nothing in the runtime uses rseq, and
+/// with it registered the kernel updates every process's rseq area on each return to user
+/// space after a switch: a lockstep step of the paper's graph, 12 switches, measured
+/// 1-4 us (5-8 %) faster without (docs/BENCHMARKS.md).
+pub fn task_spawn_options() -> SpawnOptions {
+    let mut o = SpawnOptions::default();
+    let current = std::env::var("GLIBC_TUNABLES").unwrap_or_default();
+    if !current.contains("glibc.pthread.rseq") {
+        let v = if current.is_empty() {
+            "glibc.pthread.rseq=0".to_owned()
+        } else {
+            format!("{current}:glibc.pthread.rseq=0")
+        };
+        o.env.push(("GLIBC_TUNABLES".to_owned(), v));
+    }
+    o
+}
+
+/// A fingerprint of the running executable (FNV-1a 64 of its bytes, hex), so that a
+/// replay can tell whether a run was recorded by the same build; `None` if the executable
+/// cannot be read.
+pub fn build_id() -> Option<String> {
+    let exe = std::env::current_exe().ok()?;
+    let bytes = std::fs::read(exe).ok()?;
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    Some(format!("{h:016x}"))
+}
+
+/// What the start gate gave: the epoch, how long start-up took, children that ended
+/// before it opened (handed on to the supervise loop), or why the run cannot start.
+#[derive(Debug, Default)]
+pub(super) struct Gate {
+    pub epoch_ns: u64,
+    pub startup_s: Option<f64>,
+    pub early: Vec<ChildEvent>,
+    pub failure: Option<Ending>,
+}
+
+/// Waits until every task announced readiness (or one ended, or the time ran out, or a
+/// stop was requested), then fixes T0 a margin from now (50 ms + 2 ms per task: the
+/// tasks only have to wake and start their timers) and sends it to every task.
+pub(super) fn open_gate(
+    sup: &mut Supervisor,
+    run: &RunId,
+    names: &[String],
+    o: &LaunchOptions,
+    stop: &AtomicBool,
+) -> Gate {
+    let spawned = Instant::now();
+    let mut gate = Gate::default();
+    loop {
+        let waiting = crate::gate::not_ready(&run.root, names.iter().map(String::as_str));
+        if waiting.is_empty() {
+            break;
+        }
+        if stop.load(Ordering::Relaxed) {
+            gate.failure = Some(Ending::Interrupted);
+            break;
+        }
+        gate.early.extend(sup.poll());
+        if !gate.early.is_empty() {
+            // The supervise loop reports (or restarts) it; the others start as planned.
+            break;
+        }
+        if spawned.elapsed() > o.startup_timeout {
+            let within = match &o.startup_timeout_setting {
+                Some(s) => format!("{s} = {} s", o.startup_timeout.as_secs_f64()),
+                None => format!("{} s", o.startup_timeout.as_secs_f64()),
+            };
+            gate.failure = Some(Ending::Failed(format!(
+                "{} not ready (ports open) within {within} of being started: {}",
+                if waiting.len() == 1 {
+                    "a task was"
+                } else {
+                    "tasks were"
+                },
+                waiting.join(", ")
+            )));
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    gate.startup_s = Some(spawned.elapsed().as_secs_f64());
+    let margin = Duration::from_millis(50 + 2 * names.len() as u64);
+    gate.epoch_ns = now_ns() + margin.as_nanos() as u64;
+    for name in names {
+        if let Some(mut stdin) = sup.take_stdin(name) {
+            if gate.failure.is_none() {
+                // A task that died meanwhile shows in the supervise loop; EPIPE is moot.
+                let _ = crate::gate::send_epoch(&mut stdin, gate.epoch_ns);
+            }
+            // Dropped: closed. Without an epoch a waiting task reads end-of-file and
+            // leaves with an error at once, instead of waiting for SIGKILL.
+        }
+    }
+    gate
+}
