@@ -100,8 +100,7 @@ impl Message for DisturbanceBlock {
     }
     fn digest(&self, d: &mut flotilla_runtime::block::Digest) {
         d.header(&self.header);
-        d.value(&self.vessel);
-        d.value(&self.tau_d_hat);
+        d.value(&(self.vessel as u64, self.tau_d_hat));
     }
 }
 

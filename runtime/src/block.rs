@@ -339,11 +339,15 @@ impl Digest {
         self.bytes(b);
     }
 
-    /// Feeds a header without its clock stamps.
+    /// Feeds a header without its clock stamps (one piece).
     #[inline]
     pub fn header(&mut self, h: &Header) {
-        self.value(&[h.seq, h.step, h.t.to_bits()]);
-        self.value(&[h.source, h.flags]);
+        self.value(&[
+            h.seq,
+            h.step,
+            h.t.to_bits(),
+            ((h.source as u64) << 32) | h.flags as u64,
+        ]);
     }
 
     /// Feeds a whole block except the two clock stamps of its header.

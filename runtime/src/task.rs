@@ -209,6 +209,9 @@ pub trait AnyTask: Send {
     fn safe_any(&self, out: &mut dyn Any);
     /// Feeds `out` into `d`.
     fn digest_any(&self, out: &dyn Any, d: &mut Digest);
+    /// Stamps `out`'s header (`seq`, `step`, `source`, no clock stamps) and feeds it into
+    /// `d`: the in-process executor's publication, in one call.
+    fn stamp_digest_any(&self, out: &mut dyn Any, seq: u64, step: u64, source: u32, d: &mut Digest);
     /// Copies one output block into another (both of the task's output type).
     fn copy_any(&self, from: &dyn Any, to: &mut dyn Any);
     /// The header of `out`.
@@ -270,6 +273,25 @@ impl<T: Task> AnyTask for Erased<T> {
     #[inline]
     fn digest_any(&self, out: &dyn Any, d: &mut Digest) {
         if let Some(o) = out.downcast_ref::<T::Output>() {
+            o.digest(d);
+        }
+    }
+    #[inline]
+    fn stamp_digest_any(
+        &self,
+        out: &mut dyn Any,
+        seq: u64,
+        step: u64,
+        source: u32,
+        d: &mut Digest,
+    ) {
+        if let Some(o) = out.downcast_mut::<T::Output>() {
+            let h = o.header_mut();
+            h.seq = seq;
+            h.step = step;
+            h.source = source;
+            h.publish_ns = 0;
+            h.sample_ns = 0;
             o.digest(d);
         }
     }

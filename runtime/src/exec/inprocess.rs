@@ -109,28 +109,39 @@ pub fn run(
         .iter()
         .map(|t| t.period_ns as f64 * 1e-9)
         .collect();
+    // Plain inputs per task (a task steps once each has a sample), and each task's next
+    // release and release index: counters, not a division per task and tick.
+    let plain: Vec<Vec<bool>> = graph
+        .inputs
+        .iter()
+        .map(|v| v.iter().map(|i| !i.delay).collect())
+        .collect();
+    let mut next = vec![0u64; n];
+    let mut k = vec![0u64; n];
     for t in tasks.iter_mut() {
         t.on_start();
     }
     let start = Instant::now();
     for tick in 0..ticks {
         for &i in &graph.order {
-            if !graph.released(i, tick) {
+            if next[i] != tick {
                 continue;
             }
+            next[i] += graph.period_ticks[i];
             let ctx = StepContext {
                 tick,
-                k: tick / graph.period_ticks[i],
+                k: k[i],
                 t: tick as f64 * tick_s,
                 period_s: period_s[i],
                 clock: Clock::Logical,
             };
+            k[i] += 1;
             let mut absent = false;
             for (j, &p) in producers[i].iter().enumerate() {
                 let seq = if published[p] { pubs[p] - 1 } else { u64::MAX };
                 fresh[i][j] = seq != seen[i][j];
                 seen[i][j] = seq;
-                absent |= !published[p] && !graph.inputs[i][j].delay;
+                absent |= !published[p] && plain[i][j];
             }
             if absent {
                 // As in every executor: a task steps once each plain input has a sample.
@@ -173,13 +184,7 @@ pub fn run(
                 }
             };
             if publish {
-                let h = task.header_mut_any(&mut *mine);
-                h.seq = pubs[i];
-                h.step = tick;
-                h.source = i as u32;
-                h.publish_ns = 0;
-                h.sample_ns = 0;
-                task.digest_any(&*mine, &mut digests[i]);
+                task.stamp_digest_any(&mut *mine, pubs[i], tick, i as u32, &mut digests[i]);
                 pubs[i] += 1;
                 published[i] = true;
             }
