@@ -287,36 +287,9 @@ pub struct FaultConfig {
     pub slow_start_ms: u64,
 }
 
-/// Timing injection in the real-time executor, for the controllers it names.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct InjectConfig {
-    /// Controllers affected: `controller` (all) or names such as `controller.2`.
-    pub tasks: Vec<String>,
-    /// Probability per cycle of an extra delay before publishing.
-    pub delay_prob: f64,
-    /// Length of that delay (us).
-    pub delay_us: f64,
-    /// Probability per cycle that the command is not published at all.
-    pub drop_prob: f64,
-    /// Constant transport delay: publish the command computed this many cycles earlier.
-    pub transport_delay_cycles: u32,
-    /// Probability per cycle of a stall: the task freezes for `stall_cycles` cycles.
-    pub stall_prob: f64,
-    /// Length of a stall (cycles).
-    pub stall_cycles: u32,
-    /// Seed of the random choices.
-    pub seed: u64,
-}
-
-impl InjectConfig {
-    /// Whether the injection applies to the task named `name`.
-    pub fn applies_to(&self, name: &str) -> bool {
-        self.tasks
-            .iter()
-            .any(|t| t == name || (t == "controller" && name.starts_with("controller.")))
-    }
-}
+/// Timing injection in the real-time executor (`[inject]`): the runtime's fault model,
+/// for the tasks it names (`controller` names every controller).
+pub type InjectConfig = flotilla_runtime::exec::inject::Injection;
 
 /// The whole configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -12,7 +12,6 @@
 //! | `recorder` | recorder | `plant`, `sensor`, every `disturbance/<i>`, every `command/<i>` | `recorder` |
 
 use flotilla_runtime::app::{App, BuildEnv, RunOptions};
-use flotilla_runtime::exec::inject::Injection;
 use flotilla_runtime::exec::process::Mode;
 use flotilla_runtime::graph::{Edge, GraphSpec, TaskSpec};
 use flotilla_runtime::task::{boxed, AnyTask};
@@ -168,27 +167,7 @@ impl App for Paper {
             LockstepWake::Semaphore => Wake::Semaphore,
             LockstepWake::Iceoryx2 => Wake::Iceoryx2,
         };
-        let inj = &cfg.inject;
-        o.inject = vec![Injection {
-            tasks: inj
-                .tasks
-                .iter()
-                .map(|t| {
-                    if t == "controller" {
-                        "controller.*".into()
-                    } else {
-                        t.clone()
-                    }
-                })
-                .collect(),
-            delay_prob: inj.delay_prob,
-            delay_us: inj.delay_us,
-            drop_prob: inj.drop_prob,
-            transport_delay_cycles: inj.transport_delay_cycles,
-            stall_prob: inj.stall_prob,
-            stall_cycles: inj.stall_cycles,
-            seed: inj.seed,
-        }];
+        o.inject = vec![cfg.inject.clone()];
         o.inject.extend(cfg.study.inject.iter().cloned());
         o.slow_start = cfg
             .faults

@@ -4,11 +4,12 @@
 
 use serde::{Deserialize, Serialize};
 
-/// A fault model for the tasks named in `tasks`.
+/// A fault model for the tasks named in `tasks` (off by default).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Injection {
-    /// Tasks it applies to (by name, or a kind followed by `*`, e.g. `controller.*`).
+    /// Tasks it applies to: by name (`controller.2`), or by the prefix before an index
+    /// (`controller` and `controller.*` both name every `controller.<i>`).
     pub tasks: Vec<String>,
     /// Probability of an extra delay before a release's publication (real time only).
     pub delay_prob: f64,
@@ -45,9 +46,11 @@ impl Injection {
     /// Whether the model applies to task `name`.
     pub fn applies_to(&self, name: &str) -> bool {
         self.tasks.iter().any(|t| {
+            let kind = t.strip_suffix(".*").unwrap_or(t);
             t == name
-                || t.strip_suffix('*')
-                    .is_some_and(|prefix| name.starts_with(prefix))
+                || name
+                    .strip_prefix(kind)
+                    .is_some_and(|rest| rest.starts_with('.'))
         })
     }
 
@@ -153,5 +156,25 @@ impl Injector {
         }
         self.hits += (d.stalled || d.dropped || d.freeze_cycles > 0) as u64;
         d
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_kind_names_its_instances_and_a_name_only_itself() {
+        let m = |t: &[&str]| Injection {
+            tasks: t.iter().map(|s| s.to_string()).collect(),
+            ..Injection::default()
+        };
+        assert!(m(&["controller"]).applies_to("controller.3"));
+        assert!(m(&["controller.*"]).applies_to("controller.3"));
+        assert!(m(&["controller.2"]).applies_to("controller.2"));
+        assert!(!m(&["controller.2"]).applies_to("controller.3"));
+        assert!(!m(&["controller"]).applies_to("controllers.1"));
+        assert!(!m(&["controller"]).applies_to("observer.1"));
+        assert!(!m(&[]).applies_to("controller.0"));
     }
 }
