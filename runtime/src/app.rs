@@ -468,7 +468,6 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
                     },
                     rt: rts[me].clone(),
                     inject: &o.inject,
-                    timing_log_records: log_records,
                     shared_wake: o.wake == Wake::Futex,
                     status_every: o.status_every,
                     out: collected,

@@ -154,8 +154,6 @@ pub struct ProcessEnv<'a> {
     pub rt: RtRequest,
     /// Timing faults (the first model that names this task applies).
     pub inject: &'a [Injection],
-    /// Real time: cycles of timing log to keep (0: off).
-    pub timing_log_records: usize,
     /// Lockstep: tasks of one kind share one wake-up word.
     pub shared_wake: bool,
     /// Publish the status block every this many cycles.
