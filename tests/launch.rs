@@ -468,6 +468,10 @@ fn a_task_slow_to_start_delays_t0_instead_of_starting_late() {
 
 #[test]
 fn a_task_never_ready_fails_the_run_naming_it_and_leaves_nothing() {
+    // It starts a real-time graph too: twelve tasks get ready (mlockall, SCHED_FIFO) and
+    // wait at the gate. Beside it, the short launch's controllers lost ~100 releases in 3
+    // of about 6 suite runs (suspected cause, not proven); with the slot, 0 of 2.
+    let _graph = graph_slot();
     let d = TmpDir::new("neverready");
     let cfg = paper_with(
         d.path(),
