@@ -110,7 +110,8 @@ pub struct GraphTasks {
     pub observer: TaskTiming,
     /// Each controller.
     pub controller: TaskTiming,
-    /// The recorder (trajectory.csv and the control metrics; last in every tick).
+    /// The recorder (trajectory.csv and the control metrics): a drain task, fed every
+    /// sample off the real-time path, every 10 ms in real time.
     pub recorder: TaskTiming,
 }
 
@@ -134,7 +135,8 @@ impl Default for GraphTasks {
             sensor: t(100.0, 0.0, 0, 79),
             observer: skip(t(200.0, 40.0, 1, 78)),
             controller: skip(t(450.0, 60.0, 1, 77)),
-            recorder: skip(t(0.0, 0.0, 0, 70)),
+            // The recorder drains its rings off the real-time path: SCHED_OTHER, not pinned.
+            recorder: TaskTiming::default(),
         }
     }
 }

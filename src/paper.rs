@@ -54,10 +54,14 @@ impl Config {
                 Some(c) if g.spread_vessels && per_vessel => Some((c + i) % cpus),
                 c => c,
             };
-            let period_ns = t
-                .period_us
-                .map(|p| (p * 1e3).round() as u64)
-                .unwrap_or(tick_ns);
+            let period_ns = if kind == "recorder" {
+                // The recorder's period is how often it drains its rings: 10 ms.
+                tick_ns * (10_000_000 / tick_ns).max(1)
+            } else {
+                t.period_us
+                    .map(|p| (p * 1e3).round() as u64)
+                    .unwrap_or(tick_ns)
+            };
             TaskSpec {
                 name: task_name(kind, i),
                 kind: kind.into(),
@@ -70,6 +74,8 @@ impl Config {
                 priority: t.priority,
                 inputs,
                 output: topic(kind, i),
+                // The recorder takes every sample, off the real-time path.
+                drain: kind == "recorder",
             }
         };
         let tt = &g.tasks;

@@ -18,7 +18,7 @@ use crate::config::Config;
 /// Column names of trajectory.csv, in order.
 pub const CSV_HEADER: &str = "t,vessel,x,y,psi,u,v,r,x_d,y_d,psi_d,z_x,z_y,z_psi,lo_x,hi_x,lo_y,hi_y,lo_psi,hi_psi,tau_u,tau_v,tau_r,taud_u,taud_v,taud_r,taud_hat_u,taud_hat_v,taud_hat_r,u_hat,v_hat,r_hat,theta_u,theta_v,theta_r";
 
-/// One trajectory.csv row, kept in memory by a buffered recorder.
+/// One trajectory.csv row.
 #[derive(Debug, Clone, Copy)]
 struct Row {
     t: f64,
@@ -27,19 +27,17 @@ struct Row {
     v: [f64; 33],
 }
 
-/// Largest number of rows a buffered recorder keeps (about 270 MB); later rows are
-/// dropped and counted, never silently lost.
-pub const MAX_BUFFERED_ROWS: usize = 1_000_000;
+/// Recorded steps between two flushes of trajectory.csv to the file (1 s at the
+/// paper's 1-ms step): what a run killed at any moment loses at most.
+pub const FLUSH_EVERY_STEPS: u64 = 1000;
 
-/// Accumulates metrics and writes rows, either streaming (in-process executors) or into a
-/// preallocated buffer written at the end (process-graph executors: no I/O in the cycle).
+/// Accumulates metrics and streams rows to trajectory.csv. In the process graph it runs
+/// in the recorder, a drain task off the real-time path, so its I/O delays no task.
 pub struct Recorder {
     every: u64,
     csv: Option<BufWriter<File>>,
-    buffered: bool,
-    rows: Vec<Row>,
-    /// Rows that did not fit in the buffer.
-    pub dropped_rows: u64,
+    /// Steps recorded since the last flush.
+    unflushed: u64,
     accs: Vec<Accumulator>,
     t_ix: Vec<Option<f64>>,
     /// t_ix is computed from the first recorded step.
@@ -55,17 +53,6 @@ fn v3(a: &[f64; 3]) -> V3 {
 impl Recorder {
     /// A streaming recorder; rows go to `dir/trajectory.csv` when `dir` is given.
     pub fn new(cfg: &Config, dir: Option<&Path>, every: u64) -> Result<Self> {
-        Self::with_buffer(cfg, dir, every, 0)
-    }
-
-    /// A recorder that keeps up to `capacity` rows in memory (preallocated) and writes them
-    /// in [`Recorder::finish`]; `capacity` 0 means streaming.
-    pub fn with_buffer(
-        cfg: &Config,
-        dir: Option<&Path>,
-        every: u64,
-        capacity: usize,
-    ) -> Result<Self> {
         let csv = match dir {
             Some(d) => {
                 let path = d.join("trajectory.csv");
@@ -77,13 +64,10 @@ impl Recorder {
             }
             None => None,
         };
-        let capacity = capacity.min(MAX_BUFFERED_ROWS);
         Ok(Self {
             every: every.max(1),
             csv,
-            buffered: capacity > 0,
-            rows: Vec::with_capacity(capacity),
-            dropped_rows: 0,
+            unflushed: 0,
             accs: (0..cfg.vessels.len())
                 .map(|_| Accumulator::new(&cfg.metrics))
                 .collect(),
@@ -176,27 +160,25 @@ impl Recorder {
                 for a in [&c.tau, &p.tau_d, &d.tau_d_hat, &s.nu_hat, &c.theta_norm] {
                     put(a);
                 }
-                if !self.buffered {
-                    if let Some(w) = self.csv.as_mut() {
-                        write_row(w, &row)?;
-                    }
-                } else if self.rows.len() < self.rows.capacity() {
-                    self.rows.push(row);
-                } else {
-                    self.dropped_rows += 1;
+                if let Some(w) = self.csv.as_mut() {
+                    write_row(w, &row)?;
                 }
             }
         }
         self.t_ix_done = true;
+        self.unflushed += 1;
+        if self.unflushed >= FLUSH_EVERY_STEPS {
+            self.unflushed = 0;
+            if let Some(w) = self.csv.as_mut() {
+                w.flush()?;
+            }
+        }
         Ok(())
     }
 
     /// Flushes the CSV and returns per-vessel and fleet metrics.
     pub fn finish(mut self) -> Result<(Vec<ControlMetrics>, ControlMetrics)> {
         if let Some(w) = self.csv.as_mut() {
-            for row in &self.rows {
-                write_row(w, row)?;
-            }
             w.flush()?;
         }
         let per: Vec<ControlMetrics> = self
@@ -236,17 +218,19 @@ pub struct RecorderResult {
     pub vessels: Vec<ControlMetrics>,
     /// Fleet aggregate.
     pub fleet: ControlMetrics,
-    /// Trajectory rows that did not fit in the buffer.
+    /// Trajectory rows lost (always 0: rows stream to the file; samples the recorder's
+    /// rings overwrote are the task's `lost_inputs`). Kept for the report format.
     pub dropped_rows: u64,
     /// The first error writing trajectory.csv, if any.
     pub error: Option<String>,
 }
 
-/// The recorder as a task of the graph: last in every tick, it reads the plant, sensor,
-/// disturbance and command blocks of the tick and feeds [`Recorder`]. In-process it
-/// streams `trajectory.csv`; in the process graph it buffers the rows (no I/O in the
-/// cycle) and writes them when it stops. In real time it records each new plant block
-/// once, with the interval since the previous one.
+/// The recorder as a task of the graph: a drain task
+/// ([`flotilla_runtime::graph::TaskSpec::drain`]), stepped after every tick with that
+/// tick's plant, sensor, disturbance and command blocks, which feed [`Recorder`]. It
+/// records each plant block once; in real time with the interval since the previous one.
+/// It streams `trajectory.csv` in every executor (off the real-time path in the process
+/// graph).
 pub struct RecorderTask {
     rec: Option<Recorder>,
     n: usize,
@@ -263,22 +247,11 @@ impl RecorderTask {
     /// The recorder of `cfg`, writing into `env.out` when given.
     pub fn new(cfg: &Config, env: &flotilla_runtime::app::BuildEnv) -> Result<Self> {
         let n = cfg.vessels.len();
-        let buffered = env.mode.is_some();
-        let rows = if buffered {
-            (cfg.steps() / cfg.record_every.max(1) + 2) as usize * n
-        } else {
-            0
-        };
         Ok(Self {
-            rec: Some(Recorder::with_buffer(
-                cfg,
-                env.out.as_deref(),
-                cfg.record_every,
-                rows,
-            )?),
+            rec: Some(Recorder::new(cfg, env.out.as_deref(), cfg.record_every)?),
             n,
             h: cfg.step,
-            gauge_on: buffered,
+            gauge_on: env.mode.is_some(),
             last_t: 0.0,
             worst: 0.0,
             error: None,
@@ -317,7 +290,7 @@ impl flotilla_runtime::task::Task for RecorderTask {
             .expect("a plain input is present");
         out.header.t = plant.header.t;
         let realtime = matches!(ctx.clock, flotilla_runtime::task::Clock::Wall { .. });
-        if realtime && !inputs.fresh(0) {
+        if !inputs.fresh(0) {
             return; // the same plant block again: recorded already
         }
         let n = self.n;
@@ -353,7 +326,7 @@ impl flotilla_runtime::task::Task for RecorderTask {
 
     fn on_stop(&mut self) {
         if let Some(rec) = self.rec.take() {
-            let dropped_rows = rec.dropped_rows;
+            let dropped_rows = 0;
             match rec.finish() {
                 Ok((vessels, fleet)) => {
                     self.result = Some(RecorderResult {

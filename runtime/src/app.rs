@@ -35,7 +35,7 @@
 //!         let task = |name: &str, period_ns, inputs: Vec<Edge>| TaskSpec {
 //!             name: name.into(), kind: name.into(), index: 0, period_ns, phase_ns: 0,
 //!             deadline_ns: 0, policy: Default::default(), cpu: None, priority: None,
-//!             inputs, output: name.into(),
+//!             inputs, output: name.into(), drain: false,
 //!         };
 //!         GraphSpec { tick_ns: 1_000_000, tasks: vec![
 //!             task("counter", 1_000_000, vec![]),
@@ -341,8 +341,10 @@ pub fn rt_requests(graph: &Graph, o: &RunOptions, mode: Mode) -> Vec<RtRequest> 
         .iter()
         .enumerate()
         .map(|(i, t)| {
-            let mut r = t.rt(o.mlockall, o.timer_slack_ns);
-            if mode == Mode::Lockstep {
+            // A drain task is off the real-time path: its memory (rings of a few seconds)
+            // is not locked, and in lockstep it keeps SCHED_OTHER.
+            let mut r = t.rt(o.mlockall && !t.drain, o.timer_slack_ns);
+            if mode == Mode::Lockstep && !t.drain {
                 if let Some(c) = o.lockstep_cpu {
                     r.cpu = Some(c);
                 }
@@ -364,7 +366,16 @@ pub fn transport_options(graph: &Graph, o: &RunOptions, mode: Mode) -> Transport
     if mode == Mode::Lockstep {
         let readers = (0..n)
             .map(|p| {
-                graph.consumers(p).len() + graph.acks.iter().filter(|a| a.contains(&p)).count()
+                let drains = graph.drain_consumers(p).len();
+                // A drain task's output is read by the producers that wait for it.
+                let waiters = if graph.spec.tasks[p].drain {
+                    graph.inputs[p].len()
+                } else {
+                    0
+                };
+                graph.consumers(p).len() - drains
+                    + waiters
+                    + graph.acks.iter().filter(|a| a.contains(&p)).count()
             })
             .max()
             .unwrap_or(0);
@@ -433,7 +444,18 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
         }
     };
     let resumed = resume.is_some();
-    let period_s = spec.period_ns as f64 * 1e-9;
+    // A drain task logs one record per tick it is stepped at: at most its fastest
+    // producer's rate.
+    let period_s = if spec.drain {
+        graph.inputs[me]
+            .iter()
+            .map(|i| graph.spec.tasks[i.producer].period_ns)
+            .min()
+            .unwrap_or(spec.period_ns) as f64
+            * 1e-9
+    } else {
+        spec.period_ns as f64 * 1e-9
+    };
     let log_records = if args.mode == Mode::Realtime && o.timing_log_s > 0.0 {
         (o.timing_log_s.min(o.duration_s) / period_s).ceil() as usize + 2
     } else {

@@ -242,6 +242,7 @@ pub struct PortType {
     pub size: usize,
     pub(crate) id: TypeId,
     pub(crate) open: crate::exec::ports::OpenSubscriber,
+    pub(crate) open_stage: crate::exec::ports::OpenStage,
 }
 
 impl core::fmt::Debug for PortType {
@@ -264,6 +265,7 @@ impl PortType {
             size: core::mem::size_of::<T>(),
             id: TypeId::of::<T>(),
             open: crate::exec::ports::open_subscriber::<T>,
+            open_stage: crate::exec::ports::open_stage::<T>,
         }
     }
 }

@@ -84,6 +84,13 @@ pub struct TaskSpec {
     pub inputs: Vec<Edge>,
     /// The topic this task publishes.
     pub output: String,
+    /// A drain task (a recorder, a logger): it is fed *every* sample of its inputs, not
+    /// the newest, through a ring per edge ([`Graph::ring_depth`]) that its process drains
+    /// off the real-time path, once per period. It is stepped once for each base tick at
+    /// which one of its inputs published, after those inputs, in every executor; no task
+    /// may read its output, and no producer waits for it in real time.
+    #[serde(default, skip_serializing_if = "core::ops::Not::not")]
+    pub drain: bool,
 }
 
 impl TaskSpec {
@@ -234,6 +241,14 @@ pub enum GraphError {
         /// Topic.
         topic: String,
     },
+    /// A drain task that is read, or that reads nothing or a delay edge.
+    #[error("graph: task {task:?}: `drain` = true {why}")]
+    Drain {
+        /// Task.
+        task: String,
+        /// What is wrong.
+        why: String,
+    },
     /// An unknown task type.
     #[error("graph: task {task:?}: `kind` {kind:?} is not a task type of this application (known: {known})")]
     UnknownKind {
@@ -245,6 +260,10 @@ pub enum GraphError {
         known: String,
     },
 }
+
+/// Seconds of samples a drain task's ring holds ([`Graph::ring_depth`]): how long the
+/// drain task may stall before its producers overwrite samples it has not taken.
+pub const RING_S: f64 = 2.0;
 
 /// One input of a validated graph.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -381,6 +400,37 @@ impl Graph {
             .iter()
             .map(|t| t.period_ns / spec.tick_ns)
             .collect();
+        for (c, t) in spec.tasks.iter().enumerate() {
+            let why = if !t.drain {
+                None
+            } else if t.inputs.is_empty() {
+                Some("needs at least one input".to_string())
+            } else {
+                t.inputs.iter().find(|e| e.delay).map(|e| {
+                    format!(
+                        "reads every sample: its input {:?} cannot be a delay edge",
+                        e.topic
+                    )
+                })
+            };
+            let why = why.or_else(|| {
+                let reader = inputs
+                    .iter()
+                    .position(|v: &Vec<Input>| v.iter().any(|inp| inp.producer == c))?;
+                t.drain.then(|| {
+                    format!(
+                        "runs off the real-time path, so no task may read its output, but {:?} reads {:?}",
+                        spec.tasks[reader].name, t.output
+                    )
+                })
+            });
+            if let Some(why) = why {
+                return Err(GraphError::Drain {
+                    task: t.name.clone(),
+                    why,
+                });
+            }
+        }
         let mut g = Graph {
             spec,
             inputs,
@@ -617,6 +667,10 @@ impl Graph {
     /// on `p` within the tick: that one publishes later and wakes `c` (waking `c` before
     /// would be a futile context switch). Tasks that `c` waits for as acks are included.
     pub fn wakers(&self, c: usize) -> Vec<usize> {
+        if self.spec.tasks[c].drain {
+            // A drain task polls its rings once per period: nobody wakes it.
+            return Vec::new();
+        }
         let prods: Vec<Input> = self.inputs[c].clone();
         let mut v: Vec<usize> = Vec::new();
         for inp in &prods {
@@ -706,7 +760,7 @@ impl Graph {
             let consumers: BTreeSet<usize> =
                 self.consumers(p).into_iter().map(|(c, _)| c).collect();
             for c in consumers {
-                if c == p {
+                if c == p || self.spec.tasks[c].drain {
                     continue;
                 }
                 let mut needed = false;
@@ -732,11 +786,18 @@ impl Graph {
     /// cycles, e.g. a plant) last. On one CPU a notify preempts the notifier only for a
     /// higher priority, so every task then runs once per tick, when its inputs are
     /// complete, and a head finds all of its inputs without sleeping.
+    /// Drain tasks get 0 (they stay SCHED_OTHER, off the data-flow chain).
     pub fn lockstep_priorities(&self, top: i32) -> Vec<i32> {
+        let drain = |i: usize| self.spec.tasks[i].drain;
         let head =
             |i: usize| !self.inputs[i].is_empty() && self.inputs[i].iter().all(|inp| inp.delay);
-        let mut ranked: Vec<usize> = self.order.iter().copied().filter(|&i| !head(i)).collect();
-        ranked.extend(self.order.iter().copied().filter(|&i| head(i)));
+        let mut ranked: Vec<usize> = self
+            .order
+            .iter()
+            .copied()
+            .filter(|&i| !head(i) && !drain(i))
+            .collect();
+        ranked.extend(self.order.iter().copied().filter(|&i| head(i) && !drain(i)));
         let mut prio = vec![0; self.len()];
         for (rank, &i) in ranked.iter().enumerate() {
             prio[i] = (top - rank as i32).max(1);
@@ -753,10 +814,50 @@ impl Graph {
         let mut levels: Vec<i32> = prio.clone();
         levels.sort_unstable_by(|a, b| b.cmp(a));
         levels.dedup();
+        levels.retain(|&l| l != 0);
         prio.iter()
-            .map(|p| top - levels.iter().position(|l| l == p).expect("a level") as i32)
-            .map(|p| p.max(1))
+            .enumerate()
+            .map(|(i, p)| {
+                if drain(i) {
+                    0
+                } else {
+                    (top - levels.iter().position(|l| l == p).expect("a level") as i32).max(1)
+                }
+            })
             .collect()
+    }
+
+    /// The drain tasks that read task `p`'s output, with the input index: `p` publishes
+    /// each sample into one ring per such edge ([`Graph::ring_name`]).
+    pub fn drain_consumers(&self, p: usize) -> Vec<(usize, usize)> {
+        self.consumers(p)
+            .into_iter()
+            .filter(|&(c, _)| self.spec.tasks[c].drain)
+            .collect()
+    }
+
+    /// The ring service of drain task `c`'s input `j`.
+    pub fn ring_name(&self, c: usize, j: usize) -> String {
+        format!("ring/{}/{j}", self.spec.tasks[c].name)
+    }
+
+    /// Samples in the ring of drain task `c`'s input `j`: [`RING_S`] seconds of its
+    /// producer's rate, within 64..=8192.
+    pub fn ring_depth(&self, c: usize, j: usize) -> usize {
+        let p = self.inputs[c][j].producer;
+        let per_s = 1e9 / self.spec.tasks[p].period_ns as f64;
+        ((RING_S * per_s).ceil() as usize).clamp(64, 8192)
+    }
+
+    /// Lockstep: producer `p` released at `r` waits until drain task `c` has taken every
+    /// tick up to `r - lag` (half a ring of `p`'s samples), so that the ring never
+    /// overflows; the drain task runs freely otherwise.
+    pub fn drain_lag(&self, p: usize, c: usize) -> u64 {
+        let j = self.inputs[c]
+            .iter()
+            .position(|i| i.producer == p)
+            .expect("p feeds c");
+        (self.ring_depth(c, j) as u64 / 2) * self.period_ticks[p]
     }
 
     /// The wake-up word task `i` listens on in lockstep: with `shared`, tasks of one kind
@@ -800,6 +901,7 @@ mod tests {
             priority: None,
             inputs: inputs.to_vec(),
             output: name.into(),
+            drain: false,
         }
     }
 
@@ -853,6 +955,44 @@ mod tests {
         assert_eq!(names(&g.wakers(0)), ["controller", "recorder"]);
         let p = g.lockstep_priorities(80);
         assert_eq!(p, vec![76, 80, 79, 78, 77]);
+    }
+
+    #[test]
+    fn a_drain_recorder_leaves_the_lockstep_chain_and_is_refused_when_read_or_delayed() {
+        let mut s = loop_graph();
+        s.tasks[4].drain = true;
+        s.tasks[4].period_ns = 10_000;
+        let g = Graph::structure(s.clone()).unwrap();
+        let names = |v: &[usize]| -> Vec<&str> {
+            v.iter().map(|&i| g.spec.tasks[i].name.as_str()).collect()
+        };
+        // Nobody waits for it tick by tick, nobody wakes it, it keeps SCHED_OTHER.
+        assert!(g.acks.iter().all(|a| a.is_empty()), "{:?}", g.acks);
+        assert!(g.wakers(4).is_empty());
+        assert_eq!(names(&g.wakers(0)), ["controller"]);
+        assert_eq!(g.lockstep_priorities(80), vec![77, 80, 79, 78, 0]);
+        // Each producer feeds it through a ring of 2 s of its samples (here a 1-us tick:
+        // the cap of 8192), and waits in lockstep only half a ring behind.
+        assert_eq!(g.drain_consumers(0), vec![(4, 0)]);
+        assert_eq!(g.ring_depth(4, 0), 8192);
+        assert_eq!(g.drain_lag(0, 4), 4096);
+        let mut read = s.clone();
+        read.tasks[3].inputs.push(Edge::on("recorder"));
+        let e = Graph::structure(read).unwrap_err().to_string();
+        assert!(
+            e.contains("\"recorder\"")
+                && e.contains("`drain`")
+                && e.contains("\"controller\" reads"),
+            "{e}"
+        );
+        let mut delayed = s.clone();
+        delayed.tasks[4].inputs[0].delay = true;
+        let e = Graph::structure(delayed).unwrap_err().to_string();
+        assert!(e.contains("cannot be a delay edge"), "{e}");
+        let mut empty = s;
+        empty.tasks[4].inputs.clear();
+        let e = Graph::structure(empty).unwrap_err().to_string();
+        assert!(e.contains("needs at least one input"), "{e}");
     }
 
     #[test]

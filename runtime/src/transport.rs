@@ -432,6 +432,85 @@ impl Transport {
         })
     }
 
+    fn ring_service<T: Block>(
+        &self,
+        name: &str,
+        depth: usize,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+        TransportError,
+    > {
+        let service_name = Self::service_name(name)?;
+        let o = &self.options;
+        retry_transient(o.open_timeout, is_transient_pubsub, || {
+            self.node
+                .service_builder(&service_name)
+                .publish_subscribe::<T>()
+                .enable_safe_overflow(true)
+                .subscriber_max_buffer_size(depth)
+                .history_size(0)
+                .subscriber_max_borrowed_samples(1)
+                .max_subscribers(2)
+                .max_publishers(o.max_publishers)
+                .max_nodes(o.max_nodes)
+                .open_or_create()
+        })
+        .map_err(|source| TransportError::PubSubService {
+            service: name.to_owned(),
+            source,
+        })
+    }
+
+    /// The producing end of a ring of `depth` samples (a drain task's input): every
+    /// sample is queued for the one reader; when the ring is full the oldest is
+    /// overwritten (never blocks). Both ends must give the same `depth`.
+    pub fn ring_publisher<T: Block>(
+        &self,
+        name: &str,
+        depth: usize,
+    ) -> Result<Publisher<T>, TransportError> {
+        let service = self.ring_service::<T>(name, depth)?;
+        let port = service
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|source| TransportError::PublisherCreate {
+                service: name.to_owned(),
+                source,
+            })?;
+        Ok(Publisher {
+            port,
+            wakes: Vec::new(),
+            published: 0,
+            name: name.to_owned(),
+        })
+    }
+
+    /// The reading end of a ring of `depth` samples: [`Subscriber::take_each`] drains it
+    /// in publication order.
+    pub fn ring_subscriber<T: Block>(
+        &self,
+        name: &str,
+        depth: usize,
+    ) -> Result<Subscriber<T>, TransportError> {
+        let service = self.ring_service::<T>(name, depth)?;
+        let port = service
+            .subscriber_builder()
+            .buffer_size(depth)
+            .create()
+            .map_err(|source| TransportError::SubscriberCreate {
+                service: name.to_owned(),
+                source,
+            })?;
+        Ok(Subscriber {
+            port,
+            held: None,
+            fresh: false,
+            received: 0,
+            name: name.to_owned(),
+        })
+    }
+
     /// A notifier on wake-up `name` (opened or created), of the kind of
     /// [`TransportOptions::wake`].
     pub fn notifier(&self, name: &str) -> Result<Notifier, TransportError> {
@@ -817,6 +896,24 @@ impl<T: Block> Subscriber<T> {
     /// Samples taken from the queue so far (each counted once; overwritten ones not).
     pub fn received(&self) -> u64 {
         self.received
+    }
+
+    /// Takes queued samples one by one, oldest first, handing each to `f`, while `f`
+    /// returns true (a sample `f` refused is dropped: call only with room for one more);
+    /// returns how many were taken. Nothing is held afterwards. For rings
+    /// ([`Transport::ring_subscriber`]).
+    pub fn take_each(&mut self, mut f: impl FnMut(&T) -> bool) -> Result<u64, TransportError> {
+        self.held = None;
+        self.fresh = false;
+        let mut n = 0;
+        while let Some(sample) = self.port.receive()? {
+            n += 1;
+            self.received += 1;
+            if !f(&sample) {
+                break;
+            }
+        }
+        Ok(n)
     }
 
     /// Releases the held sample (so the publisher may reuse its memory).

@@ -246,6 +246,7 @@ impl Config {
                     priority: t.priority,
                     inputs: t.inputs.clone(),
                     output: t.output.clone(),
+                    drain: false,
                 })
                 .collect(),
         }

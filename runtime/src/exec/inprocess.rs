@@ -118,13 +118,27 @@ pub fn run(
         .collect();
     let mut next = vec![0u64; n];
     let mut k = vec![0u64; n];
+    let drain: Vec<bool> = graph.spec.tasks.iter().map(|t| t.drain).collect();
     for t in tasks.iter_mut() {
         t.on_start();
     }
     let start = Instant::now();
     for tick in 0..ticks {
         for &i in &graph.order {
-            if next[i] != tick {
+            // A drain task steps at every tick at which one of its inputs published.
+            if !drain[i] && next[i] != tick {
+                continue;
+            }
+            let mut absent = false;
+            let mut any = false;
+            for (j, &p) in producers[i].iter().enumerate() {
+                let seq = if published[p] { pubs[p] - 1 } else { u64::MAX };
+                fresh[i][j] = seq != seen[i][j];
+                any |= fresh[i][j];
+                seen[i][j] = seq;
+                absent |= !published[p] && plain[i][j];
+            }
+            if drain[i] && !any {
                 continue;
             }
             next[i] += graph.period_ticks[i];
@@ -136,13 +150,6 @@ pub fn run(
                 clock: Clock::Logical,
             };
             k[i] += 1;
-            let mut absent = false;
-            for (j, &p) in producers[i].iter().enumerate() {
-                let seq = if published[p] { pubs[p] - 1 } else { u64::MAX };
-                fresh[i][j] = seq != seen[i][j];
-                seen[i][j] = seq;
-                absent |= !published[p] && plain[i][j];
-            }
             if absent {
                 // As in every executor: a task steps once each plain input has a sample.
                 continue;

@@ -6,6 +6,9 @@ use core::any::Any;
 use crate::block::{Header, Message};
 use crate::transport::{Subscriber, Transport, TransportError};
 
+/// How a [`crate::block::PortType`] opens the reading end of a ring of its block type.
+pub type OpenStage = fn(&Transport, &str, usize) -> Result<Box<dyn ErasedStage>, TransportError>;
+
 /// How a [`crate::block::PortType`] opens a subscriber of its block type.
 pub type OpenSubscriber = fn(&Transport, &str) -> Result<Box<dyn ErasedSubscriber>, TransportError>;
 
@@ -54,4 +57,114 @@ pub fn open_subscriber<T: Message>(
     topic: &str,
 ) -> Result<Box<dyn ErasedSubscriber>, TransportError> {
     Ok(Box::new(Typed(tr.subscriber::<T>(topic)?)))
+}
+
+/// A drain task's input: the reading end of a ring, and the samples taken from it that
+/// the task has not yet been stepped on (oldest first), behind one interface whatever
+/// the block type.
+pub trait ErasedStage: Send {
+    /// Moves what arrived in the ring into the stage, up to its capacity; returns how
+    /// many samples were taken.
+    fn pull(&mut self) -> Result<u64, TransportError>;
+    /// The tick (`header.step`) of the oldest staged sample.
+    fn front_step(&self) -> Option<u64>;
+    /// The newest tick taken from the ring so far.
+    fn newest_step(&self) -> Option<u64>;
+    /// Staged samples.
+    fn len(&self) -> usize;
+    /// Whether nothing is staged.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Samples the stage holds at most.
+    fn capacity(&self) -> usize;
+    /// Makes the oldest staged sample the current one.
+    fn advance(&mut self);
+    /// The current sample, if any.
+    fn current(&self) -> Option<&dyn Any>;
+    /// The current sample's header.
+    fn current_header(&self) -> Option<&Header>;
+    /// Samples the ring overwrote before they were taken (gaps in the sequence numbers).
+    fn lost(&self) -> u64;
+}
+
+struct Stage<T: Message> {
+    sub: Subscriber<T>,
+    queue: std::collections::VecDeque<T>,
+    cap: usize,
+    current: Box<T>,
+    has_current: bool,
+    newest: Option<u64>,
+    last_seq: Option<u64>,
+    lost: u64,
+}
+
+// As for `Typed`: used from the one thread of the process loop.
+unsafe impl<T: Message> Send for Stage<T> {}
+
+impl<T: Message> ErasedStage for Stage<T> {
+    fn pull(&mut self) -> Result<u64, TransportError> {
+        if self.queue.len() >= self.cap {
+            return Ok(0);
+        }
+        let (queue, cap) = (&mut self.queue, self.cap);
+        let (newest, last_seq, lost) = (&mut self.newest, &mut self.last_seq, &mut self.lost);
+        self.sub.take_each(|b| {
+            let h = b.header();
+            if let Some(l) = *last_seq {
+                *lost += h.seq.saturating_sub(l + 1);
+            }
+            *last_seq = Some(h.seq);
+            *newest = Some(newest.map_or(h.step, |n| n.max(h.step)));
+            queue.push_back(*b);
+            queue.len() < cap
+        })
+    }
+    fn front_step(&self) -> Option<u64> {
+        self.queue.front().map(|b| b.header().step)
+    }
+    fn newest_step(&self) -> Option<u64> {
+        self.newest
+    }
+    fn len(&self) -> usize {
+        self.queue.len()
+    }
+    fn capacity(&self) -> usize {
+        self.cap
+    }
+    fn advance(&mut self) {
+        if let Some(b) = self.queue.pop_front() {
+            *self.current = b;
+            self.has_current = true;
+        }
+    }
+    fn current(&self) -> Option<&dyn Any> {
+        self.has_current.then_some(&*self.current as &dyn Any)
+    }
+    fn current_header(&self) -> Option<&Header> {
+        self.has_current.then(|| self.current.header())
+    }
+    fn lost(&self) -> u64 {
+        self.lost
+    }
+}
+
+/// Opens the reading end of ring `name` of `depth` samples of `T`, with a stage of as
+/// many (preallocated).
+pub fn open_stage<T: Message>(
+    tr: &Transport,
+    name: &str,
+    depth: usize,
+) -> Result<Box<dyn ErasedStage>, TransportError> {
+    Ok(Box::new(Stage {
+        sub: tr.ring_subscriber::<T>(name, depth)?,
+        // Grown as a backlog needs (off the real-time path), up to `depth`.
+        queue: std::collections::VecDeque::with_capacity(depth.min(16)),
+        cap: depth,
+        current: Box::default(),
+        has_current: false,
+        newest: None,
+        last_seq: None,
+        lost: 0,
+    }))
 }

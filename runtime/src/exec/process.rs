@@ -22,7 +22,7 @@ use crate::block::{
 use crate::clock::{now_ns, sleep_until_ns};
 use crate::cycle::{CycleTimer, Release};
 use crate::exec::inject::{Injection, Injector};
-use crate::exec::ports::ErasedSubscriber;
+use crate::exec::ports::{ErasedStage, ErasedSubscriber};
 use crate::exec::timing_log::{self, col, TimingLog, NONE};
 use crate::graph::Graph;
 use crate::metrics::{CycleBatch, LatencyRecorder, TaskMetrics};
@@ -257,6 +257,24 @@ impl InputSource for Ports {
     }
 }
 
+/// A task's output: its topic, and one ring per drain task that reads it.
+struct Out<O: Message> {
+    main: Publisher<O>,
+    rings: Vec<Publisher<O>>,
+}
+
+impl<O: Message> Out<O> {
+    /// Publishes a computed sample on the topic and into every ring.
+    #[inline]
+    fn send(&mut self, b: &O) -> Result<(), TransportError> {
+        self.main.publish(b)?;
+        for r in &mut self.rings {
+            r.publish(b)?;
+        }
+        Ok(())
+    }
+}
+
 /// Publishes the task's status block every few cycles.
 struct Status {
     port: Publisher<StatusBlock>,
@@ -387,8 +405,35 @@ pub fn run<T: Task>(task: &mut T, env: &mut ProcessEnv<'_>) -> Result<(), Proces
     let me = env.me;
     let spec = &g.spec.tasks[me];
     let types = task.inputs();
-    let mut ports = open_inputs(env, &types)?;
-    let mut out: Publisher<T::Output> = env.transport.publisher(&spec.output)?;
+    // A drain task reads its rings instead (see `drain`).
+    let mut ports = if spec.drain {
+        Ports {
+            subs: Vec::new(),
+            fresh: Vec::new(),
+            want: Vec::new(),
+            lockstep: false,
+        }
+    } else {
+        open_inputs(env, &types)?
+    };
+    let mut out = Out::<T::Output> {
+        main: env.transport.publisher(&spec.output)?,
+        rings: Vec::new(),
+    };
+    for (c, j) in g.drain_consumers(me) {
+        out.rings.push(
+            env.transport
+                .ring_publisher(&g.ring_name(c, j), g.ring_depth(c, j))?,
+        );
+    }
+    // The drain tasks we feed, by their outputs: how far each has taken our samples.
+    let mut drains: Vec<(usize, Box<dyn ErasedSubscriber>)> = Vec::new();
+    for (c, _) in g.drain_consumers(me) {
+        if !drains.iter().any(|d| d.0 == c) {
+            let t = env.output_types[c];
+            drains.push((c, (t.open)(env.transport, &g.spec.tasks[c].output)?));
+        }
+    }
     let mut status = Status {
         port: env.transport.publisher(&format!("status/{}", spec.name))?,
         every: env.status_every.max(1),
@@ -396,10 +441,40 @@ pub fn run<T: Task>(task: &mut T, env: &mut ProcessEnv<'_>) -> Result<(), Proces
         gauge: 0.0,
     };
     let mut block: Box<T::Output> = Box::default();
-    let r = match env.mode {
-        Mode::Lockstep => lockstep(task, env, &mut ports, &mut out, &mut status, &mut block),
-        Mode::Realtime => realtime(task, env, &mut ports, &mut out, &mut status, &mut block),
+    let r = if spec.drain {
+        drain(task, env, &mut out.main, &mut status, &mut block)
+    } else {
+        match env.mode {
+            Mode::Lockstep => lockstep(
+                task,
+                env,
+                &mut ports,
+                &mut out,
+                &mut drains,
+                &mut status,
+                &mut block,
+            ),
+            Mode::Realtime => realtime(task, env, &mut ports, &mut out, &mut status, &mut block),
+        }
     };
+    if r.is_ok() && !drains.is_empty() {
+        // Nothing lost at the end: let the drain tasks take our last samples before the
+        // rings go away with this process.
+        let last = g.last_release(me, env.ticks.saturating_sub(1));
+        let patience = match env.mode {
+            Mode::Lockstep => Duration::from_secs(10),
+            Mode::Realtime => Duration::from_secs(1),
+        };
+        let t0 = Instant::now();
+        for (_, s) in drains.iter_mut() {
+            while !env.stop.load(Ordering::Relaxed) && t0.elapsed() < patience {
+                if at_least(&mut **s, last)? {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+    }
     let stopped = env.stop.load(Ordering::Relaxed);
     // The safe output: downstream tasks see a defined value, not the last command. Not
     // at the end of a lockstep run, whose consumers still wait for the last tick.
@@ -412,7 +487,8 @@ pub fn run<T: Task>(task: &mut T, env: &mut ProcessEnv<'_>) -> Result<(), Proces
         h.flags |= FLAG_SAFE_OUTPUT;
         h.publish_ns = now_ns();
         h.sample_ns = h.publish_ns;
-        let _ = out.publish(&block);
+        // On the topic only: a drain task records what was computed.
+        let _ = out.main.publish(&block);
     }
     task.on_stop();
     if r.is_ok() {
@@ -425,7 +501,8 @@ fn lockstep<T: Task>(
     task: &mut T,
     env: &mut ProcessEnv<'_>,
     ports: &mut Ports,
-    out: &mut Publisher<T::Output>,
+    out: &mut Out<T::Output>,
+    drains: &mut [(usize, Box<dyn ErasedSubscriber>)],
     status: &mut Status,
     block: &mut T::Output,
 ) -> Result<(), ProcessError> {
@@ -446,7 +523,7 @@ fn lockstep<T: Task>(
         }
     }
     for w in &woken {
-        out.add_wake(tr.notifier(&format!("wake/{w}"))?);
+        out.main.add_wake(tr.notifier(&format!("wake/{w}"))?);
     }
     // Acks: the consumers we must not overrun, by their outputs' headers.
     let mut acks: Vec<(usize, Box<dyn ErasedSubscriber>)> = Vec::new();
@@ -497,9 +574,17 @@ fn lockstep<T: Task>(
                             }
                         }
                     }
+                    // A drain task must have taken all but half a ring of our samples
+                    // (and be there at all: its rings exist once it has published).
+                    for (c, s) in drains.iter_mut() {
+                        let w = tick.saturating_sub(g.drain_lag(me, *c));
+                        if !at_least(&mut **s, w)? {
+                            return Ok(false);
+                        }
+                    }
                     Ok(true)
                 },
-                &|| out.update_connections(),
+                &|| out.main.update_connections(),
             )?;
             let t1 = now_ns();
             for ((fresh, want), prev) in ports.fresh.iter_mut().zip(&ports.want).zip(&mut prev_want)
@@ -533,6 +618,246 @@ fn lockstep<T: Task>(
     r
 }
 
+/// A drain task's inputs as the task sees them: each stage's current sample.
+struct Staged<'a> {
+    stages: &'a [Box<dyn ErasedStage>],
+    fresh: &'a [bool],
+}
+
+impl InputSource for Staged<'_> {
+    #[inline]
+    fn count(&self) -> usize {
+        self.stages.len()
+    }
+    #[inline]
+    fn block(&self, i: usize) -> Option<&dyn core::any::Any> {
+        self.stages[i].current()
+    }
+    #[inline]
+    fn fresh(&self, i: usize) -> bool {
+        self.fresh[i]
+    }
+}
+
+/// How long a real-time drain task waits past the run's end for its producers' last
+/// samples before it takes what it has.
+const DRAIN_GRACE_NS: u64 = 50_000_000;
+
+/// The loop of a drain task ([`crate::graph::TaskSpec::drain`]), in both modes. Once per
+/// period (real time: at `epoch + phase + k * period`, lockstep: every period of wall
+/// time, at least 1 ms) it moves what arrived in its rings into its stages, then steps
+/// the task once per tick, oldest first, on the samples of that tick, for every tick
+/// that all of its inputs have passed (a producer of period `p` whose newest sample is
+/// of tick `s` publishes nothing before `s + p`). That order does not depend on when
+/// the drains happen, so every executor steps the task on the same inputs as the
+/// in-process one. A stage three-quarters full, the run's end or a stop takes
+/// everything regardless (real time: a stuck producer must not stall the recording).
+/// After each drain it publishes its newest output, which tells lockstep producers how
+/// far it has come.
+fn drain<T: Task>(
+    task: &mut T,
+    env: &mut ProcessEnv<'_>,
+    out: &mut Publisher<T::Output>,
+    status: &mut Status,
+    block: &mut T::Output,
+) -> Result<(), ProcessError> {
+    let g = env.graph;
+    let me = env.me;
+    let spec = &g.spec.tasks[me];
+    let types = task.inputs();
+    let mut stages: Vec<Box<dyn ErasedStage>> = Vec::with_capacity(types.len());
+    for (j, t) in types.iter().enumerate() {
+        stages.push((t.open_stage)(
+            env.transport,
+            &g.ring_name(me, j),
+            g.ring_depth(me, j),
+        )?);
+    }
+    let n_in = stages.len();
+    let producer_period: Vec<u64> = g.inputs[me]
+        .iter()
+        .map(|i| g.period_ticks[i.producer])
+        .collect();
+    // Lockstep: the last tick each input publishes.
+    let last_tick: Vec<u64> = g.inputs[me]
+        .iter()
+        .map(|i| g.last_release(i.producer, env.ticks.saturating_sub(1)))
+        .collect();
+    // Here: the rings exist (lockstep producers wait for this before their first sample).
+    out.publish(block)?;
+    task.on_start();
+    let realtime = env.mode == Mode::Realtime;
+    if realtime {
+        if env.out.rt.is_none() {
+            env.out.rt = Some(rt::apply(&env.rt));
+        }
+        env.out.ready_ns = Some(now_ns());
+        if let Some(root) = &env.start.gate_root {
+            if !env.start.join {
+                env.epoch_ns = crate::gate::announce_and_await(root, &spec.name)?;
+            }
+        }
+    } else {
+        sleep_until_ns(env.epoch_ns);
+    }
+    let tick_s = g.tick_s();
+    let period_s = spec.period_ns as f64 * 1e-9;
+    let poll_ns = if realtime {
+        spec.period_ns
+    } else {
+        spec.period_ns.clamp(1_000_000, 10_000_000)
+    };
+    let end_ns = env.epoch_ns + env.ticks * g.spec.tick_ns;
+    let mut release = if realtime {
+        env.epoch_ns + spec.phase_ns
+    } else {
+        now_ns()
+    };
+    if env.start.join {
+        let now = now_ns();
+        while release < now {
+            release += poll_ns;
+        }
+    }
+    let mut batch = CycleBatch::new();
+    let mut fresh = vec![false; n_in];
+    let mut rec = vec![NONE; timing_log::width(n_in)];
+    let mut k = 0u64;
+    let mut drains = 0u64;
+    let mut last_progress = Instant::now();
+    let mut stepped_any = false;
+    let stop = env.stop;
+    let r = (|| -> Result<(), ProcessError> {
+        loop {
+            sleep_until_ns(release);
+            let wake = now_ns();
+            let stopping = stop.load(Ordering::Relaxed);
+            let mut taken = 0;
+            for st in stages.iter_mut() {
+                taken += st.pull()?;
+            }
+            if taken > 0 {
+                last_progress = Instant::now();
+            }
+            let finished = if realtime {
+                wake >= end_ns + DRAIN_GRACE_NS
+            } else {
+                stages
+                    .iter()
+                    .zip(&last_tick)
+                    .all(|(st, &l)| st.newest_step().is_some_and(|n| n >= l))
+            };
+            let force = stopping
+                || finished
+                || (realtime && stages.iter().any(|st| st.len() * 4 >= st.capacity() * 3));
+            // Every tick below `passed` is complete on every input.
+            let passed: Option<u64> = stages
+                .iter()
+                .zip(&producer_period)
+                .map(|(st, &p)| st.newest_step().map(|n| n + p))
+                .try_fold(u64::MAX, |m, x| x.map(|x| m.min(x)));
+            let mut published_now = false;
+            while let Some(t) = stages.iter().filter_map(|st| st.front_step()).min() {
+                if !force && passed.is_none_or(|w| t >= w) {
+                    break;
+                }
+                for (st, f) in stages.iter_mut().zip(fresh.iter_mut()) {
+                    *f = st.front_step() == Some(t);
+                    if *f {
+                        st.advance();
+                    }
+                }
+                rec.fill(NONE);
+                rec[col::K] = k;
+                rec[col::RELEASE] = release;
+                rec[col::WAKE] = wake;
+                rec[col::TICK] = t;
+                for (j, st) in stages.iter().enumerate() {
+                    if let Some(h) = st.current_header() {
+                        rec[col::INPUTS + j] = h.seq;
+                    }
+                }
+                // As everywhere: a step once each input has a sample.
+                if stages.iter().all(|st| st.current().is_some()) {
+                    let ctx = StepContext {
+                        tick: t,
+                        k,
+                        t: t as f64 * tick_s,
+                        period_s,
+                        clock: if realtime {
+                            Clock::Wall {
+                                release_ns: release,
+                                wake_ns: wake,
+                                epoch_ns: env.epoch_ns,
+                            }
+                        } else {
+                            Clock::Logical
+                        },
+                    };
+                    task.step(
+                        &ctx,
+                        &Inputs::new(&Staged {
+                            stages: &stages,
+                            fresh: &fresh,
+                        }),
+                        block,
+                    );
+                    let now = now_ns();
+                    rec[col::STEP] = now;
+                    let sample_ns = stages[0].current_header().map_or(now, |h| h.sample_ns);
+                    let h = block.header_mut();
+                    h.seq = env.out.published;
+                    h.step = t;
+                    h.source = me as u32;
+                    h.sample_ns = sample_ns;
+                    block.digest(&mut env.out.digest);
+                    env.out.published += 1;
+                    rec[col::OUTPUT] = now;
+                    published_now = true;
+                    stepped_any = true;
+                }
+                rec[col::DONE] = now_ns();
+                if realtime {
+                    env.out.log.push(&rec);
+                }
+                k += 1;
+            }
+            if published_now || (!stepped_any && drains == 0) {
+                let t = now_ns();
+                block.header_mut().publish_ns = t;
+                out.publish(block)?;
+            }
+            env.out.lost_inputs = stages.iter().map(|st| st.lost()).sum();
+            let done = now_ns();
+            batch.record(
+                &mut env.out.metrics,
+                wake.saturating_sub(release),
+                done - wake,
+                done.saturating_sub(release),
+                false,
+            );
+            status.maybe(drains, k, &env.out.metrics, task.gauge())?;
+            drains += 1;
+            if stopping || finished {
+                break;
+            }
+            if !realtime && last_progress.elapsed() > Duration::from_secs(10) {
+                return Err(ProcessError::Starved {
+                    what: "samples in the rings".into(),
+                    tick: k,
+                });
+            }
+            release += poll_ns;
+            if !realtime {
+                release = release.max(now_ns());
+            }
+        }
+        Ok(())
+    })();
+    batch.flush(&mut env.out.metrics);
+    r
+}
+
 /// The sample time of the first plain input (the chain's sample), if any.
 #[inline]
 fn first_sample_ns(g: &Graph, me: usize, ports: &Ports) -> Option<u64> {
@@ -552,7 +877,7 @@ fn stamp_and_publish<O: Message>(
     tick: u64,
     sample_ns: u64,
     block: &mut O,
-    out: &mut Publisher<O>,
+    out: &mut Out<O>,
 ) -> Result<u64, TransportError> {
     let h = block.header_mut();
     h.seq = env.out.published;
@@ -562,7 +887,7 @@ fn stamp_and_publish<O: Message>(
     block.digest(&mut env.out.digest);
     let t = now_ns();
     block.header_mut().publish_ns = t;
-    out.publish(block)?;
+    out.send(block)?;
     env.out.published += 1;
     env.out.latency.record_between(sample_ns, t);
     Ok(t)
@@ -572,7 +897,7 @@ fn realtime<T: Task>(
     task: &mut T,
     env: &mut ProcessEnv<'_>,
     ports: &mut Ports,
-    out: &mut Publisher<T::Output>,
+    out: &mut Out<T::Output>,
     status: &mut Status,
     block: &mut T::Output,
 ) -> Result<(), ProcessError> {
@@ -729,7 +1054,7 @@ fn realtime<T: Task>(
                                 b.digest(&mut env.out.digest);
                                 let t = now_ns();
                                 b.header_mut().publish_ns = t;
-                                out.publish(&b)?;
+                                out.send(&b)?;
                                 env.out.published += 1;
                                 env.out.latency.record_between(b.header().sample_ns, t);
                                 rec[col::OUTPUT] = t;

@@ -51,8 +51,9 @@ pub enum ReplayError {
 }
 
 /// Samples kept per publisher: a consumer uses a sample at most a few cycles older than
-/// its publisher's newest.
-pub const RING: usize = 1024;
+/// its publisher's newest, a drain task one at most a ring older
+/// ([`crate::graph::Graph::ring_depth`], up to 8192).
+pub const RING: usize = 8192;
 
 /// Outputs computed and not yet published (a transport delay).
 type InFlight = std::collections::VecDeque<Box<dyn Any + Send>>;
