@@ -293,6 +293,15 @@ pub struct FaultConfig {
 /// for the tasks it names (`controller` names every controller).
 pub type InjectConfig = flotilla_runtime::exec::inject::Injection;
 
+/// A number for a message: short (scientific beyond 1e9 or below 1e-6).
+fn num(x: f64) -> String {
+    if x != 0.0 && x.is_finite() && !(1e-6..1e9).contains(&x.abs()) {
+        format!("{x:e}")
+    } else {
+        x.to_string()
+    }
+}
+
 /// The whole configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -378,6 +387,36 @@ fn d_record_every() -> u64 {
 /// The number of cpus a cpu set holds (glibc's `CPU_SETSIZE`): cpu indices are below it.
 const MAX_CPU_INDEX: usize = 1024;
 
+/// The largest magnitude of any physical value of the configuration (masses, damping,
+/// gains, bounds, positions, amplitudes, `tau_max`, ...): values beyond it overflow the
+/// loop's arithmetic (1e308 gives NaN states at the first step) and are refused. 1e9 holds
+/// any ship (the largest weigh about 5e8 kg); a value below it may still make the loop
+/// diverge, which the run's verdict then reports (`numeric_fault`).
+pub const MAX_MAGNITUDE: f64 = 1e9;
+
+/// The shortest control step (s): 0.1 us (a launch also refuses a step shorter than its
+/// tasks' measured execution time, and `duration` / `step` is bounded by [`MAX_STEPS`]).
+pub const MIN_STEP_S: f64 = 1e-7;
+
+/// The longest run (s): one day. Every task keeps a timeline of 0.1-s buckets (12 bytes
+/// each) for the run's length, about 10 MB per task at this limit.
+pub const MAX_DURATION_S: f64 = 86_400.0;
+
+/// The most control steps of a run (duration / step), which bounds its time.
+pub const MAX_STEPS: u64 = 100_000_000;
+
+/// The memory budget of a run's preallocated buffers, summed over its processes (bytes):
+/// 2 GiB. Each task preallocates its timeline (12 bytes per 0.1 s of the run) and its
+/// timing log (8 bytes per word, 7 + inputs words per cycle, for `graph.timing_log_s`).
+pub const MEMORY_BUDGET_BYTES: u64 = 2 << 30;
+
+/// The largest configuration file read: 1 MiB.
+pub const MAX_CONFIG_BYTES: u64 = flotilla_runtime::app::MAX_CONFIG_BYTES;
+
+/// The most entries of `[[disturbance.sines]]` plus `[[disturbance.steps]]` (each is
+/// evaluated by the plant at every step).
+pub const MAX_DISTURBANCE_TERMS: usize = 64;
+
 impl Config {
     /// The built-in default (the paper's setup).
     pub fn paper() -> Self {
@@ -388,11 +427,44 @@ impl Config {
     /// Loads and validates a file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        let bytes =
+            flotilla_runtime::app::read_at_most(path, MAX_CONFIG_BYTES).map_err(|source| {
+                ConfigError::Read {
+                    path: name.clone(),
+                    source,
+                }
+            })?;
+        let text = String::from_utf8(bytes).map_err(|e| ConfigError::Parse {
             path: name.clone(),
-            source,
+            message: format!(
+                "not UTF-8 text (invalid byte at offset {})",
+                e.utf8_error().valid_up_to()
+            ),
         })?;
         Self::parse(&text, &name)
+    }
+
+    /// Loads and validates a run folder's `config.resolved.json` (JSON, at most
+    /// [`MAX_CONFIG_BYTES`]) exactly as a user's file: a crafted folder is refused with the
+    /// same one-line errors.
+    pub fn load_resolved(path: &Path) -> Result<Self, ConfigError> {
+        let name = path.display().to_string();
+        let bytes =
+            flotilla_runtime::app::read_at_most(path, MAX_CONFIG_BYTES).map_err(|source| {
+                ConfigError::Read {
+                    path: name.clone(),
+                    source,
+                }
+            })?;
+        let c: Config = serde_json::from_slice(&bytes).map_err(|e| ConfigError::Parse {
+            path: name.clone(),
+            message: format!(
+                "not a configuration of this build: {}",
+                flotilla_runtime::app::cut(&e.to_string())
+            ),
+        })?;
+        c.validate(&name)?;
+        Ok(c)
     }
 
     /// Parses and validates TOML text; `name` is used in messages.
@@ -403,7 +475,8 @@ impl Config {
                 let line = text[..s.start].matches('\n').count() + 1;
                 let col = s.start - text[..s.start].rfind('\n').map(|i| i + 1).unwrap_or(0) + 1;
                 let start = text[..s.start].rfind('\n').map(|i| i + 1).unwrap_or(0);
-                let snippet = text[start..].lines().next().unwrap_or("").trim();
+                let snippet =
+                    flotilla_runtime::app::cut(text[start..].lines().next().unwrap_or("").trim());
                 format!("line {line}, column {col} (`{snippet}`): ")
             });
             ConfigError::Parse {
@@ -411,7 +484,7 @@ impl Config {
                 message: format!(
                     "{}{}",
                     at.unwrap_or_default(),
-                    e.message().trim_end().replace('\n', " ")
+                    flotilla_runtime::app::cut(&e.message().trim_end().replace('\n', " "))
                 ),
             }
         })?;
@@ -460,28 +533,36 @@ impl Config {
         let bad = |field: &str, value: String, allowed: &str| ConfigError::Invalid {
             path: name.to_string(),
             field: field.to_string(),
-            value,
+            value: flotilla_runtime::app::cut(&value),
             allowed: allowed.to_string(),
         };
         let pos = |field: &str, x: f64| {
-            if x.is_finite() && x > 0.0 {
+            if x.is_finite() && x > 0.0 && x <= MAX_MAGNITUDE {
                 Ok(())
             } else {
-                Err(bad(field, x.to_string(), "must be a finite number > 0"))
+                Err(bad(
+                    field,
+                    num(x),
+                    "must be a finite number > 0 and at most 1e9",
+                ))
             }
         };
         let nonneg = |field: &str, x: f64| {
-            if x.is_finite() && x >= 0.0 {
+            if x.is_finite() && (0.0..=MAX_MAGNITUDE).contains(&x) {
                 Ok(())
             } else {
-                Err(bad(field, x.to_string(), "must be a finite number >= 0"))
+                Err(bad(
+                    field,
+                    num(x),
+                    "must be a finite number >= 0 and at most 1e9",
+                ))
             }
         };
         let fin = |field: &str, x: f64| {
-            if x.is_finite() {
+            if x.is_finite() && x.abs() <= MAX_MAGNITUDE {
                 Ok(())
             } else {
-                Err(bad(field, x.to_string(), "must be a finite number"))
+                Err(bad(field, num(x), "must be a finite number in [-1e9, 1e9]"))
             }
         };
         let each = |field: &str, v: &[f64], f: &dyn Fn(&str, f64) -> Result<(), ConfigError>| {
@@ -497,20 +578,50 @@ impl Config {
                 "must be 1, 2, 3 or 4",
             ));
         }
-        pos("step", self.step)?;
-        if self.step > 0.1 {
-            return Err(bad("step", self.step.to_string(), "must be at most 0.1 s"));
-        }
-        pos("duration", self.duration)?;
-        if self.duration / self.step > 1e9 {
+        if !(self.step.is_finite() && self.step >= MIN_STEP_S && self.step <= 0.1) {
             return Err(bad(
-                "duration",
-                self.duration.to_string(),
-                "must be at most 1e9 steps",
+                "step",
+                num(self.step),
+                "must be a finite number of seconds in [1e-7, 0.1]",
             ));
         }
-        if self.record_every == 0 {
-            return Err(bad("record_every", "0".into(), "must be an integer >= 1"));
+        if !(self.duration.is_finite() && self.duration > 0.0 && self.duration <= MAX_DURATION_S) {
+            return Err(bad(
+                "duration",
+                num(self.duration),
+                "must be a finite number of seconds > 0 and at most 86400 (one day)",
+            ));
+        }
+        let steps = self.duration / self.step;
+        if steps.round() < 1.0 {
+            return Err(bad(
+                "duration",
+                num(self.duration),
+                &format!(
+                    "gives {} steps of step = {} s: must be at least one step (duration >= {} s)",
+                    steps.round(),
+                    self.step,
+                    self.step / 2.0
+                ),
+            ));
+        }
+        if steps.round() > MAX_STEPS as f64 {
+            return Err(bad(
+                "duration",
+                num(self.duration),
+                &format!(
+                    "gives {:.0} steps of step = {} s: at most {MAX_STEPS} steps are allowed",
+                    steps.round(),
+                    self.step
+                ),
+            ));
+        }
+        if self.record_every == 0 || self.record_every > MAX_STEPS {
+            return Err(bad(
+                "record_every",
+                self.record_every.to_string(),
+                "must be an integer in 1..=100000000",
+            ));
         }
         if self.vessels.is_empty() || self.vessels.len() > MAX_VESSELS {
             return Err(bad(
@@ -535,6 +646,14 @@ impl Config {
             each("reference.centre", c, &fin)?;
         }
         fin("reference.start_angle", r.start_angle)?;
+        let terms = self.disturbance.sines.len() + self.disturbance.steps.len();
+        if terms > MAX_DISTURBANCE_TERMS {
+            return Err(bad(
+                "disturbance.sines",
+                format!("{terms} sines and steps"),
+                "at most 64 [[disturbance.sines]] and [[disturbance.steps]] together",
+            ));
+        }
         for (i, s) in self.disturbance.sines.iter().enumerate() {
             fin(&format!("disturbance.sines[{i}].amplitude"), s.amplitude)?;
             fin(&format!("disturbance.sines[{i}].omega"), s.omega)?;
@@ -547,26 +666,34 @@ impl Config {
         let b = &self.bounds;
         for j in 0..3 {
             pos(&format!("bounds.hi_inf[{j}]"), b.hi_inf[j])?;
-            if b.hi0[j].partial_cmp(&b.hi_inf[j]).is_none_or(|o| o.is_lt()) || !b.hi0[j].is_finite()
+            if b.hi0[j].partial_cmp(&b.hi_inf[j]).is_none_or(|o| o.is_lt())
+                || !b.hi0[j].is_finite()
+                || b.hi0[j] > MAX_MAGNITUDE
             {
                 return Err(bad(
                     &format!("bounds.hi0[{j}]"),
-                    b.hi0[j].to_string(),
-                    &format!("must be finite and >= bounds.hi_inf[{j}] = {}", b.hi_inf[j]),
+                    num(b.hi0[j]),
+                    &format!(
+                        "must be finite, >= bounds.hi_inf[{j}] = {} and at most 1e9",
+                        b.hi_inf[j]
+                    ),
                 ));
             }
-            if !b.lo_inf[j].is_finite() || b.lo_inf[j] >= 0.0 {
+            if !b.lo_inf[j].is_finite() || b.lo_inf[j] >= 0.0 || b.lo_inf[j] < -MAX_MAGNITUDE {
                 return Err(bad(
                     &format!("bounds.lo_inf[{j}]"),
-                    b.lo_inf[j].to_string(),
-                    "must be a finite number < 0",
+                    num(b.lo_inf[j]),
+                    "must be a finite number < 0 and at least -1e9",
                 ));
             }
-            if !b.lo0[j].is_finite() || b.lo0[j] > b.lo_inf[j] {
+            if !b.lo0[j].is_finite() || b.lo0[j] > b.lo_inf[j] || b.lo0[j] < -MAX_MAGNITUDE {
                 return Err(bad(
                     &format!("bounds.lo0[{j}]"),
-                    b.lo0[j].to_string(),
-                    &format!("must be finite and <= bounds.lo_inf[{j}] = {}", b.lo_inf[j]),
+                    num(b.lo0[j]),
+                    &format!(
+                        "must be finite, <= bounds.lo_inf[{j}] = {} and at least -1e9",
+                        b.lo_inf[j]
+                    ),
                 ));
             }
         }
@@ -600,7 +727,7 @@ impl Config {
         if !(c.alpha > 0.5 && c.alpha < 1.0) {
             return Err(bad(
                 "controller.alpha",
-                c.alpha.to_string(),
+                num(c.alpha),
                 "must lie in (0.5, 1)",
             ));
         }
@@ -632,7 +759,7 @@ impl Config {
         if h.m <= self.step {
             return Err(bad(
                 "hgo.m",
-                h.m.to_string(),
+                num(h.m),
                 &format!(
                     "must exceed step = {} (the explicit Euler update needs step well below 2 m)",
                     self.step
@@ -649,7 +776,7 @@ impl Config {
         if !(o.p > 0.0 && o.p < o.q) {
             return Err(bad(
                 "observer.p",
-                o.p.to_string(),
+                num(o.p),
                 &format!("must lie in (0, observer.q = {})", o.q),
             ));
         }
@@ -657,7 +784,7 @@ impl Config {
         for j in 0..3 {
             let rate = (o.k1[j] + o.k2[j] / o.epsilon) / self.vessel.m[j];
             if rate * self.step >= 1.0 {
-                return Err(bad(&format!("observer.k1[{j}]"), o.k1[j].to_string(), &format!("(k1 + k2 / epsilon) / m = {rate:.1} 1/s is too fast for step {} s: must be below 1 / step", self.step)));
+                return Err(bad(&format!("observer.k1[{j}]"), num(o.k1[j]), &format!("(k1 + k2 / epsilon) / m = {rate:.1} 1/s is too fast for step {} s: must be below 1 / step", self.step)));
             }
         }
         if let Some(t) = &self.faults.nan_task {
@@ -676,6 +803,13 @@ impl Config {
                 ));
             }
             fin("faults.nan_at_s", self.faults.nan_at_s)?;
+        }
+        if self.faults.slow_start_ms > 3_600_000 {
+            return Err(bad(
+                "faults.slow_start_ms",
+                self.faults.slow_start_ms.to_string(),
+                "must be an integer number of ms in 0..=3600000",
+            ));
         }
         if let Some(t) = &self.faults.slow_start_task {
             let n = self.vessels.len();
@@ -696,6 +830,13 @@ impl Config {
             }
         }
         let inj = &self.inject;
+        if inj.tasks.len() > MAX_VESSELS + 1 {
+            return Err(bad(
+                "inject.tasks",
+                format!("{} names", inj.tasks.len()),
+                &format!("must list at most {} names", MAX_VESSELS + 1),
+            ));
+        }
         for (i, t) in inj.tasks.iter().enumerate() {
             let ok = t == "controller"
                 || t.strip_prefix("controller.")
@@ -711,10 +852,23 @@ impl Config {
             ("inject.stall_prob", inj.stall_prob),
         ] {
             if !(0.0..=1.0).contains(&p) {
-                return Err(bad(field, p.to_string(), "must be a probability in [0, 1]"));
+                return Err(bad(field, num(p), "must be a probability in [0, 1]"));
             }
         }
-        nonneg("inject.delay_us", inj.delay_us)?;
+        if !(inj.delay_us.is_finite() && (0.0..=1e6).contains(&inj.delay_us)) {
+            return Err(bad(
+                "inject.delay_us",
+                num(inj.delay_us),
+                "must be a finite number of us in [0, 1e6] (at most 1 s)",
+            ));
+        }
+        if inj.stall_cycles > 100_000 {
+            return Err(bad(
+                "inject.stall_cycles",
+                inj.stall_cycles.to_string(),
+                "must be at most 100000",
+            ));
+        }
         if inj.transport_delay_cycles > 1000 {
             return Err(bad(
                 "inject.transport_delay_cycles",
@@ -736,12 +890,41 @@ impl Config {
             allowed,
         };
         let g = &self.graph;
-        if g.stale_after == 0 {
+        if !(1..=100_000).contains(&g.stale_after) {
             return Err(bad(
                 "graph.stale_after".into(),
-                "0".into(),
-                "must be an integer >= 1 (cycles)".into(),
+                g.stale_after.to_string(),
+                "must be an integer number of cycles in 1..=100000".into(),
             ));
+        }
+        for (field, v, max, what) in [
+            (
+                "graph.timer_slack_ns",
+                g.timer_slack_ns,
+                1_000_000_000,
+                "ns",
+            ),
+            ("graph.watchdog_ms", g.watchdog_ms, 3_600_000, "ms"),
+            (
+                "graph.max_restarts",
+                g.max_restarts as u64,
+                1000,
+                "restarts",
+            ),
+            (
+                "graph.restart_backoff_ms",
+                g.restart_backoff_ms,
+                60_000,
+                "ms",
+            ),
+        ] {
+            if v > max {
+                return Err(bad(
+                    field.into(),
+                    v.to_string(),
+                    format!("must be an integer number of {what} in 0..={max}"),
+                ));
+            }
         }
         if !(g.timing_log_s.is_finite() && (0.0..=3600.0).contains(&g.timing_log_s)) {
             return Err(bad(
@@ -866,7 +1049,36 @@ impl Config {
                 }
             }
         }
+        let need = self.preallocated_bytes();
+        if need > MEMORY_BUDGET_BYTES {
+            return Err(bad(
+                "graph.timing_log_s".into(),
+                g.timing_log_s.to_string(),
+                format!(
+                    "with duration = {} s and step = {} s the run's processes would preallocate {:.0} MiB (timelines and timing logs), above the budget of {} MiB: shorten the log, the run or lengthen the step",
+                    self.duration,
+                    self.step,
+                    need as f64 / (1u64 << 20) as f64,
+                    MEMORY_BUDGET_BYTES >> 20
+                ),
+            ));
+        }
         Ok(())
+    }
+
+    /// What the run's processes preallocate together (bytes): every task's timeline
+    /// (12 bytes per 0.1-s bucket) and its timing log for `graph.timing_log_s` (8 bytes a
+    /// word, 7 + inputs words per cycle), held against [`MEMORY_BUDGET_BYTES`].
+    pub fn preallocated_bytes(&self) -> u64 {
+        let n = self.vessels.len() as u64;
+        let tasks = 2 * n + 3;
+        let timeline = ((self.duration / 0.1).ceil() as u64 + 2) * 12;
+        let log_s = self.graph.timing_log_s.min(self.duration);
+        let cycles = (log_s / self.step).ceil() as u64;
+        // Inputs: plant n, sensor 1, observers 2 each, controllers 2 each, recorder 2n + 2.
+        let inputs = n + 1 + 4 * n + 2 * n + 2;
+        let log_words = cycles * (7 * tasks + inputs);
+        tasks * timeline + log_words * 8
     }
 }
 

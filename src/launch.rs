@@ -8,7 +8,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use flotilla_runtime::app::TaskResult;
 pub use flotilla_runtime::exec::process::Mode;
 pub use flotilla_runtime::launch::{build_id, Ending};
@@ -41,6 +41,39 @@ pub struct SoakOptions {
     /// last check (KiB).
     #[arg(long, default_value_t = 1024)]
     pub max_rss_growth_kib: u64,
+}
+
+impl SoakOptions {
+    /// Refuses values out of range, and a soak too short for its memory check (which
+    /// compares the first and the last of the resource checks, `--check-every` apart).
+    pub fn validate(&self, duration_s: f64) -> Result<()> {
+        if !(self.check_every.is_finite() && (1.0..=3600.0).contains(&self.check_every)) {
+            anyhow::bail!(
+                "--check-every {}: must be a number of seconds in [1, 3600]",
+                self.check_every
+            );
+        }
+        if !(self.max_miss_ppm.is_finite() && (0.0..=1e6).contains(&self.max_miss_ppm)) {
+            anyhow::bail!(
+                "--max-miss-ppm {}: must be a number of misses per million in [0, 1e6]",
+                self.max_miss_ppm
+            );
+        }
+        if self.max_rss_growth_kib > 1 << 30 {
+            anyhow::bail!(
+                "--max-rss-growth-kib {}: must be at most {} (1 TiB)",
+                self.max_rss_growth_kib,
+                1u64 << 30
+            );
+        }
+        if duration_s < 2.0 * self.check_every {
+            anyhow::bail!(
+                "`duration` = {duration_s} s: a soak must last at least two resource checks (2 x --check-every = {} s) so that its memory check compares two; give a longer --duration or a shorter --check-every",
+                2.0 * self.check_every
+            );
+        }
+        Ok(())
+    }
 }
 
 fn pct_json(p: &Percentiles) -> serde_json::Value {
@@ -120,6 +153,9 @@ pub fn launch_with(
     soak: Option<&SoakOptions>,
 ) -> Result<(Ending, bool)> {
     let cfg = o.resolve()?;
+    if let Some(s) = soak {
+        s.validate(cfg.duration)?;
+    }
     if mode == Mode::Realtime {
         check_fits(&cfg)?;
     }
@@ -140,7 +176,37 @@ pub fn launch_with(
     let dir = o.out_dir("launch")?;
     let opts = launch_options(&cfg, mode, soak)?;
     let launched = flotilla_runtime::launch::run::<Paper>(&cfg, mode, &dir, &opts)?;
-    let soak_ok = build_report(&cfg, &dir, &launched, soak)?;
+    let soak_ok = match build_report(&cfg, &dir, &launched, soak) {
+        Ok(ok) => ok,
+        Err(e) => {
+            // The report is written last in every case: a small one into the room the
+            // launcher reserved at the start, saying what failed and naming the file.
+            let e = e.context("the report is incomplete");
+            let msg = format!("{e:#}");
+            let small = json!({
+                "version": 1,
+                "mode": if mode == Mode::Realtime { "realtime" } else { "lockstep" },
+                "outcome": format!("failed: {}", flotilla_runtime::app::cut(&msg)),
+                "run_outcome": launched.ending.to_string(),
+                "verdict": launched.verdict,
+                "report_error": flotilla_runtime::app::cut(&msg),
+                "run": {"prefix": launched.run.prefix, "root": launched.run.root},
+                "tasks": launched.names.iter().zip(&launched.results).map(|(n, r)| json!({
+                    "name": n,
+                    "completed": r.as_ref().map(|r| r.completed),
+                    "pid": launched.supervision.pids.iter().find(|(m, _)| m == n).map_or(0, |p| p.1),
+                })).collect::<Vec<_>>(),
+            });
+            let path = dir.join("report.json");
+            let bytes = serde_json::to_vec(&small)?;
+            if flotilla_runtime::files::write_atomic(&path, &bytes).is_err() {
+                if let Err(w) = flotilla_runtime::files::overwrite_reserved(&path, &bytes) {
+                    return Err(e.context(format!("and not even the small report: {w}")));
+                }
+            }
+            return Err(e.context(format!("wrote the small report {}", path.display())));
+        }
+    };
     match crate::plots::write_plots(&dir) {
         Ok(p) => println!("wrote {} plots in {}/plots", p.len(), dir.display()),
         Err(e) => eprintln!("flotilla: warning: no plots: {e:#}"),
@@ -168,11 +234,12 @@ struct PlantView {
 
 /// The plant's, controllers' and recorder's results as one view; `None` when the plant or
 /// the recorder left none.
-fn plant_view(results: &[(String, Option<TaskResult>)]) -> Result<Option<PlantView>> {
+fn plant_view(names: &[String], results: &[Option<TaskResult>]) -> Result<Option<PlantView>> {
     let get = |name: &str| {
-        results
+        names
             .iter()
-            .find(|(n, _)| n == name)
+            .zip(results)
+            .find(|(n, _)| *n == name)
             .and_then(|(_, r)| r.as_ref())
     };
     let (Some(p), Some(rec)) = (get("plant"), get("recorder")) else {
@@ -189,11 +256,12 @@ fn plant_view(results: &[(String, Option<TaskResult>)]) -> Result<Option<PlantVi
     // Sensor to actuator: a command acts from its publication (the sea), so the
     // controllers' sample-to-publication latency is the path's.
     let mut latency = LatencyRecorder::new();
-    for (_, r) in results {
+    for r in results {
         if let Some(r) = r.as_ref().filter(|r| r.kind == "controller") {
             latency.merge(&LatencyRecorder::decode(&r.latency)?)?;
         }
     }
+    let nonfinite = rr.fleet.nonfinite_state_samples > 0;
     Ok(Some(PlantView {
         latency,
         pickup: LatencyRecorder::decode(&p.pickup)?,
@@ -202,9 +270,61 @@ fn plant_view(results: &[(String, Option<TaskResult>)]) -> Result<Option<PlantVi
         dropped_rows: rr.dropped_rows,
         failsafe_engagements: pr.failsafe_engagements,
         failsafe_cycles: pr.failsafe_cycles,
-        true_constraint_ratio: pr.true_constraint_ratio,
+        // A state that went non-finite leaves no finite ratio behind (the plant's running
+        // max skips NaN): it counts as infinite, never as held.
+        true_constraint_ratio: if nonfinite {
+            f64::INFINITY
+        } else {
+            pr.true_constraint_ratio
+        },
         failsafe_constraint_ratio: pr.failsafe_constraint_ratio,
     }))
+}
+
+/// The paper's verdict on a launch whose tasks completed ([`flotilla_runtime::app::App::judge`]):
+/// [`Ending::NumericFault`] when a vessel's true state went non-finite,
+/// [`Ending::ConstraintViolated`] when the worst of the true constraint ratio (the plant's,
+/// in real time) and the recorded one (the controllers' errors) reached 1; `None` when
+/// the barrier held (or the plant or recorder left no result: the run failed anyway).
+pub fn verdict(
+    _cfg: &Config,
+    names: &[String],
+    results: &[Option<TaskResult>],
+) -> Option<flotilla_runtime::launch::Verdict> {
+    let p = plant_view(names, results).ok()??;
+    judge_view(&p)
+}
+
+fn judge_view(p: &PlantView) -> Option<flotilla_runtime::launch::Verdict> {
+    use flotilla_runtime::launch::Verdict;
+    if p.fleet.nonfinite_state_samples > 0 {
+        let which: Vec<String> = p
+            .vessels
+            .iter()
+            .enumerate()
+            .filter(|(_, v)| v.nonfinite_state_samples > 0)
+            .map(|(i, v)| format!("vessel {i} ({} samples)", v.nonfinite_state_samples))
+            .collect();
+        return Some(Verdict {
+            ending: Ending::NumericFault,
+            detail: format!(
+                "the true state went non-finite (NaN or infinity): {}",
+                which.join(", ")
+            ),
+        });
+    }
+    let (t, r) = (p.true_constraint_ratio, p.fleet.constraint_ratio);
+    let worst = if t.is_nan() || r.is_nan() {
+        f64::INFINITY
+    } else {
+        t.max(r)
+    };
+    (worst >= 1.0).then(|| Verdict {
+        ending: Ending::ConstraintViolated,
+        detail: format!(
+            "max |z|/bound reached {worst:.4} (true state {t:.4}, recorded errors {r:.4}): the barrier constraint needs it below 1"
+        ),
+    })
 }
 
 /// The paper's `report.json` of a launch: every task's row, the control figures against
@@ -228,7 +348,8 @@ fn build_report(
         .zip(l.results.iter().cloned())
         .collect();
     let hist_dir = dir.join("histograms");
-    std::fs::create_dir_all(&hist_dir)?;
+    std::fs::create_dir_all(&hist_dir)
+        .with_context(|| format!("cannot create {}", hist_dir.display()))?;
     let mut task_rows = Vec::new();
     let mut all_fifo = true;
     let mut all_affinity = true;
@@ -287,7 +408,7 @@ fn build_report(
         .iter()
         .find(|(n, _)| n == "plant")
         .and_then(|(_, r)| r.as_ref());
-    let plant = plant_view(&results)?;
+    let plant = plant_view(&l.names, &l.results)?;
     let loop_s = plant_result.map(|r| r.loop_s);
     let (latency, pickup) = match &plant {
         Some(p) => {
@@ -329,6 +450,8 @@ fn build_report(
         Ending::Completed => "completed".to_string(),
         Ending::Interrupted => "interrupted (SIGINT/SIGTERM)".to_string(),
         Ending::Failed(e) => format!("failed: {e}"),
+        Ending::ConstraintViolated => "constraint_violated".to_string(),
+        Ending::NumericFault => "numeric_fault".to_string(),
     };
     let child_events: Vec<String> = events
         .iter()
@@ -381,6 +504,7 @@ fn build_report(
         },
     });
     let mut report = report;
+    report["verdict"] = json!(l.verdict);
     report["lockstep_wake"] = json!((mode == Mode::Lockstep).then_some(cfg.graph.lockstep_wake));
     report["startup_s"] = json!(sv.startup_s);
     report["output_digest"] = json!(output_digest);
@@ -397,6 +521,7 @@ fn build_report(
             total_cycles,
             total_misses,
             rt_fleet.as_ref(),
+            plant.as_ref().map(|p| p.true_constraint_ratio),
         );
         report["soak"] = section;
         soak_ok = ok;
@@ -440,6 +565,7 @@ fn soak_checks(
     cycles: u64,
     misses: u64,
     fleet: Option<&flotilla_tasks::metrics::ControlMetrics>,
+    true_ratio: Option<f64>,
 ) -> (serde_json::Value, bool) {
     let mut out = Vec::new();
     let mut add = |name: &str, pass: bool, detail: String| {
@@ -451,7 +577,7 @@ fn soak_checks(
     let deaths = outages.iter().filter(|o| o.died).count();
     add(
         "no process died",
-        *ending == Ending::Completed && all_done && deaths == 0,
+        (*ending == Ending::Completed || ending.is_verdict()) && all_done && deaths == 0,
         format!(
             "outcome {ending:?}, {deaths} deaths (restarted), {} of {} tasks ran to the end",
             results
@@ -497,11 +623,29 @@ fn soak_checks(
             growth.iter().all(|g| g["fds_first"] == g["fds_last"])
         ),
     );
-    // Samples: every gap in a stream is explained by lateness somewhere (a miss or a stale read).
+    // Samples: every gap in a stream is explained by lateness somewhere (a miss or a stale
+    // read). The recorder (a drain task) is counted apart: it is fed through rings, and what
+    // it loses it lost by falling more than a ring behind.
+    let g = graph::graph(cfg).ok();
+    let drain_of = |name: &str| {
+        g.as_ref()
+            .is_some_and(|g| g.find(name).is_some_and(|i| g.spec.tasks[i].drain))
+    };
     let lost: u64 = results
         .iter()
+        .filter(|(n, _)| !drain_of(n))
         .filter_map(|(_, r)| r.as_ref().map(|r| r.lost_inputs))
         .sum();
+    let recorder_lost: u64 = results
+        .iter()
+        .filter(|(n, _)| drain_of(n))
+        .filter_map(|(_, r)| r.as_ref().map(|r| r.lost_inputs))
+        .sum();
+    add(
+        "the recorder kept every sample",
+        recorder_lost == 0,
+        format!("{recorder_lost} samples overwritten in the recorder's rings before it took them"),
+    );
     let stale: u64 = results
         .iter()
         .filter_map(|(_, r)| r.as_ref().map(|r| r.metrics.stale_inputs))
@@ -513,8 +657,8 @@ fn soak_checks(
     // Each late release of a consumer can miss one sample on each of its inputs, and each
     // late release of a producer (a backlog published back to back) one sample for each
     // of its readers.
-    let bound: u64 = match graph::graph(cfg) {
-        Ok(g) => results
+    let bound: u64 = match &g {
+        Some(g) => results
             .iter()
             .filter_map(|(name, r)| Some((g.find(name)?, r.as_ref()?)))
             .map(|(i, r)| {
@@ -524,14 +668,22 @@ fn soak_checks(
                     + g.consumers(i).len() as u64 * late
             })
             .sum(),
-        Err(_) => misses + stale + skipped,
+        None => misses + stale + skipped,
     };
     add("no sample lost beyond misses and stale inputs", lost <= bound, format!("{lost} samples overwritten unseen, at most {bound} explained by lateness; {misses} misses, {skipped} skipped releases, {stale} stale inputs counted"));
     let ratio = fleet.map(|f| f.constraint_ratio).unwrap_or(f64::INFINITY);
+    let true_ratio = true_ratio.unwrap_or(0.0);
+    let worst = if ratio.is_nan() || true_ratio.is_nan() {
+        f64::INFINITY
+    } else {
+        ratio.max(true_ratio)
+    };
     add(
         "barrier constraint held",
-        ratio < 1.0,
-        format!("max |z|/bound = {ratio:.4}"),
+        worst < 1.0,
+        format!(
+            "max |z|/bound = {worst:.4} (recorded errors {ratio:.4}, true state {true_ratio:.4})"
+        ),
     );
     let ppm = if cycles > 0 {
         misses as f64 * 1e6 / cycles as f64
@@ -567,6 +719,11 @@ fn print_report(
     graph_m: Option<&flotilla_tasks::metrics::ControlMetrics>,
     dir: &Path,
 ) {
+    // The first line says how the run ended.
+    match r["verdict"].as_str() {
+        Some(v) => println!("outcome: {} ({v})", r["outcome"].as_str().unwrap_or("")),
+        None => println!("outcome: {}", r["outcome"].as_str().unwrap_or("")),
+    }
     println!(
         "flotilla launch ({}): {} processes, {} s at {} us cycles, outcome: {}",
         r["mode"].as_str().unwrap_or(""),

@@ -61,19 +61,35 @@ fn main() {
     let r = match cli.cmd {
         Cmd::Sim { o, compare } => {
             if compare {
+                // The comparison breaks the barrier on purpose (scenarios without it).
                 sim::compare(&o)
             } else {
-                sim::sim(&o)
+                match sim::sim(&o) {
+                    Ok(e @ (Ending::ConstraintViolated | Ending::NumericFault)) => {
+                        eprintln!("flotilla: sim: outcome {e} (see summary.json)");
+                        std::process::exit(1);
+                    }
+                    Ok(_) => Ok(()),
+                    Err(e) => Err(e),
+                }
             }
         }
         Cmd::Launch { o, mode } => match launch::launch(&o, mode) {
             Ok(Ending::Completed) => Ok(()),
             Ok(Ending::Interrupted) => std::process::exit(130),
             Ok(Ending::Failed(e)) => Err(anyhow::anyhow!("{e} (the report was written)")),
+            Ok(e @ (Ending::ConstraintViolated | Ending::NumericFault)) => {
+                eprintln!("flotilla: launch: outcome {e} (see the report)");
+                std::process::exit(1);
+            }
             Err(e) => Err(e),
         },
         Cmd::Soak { o, soak } => match launch::launch_with(&o, Mode::Realtime, Some(&soak)) {
             Ok((Ending::Interrupted, _)) => std::process::exit(130),
+            Ok((e, _)) if e.is_verdict() => {
+                eprintln!("flotilla: soak: outcome {e} (see the report)");
+                std::process::exit(1);
+            }
             Ok((_, true)) => Ok(()),
             Ok((_, false)) => {
                 eprintln!("flotilla: soak: a check failed (see the report)");

@@ -160,6 +160,23 @@ impl App for Paper {
         })
     }
 
+    /// Every value in its documented range ([`Config::validate`]), for a run folder's
+    /// `config.resolved.json` exactly as for a user's file.
+    fn validate(cfg: &Config) -> Result<(), String> {
+        cfg.validate("config.resolved.json")
+            .map_err(|e| e.to_string())
+    }
+
+    /// The barrier's verdict ([`crate::launch::verdict`]): a run whose true constraint
+    /// ratio reached 1, or whose state went non-finite, did not succeed.
+    fn judge(
+        cfg: &Config,
+        names: &[String],
+        results: &[Option<flotilla_runtime::app::TaskResult>],
+    ) -> Option<flotilla_runtime::launch::Verdict> {
+        crate::launch::verdict(cfg, names, results)
+    }
+
     fn run_options(cfg: &Config) -> RunOptions {
         let g = &cfg.graph;
         let mut o = RunOptions::new(cfg.duration);

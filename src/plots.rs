@@ -618,21 +618,30 @@ fn decimate(pts: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
 }
 
 /// Finite [min, max] of the values, padded by 5 % (a flat series gets a unit-sized band).
-fn padded_range(vals: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+fn padded_range(vals: impl Iterator<Item = f64>) -> Result<Option<(f64, f64)>> {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in vals.filter(|v| v.is_finite()) {
         lo = lo.min(v);
         hi = hi.max(v);
     }
     if lo > hi {
-        return None;
+        return Ok(None);
     }
     let span = hi - lo;
-    if span <= f64::EPSILON * lo.abs().max(hi.abs()).max(1e-300) {
+    let (a, b) = if span <= f64::EPSILON * lo.abs().max(hi.abs()).max(1e-300) {
         let d = if lo.abs() > 0.0 { lo.abs() * 0.1 } else { 1.0 };
-        return Some((lo - d, hi + d));
+        (lo - d, hi + d)
+    } else {
+        (lo - 0.05 * span, hi + 0.05 * span)
+    };
+    // Values near the ends of f64 (a diverged run) overflow the axis: an infinite span
+    // would never finish its ticks. Such a plot is skipped, with this reason.
+    if !(a.is_finite() && b.is_finite() && (b - a).is_finite()) {
+        return Err(anyhow!(
+            "the values span {lo:e} to {hi:e}, beyond what an axis can hold (the run diverged)"
+        ));
     }
-    Some((lo - 0.05 * span, hi + 0.05 * span))
+    Ok(Some((a, b)))
 }
 
 /// A tick label for `v` on a linear axis spanning `span`: as many decimals as the tick
@@ -805,7 +814,7 @@ struct Panel {
 }
 
 fn draw_panel(area: &Area, p: &Panel, x: (f64, f64), x_desc: Option<&str>) -> Result<()> {
-    let y = padded_range(p.lines.iter().flat_map(|l| l.pts.iter().map(|q| q.1)));
+    let y = padded_range(p.lines.iter().flat_map(|l| l.pts.iter().map(|q| q.1)))?;
     let mut b = ChartBuilder::on(area);
     b.margin_left(10)
         .margin_right(24)
@@ -1073,8 +1082,8 @@ fn plot_paths(path: &Path, traj: &Trajectory, leader: &Result<LeaderPath>) -> Re
         &keys,
     )?;
     let all = lines.iter().chain(&extra).flat_map(|l| l.pts.iter());
-    let xs = padded_range(all.clone().map(|p| p.0)).unwrap_or((-1.0, 1.0));
-    let ys = padded_range(all.map(|p| p.1)).unwrap_or((-1.0, 1.0));
+    let xs = padded_range(all.clone().map(|p| p.0))?.unwrap_or((-1.0, 1.0));
+    let ys = padded_range(all.map(|p| p.1))?.unwrap_or((-1.0, 1.0));
     let build = |xs: (f64, f64), ys: (f64, f64)| {
         ChartBuilder::on(&body)
             .margin(20)
@@ -2096,10 +2105,13 @@ mod tests {
         assert_eq!(d.first(), pts.first());
         assert_eq!(d.last(), pts.last());
         assert_eq!(
-            padded_range([f64::NAN, 2.0, 2.0].into_iter()),
+            padded_range([f64::NAN, 2.0, 2.0].into_iter()).unwrap(),
             Some((1.8, 2.2))
         );
-        assert_eq!(padded_range([f64::NAN].into_iter()), None);
+        assert_eq!(padded_range([f64::NAN].into_iter()).unwrap(), None);
+        // A diverged run's span overflows: refused (the plot is skipped), never a hang.
+        let e = padded_range([-1e308, 1e308].into_iter()).unwrap_err();
+        assert!(e.to_string().contains("diverged"), "{e}");
         assert_eq!(trim_num(0.5000), "0.5");
         assert_eq!(trim_num(-0.0), "0");
     }

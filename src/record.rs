@@ -124,7 +124,7 @@ impl Recorder {
                 v3(&p.tau_d),
                 v3(&d.tau_d_hat),
             );
-            self.accs[i].push(&Sample {
+            let sample = Sample {
                 t,
                 dt,
                 z: &z,
@@ -133,7 +133,15 @@ impl Recorder {
                 nu_hat: &nu_hat,
                 tau_d: &td,
                 tau_d_hat: &tdh,
-            });
+            };
+            if finite_sample(&z, &bounds)
+                && flotilla_tasks::math::finite3(&nu)
+                && p.eta.iter().all(|x| x.is_finite())
+            {
+                self.accs[i].push(&sample);
+            } else {
+                self.push_nonfinite(i, t, p, &sample);
+            }
             if write {
                 let mut row = Row {
                     t,
@@ -189,6 +197,45 @@ impl Recorder {
             .collect();
         let fleet = aggregate(&per);
         Ok((per, fleet))
+    }
+}
+
+/// A sample's error and bounds are finite (with the vessel's true state: the common case).
+#[inline]
+fn finite_sample(z: &V3, b: &BoundsAt) -> bool {
+    flotilla_tasks::math::finite3(z)
+        && flotilla_tasks::math::finite3(&b.lo)
+        && flotilla_tasks::math::finite3(&b.hi)
+}
+
+impl Recorder {
+    /// A sample whose reported error or bounds are not finite counts against the
+    /// constraint, never for it: with the vessel's true state finite (a faulty
+    /// controller's flagged block) the error is measured from the true state instead; a
+    /// non-finite true state is a numeric fault and an infinite ratio.
+    #[cold]
+    fn push_nonfinite(
+        &mut self,
+        i: usize,
+        t: f64,
+        p: &flotilla_ipc_types::PlantVessel,
+        s: &Sample,
+    ) {
+        let (eta, nu) = (v3(&p.eta), v3(&p.nu));
+        if !(flotilla_tasks::math::finite3(&eta) && flotilla_tasks::math::finite3(&nu)) {
+            self.accs[i].push_nonfinite_state();
+            return;
+        }
+        let d = flotilla_tasks::reference::Leader::new(&self.cfg.reference)
+            .desired(t, &self.cfg.vessels[i].offset);
+        let mut z = eta - d.eta;
+        z.z = flotilla_tasks::math::wrap_angle(z.z);
+        let bounds = flotilla_tasks::controller::Bounds::new(&self.cfg.bounds).at(t);
+        self.accs[i].push_substituted(&Sample {
+            z: &z,
+            bounds: &bounds,
+            ..*s
+        });
     }
 }
 

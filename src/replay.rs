@@ -114,15 +114,15 @@ pub fn replay(a: &ReplayArgs) -> Result<bool> {
     }
     let dir = &a.dir;
     let cfg_path = dir.join("config.resolved.json");
-    let text = std::fs::read(&cfg_path).with_context(|| {
-        format!(
+    if !cfg_path.exists() {
+        bail!(
             "{} is not a run folder of `flotilla launch` (cannot read {})",
             dir.display(),
             cfg_path.display()
-        )
-    })?;
-    let cfg: Config = serde_json::from_slice(&text)
-        .with_context(|| format!("{}: not a configuration of this build", cfg_path.display()))?;
+        );
+    }
+    // A run folder is untrusted input: validated exactly as a user's file.
+    let cfg = Config::load_resolved(&cfg_path)?;
     // Another build may round differently in the last bits, and those bits grow.
     let recorded_by = std::fs::read(dir.join("report.json"))
         .ok()

@@ -16,6 +16,23 @@ fn f(v: &Value, digits: usize) -> String {
     }
 }
 
+/// " (what the verdict found)" when the run has one.
+fn verdict(r: &Value) -> String {
+    r["verdict"]
+        .as_str()
+        .map(|v| format!(" ({v})"))
+        .unwrap_or_default()
+}
+
+/// A constraint ratio: `null` is a non-finite one (a NaN or infinite sample).
+fn ratio(v: &Value) -> String {
+    if v.is_null() {
+        "inf (a non-finite sample)".into()
+    } else {
+        f(v, 4)
+    }
+}
+
 fn us(v: &Value) -> String {
     v.as_f64()
         .map(|x| format!("{:.1}", x / 1e3))
@@ -35,7 +52,7 @@ fn metrics_table(out: &mut String, rows: &[(&str, &Value)]) {
             f(&m["ise"]["y"], 5),
             f(&m["ise"]["psi"], 5),
             f(&m["itae"]["x"], 5),
-            f(&m["constraint_ratio"], 4),
+            ratio(&m["constraint_ratio"]),
             f(&m["settling_time_s"], 3),
             f(&m["hgo_convergence_s"], 3),
             f(&m["do_convergence_s"], 3),
@@ -75,7 +92,9 @@ pub fn write_report_md(dir: &Path) -> Result<PathBuf> {
         let r: Value = serde_json::from_slice(&text).context("report.json")?;
         let _ = writeln!(
             out,
-            "# Flotilla run: {} graph, scenario {}, disturbance {}\n",
+            "# Flotilla run: {}{}: {} graph, scenario {}, disturbance {}\n",
+            r["outcome"].as_str().unwrap_or("?"),
+            verdict(&r),
             r["mode"].as_str().unwrap_or("?"),
             r["scenario"],
             r["disturbance"].as_str().unwrap_or("?")
@@ -159,7 +178,9 @@ pub fn write_report_md(dir: &Path) -> Result<PathBuf> {
         let s: Value = serde_json::from_slice(&text).context("summary.json")?;
         let _ = writeln!(
             out,
-            "# Flotilla run: in-process, scenario {}, disturbance {}\n",
+            "# Flotilla run: {}{}: in-process, scenario {}, disturbance {}\n",
+            s["outcome"].as_str().unwrap_or("?"),
+            verdict(&s),
             s["scenario"],
             s["disturbance"].as_str().unwrap_or("?")
         );

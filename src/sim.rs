@@ -32,6 +32,10 @@ pub struct Overrides {
     /// Keep every N-th step in trajectory.csv.
     #[arg(long)]
     pub record_every: Option<u64>,
+    /// Write into a non-empty `--out` folder that holds no run (a folder holding a run is
+    /// never written over).
+    #[arg(long)]
+    pub force: bool,
 }
 
 fn parse_disturbance(s: &str) -> Result<DisturbanceKind, String> {
@@ -90,9 +94,20 @@ impl Overrides {
                 PathBuf::from("runs").join(format!("{command}-{ts}-{}", std::process::id()))
             }
         };
+        // The task processes get the folder on their command line, as text.
+        if dir.to_str().is_none() {
+            anyhow::bail!(
+                "--out {}: the path is not valid UTF-8 (the run's processes are handed it as text); give a UTF-8 path (nothing was written)",
+                flotilla_runtime::app::cut(&dir.to_string_lossy())
+            );
+        }
         // Never write over an earlier run: its files would be replaced or, worse, mixed
-        // with this run's (a report of one run beside the trajectory of another).
+        // with this run's (a report of one run beside the trajectory of another). Nor
+        // into a folder holding anything else, unless asked to (--force).
         refuse_if_holds(&dir, &RUN_FILES)?;
+        if !self.force {
+            refuse_if_not_empty(&dir)?;
+        }
         std::fs::create_dir_all(&dir)
             .with_context(|| format!("cannot create output folder {}", dir.display()))?;
         Ok(dir)
@@ -105,6 +120,32 @@ pub fn refuse_if_holds(dir: &std::path::Path, files: &[&str]) -> Result<()> {
         anyhow::bail!(
             "output folder {} already holds a run ({f}); give another --out or remove it (nothing was written)",
             dir.display()
+        );
+    }
+    Ok(())
+}
+
+/// Fails, naming the folder and one of its entries, when `dir` exists and is not an
+/// empty folder.
+pub fn refuse_if_not_empty(dir: &std::path::Path) -> Result<()> {
+    let Ok(m) = dir.symlink_metadata() else {
+        return Ok(()); // a new folder
+    };
+    if !m.is_dir() {
+        anyhow::bail!(
+            "output folder {} exists and is not a folder; give another --out (nothing was written)",
+            dir.display()
+        );
+    }
+    let first = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot read output folder {}", dir.display()))?
+        .flatten()
+        .next();
+    if let Some(e) = first {
+        anyhow::bail!(
+            "output folder {} is not empty (it holds {}); give a new or empty --out, or --force to write into it (nothing was written)",
+            dir.display(),
+            flotilla_runtime::app::cut(&e.file_name().to_string_lossy())
         );
     }
     Ok(())
@@ -132,7 +173,10 @@ pub fn metrics_json(m: &ControlMetrics) -> serde_json::Value {
 
 /// `summary.json` of a run.
 pub fn summary_json(cfg: &Config, r: &RunResult, executor: &str) -> serde_json::Value {
+    let (ending, verdict) = outcome(&r.fleet);
     json!({
+        "outcome": ending.to_string(),
+        "verdict": verdict,
         "executor": executor,
         "scenario": cfg.scenario,
         "disturbance": disturbance_name(cfg.disturbance.kind),
@@ -148,8 +192,38 @@ pub fn summary_json(cfg: &Config, r: &RunResult, executor: &str) -> serde_json::
     })
 }
 
-/// Prints the per-vessel and fleet table.
+/// The outcome of an in-process run by the barrier: `numeric_fault` when a vessel's
+/// state went non-finite, `constraint_violated` when max |z|/bound reached 1, else
+/// `completed`; with what was found.
+pub fn outcome(m: &ControlMetrics) -> (flotilla_runtime::launch::Ending, Option<String>) {
+    use flotilla_runtime::launch::Ending;
+    if m.nonfinite_state_samples > 0 {
+        (
+            Ending::NumericFault,
+            Some(format!(
+                "the true state went non-finite (NaN or infinity) in {} samples",
+                m.nonfinite_state_samples
+            )),
+        )
+    } else if m.constraint_ratio.is_nan() || m.constraint_ratio >= 1.0 {
+        (
+            Ending::ConstraintViolated,
+            Some(format!(
+                "max |z|/bound reached {:.4}: the barrier constraint needs it below 1",
+                m.constraint_ratio
+            )),
+        )
+    } else {
+        (Ending::Completed, None)
+    }
+}
+
+/// Prints the per-vessel and fleet table; the first line is the outcome ([`outcome`]).
 pub fn print_summary(cfg: &Config, r: &RunResult, title: &str) {
+    match outcome(&r.fleet) {
+        (e, Some(why)) => println!("outcome: {e} ({why})"),
+        (e, None) => println!("outcome: {e}"),
+    }
     println!("{title}: scenario {}, disturbance {}, {} vessels, {} s at h = {} s ({} steps, {:.3} s wall, {:.0}x real time)",
         cfg.scenario, disturbance_name(cfg.disturbance.kind), cfg.vessels.len(), cfg.duration, cfg.step, r.steps, r.wall_s, cfg.duration / r.wall_s.max(1e-9));
     println!(
@@ -200,8 +274,8 @@ pub fn print_summary(cfg: &Config, r: &RunResult, title: &str) {
     );
 }
 
-/// `flotilla sim`.
-pub fn sim(o: &Overrides) -> Result<()> {
+/// `flotilla sim`: returns the run's [`outcome`] (every file is written in any case).
+pub fn sim(o: &Overrides) -> Result<flotilla_runtime::launch::Ending> {
     let cfg = o.resolve()?;
     let dir = o.out_dir("sim")?;
     let r = inprocess::run(&cfg, Some(&dir))?;
@@ -210,22 +284,24 @@ pub fn sim(o: &Overrides) -> Result<()> {
         &dir.join("summary.json"),
         &summary_json(&cfg, &r, "in-process"),
     )?;
-    std::fs::write(
-        dir.join("config.resolved.json"),
-        serde_json::to_vec_pretty(&cfg)?,
+    flotilla_runtime::files::write_atomic(
+        &dir.join("config.resolved.json"),
+        &serde_json::to_vec_pretty(&cfg)?,
     )?;
     println!("wrote {}/trajectory.csv and summary.json", dir.display());
     let plots = crate::plots::write_plots(&dir)?;
     println!("wrote {} plots in {}/plots", plots.len(), dir.display());
     let md = crate::report_md::write_report_md(&dir)?;
     println!("wrote {}", md.display());
-    Ok(())
+    Ok(outcome(&r.fleet).0)
 }
 
-/// Writes pretty JSON.
+/// Writes pretty JSON through a temporary name renamed over `path` (a full disk leaves
+/// the old file or none, never a part); the error names the file.
 pub fn write_json(path: &Path, v: &serde_json::Value) -> Result<()> {
-    std::fs::write(path, serde_json::to_string_pretty(v)? + "\n")
-        .with_context(|| format!("cannot write {}", path.display()))
+    let text = serde_json::to_string_pretty(v)? + "\n";
+    flotilla_runtime::files::write_atomic(path, text.as_bytes())?;
+    Ok(())
 }
 
 /// `flotilla sim --compare`: scenarios 1-4 without and with the eq 73 disturbance.

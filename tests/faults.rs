@@ -107,12 +107,23 @@ fn a_stopped_controller_is_reported_and_rejoins_after_sigcont() {
     std::thread::sleep(Duration::from_millis(2500)); // past the 1 s watchdog
     signal(pid, libc::SIGCONT);
     let out = l.wait(Duration::from_secs(60));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let err = String::from_utf8_lossy(&out.stderr);
     let r = report(d.path());
+    // 2.5 s without its controller, under the plant's fail-safe, vessel 1 drifts out of
+    // its bounds: the processes all did their job, but the run did not hold its barrier,
+    // and says so (exit 1), unless the drift stayed inside (then it completed).
+    match r["outcome"].as_str().unwrap() {
+        "constraint_violated" => {
+            assert_eq!(out.status.code(), Some(1), "{err}");
+            assert!(
+                r["verdict"].as_str().unwrap().contains("max |z|/bound"),
+                "{}",
+                r["verdict"]
+            );
+        }
+        "completed" => assert!(out.status.success(), "{err}"),
+        o => panic!("outcome {o}: {err}"),
+    }
     let o = r["outages"]
         .as_array()
         .unwrap()

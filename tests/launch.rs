@@ -55,11 +55,20 @@ fn a_short_launch_runs_2n_plus_2_processes_reports_and_leaves_nothing() {
         ] {
             assert!(t.get(k).is_some(), "{k} in {t}");
         }
-        assert_eq!(t["period_ns"], 1_000_000);
-        // Cycles close to duration / period: a skip policy or a late start may lose a few.
+        // The recorder is a drain task: its 10-ms period paces its pulls from the rings;
+        // it still steps once per control step.
+        let period = if t["name"] == "recorder" {
+            10_000_000
+        } else {
+            1_000_000
+        };
+        assert_eq!(t["period_ns"], period, "{}", t["name"]);
+        // Cycles close to duration / period: a skip policy or a late start may lose a few
+        // (the recorder, a drain task, may pull a few times more at the end).
         let cycles = t["cycles"].as_u64().unwrap();
+        let want = 2_000_000_000 / period;
         assert!(
-            (1900..=2000).contains(&cycles),
+            (want * 95 / 100..=want * 103 / 100 + 3).contains(&cycles),
             "{}: {cycles} cycles",
             t["name"]
         );
@@ -116,12 +125,14 @@ fn the_barrier_constraint_holds_in_the_real_time_run_of_scenario_4() {
             d.path(),
             Duration::from_secs(60),
         );
+        let r = report(d.path());
+        // A broken barrier is the run's outcome (exit 1), judged below.
         assert!(
-            out.status.success(),
+            out.status.success()
+                || (out.status.code() == Some(1) && r["outcome"] == "constraint_violated"),
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        let r = report(d.path());
         assert_clean(&r);
         match barrier(&r) {
             Barrier::Held(_) => break d,
@@ -397,7 +408,7 @@ fn what_a_sigkilled_run_leaves_is_cleaned_by_the_next_launch() {
 fn a_period_shorter_than_the_measured_execution_time_is_refused_and_nothing_is_left() {
     let d = TmpDir::new("tooshort");
     let mut text = paper_toml();
-    // A 0.1 us cycle: no task of this graph can step that fast.
+    // A 0.1 us cycle (the shortest `step` allowed): no task of this graph steps that fast.
     text = text
         .replace("step = 0.001 ", "step = 0.0000001 ")
         .replace("duration = 20.0", "duration = 0.01");

@@ -284,7 +284,9 @@ fn a_cpu_the_machine_lacks_leaves_the_task_unpinned_with_a_warning() {
     assert_eq!(r["outcome"], "completed");
     for t in r["tasks"].as_array().unwrap() {
         let observer = t["name"].as_str().unwrap().starts_with("observer.");
-        assert_eq!(t["rt"]["affinity_granted"], !observer, "{t}");
+        // The recorder (a drain task) asks for no cpu at all.
+        let pinned = !observer && t["name"] != "recorder";
+        assert_eq!(t["rt"]["affinity_granted"], pinned, "{t}");
         if observer {
             let w = t["rt"]["warnings"].to_string();
             assert!(w.contains(&format!("cpu pinning to {cpu} refused")), "{w}");

@@ -38,6 +38,7 @@ fn a_short_soak_checks_every_property_and_passes() {
         [
             "no process died",
             "memory and descriptors flat",
+            "the recorder kept every sample",
             "no sample lost beyond misses and stale inputs",
             "barrier constraint held",
             "deadline-miss rate"

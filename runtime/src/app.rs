@@ -70,6 +70,7 @@ use crate::exec::inject::Injection;
 use crate::exec::inprocess::{self, Outcome};
 use crate::exec::process::{Collected, Mode, ProcessEnv, ProcessError, Start, Timeline};
 use crate::graph::{Graph, GraphError, GraphSpec, TaskSpec};
+use crate::launch::Verdict;
 use crate::metrics::TaskMetricsWire;
 use crate::rt::{RtOutcome, RtRequest};
 use crate::run::RunId;
@@ -143,6 +144,30 @@ pub trait App: 'static {
     ) -> Result<Box<dyn AnyTask>, String>;
     /// Run-wide options.
     fn run_options(cfg: &Self::Config) -> RunOptions;
+
+    /// Checks a configuration beyond what its type holds (ranges, sizes, a memory
+    /// budget). [`build`] calls it first, so a launch, every task process and replay
+    /// refuse a run folder's `config.resolved.json` exactly as a user's file. The error is
+    /// one line naming the field, the value and what is allowed. By default: accepted.
+    fn validate(cfg: &Self::Config) -> Result<(), String> {
+        let _ = cfg;
+        Ok(())
+    }
+
+    /// The application's verdict on a launch whose tasks all ran to the end: `Some` with
+    /// [`crate::launch::Ending::ConstraintViolated`] or
+    /// [`crate::launch::Ending::NumericFault`] when the results show
+    /// the loop failed although every process did its job (e.g. a constraint of the
+    /// controlled system broken). `names` and `results` are in graph order. By default:
+    /// no verdict (the run completed).
+    fn judge(
+        cfg: &Self::Config,
+        names: &[String],
+        results: &[Option<TaskResult>],
+    ) -> Option<Verdict> {
+        let _ = (cfg, names, results);
+        None
+    }
 }
 
 /// Why an application's run could not be made.
@@ -151,6 +176,9 @@ pub enum AppError {
     /// The graph was refused.
     #[error(transparent)]
     Graph(#[from] GraphError),
+    /// The configuration was refused ([`App::validate`]).
+    #[error("{0}")]
+    Config(String),
     /// A task could not be built.
     #[error("graph: task {task:?}: {msg}")]
     Build {
@@ -191,6 +219,7 @@ pub fn build<A: App>(
     cfg: &A::Config,
     env: &BuildEnv,
 ) -> Result<(Graph, Vec<Box<dyn AnyTask>>), AppError> {
+    A::validate(cfg).map_err(AppError::Config)?;
     let spec = A::graph(cfg);
     let structure = Graph::structure(spec.clone())?;
     let mut tasks = Vec::with_capacity(spec.tasks.len());
@@ -392,17 +421,62 @@ pub fn transport_options(graph: &Graph, o: &RunOptions, mode: Mode) -> Transport
     t
 }
 
-/// Loads a run's resolved configuration (JSON).
+/// The largest configuration file read ([`read_config`], and an application's own
+/// loader should use it too): 1 MiB. A larger file (or `/dev/zero`) is refused.
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+/// The largest task result read (`<out>/tasks/<name>.json`): 256 MiB.
+pub const MAX_RESULT_BYTES: u64 = 256 << 20;
+
+/// Reads at most `max` bytes of `path`; a longer file is refused (an I/O error of kind
+/// `FileTooLarge` whose message gives the limit), without reading more than `max + 1`
+/// bytes.
+pub fn read_at_most(path: &Path, max: u64) -> std::io::Result<Vec<u8>> {
+    use std::io::Read;
+    let f = std::fs::File::open(path)?;
+    let mut buf = Vec::new();
+    f.take(max + 1).read_to_end(&mut buf)?;
+    if buf.len() as u64 > max {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::FileTooLarge,
+            format!("larger than {max} bytes (the most a file of this kind may hold)"),
+        ));
+    }
+    Ok(buf)
+}
+
+/// Loads a run's resolved configuration (JSON), at most [`MAX_CONFIG_BYTES`]. It is not
+/// validated here: [`build`] does that ([`App::validate`]).
 pub fn read_config<C: DeserializeOwned>(path: &Path) -> Result<C, AppError> {
-    let text = std::fs::read(path).map_err(|source| AppError::Io {
+    read_json(path, MAX_CONFIG_BYTES)
+}
+
+/// Reads a JSON file of at most `max` bytes.
+pub fn read_json<C: DeserializeOwned>(path: &Path, max: u64) -> Result<C, AppError> {
+    let text = read_at_most(path, max).map_err(|source| AppError::Io {
         what: "cannot read",
         path: path.into(),
         source,
     })?;
     serde_json::from_slice(&text).map_err(|e| AppError::Format {
         path: path.into(),
-        msg: format!("not a configuration of this build: {e}"),
+        msg: format!("not a configuration of this build: {}", cut(&e.to_string())),
     })
+}
+
+/// Longest value quoted whole in an error message (characters); longer ones are cut.
+pub const MAX_QUOTED_CHARS: usize = 200;
+
+/// `s` cut to [`MAX_QUOTED_CHARS`] characters (with the length it had), so that a hostile
+/// value never fills a one-line error.
+pub fn cut(s: &str) -> String {
+    let n = s.chars().count();
+    if n <= MAX_QUOTED_CHARS {
+        s.to_string()
+    } else {
+        let head: String = s.chars().take(MAX_QUOTED_CHARS).collect();
+        format!("{head}... ({n} characters in all)")
+    }
 }
 
 /// A task process: builds the graph, runs the task named in `args` with the generic loop
@@ -546,12 +620,15 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
         extras: task.report(),
     };
     let path = result_path(&args.out, &spec.name);
+    // Through a temporary name: a full disk leaves no result (named in the error), never
+    // a truncated one.
     let write = || -> std::io::Result<()> {
         std::fs::create_dir_all(path.parent().expect("has parent"))?;
-        std::fs::write(
+        crate::files::write_atomic(
             &path,
-            serde_json::to_vec(&result).map_err(std::io::Error::other)?,
+            &serde_json::to_vec(&result).map_err(std::io::Error::other)?,
         )
+        .map_err(|e| e.source)
     };
     write().map_err(|source| AppError::Io {
         what: "cannot write",

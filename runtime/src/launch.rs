@@ -57,11 +57,19 @@ pub const REPORT_VERSION: u32 = 1;
 /// The file name of the report in the run folder.
 pub const REPORT_FILE: &str = "report.json";
 
+/// What `<out>/report.json` says from the start of a launch until the report replaces
+/// it: a launcher killed meanwhile leaves this, parseable, behind.
+pub const RESERVED_REPORT: &str = r#"{"version": 1, "outcome": "failed: the launcher ended before it wrote its report (killed, or the run is still going)", "placeholder": true}"#;
+
 /// The file name of the resolved configuration in the run folder.
 pub const CONFIG_FILE: &str = "config.resolved.json";
 
-/// How a run ended. Serialized as one string: `"completed"`, `"failed: <why>"` or
-/// `"interrupted"`.
+/// How a run ended. Serialized as one string: `"completed"`, `"failed: <why>"`,
+/// `"interrupted"`, `"constraint_violated"` or `"numeric_fault"`.
+///
+/// The last two are the application's verdict on a run whose tasks all completed
+/// ([`App::judge`]): the runtime knows nothing of what the tasks control, so it never
+/// decides them itself.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(into = "String", try_from = "String")]
 pub enum Ending {
@@ -71,13 +79,35 @@ pub enum Ending {
     Failed(String),
     /// Ctrl-C or SIGTERM stopped the run.
     Interrupted,
+    /// The tasks completed, but the application found a constraint of its loop broken
+    /// (for the paper: the true error reached its barrier bound).
+    ConstraintViolated,
+    /// The tasks completed, but the application found its state non-finite (NaN or
+    /// infinity).
+    NumericFault,
 }
 
 impl Ending {
-    /// Whether the run completed.
+    /// Whether the run completed (and the application found nothing wrong in it).
     pub fn is_completed(&self) -> bool {
         *self == Ending::Completed
     }
+
+    /// Whether the application's verdict failed a run whose tasks completed
+    /// ([`Ending::ConstraintViolated`] or [`Ending::NumericFault`]).
+    pub fn is_verdict(&self) -> bool {
+        matches!(self, Ending::ConstraintViolated | Ending::NumericFault)
+    }
+}
+
+/// The application's judgement of a run whose tasks completed ([`App::judge`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Verdict {
+    /// [`Ending::ConstraintViolated`] or [`Ending::NumericFault`] (any other value is
+    /// ignored).
+    pub ending: Ending,
+    /// What was found, in one line (e.g. the figure and its limit).
+    pub detail: String,
 }
 
 impl std::fmt::Display for Ending {
@@ -86,6 +116,8 @@ impl std::fmt::Display for Ending {
             Ending::Completed => f.write_str("completed"),
             Ending::Failed(why) => write!(f, "failed: {why}"),
             Ending::Interrupted => f.write_str("interrupted"),
+            Ending::ConstraintViolated => f.write_str("constraint_violated"),
+            Ending::NumericFault => f.write_str("numeric_fault"),
         }
     }
 }
@@ -102,10 +134,12 @@ impl TryFrom<String> for Ending {
         match s.as_str() {
             "completed" => Ok(Ending::Completed),
             "interrupted" => Ok(Ending::Interrupted),
+            "constraint_violated" => Ok(Ending::ConstraintViolated),
+            "numeric_fault" => Ok(Ending::NumericFault),
             _ => match s.strip_prefix("failed: ") {
                 Some(why) => Ok(Ending::Failed(why.to_string())),
                 None => Err(format!(
-                    "outcome {s:?} is none of \"completed\", \"failed: ...\", \"interrupted\""
+                    "outcome {s:?} is none of \"completed\", \"failed: ...\", \"interrupted\", \"constraint_violated\", \"numeric_fault\""
                 )),
             },
         }
@@ -166,6 +200,10 @@ pub struct Report {
     pub mode: Mode,
     /// How the run ended.
     pub outcome: Ending,
+    /// What the application's verdict found, when it failed a completed run
+    /// ([`Ending::ConstraintViolated`], [`Ending::NumericFault`]).
+    #[serde(default)]
+    pub verdict: Option<String>,
     /// The run's planned length (s).
     pub duration_s: f64,
     /// Wall-clock time of the launch, from the first spawn to the last child reaped (s).
@@ -237,6 +275,9 @@ pub enum LaunchError {
     /// The children could not be started (the run was cleaned up).
     #[error(transparent)]
     Spawn(#[from] crate::supervisor::SupervisorError),
+    /// The folder of the runs' roots is not this user's alone (nothing was started).
+    #[error(transparent)]
+    RunsDir(#[from] crate::run::RunsDirError),
 }
 
 /// Restarts of tasks that die (real time only: a lockstep run never restarts anything).
@@ -356,8 +397,11 @@ pub struct Launched {
     /// How the graph was stepped.
     pub mode: Mode,
     /// How the run ended (a run whose tasks all exited cleanly but one wrote no result
-    /// is [`Ending::Failed`]).
+    /// is [`Ending::Failed`]; one the application judged failed is
+    /// [`Ending::ConstraintViolated`] or [`Ending::NumericFault`]).
     pub ending: Ending,
+    /// What the application's verdict found ([`App::judge`]), when it gave one.
+    pub verdict: Option<String>,
     /// The tasks of the validated graph, in graph order.
     pub tasks: Vec<TaskSpec>,
     /// Their names.
@@ -434,11 +478,13 @@ pub fn run<A: App>(
     if mode == Mode::Lockstep {
         // With a single release a task exits right after its only publication, and a
         // consumer whose first read comes after its producer has gone loses the sample.
+        // A drain task's period only paces its pulls (it steps on its producers' ticks,
+        // and they wait for it at the end).
         if let Some((i, _)) = graph
             .period_ticks
             .iter()
             .enumerate()
-            .find(|(_, &p)| ticks.div_ceil(p) < 2)
+            .find(|(i, &p)| !graph.spec.tasks[*i].drain && ticks.div_ceil(p) < 2)
         {
             return Err(LaunchError::Duration(format!(
                 "duration = {} s gives task {:?} fewer than 2 releases: a lockstep run needs at least 2 per task",
@@ -455,6 +501,10 @@ pub fn run<A: App>(
     let names: Vec<String> = graph.spec.tasks.iter().map(|t| t.name.clone()).collect();
     let who = &opts.name;
 
+    // The folder of the runs' roots must be this user's alone (created 0700, or checked)
+    // before anything is written, or anything in it removed or made.
+    let runs = crate::run::ensure_runs_dir()?;
+
     // The run folder: the resolved configuration, no results of an earlier run.
     std::fs::create_dir_all(out.join("tasks")).map_err(io_err("cannot create", out))?;
     for n in &names {
@@ -467,7 +517,13 @@ pub fn run<A: App>(
         path: cfg_path.clone(),
         msg: format!("the configuration does not serialize: {e}"),
     })?;
-    std::fs::write(&cfg_path, json).map_err(io_err("cannot write", &cfg_path))?;
+    crate::files::write_atomic(&cfg_path, &json)
+        .map_err(|e| io_err("cannot write", &cfg_path)(e.source))?;
+    // The report is written first and last: a placeholder holds its room on the disk
+    // from now on, so that the run can still say how it ended when the disk fills up.
+    let report_path = out.join(REPORT_FILE);
+    crate::files::reserve(&report_path, RESERVED_REPORT.as_bytes())
+        .map_err(|e| io_err("cannot write", &report_path)(e.source))?;
 
     let stop = install_stop_handler();
     crate::transport::quiet_iceoryx2_logs();
@@ -479,10 +535,16 @@ pub fn run<A: App>(
         );
     }
     let run = Cleanup(RunId::new_unique(&opts.tag));
-    // The tasks create it too; doing it here first fails once, with one message, instead of
-    // in every task.
-    std::fs::create_dir_all(&run.0.root)
-        .map_err(io_err("cannot create the run's root folder", &run.0.root))?;
+    // The run's own root: new (never one that exists: a planted folder or symlink is
+    // refused), 0700. The tasks find it made.
+    {
+        use std::os::unix::fs::DirBuilderExt;
+        std::fs::DirBuilder::new()
+            .mode(0o700)
+            .create(&run.0.root)
+            .map_err(io_err("cannot create the run's root folder", &run.0.root))?;
+        debug_assert!(run.0.root.starts_with(&runs));
+    }
     // Like cyclictest: keep the CPUs out of deep idle states for the whole run.
     let pm_qos = match opts.cpu_latency.then(|| crate::rt::request_cpu_latency(0)) {
         Some(Ok(f)) => Some(f),
@@ -541,6 +603,7 @@ pub fn run<A: App>(
             .iter()
             .map(|n| gated && opts.restart.tasks.contains(n))
             .collect(),
+        drain: graph.spec.tasks.iter().map(|t| t.drain).collect(),
         mode,
         epoch_ns,
         duration_s: o.duration_s,
@@ -588,9 +651,19 @@ pub fn run<A: App>(
             ending = Ending::Failed(format!("task {} wrote no result", names[i]));
         }
     }
+    // The application's verdict: a run whose processes all did their job may still have
+    // failed its loop (a broken constraint, a non-finite state).
+    let mut verdict = None;
+    if ending.is_completed() {
+        if let Some(v) = A::judge(cfg, &names, &results).filter(|v| v.ending.is_verdict()) {
+            ending = v.ending.clone();
+            verdict = Some(v.detail);
+        }
+    }
     Ok(Launched {
         mode,
         ending,
+        verdict,
         tasks: graph.spec.tasks.clone(),
         names,
         results,
@@ -609,7 +682,9 @@ pub fn run<A: App>(
 pub fn read_results(out: &Path, names: &[String]) -> Vec<Option<TaskResult>> {
     names
         .iter()
-        .map(|n| app::read_config::<TaskResult>(&app::result_path(out, n)).ok())
+        .map(|n| {
+            app::read_json::<TaskResult>(&app::result_path(out, n), app::MAX_RESULT_BYTES).ok()
+        })
         .collect()
 }
 
@@ -648,6 +723,7 @@ pub fn launch<A: App>(
         version: REPORT_VERSION,
         mode,
         outcome: ending,
+        verdict: l.verdict,
         duration_s: A::run_options(cfg).duration_s,
         wall_s: l.wall_s,
         startup_s: l.supervision.startup_s,
@@ -660,7 +736,12 @@ pub fn launch<A: App>(
         path: path.clone(),
         msg: e.to_string(),
     })?;
-    std::fs::write(&path, json).map_err(io_err("cannot write", &path))?;
+    if let Err(e) = crate::files::write_atomic(&path, &json) {
+        // A full disk: the compact report into the room reserved at the start.
+        let small = serde_json::to_vec(&report).unwrap_or_default();
+        crate::files::overwrite_reserved(&path, &small)
+            .map_err(|_| io_err("cannot write", &path)(e.source))?;
+    }
     Ok(report)
 }
 

@@ -14,6 +14,7 @@ pub mod cli;
 pub mod clock;
 pub mod cycle;
 pub mod exec;
+pub mod files;
 pub mod gate;
 pub mod graph;
 pub mod launch;

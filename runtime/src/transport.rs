@@ -952,8 +952,10 @@ struct WakeShared {
 const WAKE_FILE_LEN: usize = 4096;
 
 /// One mapping of a wake-up word's file `/dev/shm/<prefix>wake.<name>` ('/' in the name
-/// as '+'). Every process opens it with `O_CREAT` and sizes it to one page; the zeros of a
-/// new file are a valid initial state, so creation needs no handshake.
+/// as '+'). Every process opens it with `O_CREAT | O_NOFOLLOW` (a planted symlink is
+/// refused), checks that it is a regular file of this user with mode 0600, and sizes it to
+/// one page; the zeros of a new file are a valid initial state, so creation needs no
+/// handshake. The names hold the run's prefix and its 64 random bits.
 struct WakeWord {
     ptr: core::ptr::NonNull<WakeShared>,
 }
@@ -979,14 +981,39 @@ impl WakeWord {
             path: path.clone(),
             source,
         };
+        // Never through a symlink planted at the path (O_NOFOLLOW fails with ELOOP), and
+        // only a regular file of this user that nobody else may open: a file that another
+        // user created first is refused, not written into.
         let file = std::fs::OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
             .truncate(false)
             .mode(0o600)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK)
             .open(&path)
-            .map_err(err)?;
+            .map_err(|e| {
+                if e.raw_os_error() == Some(libc::ELOOP) {
+                    err(std::io::Error::other(
+                        "is a symbolic link; refusing to follow it (a run's files are never opened through links)",
+                    ))
+                } else {
+                    err(e)
+                }
+            })?;
+        {
+            use std::os::unix::fs::MetadataExt;
+            let m = file.metadata().map_err(err)?;
+            // SAFETY: geteuid has no preconditions and cannot fail.
+            let uid = unsafe { libc::geteuid() };
+            if !m.file_type().is_file() || m.uid() != uid || m.mode() & 0o077 != 0 {
+                return Err(err(std::io::Error::other(format!(
+                    "is not a private regular file of this user (uid {}, mode {:04o}); refusing to use it",
+                    m.uid(),
+                    m.mode() & 0o7777
+                ))));
+            }
+        }
         // Growing to the same length from several processes is harmless; never shrink.
         if file.metadata().map_err(err)?.len() < WAKE_FILE_LEN as u64 {
             file.set_len(WAKE_FILE_LEN as u64).map_err(err)?;

@@ -99,9 +99,20 @@ mod tests {
         assert_eq!(names.len(), 13);
         let c3 = g.iter().find(|t| t.name == "controller.3").unwrap();
         assert_eq!(c3.cycle.phase_ns, 450_000 + 3 * 60_000);
+        // Every task at the control step, but the recorder: a drain task whose 10-ms
+        // period only paces its pulls from the rings.
         assert!(g
             .iter()
+            .filter(|t| t.name != "recorder")
             .all(|t| t.cycle.period_ns == 1_000_000 && t.cycle.phase_ns < t.cycle.period_ns));
+        let rec = g.iter().find(|t| t.name == "recorder").unwrap();
+        assert_eq!(rec.cycle.period_ns, 10_000_000);
+        assert!(graph(&c)
+            .unwrap()
+            .spec
+            .tasks
+            .iter()
+            .any(|t| t.name == "recorder" && t.drain));
     }
 
     #[test]
@@ -115,8 +126,14 @@ mod tests {
         assert_eq!(prio(&ls, "sensor"), (Some(0), Some(80)));
         assert_eq!(prio(&ls, "observer.4"), (Some(0), Some(79)));
         assert_eq!(prio(&ls, "controller.0"), (Some(0), Some(78)));
-        assert_eq!(prio(&ls, "recorder"), (Some(0), Some(77)));
-        assert_eq!(prio(&ls, "plant"), (Some(0), Some(76)));
+        assert_eq!(prio(&ls, "plant"), (Some(0), Some(77)));
+        // The recorder is a drain task: off the real-time path in every mode (no pin, no
+        // SCHED_FIFO; it pulls from its rings and nobody waits for it).
+        assert_eq!(prio(&ls, "recorder"), (None, None));
+        assert_eq!(
+            prio(&instances(&c, Mode::Realtime), "recorder"),
+            (None, None)
+        );
         let rt = instances(&c, Mode::Realtime);
         assert_eq!(prio(&rt, "plant"), (Some(0), Some(80)));
         assert_eq!(prio(&rt, "sensor"), (Some(0), Some(79)));
@@ -142,9 +159,10 @@ mod tests {
             assert_eq!(cpu(&format!("controller.{i}")), Some((1 + i) % cpus));
         }
         assert_eq!((cpu("plant"), cpu("sensor")), (Some(0), Some(0)));
-        // Lockstep still pins everything to its one cpu.
+        // Lockstep still pins every task on the real-time path to its one cpu.
         assert!(instances(&c, Mode::Lockstep)
             .iter()
+            .filter(|t| t.name != "recorder")
             .all(|t| t.rt.cpu == Some(0)));
         c.graph.tasks.observer.cpu = None;
         let e = c.validate("t").unwrap_err().to_string();

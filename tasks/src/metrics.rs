@@ -51,7 +51,10 @@ pub struct ControlMetrics {
     pub overshoot: Xyz,
     /// Settling time (s) into `settle_band`.
     pub settling_time_s: Option<f64>,
-    /// max over the run of |z_j| / bound_j (>= 1 means the constraint was violated).
+    /// max over the run of |z_j| / bound_j (>= 1 means the constraint was violated);
+    /// infinite (JSON `null`) when a sample's error or state was not finite: a NaN never
+    /// passes for a held constraint.
+    #[serde(deserialize_with = "de_ratio")]
     pub constraint_ratio: f64,
     /// HGO convergence time (s).
     pub hgo_convergence_s: Option<f64>,
@@ -59,9 +62,21 @@ pub struct ControlMetrics {
     pub do_convergence_s: Option<f64>,
     /// Finite-time bound t_ix of Lemma 3.3 / eq 62 (s), `None` without a K3 term.
     pub t_ix_s: Option<f64>,
-    /// Samples left out because their error was not finite.
+    /// Samples whose error was not finite. Each counts against the constraint ratio:
+    /// measured from the true state instead when the recorder has it, else as an
+    /// infinite ratio.
     #[serde(default)]
     pub invalid_samples: u64,
+    /// Samples at which the vessel's true state (pose or velocity) was not finite (each
+    /// makes the constraint ratio infinite): a numeric fault.
+    #[serde(default)]
+    pub nonfinite_state_samples: u64,
+}
+
+/// A ratio, or JSON's `null` (what serde_json writes for infinity or NaN) read as
+/// infinity.
+fn de_ratio<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::INFINITY))
 }
 
 /// One sample fed to the accumulator.
@@ -105,6 +120,7 @@ pub struct Accumulator {
     /// The sample at t = 0 counts as "outside" only if it is.
     samples: u64,
     invalid: u64,
+    nonfinite_state: u64,
 }
 
 impl Accumulator {
@@ -126,11 +142,32 @@ impl Accumulator {
             last_do_ok: true,
             samples: 0,
             invalid: 0,
+            nonfinite_state: 0,
+        }
+    }
+
+    /// Counts a sample whose true state was not finite: `invalid_samples` and
+    /// `nonfinite_state_samples` grow and the constraint ratio becomes infinite.
+    pub fn push_nonfinite_state(&mut self) {
+        self.invalid += 1;
+        self.nonfinite_state += 1;
+        self.ratio = f64::INFINITY;
+    }
+
+    /// Adds a sample whose reported error was not finite, measured instead from the true
+    /// state (`s.z`): counted in `invalid_samples`, and like any other sample otherwise.
+    pub fn push_substituted(&mut self, s: &Sample) {
+        self.invalid += 1;
+        if crate::math::finite3(s.z) {
+            self.push(s);
+        } else {
+            self.ratio = f64::INFINITY;
         }
     }
 
     /// Adds one sample; a sample with a non-finite error (a faulty task's output) is
-    /// counted in `invalid_samples` and otherwise left out.
+    /// counted in `invalid_samples` and makes the constraint ratio infinite (a NaN never
+    /// passes for a held constraint); it is otherwise left out of the integrals.
     ///
     /// Inlined into the recorder (a call per vessel and step), so that the sample's
     /// vectors need not be built in memory.
@@ -139,6 +176,7 @@ impl Accumulator {
         let z = s.z;
         if !crate::math::finite3(z) {
             self.invalid += 1;
+            self.ratio = f64::INFINITY;
             return;
         }
         let a = z.abs();
@@ -202,6 +240,7 @@ impl Accumulator {
             do_convergence_s: when(self.last_do_ok, self.do_bad_until),
             t_ix_s,
             invalid_samples: self.invalid,
+            nonfinite_state_samples: self.nonfinite_state,
         }
     }
 }
@@ -235,6 +274,7 @@ pub fn aggregate(v: &[ControlMetrics]) -> ControlMetrics {
         do_convergence_s: worst(&|m| m.do_convergence_s),
         t_ix_s: worst(&|m| m.t_ix_s),
         invalid_samples: v.iter().map(|m| m.invalid_samples).sum(),
+        nonfinite_state_samples: v.iter().map(|m| m.nonfinite_state_samples).sum(),
     }
 }
 
@@ -269,6 +309,62 @@ mod tests {
         assert_eq!(m.hgo_convergence_s, Some(0.0));
         assert_eq!(m.overshoot.x, 0.0);
         assert!((m.constraint_ratio - 0.5).abs() < 1e-3);
+    }
+
+    #[test]
+    fn a_non_finite_sample_never_passes_for_a_held_constraint() {
+        let b = crate::controller::Bounds::new(&Default::default());
+        let zero = V3::zeros();
+        let small = V3::new(0.01, 0.0, 0.0);
+        let nan = V3::new(f64::NAN, 0.0, 0.0);
+        let sample = |t: f64, z: &V3| {
+            let bt = b.at(t);
+            (bt, *z)
+        };
+        // A NaN error among finite ones: counted, and the ratio is infinite.
+        let mut acc = Accumulator::new(&MetricParams::default());
+        for (k, z) in [small, nan, small].iter().enumerate() {
+            let (bt, z) = sample(k as f64 * 1e-3, z);
+            acc.push(&Sample {
+                t: k as f64 * 1e-3,
+                dt: 1e-3,
+                z: &z,
+                bounds: &bt,
+                nu: &zero,
+                nu_hat: &zero,
+                tau_d: &zero,
+                tau_d_hat: &zero,
+            });
+        }
+        let m = acc.finish(None);
+        assert_eq!(m.invalid_samples, 1);
+        assert_eq!(m.nonfinite_state_samples, 0);
+        assert!(m.constraint_ratio.is_infinite(), "{}", m.constraint_ratio);
+        // Its JSON is `null`, read back as infinity (never as 0).
+        let text = serde_json::to_string(&m).unwrap();
+        let back: ControlMetrics = serde_json::from_str(&text).unwrap();
+        assert!(back.constraint_ratio.is_infinite());
+        // A substituted sample (the error measured from the true state) counts like any
+        // other; a non-finite true state is a numeric fault.
+        let mut acc = Accumulator::new(&MetricParams::default());
+        let (bt, z) = sample(0.0, &small);
+        acc.push_substituted(&Sample {
+            t: 0.0,
+            dt: 1e-3,
+            z: &z,
+            bounds: &bt,
+            nu: &zero,
+            nu_hat: &zero,
+            tau_d: &zero,
+            tau_d_hat: &zero,
+        });
+        let m = acc.finish(None);
+        assert_eq!(m.invalid_samples, 1);
+        assert!(m.constraint_ratio > 0.0 && m.constraint_ratio < 1.0);
+        acc.push_nonfinite_state();
+        let m = acc.finish(None);
+        assert_eq!((m.invalid_samples, m.nonfinite_state_samples), (2, 1));
+        assert!(m.constraint_ratio.is_infinite());
     }
 
     #[test]

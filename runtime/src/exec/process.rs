@@ -826,6 +826,12 @@ fn drain<T: Task>(
                 let t = now_ns();
                 block.header_mut().publish_ns = t;
                 out.publish(block)?;
+            } else {
+                // A producer that subscribed to our output after our last publication
+                // gets it (its history) only at a send or an update of our connections:
+                // without this, a lockstep producer that opened its subscriber after our
+                // first publications waited for us forever, and we for its samples.
+                out.update_connections()?;
             }
             env.out.lost_inputs = stages.iter().map(|st| st.lost()).sum();
             let done = now_ns();

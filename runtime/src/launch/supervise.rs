@@ -57,6 +57,9 @@ pub(super) struct Plan<'a> {
     pub names: &'a [String],
     /// Per task: it may be restarted (real time only).
     pub restartable: Vec<bool>,
+    /// Per task: a drain task (off the real-time path: a silence is an outage to report,
+    /// its cost lost samples it counts, not a failure of the run).
+    pub drain: Vec<bool>,
     pub mode: Mode,
     pub epoch_ns: u64,
     pub duration_s: f64,
@@ -119,6 +122,12 @@ pub(super) fn supervise(
             .iter()
             .position(|n| n == name)
             .is_some_and(|i| p.restartable[i])
+    };
+    let drain = |name: &str| {
+        p.names
+            .iter()
+            .position(|n| n == name)
+            .is_some_and(|i| p.drain[i])
     };
     // The latest state of every restartable task, kept to resume a replacement from.
     let mut saved_state: Vec<(String, Subscriber<StateBlob>)> = Vec::new();
@@ -289,7 +298,7 @@ pub(super) fn supervise(
             let silent = w.last_change.elapsed() > watchdog + Duration::from_millis(500);
             if running && silent {
                 let restarting = pending.iter().any(|(q, _)| q == name);
-                if restartable(name) {
+                if restartable(name) || drain(name) {
                     let open = sv
                         .outages
                         .iter()
@@ -298,7 +307,11 @@ pub(super) fn supervise(
                         eprintln!(
                             "\r{who}: task {name} stopped publishing (silent for more than {} ms){}",
                             watchdog.as_millis(),
-                            p.opts.silent_note
+                            if drain(name) {
+                                "; a drain task: its producers never wait for it, what it does not take in time is lost and counted"
+                            } else {
+                                p.opts.silent_note.as_str()
+                            }
                         );
                         sv.outages.push(Outage {
                             task: name.clone(),

@@ -1,0 +1,139 @@
+//! The recorder as a drain task, against the real binary and the real process graph: it
+//! streams off the real-time path, so a dead plant leaves its trajectory behind and a
+//! stopped recorder holds nobody up and counts what it lost.
+
+mod common;
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use common::*;
+
+/// Pid of the launcher's child running task `name`.
+fn task_pid(launcher: u32, name: &str) -> i32 {
+    let start = Instant::now();
+    loop {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "task {name} did not start"
+        );
+        if let Some(&pid) = processes(Some(launcher), &format!("task --name {name} ")).first() {
+            return pid;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn signal(pid: i32, sig: i32) {
+    unsafe {
+        libc::kill(pid, sig);
+    }
+}
+
+/// The distinct times of trajectory.csv's rows, in order, and the number of rows.
+fn row_times(out: &Path) -> (Vec<f64>, usize) {
+    let text = std::fs::read_to_string(out.join("trajectory.csv")).expect("trajectory.csv");
+    let mut times: Vec<f64> = Vec::new();
+    let mut rows = 0;
+    for line in text.lines().skip(1) {
+        let t: f64 = line.split(',').next().unwrap().parse().unwrap();
+        rows += 1;
+        if times.last() != Some(&t) {
+            times.push(t);
+        }
+    }
+    (times, rows)
+}
+
+/// The largest step between two recorded times (s).
+fn widest_gap(times: &[f64]) -> f64 {
+    times.windows(2).map(|w| w[1] - w[0]).fold(0.0, f64::max)
+}
+
+#[test]
+fn a_killed_plant_leaves_the_trajectory_recorded_up_to_its_death() {
+    let _graph = graph_slot();
+    let d = TmpDir::new("rec-kill-plant");
+    let l = Launch::start(&["launch", "--duration", "30"], d.path());
+    let pid = task_pid(l.pid(), "plant");
+    // The plant's process appears before the start gate opens: 6 s after it, the run is
+    // more than 5 s old.
+    std::thread::sleep(Duration::from_secs(6));
+    signal(pid, libc::SIGKILL);
+    let out = l.wait(Duration::from_secs(60));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    let (times, rows) = row_times(d.path());
+    let last = times.last().copied().unwrap_or(0.0);
+    assert!(
+        last >= 4.0,
+        "the trajectory ends at t = {last} s ({rows} rows)"
+    );
+    // Every recorded step is there, for every vessel (5), up to the end.
+    assert_eq!(rows % 5, 0, "{rows} rows");
+    assert!(
+        widest_gap(&times) < 0.1,
+        "a gap of {} s",
+        widest_gap(&times)
+    );
+    let r = report(d.path());
+    assert_clean(&r);
+}
+
+#[test]
+fn a_stopped_recorder_holds_up_no_task_and_counts_the_samples_it_lost() {
+    let _graph = graph_slot();
+    let d = TmpDir::new("rec-stop");
+    let l = Launch::start(&["launch", "--duration", "9"], d.path());
+    let pid = task_pid(l.pid(), "recorder");
+    std::thread::sleep(Duration::from_millis(3000));
+    // Longer than its rings hold (2 s): the producers overwrite what it does not take.
+    signal(pid, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(3000));
+    signal(pid, libc::SIGCONT);
+    let out = l.wait(Duration::from_secs(60));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let r = report(d.path());
+    assert_eq!(r["outcome"], "completed", "{err}");
+    let task = |name: &str| {
+        r["tasks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["name"] == name)
+            .unwrap_or_else(|| panic!("no task {name} in the report"))
+            .clone()
+    };
+    let rec = task("recorder");
+    let lost = rec["lost_inputs"].as_u64().unwrap();
+    // About 1 s of 12 inputs at 1 kHz; at least a quarter second of one.
+    assert!(lost >= 250, "the recorder lost {lost} samples: {rec}");
+    assert!(
+        r["outages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|o| o["task"] == "recorder"),
+        "the recorder's silence is an outage of the report: {}",
+        r["outages"]
+    );
+    // Nobody waited for it: the plant and the controllers published at every release
+    // (their samples in the other tasks' inputs are not missing beyond what lateness
+    // explains), and the recording resumed after the stop.
+    for name in ["plant", "controller.0"] {
+        let t = task(name);
+        assert!(t["completed"].as_bool().unwrap(), "{t}");
+    }
+    let (times, _) = row_times(d.path());
+    let last = times.last().copied().unwrap_or(0.0);
+    assert!(
+        last > 8.0,
+        "recording resumed: the last row is at t = {last}"
+    );
+    assert!(
+        widest_gap(&times) > 0.5,
+        "the lost second shows as a gap in the rows"
+    );
+    assert_clean(&r);
+}
