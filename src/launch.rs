@@ -228,6 +228,7 @@ struct PlantView {
     dropped_rows: u64,
     failsafe_engagements: u64,
     failsafe_cycles: u64,
+    commands_from_stale_data: u64,
     true_constraint_ratio: f64,
     failsafe_constraint_ratio: f64,
 }
@@ -270,6 +271,7 @@ fn plant_view(names: &[String], results: &[Option<TaskResult>]) -> Result<Option
         dropped_rows: rr.dropped_rows,
         failsafe_engagements: pr.failsafe_engagements,
         failsafe_cycles: pr.failsafe_cycles,
+        commands_from_stale_data: pr.commands_from_stale_data,
         // A state that went non-finite leaves no finite ratio behind (the plant's running
         // max skips NaN): it counts as infinite, never as held.
         true_constraint_ratio: if nonfinite {
@@ -505,6 +507,7 @@ fn build_report(
     });
     let mut report = report;
     report["verdict"] = json!(l.verdict);
+    report["commands_from_stale_data"] = json!(plant.as_ref().map(|p| p.commands_from_stale_data));
     report["lockstep_wake"] = json!((mode == Mode::Lockstep).then_some(cfg.graph.lockstep_wake));
     report["startup_s"] = json!(sv.startup_s);
     report["output_digest"] = json!(output_digest);

@@ -152,6 +152,37 @@ fn a_stopped_controller_is_reported_and_rejoins_after_sigcont() {
 }
 
 #[test]
+fn a_frozen_sensor_engages_the_fail_safe_although_the_controllers_keep_publishing() {
+    let _graph = graph_slot();
+    let d = TmpDir::new("sensor-stop");
+    let l = Launch::start(&["launch", "--duration", "6"], d.path());
+    let pid = task_pid(l.pid(), "sensor");
+    std::thread::sleep(Duration::from_millis(2500));
+    // Shorter than the watchdog (1 s + 0.5 s): the controllers go on publishing, from the
+    // frozen sensor's last block; their commands must not pass for fresh.
+    signal(pid, libc::SIGSTOP);
+    std::thread::sleep(Duration::from_millis(1000));
+    signal(pid, libc::SIGCONT);
+    let out = l.wait(Duration::from_secs(60));
+    let err = String::from_utf8_lossy(&out.stderr);
+    let r = report(d.path());
+    let stale = r["commands_from_stale_data"].as_u64().unwrap();
+    assert!(stale > 0, "commands from stale data: {stale}; {err}");
+    assert!(
+        r["failsafe_engagements"].as_u64().unwrap() >= 1,
+        "the plant applied the fail-safe: {}",
+        r["failsafe_engagements"]
+    );
+    // The outcome says whether the barrier held through it.
+    match r["outcome"].as_str().unwrap() {
+        "constraint_violated" => assert_eq!(out.status.code(), Some(1), "{err}"),
+        "completed" => assert!(out.status.success(), "{err}"),
+        o => panic!("outcome {o}: {err}"),
+    }
+    assert_clean(&r);
+}
+
+#[test]
 fn a_frozen_machine_is_measured_and_the_barrier_rides_out_a_150_ms_freeze() {
     let _graph = graph_slot();
     // Every task stopped at once for 150 ms, as a stalled VM would: the plant then

@@ -439,6 +439,10 @@ pub struct PlantReport {
     pub failsafe_constraint_ratio: f64,
     /// Real time: commands applied before their publication time (expected 0).
     pub commands_applied_early: u64,
+    /// Real time: new commands computed from data older than `graph.stale_after` cycles
+    /// (a frozen sensor or observer upstream), which did not count as fresh.
+    #[serde(default)]
+    pub commands_from_stale_data: u64,
 }
 
 /// The plant as a task: one delay-edge input per vessel (its command). At logical time
@@ -502,8 +506,11 @@ impl Task for PlantProcess {
                     let tc = c.map_or(0.0, |c| {
                         ctx.since_epoch_s(c.header.publish_ns).unwrap_or(0.0)
                     });
+                    let ts = c.map_or(0.0, |c| {
+                        ctx.since_epoch_s(c.header.sample_ns).unwrap_or(0.0)
+                    });
                     if let crate::sea::Arrival::Stale { engaged } =
-                        self.sea.vessel(&mut self.task, i, ctx.k, c, tc)
+                        self.sea.vessel(&mut self.task, i, ctx.k, c, tc, ts)
                     {
                         self.report.failsafe_engagements += engaged as u64;
                     }
@@ -524,6 +531,7 @@ impl Task for PlantProcess {
                     }
                 }
                 self.report.commands_applied_early = self.sea.early;
+                self.report.commands_from_stale_data = self.sea.from_stale_data;
             }
         }
     }

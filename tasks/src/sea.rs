@@ -48,6 +48,10 @@ pub struct Sea {
     pending: Vec<Pending>,
     /// Commands applied early because a vessel's pending queue was full.
     pub early: u64,
+    /// New commands computed from data older than `stale_after` cycles (a frozen sensor
+    /// or observer upstream): applied while the fail-safe is off, but none of them counts
+    /// as fresh, so the fail-safe engages as if none had come.
+    pub from_stale_data: u64,
     t_prev: f64,
     t_now: f64,
 }
@@ -67,6 +71,7 @@ impl Sea {
             applied: vec![[0.0; 3]; n],
             pending: vec![([(0.0, [0.0; 3]); MAX_PENDING], 0); n],
             early: 0,
+            from_stale_data: 0,
             t_prev: 0.0,
             t_now: 0.0,
         }
@@ -87,9 +92,18 @@ impl Sea {
     }
 
     /// Advances vessel `i` over cycle `k`: a fresh command `c` (see [`Sea::is_fresh`]),
-    /// published at `c_publish_s` (s since the epoch), takes effect at its publication (zero-order hold from then on; later than the
-    /// cycle's time, it waits for the next cycle); without one the vessel holds its
-    /// command, or gets the fail-safe after `graph.stale_after` cycles.
+    /// published at `c_publish_s` (s since the epoch), takes effect at its publication
+    /// (zero-order hold from then on; later than the cycle's time, it waits for the next
+    /// cycle); without one the vessel holds its command, or gets the fail-safe after
+    /// `graph.stale_after` cycles.
+    ///
+    /// `c_sample_s` is when the data behind the command was sampled (its header's
+    /// `sample_ns`, which every task carries over from its first input: the plant's
+    /// release of the state the sensor read). A new command whose data is older than
+    /// `stale_after` cycles does not count as fresh (a controller that keeps publishing
+    /// from a frozen sensor's block is as stale as a silent one), and does not lift an
+    /// engaged fail-safe.
+    #[allow(clippy::too_many_arguments)]
     pub fn vessel(
         &mut self,
         task: &mut PlantTask,
@@ -97,9 +111,29 @@ impl Sea {
         k: u64,
         c: Option<&CommandBlock>,
         c_publish_s: f64,
+        c_sample_s: f64,
     ) -> Arrival {
         let (t_prev, t_now, h) = (self.t_prev, self.t_now, self.h);
+        let current = t_now - c_sample_s <= self.stale_after as f64 * h;
         let arrival = match c {
+            Some(c) if self.is_fresh(i, c) && !current => {
+                // New, but from old data: counted, applied only while the fail-safe is off.
+                self.last_seq[i] = c.header.seq;
+                self.from_stale_data += 1;
+                let engaged =
+                    k.saturating_sub(self.last_fresh[i]) > self.stale_after && !self.failsafe[i];
+                if engaged {
+                    self.failsafe[i] = true;
+                }
+                if self.failsafe[i] {
+                    if self.zero_on_failsafe {
+                        task.set_command(i, &[0.0; 3]);
+                    }
+                } else {
+                    self.queue(task, i, c_publish_s.max(t_prev), c.tau);
+                }
+                Arrival::Stale { engaged }
+            }
             Some(c) if self.is_fresh(i, c) => {
                 let lost = if self.last_seq[i] != u64::MAX {
                     c.header.seq.saturating_sub(self.last_seq[i] + 1)
@@ -109,17 +143,7 @@ impl Sea {
                 self.last_seq[i] = c.header.seq;
                 self.last_fresh[i] = k;
                 self.failsafe[i] = false;
-                let tc = c_publish_s.max(t_prev);
-                let (q, len) = &mut self.pending[i];
-                if *len == MAX_PENDING {
-                    // Never seen: it needs a plant more than MAX_PENDING commands behind.
-                    task.set_command(i, &q[0].1);
-                    q.copy_within(1.., 0);
-                    *len -= 1;
-                    self.early += 1;
-                }
-                q[*len] = (tc, c.tau);
-                *len += 1;
+                self.queue(task, i, c_publish_s.max(t_prev), c.tau);
                 Arrival::Fresh { lost }
             }
             _ => {
@@ -169,6 +193,20 @@ impl Sea {
             task.command(i)
         };
         arrival
+    }
+
+    /// Queues vessel `i`'s command `tau`, due at `tc` (s since the epoch).
+    fn queue(&mut self, task: &mut PlantTask, i: usize, tc: f64, tau: [f64; 3]) {
+        let (q, len) = &mut self.pending[i];
+        if *len == MAX_PENDING {
+            // Never seen: it needs a plant more than MAX_PENDING commands behind.
+            task.set_command(i, &q[0].1);
+            q.copy_within(1.., 0);
+            *len -= 1;
+            self.early += 1;
+        }
+        q[*len] = (tc, tau);
+        *len += 1;
     }
 
     /// Ends cycle `k` once every vessel was advanced: sets the plant's time and writes its
