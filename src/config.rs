@@ -582,7 +582,7 @@ impl Config {
             return Err(bad(
                 "step",
                 num(self.step),
-                "must be a finite number of seconds in [1e-7, 0.1]",
+                "must be a finite number of seconds > 0, in [1e-7, 0.1]",
             ));
         }
         if !(self.duration.is_finite() && self.duration > 0.0 && self.duration <= MAX_DURATION_S) {

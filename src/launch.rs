@@ -229,6 +229,7 @@ struct PlantView {
     failsafe_engagements: u64,
     failsafe_cycles: u64,
     commands_from_stale_data: u64,
+    commands_refused: u64,
     true_constraint_ratio: f64,
     failsafe_constraint_ratio: f64,
 }
@@ -272,6 +273,7 @@ fn plant_view(names: &[String], results: &[Option<TaskResult>]) -> Result<Option
         failsafe_engagements: pr.failsafe_engagements,
         failsafe_cycles: pr.failsafe_cycles,
         commands_from_stale_data: pr.commands_from_stale_data,
+        commands_refused: pr.commands_refused,
         // A state that went non-finite leaves no finite ratio behind (the plant's running
         // max skips NaN): it counts as infinite, never as held.
         true_constraint_ratio: if nonfinite {
@@ -508,6 +510,7 @@ fn build_report(
     let mut report = report;
     report["verdict"] = json!(l.verdict);
     report["commands_from_stale_data"] = json!(plant.as_ref().map(|p| p.commands_from_stale_data));
+    report["commands_refused"] = json!(plant.as_ref().map(|p| p.commands_refused));
     report["lockstep_wake"] = json!((mode == Mode::Lockstep).then_some(cfg.graph.lockstep_wake));
     report["startup_s"] = json!(sv.startup_s);
     report["output_digest"] = json!(output_digest);

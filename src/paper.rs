@@ -208,3 +208,59 @@ pub fn env(out: Option<&std::path::Path>, mode: Option<Mode>) -> BuildEnv {
         mode,
     }
 }
+
+#[cfg(test)]
+mod plant_tests {
+    use flotilla_ipc_types::{CommandBlock, PlantBlock};
+    use flotilla_runtime::task::{Clock, InputSource, Inputs, StepContext, Task};
+    use flotilla_tasks::roles::PlantProcess;
+
+    struct Commands(Vec<CommandBlock>);
+
+    impl InputSource for Commands {
+        fn count(&self) -> usize {
+            self.0.len()
+        }
+        fn block(&self, i: usize) -> Option<&dyn core::any::Any> {
+            Some(&self.0[i])
+        }
+        fn fresh(&self, _: usize) -> bool {
+            true
+        }
+    }
+
+    #[test]
+    fn the_plant_refuses_commands_it_cannot_apply() {
+        let cfg = crate::config::Config::paper();
+        let n = cfg.vessels.len();
+        let mut plant = PlantProcess::new(&cfg.setup());
+        let mut cmds: Vec<CommandBlock> = (0..n)
+            .map(|i| CommandBlock {
+                vessel: i as u32,
+                tau: [1.0, 0.0, 0.0],
+                ..Default::default()
+            })
+            .collect();
+        cmds[0].tau = [f64::NAN, 0.0, 0.0];
+        cmds[1].tau = [cfg.controller.tau_max[0] * 2.0, 0.0, 0.0];
+        cmds[2].vessel = 3;
+        let src = Commands(cmds);
+        let mut out = PlantBlock::default();
+        for k in 0..3 {
+            let ctx = StepContext {
+                tick: k,
+                k,
+                t: k as f64 * cfg.step,
+                period_s: cfg.step,
+                clock: Clock::Logical,
+            };
+            plant.step(&ctx, &Inputs::new(&src), &mut out);
+        }
+        let r = plant.report().unwrap();
+        // Steps 1 and 2 apply the commands of the tick before: three bad ones each.
+        assert_eq!(r["commands_refused"], 6, "{r}");
+        assert!(out.vessels[..n]
+            .iter()
+            .all(|v| v.eta.iter().chain(&v.nu).all(|x| x.is_finite())));
+    }
+}

@@ -443,6 +443,9 @@ pub struct PlantReport {
     /// (a frozen sensor or observer upstream), which did not count as fresh.
     #[serde(default)]
     pub commands_from_stale_data: u64,
+    /// Commands refused: addressed to another vessel, non-finite, or beyond `tau_max`.
+    #[serde(default)]
+    pub commands_refused: u64,
 }
 
 /// The plant as a task: one delay-edge input per vessel (its command). At logical time
@@ -477,6 +480,24 @@ impl PlantProcess {
     }
 }
 
+impl PlantProcess {
+    /// Whether vessel `i` may be given command `c`: addressed to it, finite, and within
+    /// the controller's saturation `tau_max` (which every controller applies, eq 46).
+    /// Another is refused and counted (`commands_refused`), never applied.
+    fn acceptable(&mut self, i: usize, c: &CommandBlock) -> bool {
+        let max = &self.setup.controller.tau_max;
+        let ok = c.vessel as usize == i
+            && c.tau
+                .iter()
+                .zip(max)
+                .all(|(t, m)| t.is_finite() && t.abs() <= m * (1.0 + 1e-9));
+        if !ok {
+            self.report.commands_refused += 1;
+        }
+        ok
+    }
+}
+
 impl Task for PlantProcess {
     type Output = PlantBlock;
 
@@ -492,7 +513,9 @@ impl Task for PlantProcess {
                 if ctx.k > 0 {
                     for i in 0..n {
                         if let Some(c) = inputs.get::<CommandBlock>(i) {
-                            self.task.set_command(i, &c.tau);
+                            if self.acceptable(i, c) {
+                                self.task.set_command(i, &c.tau);
+                            }
                         }
                     }
                     self.task.advance_logical(ctx.k - 1, h);
@@ -502,7 +525,12 @@ impl Task for PlantProcess {
             Clock::Wall { .. } => {
                 let t_now = self.sea.begin(ctx.elapsed_s().unwrap_or(0.0));
                 for i in 0..n {
-                    let c = inputs.get::<CommandBlock>(i).filter(|_| inputs.fresh(i));
+                    // A command the plant cannot apply counts as none (stale): the
+                    // fail-safe engages after `stale_after` cycles of them.
+                    let c = inputs
+                        .get::<CommandBlock>(i)
+                        .filter(|_| inputs.fresh(i))
+                        .filter(|c| self.acceptable(i, c));
                     let tc = c.map_or(0.0, |c| {
                         ctx.since_epoch_s(c.header.publish_ns).unwrap_or(0.0)
                     });
