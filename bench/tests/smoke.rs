@@ -283,8 +283,17 @@ fn graph_runs_tiny_and_cleans_up() {
         for k in ["p50", "p99", "p999", "max"] {
             assert!(t["jitter_us"][k].is_number(), "{k} of {t}");
         }
-        assert!(t["overhead_us"]["p99"].is_number(), "{t}");
         let cycles = t["cycles"].as_u64().unwrap();
+        if t["name"] == "recorder" {
+            // A drain task: it pulls its rings every 10 ms, off the real-time path, and
+            // has no runtime overhead of its own to report.
+            assert!(
+                (100..=240).contains(&cycles),
+                "{cycles} pulls in 2 x 1 s: {t}"
+            );
+            continue;
+        }
+        assert!(t["overhead_us"]["p99"].is_number(), "{t}");
         assert!(
             cycles > 1000 && cycles <= 2000,
             "{cycles} cycles in 2 x 1 s"
