@@ -264,3 +264,38 @@ mod plant_tests {
             .all(|v| v.eta.iter().chain(&v.nu).all(|x| x.is_finite())));
     }
 }
+
+#[cfg(test)]
+mod restore_tests {
+    use flotilla_ipc_types::{ControllerStateBlock, ObserverStateBlock};
+    use flotilla_tasks::roles::{ControllerTask, ObserverTask};
+
+    #[test]
+    fn a_forged_state_is_refused_and_a_saved_one_restores() {
+        let cfg = crate::config::Config::paper();
+        let s = cfg.setup();
+        let mut c = ControllerTask::new(&s, 1);
+        let mut good = ControllerStateBlock::default();
+        c.save(&mut good);
+        assert_eq!(c.restore(&good), Ok(()));
+        let mut nan = good;
+        nan.weights[0][1] = f64::NAN;
+        let e = c.restore(&nan).unwrap_err();
+        assert!(e.contains("weights[0]") && e.contains("not finite"), "{e}");
+        let mut big = good;
+        big.last_tau[0] = cfg.controller.tau_max[0] * 10.0;
+        assert!(c.restore(&big).unwrap_err().contains("tau_max"));
+        let mut other = good;
+        other.vessel = 2;
+        assert!(c.restore(&other).unwrap_err().contains("vessel 2"));
+        let mut nodes = good;
+        nodes.nodes += 1;
+        assert!(c.restore(&nodes).unwrap_err().contains("RBF nodes"));
+        let mut o = ObserverTask::new(&s, 0);
+        let mut ob = ObserverStateBlock::default();
+        o.save(&mut ob);
+        assert_eq!(o.restore(&ob), Ok(()));
+        ob.prev_est[2] = f64::INFINITY;
+        assert!(o.restore(&ob).unwrap_err().contains("prev_est"));
+    }
+}

@@ -182,6 +182,11 @@ impl Controller {
         }
     }
 
+    /// The saturation of every command (eq 46), per axis.
+    pub fn tau_max(&self) -> V3 {
+        self.tau_max
+    }
+
     /// The state a resumed controller needs: P_F, whether it started, the last safe command
     /// and the RBF weights.
     pub fn state(&self) -> (V3, bool, V3, &[V3]) {

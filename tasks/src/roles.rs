@@ -63,6 +63,26 @@ impl Setup {
     }
 }
 
+/// A saved state's vector `name` must be finite.
+fn finite_state(name: &str, v: &[f64; 3]) -> Result<(), String> {
+    if v.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(format!("{name} = {v:?} is not finite"))
+    }
+}
+
+/// A saved state's `last_t`: NaN (never stepped) or a finite time >= 0.
+fn last_t_ok(t: f64) -> Result<(), String> {
+    if t.is_nan() || (t.is_finite() && t >= 0.0) {
+        Ok(())
+    } else {
+        Err(format!(
+            "last_t = {t} is neither NaN nor a finite time >= 0"
+        ))
+    }
+}
+
 /// Task identifiers written into block headers.
 pub mod source {
     /// The plant.
@@ -244,11 +264,24 @@ impl ObserverTask {
         out.last_t = self.last_t.unwrap_or(f64::NAN);
     }
 
-    /// Resumes from a saved state of the same vessel; false if it is another vessel's.
-    pub fn restore(&mut self, b: &ObserverStateBlock) -> bool {
+    /// Resumes from a saved state of the same vessel. A state of another vessel, or one
+    /// holding a non-finite value (a forged or corrupted `--resume` file), is refused
+    /// with the reason, and nothing is changed.
+    pub fn restore(&mut self, b: &ObserverStateBlock) -> Result<(), String> {
         if b.vessel as usize != self.i {
-            return false;
+            return Err(format!(
+                "the state is of vessel {}, not {}",
+                b.vessel, self.i
+            ));
         }
+        for (name, v) in [
+            ("phi", &b.phi),
+            ("prev_nu", &b.prev_nu),
+            ("prev_est", &b.prev_est),
+        ] {
+            finite_state(name, v)?;
+        }
+        last_t_ok(b.last_t)?;
         self.obs
             .restore(v3(&b.phi), v3(&b.prev_nu), v3(&b.prev_est), b.started != 0);
         self.last_t = if b.last_t.is_nan() {
@@ -257,7 +290,7 @@ impl ObserverTask {
             Some(b.last_t)
         };
         self.seq = b.header.seq;
-        true
+        Ok(())
     }
 
     /// The observer of vessel `i`.
@@ -346,12 +379,42 @@ impl ControllerTask {
         }
     }
 
-    /// Resumes from a saved state of the same vessel; false if it is another vessel's.
-    pub fn restore(&mut self, b: &ControllerStateBlock) -> bool {
+    /// Resumes from a saved state of the same vessel. A state of another vessel, one
+    /// holding a non-finite value, a last command beyond `tau_max`, or a network of
+    /// another size is refused with the reason, and nothing is changed.
+    pub fn restore(&mut self, b: &ControllerStateBlock) -> Result<(), String> {
         if b.vessel as usize != self.i {
-            return false;
+            return Err(format!(
+                "the state is of vessel {}, not {}",
+                b.vessel, self.i
+            ));
         }
         let n = (b.nodes as usize).min(MAX_RBF_NODES);
+        let want = self.ctrl.state().3.len().min(MAX_RBF_NODES);
+        if b.nodes as usize != want {
+            return Err(format!(
+                "the state holds {} RBF nodes, this controller has {want}",
+                b.nodes
+            ));
+        }
+        finite_state("pf", &b.pf)?;
+        finite_state("last_tau", &b.last_tau)?;
+        for (j, w) in b.weights[..n].iter().enumerate() {
+            finite_state(&format!("weights[{j}]"), w)?;
+        }
+        let max = self.ctrl.tau_max();
+        if b.last_tau
+            .iter()
+            .zip(max.iter())
+            .any(|(t, m)| t.abs() > m * (1.0 + 1e-9))
+        {
+            return Err(format!(
+                "last_tau = {:?} lies beyond tau_max = {:?}",
+                b.last_tau,
+                [max.x, max.y, max.z]
+            ));
+        }
+        last_t_ok(b.last_t)?;
         self.ctrl
             .restore(v3(&b.pf), b.started != 0, v3(&b.last_tau), &b.weights[..n]);
         self.last_t = if b.last_t.is_nan() {
@@ -360,7 +423,7 @@ impl ControllerTask {
             Some(b.last_t)
         };
         self.seq = b.header.seq;
-        true
+        Ok(())
     }
 
     /// The controller of vessel `i`.
@@ -628,14 +691,7 @@ impl Task for ObserverTask {
         let b = state
             .get::<ObserverStateBlock>()
             .ok_or("not an observer's state")?;
-        if ObserverTask::restore(self, &b) {
-            Ok(())
-        } else {
-            Err(format!(
-                "the state is of vessel {}, not {}",
-                b.vessel, self.i
-            ))
-        }
+        ObserverTask::restore(self, &b)
     }
 
     fn fault_note(&self) -> &'static str {
@@ -690,14 +746,7 @@ impl Task for ControllerTask {
         let b = state
             .get::<ControllerStateBlock>()
             .ok_or("not a controller's state")?;
-        if ControllerTask::restore(self, &b) {
-            Ok(())
-        } else {
-            Err(format!(
-                "the state is of vessel {}, not {}",
-                b.vessel, self.i
-            ))
-        }
+        ControllerTask::restore(self, &b)
     }
 
     fn fault_note(&self) -> &'static str {
