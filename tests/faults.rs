@@ -152,6 +152,69 @@ fn a_stopped_controller_is_reported_and_rejoins_after_sigcont() {
 }
 
 #[test]
+fn a_second_controller_started_by_hand_is_refused_and_the_run_is_unaffected() {
+    let _graph = graph_slot();
+    let d = TmpDir::new("intruder");
+    let l = Launch::start(&["launch", "--duration", "5"], d.path());
+    let pid = task_pid(l.pid(), "controller.0");
+    std::thread::sleep(Duration::from_millis(1500));
+    // The same command line as the real controller.0 (the run's prefix and root are in
+    // it), joining the running graph as a restarted task would.
+    let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap();
+    let mut args: Vec<String> = cmdline
+        .split(|b| *b == 0)
+        .filter(|a| !a.is_empty())
+        .map(|a| String::from_utf8_lossy(a).into_owned())
+        .skip(1)
+        .collect();
+    if !args.iter().any(|a| a == "--join") {
+        args.push("--join".into());
+    }
+    let mut intruder = bin()
+        .args(&args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    while intruder.try_wait().unwrap().is_none() {
+        if started.elapsed() > Duration::from_secs(20) {
+            let _ = intruder.kill();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let iout = intruder.wait_with_output().unwrap();
+    let ierr = String::from_utf8_lossy(&iout.stderr);
+    assert!(!iout.status.success(), "the intruder ran: {ierr}");
+    assert!(
+        ierr.contains("publisher") || ierr.contains("Publisher"),
+        "refused for its publisher: {ierr}"
+    );
+    assert!(
+        started.elapsed() < Duration::from_secs(10),
+        "refused at once, not after running"
+    );
+    let out = l.wait(Duration::from_secs(60));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let r = report(d.path());
+    assert_eq!(r["outcome"], "completed", "{err}");
+    let t = r["tasks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["name"] == "controller.0")
+        .unwrap();
+    assert_eq!(
+        t["pid"].as_u64(),
+        Some(pid as u64),
+        "the real controller's result: {t}"
+    );
+    assert_eq!(t["completed"], true);
+    assert_clean(&r);
+}
+
+#[test]
 fn a_frozen_sensor_engages_the_fail_safe_although_the_controllers_keep_publishing() {
     let _graph = graph_slot();
     let d = TmpDir::new("sensor-stop");

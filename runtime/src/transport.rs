@@ -184,7 +184,11 @@ pub enum TransportError {
 /// refuses to open a service whose limits are below what the opener asks for.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct TransportOptions {
-    /// Publishers per publish-subscribe service.
+    /// Publishers per publish-subscribe service: 1 by default, so that a topic has its
+    /// one producer and a second publisher (another graph, a task started by hand, a
+    /// stray `iox2` tool) is refused by iceoryx2 itself
+    /// (`ExceedsMaxSupportedPublishers`). A replacement of a dead task gets the slot
+    /// because iceoryx2 removes a dead node's ports when a new node is created.
     pub max_publishers: usize,
     /// Subscribers per publish-subscribe service that this transport *creates* (e.g. one
     /// plant block read by 100 tasks). Opening an existing service accepts its capacity
@@ -208,7 +212,7 @@ pub struct TransportOptions {
 impl Default for TransportOptions {
     fn default() -> Self {
         TransportOptions {
-            max_publishers: 4,
+            max_publishers: 1,
             max_subscribers: 128,
             max_nodes: 136,
             max_notifiers: 136,
