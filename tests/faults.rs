@@ -170,8 +170,28 @@ fn a_second_controller_started_by_hand_is_refused_and_the_run_is_unaffected() {
     if !args.iter().any(|a| a == "--join") {
         args.push("--join".into());
     }
+    // The run's prefix and root are not on the command line (`ps` shows it to every
+    // user) but in the environment, which only this user can read: take them from there.
+    let environ = std::fs::read(format!("/proc/{pid}/environ")).unwrap();
+    let env: Vec<(String, String)> = environ
+        .split(|b| *b == 0)
+        .filter_map(|kv| {
+            let kv = String::from_utf8_lossy(kv);
+            let (k, v) = kv.split_once('=')?;
+            k.starts_with("FLOTILLA_RUN_")
+                .then(|| (k.to_string(), v.to_string()))
+        })
+        .collect();
+    assert_eq!(env.len(), 2, "prefix and root in the environment: {env:?}");
+    for (_, v) in &env {
+        assert!(
+            !args.iter().any(|a| a.contains(v.as_str())),
+            "{v} is on the command line: {args:?}"
+        );
+    }
     let mut intruder = bin()
         .args(&args)
+        .envs(env)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())
         .spawn()

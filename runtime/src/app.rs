@@ -334,11 +334,12 @@ pub struct TaskArgs {
     /// Resolved configuration (JSON written by the launcher).
     #[arg(long)]
     pub config: PathBuf,
-    /// iceoryx2 prefix of the run.
-    #[arg(long)]
+    /// iceoryx2 prefix of the run; the launcher hands it over in the environment
+    /// ([`crate::run::RUN_PREFIX_ENV`]), not on the command line.
+    #[arg(long, env = "FLOTILLA_RUN_PREFIX", hide_env_values = true)]
     pub prefix: String,
-    /// Root folder of the run.
-    #[arg(long)]
+    /// Root folder of the run (environment: [`crate::run::RUN_ROOT_ENV`]).
+    #[arg(long, env = "FLOTILLA_RUN_ROOT", hide_env_values = true)]
     pub root: PathBuf,
     /// Common epoch T0 (CLOCK_MONOTONIC ns).
     #[arg(long)]

@@ -560,9 +560,10 @@ pub fn run<A: App>(
     let gated = mode == Mode::Realtime;
     let mut epoch_ns = now_ns() + (400 + 40 * names.len() as u64) * 1_000_000;
     let started = Instant::now();
-    let mut specs = spawn::child_specs(opts, &names, mode, &cfg_path, out, &run.0, epoch_ns);
+    let mut specs = spawn::child_specs(opts, &names, mode, &cfg_path, out, epoch_ns);
     let mut first = specs.clone();
-    let mut spawn_options = task_spawn_options();
+    let restart_spawn = spawn::run_spawn_options(&run.0);
+    let mut spawn_options = restart_spawn.clone();
     if gated {
         for s in &mut first {
             s.args.push("--start-gate".into());
@@ -598,6 +599,7 @@ pub fn run<A: App>(
         .watchdog
         .unwrap_or_else(|| default_watchdog(&graph, o.status_every));
     let plan = supervise::Plan {
+        spawn: restart_spawn,
         names: &names,
         restartable: names
             .iter()

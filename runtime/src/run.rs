@@ -120,6 +120,13 @@ pub fn check_private_dir(path: &Path, create: bool) -> Result<(), RunsDirError> 
     Ok(())
 }
 
+/// The environment variable that hands a task process its run's prefix (instead of the
+/// command line, which every user of the machine can read in `ps`).
+pub const RUN_PREFIX_ENV: &str = "FLOTILLA_RUN_PREFIX";
+
+/// The environment variable that hands a task process its run's root folder.
+pub const RUN_ROOT_ENV: &str = "FLOTILLA_RUN_ROOT";
+
 /// Where POSIX shared memory objects live on Linux.
 pub const SHM_DIR: &str = "/dev/shm";
 

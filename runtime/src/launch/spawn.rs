@@ -20,16 +20,16 @@ pub(super) fn mode_arg(mode: Mode) -> &'static str {
     }
 }
 
-/// The command line of every task: `[leading args] task --name N --config C --prefix P
-/// --root R --epoch-ns E --mode M --out O` (without `--start-gate`, which only the first
-/// start gets, nor `--join`/`--resume`, which only restarts get).
+/// The command line of every task: `[leading args] task --name N --config C --epoch-ns E
+/// --mode M --out O` (without `--start-gate`, which only the first start gets, nor
+/// `--join`/`--resume`, which only restarts get). The run's prefix and root go in the
+/// environment ([`run_spawn_options`]), so `ps` does not show them to other users.
 pub(super) fn child_specs(
     o: &LaunchOptions,
     names: &[String],
     mode: Mode,
     cfg_path: &Path,
     out: &Path,
-    run: &RunId,
     epoch_ns: u64,
 ) -> Vec<ChildSpec> {
     names
@@ -43,10 +43,6 @@ pub(super) fn child_specs(
                     n,
                     "--config",
                     &cfg_path.display().to_string(),
-                    "--prefix",
-                    &run.prefix,
-                    "--root",
-                    &run.root.display().to_string(),
                     "--epoch-ns",
                     &epoch_ns.to_string(),
                     "--mode",
@@ -68,6 +64,19 @@ pub(super) fn set_epoch_arg(spec: &mut ChildSpec, epoch_ns: u64) {
             *v = epoch_ns.to_string();
         }
     }
+}
+
+/// [`task_spawn_options`] with the run's prefix and root in the environment
+/// ([`crate::run::RUN_PREFIX_ENV`], [`crate::run::RUN_ROOT_ENV`]).
+pub fn run_spawn_options(run: &RunId) -> SpawnOptions {
+    let mut o = task_spawn_options();
+    o.env
+        .push((crate::run::RUN_PREFIX_ENV.to_owned(), run.prefix.clone()));
+    o.env.push((
+        crate::run::RUN_ROOT_ENV.to_owned(),
+        run.root.display().to_string(),
+    ));
+    o
 }
 
 /// How task processes are started: [`SpawnOptions::default`] (own process group,

@@ -13,11 +13,10 @@ use crate::block::{StateBlob, StatusBlock};
 use crate::clock::now_ns;
 use crate::exec::process::Mode;
 use crate::run::RunId;
-use crate::supervisor::{ChildEvent, ChildSpec, Supervisor};
+use crate::supervisor::{ChildEvent, ChildSpec, SpawnOptions, Supervisor};
 use crate::transport::{Subscriber, Transport};
 
 use super::resources::{ResourceCheck, Schedule};
-use super::spawn::task_spawn_options;
 use super::{Ending, LaunchOptions};
 
 /// One outage of a task: it died or went silent, and (perhaps) came back.
@@ -70,6 +69,8 @@ pub(super) struct Plan<'a> {
     pub specs: &'a [ChildSpec],
     pub out: &'a Path,
     pub opts: &'a LaunchOptions,
+    /// How a replacement is started (the run's environment, no stdin pipe).
+    pub spawn: SpawnOptions,
 }
 
 impl Plan<'_> {
@@ -228,7 +229,7 @@ pub(super) fn supervise(
                     spec.args.push(path.display().to_string());
                 }
             }
-            match sup.add(spec, &task_spawn_options()) {
+            match sup.add(spec, &p.spawn) {
                 Ok(pid) => {
                     if let Some(p) = sv.pids.iter_mut().find(|(t, _)| *t == name) {
                         p.1 = pid;
