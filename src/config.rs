@@ -202,6 +202,9 @@ pub struct GraphConfig {
     pub failsafe: FailSafe,
     /// A task that has not published for this long (ms) is reported as stopped.
     pub watchdog_ms: u64,
+    /// Real time: a task silent for this many of its own cycles is an outage of the
+    /// report (frozen or stalled), long before the watchdog (0: off).
+    pub outage_after_cycles: u64,
     /// Real time: how long (s) the launcher waits for every task to be ready (ports
     /// open) before it gives up; T0 is fixed once they all are (the start gate).
     pub startup_timeout_s: f64,
@@ -248,6 +251,7 @@ impl Default for GraphConfig {
             stale_after: 20,
             failsafe: FailSafe::Zero,
             watchdog_ms: 1000,
+            outage_after_cycles: 100,
             startup_timeout_s: 30.0,
             restart: true,
             max_restarts: 5,
@@ -939,6 +943,13 @@ impl Config {
                 "graph.spread_vessels".into(),
                 "true".into(),
                 "needs graph.tasks.observer.cpu and graph.tasks.controller.cpu: vessels are spread from their kind's cpu".into(),
+            ));
+        }
+        if g.outage_after_cycles > 1_000_000 {
+            return Err(bad(
+                "graph.outage_after_cycles".into(),
+                g.outage_after_cycles.to_string(),
+                "must be an integer number of cycles in 0..=1000000 (0: off)".into(),
             ));
         }
         if g.watchdog_ms == 0 {

@@ -184,6 +184,7 @@ impl App for Paper {
         o.timer_slack_ns = Some(g.timer_slack_ns);
         o.timing_log_s = g.timing_log_s;
         o.lockstep_cpu = g.lockstep_cpu;
+        o.outage_cycles = g.outage_after_cycles;
         o.lockstep_priority = g.lockstep_priority;
         o.wake = match g.lockstep_wake {
             LockstepWake::Futex => Wake::Futex,

@@ -256,6 +256,24 @@ fn a_frozen_sensor_engages_the_fail_safe_although_the_controllers_keep_publishin
         "the plant applied the fail-safe: {}",
         r["failsafe_engagements"]
     );
+    // The launcher saw the freeze (100 cycles), long before its 1.5-s watchdog, and the
+    // sensor's return.
+    let o = r["outages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["task"] == "sensor")
+        .unwrap_or_else(|| panic!("an outage of the sensor: {}", r["outages"]))
+        .clone();
+    assert!(
+        o["cause"].as_str().unwrap().contains("frozen or stalled"),
+        "{o}"
+    );
+    let (noticed, back) = (
+        o["noticed_s"].as_f64().unwrap(),
+        o["recovered_s"].as_f64().unwrap(),
+    );
+    assert!(back > noticed && back - noticed < 1.0, "{o}");
     // The outcome says whether the barrier held through it.
     match r["outcome"].as_str().unwrap() {
         "constraint_violated" => assert_eq!(out.status.code(), Some(1), "{err}"),

@@ -109,6 +109,9 @@ pub struct RunOptions {
     pub slow_start: Option<(String, u64)>,
     /// Status blocks every this many cycles.
     pub status_every: u64,
+    /// Real time: a task silent for this many of its own cycles (at least two status
+    /// intervals) is an outage of the report, long before the watchdog (0: off).
+    pub outage_cycles: u64,
 }
 
 impl RunOptions {
@@ -125,7 +128,8 @@ impl RunOptions {
             wake: Wake::Futex,
             inject: Vec::new(),
             slow_start: None,
-            status_every: 50,
+            status_every: 10,
+            outage_cycles: 100,
         }
     }
 }

@@ -598,8 +598,22 @@ pub fn run<A: App>(
     let watchdog = opts
         .watchdog
         .unwrap_or_else(|| default_watchdog(&graph, o.status_every));
+    // A freeze: silent for `outage_cycles` of the task's own cycles, and at least two of
+    // its status intervals and a poll (so that the status rate alone never looks frozen).
+    let outage_after = graph
+        .spec
+        .tasks
+        .iter()
+        .map(|t| {
+            (mode == Mode::Realtime && o.outage_cycles > 0).then(|| {
+                let cycles = o.outage_cycles.max(2 * o.status_every.max(1));
+                Duration::from_nanos(cycles.saturating_mul(t.period_ns)) + Duration::from_millis(20)
+            })
+        })
+        .collect();
     let plan = supervise::Plan {
         spawn: restart_spawn,
+        outage_after,
         names: &names,
         restartable: names
             .iter()

@@ -65,6 +65,9 @@ pub(super) struct Plan<'a> {
     pub tick_s: f64,
     /// The watchdog's limit (before the 500 ms of slack).
     pub watchdog: Duration,
+    /// Real time, per task: a silence longer than this is an outage of the report (a
+    /// frozen or stalled task, noticed long before the watchdog); `None`: off.
+    pub outage_after: Vec<Option<Duration>>,
     /// Command lines of the first start (with the gate's epoch), for restarts.
     pub specs: &'a [ChildSpec],
     pub out: &'a Path,
@@ -296,15 +299,55 @@ pub(super) fn supervise(
             }
             let running = elapsed > start_wait + Duration::from_millis(500)
                 && (p.mode == Mode::Lockstep || in_run);
-            let silent = w.last_change.elapsed() > watchdog + Duration::from_millis(500);
+            let quiet = w.last_change.elapsed();
+            let silent = quiet > watchdog + Duration::from_millis(500);
+            let frozen_after = p
+                .names
+                .iter()
+                .position(|n| n == name)
+                .and_then(|i| p.outage_after[i]);
+            if let Some(limit) = frozen_after.filter(|l| running && !silent && quiet > *l) {
+                let restarting = pending.iter().any(|(q, _)| q == name);
+                let open = sv
+                    .outages
+                    .iter()
+                    .any(|o| o.task == *name && o.recovered_s.is_none());
+                if !open && !restarting {
+                    eprintln!(
+                        "\r{who}: task {name} silent for more than {} ms (frozen or stalled)",
+                        limit.as_millis()
+                    );
+                    sv.outages.push(Outage {
+                        task: name.clone(),
+                        cause: format!(
+                            "silent for more than {} ms (frozen or stalled)",
+                            limit.as_millis()
+                        ),
+                        died: false,
+                        noticed_s: since_epoch(t0),
+                        restarted_s: None,
+                        recovered_s: None,
+                    });
+                }
+            }
             if running && silent {
                 let restarting = pending.iter().any(|(q, _)| q == name);
                 if restartable(name) || drain(name) {
                     let open = sv
                         .outages
                         .iter()
-                        .any(|o| o.task == *name && o.recovered_s.is_none());
-                    if !open && !restarting {
+                        .rposition(|o| o.task == *name && o.recovered_s.is_none());
+                    // An outage opened as a freeze becomes a stop once the watchdog trips.
+                    let escalate = open.filter(|&k| {
+                        !sv.outages[k].died && sv.outages[k].cause.starts_with("silent for")
+                    });
+                    if let Some(k) = escalate {
+                        sv.outages[k].cause = format!(
+                            "stopped publishing for more than {} ms",
+                            watchdog.as_millis()
+                        );
+                    }
+                    if (open.is_none() && !restarting) || escalate.is_some() {
                         eprintln!(
                             "\r{who}: task {name} stopped publishing (silent for more than {} ms){}",
                             watchdog.as_millis(),
@@ -314,6 +357,8 @@ pub(super) fn supervise(
                                 p.opts.silent_note.as_str()
                             }
                         );
+                    }
+                    if open.is_none() && !restarting {
                         sv.outages.push(Outage {
                             task: name.clone(),
                             cause: format!(
