@@ -110,7 +110,25 @@ fn main() {
         }
     };
     if let Err(e) = r {
-        eprintln!("flotilla: error: {e:#}");
+        eprintln!("flotilla: error: {}", one_line(&e));
         std::process::exit(2);
     }
+}
+
+/// The error and its causes on one line, `a: b: c`, leaving out a cause whose text the
+/// message before it already ends with (typed errors that print their source, wrapped in
+/// context, would otherwise say it twice).
+fn one_line(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let c = cause.to_string();
+        if out.ends_with(&c) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&c);
+    }
+    out
 }

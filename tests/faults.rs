@@ -206,9 +206,11 @@ fn a_second_controller_started_by_hand_is_refused_and_the_run_is_unaffected() {
     let iout = intruder.wait_with_output().unwrap();
     let ierr = String::from_utf8_lossy(&iout.stderr);
     assert!(!iout.status.success(), "the intruder ran: {ierr}");
+    // Not started by the run's launcher: refused before it opens a port (had it been,
+    // the topic's one-publisher limit would refuse it: runtime/tests/transport.rs).
     assert!(
-        ierr.contains("publisher") || ierr.contains("Publisher"),
-        "refused for its publisher: {ierr}"
+        ierr.contains("a task joins only a run whose launcher started it"),
+        "refused as foreign: {ierr}"
     );
     assert!(
         started.elapsed() < Duration::from_secs(10),
@@ -471,4 +473,62 @@ fn injected_delays_and_stalls_show_in_the_latency_and_the_miss_counts() {
         err.contains("inject.tasks[0]") && err.contains("controler.1"),
         "{err}"
     );
+}
+
+/// Unmounts a test's tmpfs (lazily, so that nothing left open keeps it).
+struct Mounted(std::path::PathBuf);
+
+impl Drop for Mounted {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount")
+            .arg("-l")
+            .arg(&self.0)
+            .status();
+    }
+}
+
+#[test]
+fn a_full_disk_still_leaves_a_report_that_says_what_failed() {
+    // A run folder on a 400-KiB tmpfs: the run's files fill it within a second.
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: mounting a small tmpfs needs root");
+        return;
+    }
+    let _graph = graph_slot();
+    let d = TmpDir::new("diskfull");
+    let mnt = d.path().join("mnt");
+    std::fs::create_dir_all(&mnt).unwrap();
+    let mounted = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=400k", "tmpfs"])
+        .arg(&mnt)
+        .status()
+        .unwrap();
+    assert!(mounted.success(), "mount a tmpfs at {}", mnt.display());
+    let _m = Mounted(mnt.clone());
+    let out_dir = mnt.join("run");
+    let out = launch(
+        &["launch", "--duration", "3"],
+        &out_dir,
+        Duration::from_secs(60),
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let text = std::fs::read(out_dir.join("report.json")).expect("a report.json");
+    let r: serde_json::Value = serde_json::from_slice(&text).expect("a parseable report");
+    let outcome = r["outcome"].as_str().unwrap();
+    assert!(outcome.starts_with("failed"), "{outcome}");
+    assert!(
+        err.contains("No space left on device") || outcome.contains("No space left on device"),
+        "says why: {err} / {outcome}"
+    );
+    // Nothing of the run is left in /dev/shm or the run's root.
+    let prefix = r["run"]["prefix"].as_str().unwrap();
+    let left: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
 }

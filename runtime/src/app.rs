@@ -183,6 +183,16 @@ pub enum AppError {
     /// The configuration was refused ([`App::validate`]).
     #[error("{0}")]
     Config(String),
+    /// A task process was not started by its run's launcher.
+    #[error("task {task}: the run belongs to the launcher with pid {launcher}, and this process's parent is pid {parent}: a task joins only a run whose launcher started it")]
+    Foreign {
+        /// The task it would have been.
+        task: String,
+        /// The run's launcher (from its prefix).
+        launcher: u32,
+        /// This process's parent.
+        parent: u32,
+    },
     /// A task could not be built.
     #[error("graph: task {task:?}: {msg}")]
     Build {
@@ -487,6 +497,21 @@ pub fn cut(s: &str) -> String {
 /// A task process: builds the graph, runs the task named in `args` with the generic loop
 /// and writes its result (also when the loop failed: the error is in it).
 pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(), AppError> {
+    // A task joins only the run of the launcher that started it (its pid is in the
+    // prefix): a task started by hand with a run's prefix is refused before it opens a
+    // port or writes a file.
+    if let Some(launcher) = RunId::from_parts(args.prefix.clone(), args.root.clone()).launcher_pid()
+    {
+        // SAFETY: getppid has no preconditions and cannot fail.
+        let parent = unsafe { libc::getppid() } as u32;
+        if parent != launcher {
+            return Err(AppError::Foreign {
+                task: args.name.clone(),
+                launcher,
+                parent,
+            });
+        }
+    }
     crate::transport::quiet_iceoryx2_logs();
     let cfg: A::Config = read_config(&args.config)?;
     let env = BuildEnv {

@@ -337,3 +337,44 @@ fn every_wake_kind_wakes_its_listeners_times_out_and_leaves_nothing_behind() {
         );
     }
 }
+
+#[test]
+fn a_topic_takes_one_publisher_and_a_dead_ones_slot_is_free_again() {
+    let guard = RunGuard::new("pub1");
+    let run = &guard.0;
+    {
+        let mut sup = Supervisor::spawn([ChildSpec::new(
+            "stream",
+            helper(),
+            run_args("stream", run, &["100000"]),
+        )])
+        .unwrap();
+        // The helper publishes on stream/data; wait until it does.
+        let t = Transport::open(run, "watcher").unwrap();
+        let mut sub = t.subscriber::<P>("stream/data").unwrap();
+        let start = std::time::Instant::now();
+        while sub.latest().unwrap().is_none() {
+            assert!(
+                start.elapsed() < Duration::from_secs(20),
+                "the helper never published"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        // A second publisher on the same topic is refused by iceoryx2's limit.
+        let intruder = Transport::open(run, "intruder").unwrap();
+        let e = intruder
+            .publisher::<P>("stream/data")
+            .err()
+            .expect("a second publisher is refused");
+        let msg = format!("{e:?}");
+        assert!(msg.contains("ExceedsMaxSupportedPublishers"), "{msg}");
+        drop(intruder);
+        // Once the first one is dead, a replacement (a new node) gets the slot.
+        sup.signal_all(libc::SIGKILL);
+        let _ = sup.terminate_all(Duration::from_millis(500));
+        let replacement = Transport::open(run, "replacement").unwrap();
+        replacement
+            .publisher::<P>("stream/data")
+            .expect("the dead publisher's slot is free");
+    }
+}
