@@ -238,10 +238,21 @@ fn a_second_controller_started_by_hand_is_refused_and_the_run_is_unaffected() {
 
 #[test]
 fn a_frozen_sensor_engages_the_fail_safe_although_the_controllers_keep_publishing() {
+    frozen_upstream_engages_the_fail_safe("sensor");
+}
+
+#[test]
+fn a_frozen_observer_engages_its_vessels_fail_safe() {
+    // The controller's command carries the oldest sample time of its inputs: the
+    // frozen observer's.
+    frozen_upstream_engages_the_fail_safe("observer.2");
+}
+
+fn frozen_upstream_engages_the_fail_safe(task: &str) {
     let _graph = graph_slot();
-    let d = TmpDir::new("sensor-stop");
+    let d = TmpDir::new(&format!("{task}-stop"));
     let l = Launch::start(&["launch", "--duration", "6"], d.path());
-    let pid = task_pid(l.pid(), "sensor");
+    let pid = task_pid(l.pid(), task);
     std::thread::sleep(Duration::from_millis(2500));
     // Shorter than the watchdog (1 s + 0.5 s): the controllers go on publishing, from the
     // frozen sensor's last block; their commands must not pass for fresh.
@@ -264,8 +275,8 @@ fn a_frozen_sensor_engages_the_fail_safe_although_the_controllers_keep_publishin
         .as_array()
         .unwrap()
         .iter()
-        .find(|o| o["task"] == "sensor")
-        .unwrap_or_else(|| panic!("an outage of the sensor: {}", r["outages"]))
+        .find(|o| o["task"] == task)
+        .unwrap_or_else(|| panic!("an outage of {task}: {}", r["outages"]))
         .clone();
     assert!(
         o["cause"].as_str().unwrap().contains("frozen or stalled"),

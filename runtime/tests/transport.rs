@@ -362,10 +362,9 @@ fn a_topic_takes_one_publisher_and_a_dead_ones_slot_is_free_again() {
         }
         // A second publisher on the same topic is refused by iceoryx2's limit.
         let intruder = Transport::open(run, "intruder").unwrap();
-        let e = intruder
-            .publisher::<P>("stream/data")
-            .err()
-            .expect("a second publisher is refused");
+        let Err(e) = intruder.publisher::<P>("stream/data") else {
+            panic!("a second publisher is refused");
+        };
         let msg = format!("{e:?}");
         assert!(msg.contains("ExceedsMaxSupportedPublishers"), "{msg}");
         drop(intruder);

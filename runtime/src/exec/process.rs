@@ -864,14 +864,18 @@ fn drain<T: Task>(
     r
 }
 
-/// The sample time of the first plain input (the chain's sample), if any.
+/// The oldest sample time of the plain inputs (the chain's sample), if any.
 #[inline]
 fn first_sample_ns(g: &Graph, me: usize, ports: &Ports) -> Option<u64> {
+    // The oldest data behind this output: the earliest `sample_ns` of the plain inputs
+    // (normally all the same instant; one frozen upstream task makes it old, and a
+    // consumer that checks the age of its data sees it).
     g.inputs[me]
         .iter()
         .zip(&ports.subs)
-        .find(|(i, _)| !i.delay)
-        .and_then(|(_, s)| s.held_header().map(|h| h.sample_ns))
+        .filter(|(i, _)| !i.delay)
+        .filter_map(|(_, s)| s.held_header().map(|h| h.sample_ns))
+        .min()
 }
 
 /// Stamps the private output block, digests it and publishes a copy; returns the

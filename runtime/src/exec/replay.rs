@@ -197,17 +197,19 @@ pub fn replay(
                 epoch_ns: logs[i].epoch_ns,
             },
         };
+        // As the real-time loop: the oldest sample_ns of the plain inputs.
         let sample_ns = graph.inputs[i]
             .iter()
             .enumerate()
-            .find(|(_, inp)| !inp.delay)
-            .and_then(|(j, _)| {
+            .filter(|(_, inp)| !inp.delay)
+            .filter_map(|(j, _)| {
                 src.block(j).map(|b| {
                     let mut copy = tasks[producers[i][j]].new_output();
                     tasks[producers[i][j]].copy_any(b, &mut *copy);
                     tasks[producers[i][j]].header_mut_any(&mut *copy).sample_ns
                 })
             })
+            .min()
             .unwrap_or(rec[col::RELEASE]);
         let task = &mut tasks[i];
         task.step_any(&ctx, &Inputs::new(&src), &mut *blocks[i]);
