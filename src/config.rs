@@ -251,7 +251,7 @@ impl Default for GraphConfig {
             stale_after: 20,
             failsafe: FailSafe::Zero,
             watchdog_ms: 1000,
-            outage_after_cycles: 100,
+            outage_after_cycles: 60,
             startup_timeout_s: 30.0,
             restart: true,
             max_restarts: 5,

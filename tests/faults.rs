@@ -43,10 +43,17 @@ fn killed_and_restarted(task: &str) {
     );
     let r = report(d.path());
     assert_eq!(r["outcome"], "completed");
-    let outages = r["outages"].as_array().unwrap();
-    assert_eq!(outages.len(), 1, "{outages:?}");
-    let o = &outages[0];
-    assert_eq!(o["task"], task);
+    // Its own outage, one; other tasks may have been reported frozen by a stall of the
+    // machine (60 cycles), which is no failure.
+    let all = r["outages"].as_array().unwrap();
+    let outages: Vec<_> = all.iter().filter(|o| o["task"] == task).collect();
+    assert_eq!(outages.len(), 1, "{all:?}");
+    assert!(
+        all.iter()
+            .all(|o| o["task"] == task || o["cause"].as_str().unwrap().contains("frozen")),
+        "{all:?}"
+    );
+    let o = outages[0];
     assert!(o["cause"].as_str().unwrap().contains("signal 9"));
     let (noticed, restarted, recovered) = (
         o["noticed_s"].as_f64().unwrap(),

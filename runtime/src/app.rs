@@ -129,7 +129,7 @@ impl RunOptions {
             inject: Vec::new(),
             slow_start: None,
             status_every: 10,
-            outage_cycles: 100,
+            outage_cycles: 60,
         }
     }
 }

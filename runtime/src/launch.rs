@@ -599,7 +599,9 @@ pub fn run<A: App>(
         .watchdog
         .unwrap_or_else(|| default_watchdog(&graph, o.status_every));
     // A freeze: silent for `outage_cycles` of the task's own cycles, and at least two of
-    // its status intervals and a poll (so that the status rate alone never looks frozen).
+    // its status intervals and two polls (so that the status rate alone never looks
+    // frozen). With a status every 10 cycles and a 20-ms poll, a freeze is noticed at
+    // most a status interval and a poll later than the limit.
     let outage_after = graph
         .spec
         .tasks
@@ -607,7 +609,8 @@ pub fn run<A: App>(
         .map(|t| {
             (mode == Mode::Realtime && o.outage_cycles > 0).then(|| {
                 let cycles = o.outage_cycles.max(2 * o.status_every.max(1));
-                Duration::from_nanos(cycles.saturating_mul(t.period_ns)) + Duration::from_millis(20)
+                Duration::from_nanos(cycles.saturating_mul(t.period_ns))
+                    .max(Duration::from_millis(40))
             })
         })
         .collect();

@@ -92,6 +92,9 @@ struct Watched {
     sub: Option<Subscriber<StatusBlock>>,
     last_seq: u64,
     last_change: Instant,
+    /// Since when a freeze is judged: the last change, or the last time the launcher
+    /// itself was held up (then it cannot tell).
+    freeze_from: Instant,
 }
 
 /// Waits for every child, restarting the restartable ones that die before the end: the
@@ -119,6 +122,7 @@ pub(super) fn supervise(
                 .and_then(|tr| tr.subscriber(&format!("status/{n}")).ok()),
             last_seq: u64::MAX,
             last_change: Instant::now(),
+            freeze_from: Instant::now(),
         })
         .collect();
     let restartable = |name: &str| {
@@ -154,8 +158,13 @@ pub(super) fn supervise(
     let mut last_progress = Instant::now();
     let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
     let mut exited = 0usize;
+    let mut last_poll = Instant::now();
     loop {
         std::thread::sleep(Duration::from_millis(20));
+        // The launcher itself was held up (it runs at SCHED_OTHER): the silences it sees
+        // now are its own, so every task's quiet time starts again from here.
+        let held_up = last_poll.elapsed() > Duration::from_millis(40);
+        last_poll = Instant::now();
         if stop.load(Ordering::Relaxed) {
             eprintln!();
             return Ending::Interrupted;
@@ -274,6 +283,7 @@ pub(super) fn supervise(
                 if s.header.seq != w.last_seq {
                     w.last_seq = s.header.seq;
                     w.last_change = Instant::now();
+                    w.freeze_from = w.last_change;
                     if let Some(o) = sv
                         .outages
                         .iter_mut()
@@ -299,6 +309,9 @@ pub(super) fn supervise(
             }
             let running = elapsed > start_wait + Duration::from_millis(500)
                 && (p.mode == Mode::Lockstep || in_run);
+            if held_up {
+                w.freeze_from = Instant::now();
+            }
             let quiet = w.last_change.elapsed();
             let silent = quiet > watchdog + Duration::from_millis(500);
             let frozen_after = p
@@ -306,7 +319,14 @@ pub(super) fn supervise(
                 .iter()
                 .position(|n| n == name)
                 .and_then(|i| p.outage_after[i]);
-            if let Some(limit) = frozen_after.filter(|l| running && !silent && quiet > *l) {
+            let frozen_for = w.freeze_from.elapsed().min(quiet);
+            // Judged inside the run only: its last cycles (and the tasks' writing of
+            // their results) end every status, and are no freeze.
+            let inside =
+                |l: &Duration| elapsed + *l + Duration::from_millis(200) < start_wait + duration;
+            if let Some(limit) =
+                frozen_after.filter(|l| running && inside(l) && !silent && frozen_for > *l)
+            {
                 let restarting = pending.iter().any(|(q, _)| q == name);
                 let open = sv
                     .outages
