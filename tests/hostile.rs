@@ -170,3 +170,20 @@ fn a_broken_barrier_is_the_outcome_with_exit_1_not_a_completed_run() {
         serde_json::from_slice(&std::fs::read(d.path().join("ok/summary.json")).unwrap()).unwrap();
     assert_eq!(s["outcome"], "completed", "{s}");
 }
+
+#[test]
+fn a_non_utf8_output_folder_is_refused_with_a_clear_message() {
+    use std::os::unix::ffi::OsStrExt;
+    let d = TmpDir::new("hostile-utf8");
+    let mut bytes = d.path().as_os_str().as_bytes().to_vec();
+    bytes.extend_from_slice(b"/run-\xff");
+    let out_dir = std::ffi::OsStr::from_bytes(&bytes);
+    let out = bin()
+        .args(["sim", "--duration", "0.01", "--out"])
+        .arg(out_dir)
+        .output()
+        .unwrap();
+    let err = refused(&out);
+    assert!(err.contains("not valid UTF-8"), "{err}");
+    assert!(!std::path::Path::new(out_dir).exists(), "nothing written");
+}

@@ -5,30 +5,9 @@
 mod common;
 
 use std::path::Path;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use common::*;
-
-/// Pid of the launcher's child running task `name`.
-fn task_pid(launcher: u32, name: &str) -> i32 {
-    let start = Instant::now();
-    loop {
-        assert!(
-            start.elapsed() < Duration::from_secs(20),
-            "task {name} did not start"
-        );
-        if let Some(&pid) = processes(Some(launcher), &format!("task --name {name} ")).first() {
-            return pid;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-fn signal(pid: i32, sig: i32) {
-    unsafe {
-        libc::kill(pid, sig);
-    }
-}
 
 /// The distinct times of trajectory.csv's rows, in order, and the number of rows.
 fn row_times(out: &Path) -> (Vec<f64>, usize) {

@@ -295,3 +295,26 @@ pub fn paper_with(dir: &Path, name: &str, extra: &str) -> PathBuf {
     std::fs::write(&path, format!("{}\n{extra}", paper_toml())).unwrap();
     path
 }
+
+/// Pid of the launcher's child running task `name` (waits up to 20 s for it).
+pub fn task_pid(launcher: u32, name: &str) -> i32 {
+    let start = Instant::now();
+    loop {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "task {name} did not start"
+        );
+        if let Some(&pid) = processes(Some(launcher), &format!("task --name {name} ")).first() {
+            return pid;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Sends `sig` to `pid` (errors ignored: the process may be gone).
+pub fn signal(pid: i32, sig: i32) {
+    // SAFETY: kill has no memory-safety preconditions.
+    unsafe {
+        libc::kill(pid, sig);
+    }
+}
