@@ -421,6 +421,15 @@ pub const MAX_CONFIG_BYTES: u64 = flotilla_runtime::app::MAX_CONFIG_BYTES;
 /// evaluated by the plant at every step).
 pub const MAX_DISTURBANCE_TERMS: usize = 64;
 
+/// A configuration file's name (for messages) and bytes, at most [`MAX_CONFIG_BYTES`].
+fn read_bounded(path: &Path) -> Result<(String, Vec<u8>), ConfigError> {
+    let name = path.display().to_string();
+    match flotilla_runtime::app::read_at_most(path, MAX_CONFIG_BYTES) {
+        Ok(bytes) => Ok((name, bytes)),
+        Err(source) => Err(ConfigError::Read { path: name, source }),
+    }
+}
+
 impl Config {
     /// The built-in default (the paper's setup).
     pub fn paper() -> Self {
@@ -430,14 +439,7 @@ impl Config {
 
     /// Loads and validates a file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let name = path.display().to_string();
-        let bytes =
-            flotilla_runtime::app::read_at_most(path, MAX_CONFIG_BYTES).map_err(|source| {
-                ConfigError::Read {
-                    path: name.clone(),
-                    source,
-                }
-            })?;
+        let (name, bytes) = read_bounded(path)?;
         let text = String::from_utf8(bytes).map_err(|e| ConfigError::Parse {
             path: name.clone(),
             message: format!(
@@ -452,14 +454,7 @@ impl Config {
     /// [`MAX_CONFIG_BYTES`]) exactly as a user's file: a crafted folder is refused with the
     /// same one-line errors.
     pub fn load_resolved(path: &Path) -> Result<Self, ConfigError> {
-        let name = path.display().to_string();
-        let bytes =
-            flotilla_runtime::app::read_at_most(path, MAX_CONFIG_BYTES).map_err(|source| {
-                ConfigError::Read {
-                    path: name.clone(),
-                    source,
-                }
-            })?;
+        let (name, bytes) = read_bounded(path)?;
         let c: Config = serde_json::from_slice(&bytes).map_err(|e| ConfigError::Parse {
             path: name.clone(),
             message: format!(
