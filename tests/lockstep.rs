@@ -8,6 +8,9 @@ use std::time::{Duration, Instant};
 use common::*;
 
 fn trajectories_equal(args: &[&str], name: &str) -> serde_json::Value {
+    // A lockstep graph pinned to cpu 0 at SCHED_FIFO: beside it, the timed stop of the
+    // killed-controller tests was missed (reproduced), so it holds the graph slot too.
+    let _graph = graph_slot();
     let (a, b) = (
         TmpDir::new(&format!("{name}-ls")),
         TmpDir::new(&format!("{name}-ip")),
@@ -118,6 +121,9 @@ fn with_semaphore_events_a_dead_process_still_ends_the_run_within_a_second() {
 }
 
 fn killed_controller_ends_the_run(config: Option<&std::path::Path>) {
+    // Its one-second stop is timed: beside another graph on the same cpu it was not
+    // met (reproduced beside the paper's lockstep run), so it holds the graph slot.
+    let _graph = graph_slot();
     let d = TmpDir::new("ls-kill");
     let mut args = vec!["launch", "--mode", "lockstep", "--duration", "600"];
     if let Some(c) = config {

@@ -251,6 +251,27 @@ pub enum Wake {
 pub trait Block: ZeroCopySend + Copy + Debug + 'static {}
 impl<T: ZeroCopySend + Copy + Debug + 'static> Block for T {}
 
+/// A publisher (one loan at a time) on an opened service `name`.
+fn publisher_on<T: Block>(
+    service: &iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    name: &str,
+) -> Result<Publisher<T>, TransportError> {
+    let port = service
+        .publisher_builder()
+        .max_loaned_samples(1)
+        .create()
+        .map_err(|source| TransportError::PublisherCreate {
+            service: name.to_owned(),
+            source,
+        })?;
+    Ok(Publisher {
+        port,
+        wakes: Vec::new(),
+        published: 0,
+        name: name.to_owned(),
+    })
+}
+
 /// Builds the iceoryx2 `Config` of a run: its prefix and root path, defaults otherwise.
 pub fn iceoryx2_config(run: &RunId) -> Result<Config, TransportError> {
     let mut config = Config::default();
@@ -401,21 +422,7 @@ impl Transport {
 
     /// A latest-value publisher of `T` on service `name` (opened or created).
     pub fn publisher<T: Block>(&self, name: &str) -> Result<Publisher<T>, TransportError> {
-        let service = self.pubsub::<T>(name)?;
-        let port = service
-            .publisher_builder()
-            .max_loaned_samples(1)
-            .create()
-            .map_err(|source| TransportError::PublisherCreate {
-                service: name.to_owned(),
-                source,
-            })?;
-        Ok(Publisher {
-            port,
-            wakes: Vec::new(),
-            published: 0,
-            name: name.to_owned(),
-        })
+        publisher_on(&self.pubsub::<T>(name)?, name)
     }
 
     /// A latest-value subscriber of `T` on service `name` (opened or created).
@@ -473,21 +480,7 @@ impl Transport {
         name: &str,
         depth: usize,
     ) -> Result<Publisher<T>, TransportError> {
-        let service = self.ring_service::<T>(name, depth)?;
-        let port = service
-            .publisher_builder()
-            .max_loaned_samples(1)
-            .create()
-            .map_err(|source| TransportError::PublisherCreate {
-                service: name.to_owned(),
-                source,
-            })?;
-        Ok(Publisher {
-            port,
-            wakes: Vec::new(),
-            published: 0,
-            name: name.to_owned(),
-        })
+        publisher_on(&self.ring_service::<T>(name, depth)?, name)
     }
 
     /// The reading end of a ring of `depth` samples: [`Subscriber::take_each`] drains it
