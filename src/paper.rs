@@ -213,22 +213,8 @@ pub fn env(out: Option<&std::path::Path>, mode: Option<Mode>) -> BuildEnv {
 #[cfg(test)]
 mod plant_tests {
     use flotilla_ipc_types::{CommandBlock, PlantBlock};
-    use flotilla_runtime::task::{Clock, InputSource, Inputs, StepContext, Task};
+    use flotilla_runtime::task::{Clock, Inputs, Slot, StepContext, Task};
     use flotilla_tasks::roles::PlantProcess;
-
-    struct Commands(Vec<CommandBlock>);
-
-    impl InputSource for Commands {
-        fn count(&self) -> usize {
-            self.0.len()
-        }
-        fn block(&self, i: usize) -> Option<&dyn core::any::Any> {
-            Some(&self.0[i])
-        }
-        fn fresh(&self, _: usize) -> bool {
-            true
-        }
-    }
 
     #[test]
     fn the_plant_refuses_commands_it_cannot_apply() {
@@ -245,7 +231,7 @@ mod plant_tests {
         cmds[0].tau = [f64::NAN, 0.0, 0.0];
         cmds[1].tau = [cfg.controller.tau_max[0] * 2.0, 0.0, 0.0];
         cmds[2].vessel = 3;
-        let src = Commands(cmds);
+        let src: Vec<Slot<'_>> = cmds.iter().map(|c| Slot::new(Some(c), true)).collect();
         let mut out = PlantBlock::default();
         for k in 0..3 {
             let ctx = StepContext {

@@ -270,8 +270,9 @@ impl PortType {
     }
 }
 
-/// A run's determinism fingerprint: an xxh3 hash over published blocks, their payload
-/// only (clock stamps left out). One per task, combined in graph order
+/// A run's determinism fingerprint: an xxh3 hash (the `twox-hash` crate, which picks its
+/// AVX2 code at run time where the CPU has it; the value is the same either way) over
+/// published blocks, their payload only (clock stamps left out). One per task, combined in graph order
 /// ([`combine`]), so that every executor, whatever its process layout, computes the same
 /// value for the same outputs.
 pub struct Digest {
@@ -304,34 +305,50 @@ impl Digest {
 
     fn flush(&mut self) {
         if self.len > 0 {
-            self.state = xxhash_rust::xxh3::xxh3_64_with_seed(&self.buf[..self.len], self.state);
+            self.state =
+                twox_hash::XxHash3_64::oneshot_with_seed(self.state, &self.buf[..self.len]);
             self.len = 0;
         }
     }
 
     /// Feeds raw bytes.
-    #[inline]
+    #[inline(always)]
     pub fn bytes(&mut self, b: &[u8]) {
-        self.total += b.len() as u64;
-        if self.len + b.len() > DIGEST_BUF {
-            self.flush();
-            if b.len() > DIGEST_BUF {
-                self.state = xxhash_rust::xxh3::xxh3_64_with_seed(b, self.state);
-                return;
-            }
+        let n = b.len();
+        self.total += n as u64;
+        if self.len + n > DIGEST_BUF {
+            self.spill(b);
+            return;
         }
-        self.buf[self.len..self.len + b.len()].copy_from_slice(b);
-        self.len += b.len();
+        // SAFETY: `len + n <= DIGEST_BUF`, the buffer's size, and `b` cannot overlap the
+        // buffer (it is borrowed while the buffer is borrowed mutably).
+        unsafe {
+            core::ptr::copy_nonoverlapping(b.as_ptr(), self.buf.as_mut_ptr().add(self.len), n);
+        }
+        self.len += n;
+    }
+
+    /// The rare path of [`Digest::bytes`]: the buffer is full.
+    #[cold]
+    #[inline(never)]
+    fn spill(&mut self, b: &[u8]) {
+        self.flush();
+        if b.len() > DIGEST_BUF {
+            self.state = twox_hash::XxHash3_64::oneshot_with_seed(self.state, b);
+        } else {
+            self.buf[..b.len()].copy_from_slice(b);
+            self.len = b.len();
+        }
     }
 
     /// Feeds the bytes of a plain value.
-    #[inline]
+    #[inline(always)]
     pub fn value<T: Copy>(&mut self, v: &T) {
         self.slice(core::slice::from_ref(v));
     }
 
     /// Feeds the bytes of a slice of plain values (without padding).
-    #[inline]
+    #[inline(always)]
     pub fn slice<T: Copy>(&mut self, v: &[T]) {
         // SAFETY: reads the values' own bytes for hashing; every caller passes repr(C)
         // plain data without padding (a block or a part of one).
@@ -342,7 +359,7 @@ impl Digest {
     }
 
     /// Feeds a header without its clock stamps (one piece).
-    #[inline]
+    #[inline(always)]
     pub fn header(&mut self, h: &Header) {
         self.value(&[
             h.seq,
@@ -367,7 +384,7 @@ impl Digest {
 
     /// The hash so far.
     pub fn finish(&self) -> u64 {
-        xxhash_rust::xxh3::xxh3_64_with_seed(&self.buf[..self.len], self.state ^ self.total)
+        twox_hash::XxHash3_64::oneshot_with_seed(self.state ^ self.total, &self.buf[..self.len])
     }
 }
 

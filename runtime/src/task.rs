@@ -7,7 +7,8 @@
 //! decides when it runs and what it reads. The same task value runs unchanged under every
 //! executor, which is why their results can be compared bit for bit.
 
-use core::any::Any;
+use core::any::{Any, TypeId};
+use core::marker::PhantomData;
 
 use crate::block::{Digest, Header, Message, PortType, StateBlob};
 
@@ -65,14 +66,83 @@ impl StepContext {
     }
 }
 
-/// Where a step's inputs come from; each executor implements it over its own storage.
-pub trait InputSource {
-    /// Number of inputs.
-    fn count(&self) -> usize;
-    /// Input `i`'s newest block, if one has arrived.
-    fn block(&self, i: usize) -> Option<&dyn Any>;
-    /// Whether input `i` is new since this task's previous step.
-    fn fresh(&self, i: usize) -> bool;
+/// One input of a step as an executor hands it to a task: the executor's block (a
+/// shared-memory sample in the process graph), its type, and whether it is new since the
+/// task's previous step. Reading it is one comparison of type ids and a cast: no virtual
+/// call, no copy.
+#[derive(Clone, Copy)]
+pub struct Slot<'a> {
+    ptr: *const (),
+    id: TypeId,
+    fresh: bool,
+    _block: PhantomData<&'a ()>,
+}
+
+impl<'a> Slot<'a> {
+    /// An input with no sample yet.
+    pub fn absent() -> Slot<'a> {
+        Slot {
+            ptr: core::ptr::null(),
+            id: TypeId::of::<()>(),
+            fresh: false,
+            _block: PhantomData,
+        }
+    }
+
+    /// Input `block` of type `T` (absent when `None`).
+    pub fn new<T: Message>(block: Option<&'a T>, fresh: bool) -> Slot<'a> {
+        Slot {
+            ptr: block.map_or(core::ptr::null(), |b| b as *const T as *const ()),
+            id: TypeId::of::<T>(),
+            fresh,
+            _block: PhantomData,
+        }
+    }
+
+    /// Input `block` whose type is known only at run time (absent when `None`).
+    pub fn erased(block: Option<&'a dyn Any>, fresh: bool) -> Slot<'a> {
+        match block {
+            None => Slot {
+                fresh,
+                ..Slot::absent()
+            },
+            Some(b) => Slot {
+                ptr: b as *const dyn Any as *const (),
+                id: b.type_id(),
+                fresh,
+                _block: PhantomData,
+            },
+        }
+    }
+
+    /// The slot with its borrow erased, for an executor that keeps its slots between
+    /// steps and refills them before each one.
+    ///
+    /// # Safety
+    ///
+    /// The slot must be read (through [`Inputs`]) only while the block it points to is
+    /// alive and not written: executors refill every slot before each step and let no
+    /// one write an input block during a step.
+    pub(crate) unsafe fn detach(self) -> Slot<'static> {
+        Slot {
+            ptr: self.ptr,
+            id: self.id,
+            fresh: self.fresh,
+            _block: PhantomData,
+        }
+    }
+
+    /// Marks the slot absent (its block not yet published), keeping its type.
+    #[inline]
+    pub(crate) fn clear(&mut self) {
+        self.ptr = core::ptr::null();
+    }
+
+    /// Sets whether the input is new since the task's previous step.
+    #[inline]
+    pub(crate) fn set_fresh(&mut self, fresh: bool) {
+        self.fresh = fresh;
+    }
 }
 
 /// A step's inputs, in the order of the task's [`Task::inputs`] (and of its `inputs` in
@@ -80,20 +150,26 @@ pub trait InputSource {
 /// shared-memory sample in the process graph).
 #[derive(Clone, Copy)]
 pub struct Inputs<'a> {
-    src: &'a dyn InputSource,
+    slots: &'a [Slot<'a>],
 }
 
 impl<'a> Inputs<'a> {
-    /// Inputs over an executor's storage.
-    pub fn new(src: &'a dyn InputSource) -> Inputs<'a> {
-        Inputs { src }
+    /// Inputs over an executor's slots (one per input, in order).
+    pub fn new(slots: &'a [Slot<'a>]) -> Inputs<'a> {
+        Inputs { slots }
     }
 
     /// Input `i` as a `T`; `None` before its first sample (or if `i` is not a `T`: the
     /// graph is type-checked before it starts, so this does not happen in a running one).
     #[inline]
     pub fn get<T: Message>(&self, i: usize) -> Option<&'a T> {
-        self.src.block(i).and_then(|b| b.downcast_ref::<T>())
+        let s = self.slots.get(i)?;
+        if s.ptr.is_null() || s.id != TypeId::of::<T>() {
+            return None;
+        }
+        // SAFETY: the slot was made from a live `&T` (its id is `T`'s), and its block is
+        // not written while the step that holds these inputs runs (`Slot::detach`).
+        Some(unsafe { &*(s.ptr as *const T) })
     }
 
     /// Input `i`'s header.
@@ -105,19 +181,19 @@ impl<'a> Inputs<'a> {
     /// Whether input `i` is new since this task's previous step.
     #[inline]
     pub fn fresh(&self, i: usize) -> bool {
-        self.src.fresh(i)
+        self.slots.get(i).is_some_and(|s| s.fresh)
     }
 
     /// Number of inputs.
     #[inline]
     pub fn len(&self) -> usize {
-        self.src.count()
+        self.slots.len()
     }
 
     /// Whether there are no inputs.
     #[inline]
     pub fn is_empty(&self) -> bool {
-        self.src.count() == 0
+        self.slots.is_empty()
     }
 }
 
@@ -362,5 +438,41 @@ impl<T: Message> Task for Relay<T> {
         if let Some(b) = inputs.get::<T>(0) {
             *out = *b;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::block::{StatusBlock, Tick};
+
+    #[test]
+    fn inputs_give_a_block_only_to_its_own_type_and_say_what_is_fresh() {
+        let s = StatusBlock {
+            cycles: 7,
+            ..Default::default()
+        };
+        let t = Tick::default();
+        let erased: &dyn Any = &t;
+        let slots = [
+            Slot::new(Some(&s), true),
+            Slot::erased(Some(erased), false),
+            Slot::new::<Tick>(None, true),
+            Slot::absent(),
+        ];
+        let inputs = Inputs::new(&slots);
+        assert_eq!(inputs.len(), 4);
+        assert_eq!(inputs.get::<StatusBlock>(0).map(|b| b.cycles), Some(7));
+        // The wrong type, an absent sample and an index past the end read as None.
+        assert!(inputs.get::<Tick>(0).is_none());
+        assert!(inputs.get::<Tick>(1).is_some());
+        assert!(inputs.get::<StatusBlock>(1).is_none());
+        assert!(inputs.get::<Tick>(2).is_none());
+        assert!(inputs.get::<Tick>(3).is_none());
+        assert!(inputs.get::<Tick>(4).is_none());
+        assert_eq!(
+            (0..5).map(|i| inputs.fresh(i)).collect::<Vec<_>>(),
+            [true, false, true, false, false]
+        );
     }
 }

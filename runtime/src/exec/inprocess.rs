@@ -9,7 +9,7 @@ use std::time::Instant;
 use crate::block::{combine, Digest};
 use crate::exec::inject::{Injection, Injector};
 use crate::graph::Graph;
-use crate::task::{AnyTask, Clock, InputSource, Inputs, StepContext};
+use crate::task::{AnyTask, Clock, Inputs, Slot, StepContext};
 
 /// What an in-process run did.
 #[derive(Debug, Clone)]
@@ -28,30 +28,142 @@ pub struct Outcome {
     pub output_digest: String,
 }
 
-struct Src<'a> {
-    blocks: &'a [Option<Box<dyn Any + Send>>],
-    published: &'a [bool],
-    producers: &'a [usize],
-    fresh: &'a [bool],
+/// Every task's output block, allocated once and never moved: a step writes its own
+/// block through a pointer while its slots point at its producers' blocks (a task never
+/// reads its own output: the graph refuses such an edge).
+struct Blocks(Vec<*mut (dyn Any + Send)>);
+
+impl Blocks {
+    fn new(tasks: &[Box<dyn AnyTask>]) -> Blocks {
+        Blocks(
+            tasks
+                .iter()
+                .map(|t| Box::into_raw(t.new_output()))
+                .collect(),
+        )
+    }
+
+    /// Task `i`'s block, to write.
+    ///
+    /// # Safety
+    ///
+    /// No other reference to block `i` may be in use: the caller steps one task at a
+    /// time, and a task's slots never point at its own block.
+    #[inline]
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn mine(&self, i: usize) -> &mut (dyn Any + Send) {
+        let p = self.0[i];
+        &mut *p
+    }
+
+    /// A slot that reads block `p` (made once per edge; the block never moves).
+    fn slot(&self, p: usize) -> Slot<'static> {
+        // SAFETY: the block is alive until `Blocks` drops, after the loop that reads the
+        // slots; it is written only by its own task's step, never while a slot of it is
+        // read (one task steps at a time, and a task does not read its own output).
+        unsafe { Slot::erased(Some(&*(self.0[p] as *const dyn Any)), false).detach() }
+    }
 }
 
-impl InputSource for Src<'_> {
-    #[inline]
-    fn count(&self) -> usize {
-        self.producers.len()
-    }
-    #[inline]
-    fn block(&self, i: usize) -> Option<&dyn Any> {
-        let p = self.producers[i];
-        if self.published[p] {
-            self.blocks[p].as_deref().map(|b| b as &dyn Any)
-        } else {
-            None
+impl Drop for Blocks {
+    fn drop(&mut self) {
+        for &b in &self.0 {
+            // SAFETY: each pointer came from `Box::into_raw` and is freed once, here.
+            drop(unsafe { Box::from_raw(b) });
         }
     }
+}
+
+/// One input edge of a task: its producer, whether it is plain (not a delay edge), and
+/// the newest sequence number of it that the task has seen.
+#[derive(Clone, Copy)]
+struct EdgeState {
+    producer: usize,
+    plain: bool,
+    seen: u64,
+}
+
+/// One task's inputs: its edges, and per edge the slot that reads the producer's block
+/// (`full`) and the slot the step gets (`slots`: filled or cleared before each step).
+struct Wiring {
+    edges: Vec<EdgeState>,
+    full: Vec<Slot<'static>>,
+    slots: Vec<Slot<'static>>,
+}
+
+impl Wiring {
+    fn of(graph: &Graph, i: usize, blocks: &Blocks) -> Wiring {
+        let v = &graph.inputs[i];
+        let full: Vec<Slot<'static>> = v.iter().map(|e| blocks.slot(e.producer)).collect();
+        let mut slots = full.clone();
+        slots.iter_mut().for_each(Slot::clear);
+        Wiring {
+            edges: v
+                .iter()
+                .map(|e| EdgeState {
+                    producer: e.producer,
+                    plain: !e.delay,
+                    seen: u64::MAX,
+                })
+                .collect(),
+            full,
+            slots,
+        }
+    }
+
+    /// Refreshes the slots from the producers' publication counts (`pubs[p]`: how many
+    /// blocks producer `p` has published). Returns (any input is new, some plain input
+    /// has no sample yet).
     #[inline]
-    fn fresh(&self, i: usize) -> bool {
-        self.fresh[i]
+    fn refresh(&mut self, pubs: &[u64]) -> (bool, bool) {
+        let (mut any, mut absent) = (false, false);
+        for ((e, full), slot) in self.edges.iter_mut().zip(&self.full).zip(&mut self.slots) {
+            // u64::MAX while the producer has published nothing.
+            let seq = pubs[e.producer].wrapping_sub(1);
+            let fresh = seq != e.seen;
+            e.seen = seq;
+            any |= fresh;
+            if seq == u64::MAX {
+                absent |= e.plain;
+                slot.clear();
+            } else {
+                *slot = *full;
+            }
+            slot.set_fresh(fresh);
+        }
+        (any, absent)
+    }
+}
+
+/// A task as the loop holds it, in graph order: its index, release counters (not a
+/// division per task and tick) and inputs.
+struct Node {
+    i: usize,
+    drain: bool,
+    period: u64,
+    period_s: f64,
+    /// The next release tick.
+    next: u64,
+    /// The next release index.
+    k: u64,
+    wiring: Wiring,
+}
+
+impl Node {
+    fn all(graph: &Graph, blocks: &Blocks) -> Vec<Node> {
+        graph
+            .order
+            .iter()
+            .map(|&i| Node {
+                i,
+                drain: graph.spec.tasks[i].drain,
+                period: graph.period_ticks[i],
+                period_s: graph.spec.tasks[i].period_ns as f64 * 1e-9,
+                next: 0,
+                k: 0,
+                wiring: Wiring::of(graph, i, blocks),
+            })
+            .collect()
     }
 }
 
@@ -75,17 +187,9 @@ pub fn run(
     let n = graph.len();
     assert_eq!(tasks.len(), n, "one task per graph task");
     let tick_s = graph.tick_s();
-    let mut blocks: Vec<Option<Box<dyn Any + Send>>> =
-        tasks.iter().map(|t| Some(t.new_output())).collect();
-    let mut published = vec![false; n];
+    let blocks = Blocks::new(tasks);
+    let mut nodes = Node::all(graph, &blocks);
     let mut pubs = vec![0u64; n];
-    let producers: Vec<Vec<usize>> = graph
-        .inputs
-        .iter()
-        .map(|v| v.iter().map(|i| i.producer).collect())
-        .collect();
-    let mut seen: Vec<Vec<u64>> = producers.iter().map(|p| vec![u64::MAX; p.len()]).collect();
-    let mut fresh: Vec<Vec<bool>> = producers.iter().map(|p| vec![false; p.len()]).collect();
     let mut digests: Vec<Digest> = (0..n).map(|_| Digest::new()).collect();
     let mut steps = vec![0u64; n];
     let mut faulty: Vec<Option<Faulty>> = (0..n)
@@ -103,65 +207,37 @@ pub fn run(
             })
         })
         .collect();
-    let period_s: Vec<f64> = graph
-        .spec
-        .tasks
-        .iter()
-        .map(|t| t.period_ns as f64 * 1e-9)
-        .collect();
-    // Plain inputs per task (a task steps once each has a sample), and each task's next
-    // release and release index: counters, not a division per task and tick.
-    let plain: Vec<Vec<bool>> = graph
-        .inputs
-        .iter()
-        .map(|v| v.iter().map(|i| !i.delay).collect())
-        .collect();
-    let mut next = vec![0u64; n];
-    let mut k = vec![0u64; n];
-    let drain: Vec<bool> = graph.spec.tasks.iter().map(|t| t.drain).collect();
     for t in tasks.iter_mut() {
         t.on_start();
     }
     let start = Instant::now();
     for tick in 0..ticks {
-        for &i in &graph.order {
+        for node in nodes.iter_mut() {
             // A drain task steps at every tick at which one of its inputs published.
-            if !drain[i] && next[i] != tick {
+            if !node.drain && node.next != tick {
                 continue;
             }
-            let mut absent = false;
-            let mut any = false;
-            for (j, &p) in producers[i].iter().enumerate() {
-                let seq = if published[p] { pubs[p] - 1 } else { u64::MAX };
-                fresh[i][j] = seq != seen[i][j];
-                any |= fresh[i][j];
-                seen[i][j] = seq;
-                absent |= !published[p] && plain[i][j];
-            }
-            if drain[i] && !any {
+            let (any, absent) = node.wiring.refresh(&pubs);
+            if node.drain && !any {
                 continue;
             }
-            next[i] += graph.period_ticks[i];
+            node.next += node.period;
             let ctx = StepContext {
                 tick,
-                k: k[i],
+                k: node.k,
                 t: tick as f64 * tick_s,
-                period_s: period_s[i],
+                period_s: node.period_s,
                 clock: Clock::Logical,
             };
-            k[i] += 1;
+            node.k += 1;
             if absent {
                 // As in every executor: a task steps once each plain input has a sample.
                 continue;
             }
-            let mut mine = blocks[i].take().expect("each task's block is in place");
-            let src = Src {
-                blocks: &blocks,
-                published: &published,
-                producers: &producers[i],
-                fresh: &fresh[i],
-            };
-            let inputs = Inputs::new(&src);
+            let i = node.i;
+            // SAFETY: one task steps at a time, and its slots do not point at its block.
+            let mine = unsafe { blocks.mine(i) };
+            let inputs = Inputs::new(&node.wiring.slots);
             let task = &mut tasks[i];
             let publish = match faulty[i].as_mut() {
                 None => {
@@ -193,9 +269,7 @@ pub fn run(
             if publish {
                 task.stamp_digest_any(&mut *mine, pubs[i], tick, i as u32, &mut digests[i]);
                 pubs[i] += 1;
-                published[i] = true;
             }
-            blocks[i] = Some(mine);
         }
     }
     let wall_s = start.elapsed().as_secs_f64();
@@ -222,15 +296,9 @@ pub fn run(
 pub fn measure_step_ns(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], ticks: u64) -> Vec<u64> {
     let n = graph.len();
     let mut times: Vec<Vec<u64>> = vec![Vec::with_capacity(ticks as usize); n];
-    let mut blocks: Vec<Option<Box<dyn Any + Send>>> =
-        tasks.iter().map(|t| Some(t.new_output())).collect();
-    let mut published = vec![false; n];
-    let producers: Vec<Vec<usize>> = graph
-        .inputs
-        .iter()
-        .map(|v| v.iter().map(|i| i.producer).collect())
-        .collect();
-    let fresh: Vec<Vec<bool>> = producers.iter().map(|p| vec![true; p.len()]).collect();
+    let blocks = Blocks::new(tasks);
+    let mut wiring: Vec<Wiring> = (0..n).map(|i| Wiring::of(graph, i, &blocks)).collect();
+    let mut pubs = vec![0u64; n];
     let tick_s = graph.tick_s();
     for tick in 0..ticks {
         for &i in &graph.order {
@@ -244,18 +312,14 @@ pub fn measure_step_ns(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], ticks: u64
                 period_s: graph.spec.tasks[i].period_ns as f64 * 1e-9,
                 clock: Clock::Logical,
             };
-            let mut mine = blocks[i].take().expect("in place");
-            let src = Src {
-                blocks: &blocks,
-                published: &published,
-                producers: &producers[i],
-                fresh: &fresh[i],
-            };
+            let w = &mut wiring[i];
+            w.refresh(&pubs);
+            // SAFETY: as in `run`.
+            let mine = unsafe { blocks.mine(i) };
             let t0 = Instant::now();
-            tasks[i].step_any(&ctx, &Inputs::new(&src), &mut *mine);
+            tasks[i].step_any(&ctx, &Inputs::new(&w.slots), &mut *mine);
             times[i].push(t0.elapsed().as_nanos() as u64);
-            blocks[i] = Some(mine);
-            published[i] = true;
+            pubs[i] += 1;
         }
     }
     times

@@ -4,6 +4,7 @@
 use core::any::Any;
 
 use crate::block::{Header, Message};
+use crate::task::Slot;
 use crate::transport::{Subscriber, Transport, TransportError};
 
 /// How a [`crate::block::PortType`] opens the reading end of a ring of its block type.
@@ -22,6 +23,8 @@ pub trait ErasedSubscriber: Send {
     fn held(&self) -> Option<&dyn Any>;
     /// The held sample's header.
     fn held_header(&self) -> Option<&Header>;
+    /// The held sample as a step's input (absent before the first one; not fresh).
+    fn slot(&self) -> Slot<'_>;
 }
 
 struct Typed<T: Message>(Subscriber<T>);
@@ -48,6 +51,10 @@ impl<T: Message> ErasedSubscriber for Typed<T> {
     #[inline]
     fn held_header(&self) -> Option<&Header> {
         self.0.held().map(|b| b.header())
+    }
+    #[inline]
+    fn slot(&self) -> Slot<'_> {
+        Slot::new(self.0.held(), false)
     }
 }
 
@@ -84,6 +91,8 @@ pub trait ErasedStage: Send {
     fn current(&self) -> Option<&dyn Any>;
     /// The current sample's header.
     fn current_header(&self) -> Option<&Header>;
+    /// The current sample as a step's input (absent before the first one; not fresh).
+    fn slot(&self) -> Slot<'_>;
     /// Samples the ring overwrote before they were taken (gaps in the sequence numbers).
     fn lost(&self) -> u64;
 }
@@ -143,6 +152,9 @@ impl<T: Message> ErasedStage for Stage<T> {
     }
     fn current_header(&self) -> Option<&Header> {
         self.has_current.then(|| self.current.header())
+    }
+    fn slot(&self) -> Slot<'_> {
+        Slot::new(self.has_current.then_some(&*self.current), false)
     }
     fn lost(&self) -> u64 {
         self.lost

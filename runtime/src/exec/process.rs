@@ -27,7 +27,7 @@ use crate::exec::timing_log::{self, col, TimingLog, NONE};
 use crate::graph::Graph;
 use crate::metrics::{CycleBatch, LatencyRecorder, TaskMetrics};
 use crate::rt::{self, RtOutcome, RtRequest};
-use crate::task::{Clock, InputSource, Inputs, StepContext, Task};
+use crate::task::{Clock, Inputs, Slot, StepContext, Task};
 use crate::transport::{Listener, Publisher, Transport, TransportError};
 
 /// How the graph is stepped.
@@ -234,26 +234,32 @@ impl Collected {
 struct Ports {
     subs: Vec<Box<dyn ErasedSubscriber>>,
     fresh: Vec<bool>,
+    /// The step's inputs, refilled before each step ([`Ports::inputs`]).
+    slots: Vec<Slot<'static>>,
     /// Lockstep: the tick each input must hold at this release (`None`: absent).
     want: Vec<Option<u64>>,
     lockstep: bool,
 }
 
-impl InputSource for Ports {
+impl Ports {
+    /// The step's inputs: each subscriber's held sample (lockstep: only the wanted ones),
+    /// with its freshness.
     #[inline]
-    fn count(&self) -> usize {
-        self.subs.len()
-    }
-    #[inline]
-    fn block(&self, i: usize) -> Option<&dyn core::any::Any> {
-        if self.lockstep && self.want[i].is_none() {
-            return None;
+    fn inputs(&mut self) -> Inputs<'_> {
+        for (j, sub) in self.subs.iter().enumerate() {
+            let slot = if self.lockstep && self.want[j].is_none() {
+                Slot::absent()
+            } else {
+                sub.slot()
+            };
+            // SAFETY: the slots are read only through the returned `Inputs`, which
+            // borrows the ports, so no subscriber moves or drops its sample meanwhile;
+            // they are refilled here before every step.
+            let mut slot = unsafe { slot.detach() };
+            slot.set_fresh(self.fresh[j]);
+            self.slots[j] = slot;
         }
-        self.subs[i].held()
-    }
-    #[inline]
-    fn fresh(&self, i: usize) -> bool {
-        self.fresh[i]
+        Inputs::new(&self.slots)
     }
 }
 
@@ -393,6 +399,7 @@ fn open_inputs(
     }
     Ok(Ports {
         fresh: vec![false; subs.len()],
+        slots: vec![Slot::absent(); subs.len()],
         want: vec![None; subs.len()],
         subs,
         lockstep: env.mode == Mode::Lockstep,
@@ -410,6 +417,7 @@ pub fn run<T: Task>(task: &mut T, env: &mut ProcessEnv<'_>) -> Result<(), Proces
         Ports {
             subs: Vec::new(),
             fresh: Vec::new(),
+            slots: Vec::new(),
             want: Vec::new(),
             lockstep: false,
         }
@@ -600,7 +608,7 @@ fn lockstep<T: Task>(
                 period_s,
                 clock: Clock::Logical,
             };
-            task.step(&ctx, &Inputs::new(&*ports), block);
+            task.step(&ctx, &ports.inputs(), block);
             let sample_ns = first_sample_ns(g, me, ports).unwrap_or(t1);
             let t2 = stamp_and_publish(env, me, tick, sample_ns, block, out)?;
             batch.record(&mut env.out.metrics, t1 - t0, t2 - t1, t2 - t0, false);
@@ -618,25 +626,20 @@ fn lockstep<T: Task>(
     r
 }
 
-/// A drain task's inputs as the task sees them: each stage's current sample.
-struct Staged<'a> {
+/// A drain task's inputs as the task sees them: each stage's current sample, refilled
+/// into `slots` before each step.
+fn staged<'a>(
     stages: &'a [Box<dyn ErasedStage>],
-    fresh: &'a [bool],
-}
-
-impl InputSource for Staged<'_> {
-    #[inline]
-    fn count(&self) -> usize {
-        self.stages.len()
+    fresh: &[bool],
+    slots: &'a mut [Slot<'static>],
+) -> Inputs<'a> {
+    for ((slot, st), &f) in slots.iter_mut().zip(stages).zip(fresh) {
+        // SAFETY: read only through the returned `Inputs`, which borrows the stages, so
+        // no stage moves its current sample meanwhile; refilled before every step.
+        *slot = unsafe { st.slot().detach() };
+        slot.set_fresh(f);
     }
-    #[inline]
-    fn block(&self, i: usize) -> Option<&dyn core::any::Any> {
-        self.stages[i].current()
-    }
-    #[inline]
-    fn fresh(&self, i: usize) -> bool {
-        self.fresh[i]
-    }
+    Inputs::new(slots)
 }
 
 /// How long a real-time drain task waits past the run's end for its producers' last
@@ -721,6 +724,7 @@ fn drain<T: Task>(
     }
     let mut batch = CycleBatch::new();
     let mut fresh = vec![false; n_in];
+    let mut slots = vec![Slot::absent(); n_in];
     let mut rec = vec![NONE; timing_log::width(n_in)];
     let mut k = 0u64;
     let mut drains = 0u64;
@@ -794,14 +798,7 @@ fn drain<T: Task>(
                             Clock::Logical
                         },
                     };
-                    task.step(
-                        &ctx,
-                        &Inputs::new(&Staged {
-                            stages: &stages,
-                            fresh: &fresh,
-                        }),
-                        block,
-                    );
+                    task.step(&ctx, &staged(&stages, &fresh, &mut slots), block);
                     let now = now_ns();
                     rec[col::STEP] = now;
                     let sample_ns = stages[0].current_header().map_or(now, |h| h.sample_ns);
@@ -1030,7 +1027,7 @@ fn realtime<T: Task>(
                 };
                 let sample_ns = first_sample_ns(g, me, ports).unwrap_or(rel.release_ns);
                 let s0 = now_ns();
-                task.step(&ctx, &Inputs::new(&*ports), block);
+                task.step(&ctx, &ports.inputs(), block);
                 let s1 = now_ns();
                 step_ns = s1 - s0;
                 rec[col::STEP] = s1;

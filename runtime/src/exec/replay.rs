@@ -19,7 +19,7 @@ use crate::block::{combine, Digest};
 use crate::exec::inject::{Injection, Injector};
 use crate::exec::timing_log::{self, col, LoadedLog, FLAG_RESTARTED, FLAG_TRUNCATED, NONE};
 use crate::graph::Graph;
-use crate::task::{AnyTask, Clock, InputSource, Inputs, StepContext};
+use crate::task::{AnyTask, Clock, Inputs, Slot, StepContext};
 
 /// Why a run cannot be replayed.
 #[derive(Debug, thiserror::Error)]
@@ -71,28 +71,16 @@ pub struct ReplayOutcome {
     pub truncated: bool,
 }
 
-struct Rings<'a> {
-    slots: &'a [Vec<(u64, Box<dyn Any + Send>)>],
-    producers: &'a [usize],
-    seqs: &'a [u64],
-    fresh: &'a [bool],
-}
+/// Per producer, its last `RING` outputs with their sequence numbers.
+type Rings = [Vec<(u64, Box<dyn Any + Send>)>];
 
-impl InputSource for Rings<'_> {
-    fn count(&self) -> usize {
-        self.producers.len()
+/// The block of sequence number `s` of `producer`, if its ring still holds it.
+fn ring_block(rings: &Rings, producer: usize, s: u64) -> Option<&dyn Any> {
+    if s == NONE {
+        return None;
     }
-    fn block(&self, i: usize) -> Option<&dyn Any> {
-        let s = self.seqs[i];
-        if s == NONE {
-            return None;
-        }
-        let (seq, b) = &self.slots[self.producers[i]][(s % RING as u64) as usize];
-        (*seq == s).then_some(&**b as &dyn Any)
-    }
-    fn fresh(&self, i: usize) -> bool {
-        self.fresh[i]
-    }
+    let (seq, b) = &rings[producer][(s % RING as u64) as usize];
+    (*seq == s).then_some(&**b as &dyn Any)
 }
 
 /// Replays the logs in `dir/timing/` of a run of `graph` (built fresh, for example with
@@ -180,12 +168,9 @@ pub fn replay(
                 }
             }
         }
-        let src = Rings {
-            slots: &slots,
-            producers: &producers[i],
-            seqs: &seqs,
-            fresh: &fresh,
-        };
+        let ins: Vec<Slot<'_>> = (0..m)
+            .map(|j| Slot::erased(ring_block(&slots, producers[i][j], seqs[j]), fresh[j]))
+            .collect();
         let ctx = StepContext {
             tick: rec[col::TICK],
             k: rec[col::K],
@@ -203,7 +188,7 @@ pub fn replay(
             .enumerate()
             .filter(|(_, inp)| !inp.delay)
             .filter_map(|(j, _)| {
-                src.block(j).map(|b| {
+                ring_block(&slots, producers[i][j], seqs[j]).map(|b| {
                     let mut copy = tasks[producers[i][j]].new_output();
                     tasks[producers[i][j]].copy_any(b, &mut *copy);
                     tasks[producers[i][j]].header_mut_any(&mut *copy).sample_ns
@@ -212,7 +197,7 @@ pub fn replay(
             .min()
             .unwrap_or(rec[col::RELEASE]);
         let task = &mut tasks[i];
-        task.step_any(&ctx, &Inputs::new(&src), &mut *blocks[i]);
+        task.step_any(&ctx, &Inputs::new(&ins), &mut *blocks[i]);
         steps[i] += 1;
         let h = task.header_mut_any(&mut *blocks[i]);
         h.step = rec[col::TICK];
