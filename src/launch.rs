@@ -13,7 +13,7 @@ use flotilla_runtime::app::TaskResult;
 pub use flotilla_runtime::exec::process::Mode;
 pub use flotilla_runtime::launch::{build_id, Ending};
 use flotilla_runtime::launch::{LaunchOptions, Launched, Outage, ResourceCheck, Restart};
-use flotilla_runtime::metrics::{LatencyRecorder, Percentiles, TaskMetrics};
+use flotilla_runtime::metrics::{LatencyRecorder, TaskMetrics};
 use flotilla_runtime::rt::machine_info;
 use flotilla_tasks::roles::PlantReport;
 use serde_json::json;
@@ -23,6 +23,10 @@ use crate::exec::graph::{self, Role};
 use crate::exec::inprocess;
 use crate::paper::Paper;
 use crate::record::RecorderResult;
+use crate::report::{
+    Growth, MachineReport, Pct, RunNames, RunReport, SoakCheck, SoakReport, TaskReport, TaskRun,
+    TimingVsConvergence, REPORT_VERSION,
+};
 use crate::sim::{self, Overrides};
 
 /// Tag of this project's runs in /dev/shm and /tmp/flotilla-<euid>.
@@ -74,10 +78,6 @@ impl SoakOptions {
         }
         Ok(())
     }
-}
-
-fn pct_json(p: &Percentiles) -> serde_json::Value {
-    json!({"p50": p.p50, "p99": p.p99, "p999": p.p999, "max": p.max, "mean": p.mean, "count": p.count})
 }
 
 /// Refuses a configuration whose cycle is shorter than a task's measured execution time.
@@ -184,7 +184,7 @@ pub fn launch_with(
             let e = e.context("the report is incomplete");
             let msg = format!("{e:#}");
             let small = json!({
-                "version": 1,
+                "version": REPORT_VERSION,
                 "mode": if mode == Mode::Realtime { "realtime" } else { "lockstep" },
                 "outcome": format!("failed: {}", flotilla_runtime::app::cut(&msg)),
                 "run_outcome": launched.ending.to_string(),
@@ -373,7 +373,12 @@ fn build_report(
             errors.push(format!(
                 "{name}: no result (the process died before writing it)"
             ));
-            task_rows.push(json!({"name": name, "pid": pid, "result": null}));
+            task_rows.push(TaskReport {
+                name: name.clone(),
+                pid,
+                run: None,
+                result: Some(serde_json::Value::Null),
+            });
             continue;
         };
         let m = TaskMetrics::from_wire(&r.metrics)?;
@@ -393,20 +398,40 @@ fn build_report(
         if let Some(e) = &r.error {
             errors.push(format!("{name}: {e}"));
         }
-        task_rows.push(json!({
-            "name": name, "pid": r.pid, "cpu": r.cpu,
-            "policy": if r.rt.fifo_granted { "SCHED_FIFO" } else { "SCHED_OTHER" },
-            "priority": r.priority, "miss_policy": r.policy, "period_ns": r.period_ns, "phase_ns": r.phase_ns,
-            "cycles": s.cycles, "deadline_misses": s.deadline_misses, "skipped": s.skipped, "stale_inputs": s.stale_inputs,
-            "jitter_ns": pct_json(&s.jitter), "exec_ns": pct_json(&s.exec), "response_ns": pct_json(&s.response),
-            "overhead_ns": overhead.as_ref().map(pct_json),
-            "lost_inputs": r.lost_inputs,
-            "ready_s": r.ready_s,
-            "restarts": sv.restarts.get(name).copied().unwrap_or(0),
-            "resumed": r.resumed,
-            "faults": r.faults,
-            "completed": r.completed, "error": r.error, "rt": r.rt,
-        }));
+        task_rows.push(TaskReport {
+            name: name.clone(),
+            pid: r.pid,
+            run: Some(TaskRun {
+                cpu: r.cpu,
+                policy: if r.rt.fifo_granted {
+                    "SCHED_FIFO"
+                } else {
+                    "SCHED_OTHER"
+                }
+                .into(),
+                priority: r.priority,
+                miss_policy: r.policy,
+                period_ns: r.period_ns,
+                phase_ns: r.phase_ns,
+                cycles: s.cycles,
+                deadline_misses: s.deadline_misses,
+                skipped: s.skipped,
+                stale_inputs: s.stale_inputs,
+                jitter_ns: (&s.jitter).into(),
+                exec_ns: (&s.exec).into(),
+                response_ns: (&s.response).into(),
+                overhead_ns: overhead.as_ref().map(Pct::from),
+                lost_inputs: r.lost_inputs,
+                ready_s: r.ready_s,
+                restarts: sv.restarts.get(name).copied().unwrap_or(0),
+                resumed: r.resumed,
+                faults: r.faults.clone(),
+                completed: r.completed,
+                error: r.error.clone(),
+                rt: r.rt.clone(),
+            }),
+            result: None,
+        });
     }
     let plant_result = results
         .iter()
@@ -462,59 +487,73 @@ fn build_report(
         .filter(|e| !e.success())
         .map(|e| format!("{e:?}"))
         .collect();
-    let report = json!({
-        "mode": if mode == Mode::Realtime { "realtime" } else { "lockstep" },
-        "outcome": ending_s,
-        "errors": errors,
-        "child_events_at_teardown": child_events,
-        "scenario": cfg.scenario,
-        "disturbance": sim::disturbance_name(cfg.disturbance.kind),
-        "duration_s": cfg.duration,
-        "wall_time_s": wall_s,
-        "teardown_ms": stop_ms,
-        "loop_s": loop_s,
-        "realtime_factor": loop_s.map(|l| cfg.duration / l),
-        "inprocess_wall_s": ideal.wall_s,
-        "period_ns": graph::period_ns(cfg),
-        "processes": tasks.len(),
-        "config_hash": cfg.hash(),
-        "build_id": build_id(),
-        "run": {"prefix": run.prefix, "root": run.root},
-        "tasks": task_rows,
-        "outages": sv.outages,
-        "deadline_misses_total": total_misses,
-        "cycles_total": total_cycles,
-        "latency_ns": latency.as_ref().map(pct_json),
-        "pickup_ns": pickup.as_ref().map(pct_json),
-        "failsafe_engagements": plant.as_ref().map(|p| p.failsafe_engagements),
-        "failsafe_cycles": plant.as_ref().map(|p| p.failsafe_cycles),
-        "true_constraint_ratio": plant.as_ref().map(|p| p.true_constraint_ratio),
-        "failsafe_constraint_ratio": plant.as_ref().map(|p| p.failsafe_constraint_ratio),
-        "dropped_trajectory_rows": plant.as_ref().map(|p| p.dropped_rows),
-        "metrics": rt_fleet.as_ref().map(sim::metrics_json),
-        "vessels": plant.as_ref().map(|p| p.vessels.iter().map(sim::metrics_json).collect::<Vec<_>>()),
-        "timing_vs_convergence": {
-            "inprocess": sim::metrics_json(&ideal.fleet),
-            "graph": rt_fleet.as_ref().map(sim::metrics_json),
-            "observers_converged_by_s": until,
-            "deadline_misses_before_convergence": misses_before,
-            "worst_jitter_before_convergence_ns": jitter_before,
+    let mut report = RunReport {
+        version: REPORT_VERSION,
+        mode: if mode == Mode::Realtime {
+            "realtime"
+        } else {
+            "lockstep"
+        }
+        .into(),
+        outcome: ending_s,
+        verdict: l.verdict.clone(),
+        errors,
+        child_events_at_teardown: child_events,
+        scenario: cfg.scenario,
+        disturbance: sim::disturbance_name(cfg.disturbance.kind).into(),
+        duration_s: cfg.duration,
+        wall_time_s: wall_s,
+        teardown_ms: stop_ms,
+        loop_s,
+        realtime_factor: loop_s.map(|l| cfg.duration / l),
+        inprocess_wall_s: ideal.wall_s,
+        period_ns: graph::period_ns(cfg),
+        processes: tasks.len(),
+        config_hash: cfg.hash(),
+        build_id: build_id(),
+        run: RunNames {
+            prefix: run.prefix.clone(),
+            root: run.root.display().to_string(),
         },
-        "machine": {
-            "kernel": mi.kernel, "cpus": mi.cpus, "clocksource": mi.clocksource, "preempt_rt": mi.preempt_rt,
-            "cpu_dma_latency_granted": pm_qos,
-            "sched_fifo_granted": all_fifo, "affinity_granted": all_affinity, "mlockall_granted": all_mlock,
-            "warnings": warnings,
+        tasks: task_rows,
+        outages: sv.outages.clone(),
+        deadline_misses_total: total_misses,
+        cycles_total: total_cycles,
+        latency_ns: latency.as_ref().map(Pct::from),
+        pickup_ns: pickup.as_ref().map(Pct::from),
+        failsafe_engagements: plant.as_ref().map(|p| p.failsafe_engagements),
+        failsafe_cycles: plant.as_ref().map(|p| p.failsafe_cycles),
+        true_constraint_ratio: plant.as_ref().map(|p| p.true_constraint_ratio),
+        failsafe_constraint_ratio: plant.as_ref().map(|p| p.failsafe_constraint_ratio),
+        commands_refused: plant.as_ref().map(|p| p.commands_refused),
+        commands_from_stale_data: plant.as_ref().map(|p| p.commands_from_stale_data),
+        dropped_trajectory_rows: plant.as_ref().map(|p| p.dropped_rows),
+        metrics: rt_fleet.clone(),
+        vessels: plant.as_ref().map(|p| p.vessels.clone()),
+        timing_vs_convergence: TimingVsConvergence {
+            inprocess: ideal.fleet.clone(),
+            graph: rt_fleet.clone(),
+            observers_converged_by_s: until,
+            deadline_misses_before_convergence: misses_before,
+            worst_jitter_before_convergence_ns: jitter_before,
         },
-    });
-    let mut report = report;
-    report["verdict"] = json!(l.verdict);
-    report["commands_from_stale_data"] = json!(plant.as_ref().map(|p| p.commands_from_stale_data));
-    report["commands_refused"] = json!(plant.as_ref().map(|p| p.commands_refused));
-    report["lockstep_wake"] = json!((mode == Mode::Lockstep).then_some(cfg.graph.lockstep_wake));
-    report["startup_s"] = json!(sv.startup_s);
-    report["output_digest"] = json!(output_digest);
-    report["inprocess_output_digest"] = json!(ideal.output_digest);
+        machine: MachineReport {
+            kernel: mi.kernel.clone(),
+            cpus: mi.cpus,
+            clocksource: mi.clocksource.clone(),
+            preempt_rt: mi.preempt_rt,
+            cpu_dma_latency_granted: pm_qos,
+            sched_fifo_granted: all_fifo,
+            affinity_granted: all_affinity,
+            mlockall_granted: all_mlock,
+            warnings,
+        },
+        lockstep_wake: (mode == Mode::Lockstep).then_some(cfg.graph.lockstep_wake),
+        startup_s: sv.startup_s,
+        output_digest,
+        inprocess_output_digest: ideal.output_digest.clone(),
+        soak: None,
+    };
     let mut soak_ok = true;
     if let Some(o) = soak {
         let (section, ok) = soak_checks(
@@ -529,12 +568,12 @@ fn build_report(
             rt_fleet.as_ref(),
             plant.as_ref().map(|p| p.true_constraint_ratio),
         );
-        report["soak"] = section;
+        report.soak = Some(section);
         soak_ok = ok;
     }
-    sim::write_json(&dir.join("report.json"), &report)?;
-    print_report(cfg, mode, &report, &ideal.fleet, rt_fleet.as_ref(), dir);
-    if let Some(checks) = report["soak"]["checks"].as_array() {
+    sim::write_json(&dir.join("report.json"), &report.to_value())?;
+    print_report(cfg, mode, &report, dir);
+    if let Some(checks) = report.soak.as_ref().map(|s| &s.checks) {
         println!(
             "soak: {}",
             if soak_ok {
@@ -546,13 +585,9 @@ fn build_report(
         for c in checks {
             println!(
                 "  [{}] {}: {}",
-                if c["pass"].as_bool() == Some(true) {
-                    "pass"
-                } else {
-                    "FAIL"
-                },
-                c["name"].as_str().unwrap_or(""),
-                c["detail"].as_str().unwrap_or("")
+                if c.pass { "pass" } else { "FAIL" },
+                c.name,
+                c.detail
             );
         }
     }
@@ -572,10 +607,14 @@ fn soak_checks(
     misses: u64,
     fleet: Option<&flotilla_tasks::metrics::ControlMetrics>,
     true_ratio: Option<f64>,
-) -> (serde_json::Value, bool) {
+) -> (SoakReport, bool) {
     let mut out = Vec::new();
     let mut add = |name: &str, pass: bool, detail: String| {
-        out.push(json!({"name": name, "pass": pass, "detail": detail}))
+        out.push(SoakCheck {
+            name: name.into(),
+            pass,
+            detail,
+        })
     };
     let all_done = results
         .iter()
@@ -608,17 +647,25 @@ fn soak_checks(
                     let dr = *r1 as i64 - *r0 as i64;
                     let df = *f1 as i64 - *f0 as i64;
                     mem_ok &= dr <= o.max_rss_growth_kib as i64 && df <= 0;
-                    growth.push(json!({"task": name, "rss_kib_first": r0, "rss_kib_last": r1, "rss_growth_kib": dr, "rss_growth_kib_per_hour": if span_h > 0.0 { dr as f64 / span_h } else { 0.0 }, "fds_first": f0, "fds_last": f1}));
+                    growth.push(Growth {
+                        task: name.clone(),
+                        rss_kib_first: *r0,
+                        rss_kib_last: *r1,
+                        rss_growth_kib: dr,
+                        rss_growth_kib_per_hour: if span_h > 0.0 {
+                            dr as f64 / span_h
+                        } else {
+                            0.0
+                        },
+                        fds_first: *f0,
+                        fds_last: *f1,
+                    });
                 }
                 _ => mem_ok = false,
             }
         }
     }
-    let worst = growth
-        .iter()
-        .map(|g| g["rss_growth_kib"].as_i64().unwrap_or(0))
-        .max()
-        .unwrap_or(0);
+    let worst = growth.iter().map(|g| g.rss_growth_kib).max().unwrap_or(0);
     add(
         "memory and descriptors flat",
         mem_ok,
@@ -626,7 +673,7 @@ fn soak_checks(
             "{} checks; worst resident growth {worst} KiB (limit {}), descriptors unchanged: {}",
             checks.len(),
             o.max_rss_growth_kib,
-            growth.iter().all(|g| g["fds_first"] == g["fds_last"])
+            growth.iter().all(|g| g.fds_first == g.fds_last)
         ),
     );
     // Samples: every gap in a stream is explained by lateness somewhere (a miss or a stale
@@ -704,52 +751,50 @@ fn soak_checks(
             o.max_miss_ppm
         ),
     );
-    let pass = out.iter().all(|c| c["pass"] == true);
+    let pass = out.iter().all(|c| c.pass);
     (
-        json!({"duration_s": cfg.duration, "checks": out, "resources": checks, "growth": growth, "misses_per_million": ppm, "lost_inputs": lost}),
+        SoakReport {
+            duration_s: cfg.duration,
+            checks: out,
+            resources: checks.to_vec(),
+            growth,
+            misses_per_million: ppm.is_finite().then_some(ppm),
+            lost_inputs: lost,
+        },
         pass,
     )
 }
 
-fn us(v: &serde_json::Value) -> String {
-    v.as_u64()
-        .map(|x| format!("{:.1}", x as f64 / 1e3))
-        .unwrap_or_else(|| "-".into())
+fn us(ns: u64) -> String {
+    format!("{:.1}", ns as f64 / 1e3)
 }
 
-fn print_report(
-    cfg: &Config,
-    mode: Mode,
-    r: &serde_json::Value,
-    ideal: &flotilla_tasks::metrics::ControlMetrics,
-    graph_m: Option<&flotilla_tasks::metrics::ControlMetrics>,
-    dir: &Path,
-) {
+fn print_report(cfg: &Config, mode: Mode, r: &RunReport, dir: &Path) {
     // The first line says how the run ended.
-    match r["verdict"].as_str() {
-        Some(v) => println!("outcome: {} ({v})", r["outcome"].as_str().unwrap_or("")),
-        None => println!("outcome: {}", r["outcome"].as_str().unwrap_or("")),
+    match &r.verdict {
+        Some(v) => println!("outcome: {} ({v})", r.outcome),
+        None => println!("outcome: {}", r.outcome),
     }
     println!(
         "flotilla launch ({}): {} processes, {} s at {} us cycles, outcome: {}",
-        r["mode"].as_str().unwrap_or(""),
-        r["processes"],
+        r.mode,
+        r.processes,
         cfg.duration,
         cfg.step * 1e6,
-        r["outcome"].as_str().unwrap_or("")
+        r.outcome
     );
-    let m = &r["machine"];
+    let m = &r.machine;
     println!(
         "machine: kernel {}, {} cpus, clocksource {}, SCHED_FIFO {}, affinity {}, mlockall {}",
-        m["kernel"].as_str().unwrap_or(""),
-        m["cpus"],
-        m["clocksource"].as_str().unwrap_or(""),
-        m["sched_fifo_granted"],
-        m["affinity_granted"],
-        m["mlockall_granted"]
+        m.kernel,
+        m.cpus,
+        m.clocksource,
+        m.sched_fifo_granted,
+        m.affinity_granted,
+        m.mlockall_granted
     );
-    for w in m["warnings"].as_array().into_iter().flatten() {
-        println!("  warning: {}", w.as_str().unwrap_or(""));
+    for w in &m.warnings {
+        println!("  warning: {w}");
     }
     let jit = if mode == Mode::Lockstep {
         "wait"
@@ -773,47 +818,44 @@ fn print_report(
         "exec p99",
         "resp p99"
     );
-    for t in r["tasks"].as_array().into_iter().flatten() {
-        if t.get("cycles").is_none() {
-            println!(
-                "{:>14} {:>7}  (no result)",
-                t["name"].as_str().unwrap_or(""),
-                t["pid"]
-            );
+    for t in &r.tasks {
+        let Some(x) = &t.run else {
+            println!("{:>14} {:>7}  (no result)", t.name, t.pid);
             continue;
-        }
+        };
         println!(
             "{:>14} {:>7} {:>4} {:>11} {:>8} {:>6} {:>6} {:>7} {:>9} {:>9} {:>9} {:>9} {:>8} {:>8}",
-            t["name"].as_str().unwrap_or(""),
-            t["pid"].to_string(),
-            t["cpu"]
-                .as_u64()
-                .map(|c| c.to_string())
-                .unwrap_or("-".into()),
-            t["policy"].as_str().unwrap_or(""),
-            t["cycles"].to_string(),
-            t["deadline_misses"].to_string(),
-            t["skipped"].to_string(),
-            t["stale_inputs"].to_string(),
-            us(&t["jitter_ns"]["p50"]),
-            us(&t["jitter_ns"]["p99"]),
-            us(&t["jitter_ns"]["p999"]),
-            us(&t["jitter_ns"]["max"]),
-            us(&t["exec_ns"]["p99"]),
-            us(&t["response_ns"]["p99"])
+            t.name,
+            t.pid,
+            x.cpu.map(|c| c.to_string()).unwrap_or("-".into()),
+            x.policy,
+            x.cycles,
+            x.deadline_misses,
+            x.skipped,
+            x.stale_inputs,
+            us(x.jitter_ns.p50),
+            us(x.jitter_ns.p99),
+            us(x.jitter_ns.p999),
+            us(x.jitter_ns.max),
+            us(x.exec_ns.p99),
+            us(x.response_ns.p99)
         );
     }
-    if let Some(l) = r["latency_ns"].as_object() {
-        println!("sensor-to-actuator latency (sample -> command applied): p50 {} us, p99 {} us, p99.9 {} us, max {} us", us(&l["p50"]), us(&l["p99"]), us(&l["p999"]), us(&l["max"]));
+    if let Some(l) = &r.latency_ns {
+        println!("sensor-to-actuator latency (sample -> command applied): p50 {} us, p99 {} us, p99.9 {} us, max {} us", us(l.p50), us(l.p99), us(l.p999), us(l.max));
     }
     println!(
         "deadline misses: {} of {} cycles",
-        r["deadline_misses_total"], r["cycles_total"]
+        r.deadline_misses_total, r.cycles_total
     );
     if mode == Mode::Lockstep {
-        if let (Some(l), Some(f)) = (r["loop_s"].as_f64(), r["realtime_factor"].as_f64()) {
-            let ip = r["inprocess_wall_s"].as_f64().unwrap_or(f64::NAN);
-            let wake = r["lockstep_wake"].as_str().unwrap_or("?");
+        if let (Some(l), Some(f)) = (r.loop_s, r.realtime_factor) {
+            let ip = r.inprocess_wall_s;
+            let wake = r
+                .lockstep_wake
+                .and_then(|w| serde_json::to_value(w).ok())
+                .and_then(|v| v.as_str().map(String::from))
+                .unwrap_or_else(|| "?".into());
             println!("lockstep ({wake} wake-ups): {} s simulated in {l:.3} s ({f:.1}x real time); in-process {ip:.3} s ({:.0}x slower through the graph)", cfg.duration, l / ip);
         }
     }
@@ -846,8 +888,9 @@ fn print_report(
             m.iae.psi
         );
     };
-    row("in-process", ideal);
-    if let Some(g) = graph_m {
+    let tv = &r.timing_vs_convergence;
+    row("in-process", &tv.inprocess);
+    if let Some(g) = &tv.graph {
         row(
             if mode == Mode::Lockstep {
                 "lockstep"
@@ -857,15 +900,14 @@ fn print_report(
             g,
         );
     }
-    let tv = &r["timing_vs_convergence"];
     println!(
         "before the observers converged ({:.3} s): {} deadline misses, worst release jitter {} us",
-        tv["observers_converged_by_s"].as_f64().unwrap_or(0.0),
-        tv["deadline_misses_before_convergence"],
-        us(&tv["worst_jitter_before_convergence_ns"])
+        tv.observers_converged_by_s,
+        tv.deadline_misses_before_convergence,
+        us(tv.worst_jitter_before_convergence_ns)
     );
-    for e in r["errors"].as_array().into_iter().flatten() {
-        println!("error: {}", e.as_str().unwrap_or(""));
+    for e in &r.errors {
+        println!("error: {e}");
     }
     println!(
         "wrote {}/report.json, trajectory.csv and histograms/*.hgrm",

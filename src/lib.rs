@@ -9,6 +9,7 @@ pub mod paper;
 pub mod plots;
 pub mod record;
 pub mod replay;
+pub mod report;
 pub mod report_md;
 pub mod sim;
 pub mod sweep;

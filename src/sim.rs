@@ -172,24 +172,24 @@ pub fn metrics_json(m: &ControlMetrics) -> serde_json::Value {
 }
 
 /// `summary.json` of a run.
-pub fn summary_json(cfg: &Config, r: &RunResult, executor: &str) -> serde_json::Value {
+pub fn summary(cfg: &Config, r: &RunResult, executor: &str) -> crate::report::Summary {
     let (ending, verdict) = outcome(&r.fleet);
-    json!({
-        "outcome": ending.to_string(),
-        "verdict": verdict,
-        "executor": executor,
-        "scenario": cfg.scenario,
-        "disturbance": disturbance_name(cfg.disturbance.kind),
-        "duration_s": cfg.duration,
-        "step_s": cfg.step,
-        "steps": r.steps,
-        "vessels_n": cfg.vessels.len(),
-        "wall_time_s": r.wall_s,
-        "config_hash": cfg.hash(),
-        "output_digest": r.output_digest,
-        "metrics": metrics_json(&r.fleet),
-        "vessels": r.vessels.iter().map(metrics_json).collect::<Vec<_>>(),
-    })
+    crate::report::Summary {
+        outcome: ending.to_string(),
+        verdict,
+        executor: executor.into(),
+        scenario: cfg.scenario,
+        disturbance: disturbance_name(cfg.disturbance.kind).into(),
+        duration_s: cfg.duration,
+        step_s: cfg.step,
+        steps: r.steps,
+        vessels_n: cfg.vessels.len(),
+        wall_time_s: r.wall_s,
+        config_hash: cfg.hash(),
+        output_digest: r.output_digest.clone(),
+        metrics: r.fleet.clone(),
+        vessels: r.vessels.clone(),
+    }
 }
 
 /// The outcome of an in-process run by the barrier: `numeric_fault` when a vessel's
@@ -282,7 +282,7 @@ pub fn sim(o: &Overrides) -> Result<flotilla_runtime::launch::Ending> {
     print_summary(&cfg, &r, "in-process");
     write_json(
         &dir.join("summary.json"),
-        &summary_json(&cfg, &r, "in-process"),
+        &summary(&cfg, &r, "in-process").to_value(),
     )?;
     flotilla_runtime::files::write_atomic(
         &dir.join("config.resolved.json"),
