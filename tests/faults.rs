@@ -21,54 +21,40 @@ fn killed_and_restarted(task: &str) {
         String::from_utf8_lossy(&out.stderr)
     );
     let r = report(d.path());
-    assert_eq!(r["outcome"], "completed");
+    assert_eq!(r.outcome, "completed");
     // Its own outage, one; other tasks may have been reported frozen by a stall of the
     // machine (60 cycles), which is no failure.
-    let all = r["outages"].as_array().unwrap();
-    let outages: Vec<_> = all.iter().filter(|o| o["task"] == task).collect();
+    let all = &r.outages;
+    let outages: Vec<_> = all.iter().filter(|o| o.task == task).collect();
     assert_eq!(outages.len(), 1, "{all:?}");
     assert!(
         all.iter()
-            .all(|o| o["task"] == task || o["cause"].as_str().unwrap().contains("frozen")),
+            .all(|o| o.task == task || o.cause.contains("frozen")),
         "{all:?}"
     );
     let o = outages[0];
-    assert!(o["cause"].as_str().unwrap().contains("signal 9"));
-    let (noticed, restarted, recovered) = (
-        o["noticed_s"].as_f64().unwrap(),
-        o["restarted_s"].as_f64().unwrap(),
-        o["recovered_s"].as_f64().unwrap(),
-    );
+    assert!(o.cause.contains("signal 9"));
+    let (noticed, restarted, recovered) =
+        (o.noticed_s, o.restarted_s.unwrap(), o.recovered_s.unwrap());
     assert!(
         noticed > 1.5 && noticed <= restarted && restarted <= recovered && recovered < 6.0,
-        "{o}"
+        "{o:?}"
     );
-    let t = r["tasks"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|t| t["name"] == task)
-        .unwrap();
-    assert_eq!(t["restarts"], 1);
-    assert_eq!(
-        t["resumed"], true,
-        "the replacement resumed from the saved state"
-    );
+    let row = r.task(task).unwrap();
+    let t = row.run.as_ref().unwrap();
+    assert_eq!(t.restarts, 1);
+    assert!(t.resumed, "the replacement resumed from the saved state");
     assert_ne!(
-        t["pid"].as_i64().unwrap(),
-        pid as i64,
+        row.pid as i64, pid as i64,
         "the report names the replacement"
     );
     // The plant held the vessel safe meanwhile, and the formation stayed inside its bounds.
     if task.starts_with("controller") {
-        assert!(r["failsafe_engagements"].as_u64().unwrap() >= 1);
+        assert!(r.failsafe_engagements.unwrap() >= 1);
     }
-    assert!(
-        r["true_constraint_ratio"].as_f64().unwrap() < 1.0,
-        "{}",
-        r["true_constraint_ratio"]
-    );
-    assert!(r["failsafe_constraint_ratio"].as_f64().unwrap() < 1.0);
+    let true_ratio = r.true_constraint_ratio.unwrap();
+    assert!(true_ratio < 1.0, "{true_ratio}");
+    assert!(r.failsafe_constraint_ratio.unwrap() < 1.0);
     assert_clean(&r);
 }
 
@@ -98,42 +84,29 @@ fn a_stopped_controller_is_reported_and_rejoins_after_sigcont() {
     // 2.5 s without its controller, under the plant's fail-safe, vessel 1 drifts out of
     // its bounds: the processes all did their job, but the run did not hold its barrier,
     // and says so (exit 1), unless the drift stayed inside (then it completed).
-    match r["outcome"].as_str().unwrap() {
+    match r.outcome.as_str() {
         "constraint_violated" => {
             assert_eq!(out.status.code(), Some(1), "{err}");
-            assert!(
-                r["verdict"].as_str().unwrap().contains("max |z|/bound"),
-                "{}",
-                r["verdict"]
-            );
+            let v = r.verdict.as_deref().unwrap();
+            assert!(v.contains("max |z|/bound"), "{v}");
         }
         "completed" => assert!(out.status.success(), "{err}"),
         o => panic!("outcome {o}: {err}"),
     }
-    let o = r["outages"]
-        .as_array()
-        .unwrap()
+    let o = r
+        .outages
         .iter()
-        .find(|o| o["task"] == "controller.1")
-        .expect("outage recorded")
-        .clone();
+        .find(|o| o.task == "controller.1")
+        .expect("outage recorded");
+    assert!(o.cause.contains("stopped publishing"), "{o:?}");
+    assert!(o.recovered_s.unwrap() > o.noticed_s);
     assert!(
-        o["cause"].as_str().unwrap().contains("stopped publishing"),
-        "{o}"
-    );
-    assert!(o["recovered_s"].as_f64().unwrap() > o["noticed_s"].as_f64().unwrap());
-    assert!(
-        r["failsafe_engagements"].as_u64().unwrap() >= 1,
+        r.failsafe_engagements.unwrap() >= 1,
         "the plant applied the fail-safe"
     );
-    let t = r["tasks"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|t| t["name"] == "controller.1")
-        .unwrap();
-    assert_eq!(t["restarts"], 0);
-    assert_eq!(t["completed"], true, "it rejoined and ran to the end");
+    let t = r.task("controller.1").and_then(|t| t.run.as_ref()).unwrap();
+    assert_eq!(t.restarts, 0);
+    assert!(t.completed, "it rejoined and ran to the end");
     assert_clean(&r);
 }
 
@@ -206,19 +179,13 @@ fn a_second_controller_started_by_hand_is_refused_and_the_run_is_unaffected() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     let r = report(d.path());
-    assert_eq!(r["outcome"], "completed", "{err}");
-    let t = r["tasks"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|t| t["name"] == "controller.0")
-        .unwrap();
+    assert_eq!(r.outcome, "completed", "{err}");
+    let t = r.task("controller.0").unwrap();
     assert_eq!(
-        t["pid"].as_u64(),
-        Some(pid as u64),
-        "the real controller's result: {t}"
+        t.pid as u64, pid as u64,
+        "the real controller's result: {t:?}"
     );
-    assert_eq!(t["completed"], true);
+    assert!(t.run.as_ref().unwrap().completed);
     assert_clean(&r);
 }
 
@@ -248,33 +215,22 @@ fn frozen_upstream_engages_the_fail_safe(task: &str) {
     let out = l.wait(Duration::from_secs(60));
     let err = String::from_utf8_lossy(&out.stderr);
     let r = report(d.path());
-    let stale = r["commands_from_stale_data"].as_u64().unwrap();
+    let stale = r.commands_from_stale_data.unwrap();
     assert!(stale > 0, "commands from stale data: {stale}; {err}");
-    assert!(
-        r["failsafe_engagements"].as_u64().unwrap() >= 1,
-        "the plant applied the fail-safe: {}",
-        r["failsafe_engagements"]
-    );
+    let engaged = r.failsafe_engagements.unwrap();
+    assert!(engaged >= 1, "the plant applied the fail-safe: {engaged}");
     // The launcher saw the freeze (100 cycles), long before its 1.5-s watchdog, and the
     // sensor's return.
-    let o = r["outages"]
-        .as_array()
-        .unwrap()
+    let o = r
+        .outages
         .iter()
-        .find(|o| o["task"] == task)
-        .unwrap_or_else(|| panic!("an outage of {task}: {}", r["outages"]))
-        .clone();
-    assert!(
-        o["cause"].as_str().unwrap().contains("frozen or stalled"),
-        "{o}"
-    );
-    let (noticed, back) = (
-        o["noticed_s"].as_f64().unwrap(),
-        o["recovered_s"].as_f64().unwrap(),
-    );
-    assert!(back > noticed && back - noticed < 1.0, "{o}");
+        .find(|o| o.task == task)
+        .unwrap_or_else(|| panic!("an outage of {task}: {:?}", r.outages));
+    assert!(o.cause.contains("frozen or stalled"), "{o:?}");
+    let (noticed, back) = (o.noticed_s, o.recovered_s.unwrap());
+    assert!(back > noticed && back - noticed < 1.0, "{o:?}");
     // The outcome says whether the barrier held through it.
-    match r["outcome"].as_str().unwrap() {
+    match r.outcome.as_str() {
         "constraint_violated" => assert_eq!(out.status.code(), Some(1), "{err}"),
         "completed" => assert!(out.status.success(), "{err}"),
         o => panic!("outcome {o}: {err}"),
@@ -305,11 +261,11 @@ fn a_frozen_machine_is_measured_and_the_barrier_rides_out_a_150_ms_freeze() {
         signal(p, libc::SIGCONT);
     }
     let r = report_of_success(&l.wait(Duration::from_secs(60)), d.path());
-    assert_eq!(r["outcome"], "completed");
+    assert_eq!(r.outcome, "completed");
     let late = worst_lateness_ns(&r);
     assert!(late >= 150_000_000, "the freeze is measured: {late} ns");
     assert!(
-        r["failsafe_engagements"].as_u64().unwrap() >= 1,
+        r.failsafe_engagements.unwrap() >= 1,
         "150 ms without commands is past stale_after: {}",
         timing_summary(&r)
     );
@@ -336,12 +292,8 @@ fn a_killed_plant_or_sensor_stops_the_whole_graph_with_a_clear_error() {
         );
         assert!(killed.elapsed() < Duration::from_secs(20));
         let r = report(d.path());
-        assert!(
-            r["outcome"].as_str().unwrap().starts_with("failed"),
-            "{}",
-            r["outcome"]
-        );
-        assert!(r["teardown_ms"].as_f64().unwrap() < 1000.0);
+        assert!(r.outcome.starts_with("failed"), "{}", r.outcome);
+        assert!(r.teardown_ms < 1000.0);
         assert_clean(&r);
     }
 }
@@ -372,42 +324,34 @@ fn a_non_finite_value_is_held_safe_flagged_and_named_in_the_report() {
         String::from_utf8_lossy(&out.stderr)
     );
     let r = report(&d.path().join("run"));
-    let t = r["tasks"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|t| t["name"] == "controller.1")
-        .unwrap();
-    let faults = t["faults"].as_array().unwrap();
+    let t = r.task("controller.1").and_then(|t| t.run.as_ref()).unwrap();
+    let faults = &t.faults;
     assert_eq!(faults.len(), 1, "{faults:?}");
-    let (at, cause) = (
-        faults[0][0].as_f64().unwrap(),
-        faults[0][1].as_str().unwrap(),
-    );
+    let (at, cause) = (faults[0].0, faults[0].1.as_str());
     assert!((1.5..1.6).contains(&at), "at {at}");
     assert!(
         cause.contains("non-finite") && cause.contains("held the last safe command"),
         "{cause}"
     );
     // Nothing else broke: every other task has no fault and the constraint held.
-    assert!(r["tasks"]
-        .as_array()
-        .unwrap()
+    assert!(r
+        .tasks
         .iter()
-        .filter(|t| t["name"] != "controller.1")
-        .all(|t| t["faults"].as_array().unwrap().is_empty()));
-    assert!(r["metrics"]["constraint_ratio"].as_f64().unwrap() < 1.0);
+        .filter(|t| t.name != "controller.1")
+        .all(|t| t.run.as_ref().unwrap().faults.is_empty()));
+    let m = r.metrics.as_ref().unwrap();
+    assert!(m.constraint_ratio < 1.0);
     // The faulty sample, if the plant took it (a later command may overwrite it first on a
     // loaded machine), is left out of the metrics and counted: once per plant cycle that
     // held it, so more than once when the next command was late (seen under load; 20 is
     // far above what a controller that keeps publishing gives). Only vessel 1 has any.
-    assert!(r["metrics"]["invalid_samples"].as_u64().unwrap() <= 20);
-    for (i, v) in r["vessels"].as_array().unwrap().iter().enumerate() {
+    assert!(m.invalid_samples <= 20);
+    for (i, v) in r.vessels.as_ref().unwrap().iter().enumerate() {
         if i != 1 {
-            assert_eq!(v["invalid_samples"], 0, "vessel {i}");
+            assert_eq!(v.invalid_samples, 0, "vessel {i}");
         }
     }
-    assert!(r["metrics"]["iae"]["x"].as_f64().is_some());
+    assert!(m.iae.x.is_finite());
     assert_clean(&r);
 }
 
@@ -436,19 +380,11 @@ fn injected_delays_and_stalls_show_in_the_latency_and_the_miss_counts() {
     );
     let r = report(&d.path().join("run"));
     // Five cycles of transport delay: the sample-to-application latency exceeds 5 periods.
-    assert!(
-        r["latency_ns"]["p50"].as_u64().unwrap() > 5_000_000,
-        "{}",
-        r["latency_ns"]
-    );
+    let latency = r.latency_ns.unwrap();
+    assert!(latency.p50 > 5_000_000, "{latency:?}");
     // Stalls of 10 cycles in every controller are counted, not hidden.
-    for t in r["tasks"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .filter(|t| t["name"].as_str().unwrap().starts_with("controller"))
-    {
-        assert!(t["deadline_misses"].as_u64().unwrap() > 0, "{}", t["name"]);
+    for t in r.tasks.iter().filter(|t| t.name.starts_with("controller")) {
+        assert!(t.run.as_ref().unwrap().deadline_misses > 0, "{}", t.name);
     }
     assert_clean(&r);
     // A misspelt task is refused before anything starts.

@@ -8,12 +8,8 @@ use std::time::{Duration, Instant};
 
 use common::*;
 
-fn ordered(p: &serde_json::Value) -> bool {
-    let v: Vec<u64> = ["p50", "p99", "p999", "max"]
-        .iter()
-        .map(|k| p[k].as_u64().unwrap())
-        .collect();
-    v.windows(2).all(|w| w[0] <= w[1])
+fn ordered(p: &flotilla::report::Pct) -> bool {
+    p.p50 <= p.p99 && p.p99 <= p.p999 && p.p999 <= p.max
 }
 
 #[test]
@@ -34,69 +30,51 @@ fn a_short_launch_runs_2n_plus_2_processes_reports_and_leaves_nothing() {
         "{stdout}"
     );
     let r = report(d.path());
-    assert_eq!(r["outcome"], "completed");
-    let tasks = r["tasks"].as_array().unwrap();
+    assert_eq!(r.outcome, "completed");
+    let tasks = &r.tasks;
     assert_eq!(tasks.len(), 13);
-    let pids: BTreeSet<u64> = tasks.iter().map(|t| t["pid"].as_u64().unwrap()).collect();
+    let pids: BTreeSet<u32> = tasks.iter().map(|t| t.pid).collect();
     assert_eq!(pids.len(), 13, "13 distinct processes");
-    assert!(!pids.contains(&(std::process::id() as u64)));
+    assert!(!pids.contains(&std::process::id()));
     for t in tasks {
-        for k in [
-            "name",
-            "pid",
-            "cpu",
-            "policy",
-            "priority",
-            "period_ns",
-            "cycles",
-            "deadline_misses",
-            "skipped",
-            "stale_inputs",
-        ] {
-            assert!(t.get(k).is_some(), "{k} in {t}");
-        }
+        let x = t
+            .run
+            .as_ref()
+            .unwrap_or_else(|| panic!("{} left a result", t.name));
         // The recorder is a drain task: its 10-ms period paces its pulls from the rings;
         // it still steps once per control step.
-        let period = if t["name"] == "recorder" {
+        let period = if t.name == "recorder" {
             10_000_000
         } else {
             1_000_000
         };
-        assert_eq!(t["period_ns"], period, "{}", t["name"]);
+        assert_eq!(x.period_ns, period, "{}", t.name);
         // Cycles close to duration / period: a skip policy or a late start may lose a few
         // (the recorder, a drain task, may pull a few times more at the end).
-        let cycles = t["cycles"].as_u64().unwrap();
+        let cycles = x.cycles;
         let want = 2_000_000_000 / period;
         assert!(
             (want * 95 / 100..=want * 103 / 100 + 3).contains(&cycles),
             "{}: {cycles} cycles",
-            t["name"]
+            t.name
         );
-        assert!(t["deadline_misses"].as_u64().unwrap() <= cycles);
-        for h in ["jitter_ns", "exec_ns", "response_ns"] {
-            assert!(ordered(&t[h]), "{} {h}: {}", t["name"], t[h]);
+        assert!(x.deadline_misses <= cycles);
+        for (h, p) in [
+            ("jitter_ns", &x.jitter_ns),
+            ("exec_ns", &x.exec_ns),
+            ("response_ns", &x.response_ns),
+        ] {
+            assert!(ordered(p), "{} {h}: {p:?}", t.name);
         }
-        assert!(["SCHED_FIFO", "SCHED_OTHER"].contains(&t["policy"].as_str().unwrap()));
-        assert!(t["completed"].as_bool().unwrap());
+        assert!(["SCHED_FIFO", "SCHED_OTHER"].contains(&x.policy.as_str()));
+        assert!(x.completed);
     }
-    assert!(ordered(&r["latency_ns"]));
-    assert!(r["latency_ns"]["count"].as_u64().unwrap() > 1000);
-    for k in [
-        "kernel",
-        "cpus",
-        "sched_fifo_granted",
-        "affinity_granted",
-        "mlockall_granted",
-    ] {
-        assert!(r["machine"].get(k).is_some(), "machine.{k}");
-    }
-    assert_eq!(r["vessels"].as_array().unwrap().len(), 5);
-    assert!(
-        r["timing_vs_convergence"]["inprocess"]["constraint_ratio"]
-            .as_f64()
-            .unwrap()
-            > 0.0
-    );
+    let latency = r.latency_ns.expect("a latency histogram");
+    assert!(ordered(&latency));
+    assert!(latency.count > 1000);
+    assert!(r.machine.cpus > 0 && !r.machine.kernel.is_empty());
+    assert_eq!(r.vessels.as_ref().unwrap().len(), 5);
+    assert!(r.timing_vs_convergence.inprocess.constraint_ratio > 0.0);
     // Files of the run folder.
     for f in [
         "trajectory.csv",
@@ -129,7 +107,7 @@ fn the_barrier_constraint_holds_in_the_real_time_run_of_scenario_4() {
         // A broken barrier is the run's outcome (exit 1), judged below.
         assert!(
             out.status.success()
-                || (out.status.code() == Some(1) && r["outcome"] == "constraint_violated"),
+                || (out.status.code() == Some(1) && r.outcome == "constraint_violated"),
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
@@ -216,23 +194,16 @@ fn two_launches_at_once_do_not_interfere() {
         String::from_utf8_lossy(&ob.stderr)
     );
     let (ra, rb) = (report(a.path()), report(b.path()));
-    assert_ne!(ra["run"]["prefix"], rb["run"]["prefix"]);
-    let pids = |r: &serde_json::Value| {
-        r["tasks"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|t| t["pid"].as_u64().unwrap())
-            .collect::<BTreeSet<_>>()
-    };
+    assert_ne!(ra.run.prefix, rb.run.prefix);
+    let pids = |r: &RunReport| r.tasks.iter().map(|t| t.pid).collect::<BTreeSet<_>>();
     assert!(pids(&ra).is_disjoint(&pids(&rb)));
     for r in [&ra, &rb] {
-        assert_eq!(r["outcome"], "completed");
+        assert_eq!(r.outcome, "completed");
         assert_barrier(r);
         // Each plant took commands from its own five controllers: about one per vessel and
         // cycle (fewer when the machine stalls; never more, which crosstalk would give).
-        let plant_cycles = r["tasks"][0]["cycles"].as_u64().unwrap();
-        let commands = r["latency_ns"]["count"].as_u64().unwrap();
+        let plant_cycles = r.task("plant").and_then(|t| t.run.as_ref()).unwrap().cycles;
+        let commands = r.latency_ns.unwrap().count;
         assert!(
             commands <= 5 * plant_cycles + 5,
             "{commands} commands in {plant_cycles} cycles"
@@ -262,24 +233,19 @@ fn sigint_mid_run_stops_everything_within_a_second_and_writes_the_report() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(
-        r["outcome"].as_str().unwrap().starts_with("interrupted"),
-        "{}",
-        r["outcome"]
-    );
+    assert!(r.outcome.starts_with("interrupted"), "{}", r.outcome);
     // Every task wrote its partial result; the run stopped long before its 30 s.
-    let tasks = r["tasks"].as_array().unwrap();
-    assert_eq!(tasks.len(), 13);
-    for t in tasks {
-        let c = t["cycles"].as_u64().expect("partial result");
-        assert!(c > 100 && c < 20_000, "{}: {c}", t["name"]);
+    assert_eq!(r.tasks.len(), 13);
+    for t in &r.tasks {
+        let c = t.run.as_ref().expect("partial result").cycles;
+        assert!(c > 100 && c < 20_000, "{}: {c}", t.name);
     }
     assert!(
         sent.elapsed() < Duration::from_secs(15),
         "report and oracle within seconds"
     );
     // From the stop request to the last child reaped.
-    let teardown = r["teardown_ms"].as_f64().unwrap();
+    let teardown = r.teardown_ms;
     assert!(teardown < 1000.0, "all processes stopped in {teardown} ms");
     assert_clean(&r);
 }
@@ -466,12 +432,12 @@ fn a_task_slow_to_start_delays_t0_instead_of_starting_late() {
         Duration::from_secs(60),
     );
     let r = report_of_success(&out, &run);
-    assert_eq!(r["outcome"], "completed");
-    let startup = r["startup_s"].as_f64().unwrap();
+    assert_eq!(r.outcome, "completed");
+    let startup = r.startup_s.unwrap();
     assert!(startup >= 1.5, "start-up took {startup} s");
-    for t in r["tasks"].as_array().unwrap() {
-        let ready = t["ready_s"].as_f64().unwrap();
-        assert!(ready < 0.0, "{} ready {ready} s after T0", t["name"]);
+    for t in &r.tasks {
+        let ready = t.run.as_ref().and_then(|x| x.ready_s).unwrap();
+        assert!(ready < 0.0, "{} ready {ready} s after T0", t.name);
     }
     assert_barrier(&r);
     assert_clean(&r);
@@ -516,10 +482,6 @@ fn a_task_never_ready_fails_the_run_naming_it_and_leaves_nothing() {
         start.elapsed()
     );
     let r = report(&d.path().join("run"));
-    assert!(
-        r["outcome"].as_str().unwrap().contains("not ready"),
-        "{}",
-        r["outcome"]
-    );
+    assert!(r.outcome.contains("not ready"), "{}", r.outcome);
     assert_clean(&r);
 }

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use common::*;
 
-fn trajectories_equal(args: &[&str], name: &str) -> serde_json::Value {
+fn trajectories_equal(args: &[&str], name: &str) -> RunReport {
     // A lockstep graph pinned to cpu 0 at SCHED_FIFO: beside it, the timed stop of the
     // killed-controller tests was missed (reproduced), so it holds the graph slot too.
     let _graph = graph_slot();
@@ -39,27 +39,32 @@ fn trajectories_equal(args: &[&str], name: &str) -> serde_json::Value {
         "{name}: lockstep trajectory differs from the in-process one"
     );
     let r = report(a.path());
-    assert_eq!(r["mode"], "lockstep");
-    assert_eq!(r["tasks"].as_array().unwrap().len(), 13);
-    assert_eq!(r["metrics"], r["timing_vs_convergence"]["inprocess"]);
+    assert_eq!(r.mode, "lockstep");
+    assert_eq!(r.tasks.len(), 13);
+    assert_eq!(r.metrics.as_ref(), Some(&r.timing_vs_convergence.inprocess));
     // The determinism fingerprint: every published block, equal across the executors.
-    let sim: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(b.path().join("summary.json")).unwrap()).unwrap();
-    let digest = r["output_digest"].as_str().expect("a lockstep digest");
+    let sim = flotilla::report::Summary::read(b.path()).unwrap();
+    let digest = r.output_digest.as_deref().expect("a lockstep digest");
     assert_eq!(digest.len(), 16);
-    assert_eq!(
-        r["output_digest"], sim["output_digest"],
-        "{name}: lockstep digest"
-    );
-    assert_eq!(r["output_digest"], r["inprocess_output_digest"]);
+    assert_eq!(digest, sim.output_digest, "{name}: lockstep digest");
+    assert_eq!(digest, r.inprocess_output_digest);
     assert_clean(&r);
     r
+}
+
+/// The report's wake-up kind as the configuration spells it.
+fn wake(r: &RunReport) -> String {
+    serde_json::to_value(r.lockstep_wake)
+        .unwrap()
+        .as_str()
+        .unwrap_or("none")
+        .to_string()
 }
 
 #[test]
 fn lockstep_equals_in_process_for_the_paper_configuration() {
     let r = trajectories_equal(&[], "paper");
-    assert_eq!(r["lockstep_wake"], "futex", "the default wake-up kind");
+    assert_eq!(wake(&r), "futex", "the default wake-up kind");
 }
 
 #[test]
@@ -75,7 +80,7 @@ fn equals_in_process_with_wake(kind: &str) {
         &["--config", cfg.to_str().unwrap(), "--duration", "2"],
         kind,
     );
-    assert_eq!(r["lockstep_wake"], kind);
+    assert_eq!(wake(&r), kind);
 }
 
 /// The paper configuration with `graph.lockstep_wake = kind`, written into `d`.
@@ -156,11 +161,8 @@ fn killed_controller_ends_the_run(config: Option<&std::path::Path>) {
         "clear error: {err}"
     );
     let r = report(d.path());
-    assert!(r["outcome"].as_str().unwrap().contains("controller.2"));
-    assert!(
-        r["teardown_ms"].as_f64().unwrap() < 1000.0,
-        "others stopped within a second"
-    );
+    assert!(r.outcome.contains("controller.2"));
+    assert!(r.teardown_ms < 1000.0, "others stopped within a second");
     assert!(
         noticed < Duration::from_secs(15),
         "run ended (with report) {noticed:?} after the kill"
@@ -202,7 +204,7 @@ fn the_built_in_configuration_runs_under_a_one_cpu_affinity_mask() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
         if args[0] == "launch" {
             let r = report(&out_dir);
-            assert_eq!(r["outcome"], "completed");
+            assert_eq!(r.outcome, "completed");
             assert_clean(&r);
         }
     }
@@ -243,20 +245,15 @@ fn an_unprivileged_user_runs_the_graph_with_warnings_and_a_folder_of_its_own() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "as nobody: {err}");
     let r = report(&out_dir);
-    assert_eq!(r["outcome"], "completed");
-    let root = r["run"]["root"].as_str().unwrap();
+    assert_eq!(r.outcome, "completed");
+    let root = &r.run.root;
     assert!(
         root.starts_with(&format!("/tmp/flotilla-{NOBODY}/")),
         "{root}"
     );
-    let t = &r["tasks"][0];
-    assert_eq!(t["rt"]["fifo_granted"], false, "{t}");
-    assert!(
-        t["rt"]["warnings"]
-            .as_array()
-            .is_some_and(|w| !w.is_empty()),
-        "the fallback is reported: {t}"
-    );
+    let t = r.tasks[0].run.as_ref().unwrap();
+    assert!(!t.rt.fifo_granted, "{t:?}");
+    assert!(!t.rt.warnings.is_empty(), "the fallback is reported: {t:?}");
     assert_clean(&r);
 }
 
@@ -287,14 +284,15 @@ fn a_cpu_the_machine_lacks_leaves_the_task_unpinned_with_a_warning() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     let r = report(&out_dir);
-    assert_eq!(r["outcome"], "completed");
-    for t in r["tasks"].as_array().unwrap() {
-        let observer = t["name"].as_str().unwrap().starts_with("observer.");
+    assert_eq!(r.outcome, "completed");
+    for t in &r.tasks {
+        let observer = t.name.starts_with("observer.");
         // The recorder (a drain task) asks for no cpu at all.
-        let pinned = !observer && t["name"] != "recorder";
-        assert_eq!(t["rt"]["affinity_granted"], pinned, "{t}");
+        let pinned = !observer && t.name != "recorder";
+        let x = t.run.as_ref().unwrap();
+        assert_eq!(x.rt.affinity_granted, pinned, "{t:?}");
         if observer {
-            let w = t["rt"]["warnings"].to_string();
+            let w = x.rt.warnings.join("; ");
             assert!(w.contains(&format!("cpu pinning to {cpu} refused")), "{w}");
         }
     }

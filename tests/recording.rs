@@ -74,35 +74,27 @@ fn a_stopped_recorder_holds_up_no_task_and_counts_the_samples_it_lost() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     let r = report(d.path());
-    assert_eq!(r["outcome"], "completed", "{err}");
+    assert_eq!(r.outcome, "completed", "{err}");
     let task = |name: &str| {
-        r["tasks"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|t| t["name"] == name)
-            .unwrap_or_else(|| panic!("no task {name} in the report"))
-            .clone()
+        r.task(name)
+            .and_then(|t| t.run.as_ref())
+            .unwrap_or_else(|| panic!("no result of task {name} in the report"))
     };
     let rec = task("recorder");
-    let lost = rec["lost_inputs"].as_u64().unwrap();
+    let lost = rec.lost_inputs;
     // About 1 s of 12 inputs at 1 kHz; at least a quarter second of one.
-    assert!(lost >= 250, "the recorder lost {lost} samples: {rec}");
+    assert!(lost >= 250, "the recorder lost {lost} samples: {rec:?}");
     assert!(
-        r["outages"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .any(|o| o["task"] == "recorder"),
-        "the recorder's silence is an outage of the report: {}",
-        r["outages"]
+        r.outages.iter().any(|o| o.task == "recorder"),
+        "the recorder's silence is an outage of the report: {:?}",
+        r.outages
     );
     // Nobody waited for it: the plant and the controllers published at every release
     // (their samples in the other tasks' inputs are not missing beyond what lateness
     // explains), and the recording resumed after the stop.
     for name in ["plant", "controller.0"] {
         let t = task(name);
-        assert!(t["completed"].as_bool().unwrap(), "{t}");
+        assert!(t.completed, "{t:?}");
     }
     let (times, _) = row_times(d.path());
     let last = times.last().copied().unwrap_or(0.0);

@@ -40,7 +40,11 @@ fn assert_reproduced(out: &Path) -> serde_json::Value {
     assert_eq!(doc["same_build"], true, "{doc}");
     // Every block every task published, reproduced: the run's output digest.
     assert_eq!(doc["digest_matched"], true, "{doc}");
-    assert_eq!(doc["output_digest"], report(out)["output_digest"], "{doc}");
+    assert_eq!(
+        doc["output_digest"].as_str(),
+        report(out).output_digest.as_deref(),
+        "{doc}"
+    );
     assert!(c["rows_recorded"].as_u64().unwrap() > 0);
     assert_eq!(c["rows_compared"], c["rows_recorded"], "{doc}");
     assert!(c["max_abs_diff"].as_f64().unwrap() <= 1e-9, "{doc}");
@@ -150,7 +154,7 @@ nan_at_s = 1.0
         &out,
     );
     let rep = report(&out);
-    let faults = rep.to_string();
+    let faults = serde_json::to_string(&rep).unwrap();
     assert!(faults.contains("non-finite"), "the fault fired: {faults}");
     assert_reproduced(&out);
 }

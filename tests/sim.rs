@@ -117,25 +117,19 @@ fn sim_writes_the_documented_files() {
         .collect();
     assert_eq!(row.len(), cols);
     assert_eq!(&row[2..5], &[1.0, -8.0, -1.0]); // vessel 0's initial pose
-    let s: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(d.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(s["scenario"], 2);
-    assert_eq!(s["disturbance"], "eq74");
-    for k in ["ise", "iae", "itae"] {
-        for a in ["x", "y", "psi"] {
-            assert!(s["metrics"][k][a].as_f64().unwrap() > 0.0, "{k}.{a}");
+    let s = flotilla::report::Summary::read(&d).unwrap();
+    assert_eq!(s.scenario, 2);
+    assert_eq!(s.disturbance, "eq74");
+    let m = &s.metrics;
+    for (k, v) in [("ise", &m.ise), ("iae", &m.iae), ("itae", &m.itae)] {
+        for (a, x) in [("x", v.x), ("y", v.y), ("psi", v.psi)] {
+            assert!(x > 0.0, "{k}.{a}");
         }
     }
-    for k in [
-        "constraint_ratio",
-        "hgo_convergence_s",
-        "do_convergence_s",
-        "t_ix_s",
-    ] {
-        assert!(s["metrics"].get(k).is_some(), "{k}");
-    }
-    assert_eq!(s["vessels"].as_array().unwrap().len(), 5);
-    assert_eq!(s["config_hash"].as_str().unwrap().len(), 64);
+    assert!(m.constraint_ratio > 0.0 && m.constraint_ratio < 1.0);
+    assert!(m.hgo_convergence_s.is_some() && m.t_ix_s.is_some());
+    assert_eq!(s.vessels.len(), 5);
+    assert_eq!(s.config_hash.len(), 64);
     std::fs::remove_dir_all(d).unwrap();
 }
 

@@ -31,8 +31,9 @@ fn a_short_soak_checks_every_property_and_passes() {
         String::from_utf8_lossy(&out.stderr)
     );
     let r = report(d.path());
-    let checks = r["soak"]["checks"].as_array().unwrap();
-    let names: Vec<&str> = checks.iter().map(|c| c["name"].as_str().unwrap()).collect();
+    let soak = r.soak.as_ref().expect("a soak section");
+    let checks = &soak.checks;
+    let names: Vec<&str> = checks.iter().map(|c| c.name.as_str()).collect();
     assert_eq!(
         names,
         [
@@ -44,12 +45,13 @@ fn a_short_soak_checks_every_property_and_passes() {
             "deadline-miss rate"
         ]
     );
-    assert!(checks.iter().all(|c| c["pass"] == true), "{checks:?}");
+    assert!(checks.iter().all(|c| c.pass), "{checks:?}");
+    assert_eq!(r.soak_passed(), Some(true));
     // Resource checks while all 13 ran: at 1, 2, 3 and 4 s.
-    let res = r["soak"]["resources"].as_array().unwrap();
+    let res = &soak.resources;
     assert!(res.len() >= 3, "{res:?}");
     for c in res {
-        assert_eq!(c["tasks"].as_array().unwrap().len(), 13);
+        assert_eq!(c.tasks.len(), 13);
     }
     assert!(stdout.contains("soak: every check passed"));
     assert_clean(&r);
@@ -88,13 +90,15 @@ fn a_failed_soak_check_exits_1_and_names_it() {
         "{stdout}"
     );
     let r = report(d.path());
-    let barrier = r["soak"]["checks"]
-        .as_array()
+    let barrier = r
+        .soak
+        .as_ref()
         .unwrap()
+        .checks
         .iter()
-        .find(|c| c["name"] == "barrier constraint held")
-        .unwrap()
-        .clone();
-    assert_eq!(barrier["pass"], false);
+        .find(|c| c.name == "barrier constraint held")
+        .unwrap();
+    assert!(!barrier.pass);
+    assert_eq!(r.soak_passed(), Some(false));
     assert_clean(&r);
 }

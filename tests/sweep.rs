@@ -79,9 +79,8 @@ fn a_tiny_sweep_gives_plausible_results() {
     let rt = c["constraint_ratio"].as_f64().unwrap();
     assert!(rt > 0.0 && rt < 1.0, "real-time ratio {rt}");
     let run = std::path::PathBuf::from(c["run"].as_str().unwrap());
-    let rep: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(run.join("report.json")).unwrap()).unwrap();
-    assert_eq!(rep["outcome"], "completed", "{}", rep["outcome"]);
+    let rep = report(&run);
+    assert_eq!(rep.outcome, "completed");
     assert_clean(&rep);
     let png = std::fs::read(d.path().join("sweep.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 10_000);

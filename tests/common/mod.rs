@@ -7,6 +7,8 @@ use std::process::{Child, Command, Output, Stdio};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+pub use flotilla::report::RunReport;
+
 static GRAPH: Mutex<()> = Mutex::new(());
 
 /// One real-time graph test at a time within a test binary: hold the guard while the
@@ -109,7 +111,15 @@ pub fn launch(args: &[&str], out: &Path, timeout: Duration) -> Output {
     Launch::start(args, out).wait(timeout)
 }
 
-pub fn report(out: &Path) -> serde_json::Value {
+/// The typed report a launch wrote in `out`.
+pub fn report(out: &Path) -> RunReport {
+    RunReport::read(out).unwrap_or_else(|e| panic!("{e:#}"))
+}
+
+/// `report.json` as raw JSON: for the placeholder and the compact report of a failed
+/// launch, which are not full reports.
+#[allow(dead_code)]
+pub fn report_json(out: &Path) -> serde_json::Value {
     let text = std::fs::read(out.join("report.json")).expect("report.json written");
     serde_json::from_slice(&text).unwrap()
 }
@@ -127,13 +137,13 @@ pub fn pid_alive(pid: u32) -> bool {
 }
 
 /// Asserts a run left no process, no shared memory and no root folder behind.
-pub fn assert_clean(report: &serde_json::Value) {
-    let prefix = report["run"]["prefix"].as_str().unwrap().to_string();
-    let root = PathBuf::from(report["run"]["root"].as_str().unwrap());
+pub fn assert_clean(report: &RunReport) {
+    let prefix = report.run.prefix.clone();
+    let root = PathBuf::from(&report.run.root);
     // Children are reaped before the launcher exits, so no pid may still run.
-    for t in report["tasks"].as_array().unwrap() {
-        let pid = t["pid"].as_u64().unwrap() as u32;
-        assert!(!pid_alive(pid), "task {} (pid {pid}) still runs", t["name"]);
+    for t in &report.tasks {
+        let pid = t.pid;
+        assert!(!pid_alive(pid), "task {} (pid {pid}) still runs", t.name);
     }
     let shm: Vec<String> = std::fs::read_dir("/dev/shm")
         .unwrap()
@@ -194,36 +204,33 @@ pub const STALL_TOLERANCE_NS: u64 = 300_000_000;
 
 /// The longest any task of a run was late (its worst release jitter; a late start shows
 /// here too), ns.
-pub fn worst_lateness_ns(r: &serde_json::Value) -> u64 {
-    r["tasks"]
-        .as_array()
-        .map(|ts| {
-            ts.iter()
-                .filter_map(|t| t["jitter_ns"]["max"].as_u64())
-                .max()
-                .unwrap_or(0)
-        })
+pub fn worst_lateness_ns(r: &RunReport) -> u64 {
+    r.tasks
+        .iter()
+        .filter_map(|t| t.run.as_ref().map(|x| x.jitter_ns.max))
+        .max()
         .unwrap_or(0)
 }
 
 /// The timing facts of a run's report, for a failure message.
-pub fn timing_summary(r: &serde_json::Value) -> String {
+pub fn timing_summary(r: &RunReport) -> String {
     let mut s = format!(
         "outcome {}, misses {} in {} cycles, fail-safe {} engagements / {} vessel-cycles, \
          SCHED_FIFO granted {}; per task: worst lateness ms, ready s from T0:",
-        r["outcome"],
-        r["deadline_misses_total"],
-        r["cycles_total"],
-        r["failsafe_engagements"],
-        r["failsafe_cycles"],
-        r["machine"]["sched_fifo_granted"],
+        r.outcome,
+        r.deadline_misses_total,
+        r.cycles_total,
+        r.failsafe_engagements.unwrap_or(0),
+        r.failsafe_cycles.unwrap_or(0),
+        r.machine.sched_fifo_granted,
     );
-    for t in r["tasks"].as_array().into_iter().flatten() {
+    for t in &r.tasks {
+        let x = t.run.as_ref();
         s += &format!(
             " {} {:.1} {:.3};",
-            t["name"].as_str().unwrap_or("?"),
-            t["jitter_ns"]["max"].as_u64().unwrap_or(0) as f64 * 1e-6,
-            t["ready_s"].as_f64().unwrap_or(f64::NAN),
+            t.name,
+            x.map_or(0, |x| x.jitter_ns.max) as f64 * 1e-6,
+            x.and_then(|x| x.ready_s).unwrap_or(f64::NAN),
         );
     }
     s
@@ -242,12 +249,13 @@ pub enum Barrier {
 }
 
 /// Judges the fleet's and every vessel's constraint ratio of a real-time report.
-pub fn barrier(r: &serde_json::Value) -> Barrier {
-    let mut ratio = r["metrics"]["constraint_ratio"]
-        .as_f64()
-        .unwrap_or(f64::INFINITY);
-    for v in r["vessels"].as_array().into_iter().flatten() {
-        ratio = ratio.max(v["constraint_ratio"].as_f64().unwrap_or(f64::INFINITY));
+pub fn barrier(r: &RunReport) -> Barrier {
+    let mut ratio = r
+        .metrics
+        .as_ref()
+        .map_or(f64::INFINITY, |m| m.constraint_ratio);
+    for v in r.vessels.iter().flatten() {
+        ratio = ratio.max(v.constraint_ratio);
     }
     let late = worst_lateness_ns(r);
     if ratio > 0.0 && ratio < 1.0 {
@@ -261,14 +269,14 @@ pub fn barrier(r: &serde_json::Value) -> Barrier {
 
 /// Asserts that the barrier held in a real-time run; a break after a stall longer than
 /// [`STALL_TOLERANCE_NS`] is only noted, with the run's timing facts.
-pub fn assert_barrier(r: &serde_json::Value) {
+pub fn assert_barrier(r: &RunReport) {
     match barrier(r) {
         Barrier::Held(_) => {}
         Barrier::BrokenAfterStall(ratio, late) => eprintln!(
             "note: the machine stalled {:.0} ms and the barrier broke (ratio {ratio:.3}) in \
              {}: not judged. {}",
             late as f64 * 1e-6,
-            r["run"]["prefix"],
+            r.run.prefix,
             timing_summary(r)
         ),
         Barrier::Broken(ratio) => panic!(
@@ -280,7 +288,7 @@ pub fn assert_barrier(r: &serde_json::Value) {
 
 /// Asserts that a launch exited 0 (else shows its stderr) and returns the report it wrote
 /// in `dir`.
-pub fn report_of_success(out: &Output, dir: &Path) -> serde_json::Value {
+pub fn report_of_success(out: &Output, dir: &Path) -> RunReport {
     assert!(
         out.status.success(),
         "{}",
