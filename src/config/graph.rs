@@ -1,0 +1,279 @@
+//! The process graph's sections (`[graph]`, `[graph.tasks.<kind>]`): the real-time and
+//! lockstep executors' settings, each task kind's timing, and how a CPU index or `"none"`
+//! is read and written.
+
+use serde::{Deserialize, Serialize};
+
+use super::MissPolicy;
+
+/// What the plant applies to a vessel whose commands went stale.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FailSafe {
+    /// Zero thrust.
+    Zero,
+    /// Hold the last command.
+    Hold,
+}
+
+/// Timing of one task kind in the process graph.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TaskTiming {
+    /// Period (us); every task runs at the control step, so this must equal `step`.
+    pub period_us: Option<f64>,
+    /// Release offset within the period (us), below the period.
+    pub phase_us: f64,
+    /// Extra offset per vessel index (us) for observers and controllers: vessel i is
+    /// released at phase_us + i * stagger_us, so that they do not queue at one instant.
+    pub stagger_us: f64,
+    /// Relative deadline (us), at most the period.
+    pub deadline_us: Option<f64>,
+    /// CPU to pin to (none: not pinned).
+    pub cpu: Option<usize>,
+    /// SCHED_FIFO priority 1..99 (none: SCHED_OTHER).
+    pub priority: Option<i32>,
+    /// Deadline-miss policy.
+    pub policy: MissPolicy,
+}
+
+impl Default for TaskTiming {
+    fn default() -> Self {
+        Self {
+            period_us: None,
+            phase_us: 0.0,
+            stagger_us: 0.0,
+            deadline_us: None,
+            cpu: None,
+            priority: None,
+            policy: MissPolicy::Continue,
+        }
+    }
+}
+
+/// The task kinds of the graph; controller and observer settings apply to every vessel's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GraphTasks {
+    /// The plant.
+    pub plant: TaskTiming,
+    /// The sensor/HGO.
+    pub sensor: TaskTiming,
+    /// Each disturbance observer.
+    pub observer: TaskTiming,
+    /// Each controller.
+    pub controller: TaskTiming,
+    /// The recorder (trajectory.csv and the control metrics): a drain task, fed every
+    /// sample off the real-time path, every 10 ms in real time.
+    pub recorder: TaskTiming,
+}
+
+impl Default for GraphTasks {
+    fn default() -> Self {
+        let t = |phase_us: f64, stagger_us: f64, cpu: usize, priority: i32| TaskTiming {
+            phase_us,
+            stagger_us,
+            cpu: Some(cpu),
+            priority: Some(priority),
+            ..TaskTiming::default()
+        };
+        // Observers and controllers skip a release that passed entirely instead of running
+        // the backlog on the same inputs (docs/architecture.md 5, "Overload").
+        let skip = |t: TaskTiming| TaskTiming {
+            policy: MissPolicy::Skip,
+            ..t
+        };
+        Self {
+            plant: t(0.0, 0.0, 0, 80),
+            sensor: t(100.0, 0.0, 0, 79),
+            observer: skip(t(200.0, 40.0, 1, 78)),
+            controller: skip(t(450.0, 60.0, 1, 77)),
+            // The recorder drains its rings off the real-time path: SCHED_OTHER, not pinned.
+            recorder: TaskTiming::default(),
+        }
+    }
+}
+
+/// Writes what [`de_cpu_or_none`] reads: the index, or `"none"` (a TOML file cannot hold
+/// a null, and an omitted key would mean the default CPU).
+fn ser_cpu_or_none<S: serde::Serializer>(v: &Option<usize>, s: S) -> Result<S::Ok, S::Error> {
+    match v {
+        Some(c) => s.serialize_u64(*c as u64),
+        None => s.serialize_str("none"),
+    }
+}
+
+/// A CPU index, or `"none"` (or JSON's null) for no CPU.
+fn de_cpu_or_none<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Option<usize>, D::Error> {
+    use serde::de::{Error, Unexpected, Visitor};
+    struct CpuOrNone;
+    impl<'de> Visitor<'de> for CpuOrNone {
+        type Value = Option<usize>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a CPU index (an integer >= 0) or \"none\"")
+        }
+        fn visit_u64<E: Error>(self, v: u64) -> Result<Self::Value, E> {
+            usize::try_from(v)
+                .map(Some)
+                .map_err(|_| E::invalid_value(Unexpected::Unsigned(v), &self))
+        }
+        fn visit_i64<E: Error>(self, v: i64) -> Result<Self::Value, E> {
+            u64::try_from(v)
+                .map_err(|_| E::invalid_value(Unexpected::Signed(v), &self))
+                .and_then(|v| self.visit_u64(v))
+        }
+        fn visit_str<E: Error>(self, v: &str) -> Result<Self::Value, E> {
+            match v {
+                "none" => Ok(None),
+                _ => Err(E::invalid_value(Unexpected::Str(v), &self)),
+            }
+        }
+        fn visit_none<E: Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+        fn visit_unit<E: Error>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+        fn visit_some<D2: serde::Deserializer<'de>>(self, d: D2) -> Result<Self::Value, D2::Error> {
+            d.deserialize_any(self)
+        }
+    }
+    d.deserialize_any(CpuOrNone)
+}
+
+/// The process graph of the real-time and lockstep executors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GraphConfig {
+    /// Lock all memory (mlockall) in every process where permitted.
+    pub mlockall: bool,
+    /// Timer slack of every process (ns); 1 removes the default 50 us of SCHED_OTHER.
+    pub timer_slack_ns: u64,
+    /// Cycles without a fresh command after which the plant applies the fail-safe.
+    pub stale_after: u32,
+    /// The fail-safe.
+    pub failsafe: FailSafe,
+    /// A task that has not published for this long (ms) is reported as stopped.
+    pub watchdog_ms: u64,
+    /// Real time: a task silent for this many of its own cycles is an outage of the
+    /// report (frozen or stalled), long before the watchdog (0: off).
+    pub outage_after_cycles: u64,
+    /// Real time: how long (s) the launcher waits for every task to be ready (ports
+    /// open) before it gives up; T0 is fixed once they all are (the start gate).
+    pub startup_timeout_s: f64,
+    /// Restart a controller or observer that dies (the plant and sensor are never restarted:
+    /// their death stops the run).
+    pub restart: bool,
+    /// Most restarts per task.
+    pub max_restarts: u32,
+    /// Wait before the first restart (ms), doubled for each further one (at most 2 s).
+    pub restart_backoff_ms: u64,
+    /// Lockstep runs pin every task to this CPU; `"none"` (TOML has no null; JSON's null
+    /// reads the same, and "none" is what is written back) leaves each task its own `cpu`,
+    /// as in real time.
+    #[serde(
+        deserialize_with = "de_cpu_or_none",
+        serialize_with = "ser_cpu_or_none"
+    )]
+    pub lockstep_cpu: Option<usize>,
+    /// Real time: seconds of every task's timing (release, wake-up, completion, inputs
+    /// used) logged from the start of the run for `flotilla replay`; 0 turns the log off.
+    pub timing_log_s: f64,
+    /// Lockstep runs give the tasks SCHED_FIFO priorities in data-flow order: the sensor
+    /// this, the observers one less, the controllers two less, the plant three less, so
+    /// that on one CPU a producer notifies all its consumers before any of them runs
+    /// (0: each task's own `priority`, as in real time).
+    pub lockstep_priority: i32,
+    /// Lockstep wake-ups: futex words in the run's shared memory (the default, the
+    /// cheapest), or iceoryx2 event services over unix datagrams or over semaphores
+    /// (docs/architecture.md 3.2, docs/BENCHMARKS.md).
+    pub lockstep_wake: LockstepWake,
+    /// Real time: pin vessel i's observer and controller to (their kind's `cpu` + i) mod
+    /// the CPU count, spreading large fleets over every CPU instead of one (false: every
+    /// observer and controller on its kind's `cpu`, as in paper.toml).
+    pub spread_vessels: bool,
+    /// Per-kind timing.
+    pub tasks: GraphTasks,
+}
+
+impl Default for GraphConfig {
+    fn default() -> Self {
+        Self {
+            mlockall: true,
+            timer_slack_ns: 1,
+            stale_after: 20,
+            failsafe: FailSafe::Zero,
+            watchdog_ms: 1000,
+            outage_after_cycles: 60,
+            startup_timeout_s: 30.0,
+            restart: true,
+            max_restarts: 5,
+            restart_backoff_ms: 100,
+            lockstep_cpu: Some(0),
+            timing_log_s: 60.0,
+            lockstep_priority: 80,
+            spread_vessels: false,
+            lockstep_wake: LockstepWake::Futex,
+            tasks: GraphTasks::default(),
+        }
+    }
+}
+
+/// How lockstep tasks wake each other (`runtime::transport::Wake`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LockstepWake {
+    /// iceoryx2 event services of the `ipc` service (unix datagrams).
+    Iceoryx2,
+    /// Futex words in a shared-memory file of the run.
+    Futex,
+    /// iceoryx2 event services over iceoryx2's semaphore events.
+    Semaphore,
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::config::tests::minimal_fleet;
+    use crate::config::Config;
+
+    #[test]
+    fn lockstep_cpu_takes_an_index_or_none_and_survives_the_resolved_json() {
+        let base = minimal_fleet();
+        let at = |v: &str| {
+            Config::parse(&format!("{base}[graph]\nlockstep_cpu = {v}\n"), "x")
+                .map(|c| c.graph.lockstep_cpu)
+        };
+        assert_eq!(
+            Config::parse(&base, "x").unwrap().graph.lockstep_cpu,
+            Some(0)
+        );
+        assert_eq!(at("1").unwrap(), Some(1));
+        assert_eq!(at("\"none\"").unwrap(), None);
+        for bad in ["\"x\"", "-1", "1.5"] {
+            let e = at(bad).unwrap_err().to_string();
+            assert!(
+                e.contains("lockstep_cpu") && e.contains(bad) && e.contains("\"none\""),
+                "{bad}: {e}"
+            );
+        }
+        let e = at("4096").unwrap_err().to_string();
+        assert!(
+            e.contains("graph.lockstep_cpu") && e.contains("4096"),
+            "{e}"
+        );
+        // The tasks read the launcher's resolved configuration back from JSON; the sweep
+        // writes TOML. JSON's null reads as none too.
+        for v in ["\"none\"", "1"] {
+            let c = Config::parse(&format!("{base}[graph]\nlockstep_cpu = {v}\n"), "x").unwrap();
+            let json = serde_json::to_string(&c).unwrap();
+            assert_eq!(serde_json::from_str::<Config>(&json).unwrap(), c, "{v}");
+            let toml_text = toml::to_string(&c).unwrap();
+            assert_eq!(Config::parse(&toml_text, "x").unwrap(), c, "{v}");
+            let null = json.replace("\"lockstep_cpu\":\"none\"", "\"lockstep_cpu\":null");
+            if v == "\"none\"" {
+                assert_ne!(null, json);
+                assert_eq!(serde_json::from_str::<Config>(&null).unwrap(), c);
+            }
+        }
+    }
+}
