@@ -1,6 +1,7 @@
 //! `flotilla-bench scale`: the real-time graph (`flotilla launch`, 2N + 3 processes at the
 //! control step) for growing fleets on this machine: CPU use, release jitter, deadline
-//! misses and sensor-to-actuator latency against N, as a table and a PNG plot.
+//! misses and sensor-to-actuator latency against N, as a table and a PNG plot (drawn with
+//! `flotilla::plots::kit`, the figures' look).
 //!
 //! CPU use is the user + system time of the launcher's reaped children, i.e. of its tasks:
 //! the bench reads `cutime` + `cstime` of /proc/<launcher>/stat every 20 ms while the
@@ -12,12 +13,11 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::Args;
 use flotilla::config::Config;
+use flotilla::plots::kit::{Figure, Mark, Scale, Series, XyChart, PALETTE};
 use flotilla_runtime::Percentiles;
-use plotters::prelude::*;
-use plotters::style::register_font;
 use serde_json::{json, Value};
 
 use crate::conditions::Machine;
@@ -312,150 +312,79 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
     }))
 }
 
-const FONT: &str = "sans-serif";
-
-fn font_ready() -> bool {
-    static READY: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *READY.get_or_init(|| {
-        register_font(FONT, FontStyle::Normal, dejavu::sans::regular()).is_ok()
-            && register_font(FONT, FontStyle::Bold, dejavu::sans::bold()).is_ok()
-    })
-}
-
-type Series = (&'static str, RGBColor, Vec<(f64, f64)>);
-
+/// The scale chart: jitter, misses, CPU and latency against N, drawn with the figures' kit.
 fn plot(path: &Path, rows: &[Row], duration: f64, cpus: usize) -> Result<()> {
     if rows.is_empty() {
         bail!("nothing to plot");
     }
-    if !font_ready() {
-        bail!("cannot register the embedded DejaVu font");
-    }
-    if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
-    }
-    let blue = RGBColor(31, 119, 180);
-    let orange = RGBColor(255, 127, 14);
+    let (blue, orange) = (PALETTE[0], PALETTE[1]);
     let us = |v: u64| v as f64 / 1e3;
     let pts = |f: &dyn Fn(&Row) -> Option<f64>| -> Vec<(f64, f64)> {
         rows.iter()
             .filter_map(|r| f(r).filter(|v| v.is_finite()).map(|v| (r.n as f64, v)))
             .collect()
     };
-    // (title, log y axis, series)
-    let panels: Vec<(&str, bool, Vec<Series>)> = vec![
-        (
-            "release jitter p99 (us, log scale)",
-            true,
-            vec![
-                ("worst task", blue, pts(&|r| Some(us(r.worst_p99.1)))),
-                ("all tasks merged", orange, pts(&|r| Some(us(r.pooled.p99)))),
-            ],
-        ),
-        (
-            "deadline misses (% of task cycles)",
-            false,
-            vec![("misses", blue, pts(&|r| Some(r.miss_pct())))],
-        ),
-        (
-            "CPU of the tasks (% of the machine)",
-            false,
-            vec![("cpu", blue, pts(&|r| Some(r.cpu_pct(cpus))))],
-        ),
-        (
-            "sensor-to-actuator latency p99 (us)",
-            false,
-            vec![("latency", blue, pts(&|r| r.lat_p99.map(us)))],
-        ),
-    ];
-    let root = BitMapBackend::new(path, (1400, 1000)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (title, body) = root.split_vertically(50);
-    title.draw_text(
-        &format!("flotilla-bench scale: real-time graph, {duration} s per fleet size, {cpus} cpus"),
-        &(FONT, 24).into_font().style(FontStyle::Bold).into(),
-        (20, 14),
-    )?;
     let x_max = rows.iter().map(|r| r.n).max().unwrap_or(1) as f64 * 1.05 + 1.0;
-    let yfmt = |v: &f64| {
-        if *v >= 100.0 || v.fract() == 0.0 {
-            format!("{v:.0}")
-        } else if *v >= 1.0 {
-            format!("{v:.1}")
-        } else {
-            format!("{v:.2}")
-        }
-    };
-    // Draws the series and their legend on any chart.
-    macro_rules! series_on {
-        ($chart:expr, $series:expr) => {{
-            for (label, colour, p) in $series {
-                let c = *colour;
-                $chart
-                    .draw_series(LineSeries::new(p.clone(), c.stroke_width(2)))?
-                    .label(*label)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                    });
-                $chart.draw_series(p.iter().map(|&xy| Circle::new(xy, 4, c.filled())))?;
-            }
-            if $series.len() > 1 {
-                $chart
-                    .configure_series_labels()
-                    .label_font((FONT, 15).into_font())
-                    .background_style(WHITE.mix(0.8))
-                    .border_style(RGBColor(150, 150, 150))
-                    .position(SeriesLabelPosition::UpperLeft)
-                    .draw()?;
-            }
-        }};
-    }
-    for (area, (name, log, series)) in body.split_evenly((2, 2)).iter().zip(&panels) {
-        let ys = || series.iter().flat_map(|s| s.2.iter().map(|p| p.1));
+    let chart = |title: &str, log: bool, series: Vec<Series>| {
+        let ys = || series.iter().flat_map(|s| s.points.iter().map(|p| p.1));
         let y_max = ys().fold(0.0f64, f64::max);
-        let mut builder = ChartBuilder::on(area);
-        builder
-            .caption(*name, (FONT, 20).into_font())
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(80);
-        let desc = "vessels N (2N + 3 processes)";
-        if *log {
+        let y_range = if log {
             let y_min = ys().filter(|v| *v > 0.0).fold(f64::INFINITY, f64::min);
             // Whole decades, so that the axis has labelled powers of ten.
-            let (lo, hi) = if y_min.is_finite() {
+            if y_min.is_finite() {
                 let lo = 10f64.powf(y_min.log10().floor());
                 let hi = 10f64.powf(y_max.log10().ceil()).max(lo * 10.0);
                 (lo, hi)
             } else {
                 (1.0, 10.0)
-            };
-            let mut chart = builder.build_cartesian_2d(0.0..x_max, (lo..hi).log_scale())?;
-            chart
-                .configure_mesh()
-                .light_line_style(RGBColor(243, 243, 243))
-                .bold_line_style(RGBColor(222, 222, 222))
-                .label_style((FONT, 15).into_font())
-                .axis_desc_style((FONT, 17).into_font())
-                .y_label_formatter(&yfmt)
-                .x_desc(desc)
-                .draw()?;
-            series_on!(chart, series);
+            }
         } else {
-            let y_max = if y_max > 0.0 { y_max * 1.15 } else { 1.0 };
-            let mut chart = builder.build_cartesian_2d(0.0..x_max, 0.0..y_max)?;
-            chart
-                .configure_mesh()
-                .light_line_style(RGBColor(243, 243, 243))
-                .bold_line_style(RGBColor(222, 222, 222))
-                .label_style((FONT, 15).into_font())
-                .axis_desc_style((FONT, 17).into_font())
-                .y_label_formatter(&yfmt)
-                .x_desc(desc)
-                .draw()?;
-            series_on!(chart, series);
+            (0.0, if y_max > 0.0 { y_max * 1.15 } else { 1.0 })
+        };
+        XyChart {
+            title: title.to_owned(),
+            x_desc: "vessels N (2N + 3 processes)".to_owned(),
+            y_desc: String::new(),
+            y_scale: if log { Scale::Log } else { Scale::Linear },
+            x_range: Some((0.0, x_max)),
+            y_range: Some(y_range),
+            series,
         }
+    };
+    let line = |label: &str, colour, points| Series::new(label, colour, Mark::LinePoints, points);
+    let charts = vec![
+        chart(
+            "release jitter p99 (us, log scale)",
+            true,
+            vec![
+                line("worst task", blue, pts(&|r| Some(us(r.worst_p99.1)))),
+                line("all tasks merged", orange, pts(&|r| Some(us(r.pooled.p99)))),
+            ],
+        ),
+        chart(
+            "deadline misses (% of task cycles)",
+            false,
+            vec![line("misses", blue, pts(&|r| Some(r.miss_pct())))],
+        ),
+        chart(
+            "CPU of the tasks (% of the machine)",
+            false,
+            vec![line("cpu", blue, pts(&|r| Some(r.cpu_pct(cpus))))],
+        ),
+        chart(
+            "sensor-to-actuator latency p99 (us)",
+            false,
+            vec![line("latency", blue, pts(&|r| r.lat_p99.map(us)))],
+        ),
+    ];
+    Figure {
+        title: format!(
+            "flotilla-bench scale: real-time graph, {duration} s per fleet size, {cpus} cpus"
+        ),
+        subtitle: None,
+        size: (1400, 1000),
+        columns: 2,
+        charts,
     }
-    root.present()?;
-    Ok(())
+    .save(path)
 }

@@ -3,8 +3,11 @@
 
 use anyhow::{anyhow, Result};
 
-/// Finite [min, max] of the values, padded by 5 % (a flat series gets a unit-sized band).
-pub(crate) fn padded_range(vals: impl Iterator<Item = f64>) -> Result<Option<(f64, f64)>> {
+/// Finite [min, max] of the values, padded by 5 % (a flat series gets a unit-sized band);
+/// `Ok(None)` when no value is finite. The overflow-safe axis check: an error when the
+/// padded range or its span is not finite (values near the ends of f64, a diverged run),
+/// since such an axis would never finish its ticks.
+pub fn padded_range(vals: impl Iterator<Item = f64>) -> Result<Option<(f64, f64)>> {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in vals.filter(|v| v.is_finite()) {
         lo = lo.min(v);
@@ -32,7 +35,7 @@ pub(crate) fn padded_range(vals: impl Iterator<Item = f64>) -> Result<Option<(f6
 
 /// A tick label for `v` on a linear axis spanning `span`: as many decimals as the tick
 /// spacing needs, 0 for rounding noise, scientific for very large or small scales.
-pub(crate) fn tick(v: f64, span: f64) -> String {
+pub fn tick(v: f64, span: f64) -> String {
     if !(span.is_finite() && span > 0.0) {
         return trim_num(v);
     }
@@ -48,7 +51,7 @@ pub(crate) fn tick(v: f64, span: f64) -> String {
 }
 
 /// Short labels: no trailing zeros, scientific only for very large or small values.
-pub(crate) fn trim_num(v: f64) -> String {
+pub fn trim_num(v: f64) -> String {
     let a = v.abs();
     if a != 0.0 && !(1e-3..1e6).contains(&a) {
         return format!("{v:.1e}");
@@ -68,8 +71,9 @@ pub(crate) fn trim_zeros(s: &str) -> String {
     }
 }
 
-/// Log-axis range covering positive values, with a decade of headroom.
-pub(crate) fn log_range(vals: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+/// Log-axis range covering the positive finite values, from the decade at or below the
+/// smallest, with headroom above the largest; `None` when no value is positive.
+pub fn log_range(vals: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in vals.filter(|v| v.is_finite() && *v > 0.0) {
         lo = lo.min(v);
@@ -90,7 +94,7 @@ pub(crate) fn us_fmt(v: &f64) -> String {
 
 /// Rounds a time range outwards to a tick step (1, 2 or 5 times a power of ten) when that
 /// widens it by little, so the axis ends on a labelled tick.
-pub(crate) fn nice_range((lo, hi): (f64, f64)) -> (f64, f64) {
+pub fn nice_range((lo, hi): (f64, f64)) -> (f64, f64) {
     let span = hi - lo;
     if !(span.is_finite() && span > 0.0) {
         return (lo, hi);

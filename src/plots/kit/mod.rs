@@ -1,6 +1,20 @@
-//! The drawing kit shared by every figure: the embedded font, the colours, and (in the
-//! submodules) axis ranges and tick labels, lines, legends and stacked time-series panels,
-//! all drawn with plotters into PNG files.
+//! The drawing kit shared by every figure, public so that other code (a benchmark) can draw
+//! a chart with the same look: the embedded font, the colours, axis ranges and tick labels
+//! (including the check that refuses a span no axis can hold), and [`Figure`], a grid of
+//! line or bar charts saved as a PNG. The submodules hold lines, legends and stacked
+//! time-series panels, which the figures of a run folder use directly.
+//!
+//! ```no_run
+//! use flotilla::plots::kit::{Figure, Mark, Series, XyChart, PALETTE};
+//! let chart = XyChart {
+//!     title: "latency p99 (us)".into(),
+//!     x_desc: "vessels N".into(),
+//!     series: vec![Series::new("p99", PALETTE[0], Mark::LinePoints, vec![(1.0, 40.0), (5.0, 55.0)])],
+//!     ..XyChart::default()
+//! };
+//! let fig = Figure { title: "scale".into(), subtitle: None, size: (800, 500), columns: 1, charts: vec![chart] };
+//! fig.save(std::path::Path::new("/tmp/scale.png")).unwrap();
+//! ```
 
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
@@ -9,11 +23,17 @@ use plotters::style::register_font;
 use std::sync::OnceLock;
 
 mod axes;
+mod chart;
 mod legend;
 mod lines;
 mod panel;
 
-pub(crate) use axes::*;
+pub use axes::{log_range, nice_range, padded_range, tick, trim_num};
+pub use chart::{Figure, Mark, Scale, Series, XyChart};
+/// An RGB colour, as the kit's colours and [`Series::colour`] take it (plotters' type).
+pub use plotters::style::RGBColor;
+
+pub(crate) use axes::us_fmt;
 pub(crate) use legend::*;
 pub(crate) use lines::*;
 pub(crate) use panel::*;
@@ -24,14 +44,15 @@ pub(crate) type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 pub(crate) type Chart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
-/// Font family name the embedded font is registered under.
-pub(crate) const FONT: &str = "sans-serif";
+/// Font family name the embedded font is registered under (by [`font_ready`]).
+pub const FONT: &str = "sans-serif";
 /// Most points drawn per line; longer series are reduced by per-bucket min/max, which keeps
 /// peaks and chattering envelopes.
 pub(crate) const MAX_POINTS: usize = 3000;
 
-/// Colours of vessels 0, 1, ... (Tableau 10), the same in every plot.
-pub(crate) const PALETTE: [RGBColor; 10] = [
+/// Colours of vessels 0, 1, ... (Tableau 10), the same in every plot; also the kit's
+/// colours for series that are not vessels.
+pub const PALETTE: [RGBColor; 10] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -43,9 +64,12 @@ pub(crate) const PALETTE: [RGBColor; 10] = [
     RGBColor(188, 189, 34),
     RGBColor(23, 190, 207),
 ];
-pub(crate) const GRID: RGBColor = RGBColor(222, 222, 222);
-pub(crate) const LIGHT_GRID: RGBColor = RGBColor(243, 243, 243);
-pub(crate) const GREY: RGBColor = RGBColor(150, 150, 150);
+/// Colour of the major grid lines.
+pub const GRID: RGBColor = RGBColor(222, 222, 222);
+/// Colour of the minor grid lines.
+pub const LIGHT_GRID: RGBColor = RGBColor(243, 243, 243);
+/// Grey for context lines (a reference circle, sample keys).
+pub const GREY: RGBColor = RGBColor(150, 150, 150);
 
 /// A darker shade of `c`, for a vessel's desired path drawn over its actual one.
 pub(crate) fn darker(c: RGBColor) -> RGBColor {
@@ -60,8 +84,9 @@ pub(crate) fn darker(c: RGBColor) -> RGBColor {
 pub fn vessel_colour(id: u32) -> RGBColor {
     PALETTE[id as usize % PALETTE.len()]
 }
-
-pub(crate) fn font_ready() -> bool {
+/// Registers the embedded DejaVu Sans (regular and bold) under [`FONT`], once; false if
+/// plotters refused it. Call before drawing text; [`Figure::save`] does.
+pub fn font_ready() -> bool {
     static READY: OnceLock<bool> = OnceLock::new();
     *READY.get_or_init(|| {
         register_font(FONT, FontStyle::Normal, dejavu::sans::regular()).is_ok()
@@ -69,10 +94,12 @@ pub(crate) fn font_ready() -> bool {
     })
 }
 
-pub(crate) fn font(size: u32) -> TextStyle<'static> {
+/// The regular text style of `size` pixels in the embedded font.
+pub fn font(size: u32) -> TextStyle<'static> {
     (FONT, size).into_font().into()
 }
 
-pub(crate) fn bold(size: u32) -> TextStyle<'static> {
+/// The bold text style of `size` pixels in the embedded font.
+pub fn bold(size: u32) -> TextStyle<'static> {
     (FONT, size).into_font().style(FontStyle::Bold).into()
 }
