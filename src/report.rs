@@ -382,3 +382,253 @@ impl Summary {
         serde_json::to_value(self).expect("a summary serialises")
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+
+    use super::*;
+
+    fn metrics() -> ControlMetrics {
+        let xyz = flotilla_tasks::metrics::Xyz {
+            x: 1.0,
+            y: 2.0,
+            psi: 3.0,
+        };
+        ControlMetrics {
+            ise: xyz,
+            iae: xyz,
+            itae: xyz,
+            overshoot: xyz,
+            settling_time_s: Some(1.0),
+            constraint_ratio: 0.5,
+            hgo_convergence_s: Some(1.0),
+            do_convergence_s: Some(1.0),
+            t_ix_s: Some(1.0),
+            invalid_samples: 0,
+            nonfinite_state_samples: 0,
+        }
+    }
+
+    /// A report with every optional part present.
+    fn full() -> RunReport {
+        let pct = Pct {
+            p50: 1,
+            p99: 2,
+            p999: 3,
+            max: 4,
+            mean: 1,
+            count: 5,
+        };
+        RunReport {
+            version: REPORT_VERSION,
+            mode: "realtime".into(),
+            outcome: "completed".into(),
+            verdict: Some("v".into()),
+            errors: vec!["e".into()],
+            child_events_at_teardown: vec![],
+            scenario: 4,
+            disturbance: "eq73".into(),
+            duration_s: 2.0,
+            wall_time_s: 3.0,
+            teardown_ms: 0.1,
+            loop_s: Some(2.0),
+            realtime_factor: Some(1.0),
+            inprocess_wall_s: 0.01,
+            period_ns: 1_000_000,
+            processes: 13,
+            config_hash: "h".into(),
+            build_id: Some("b".into()),
+            run: RunNames {
+                prefix: "p".into(),
+                root: "/r".into(),
+            },
+            tasks: vec![TaskReport {
+                name: "plant".into(),
+                pid: 1,
+                run: Some(TaskRun {
+                    cpu: Some(1),
+                    policy: "SCHED_FIFO".into(),
+                    priority: Some(80),
+                    miss_policy: MissPolicy::default(),
+                    period_ns: 1,
+                    phase_ns: 0,
+                    cycles: 1,
+                    deadline_misses: 0,
+                    skipped: 0,
+                    stale_inputs: 0,
+                    jitter_ns: pct,
+                    exec_ns: pct,
+                    response_ns: pct,
+                    overhead_ns: Some(pct),
+                    lost_inputs: 0,
+                    ready_s: Some(-0.1),
+                    restarts: 0,
+                    resumed: false,
+                    faults: vec![(1.0, "f".into())],
+                    completed: true,
+                    error: None,
+                    rt: RtOutcome::default(),
+                }),
+                result: None,
+            }],
+            outages: vec![Outage {
+                task: "sensor".into(),
+                cause: "c".into(),
+                noticed_s: 1.0,
+                died: false,
+                restarted_s: None,
+                recovered_s: Some(1.5),
+            }],
+            deadline_misses_total: 0,
+            cycles_total: 1,
+            latency_ns: Some(pct),
+            pickup_ns: Some(pct),
+            failsafe_engagements: Some(0),
+            failsafe_cycles: Some(0),
+            true_constraint_ratio: Some(0.5),
+            failsafe_constraint_ratio: Some(0.0),
+            commands_refused: Some(0),
+            commands_from_stale_data: Some(0),
+            dropped_trajectory_rows: Some(0),
+            metrics: Some(metrics()),
+            vessels: Some(vec![metrics()]),
+            timing_vs_convergence: TimingVsConvergence {
+                inprocess: metrics(),
+                graph: Some(metrics()),
+                observers_converged_by_s: 1.0,
+                deadline_misses_before_convergence: 0,
+                worst_jitter_before_convergence_ns: 0,
+            },
+            machine: MachineReport {
+                kernel: "k".into(),
+                cpus: 2,
+                clocksource: "tsc".into(),
+                preempt_rt: false,
+                cpu_dma_latency_granted: true,
+                sched_fifo_granted: true,
+                affinity_granted: true,
+                mlockall_granted: true,
+                warnings: vec![],
+            },
+            lockstep_wake: Some(LockstepWake::Futex),
+            startup_s: Some(0.1),
+            output_digest: Some("d".into()),
+            inprocess_output_digest: "d".into(),
+            soak: Some(SoakReport {
+                duration_s: 2.0,
+                checks: vec![SoakCheck {
+                    name: "n".into(),
+                    pass: true,
+                    detail: "d".into(),
+                }],
+                resources: vec![ResourceCheck {
+                    t_s: 1.0,
+                    tasks: vec![("plant".into(), Some((1, 2)))],
+                }],
+                growth: vec![Growth {
+                    task: "plant".into(),
+                    rss_kib_first: 1,
+                    rss_kib_last: 1,
+                    rss_growth_kib: 0,
+                    rss_growth_kib_per_hour: 0.0,
+                    fds_first: 1,
+                    fds_last: 1,
+                }],
+                misses_per_million: Some(0.0),
+                lost_inputs: 0,
+            }),
+        }
+    }
+
+    fn keys(v: &serde_json::Value, out: &mut BTreeSet<String>) {
+        match v {
+            serde_json::Value::Object(m) => {
+                for (k, x) in m {
+                    out.insert(k.clone());
+                    keys(x, out);
+                }
+            }
+            serde_json::Value::Array(a) => a.iter().for_each(|x| keys(x, out)),
+            _ => {}
+        }
+    }
+
+    /// The backticked names of `text`, split at dots (`run.prefix` gives `run`, `prefix`).
+    fn names(text: &str) -> BTreeSet<String> {
+        text.split('`')
+            .skip(1)
+            .step_by(2)
+            .flat_map(|t| t.trim_end_matches("[]").split('.'))
+            .map(|s| s.trim_end_matches("[]").to_string())
+            .filter(|s| {
+                !s.is_empty()
+                    && s.chars()
+                        .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_')
+            })
+            .collect()
+    }
+
+    /// The part of `doc` from the heading `from` to the next heading of the same level.
+    fn section<'a>(doc: &'a str, from: &str) -> &'a str {
+        let a = doc
+            .find(from)
+            .unwrap_or_else(|| panic!("no section {from}"));
+        let rest = &doc[a + from.len()..];
+        let end = rest.find("\n### ").or_else(|| rest.find("\n## "));
+        &rest[..end.unwrap_or(rest.len())]
+    }
+
+    #[test]
+    fn a_full_report_reads_back_as_itself() {
+        let r = full();
+        let back: RunReport = serde_json::from_value(r.to_value()).unwrap();
+        assert_eq!(back, r);
+        // A task without a result is written as the format has it.
+        let none = TaskReport {
+            name: "x".into(),
+            pid: 2,
+            run: None,
+            result: Some(serde_json::Value::Null),
+        };
+        let v = serde_json::to_value(&none).unwrap();
+        assert_eq!(
+            v,
+            serde_json::json!({"name": "x", "pid": 2, "result": null})
+        );
+        let back: TaskReport = serde_json::from_value(v).unwrap();
+        assert!(back.run.is_none());
+    }
+
+    #[test]
+    fn report_format_md_documents_every_field_and_no_other() {
+        let doc = include_str!("../docs/report-format.md");
+        let mut fields = BTreeSet::new();
+        keys(&full().to_value(), &mut fields);
+        // Every field of the report is named somewhere in the page.
+        let documented = names(doc);
+        let missing: Vec<_> = fields.difference(&documented).collect();
+        assert!(
+            missing.is_empty(),
+            "report fields not in docs/report-format.md: {missing:?}"
+        );
+        // Every name in the first column of the report's own tables is a field.
+        let mut listed = BTreeSet::new();
+        for s in [
+            "### report.json: top level",
+            "### report.json: a task object",
+            "### The soak section",
+        ] {
+            for line in section(doc, s).lines().filter(|l| l.starts_with("| `")) {
+                let first = line.split('|').nth(1).unwrap_or("");
+                listed.extend(names(first));
+            }
+        }
+        assert!(listed.len() > 60, "the tables were read: {listed:?}");
+        let unknown: Vec<_> = listed.difference(&fields).collect();
+        assert!(
+            unknown.is_empty(),
+            "docs/report-format.md lists fields the report lacks: {unknown:?}"
+        );
+    }
+}

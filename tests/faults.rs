@@ -119,11 +119,9 @@ fn a_second_controller_started_by_hand_is_refused_and_the_run_is_unaffected() {
     std::thread::sleep(Duration::from_millis(1500));
     // The same command line as the real controller.0 (the run's prefix and root are in
     // it), joining the running graph as a restarted task would.
-    let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap();
-    let mut args: Vec<String> = cmdline
-        .split(|b| *b == 0)
-        .filter(|a| !a.is_empty())
-        .map(|a| String::from_utf8_lossy(a).into_owned())
+    let mut args: Vec<String> = flotilla_runtime::procfs::args(pid as u32)
+        .expect("the controller's arguments")
+        .into_iter()
         .skip(1)
         .collect();
     if !args.iter().any(|a| a == "--join") {

@@ -35,13 +35,7 @@ fn read_trim(path: &str) -> String {
 
 /// First `model name` line of /proc/cpuinfo, or `unknown`.
 pub fn cpu_model() -> String {
-    std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
+    flotilla_runtime::procfs::cpu_model()
         .filter(|s| !s.is_empty())
         .unwrap_or_else(|| "unknown".into())
 }

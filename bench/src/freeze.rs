@@ -10,9 +10,10 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use flotilla::report::RunReport;
 use serde_json::{json, Value};
 
-use crate::graphrun::{flotilla_exe, stat_fields};
+use crate::graphrun::flotilla_exe;
 
 /// Options of `freeze`.
 #[derive(Args, Debug, Clone)]
@@ -43,28 +44,14 @@ pub struct FreezeArgs {
 /// Pids of the launcher's children running `flotilla task --name <name>`, by name.
 fn tasks_of(launcher: u32) -> Vec<(String, i32)> {
     let mut out = Vec::new();
-    let Ok(dir) = std::fs::read_dir("/proc") else {
-        return out;
-    };
-    for e in dir.flatten() {
-        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else {
+    for pid in flotilla_runtime::procfs::children(launcher) {
+        let Some(args) = flotilla_runtime::procfs::args(pid) else {
             continue;
         };
-        let ppid = stat_fields(pid as u32).and_then(|(_, f)| f.get(1)?.parse::<u32>().ok());
-        if ppid != Some(launcher) {
-            continue;
-        }
-        let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
-            continue;
-        };
-        let args: Vec<String> = cmd
-            .split(|&b| b == 0)
-            .map(|a| String::from_utf8_lossy(a).into_owned())
-            .collect();
         if let Some(i) = args.iter().position(|a| a == "--name") {
             if args.get(1).map(String::as_str) == Some("task") {
                 if let Some(n) = args.get(i + 1) {
-                    out.push((n.clone(), pid));
+                    out.push((n.clone(), pid as i32));
                 }
             }
         }
@@ -94,7 +81,7 @@ impl Drop for Guard {
 }
 
 /// One launch with one stall; returns the report and the launcher's exit code.
-fn one(a: &FreezeArgs, stall: Duration, out: &Path) -> Result<(Value, Option<i32>)> {
+fn one(a: &FreezeArgs, stall: Duration, out: &Path) -> Result<(RunReport, Option<i32>)> {
     let exe = flotilla_exe()?;
     let _ = std::fs::remove_dir_all(out);
     let child = Command::new(&exe)
@@ -139,9 +126,8 @@ fn one(a: &FreezeArgs, stall: Duration, out: &Path) -> Result<(Value, Option<i32
         unsafe { libc::kill(p, libc::SIGCONT) };
     }
     let status = g.0.take().expect("set").wait()?;
-    let text = std::fs::read_to_string(out.join("report.json"))
-        .with_context(|| format!("the launcher ({status}) wrote no report.json"))?;
-    Ok((serde_json::from_str(&text)?, status.code()))
+    let r = RunReport::read(out).with_context(|| format!("the launcher ended: {status}"))?;
+    Ok((r, status.code()))
 }
 
 /// Runs the sweep and prints the table.
@@ -166,44 +152,40 @@ pub fn run(a: &FreezeArgs) -> Result<Value> {
         for rep in 0..a.reps {
             let out = dir.path.join(format!("{ms}-{rep}"));
             let (r, code) = one(a, Duration::from_millis(ms), &out)?;
-            let (prefix, root) = (
-                r["run"]["prefix"].as_str().unwrap_or("").to_owned(),
-                r["run"]["root"].as_str().unwrap_or("").to_owned(),
-            );
+            let (prefix, root) = (r.run.prefix.clone(), r.run.root.clone());
             let leftovers: Vec<String> = flotilla_runtime::RunId::from_parts(prefix, root)
                 .leftovers()
                 .iter()
                 .map(|p| p.display().to_string())
                 .collect();
-            let late = r["tasks"]
-                .as_array()
-                .into_iter()
-                .flatten()
-                .filter_map(|t| t["jitter_ns"]["max"].as_u64())
+            let late = r
+                .tasks
+                .iter()
+                .filter_map(|t| t.run.as_ref().map(|x| x.jitter_ns.max))
                 .max()
                 .unwrap_or(0) as f64
                 * 1e-6;
-            let ratio = r["metrics"]["constraint_ratio"]
-                .as_f64()
-                .unwrap_or(f64::NAN);
+            let ratio = r.metrics.as_ref().map_or(f64::NAN, |m| m.constraint_ratio);
             println!(
                 "{:>9} {:>4} {:>17.1} {:>12.3} {:>10} {:>10}  {}",
                 ms,
                 rep,
                 late,
                 ratio,
-                r["failsafe_engagements"].as_u64().unwrap_or(0),
-                r["deadline_misses_total"].as_u64().unwrap_or(0),
-                r["outcome"].as_str().unwrap_or("?")
+                r.failsafe_engagements.unwrap_or(0),
+                r.deadline_misses_total,
+                r.outcome
             );
             if a.keep {
                 println!("          kept {}", out.display());
             }
-            rows.push(json!({"stall_ms": ms, "rep": rep, "worst_lateness_ms": late,
-                "constraint_ratio": ratio, "failsafe_engagements": r["failsafe_engagements"],
-                "failsafe_cycles": r["failsafe_cycles"], "deadline_misses": r["deadline_misses_total"],
-                "outcome": r["outcome"], "exit_code": code, "run": r["run"],
-                "leftovers": leftovers}));
+            rows.push(
+                json!({"stall_ms": ms, "rep": rep, "worst_lateness_ms": late,
+                "constraint_ratio": ratio, "failsafe_engagements": r.failsafe_engagements,
+                "failsafe_cycles": r.failsafe_cycles, "deadline_misses": r.deadline_misses_total,
+                "outcome": r.outcome, "exit_code": code, "run": r.run,
+                "leftovers": leftovers}),
+            );
         }
     }
     Ok(

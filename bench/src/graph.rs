@@ -216,10 +216,10 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
         })?;
         watcher.sample();
         let activity = watcher.between(t0, Instant::now());
-        let pm_qos = match run.report["machine"]["cpu_dma_latency_granted"].as_bool() {
-            Some(true) => "/dev/cpu_dma_latency held at 0 us by the launcher (report.json machine.cpu_dma_latency_granted)",
-            Some(false) => "the launcher's /dev/cpu_dma_latency request was REFUSED (machine.cpu_dma_latency_granted false)",
-            None => "not reported by this flotilla (no machine.cpu_dma_latency_granted)",
+        let pm_qos = if run.report.machine.cpu_dma_latency_granted {
+            "/dev/cpu_dma_latency held at 0 us by the launcher (report.json machine.cpu_dma_latency_granted)"
+        } else {
+            "the launcher's /dev/cpu_dma_latency request was REFUSED (machine.cpu_dma_latency_granted false)"
         }
         .to_owned();
         let pooled = hdr_to_us_buckets(&run.pooled()?.jitter, a.hist_us);
@@ -232,12 +232,8 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
             if run.leftovers.is_empty() { "none".to_owned() } else { run.leftovers.join(" ") },
             activity.describe()
         );
-        for w in run.report["machine"]["warnings"]
-            .as_array()
-            .into_iter()
-            .flatten()
-        {
-            println!("# WARNING     {}", w.as_str().unwrap_or(""));
+        for w in &run.report.machine.warnings {
+            println!("# WARNING     {w}");
         }
         if a.keep {
             println!("# kept        {}", out.display());
@@ -339,12 +335,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
         "misses",
         "miss %"
     );
-    let misses = |r: &graphrun::LaunchRun| {
-        (
-            r.report["deadline_misses_total"].as_u64().unwrap_or(0),
-            r.report["cycles_total"].as_u64().unwrap_or(0),
-        )
-    };
+    let misses = |r: &graphrun::LaunchRun| (r.report.deadline_misses_total, r.report.cycles_total);
     let mut runs_json = Vec::new();
     let mut ct_json = Vec::new();
     for r in 1..=a.rounds {
@@ -419,11 +410,12 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
     // Table 2: per task, all runs merged.
     let names: Vec<String> = ours[0].run.tasks.iter().map(|t| t.name.clone()).collect();
     let info = |name: &str| {
-        ours[0].run.report["tasks"]
-            .as_array()
-            .and_then(|v| v.iter().find(|t| t["name"] == name))
-            .cloned()
-            .unwrap_or(Value::Null)
+        let t = ours[0].run.report.task(name).and_then(|t| t.run.as_ref());
+        (
+            t.and_then(|t| t.cpu),
+            t.and_then(|t| t.priority),
+            t.map(|t| t.phase_ns),
+        )
     };
     println!();
     println!(
@@ -475,13 +467,13 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
                 worst_ovh = Some((name.clone(), p.p99));
             }
         }
-        let t = info(name);
+        let (cpu, priority, phase_ns) = info(name);
         println!(
             "{:<13} {:>3} {:>4} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>7} {:>7} {:>9} {:>9} {:>7}",
             name,
-            t["cpu"].as_u64().map_or("-".into(), |c| c.to_string()),
-            t["priority"].as_u64().map_or("-".into(), |c| c.to_string()),
-            us1(t["phase_ns"].as_u64()).trim_end_matches(".0"),
+            cpu.map_or("-".into(), |c| c.to_string()),
+            priority.map_or("-".into(), |c| c.to_string()),
+            us1(phase_ns).trim_end_matches(".0"),
             m.cycles,
             us1(j.map(|p| p.p50)),
             us1(j.map(|p| p.p99)),
@@ -494,7 +486,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
             m.deadline_misses
         );
         tasks_json.push(json!({
-            "name": name, "cpu": t["cpu"], "priority": t["priority"], "phase_ns": t["phase_ns"],
+            "name": name, "cpu": cpu, "priority": priority, "phase_ns": phase_ns,
             "cycles": m.cycles, "deadline_misses": m.deadline_misses, "skipped": m.skipped,
             "stale_inputs": m.stale_inputs,
             "jitter_us": j.as_ref().map(pct_us_json),
@@ -520,11 +512,11 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
             }
         }
     }
-    let plant_phase = info("plant")["phase_ns"].as_u64().unwrap_or(0);
+    let plant_phase = info("plant").2.unwrap_or(0);
     let offsets: Vec<u64> = names
         .iter()
         .filter(|n| n.starts_with("controller."))
-        .filter_map(|n| info(n)["phase_ns"].as_u64())
+        .filter_map(|n| info(n).2)
         .map(|p| p.saturating_sub(plant_phase))
         .collect();
     let mut ctl = TaskMetrics::new();

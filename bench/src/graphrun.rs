@@ -13,7 +13,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use flotilla::config::Config;
+use flotilla::report::RunReport;
 use flotilla_runtime::metrics::TaskMetricsWire;
+use flotilla_runtime::procfs;
 use flotilla_runtime::{LatencyRecorder, Percentiles, RunId, TaskMetrics};
 use serde::Serialize;
 use serde_json::{json, Value};
@@ -111,19 +113,6 @@ fn clk_tck() -> f64 {
     }
 }
 
-/// The fields of /proc/<pid>/stat after the command name (field 3 is index 0).
-pub fn stat_fields(pid: u32) -> Option<(String, Vec<String>)> {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let open = s.find('(')?;
-    let close = s.rfind(')')?;
-    let comm = s[open + 1..close].to_owned();
-    let rest = s[close + 1..]
-        .split_whitespace()
-        .map(str::to_owned)
-        .collect();
-    Some((comm, rest))
-}
-
 /// CPU time of the launcher and of its reaped children (its tasks), from /proc/<pid>/stat,
 /// and the launcher's whole rusage from wait4. The totals are the scheduler's runtime; the
 /// split into user and system time is sampled at the tick on kernels with tick-based CPU
@@ -170,7 +159,7 @@ pub struct LaunchRun {
     /// CPU time.
     pub cpu: CpuUse,
     /// report.json.
-    pub report: Value,
+    pub report: RunReport,
     /// Per task, in the report's order.
     pub tasks: Vec<TaskData>,
     /// The plant's sensor-to-actuator latency and pickup histograms.
@@ -188,44 +177,35 @@ pub struct LaunchRun {
 impl LaunchRun {
     /// `report.outcome`.
     pub fn outcome(&self) -> String {
-        self.report["outcome"].as_str().unwrap_or("?").to_owned()
+        self.report.outcome.clone()
     }
 
     /// SCHED_FIFO, affinity and mlockall all granted to every task.
     pub fn rt_granted(&self) -> bool {
-        let m = &self.report["machine"];
-        m["sched_fifo_granted"] == true
-            && m["affinity_granted"] == true
-            && m["mlockall_granted"] == true
+        let m = &self.report.machine;
+        m.sched_fifo_granted && m.affinity_granted && m.mlockall_granted
     }
 
     /// One line of what the run's tasks were granted, from `report.machine`.
     pub fn describe_conditions(&self) -> String {
-        let m = &self.report["machine"];
-        let g = |k: &str| {
-            if m[k] == true {
-                "granted"
-            } else {
-                "REFUSED"
-            }
-        };
-        let warnings = m["warnings"].as_array().map_or(0, Vec::len);
-        let qos = match m["cpu_dma_latency_granted"].as_bool() {
-            Some(true) => ", cpu_dma_latency 0 held",
-            Some(false) => ", cpu_dma_latency REFUSED",
-            None => "",
+        let m = &self.report.machine;
+        let g = |granted: bool| if granted { "granted" } else { "REFUSED" };
+        let qos = if m.cpu_dma_latency_granted {
+            ", cpu_dma_latency 0 held"
+        } else {
+            ", cpu_dma_latency REFUSED"
         };
         format!(
             "SCHED_FIFO {}, affinity {}, mlockall {} (all {} tasks){qos}; kernel {}, clocksource {}{}; outcome {}; {} warning(s)",
-            g("sched_fifo_granted"),
-            g("affinity_granted"),
-            g("mlockall_granted"),
-            self.report["processes"],
-            m["kernel"].as_str().unwrap_or("?"),
-            m["clocksource"].as_str().unwrap_or("?"),
-            if m["preempt_rt"] == true { ", PREEMPT_RT" } else { "" },
+            g(m.sched_fifo_granted),
+            g(m.affinity_granted),
+            g(m.mlockall_granted),
+            self.report.processes,
+            m.kernel,
+            m.clocksource,
+            if m.preempt_rt { ", PREEMPT_RT" } else { "" },
             self.outcome(),
-            warnings
+            m.warnings.len()
         )
     }
 
@@ -246,11 +226,11 @@ impl LaunchRun {
             "wall_s": self.wall_s,
             "cpu": self.cpu,
             "outcome": self.outcome(),
-            "run": self.report["run"],
-            "machine": self.report["machine"],
-            "processes": self.report["processes"],
-            "deadline_misses_total": self.report["deadline_misses_total"],
-            "cycles_total": self.report["cycles_total"],
+            "run": self.report.run,
+            "machine": self.report.machine,
+            "processes": self.report.processes,
+            "deadline_misses_total": self.report.deadline_misses_total,
+            "cycles_total": self.report.cycles_total,
             "leftovers": self.leftovers,
             "steady_cpu_percent": self.steady,
             "launcher_stderr": self.stderr,
@@ -346,14 +326,11 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
     let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
     loop {
         // Read the times first: once wait4 reaps the launcher its /proc entry is gone.
-        if let Some((_, f)) = stat_fields(pid) {
-            let num = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok());
-            if let (Some(u), Some(s), Some(cu), Some(cs)) = (num(11), num(12), num(13), num(14)) {
-                cpu.launcher_s = (u + s) / tck;
-                cpu.tasks_user_s = cu / tck;
-                cpu.tasks_sys_s = cs / tck;
-                cpu.reads += 1;
-            }
+        if let Some(s) = procfs::stat(pid) {
+            cpu.launcher_s = (s.utime + s.stime) as f64 / tck;
+            cpu.tasks_user_s = s.cutime as f64 / tck;
+            cpu.tasks_sys_s = s.cstime as f64 / tck;
+            cpu.reads += 1;
         }
         // SAFETY: pid is our child; status and ru are valid for writes.
         let r = unsafe { libc::wait4(pid as i32, &mut status, libc::WNOHANG, &mut ru) };
@@ -410,19 +387,15 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
             stderr.replace('\n', " | ")
         );
     }
-    let report_path = spec.out.join("report.json");
-    let text = std::fs::read_to_string(&report_path).with_context(|| {
+    let report = RunReport::read(spec.out).with_context(|| {
         format!(
-            "{command} exited with {exit_code:?} and wrote no {}; stderr: {}",
-            report_path.display(),
+            "{command} exited with {exit_code:?}; stderr: {}",
             stderr.replace('\n', " | ")
         )
     })?;
-    let report: Value = serde_json::from_str(&text)
-        .with_context(|| format!("parsing {}", report_path.display()))?;
     let mut tasks = Vec::new();
-    for t in report["tasks"].as_array().into_iter().flatten() {
-        let name = t["name"].as_str().unwrap_or("").to_owned();
+    for t in &report.tasks {
+        let name = t.name.clone();
         let path = spec.out.join("tasks").join(format!("{name}.json"));
         let Ok(text) = std::fs::read_to_string(&path) else {
             continue; // the report says "no result" for it
@@ -473,8 +446,8 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
             None => *slot = Some(h),
         }
     }
-    let prefix = report["run"]["prefix"].as_str().unwrap_or("").to_owned();
-    let root = report["run"]["root"].as_str().unwrap_or("").to_owned();
+    let prefix = report.run.prefix.clone();
+    let root = report.run.root.clone();
     let leftovers = if prefix.is_empty() {
         vec!["report.json has no run.prefix".to_owned()]
     } else {
@@ -511,22 +484,17 @@ struct ProcInfo {
 
 fn scan_procs() -> BTreeMap<u32, ProcInfo> {
     let mut out = BTreeMap::new();
-    let Ok(dir) = std::fs::read_dir("/proc") else {
-        return out;
-    };
-    for e in dir.flatten() {
-        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+    for pid in procfs::pids() {
+        let Some(s) = procfs::stat(pid) else {
             continue;
         };
-        let Some((comm, f)) = stat_fields(pid) else {
-            continue;
-        };
+        let f = &s.fields;
         let num = |i: usize| f.get(i).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
         out.insert(
             pid,
             ProcInfo {
-                ppid: num(1) as u32,
-                comm,
+                ppid: s.ppid,
+                comm: s.comm.clone(),
                 kthread: num(6) & 0x0020_0000 != 0,
                 policy: num(38) as u32,
                 rt_priority: num(37) as u32,
@@ -554,13 +522,6 @@ pub struct Watcher {
     handle: Option<std::thread::JoinHandle<()>>,
 }
 
-fn load1() -> f64 {
-    std::fs::read_to_string("/proc/loadavg")
-        .ok()
-        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
-        .unwrap_or(f64::NAN)
-}
-
 fn sample_now() -> Sample {
     let me = std::process::id();
     let procs = scan_procs();
@@ -586,7 +547,7 @@ fn sample_now() -> Sample {
     Sample {
         at: Instant::now(),
         foreign_rt,
-        load1: load1(),
+        load1: procfs::load1(),
     }
 }
 
@@ -719,15 +680,10 @@ fn task_runtimes(parent: u32) -> BTreeMap<String, f64> {
         if p.ppid != parent {
             continue;
         }
-        let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
+        let Some(args) = procfs::args(pid) else {
             continue;
         };
-        let args: Vec<&[u8]> = cmd.split(|b| *b == 0).collect();
-        let Some(name) = args
-            .windows(2)
-            .find(|w| w[0] == b"--name")
-            .and_then(|w| std::str::from_utf8(w[1]).ok())
-        else {
+        let Some(name) = args.windows(2).find(|w| w[0] == "--name").map(|w| &w[1]) else {
             continue;
         };
         let Ok(sched) = std::fs::read_to_string(format!("/proc/{pid}/sched")) else {
@@ -757,13 +713,13 @@ pub struct SteadyCpu {
 
 impl SteadyCpu {
     /// Sum per pinned cpu (task -> cpu from report.json's `tasks[].cpu`), % of that cpu.
-    pub fn per_cpu(&self, report: &Value) -> BTreeMap<String, f64> {
+    pub fn per_cpu(&self, report: &RunReport) -> BTreeMap<String, f64> {
         let mut out = BTreeMap::new();
         for (name, pct) in &self.tasks {
-            let cpu = report["tasks"]
-                .as_array()
-                .and_then(|v| v.iter().find(|t| t["name"] == name.as_str()))
-                .and_then(|t| t["cpu"].as_u64())
+            let cpu = report
+                .task(name)
+                .and_then(|t| t.run.as_ref())
+                .and_then(|t| t.cpu)
                 .map_or("unpinned".to_owned(), |c| format!("cpu{c}"));
             *out.entry(cpu).or_insert(0.0) += pct;
         }
@@ -771,7 +727,7 @@ impl SteadyCpu {
     }
 
     /// `cpu0 12 %, cpu1 97 % (middle 7.5 s, 12 tasks)` or `not measured`.
-    pub fn describe(&self, report: &Value) -> String {
+    pub fn describe(&self, report: &RunReport) -> String {
         if self.tasks.is_empty() {
             return "not measured (no /proc/<pid>/sched)".into();
         }

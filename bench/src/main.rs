@@ -6,7 +6,6 @@ mod cyclictest;
 mod freeze;
 mod graph;
 mod graphrun;
-mod procs;
 mod ring;
 mod scale;
 mod stats;
@@ -19,6 +18,7 @@ use clap::{Parser, Subcommand};
 use flotilla::config::Config;
 use flotilla::exec::inprocess;
 use serde_json::json;
+use stats::median;
 
 #[derive(Parser)]
 #[command(name = "flotilla-bench", about = "Flotilla benchmarks")]
@@ -71,11 +71,6 @@ enum Cmd {
     TransportPeer(transport::PeerArgs),
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
 fn main() -> Result<()> {
     let cli = Cli::parse();
     let out = match cli.cmd {
@@ -89,14 +84,7 @@ fn main() -> Result<()> {
         Cmd::Scale(a) => scale::run(&a)?,
         Cmd::Freeze(a) => freeze::run(&a)?,
         Cmd::Inprocess { reps, n, duration } => {
-            let cpu = std::fs::read_to_string("/proc/cpuinfo")
-                .ok()
-                .and_then(|s| {
-                    s.lines()
-                        .find(|l| l.starts_with("model name"))
-                        .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-                })
-                .unwrap_or_default();
+            let cpu = flotilla_runtime::procfs::cpu_model().unwrap_or_default();
             println!("in-process executor, {duration} s simulated at h = 1 ms, median of {reps} runs, one thread, no output files");
             println!("cpu: {cpu}");
             println!(

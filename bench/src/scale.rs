@@ -133,15 +133,14 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         watcher.sample();
         let activity = watcher.between(t0, Instant::now());
         let pooled = Percentiles::from_histogram(&run.pooled()?.jitter);
-        let tasks = run.report["tasks"].as_array().cloned().unwrap_or_default();
         let mut worst_p99 = (String::new(), 0u64);
         let mut worst_max = 0u64;
-        for t in &tasks {
-            let p = t["jitter_ns"]["p99"].as_u64().unwrap_or(0);
-            if p >= worst_p99.1 {
-                worst_p99 = (t["name"].as_str().unwrap_or("").to_owned(), p);
+        for t in &run.report.tasks {
+            let j = t.run.as_ref().map(|x| x.jitter_ns).unwrap_or_default();
+            if j.p99 >= worst_p99.1 {
+                worst_p99 = (t.name.clone(), j.p99);
             }
-            worst_max = worst_max.max(t["jitter_ns"]["max"].as_u64().unwrap_or(0));
+            worst_max = worst_max.max(j.max);
         }
         println!("# N = {n:<3}     {}", run.describe_conditions());
         println!(
@@ -161,10 +160,10 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
             },
             activity.describe()
         );
-        for e in run.report["errors"].as_array().into_iter().flatten() {
-            println!("# N = {n:<3}     error: {}", e.as_str().unwrap_or(""));
+        for e in &run.report.errors {
+            println!("# N = {n:<3}     error: {e}");
         }
-        let outages = run.report["outages"].as_array().map_or(0, Vec::len);
+        let outages = run.report.outages.len();
         if outages > 0 {
             println!(
                 "# N = {n:<3}     {outages} outage(s) reported (tasks that died or went silent)"
@@ -178,14 +177,12 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         let _ = std::io::stdout().flush();
         rows.push(Row {
             n,
-            procs: run.report["processes"].as_u64().unwrap_or(0),
+            procs: run.report.processes as u64,
             staggers,
-            misses: run.report["deadline_misses_total"].as_u64().unwrap_or(0),
-            cycles: run.report["cycles_total"].as_u64().unwrap_or(0),
+            misses: run.report.deadline_misses_total,
+            cycles: run.report.cycles_total,
             // No sample at all (no fresh command reached the plant): nothing to show.
-            lat_p99: run.report["latency_ns"]["p99"]
-                .as_u64()
-                .filter(|_| run.report["latency_ns"]["count"].as_u64().unwrap_or(0) > 0),
+            lat_p99: run.report.latency_ns.filter(|l| l.count > 0).map(|l| l.p99),
             run,
             pooled,
             worst_p99,
@@ -258,8 +255,8 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         j["cycles"] = json!(r.cycles);
         j["miss_percent"] = json!(r.miss_pct());
         j["latency_p99_us"] = json!(r.lat_p99.map(|v| v as f64 / 1e3));
-        j["latency_us"] = r.run.report["latency_ns"].clone();
-        j["outages"] = r.run.report["outages"].clone();
+        j["latency_us"] = json!(r.run.report.latency_ns);
+        j["outages"] = json!(r.run.report.outages);
         j["foreign_activity"] = json!(r.activity);
         out_rows.push(j);
     }

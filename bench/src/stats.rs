@@ -1,4 +1,5 @@
-//! Small statistics helpers shared by the benchmarks.
+//! Small statistics helpers shared by the benchmarks: one `median` for every table, and
+//! whole-microsecond histograms read like cyclictest's.
 
 use serde::Serialize;
 
@@ -141,9 +142,27 @@ pub fn show_ratio(r: Option<f64>) -> String {
     r.map_or_else(|| "-".into(), |r| format!("{r:.2}"))
 }
 
+/// The median of `v` (the mean of the two middle values for an even count; NaN for none).
+pub fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => f64::NAN,
+        _ if n % 2 == 1 => v[n / 2],
+        _ => (v[n / 2 - 1] + v[n / 2]) / 2.0,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn median_of_even_odd_and_none() {
+        assert_eq!(median(vec![3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(vec![4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert!(median(Vec::new()).is_nan());
+    }
 
     #[test]
     fn quantiles_follow_the_hdr_definition() {

@@ -19,6 +19,7 @@ use serde_json::{json, Value};
 
 use crate::conditions::Machine;
 use crate::graphrun::{self, LaunchSpec, Watcher};
+use crate::stats::median;
 
 /// Options of `flotilla-bench throughput`.
 #[derive(Debug, Clone, Args)]
@@ -56,13 +57,8 @@ fn wake_kind(name: &str) -> Result<LockstepWake> {
     })
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
-fn mean_us(t: &Value, k: &str) -> f64 {
-    t[k]["mean"].as_f64().unwrap_or(f64::NAN) / 1e3
+fn mean_us(p: Option<&flotilla::report::Pct>) -> f64 {
+    p.map_or(f64::NAN, |p| p.mean as f64 / 1e3)
 }
 
 /// Runs `flotilla-bench throughput`; prints the tables and returns the JSON document.
@@ -176,8 +172,8 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
             walls.push(inprocess::run(&cfg, None)?.wall_s);
         }
         let ip_wall = median(walls);
-        let loop_s = run.report["loop_s"].as_f64().unwrap_or(f64::NAN);
-        let factor = run.report["realtime_factor"].as_f64().unwrap_or(f64::NAN);
+        let loop_s = run.report.loop_s.unwrap_or(f64::NAN);
+        let factor = run.report.realtime_factor.unwrap_or(f64::NAN);
         println!(
             "# N = {n:<3}     wake {wake}: {}",
             run.describe_conditions()
@@ -204,7 +200,7 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         rows.push(Row {
             n,
             wake,
-            procs: run.report["processes"].as_u64().unwrap_or(0),
+            procs: run.report.processes as u64,
             steps: cfg.steps(),
             loop_s,
             factor,
@@ -269,22 +265,22 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         "wall - ip"
     );
     for r in &rows {
-        let tasks = r.run.report["tasks"]
-            .as_array()
-            .cloned()
-            .unwrap_or_default();
+        let tasks = &r.run.report.tasks;
         let sum = |pred: &dyn Fn(&str) -> bool| -> f64 {
             tasks
                 .iter()
-                .filter(|t| pred(t["name"].as_str().unwrap_or("")))
-                .map(|t| mean_us(t, "exec_ns"))
+                .filter(|t| pred(&t.name))
+                .map(|t| mean_us(t.run.as_ref().map(|x| &x.exec_ns)))
                 .sum()
         };
         let wall_us = r.loop_s * 1e6 / r.steps as f64;
-        let plant_wait = tasks
-            .iter()
-            .find(|t| t["name"] == "plant")
-            .map_or(f64::NAN, |t| mean_us(t, "jitter_ns"));
+        let plant_wait = mean_us(
+            r.run
+                .report
+                .task("plant")
+                .and_then(|t| t.run.as_ref())
+                .map(|x| &x.jitter_ns),
+        );
         let all = sum(&|_| true);
         let plant = sum(&|n| n == "plant");
         let sensor = sum(&|n| n == "sensor");
@@ -316,7 +312,7 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
         j["foreign_activity"] = json!(r.activity);
         j["lockstep"] = json!({
             "loop_s": r.loop_s, "realtime_factor": r.factor, "steps_per_s": ls,
-            "report_inprocess_wall_s": r.run.report["inprocess_wall_s"],
+            "report_inprocess_wall_s": r.run.report.inprocess_wall_s,
         });
         j["inprocess"] = json!({"wall_s_median": r.ip_wall, "realtime_factor": a.duration / r.ip_wall, "steps_per_s": ip});
         j["ratio_lockstep_over_inprocess"] = json!(ls / ip);

@@ -142,9 +142,9 @@ fn transport_runs_tiny_and_cleans_up() {
     assert!(!Path::new(root).exists(), "{root} left behind");
     // The peer was reaped.
     let peer = v["conditions"]["pong"]["pid"].as_u64().expect("pong pid");
-    let cmdline = std::fs::read(format!("/proc/{peer}/cmdline")).unwrap_or_default();
+    let cmdline = flotilla_runtime::procfs::cmdline(peer as u32).unwrap_or_default();
     assert!(
-        !String::from_utf8_lossy(&cmdline).contains("transport-peer"),
+        !cmdline.contains("transport-peer"),
         "peer {peer} still there"
     );
 }
@@ -490,9 +490,9 @@ fn wake_ring_runs_tiny_and_cleans_up() {
     assert!(!Path::new(root).exists(), "{root} left behind");
     for m in &members[1..] {
         let pid = m["pid"].as_u64().expect("pid");
-        let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
+        let cmdline = flotilla_runtime::procfs::cmdline(pid as u32).unwrap_or_default();
         assert!(
-            !String::from_utf8_lossy(&cmdline).contains("wake-ring-peer"),
+            !cmdline.contains("wake-ring-peer"),
             "ring member {pid} still there"
         );
     }

@@ -19,6 +19,7 @@ pub mod gate;
 pub mod graph;
 pub mod launch;
 pub mod metrics;
+pub mod procfs;
 pub mod rt;
 pub mod run;
 pub mod sem_ipc;

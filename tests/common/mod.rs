@@ -126,14 +126,7 @@ pub fn report_json(out: &Path) -> serde_json::Value {
 
 pub fn pid_alive(pid: u32) -> bool {
     // Zombies of our own children do not count: the launcher reaps its children.
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat"));
-    match stat {
-        Ok(s) => !s
-            .split(") ")
-            .nth(1)
-            .is_some_and(|rest| rest.starts_with('Z')),
-        Err(_) => false,
-    }
+    flotilla_runtime::procfs::alive(pid)
 }
 
 /// Asserts a run left no process, no shared memory and no root folder behind.
@@ -158,35 +151,17 @@ pub fn assert_clean(report: &RunReport) {
 /// Live processes whose command line contains `needle` (and, if given, whose parent is
 /// `parent`), read from /proc so the tests need no procps.
 pub fn processes(parent: Option<u32>, needle: &str) -> Vec<i32> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) else {
-            continue;
-        };
-        let cmd: String = cmd
-            .iter()
-            .map(|&b| if b == 0 { ' ' } else { b as char })
-            .collect();
-        if !cmd.contains(needle) || !pid_alive(pid as u32) {
-            continue;
-        }
-        if let Some(p) = parent {
-            let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-            let ppid = stat
-                .rsplit(") ")
-                .next()
-                .and_then(|r| r.split_whitespace().nth(1))
-                .and_then(|x| x.parse::<u32>().ok());
-            if ppid != Some(p) {
-                continue;
-            }
-        }
-        out.push(pid);
-    }
-    out
+    use flotilla_runtime::procfs;
+    procfs::pids()
+        .into_iter()
+        // Each argument followed by a space, as /proc writes them followed by a NUL.
+        .filter(|&pid| procfs::cmdline(pid).is_some_and(|c| format!("{c} ").contains(needle)))
+        .filter(|&pid| match procfs::stat(pid) {
+            Some(s) => !s.is_zombie() && parent.is_none_or(|p| s.ppid == p),
+            None => false,
+        })
+        .map(|pid| pid as i32)
+        .collect()
 }
 
 /// The text of configs/paper.toml, the base that tests modify.

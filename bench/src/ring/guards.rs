@@ -42,7 +42,7 @@ impl Watchdog {
                 let mut since = std::time::Instant::now();
                 while !d.load(Ordering::SeqCst) {
                     std::thread::sleep(Duration::from_millis(100));
-                    let dead = pids.iter().find(|(_, pid)| crate::procs::is_zombie(*pid));
+                    let dead = pids.iter().find(|(_, pid)| flotilla_runtime::procfs::is_zombie(*pid));
                     let now = p.load(Ordering::SeqCst);
                     if now != last {
                         last = now;

@@ -6,16 +6,7 @@ use serde_json::{json, Value};
 
 use super::session::Segment;
 use super::{RingArgs, WakeKind};
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    }
-}
+use crate::stats::median;
 
 fn us(ns: u64) -> f64 {
     ns as f64 / 1000.0
@@ -86,15 +77,4 @@ pub(super) fn table(a: &RingArgs, kinds: &[WakeKind], segments: &[Segment]) -> R
     }
 
     Ok(rows)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn median_of_even_and_odd() {
-        assert_eq!(median(vec![3.0, 1.0, 2.0]), 2.0);
-        assert_eq!(median(vec![4.0, 1.0, 2.0, 3.0]), 2.5);
-    }
 }

@@ -163,12 +163,7 @@ pub(super) fn session(
         a.procs, a.cpu, a.procs, a.procs
     );
     machine.print();
-    println!(
-        "# load        {}",
-        std::fs::read_to_string("/proc/loadavg")
-            .unwrap_or_default()
-            .trim()
-    );
+    println!("# load        {}", flotilla_runtime::procfs::loadavg());
     println!(
         "# member 0    pid {} (this process), {}",
         std::process::id(),
@@ -304,7 +299,7 @@ pub(super) fn session(
     Ok(json!({
         "bench": "wake-ring",
         "machine": machine,
-        "load_average": std::fs::read_to_string("/proc/loadavg").unwrap_or_default().trim(),
+        "load_average": flotilla_runtime::procfs::loadavg(),
         "conditions": {
             "cpu": a.cpu,
             "priority": a.priority,

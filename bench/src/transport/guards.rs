@@ -75,7 +75,7 @@ impl Watchdog {
             while !d.load(Ordering::SeqCst) {
                 std::thread::sleep(Duration::from_millis(250));
                 let now = p.load(Ordering::SeqCst);
-                let died = crate::procs::is_zombie(pid);
+                let died = flotilla_runtime::procfs::is_zombie(pid);
                 if now != last && !died {
                     last = now;
                     since = std::time::Instant::now();

@@ -6,16 +6,7 @@ use serde::{Deserialize, Serialize};
 /// Resident memory (KiB) and open file descriptors of one process, from /proc; `None`
 /// when the process is gone (or /proc cannot be read).
 pub fn resources(pid: u32) -> Option<(u64, u64)> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let rss = status
-        .lines()
-        .find(|l| l.starts_with("VmRSS:"))?
-        .split_whitespace()
-        .nth(1)?
-        .parse()
-        .ok()?;
-    let fds = std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count() as u64;
-    Some((rss, fds))
+    Some((crate::procfs::rss_kib(pid)?, crate::procfs::open_fds(pid)?))
 }
 
 /// One resource check of every task.

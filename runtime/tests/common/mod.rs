@@ -37,15 +37,5 @@ pub fn run_args(mode: &str, run: &RunId, rest: &[&str]) -> Vec<String> {
 
 /// True if `pid` exists and is not a zombie.
 pub fn process_running(pid: u32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => {
-            // state is the field after the parenthesised command name
-            let state = stat
-                .rsplit(')')
-                .next()
-                .and_then(|r| r.split_whitespace().next());
-            !matches!(state, Some("Z") | Some("X") | None)
-        }
-        Err(_) => false,
-    }
+    flotilla_runtime::procfs::alive(pid)
 }

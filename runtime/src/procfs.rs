@@ -1,0 +1,165 @@
+//! The one reader of Linux's `/proc` that the launcher, the benchmarks and the tests share:
+//! a process's state, parent and CPU times (`/proc/<pid>/stat`), its arguments
+//! (`cmdline`), resident memory (`status`) and open descriptors (`fd`), the processes of
+//! the machine, and the machine's load and CPU model.
+//!
+//! Every function reads the file once and returns `None` (or an empty list) when the
+//! process is gone or the file cannot be read: a process can end between two reads.
+
+/// The fields of `/proc/<pid>/stat` that Flotilla uses.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Stat {
+    /// The command name (between the parentheses).
+    pub comm: String,
+    /// The state letter (`R`, `S`, `D`, `T`, `Z`, `X`, ...).
+    pub state: char,
+    /// The parent's pid.
+    pub ppid: u32,
+    /// User time (clock ticks).
+    pub utime: u64,
+    /// System time (clock ticks).
+    pub stime: u64,
+    /// User time of the reaped children (clock ticks).
+    pub cutime: u64,
+    /// System time of the reaped children (clock ticks).
+    pub cstime: u64,
+    /// Every field after the command name, as text (field 3 of `proc(5)` is index 0).
+    pub fields: Vec<String>,
+}
+
+impl Stat {
+    /// Whether the process is a zombie (exited, waiting to be reaped) or dead.
+    pub fn is_zombie(&self) -> bool {
+        matches!(self.state, 'Z' | 'X')
+    }
+}
+
+/// `/proc/<pid>/stat`, parsed.
+pub fn stat(pid: u32) -> Option<Stat> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let open = s.find('(')?;
+    let close = s.rfind(')')?;
+    let fields: Vec<String> = s[close + 1..]
+        .split_whitespace()
+        .map(str::to_owned)
+        .collect();
+    let num = |i: usize| fields.get(i).and_then(|v| v.parse::<u64>().ok());
+    Some(Stat {
+        comm: s[open + 1..close].to_owned(),
+        state: fields.first()?.chars().next()?,
+        ppid: num(1)? as u32,
+        utime: num(11)?,
+        stime: num(12)?,
+        cutime: num(13)?,
+        cstime: num(14)?,
+        fields,
+    })
+}
+
+/// Whether `pid` exists and is neither a zombie nor dead.
+pub fn alive(pid: u32) -> bool {
+    stat(pid).is_some_and(|s| !s.is_zombie())
+}
+
+/// Whether `pid` is a zombie (exited, not yet reaped).
+pub fn is_zombie(pid: u32) -> bool {
+    stat(pid).is_some_and(|s| s.is_zombie())
+}
+
+/// The arguments of `pid` (`/proc/<pid>/cmdline`, split at the NULs).
+pub fn args(pid: u32) -> Option<Vec<String>> {
+    let raw = std::fs::read(format!("/proc/{pid}/cmdline")).ok()?;
+    Some(
+        raw.split(|&b| b == 0)
+            .filter(|a| !a.is_empty())
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect(),
+    )
+}
+
+/// The command line of `pid`, its arguments joined by spaces.
+pub fn cmdline(pid: u32) -> Option<String> {
+    args(pid).map(|a| a.join(" "))
+}
+
+/// Resident memory (KiB, `VmRSS` of `/proc/<pid>/status`).
+pub fn rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    status
+        .lines()
+        .find(|l| l.starts_with("VmRSS:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()
+}
+
+/// Open file descriptors of `pid` (entries of `/proc/<pid>/fd`).
+pub fn open_fds(pid: u32) -> Option<u64> {
+    Some(std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count() as u64)
+}
+
+/// Every pid of the machine (the numeric entries of `/proc`).
+pub fn pids() -> Vec<u32> {
+    std::fs::read_dir("/proc")
+        .map(|d| {
+            d.flatten()
+                .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The live children of `parent`.
+pub fn children(parent: u32) -> Vec<u32> {
+    pids()
+        .into_iter()
+        .filter(|&p| stat(p).is_some_and(|s| s.ppid == parent && !s.is_zombie()))
+        .collect()
+}
+
+/// The first field of `/proc/loadavg` (the 1-minute load); NaN if unreadable.
+pub fn load1() -> f64 {
+    loadavg()
+        .split_whitespace()
+        .next()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(f64::NAN)
+}
+
+/// `/proc/loadavg`, trimmed (empty if unreadable).
+pub fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.trim().to_owned())
+        .unwrap_or_default()
+}
+
+/// The CPU's model name (the first `model name` of `/proc/cpuinfo`).
+pub fn cpu_model() -> Option<String> {
+    let s = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    s.lines()
+        .find(|l| l.starts_with("model name"))
+        .and_then(|l| l.split(':').nth(1))
+        .map(|v| v.trim().to_owned())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn this_process_reads_as_itself() {
+        let me = std::process::id();
+        let s = stat(me).expect("our own stat");
+        assert!(alive(me) && !is_zombie(me));
+        assert_eq!(s.ppid, std::os::unix::process::parent_id());
+        assert!(args(me).is_some_and(|a| !a.is_empty()));
+        assert!(rss_kib(me).is_some_and(|k| k > 0));
+        assert!(open_fds(me).is_some_and(|n| n >= 3));
+        assert!(pids().contains(&me));
+        assert!(children(std::os::unix::process::parent_id()).contains(&me));
+        assert!(load1() >= 0.0);
+        // A pid that cannot exist.
+        assert!(stat(u32::MAX).is_none() && !alive(u32::MAX));
+    }
+}
