@@ -16,8 +16,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 
-use crate::transport::TransportError;
-
 /// How often a [`Ticker`] wakes its listener: the longest a futex or semaphore listener
 /// sleeps without a real notification, and so the granularity of their timeouts.
 pub const TICK: Duration = Duration::from_millis(25);
@@ -25,6 +23,16 @@ pub const TICK: Duration = Duration::from_millis(25);
 /// Stack of a ticker thread: half of Rust's default 2 MiB, which `mlockall(MCL_FUTURE)`
 /// would lock in memory. Opening an iceoryx2 node and notifier needs more than 128 KiB.
 const TICKER_STACK: usize = 1024 * 1024;
+
+/// Why a [`Ticker`] could not be started, other than by the error of its `open`; the
+/// transport turns it into its own error (`TransportError::Thread`). The ticker's own
+/// error type keeps it free of the transport, which depends on it.
+#[derive(Debug, thiserror::Error)]
+pub enum TickerError {
+    /// The thread could not be spawned, or ended (panicked) while opening.
+    #[error("cannot start a ticker thread")]
+    Thread(#[source] std::io::Error),
+}
 
 /// A thread that calls a tick function every [`TICK`] until dropped.
 pub struct Ticker {
@@ -42,14 +50,16 @@ impl Ticker {
     /// Starts a thread named `thread_name` that runs `open` once and then the tick function
     /// it returns every [`TICK`]. `open` runs in the new thread, so what the tick needs
     /// (an iceoryx2 port of the single-threaded policy, a mapping) is made and kept there.
-    /// Returns once `open` has succeeded, or with its error.
-    pub fn start<F, T>(thread_name: String, open: F) -> Result<Ticker, TransportError>
+    /// Returns once `open` has succeeded, or with its error (or with a [`TickerError`],
+    /// converted to `E`, when the thread cannot start).
+    pub fn start<F, T, E>(thread_name: String, open: F) -> Result<Ticker, E>
     where
-        F: FnOnce() -> Result<T, TransportError> + Send + 'static,
+        F: FnOnce() -> Result<T, E> + Send + 'static,
         T: FnMut() + 'static,
+        E: From<TickerError> + Send + 'static,
     {
         let stop = Arc::new(AtomicBool::new(false));
-        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), TransportError>>();
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel::<Result<(), E>>();
         let flag = stop.clone();
         let thread = std::thread::Builder::new()
             .name(thread_name)
@@ -78,7 +88,7 @@ impl Ticker {
                     tick();
                 }
             })
-            .map_err(TransportError::Thread)?;
+            .map_err(|e| E::from(TickerError::Thread(e)))?;
         let outcome = ready_rx.recv();
         let ticker = Ticker {
             stop,
@@ -88,9 +98,9 @@ impl Ticker {
             Ok(Ok(())) => Ok(ticker),
             Ok(Err(e)) => Err(e),
             // The thread ended without a word: it panicked while opening.
-            Err(_) => Err(TransportError::Thread(std::io::Error::other(
+            Err(_) => Err(E::from(TickerError::Thread(std::io::Error::other(
                 "the ticker thread ended while opening what it ticks",
-            ))),
+            )))),
         }
     }
 }
@@ -115,7 +125,7 @@ mod tests {
         let n = Arc::new(AtomicU32::new(0));
         let m = n.clone();
         let t = Ticker::start("tick test".into(), move || {
-            Ok(move || {
+            Ok::<_, TickerError>(move || {
                 m.fetch_add(1, Ordering::Relaxed);
             })
         })
@@ -127,8 +137,8 @@ mod tests {
         std::thread::sleep(TICK * 3);
         assert_eq!(n.load(Ordering::Relaxed), ticks, "no tick after drop");
 
-        let e = Ticker::start("tick fail".into(), || -> Result<fn(), TransportError> {
-            Err(TransportError::Thread(std::io::Error::other("cannot open")))
+        let e = Ticker::start("tick fail".into(), || -> Result<fn(), TickerError> {
+            Err(TickerError::Thread(std::io::Error::other("cannot open")))
         })
         .unwrap_err();
         assert!(e.to_string().contains("ticker"), "{e}");
