@@ -160,8 +160,7 @@ fn spot_check(
         a.stall_every,
     )?;
     let c = spot_config(cfg, factor, value, a.stall_every);
-    c.validate("the spot check's configuration")
-        .map_err(|e| anyhow::anyhow!(e.to_string()))?;
+    c.validate("the spot check's configuration")?;
     let base = dir.join("spot").join(format!("{factor}-{value}"));
     std::fs::create_dir_all(&base).with_context(|| format!("cannot create {}", base.display()))?;
     let cfg_path = base.join("config.toml");
@@ -207,24 +206,24 @@ fn spot_check(
             log.display()
         );
     }
-    let rep: serde_json::Value = serde_json::from_slice(
-        &std::fs::read(run.join("report.json")).context("the spot check wrote no report.json")?,
-    )?;
-    let f = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
-    let m = &rep["metrics"];
-    let cycles = f(&rep["cycles_total"]).max(1.0);
+    let rep = crate::report::RunReport::read(&run).context("the spot check's report")?;
+    let m = rep
+        .metrics
+        .as_ref()
+        .context("the spot check's report has no metrics")?;
+    let cycles = rep.cycles_total.max(1) as f64;
     Ok(SpotCheck {
         factor,
         value,
         inprocess,
         run: run.display().to_string(),
-        constraint_ratio: f(&m["constraint_ratio"]),
-        true_constraint_ratio: f(&rep["true_constraint_ratio"]),
-        do_convergence_s: m["do_convergence_s"].as_f64(),
-        hgo_convergence_s: m["hgo_convergence_s"].as_f64(),
-        iae: (f(&m["iae"]["x"]) + f(&m["iae"]["y"]) + f(&m["iae"]["psi"])) / 3.0,
-        miss_share: f(&rep["deadline_misses_total"]) / cycles,
-        failsafe_cycles: rep["failsafe_cycles"].as_u64().unwrap_or(0),
+        constraint_ratio: m.constraint_ratio,
+        true_constraint_ratio: rep.true_constraint_ratio.unwrap_or(f64::NAN),
+        do_convergence_s: m.do_convergence_s,
+        hgo_convergence_s: m.hgo_convergence_s,
+        iae: (m.iae.x + m.iae.y + m.iae.psi) / 3.0,
+        miss_share: rep.deadline_misses_total as f64 / cycles,
+        failsafe_cycles: rep.failsafe_cycles.unwrap_or(0),
     })
 }
 

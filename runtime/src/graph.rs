@@ -12,6 +12,29 @@
 //! instead the newest sample of a tick *before* `t`: nothing at tick 0. The in-process and
 //! lockstep executors follow exactly this schedule; the real-time executor releases each
 //! task at `epoch + phase + k * period` and reads the newest sample there is.
+//!
+//! A graph is checked before anything starts: here a cycle without a delay is refused,
+//! and the same cycle with a delay edge is accepted.
+//!
+//! ```
+//! use flotilla_runtime::block::{PortType, Tick};
+//! use flotilla_runtime::graph::{Edge, Graph, GraphSpec, TaskSpec};
+//!
+//! let task = |name: &str, input: Edge| TaskSpec {
+//!     name: name.into(), kind: name.into(), index: 0, period_ns: 1_000_000, phase_ns: 0,
+//!     deadline_ns: 0, policy: Default::default(), cpu: None, priority: None,
+//!     inputs: vec![input], output: name.into(), drain: false,
+//! };
+//! let ports = vec![(vec![PortType::of::<Tick>()], PortType::of::<Tick>()); 2];
+//! let spec = |back: Edge| GraphSpec {
+//!     tick_ns: 1_000_000,
+//!     tasks: vec![task("a", back), task("b", Edge::on("a"))],
+//! };
+//! let err = Graph::new(spec(Edge::on("b")), &ports).unwrap_err();
+//! assert!(err.to_string().contains("without a delay"), "{err}");
+//! let g = Graph::new(spec(Edge::delayed("b")), &ports).unwrap();
+//! assert_eq!(g.order, vec![0, 1]);
+//! ```
 
 use std::collections::{BTreeMap, BTreeSet};
 

@@ -28,6 +28,32 @@
 //!
 //! The application gets all of it as a [`Launched`] and builds its own report from it;
 //! [`launch`] is the runtime's plain one: [`run`], then `<out>/report.json` ([`Report`]).
+//!
+//! A launch from code, for an [`App`] such as the `Demo` of [`crate::app`] (not run here:
+//! the task processes are this executable again, which must hand the `task` subcommand to
+//! [`app::task_main`], as [`crate::cli::main`] does):
+//!
+//! ```no_run
+//! # use flotilla_runtime::app::{App, BuildEnv, RunOptions};
+//! # use flotilla_runtime::graph::{GraphSpec, TaskSpec};
+//! # use flotilla_runtime::task::AnyTask;
+//! # struct Demo;
+//! # impl App for Demo {
+//! #     type Config = f64;
+//! #     fn graph(_: &f64) -> GraphSpec { unimplemented!() }
+//! #     fn build(_: &f64, _: &TaskSpec, _: &BuildEnv) -> Result<Box<dyn AnyTask>, String> {
+//! #         unimplemented!()
+//! #     }
+//! #     fn run_options(d: &f64) -> RunOptions { RunOptions::new(*d) }
+//! # }
+//! use flotilla_runtime::exec::process::Mode;
+//! use flotilla_runtime::launch::{launch, LaunchOptions};
+//!
+//! let opts = LaunchOptions::current_exe("demo")?;
+//! let report = launch::<Demo>(&2.0, Mode::Lockstep, "runs/demo".as_ref(), &opts)?;
+//! println!("{:?}: digest {:?}", report.outcome, report.output_digest);
+//! # Ok::<(), flotilla_runtime::launch::LaunchError>(())
+//! ```
 
 mod resources;
 mod spawn;

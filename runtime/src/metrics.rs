@@ -128,8 +128,8 @@ pub const CYCLE_BATCH: usize = 256;
 ///
 /// Each of a task's three histograms touches its own cache lines on every record. When
 /// eleven other processes run on the same core between two cycles (a lockstep step), those
-/// lines are cold every time, and recording cost about 2-3 us per step of the paper's
-/// graph. A batch stores the cycle in a small array and adds the whole batch one histogram
+/// lines are cold every time, and recording cost microseconds per step of the paper's
+/// graph (docs/BENCHMARKS.md). A batch stores the cycle in a small array and adds the whole batch one histogram
 /// at a time, with its lines warm. The histograms are behind by fewer than
 /// [`CYCLE_BATCH`] cycles until [`CycleBatch::flush`], which must be called before they
 /// are read; the counters (what a status block reports) are never behind.

@@ -6,6 +6,39 @@
 //! allocates nothing per step; the executor (in-process, lockstep, real time, replay)
 //! decides when it runs and what it reads. The same task value runs unchanged under every
 //! executor, which is why their results can be compared bit for bit.
+//!
+//! A task, stepped by hand with the inputs an executor would give it:
+//!
+//! ```
+//! use flotilla_runtime::block::{PortType, StatusBlock, Tick};
+//! use flotilla_runtime::task::{Clock, Inputs, Slot, StepContext, Task};
+//!
+//! /// Counts how many new status blocks it saw.
+//! #[derive(Default)]
+//! struct Watch(u64);
+//! impl Task for Watch {
+//!     type Output = Tick;
+//!     fn inputs(&self) -> Vec<PortType> { vec![PortType::of::<StatusBlock>()] }
+//!     fn step(&mut self, ctx: &StepContext, inputs: &Inputs<'_>, out: &mut Tick) {
+//!         if inputs.fresh(0) && inputs.get::<StatusBlock>(0).is_some() {
+//!             self.0 += 1;
+//!         }
+//!         out.header.t = ctx.t;
+//!     }
+//! }
+//!
+//! let status = StatusBlock::default();
+//! let mut w = Watch::default();
+//! let mut out = Tick::default();
+//! for (k, fresh) in [true, false, true].into_iter().enumerate() {
+//!     let ctx = StepContext { tick: k as u64, k: k as u64, t: k as f64 * 1e-3,
+//!                             period_s: 1e-3, clock: Clock::Logical };
+//!     let slots = [Slot::new(Some(&status), fresh)];
+//!     w.step(&ctx, &Inputs::new(&slots), &mut out);
+//! }
+//! assert_eq!(w.0, 2);
+//! assert_eq!(out.header.t, 2e-3);
+//! ```
 
 use core::any::{Any, TypeId};
 use core::marker::PhantomData;

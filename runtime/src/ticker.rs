@@ -2,9 +2,9 @@
 //! semaphore listeners of [`crate::transport`].
 //!
 //! A listener of those kinds blocks without a timeout: a timed `futex(FUTEX_WAIT)` arms and
-//! cancels a kernel timer on every wait, which cost about 2 us per lockstep step of the
-//! paper's graph (0.15-0.2 us per wake-up in `flotilla-bench wake-ring`), and iceoryx2's
-//! timed wait on a semaphore polls. A [`Ticker`] thread of the listening process wakes
+//! cancels a kernel timer on every wait, a measurable cost per lockstep step
+//! (docs/BENCHMARKS.md, `flotilla-bench wake-ring`), and iceoryx2's timed wait on a
+//! semaphore polls. A [`Ticker`] thread of the listening process wakes
 //! its listener every [`TICK`] instead, and the listener, finding no notification, reads
 //! the clock and returns once its timeout has passed. The ticker is a normal
 //! (`SCHED_OTHER`) thread: on a core whose real-time tasks hand it on without idling (a

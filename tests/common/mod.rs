@@ -13,10 +13,10 @@ static GRAPH: Mutex<()> = Mutex::new(());
 
 /// One real-time graph test at a time within a test binary: hold the guard while the
 /// graph runs. The machines have 2 CPUs, and the observers and controllers of every graph
-/// share cpu 1. Two graphs at once (the twin-launch test) cost the controllers 1-3 % of
-/// their deadlines; three at once cost them 9-73 %. The controllers then starve, the
-/// plant's fail-safe cuts their vessels' thrust, and the barrier breaks. That was CI's
-/// failure when the barrier and twin-launch tests ran side by side (docs/architecture.md 9).
+/// share cpu 1. Two graphs at once (the twin-launch test) cost the controllers a few of
+/// their deadlines; three at once starve them, the plant's fail-safe cuts their vessels'
+/// thrust, and the barrier breaks. That was CI's failure when the barrier and twin-launch
+/// tests ran side by side (docs/architecture.md 9, with the figures).
 pub fn graph_slot() -> MutexGuard<'static, ()> {
     GRAPH.lock().unwrap_or_else(|e| e.into_inner())
 }
@@ -170,11 +170,10 @@ pub fn paper_toml() -> String {
 }
 
 /// The longest stall of the machine the barrier of the paper's setup is known to ride
-/// out, with margin. Measured with `flotilla-bench freeze` (docs/BENCHMARKS.md, "Freezes"):
-/// all 12 tasks of a scenario-4 launch frozen with SIGSTOP, worst task lateness 320-326
-/// ms: max |z|/bound 0.53; 412-422 ms: 0.60-0.83; 518-529 ms: 1.03-1.20. Longer than
-/// that, the vessels drift under the plant's zero-thrust fail-safe out of their 5-cm
-/// bound before any controller runs again.
+/// out, with margin, from `flotilla-bench freeze` (every task of a scenario-4 launch frozen
+/// with SIGSTOP; the figures are in docs/BENCHMARKS.md, "Freezes"). Longer than that, the
+/// vessels drift under the plant's zero-thrust fail-safe out of their 5-cm bound before
+/// any controller runs again.
 pub const STALL_TOLERANCE_NS: u64 = 300_000_000;
 
 /// The longest any task of a run was late (its worst release jitter; a late start shows

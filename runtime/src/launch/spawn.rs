@@ -84,8 +84,8 @@ pub fn run_spawn_options(run: &RunId) -> SpawnOptions {
 /// (`GLIBC_TUNABLES=glibc.pthread.rseq=0`, appended to any tunables of the launcher's
 /// environment unless they set rseq themselves). Nothing in the runtime uses rseq, and
 /// with it registered the kernel updates every process's rseq area on each return to user
-/// space after a switch: a lockstep step of the paper's graph, 12 switches, measured
-/// 1-4 us (5-8 %) faster without (docs/BENCHMARKS.md).
+/// space after a switch: a lockstep step of the paper's graph (a dozen switches) is
+/// faster without (figures in docs/BENCHMARKS.md).
 pub fn task_spawn_options() -> SpawnOptions {
     let mut o = SpawnOptions::default();
     let current = std::env::var("GLIBC_TUNABLES").unwrap_or_default();
