@@ -4,6 +4,7 @@
 
 pub mod config;
 pub mod exec;
+pub mod harness;
 pub mod launch;
 pub mod paper;
 pub mod plots;

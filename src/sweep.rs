@@ -7,13 +7,14 @@
 //! point.
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use plotters::prelude::*;
 use serde_json::json;
 
 use crate::exec::inprocess::{self, ObserverInput, TimingModel};
+use crate::harness::{LaunchChild, Streams};
 use crate::sim::{write_json, Overrides};
 
 /// Arguments of `flotilla sweep`.
@@ -168,38 +169,19 @@ fn spot_check(
         .with_context(|| format!("cannot write {}", cfg_path.display()))?;
     let run: PathBuf = base.join("run");
     let log = base.join("launch.log");
-    let f =
-        std::fs::File::create(&log).with_context(|| format!("cannot create {}", log.display()))?;
     let exe = std::env::current_exe().context("cannot find the flotilla executable")?;
-    let mut child = std::process::Command::new(exe)
-        .arg("launch")
-        .arg("--config")
-        .arg(&cfg_path)
-        .arg("--out")
-        .arg(&run)
-        .stdout(f.try_clone()?)
-        .stderr(f)
-        .spawn()
-        .context("cannot start the spot check's launch")?;
+    let args = [
+        "launch".as_ref(),
+        "--config".as_ref(),
+        cfg_path.as_os_str(),
+        "--out".as_ref(),
+        run.as_os_str(),
+    ];
     let limit = Duration::from_secs_f64(c.duration + 60.0);
-    let start = Instant::now();
-    let status = loop {
-        if let Some(st) = child.try_wait()? {
-            break st;
-        }
-        if start.elapsed() > limit {
-            // SIGTERM lets the launcher tear its graph down.
-            unsafe {
-                libc::kill(child.id() as i32, libc::SIGTERM);
-            }
-            let _ = child.wait();
-            bail!(
-                "the spot check {factor}={value} did not end within {limit:?} (log: {})",
-                log.display()
-            );
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let status = LaunchChild::start(&exe, &args, Streams::File(log.clone()))?
+        .wait(limit)
+        .with_context(|| format!("the spot check {factor}={value} (log: {})", log.display()))?
+        .status;
     if !status.success() {
         bail!(
             "the spot check {factor}={value} failed ({status}); see {}",

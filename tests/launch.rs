@@ -317,8 +317,16 @@ fn what_a_sigkilled_run_leaves_is_cleaned_by_the_next_launch() {
     let _graph = graph_slot();
     use std::io::BufRead;
     let d = TmpDir::new("sigkill");
-    let mut l = Launch::start(&["launch", "--duration", "30"], &d.path().join("first"));
-    let stderr = l.child.as_mut().unwrap().stderr.take().unwrap();
+    // The one launch not run through the harness: this test reads the launcher's stderr
+    // while it runs and SIGKILLs it, which the harness never does.
+    let mut child = bin()
+        .args(["launch", "--duration", "30", "--out"])
+        .arg(d.path().join("first"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
     let mut line = String::new();
     std::io::BufReader::new(stderr)
         .read_line(&mut line)
@@ -338,7 +346,6 @@ fn what_a_sigkilled_run_leaves_is_cleaned_by_the_next_launch() {
             .count()
     };
     assert!(leftovers() > 0, "the running graph has shared memory");
-    let mut child = l.child.take().unwrap();
     child.kill().unwrap(); // SIGKILL: no cleanup by the launcher
     child.wait().unwrap();
     // Its children stop on their own (parent-death signal) but leave their files.

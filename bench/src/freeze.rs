@@ -5,13 +5,15 @@
 //! measured it), the barrier's max |z|/bound, and the fail-safe's engagements.
 
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use flotilla::harness::{LaunchChild, Streams};
 use flotilla::report::RunReport;
 use serde_json::{json, Value};
+use std::ffi::OsStr;
 
 use crate::graphrun::flotilla_exe;
 
@@ -67,34 +69,23 @@ fn selected(which: &str, name: &str) -> bool {
     }
 }
 
-/// Stops the launcher if the run goes wrong, so that nothing is left behind.
-struct Guard(Option<Child>);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        if let Some(c) = self.0.as_mut() {
-            // SAFETY: a plain signal to our own child.
-            unsafe { libc::kill(c.id() as i32, libc::SIGTERM) };
-            let _ = c.wait();
-        }
-    }
-}
-
 /// One launch with one stall; returns the report and the launcher's exit code.
 fn one(a: &FreezeArgs, stall: Duration, out: &Path) -> Result<(RunReport, Option<i32>)> {
     let exe = flotilla_exe()?;
     let _ = std::fs::remove_dir_all(out);
-    let child = Command::new(&exe)
-        .args(["launch", "--duration", &a.duration.to_string()])
-        .args(["--scenario", &a.scenario.to_string(), "--out"])
-        .arg(out)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .with_context(|| format!("starting {}", exe.display()))?;
-    let mut g = Guard(Some(child));
-    let launcher = g.0.as_ref().expect("set").id();
+    let (duration, scenario) = (a.duration.to_string(), a.scenario.to_string());
+    let args = [
+        "launch".as_ref(),
+        "--duration".as_ref(),
+        OsStr::new(&duration),
+        "--scenario".as_ref(),
+        OsStr::new(&scenario),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ];
+    // Stopped (SIGTERM, then SIGKILL) if the run goes wrong, so that nothing is left.
+    let child = LaunchChild::start(&exe, &args, Streams::Null)?;
+    let launcher = child.pid();
     // All 12 tasks started; their ready files appear within ~0.1-0.3 s and T0 follows.
     let started = Instant::now();
     let tasks = loop {
@@ -125,7 +116,9 @@ fn one(a: &FreezeArgs, stall: Duration, out: &Path) -> Result<(RunReport, Option
         // SAFETY: as above.
         unsafe { libc::kill(p, libc::SIGCONT) };
     }
-    let status = g.0.take().expect("set").wait()?;
+    let status = child
+        .wait(Duration::from_secs_f64(a.duration + 90.0))?
+        .status;
     let r = RunReport::read(out).with_context(|| format!("the launcher ended: {status}"))?;
     Ok((r, status.code()))
 }

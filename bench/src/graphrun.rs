@@ -4,15 +4,14 @@
 //! for leftovers, and watching the machine for other real-time processes meanwhile.
 
 use std::collections::BTreeMap;
-use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use flotilla::config::Config;
+use flotilla::harness::{LaunchChild, Streams};
 use flotilla::report::RunReport;
 use flotilla_runtime::metrics::TaskMetricsWire;
 use flotilla_runtime::procfs;
@@ -267,21 +266,6 @@ pub fn middle_window(processes: usize, duration: f64) -> (Duration, Duration) {
     )
 }
 
-fn read_pipe(p: Option<impl Read + Send + 'static>) -> std::thread::JoinHandle<String> {
-    std::thread::spawn(move || {
-        let mut s = String::new();
-        if let Some(mut p) = p {
-            let _ = p.read_to_string(&mut s);
-        }
-        s
-    })
-}
-
-fn rusage_s(r: &libc::rusage) -> f64 {
-    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
-    t(r.ru_utime) + t(r.ru_stime)
-}
-
 /// Runs `flotilla launch` and reads what it wrote. Fails when the launcher wrote no
 /// report; a launch that ended badly but wrote its report is returned (see `exit_code` and
 /// `outcome()`).
@@ -305,42 +289,19 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
         .chain(args.iter().cloned())
         .collect::<Vec<_>>()
         .join(" ");
-    let started = Instant::now();
-    let mut child = Command::new(&exe)
-        .args(&args)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .with_context(|| format!("starting {command}"))?;
-    let pid = child.id();
-    let out_t = read_pipe(child.stdout.take());
-    let err_t = read_pipe(child.stderr.take());
+    let child = LaunchChild::start(&exe, &args, Streams::Capture)?;
     let tck = clk_tck();
     let mut cpu = CpuUse::default();
-    let mut sent_term = false;
-    let mut status = 0i32;
     let mut win0: Option<(Instant, BTreeMap<String, f64>)> = None;
     let mut steady = SteadyCpu::default();
-    // SAFETY: an all-zero rusage is a valid value.
-    let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
-    loop {
-        // Read the times first: once wait4 reaps the launcher its /proc entry is gone.
+    let ended = child.wait_polling(spec.timeout, |pid, waited| {
+        // The launcher's times while it runs: once it is reaped its /proc entry is gone.
         if let Some(s) = procfs::stat(pid) {
             cpu.launcher_s = (s.utime + s.stime) as f64 / tck;
             cpu.tasks_user_s = s.cutime as f64 / tck;
             cpu.tasks_sys_s = s.cstime as f64 / tck;
             cpu.reads += 1;
         }
-        // SAFETY: pid is our child; status and ru are valid for writes.
-        let r = unsafe { libc::wait4(pid as i32, &mut status, libc::WNOHANG, &mut ru) };
-        if r == pid as i32 {
-            break;
-        }
-        if r < 0 {
-            bail!("wait4 on {command}: {}", std::io::Error::last_os_error());
-        }
-        let waited = started.elapsed();
         if let Some((a, b)) = spec.window {
             if win0.is_none() && waited >= a {
                 win0 = Some((Instant::now(), task_runtimes(pid)));
@@ -359,34 +320,16 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
                 }
             }
         }
-        if waited > spec.timeout && !sent_term {
-            // SAFETY: plain signal to our own child.
-            unsafe { libc::kill(pid as i32, libc::SIGTERM) };
-            sent_term = true;
-        } else if waited > spec.timeout + Duration::from_secs(10) {
-            // SAFETY: as above.
-            unsafe { libc::kill(pid as i32, libc::SIGKILL) };
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let wall_s = started.elapsed().as_secs_f64();
-    cpu.rusage_total_s = rusage_s(&ru);
-    let exit_code = libc::WIFEXITED(status).then(|| libc::WEXITSTATUS(status));
-    let _stdout = out_t.join().unwrap_or_default();
-    let stderr: String = err_t
-        .join()
-        .unwrap_or_default()
+    })?;
+    let wall_s = ended.wall_s;
+    cpu.rusage_total_s = ended.rusage_s;
+    let exit_code = ended.status.code();
+    let stderr: String = ended
+        .stderr
         .lines()
         .filter(|l| !l.trim_start().starts_with("t = ") && !l.trim().is_empty())
         .collect::<Vec<_>>()
         .join("\n");
-    if sent_term {
-        bail!(
-            "{command} did not finish within {:.0} s; stopped it. stderr: {}",
-            spec.timeout.as_secs_f64(),
-            stderr.replace('\n', " | ")
-        );
-    }
     let report = RunReport::read(spec.out).with_context(|| {
         format!(
             "{command} exited with {exit_code:?}; stderr: {}",
@@ -753,7 +696,8 @@ pub fn children_cpu_s() -> f64 {
     if unsafe { libc::getrusage(libc::RUSAGE_CHILDREN, &mut ru) } != 0 {
         return f64::NAN;
     }
-    rusage_s(&ru)
+    let t = |v: libc::timeval| v.tv_sec as f64 + v.tv_usec as f64 * 1e-6;
+    t(ru.ru_utime) + t(ru.ru_stime)
 }
 
 /// ns -> us with one decimal, `-` for none.

@@ -3,11 +3,13 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output};
 use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
+use flotilla::harness::{LaunchChild, Streams};
 pub use flotilla::report::RunReport;
+use std::ffi::OsStr;
 
 static GRAPH: Mutex<()> = Mutex::new(());
 
@@ -46,62 +48,32 @@ impl Drop for TmpDir {
     }
 }
 
-/// A launcher child that is stopped (SIGTERM, then SIGKILL) if the test ends early.
-pub struct Launch {
-    pub child: Option<Child>,
-}
+/// A launcher child (the product's one harness, `flotilla::harness`), stopped (SIGTERM,
+/// then SIGKILL) if the test ends early.
+pub struct Launch(LaunchChild);
 
 impl Launch {
     pub fn start(args: &[&str], out: &Path) -> Self {
-        let child = bin()
-            .args(args)
-            .arg("--out")
-            .arg(out)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        Launch { child: Some(child) }
+        let mut all: Vec<&OsStr> = args.iter().map(OsStr::new).collect();
+        all.push(OsStr::new("--out"));
+        all.push(out.as_os_str());
+        let exe = Path::new(env!("CARGO_BIN_EXE_flotilla"));
+        Launch(LaunchChild::start(exe, &all, Streams::Capture).unwrap())
     }
 
     pub fn pid(&self) -> u32 {
-        self.child.as_ref().unwrap().id()
+        self.0.pid()
     }
 
     /// Waits up to `timeout` for the launcher to end.
-    pub fn wait(mut self, timeout: Duration) -> Output {
-        let mut c = self.child.take().unwrap();
-        let start = Instant::now();
-        while start.elapsed() < timeout {
-            if c.try_wait().unwrap().is_some() {
-                return c.wait_with_output().unwrap();
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = c.kill();
-        let out = c.wait_with_output().unwrap();
-        panic!(
-            "launcher did not end within {timeout:?}: {}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-    }
-}
-
-impl Drop for Launch {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            unsafe {
-                libc::kill(c.id() as i32, libc::SIGTERM);
-            }
-            let start = Instant::now();
-            while start.elapsed() < Duration::from_secs(3) {
-                if let Ok(Some(_)) = c.try_wait() {
-                    return;
-                }
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            let _ = c.kill();
-            let _ = c.wait();
+    pub fn wait(self, timeout: Duration) -> Output {
+        match self.0.wait(timeout) {
+            Ok(e) => Output {
+                status: e.status,
+                stdout: e.stdout.into_bytes(),
+                stderr: e.stderr.into_bytes(),
+            },
+            Err(e) => panic!("{e}"),
         }
     }
 }

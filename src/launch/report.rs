@@ -1,0 +1,284 @@
+//! The paper's `report.json` of a launch ([`RunReport`]): every task's row, the control
+//! figures against the in-process run of the same configuration, the machine, the soak
+//! verdicts.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use flotilla_runtime::app::TaskResult;
+use flotilla_runtime::launch::Launched;
+use flotilla_runtime::metrics::{LatencyRecorder, TaskMetrics};
+use flotilla_runtime::rt::machine_info;
+
+use super::{build_id, Ending, Mode, SoakOptions};
+use crate::config::Config;
+use crate::exec::graph;
+use crate::exec::inprocess;
+use crate::report::{
+    MachineReport, Pct, RunNames, RunReport, TaskReport, TaskRun, TimingVsConvergence,
+    REPORT_VERSION,
+};
+use crate::sim;
+
+/// The paper's `report.json` of a launch: every task's row, the control figures against
+/// the in-process run of the same configuration, the machine, the soak verdicts; printed
+/// too. Returns whether every soak check passed (true without soak).
+pub(super) fn build_report(
+    cfg: &Config,
+    dir: &Path,
+    l: &Launched,
+    soak: Option<&SoakOptions>,
+) -> Result<bool> {
+    let mode = l.mode;
+    let (run, sv, ending) = (&l.run, &l.supervision, &l.ending);
+    let (wall_s, stop_ms, pm_qos) = (l.wall_s, l.teardown_ms, l.cpu_latency_granted);
+    let events = &l.teardown_events;
+    let tasks = graph::instances(cfg, mode);
+    let results: Vec<(String, Option<TaskResult>)> = l
+        .names
+        .iter()
+        .cloned()
+        .zip(l.results.iter().cloned())
+        .collect();
+    let hist_dir = dir.join("histograms");
+    std::fs::create_dir_all(&hist_dir)
+        .with_context(|| format!("cannot create {}", hist_dir.display()))?;
+    let mut task_rows = Vec::new();
+    let mut all_fifo = true;
+    let mut all_affinity = true;
+    let mut all_mlock = true;
+    let mut warnings = Vec::new();
+    let mut errors = Vec::new();
+    let mut total_cycles = 0u64;
+    let mut total_misses = 0u64;
+    for (t, (name, r)) in tasks.iter().zip(&results) {
+        let pid = sv
+            .pids
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|p| p.1)
+            .unwrap_or(0);
+        let Some(r) = r else {
+            errors.push(format!(
+                "{name}: no result (the process died before writing it)"
+            ));
+            task_rows.push(TaskReport {
+                name: name.clone(),
+                pid,
+                run: None,
+                result: Some(serde_json::Value::Null),
+            });
+            continue;
+        };
+        let m = TaskMetrics::from_wire(&r.metrics)?;
+        m.write_hgrm(&hist_dir, name)?;
+        let s = m.summary();
+        let overhead = LatencyRecorder::decode(&r.overhead)
+            .map(|l| l.percentiles())
+            .ok();
+        total_cycles += s.cycles;
+        total_misses += s.deadline_misses;
+        all_fifo &= r.rt.fifo_granted || t.rt.priority.is_none();
+        all_affinity &= r.rt.affinity_granted || t.rt.cpu.is_none();
+        all_mlock &= r.rt.mlockall_granted || !t.rt.mlockall;
+        for w in &r.rt.warnings {
+            warnings.push(format!("{name}: {w}"));
+        }
+        if let Some(e) = &r.error {
+            errors.push(format!("{name}: {e}"));
+        }
+        task_rows.push(TaskReport {
+            name: name.clone(),
+            pid: r.pid,
+            run: Some(TaskRun {
+                cpu: r.cpu,
+                policy: if r.rt.fifo_granted {
+                    "SCHED_FIFO"
+                } else {
+                    "SCHED_OTHER"
+                }
+                .into(),
+                priority: r.priority,
+                miss_policy: r.policy,
+                period_ns: r.period_ns,
+                phase_ns: r.phase_ns,
+                cycles: s.cycles,
+                deadline_misses: s.deadline_misses,
+                skipped: s.skipped,
+                stale_inputs: s.stale_inputs,
+                jitter_ns: (&s.jitter).into(),
+                exec_ns: (&s.exec).into(),
+                response_ns: (&s.response).into(),
+                overhead_ns: overhead.as_ref().map(Pct::from),
+                lost_inputs: r.lost_inputs,
+                ready_s: r.ready_s,
+                restarts: sv.restarts.get(name).copied().unwrap_or(0),
+                resumed: r.resumed,
+                faults: r.faults.clone(),
+                completed: r.completed,
+                error: r.error.clone(),
+                rt: r.rt.clone(),
+            }),
+            result: None,
+        });
+    }
+    let plant_result = results
+        .iter()
+        .find(|(n, _)| n == "plant")
+        .and_then(|(_, r)| r.as_ref());
+    let plant = super::plant_view(&l.names, &l.results)?;
+    let loop_s = plant_result.map(|r| r.loop_s);
+    let (latency, pickup) = match &plant {
+        Some(p) => {
+            p.latency.write_hgrm(&hist_dir.join("latency.hgrm"))?;
+            p.pickup.write_hgrm(&hist_dir.join("pickup.hgrm"))?;
+            (Some(p.latency.percentiles()), Some(p.pickup.percentiles()))
+        }
+        None => (None, None),
+    };
+    let digests: Vec<u64> = results
+        .iter()
+        .map(|(_, r)| r.as_ref().map_or(0, |r| r.digest))
+        .collect();
+    let output_digest = results
+        .iter()
+        .all(|(_, r)| r.is_some())
+        .then(|| flotilla_runtime::block::combine(&digests));
+    // The same configuration at ideal timing, for comparison.
+    let ideal = inprocess::run(cfg, None)?;
+    let rt_fleet = plant.as_ref().map(|p| p.fleet.clone());
+    let until = rt_fleet
+        .as_ref()
+        .map(|f| {
+            f.hgo_convergence_s
+                .unwrap_or(cfg.duration)
+                .max(f.do_convergence_s.unwrap_or(cfg.duration))
+        })
+        .unwrap_or(cfg.duration);
+    let (mut misses_before, mut jitter_before) = (0u64, 0u64);
+    for (_, r) in &results {
+        if let Some(r) = r {
+            let (m, j) = r.timeline.before(until);
+            misses_before += m;
+            jitter_before = jitter_before.max(j);
+        }
+    }
+    let mi = machine_info();
+    let ending_s = match ending {
+        Ending::Completed => "completed".to_string(),
+        Ending::Interrupted => "interrupted (SIGINT/SIGTERM)".to_string(),
+        Ending::Failed(e) => format!("failed: {e}"),
+        Ending::ConstraintViolated => "constraint_violated".to_string(),
+        Ending::NumericFault => "numeric_fault".to_string(),
+    };
+    let child_events: Vec<String> = events
+        .iter()
+        .filter(|e| !e.success())
+        .map(|e| format!("{e:?}"))
+        .collect();
+    let mut report = RunReport {
+        version: REPORT_VERSION,
+        mode: if mode == Mode::Realtime {
+            "realtime"
+        } else {
+            "lockstep"
+        }
+        .into(),
+        outcome: ending_s,
+        verdict: l.verdict.clone(),
+        errors,
+        child_events_at_teardown: child_events,
+        scenario: cfg.scenario,
+        disturbance: sim::disturbance_name(cfg.disturbance.kind).into(),
+        duration_s: cfg.duration,
+        wall_time_s: wall_s,
+        teardown_ms: stop_ms,
+        loop_s,
+        realtime_factor: loop_s.map(|l| cfg.duration / l),
+        inprocess_wall_s: ideal.wall_s,
+        period_ns: graph::period_ns(cfg),
+        processes: tasks.len(),
+        config_hash: cfg.hash(),
+        build_id: build_id(),
+        run: RunNames {
+            prefix: run.prefix.clone(),
+            root: run.root.display().to_string(),
+        },
+        tasks: task_rows,
+        outages: sv.outages.clone(),
+        deadline_misses_total: total_misses,
+        cycles_total: total_cycles,
+        latency_ns: latency.as_ref().map(Pct::from),
+        pickup_ns: pickup.as_ref().map(Pct::from),
+        failsafe_engagements: plant.as_ref().map(|p| p.failsafe_engagements),
+        failsafe_cycles: plant.as_ref().map(|p| p.failsafe_cycles),
+        true_constraint_ratio: plant.as_ref().map(|p| p.true_constraint_ratio),
+        failsafe_constraint_ratio: plant.as_ref().map(|p| p.failsafe_constraint_ratio),
+        commands_refused: plant.as_ref().map(|p| p.commands_refused),
+        commands_from_stale_data: plant.as_ref().map(|p| p.commands_from_stale_data),
+        dropped_trajectory_rows: plant.as_ref().map(|p| p.dropped_rows),
+        metrics: rt_fleet.clone(),
+        vessels: plant.as_ref().map(|p| p.vessels.clone()),
+        timing_vs_convergence: TimingVsConvergence {
+            inprocess: ideal.fleet.clone(),
+            graph: rt_fleet.clone(),
+            observers_converged_by_s: until,
+            deadline_misses_before_convergence: misses_before,
+            worst_jitter_before_convergence_ns: jitter_before,
+        },
+        machine: MachineReport {
+            kernel: mi.kernel.clone(),
+            cpus: mi.cpus,
+            clocksource: mi.clocksource.clone(),
+            preempt_rt: mi.preempt_rt,
+            cpu_dma_latency_granted: pm_qos,
+            sched_fifo_granted: all_fifo,
+            affinity_granted: all_affinity,
+            mlockall_granted: all_mlock,
+            warnings,
+        },
+        lockstep_wake: (mode == Mode::Lockstep).then_some(cfg.graph.lockstep_wake),
+        startup_s: sv.startup_s,
+        output_digest,
+        inprocess_output_digest: ideal.output_digest.clone(),
+        soak: None,
+    };
+    let mut soak_ok = true;
+    if let Some(o) = soak {
+        let (section, ok) = super::soak::soak_checks(
+            o,
+            cfg,
+            ending,
+            &results,
+            &sv.checks,
+            &sv.outages,
+            total_cycles,
+            total_misses,
+            rt_fleet.as_ref(),
+            plant.as_ref().map(|p| p.true_constraint_ratio),
+        );
+        report.soak = Some(section);
+        soak_ok = ok;
+    }
+    sim::write_json(&dir.join("report.json"), &report.to_value())?;
+    super::print::print_report(cfg, mode, &report, dir);
+    if let Some(checks) = report.soak.as_ref().map(|s| &s.checks) {
+        println!(
+            "soak: {}",
+            if soak_ok {
+                "every check passed"
+            } else {
+                "A CHECK FAILED"
+            }
+        );
+        for c in checks {
+            println!(
+                "  [{}] {}: {}",
+                if c.pass { "pass" } else { "FAIL" },
+                c.name,
+                c.detail
+            );
+        }
+    }
+    Ok(soak_ok)
+}
