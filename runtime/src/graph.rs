@@ -3,6 +3,10 @@
 //! ([`Graph`]): start order, the rate schedule, what a lockstep task waits for and whom it
 //! wakes, and lockstep priorities. Nothing here is written per application.
 //!
+//! The file stays whole (about 900 lines outside its tests): the description, its checks
+//! and what is derived from it are one concept, the [`Graph`] value, whose derivations
+//! (order, waits, acks, priorities) rely on the invariants its checks establish.
+//!
 //! # Rate semantics
 //!
 //! Every task's period is an integer multiple of the base tick. A task is released at
