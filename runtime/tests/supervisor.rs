@@ -37,7 +37,7 @@ fn reaps_a_child_killed_with_sigkill() {
     assert_eq!(sup.running(), 0);
     assert!(!process_running(pid));
     // Reaped: not even a zombie is left.
-    assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists());
+    assert!(flotilla_runtime::procfs::stat(pid).is_none());
     assert!(sup.poll().is_empty(), "each end is reported once");
 }
 
@@ -122,10 +122,7 @@ fn terminate_all_escalates_and_leaves_no_process() {
     assert_eq!(line.trim(), "stopped", "the stop handler saw SIGTERM");
     assert_eq!(sup.running(), 0);
     for pid in pids {
-        assert!(
-            !std::path::Path::new(&format!("/proc/{pid}")).exists(),
-            "{pid} left"
-        );
+        assert!(flotilla_runtime::procfs::stat(pid).is_none(), "{pid} left");
     }
     // The grandchild was in its parent's group and got the signal too. It is re-parented
     // to init, which may reap it a little later: wait for it to stop running.
@@ -175,7 +172,7 @@ fn drop_kills_and_reaps() {
         pid = sup.pids()[0].1;
         assert!(process_running(pid));
     }
-    assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists());
+    assert!(flotilla_runtime::procfs::stat(pid).is_none());
 }
 
 #[test]

@@ -42,19 +42,13 @@ fn leftovers(pid: u32) -> Vec<PathBuf> {
 
 /// Processes whose command line mentions `dir` (the task processes of a launch into it).
 fn processes_in(dir: &Path) -> Vec<u32> {
+    use flotilla_runtime::procfs;
     let needle = dir.display().to_string();
-    let mut pids = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
-            if String::from_utf8_lossy(&cmd).contains(&needle) && pid != std::process::id() {
-                pids.push(pid);
-            }
-        }
-    }
-    pids
+    procfs::pids()
+        .into_iter()
+        .filter(|&pid| pid != std::process::id())
+        .filter(|&pid| procfs::cmdline(pid).is_some_and(|c| c.contains(&needle)))
+        .collect()
 }
 
 /// Runs `servo args...`, then checks that it left nothing behind.
