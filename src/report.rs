@@ -301,12 +301,22 @@ pub struct Growth {
     pub fds_last: u64,
 }
 
+/// The most a report or summary may hold (a soak of a day keeps a resource check a
+/// minute: well below this).
+const MAX_REPORT_BYTES: u64 = 64 << 20;
+
+/// A report file's bytes, refusing a larger one than [`MAX_REPORT_BYTES`] (the runtime's
+/// bounded reader, as for configurations and task results).
+fn read(path: &Path) -> Result<Vec<u8>> {
+    flotilla_runtime::app::read_at_most(path, MAX_REPORT_BYTES)
+        .with_context(|| format!("cannot read {}", path.display()))
+}
+
 impl RunReport {
     /// Reads `<dir>/report.json`; refuses another format version.
     pub fn read(dir: &Path) -> Result<RunReport> {
         let path = dir.join(flotilla_runtime::launch::REPORT_FILE);
-        let bytes =
-            std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        let bytes = read(&path)?;
         let r: RunReport = serde_json::from_slice(&bytes)
             .with_context(|| format!("{} is not a run report", path.display()))?;
         anyhow::ensure!(
@@ -371,8 +381,7 @@ impl Summary {
     /// Reads `<dir>/summary.json`.
     pub fn read(dir: &Path) -> Result<Summary> {
         let path = dir.join("summary.json");
-        let bytes =
-            std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        let bytes = read(&path)?;
         serde_json::from_slice(&bytes)
             .with_context(|| format!("{} is not a run summary", path.display()))
     }

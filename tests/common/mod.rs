@@ -88,14 +88,6 @@ pub fn report(out: &Path) -> RunReport {
     RunReport::read(out).unwrap_or_else(|e| panic!("{e:#}"))
 }
 
-/// `report.json` as raw JSON: for the placeholder and the compact report of a failed
-/// launch, which are not full reports.
-#[allow(dead_code)]
-pub fn report_json(out: &Path) -> serde_json::Value {
-    let text = std::fs::read(out.join("report.json")).expect("report.json written");
-    serde_json::from_slice(&text).unwrap()
-}
-
 pub fn pid_alive(pid: u32) -> bool {
     // Zombies of our own children do not count: the launcher reaps its children.
     flotilla_runtime::procfs::alive(pid)
