@@ -80,14 +80,15 @@ impl Message for CommandBlock {
     fn digest(&self, d: &mut flotilla_runtime::block::Digest) {
         d.header(&self.header);
         d.value(&self.vessel);
-        d.value(&[
-            self.tau,
-            self.eta_d,
-            self.z,
-            self.lo,
-            self.hi,
-            self.theta_norm,
-        ]);
+        // `tau` to `theta_norm`: six consecutive [f64; 3] fields (repr(C), no padding
+        // between them, checked below), fed in place as one piece.
+        const TAU: usize = core::mem::offset_of!(CommandBlock, tau);
+        const _: () = assert!(core::mem::offset_of!(CommandBlock, theta_norm) == TAU + 5 * 24);
+        // SAFETY: the 18 f64s from `tau` on lie inside `self` (the assertion above).
+        let six: &[f64] = unsafe {
+            core::slice::from_raw_parts((self as *const Self as *const u8).add(TAU).cast(), 18)
+        };
+        d.slice(six);
     }
 }
 

@@ -419,7 +419,7 @@ pub fn transport_options(graph: &Graph, o: &RunOptions, mode: Mode) -> Transport
                 };
                 graph.consumers(p).len() - drains
                     + waiters
-                    + graph.acks.iter().filter(|a| a.contains(&p)).count()
+                    + graph.acks().iter().filter(|a| a.contains(&p)).count()
             })
             .max()
             .unwrap_or(0);

@@ -74,41 +74,40 @@ impl Drop for Blocks {
     }
 }
 
-/// One input edge of a task: its producer, whether it is plain (not a delay edge), and
-/// the newest sequence number of it that the task has seen.
+/// One input edge of a task: its producer, whether it is plain (not a delay edge), the
+/// newest sequence number of it that the task has seen, and the slot that reads the
+/// producer's block (`full`, handed to the step from the producer's first publication on).
 #[derive(Clone, Copy)]
 struct EdgeState {
     producer: usize,
     plain: bool,
     seen: u64,
+    full: Slot<'static>,
 }
 
-/// One task's inputs: its edges, and per edge the slot that reads the producer's block
-/// (`full`) and the slot the step gets (`slots`: filled or cleared before each step).
+/// One task's inputs: its edges, and per edge the slot the step gets (`slots`: absent
+/// until the producer's first publication, then the producer's block, with its
+/// freshness set before each step).
 struct Wiring {
     edges: Vec<EdgeState>,
-    full: Vec<Slot<'static>>,
     slots: Vec<Slot<'static>>,
 }
 
 impl Wiring {
     fn of(graph: &Graph, i: usize, blocks: &Blocks) -> Wiring {
         let v = &graph.inputs[i];
-        let full: Vec<Slot<'static>> = v.iter().map(|e| blocks.slot(e.producer)).collect();
-        let mut slots = full.clone();
+        let edges: Vec<EdgeState> = v
+            .iter()
+            .map(|e| EdgeState {
+                producer: e.producer,
+                plain: !e.delay,
+                seen: u64::MAX,
+                full: blocks.slot(e.producer),
+            })
+            .collect();
+        let mut slots: Vec<Slot<'static>> = edges.iter().map(|e| e.full).collect();
         slots.iter_mut().for_each(Slot::clear);
-        Wiring {
-            edges: v
-                .iter()
-                .map(|e| EdgeState {
-                    producer: e.producer,
-                    plain: !e.delay,
-                    seen: u64::MAX,
-                })
-                .collect(),
-            full,
-            slots,
-        }
+        Wiring { edges, slots }
     }
 
     /// Refreshes the slots from the producers' publication counts (`pubs[p]`: how many
@@ -117,18 +116,19 @@ impl Wiring {
     #[inline]
     fn refresh(&mut self, pubs: &[u64]) -> (bool, bool) {
         let (mut any, mut absent) = (false, false);
-        for ((e, full), slot) in self.edges.iter_mut().zip(&self.full).zip(&mut self.slots) {
+        for (e, slot) in self.edges.iter_mut().zip(&mut self.slots) {
             // u64::MAX while the producer has published nothing.
             let seq = pubs[e.producer].wrapping_sub(1);
             let fresh = seq != e.seen;
-            e.seen = seq;
-            any |= fresh;
-            if seq == u64::MAX {
-                absent |= e.plain;
-                slot.clear();
-            } else {
-                *slot = *full;
+            if fresh {
+                if e.seen == u64::MAX {
+                    // The first publication: from now on the slot reads the block.
+                    *slot = e.full;
+                }
+                e.seen = seq;
             }
+            any |= fresh;
+            absent |= e.plain & (seq == u64::MAX);
             slot.set_fresh(fresh);
         }
         (any, absent)

@@ -3,6 +3,7 @@
 //! derive.
 
 use std::collections::{BTreeMap, BTreeSet};
+use std::sync::OnceLock;
 
 use super::{Graph, GraphError, GraphSpec, Input};
 use crate::block::PortType;
@@ -150,10 +151,9 @@ impl Graph {
             inputs,
             period_ticks,
             order: Vec::new(),
-            acks: Vec::new(),
+            acks: OnceLock::new(),
         };
         g.order = g.topological()?;
-        g.acks = g.derive_acks();
         Ok(g)
     }
 

@@ -49,7 +49,7 @@ impl Graph {
                 v.push(p);
             }
         }
-        for &a in &self.acks[c] {
+        for &a in &self.acks()[c] {
             if !v.contains(&a) {
                 v.push(a);
             }

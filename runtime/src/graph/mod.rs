@@ -45,6 +45,8 @@ mod error;
 mod lockstep;
 mod spec;
 
+use std::sync::OnceLock;
+
 pub use error::GraphError;
 pub use spec::{Edge, GraphSpec, TaskSpec};
 
@@ -74,13 +76,20 @@ pub struct Graph {
     /// producers before consumers of plain edges, consumers before producers of delay
     /// edges.
     pub order: Vec<usize>,
-    /// Per task (lockstep): the tasks whose progress it must see before it overwrites its
-    /// output, because they read its previous sample and nothing else makes it wait for
-    /// them (derived, see [`Graph::acks`]).
-    pub acks: Vec<Vec<usize>>,
+    /// Per task (lockstep), derived on first use: see [`Graph::acks`]. Only the lockstep
+    /// executor needs them, so the in-process and real-time executors never pay for the
+    /// derivation.
+    pub(super) acks: OnceLock<Vec<Vec<usize>>>,
 }
 
 impl Graph {
+    /// Per task (lockstep): the tasks whose progress it must see before it overwrites its
+    /// output, because they read its previous sample and nothing else makes it wait for
+    /// them. Derived from the edges on the first call.
+    pub fn acks(&self) -> &[Vec<usize>] {
+        self.acks.get_or_init(|| self.derive_acks())
+    }
+
     /// The base tick in seconds.
     pub fn tick_s(&self) -> f64 {
         self.spec.tick_ns as f64 * 1e-9
@@ -212,8 +221,8 @@ mod tests {
         assert_eq!(names(&g.wakers(4)), ["controller"]);
         // Only the plant must wait for the recorder before overwriting its block; the
         // others are covered by the plant's wait.
-        assert_eq!(names(&g.acks[0]), ["recorder"]);
-        assert!(g.acks[1..].iter().all(|a| a.is_empty()), "{:?}", g.acks);
+        assert_eq!(names(&g.acks()[0]), ["recorder"]);
+        assert!(g.acks()[1..].iter().all(|a| a.is_empty()), "{:?}", g.acks());
         assert_eq!(names(&g.wakers(0)), ["controller", "recorder"]);
         let p = g.lockstep_priorities(80);
         assert_eq!(p, vec![76, 80, 79, 78, 77]);
@@ -229,7 +238,7 @@ mod tests {
             v.iter().map(|&i| g.spec.tasks[i].name.as_str()).collect()
         };
         // Nobody waits for it tick by tick, nobody wakes it, it keeps SCHED_OTHER.
-        assert!(g.acks.iter().all(|a| a.is_empty()), "{:?}", g.acks);
+        assert!(g.acks().iter().all(|a| a.is_empty()), "{:?}", g.acks());
         assert!(g.wakers(4).is_empty());
         assert_eq!(names(&g.wakers(0)), ["controller"]);
         assert_eq!(g.lockstep_priorities(80), vec![77, 80, 79, 78, 0]);

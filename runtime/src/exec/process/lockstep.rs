@@ -94,7 +94,7 @@ pub(super) fn lockstep<T: Task>(
     }
     // Acks: the consumers we must not overrun, by their outputs' headers.
     let mut acks: Vec<(usize, Box<dyn ErasedSubscriber>)> = Vec::new();
-    for &c in &g.acks[me] {
+    for &c in &g.acks()[me] {
         let t = env.output_types[c];
         acks.push((c, (t.open)(tr, &g.spec.tasks[c].output)?));
     }
