@@ -175,6 +175,37 @@ struct Faulty {
     spare: Vec<Box<dyn Any + Send>>,
 }
 
+/// Steps a task under its timing faults (stall, transport delay, drop); returns whether
+/// its output block `mine` is to be published. Out of line: the plain path stays small.
+#[cold]
+#[inline(never)]
+fn step_faulty(
+    f: &mut Faulty,
+    task: &mut dyn AnyTask,
+    ctx: &StepContext,
+    inputs: &Inputs<'_>,
+    mine: &mut (dyn Any + Send),
+    steps: &mut u64,
+) -> bool {
+    let d = f.inj.decide();
+    if d.stalled {
+        return false;
+    }
+    task.step_any(ctx, inputs, &mut *f.work);
+    *steps += 1;
+    let mut slot = f.spare.pop().expect("preallocated");
+    task.copy_any(&*f.work, &mut *slot);
+    f.queue.push_back(slot);
+    if f.queue.len() > f.inj.transport_delay() {
+        let out = f.queue.pop_front().expect("non-empty");
+        task.copy_any(&*out, mine);
+        f.spare.push(out);
+        !d.dropped
+    } else {
+        false
+    }
+}
+
 /// Runs `tasks` (in graph order: `tasks[i]` is the graph's task i) for `ticks` base
 /// ticks, with the timing faults of `inject` (the first model that names a task applies
 /// to it).
@@ -245,26 +276,7 @@ pub fn run(
                     steps[i] += 1;
                     true
                 }
-                Some(f) => {
-                    let d = f.inj.decide();
-                    if d.stalled {
-                        false
-                    } else {
-                        task.step_any(&ctx, &inputs, &mut *f.work);
-                        steps[i] += 1;
-                        let mut slot = f.spare.pop().expect("preallocated");
-                        task.copy_any(&*f.work, &mut *slot);
-                        f.queue.push_back(slot);
-                        if f.queue.len() > f.inj.transport_delay() {
-                            let out = f.queue.pop_front().expect("non-empty");
-                            task.copy_any(&*out, &mut *mine);
-                            f.spare.push(out);
-                            !d.dropped
-                        } else {
-                            false
-                        }
-                    }
-                }
+                Some(f) => step_faulty(f, &mut **task, &ctx, &inputs, mine, &mut steps[i]),
             };
             if publish {
                 task.stamp_digest_any(&mut *mine, pubs[i], tick, i as u32, &mut digests[i]);

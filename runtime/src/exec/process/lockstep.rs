@@ -116,6 +116,8 @@ pub(super) fn lockstep<T: Task>(
     let mut tick = 0u64;
     let mut k = 0u64;
     let mut prev_want: Vec<Option<u64>> = vec![None; ports.subs.len()];
+    // Per drain task: how far behind us it may be (half its ring), fixed for the run.
+    let lags: Vec<u64> = drains.iter().map(|(c, _)| g.drain_lag(me, *c)).collect();
     let r = (|| -> Result<(), ProcessError> {
         while tick < env.ticks {
             for j in 0..ports.subs.len() {
@@ -143,8 +145,8 @@ pub(super) fn lockstep<T: Task>(
                     }
                     // A drain task must have taken all but half a ring of our samples
                     // (and be there at all: its rings exist once it has published).
-                    for (c, s) in drains.iter_mut() {
-                        let w = tick.saturating_sub(g.drain_lag(me, *c));
+                    for ((_, s), lag) in drains.iter_mut().zip(&lags) {
+                        let w = tick.saturating_sub(*lag);
                         if !at_least(&mut **s, w)? {
                             return Ok(false);
                         }
