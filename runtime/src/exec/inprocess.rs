@@ -74,83 +74,104 @@ impl Drop for Blocks {
     }
 }
 
-/// One input edge of a task: its producer, whether it is plain (not a delay edge), the
-/// newest sequence number of it that the task has seen, and the slot that reads the
-/// producer's block (`full`, handed to the step from the producer's first publication on).
+/// One input edge of a task, as the loop checks it at every release: its producer,
+/// whether it is plain (not a delay edge), and the newest sequence number of it that the
+/// task has seen. Kept small (16 bytes): the tasks' own data evicts the loop's between
+/// ticks, so every line it touches is a likely cache miss.
 #[derive(Clone, Copy)]
 struct EdgeState {
-    producer: usize,
-    plain: bool,
     seen: u64,
-    full: Slot<'static>,
+    producer: u32,
+    plain: bool,
 }
 
-/// One task's inputs: its edges, and per edge the slot the step gets (`slots`: absent
-/// until the producer's first publication, then the producer's block, with its
-/// freshness set before each step).
+/// Every task's inputs, the tasks' edges one after the other in graph order (task `i`'s
+/// at `range[i]`): the edge states, the slots the steps get (absent until the producer's
+/// first publication, then the producer's block, freshness set before each step), and
+/// the slots that read the producers' blocks (`full`, used once per edge).
 struct Wiring {
     edges: Vec<EdgeState>,
     slots: Vec<Slot<'static>>,
+    full: Vec<Slot<'static>>,
+    range: Vec<(usize, usize)>,
 }
 
 impl Wiring {
-    fn of(graph: &Graph, i: usize, blocks: &Blocks) -> Wiring {
-        let v = &graph.inputs[i];
-        let edges: Vec<EdgeState> = v
-            .iter()
-            .map(|e| EdgeState {
-                producer: e.producer,
-                plain: !e.delay,
-                seen: u64::MAX,
-                full: blocks.slot(e.producer),
-            })
-            .collect();
-        let mut slots: Vec<Slot<'static>> = edges.iter().map(|e| e.full).collect();
-        slots.iter_mut().for_each(Slot::clear);
-        Wiring { edges, slots }
+    fn of(graph: &Graph, blocks: &Blocks) -> Wiring {
+        let mut w = Wiring {
+            edges: Vec::new(),
+            slots: Vec::new(),
+            full: Vec::new(),
+            range: vec![(0, 0); graph.len()],
+        };
+        for &i in &graph.order {
+            let start = w.edges.len();
+            for e in &graph.inputs[i] {
+                w.edges.push(EdgeState {
+                    seen: u64::MAX,
+                    producer: e.producer as u32,
+                    plain: !e.delay,
+                });
+                let full = blocks.slot(e.producer);
+                let mut absent = full;
+                absent.clear();
+                w.full.push(full);
+                w.slots.push(absent);
+            }
+            w.range[i] = (start, w.edges.len());
+        }
+        w
     }
 
-    /// Refreshes the slots from the producers' publication counts (`pubs[p]`: how many
-    /// blocks producer `p` has published). Returns (any input is new, some plain input
-    /// has no sample yet).
+    /// Refreshes task `i`'s slots from the producers' publication counts (`pubs[p]`: how
+    /// many blocks producer `p` has published). Returns (any input is new, some plain
+    /// input has no sample yet).
     #[inline]
-    fn refresh(&mut self, pubs: &[u64]) -> (bool, bool) {
+    fn refresh(&mut self, i: usize, pubs: &[u64]) -> (bool, bool) {
+        let (lo, hi) = self.range[i];
         let (mut any, mut absent) = (false, false);
-        for (e, slot) in self.edges.iter_mut().zip(&mut self.slots) {
+        for j in lo..hi {
+            let e = &mut self.edges[j];
             // u64::MAX while the producer has published nothing.
-            let seq = pubs[e.producer].wrapping_sub(1);
+            let seq = pubs[e.producer as usize].wrapping_sub(1);
             let fresh = seq != e.seen;
             if fresh {
                 if e.seen == u64::MAX {
                     // The first publication: from now on the slot reads the block.
-                    *slot = e.full;
+                    self.slots[j] = self.full[j];
                 }
                 e.seen = seq;
             }
             any |= fresh;
             absent |= e.plain & (seq == u64::MAX);
-            slot.set_fresh(fresh);
+            self.slots[j].set_fresh(fresh);
         }
         (any, absent)
     }
+
+    /// Task `i`'s inputs for its step.
+    #[inline]
+    fn inputs(&self, i: usize) -> Inputs<'_> {
+        let (lo, hi) = self.range[i];
+        Inputs::new(&self.slots[lo..hi])
+    }
 }
 
-/// A task as the loop holds it, in graph order: its index, release counters (not a
-/// division per task and tick) and inputs.
+/// A task as the loop holds it, in graph order: its index and release counters (not a
+/// division per task and tick).
 struct Node {
-    i: usize,
-    drain: bool,
-    period: u64,
-    period_s: f64,
     /// The next release tick.
     next: u64,
     /// The next release index.
     k: u64,
-    wiring: Wiring,
+    period: u64,
+    period_s: f64,
+    i: usize,
+    drain: bool,
 }
 
 impl Node {
-    fn all(graph: &Graph, blocks: &Blocks) -> Vec<Node> {
+    fn all(graph: &Graph) -> Vec<Node> {
         graph
             .order
             .iter()
@@ -161,7 +182,6 @@ impl Node {
                 period_s: graph.spec.tasks[i].period_ns as f64 * 1e-9,
                 next: 0,
                 k: 0,
-                wiring: Wiring::of(graph, i, blocks),
             })
             .collect()
     }
@@ -219,7 +239,8 @@ pub fn run(
     assert_eq!(tasks.len(), n, "one task per graph task");
     let tick_s = graph.tick_s();
     let blocks = Blocks::new(tasks);
-    let mut nodes = Node::all(graph, &blocks);
+    let mut nodes = Node::all(graph);
+    let mut wiring = Wiring::of(graph, &blocks);
     let mut pubs = vec![0u64; n];
     let mut digests: Vec<Digest> = (0..n).map(|_| Digest::new()).collect();
     let mut steps = vec![0u64; n];
@@ -248,7 +269,7 @@ pub fn run(
             if !node.drain && node.next != tick {
                 continue;
             }
-            let (any, absent) = node.wiring.refresh(&pubs);
+            let (any, absent) = wiring.refresh(node.i, &pubs);
             if node.drain && !any {
                 continue;
             }
@@ -268,7 +289,7 @@ pub fn run(
             let i = node.i;
             // SAFETY: one task steps at a time, and its slots do not point at its block.
             let mine = unsafe { blocks.mine(i) };
-            let inputs = Inputs::new(&node.wiring.slots);
+            let inputs = wiring.inputs(i);
             let task = &mut tasks[i];
             let publish = match faulty[i].as_mut() {
                 None => {
@@ -309,7 +330,7 @@ pub fn measure_step_ns(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], ticks: u64
     let n = graph.len();
     let mut times: Vec<Vec<u64>> = vec![Vec::with_capacity(ticks as usize); n];
     let blocks = Blocks::new(tasks);
-    let mut wiring: Vec<Wiring> = (0..n).map(|i| Wiring::of(graph, i, &blocks)).collect();
+    let mut wiring = Wiring::of(graph, &blocks);
     let mut pubs = vec![0u64; n];
     let tick_s = graph.tick_s();
     for tick in 0..ticks {
@@ -324,12 +345,11 @@ pub fn measure_step_ns(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], ticks: u64
                 period_s: graph.spec.tasks[i].period_ns as f64 * 1e-9,
                 clock: Clock::Logical,
             };
-            let w = &mut wiring[i];
-            w.refresh(&pubs);
+            wiring.refresh(i, &pubs);
             // SAFETY: as in `run`.
             let mine = unsafe { blocks.mine(i) };
             let t0 = Instant::now();
-            tasks[i].step_any(&ctx, &Inputs::new(&w.slots), &mut *mine);
+            tasks[i].step_any(&ctx, &wiring.inputs(i), &mut *mine);
             times[i].push(t0.elapsed().as_nanos() as u64);
             pubs[i] += 1;
         }
