@@ -14,3 +14,4 @@ pub mod report;
 pub mod report_md;
 pub mod sim;
 pub mod sweep;
+pub mod uncertainty;

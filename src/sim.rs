@@ -355,9 +355,12 @@ pub fn compare(o: &Overrides) -> Result<()> {
         }
         tables.push(json!({"table": table, "disturbance": disturbance_name(kind), "rows": rows}));
     }
+    // The model-uncertainty ablation (docs/paper-interpretation.md section 14).
+    let uncertainty = crate::uncertainty::ablation_table(&base, &crate::uncertainty::LEVELS)?;
+    crate::uncertainty::print_table(&uncertainty);
     write_json(
         &dir.join("compare.json"),
-        &json!({"config_hash": base.hash(), "tables": tables}),
+        &json!({"config_hash": base.hash(), "tables": tables, "uncertainty": uncertainty}),
     )?;
     println!("\nwrote {}/compare.json", dir.display());
     Ok(())

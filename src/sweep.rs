@@ -42,6 +42,15 @@ pub struct SweepArgs {
     /// Mean time between stalls of one controller (s).
     #[arg(long, default_value_t = 1.0)]
     pub stall_every: f64,
+    /// Relative model errors: the true plant's mass and damping are (1 + error) x the
+    /// nominal `[vessel]` the controllers and observers are given (`none`: no such axis).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "-0.5,-0.3,-0.1,0,0.1,0.3,0.5",
+        value_parser = parse_uncertainty
+    )]
+    pub uncertainties: Vec<Option<f64>>,
     /// Points checked in real time as `factor=value` (drop, delay, stall), or `none`:
     /// each launches the process graph with that timing injected into every controller.
     #[arg(
@@ -50,6 +59,24 @@ pub struct SweepArgs {
         default_value = "drop=0.4,delay=24,stall=200"
     )]
     pub spot_checks: Vec<String>,
+}
+
+/// A relative model error of `--uncertainties` (`none`: no point), in (-1, 99].
+fn parse_uncertainty(s: &str) -> Result<Option<f64>, String> {
+    if s.trim() == "none" {
+        return Ok(None);
+    }
+    let x: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number (a relative model error, e.g. 0.3)"))?;
+    if x.is_finite() && x > -1.0 && x <= 99.0 {
+        Ok(Some(x))
+    } else {
+        Err(format!(
+            "`{s}`: a relative model error must lie in (-1, 99] (the true plant (1 + error) x nominal)"
+        ))
+    }
 }
 
 /// A point of the sweep run in real time beside its in-process value.
@@ -212,7 +239,7 @@ fn spot_check(
 /// One point of the sweep, averaged over seeds.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Point {
-    /// `drop`, `delay` or `stall`.
+    /// `drop`, `delay`, `stall` or `uncertainty` (a relative model error, [`crate::uncertainty`]).
     pub factor: &'static str,
     /// The factor's value (probability, steps).
     pub value: f64,
@@ -330,6 +357,8 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
             a.stall_every,
         )?);
     }
+    let levels: Vec<f64> = a.uncertainties.iter().flatten().copied().collect();
+    points.extend(crate::uncertainty::sweep_points(&cfg, &levels)?);
     let opt = |x: Option<f64>| {
         x.map(|v| format!("{v:.3}"))
             .unwrap_or_else(|| "never".into())
@@ -368,6 +397,7 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
         ("delay", ObserverInput::Applied),
         ("delay", ObserverInput::Computed),
         ("stall", ObserverInput::Applied),
+        ("uncertainty", ObserverInput::Applied),
     ] {
         let pts: Vec<&Point> = points
             .iter()

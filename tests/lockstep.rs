@@ -326,3 +326,28 @@ fn a_one_step_lockstep_run_is_refused_and_two_steps_equal_in_process() {
     );
     trajectories_equal(&["--duration", "0.002"], "two-steps");
 }
+
+/// The process graph's plant integrates the true vessels of `[plant]` (a lockstep run
+/// equals the in-process one of the same file, and differs from the nominal run).
+#[test]
+fn lockstep_integrates_the_true_plant_as_in_process() {
+    let d = TmpDir::new("plant-cfg");
+    let cfg = paper_with(
+        d.path(),
+        "plant",
+        "[plant]\nmass_scale = 1.3\n[[plant.vessels]]\nindex = 2\ndamping_scale = 0.6\n",
+    );
+    let r = trajectories_equal(
+        &["--config", cfg.to_str().unwrap(), "--duration", "2"],
+        "plant",
+    );
+    let nominal = TmpDir::new("plant-nominal");
+    let out = bin()
+        .args(["sim", "--duration", "2", "--record-every", "1", "--out"])
+        .arg(nominal.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let sim = flotilla::report::Summary::read(nominal.path()).unwrap();
+    assert_ne!(r.output_digest.as_deref(), Some(sim.output_digest.as_str()));
+}

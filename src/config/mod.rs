@@ -12,6 +12,7 @@ mod faults;
 mod fleet;
 mod graph;
 mod limits;
+mod plant;
 mod read;
 mod validate;
 mod validate_graph;
@@ -25,6 +26,7 @@ use flotilla_tasks::params::{
     VesselParams, VesselSetup,
 };
 use flotilla_tasks::roles::Setup;
+pub use flotilla_tasks::truth::{Ablation, PlantParams, PlantVessel};
 use serde::{Deserialize, Serialize};
 
 pub use error::ConfigError;
@@ -92,6 +94,14 @@ pub struct Config {
     /// Timing injection (real-time executor).
     #[serde(default)]
     pub inject: InjectConfig,
+    /// The true vessels the plant integrates, as factors on the nominal `[vessel]`
+    /// (absent: the true vessel is the nominal one; not written then, so the hash of an
+    /// existing configuration is unchanged).
+    #[serde(default, skip_serializing_if = "PlantParams::is_nominal")]
+    pub plant: PlantParams,
+    /// Parts of the control law switched off for a study (absent: every part on).
+    #[serde(default, skip_serializing_if = "Ablation::is_full")]
+    pub ablation: Ablation,
     /// In-process studies only (never in a file): graph variants and timing faults.
     #[serde(skip)]
     pub study: Study,
@@ -209,6 +219,8 @@ impl Config {
             observer: self.observer.clone(),
             stale_after: self.graph.stale_after as u64,
             failsafe_zero: self.graph.failsafe == FailSafe::Zero,
+            plant: self.plant.clone(),
+            ablation: self.ablation,
         }
     }
 

@@ -17,6 +17,7 @@ pub mod rbf;
 pub mod reference;
 pub mod roles;
 pub mod sea;
+pub mod truth;
 pub mod tsmdo;
 pub mod vessel;
 

@@ -94,11 +94,11 @@ pub fn rk4_step_with(
     }
 }
 
-/// N vessels sharing one model and one disturbance field.
+/// N vessels under one disturbance field, each with its own (true) model.
 #[derive(Debug, Clone)]
 pub struct Plant {
-    /// The vessel model.
-    pub model: VesselModel,
+    /// The true model of each vessel (`[plant]` on `[vessel]`, [`crate::truth`]).
+    pub models: Vec<VesselModel>,
     /// The disturbance acting on every vessel.
     pub disturbance: Disturbance,
     /// State of each vessel.
@@ -111,10 +111,21 @@ pub struct Plant {
 }
 
 impl Plant {
-    /// A plant at t = 0 with the given initial poses and zero velocity.
+    /// A plant at t = 0 with the given initial poses and zero velocity, every vessel of
+    /// the same model.
     pub fn new(model: VesselModel, disturbance: Disturbance, initial: &[[f64; 3]]) -> Self {
+        Self::with_models(vec![model; initial.len()], disturbance, initial)
+    }
+
+    /// A plant at t = 0 whose vessel i has model `models[i]` (one per initial pose).
+    pub fn with_models(
+        models: Vec<VesselModel>,
+        disturbance: Disturbance,
+        initial: &[[f64; 3]],
+    ) -> Self {
+        assert_eq!(models.len(), initial.len(), "one model per vessel");
         Self {
-            model,
+            models,
             disturbance,
             states: initial
                 .iter()
@@ -156,7 +167,7 @@ impl Plant {
                 self.disturbance_at(t + 0.5 * h),
                 self.disturbance_at(t + h),
             ];
-            self.states[i] = rk4_step_with(&self.model, &d, &self.states[i], tau, h);
+            self.states[i] = rk4_step_with(&self.models[i], &d, &self.states[i], tau, h);
         }
     }
 
@@ -172,8 +183,8 @@ impl Plant {
             self.disturbance_at(t0 + 0.5 * h),
             self.disturbance_at(t1),
         ];
-        for (s, tau) in self.states.iter_mut().zip(taus) {
-            *s = rk4_step_with(&self.model, &d, s, tau, h);
+        for ((s, tau), m) in self.states.iter_mut().zip(taus).zip(&self.models) {
+            *s = rk4_step_with(m, &d, s, tau, h);
         }
         self.t = t1;
     }

@@ -54,6 +54,10 @@ pub struct Setup {
     pub stale_after: u64,
     /// Real time: the fail-safe holds zero thrust (else the last command).
     pub failsafe_zero: bool,
+    /// The true vessels the plant integrates (`vessel` is the nominal model).
+    pub plant: crate::truth::PlantParams,
+    /// Parts of the control law switched off for a study.
+    pub ablation: crate::truth::Ablation,
 }
 
 impl Setup {
@@ -119,11 +123,11 @@ impl PlantTask {
     /// The plant at t = 0.
     pub fn new(s: &Setup) -> Self {
         let initial: Vec<[f64; 3]> = s.vessels.iter().map(|v| v.initial).collect();
-        let plant = Plant::new(
-            VesselModel::new(&s.vessel),
-            Disturbance::new(&s.disturbance),
-            &initial,
-        );
+        // The true vessels (`[plant]`), not the nominal model the others are given.
+        let models = (0..initial.len())
+            .map(|i| VesselModel::new(&s.plant.true_vessel(&s.vessel, i)))
+            .collect();
+        let plant = Plant::with_models(models, Disturbance::new(&s.disturbance), &initial);
         Self {
             taus: vec![V3::zeros(); initial.len()],
             applied: vec![V3::zeros(); initial.len()],
@@ -357,6 +361,8 @@ pub struct ControllerTask {
     leader: Leader,
     offset: [f64; 2],
     ctrl: Controller,
+    /// Eq 46 uses the observer's estimate (`[ablation]`; else 0).
+    use_do: bool,
     seq: u64,
 }
 
@@ -436,11 +442,12 @@ impl ControllerTask {
             leader: Leader::new(&s.reference),
             offset: s.vessels[i].offset,
             ctrl: Controller::new(
-                &s.controller,
+                &s.ablation.controller(&s.controller),
                 s.features,
                 &s.bounds,
                 VesselModel::new(&s.vessel),
             ),
+            use_do: s.ablation.disturbance_observer,
             seq: 0,
         }
     }
@@ -466,9 +473,12 @@ impl ControllerTask {
         let r = self.leader.desired(t, &self.offset);
         let eta = v3(&sensor.vessels[i].eta);
         let nu_hat = v3(&sensor.vessels[i].nu_hat);
-        let o = self
-            .ctrl
-            .step(t, &eta, &nu_hat, &v3(&dist.tau_d_hat), &r, dt);
+        let tau_d_hat = if self.use_do {
+            v3(&dist.tau_d_hat)
+        } else {
+            V3::zeros()
+        };
+        let o = self.ctrl.step(t, &eta, &nu_hat, &tau_d_hat, &r, dt);
         out.header.seq = self.seq;
         out.header.step = sensor.header.step;
         out.header.t = t;
