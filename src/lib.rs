@@ -2,6 +2,7 @@
 //! `flotilla-tasks` (in-process here; the process-graph executors on `flotilla-runtime`),
 //! recording and reports. The `flotilla` binary is a thin command line over this library.
 
+pub mod budget;
 pub mod config;
 pub mod exec;
 pub mod harness;

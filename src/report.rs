@@ -110,6 +110,10 @@ pub struct RunReport {
     /// `flotilla soak` only: its checks.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub soak: Option<SoakReport>,
+    /// The measured timing against what the control tolerates ([`crate::budget`]);
+    /// `None` with `budget.search = false` or without the plant's result.
+    #[serde(default)]
+    pub margins: Option<crate::budget::Margins>,
 }
 
 /// The run's iceoryx2 prefix and root folder (both removed at teardown).
@@ -547,6 +551,34 @@ mod tests {
                 misses_per_million: Some(0.0),
                 lost_inputs: 0,
             }),
+            margins: Some(margins()),
+        }
+    }
+
+    fn margins() -> crate::budget::Margins {
+        let m = crate::budget::Margin {
+            measured: 0.001,
+            tolerated: 0.3,
+            margin: 300.0,
+            at_least: false,
+        };
+        crate::budget::Margins {
+            tolerances: crate::budget::Tolerances {
+                stall_onsets: vec![crate::budget::StallTolerance {
+                    onset_s: 5.0,
+                    tolerated_s: 0.3,
+                    broke_at_s: Some(0.31),
+                }],
+                stall_s: 0.3,
+                delay_s: 0.006,
+                drop_prob: 0.4,
+                runs: 40,
+                search_cpu_s: 2.0,
+            },
+            stall: m.clone(),
+            lateness: m.clone(),
+            misses: m,
+            min_margin: 2.0,
         }
     }
 

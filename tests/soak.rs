@@ -10,10 +10,15 @@ use common::*;
 fn a_short_soak_checks_every_property_and_passes() {
     let _graph = graph_slot();
     let d = TmpDir::new("soak");
-    // The miss-rate limit is lifted: a shared test machine decides misses, not the code.
+    // The miss-rate limit and the timing margins' factor are lifted: a shared test
+    // machine decides misses and jitter, not the code.
+    let cfg = paper_with(d.path(), "soak", "[budget]\nmin_margin = 0.0\n");
+    let run = d.path().join("run");
     let out = launch(
         &[
             "soak",
+            "--config",
+            cfg.to_str().unwrap(),
             "--duration",
             "5",
             "--check-every",
@@ -21,7 +26,7 @@ fn a_short_soak_checks_every_property_and_passes() {
             "--max-miss-ppm",
             "1000000",
         ],
-        d.path(),
+        &run,
         Duration::from_secs(60),
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -30,7 +35,7 @@ fn a_short_soak_checks_every_property_and_passes() {
         "{stdout}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let r = report(d.path());
+    let r = report(&run);
     let soak = r.soak.as_ref().expect("a soak section");
     let checks = &soak.checks;
     let names: Vec<&str> = checks.iter().map(|c| c.name.as_str()).collect();
@@ -42,7 +47,8 @@ fn a_short_soak_checks_every_property_and_passes() {
             "the recorder kept every sample",
             "no sample lost beyond misses and stale inputs",
             "barrier constraint held",
-            "deadline-miss rate"
+            "deadline-miss rate",
+            "timing margins"
         ]
     );
     assert!(checks.iter().all(|c| c.pass), "{checks:?}");
@@ -100,5 +106,79 @@ fn a_failed_soak_check_exits_1_and_names_it() {
         .unwrap();
     assert!(!barrier.pass);
     assert_eq!(r.soak_passed(), Some(false));
+    assert_clean(&r);
+}
+
+/// The timing budget: the report holds finite margins of the measured timing against the
+/// control's tolerances, and a factor above them fails the soak, naming the check.
+#[test]
+fn a_margin_below_the_configured_factor_fails_the_soak() {
+    let _graph = graph_slot();
+    let d = TmpDir::new("soak-margin");
+    // No real run keeps a margin of 1e9 (the longest tolerance is 60 s against a cycle).
+    let cfg = paper_with(
+        d.path(),
+        "margin",
+        "[budget]\nmin_margin = 1e9\nstall_onsets_s = [0.1, 1.0]\n",
+    );
+    let run = d.path().join("run");
+    let out = launch(
+        &[
+            "soak",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--duration",
+            "2",
+            "--check-every",
+            "1",
+            "--max-miss-ppm",
+            "1000000",
+        ],
+        &run,
+        Duration::from_secs(90),
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("[FAIL] timing margins"), "{stdout}");
+    assert!(stdout.contains("below budget.min_margin"), "{stdout}");
+    let r = report(&run);
+    let m = r.margins.as_ref().expect("margins");
+    for x in [&m.stall, &m.lateness, &m.misses] {
+        assert!(x.margin.is_finite() && x.margin >= 0.0, "{m:?}");
+        assert!(x.measured.is_finite() && x.tolerated.is_finite(), "{m:?}");
+    }
+    // The stall tolerance is the least over the onsets searched, each a real bracket.
+    let t = &m.tolerances;
+    assert_eq!(t.stall_onsets.len(), 2);
+    let least = t
+        .stall_onsets
+        .iter()
+        .map(|o| o.tolerated_s)
+        .fold(f64::INFINITY, f64::min);
+    assert_eq!(t.stall_s, least);
+    assert!(t.stall_s > 0.0 && t.runs > 0, "{t:?}");
+    for o in &t.stall_onsets {
+        if let Some(b) = o.broke_at_s {
+            assert!(b > o.tolerated_s, "{o:?}");
+        }
+    }
+    // At least one vessel-cycle: a gap between fresh commands is never shorter.
+    assert!(m.stall.measured >= 0.001 - 1e-12);
+    let soak = r.soak.as_ref().unwrap();
+    let c = soak
+        .checks
+        .iter()
+        .find(|c| c.name == "timing margins")
+        .unwrap();
+    assert!(!c.pass);
+    assert_eq!(r.soak_passed(), Some(false));
+    assert!(std::fs::read_to_string(run.join("report.md"))
+        .unwrap()
+        .contains("## Timing margins"));
     assert_clean(&r);
 }

@@ -7,6 +7,7 @@
 //! derive from it (steps, the roles' setup, the hash). The sections, the value checks and
 //! their limits live in the submodules and are re-exported here.
 
+mod budget;
 mod error;
 mod faults;
 mod fleet;
@@ -29,6 +30,7 @@ use flotilla_tasks::roles::Setup;
 pub use flotilla_tasks::truth::{Ablation, PlantParams, PlantVessel};
 use serde::{Deserialize, Serialize};
 
+pub use budget::BudgetParams;
 pub use error::ConfigError;
 pub use faults::{FaultConfig, InjectConfig};
 pub use graph::{FailSafe, GraphConfig, GraphTasks, LockstepWake, TaskTiming};
@@ -102,6 +104,10 @@ pub struct Config {
     /// Parts of the control law switched off for a study (absent: every part on).
     #[serde(default, skip_serializing_if = "Ablation::is_full")]
     pub ablation: Ablation,
+    /// The timing budget: how a launch's timing is held against what the control
+    /// tolerates (`report.json` `margins`), and the factor `flotilla soak` requires.
+    #[serde(default, skip_serializing_if = "BudgetParams::is_default")]
+    pub budget: BudgetParams,
     /// In-process studies only (never in a file): graph variants and timing faults.
     #[serde(skip)]
     pub study: Study,
@@ -118,6 +124,9 @@ pub struct Study {
     pub observer_computed: bool,
     /// Timing faults of the study.
     pub inject: Vec<flotilla_runtime::exec::inject::Injection>,
+    /// The logical plant applies the real-time fail-safe (`graph.stale_after`,
+    /// `graph.failsafe`) to a vessel whose commands stop (the timing budget's stalls).
+    pub failsafe: bool,
 }
 
 fn d_scenario() -> u8 {
@@ -221,6 +230,7 @@ impl Config {
             failsafe_zero: self.graph.failsafe == FailSafe::Zero,
             plant: self.plant.clone(),
             ablation: self.ablation,
+            logical_failsafe: self.study.failsafe,
         }
     }
 

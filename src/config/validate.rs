@@ -374,6 +374,7 @@ impl Config {
         pos("metrics.hgo_tolerance", self.metrics.hgo_tolerance)?;
         pos("metrics.do_tolerance", self.metrics.do_tolerance)?;
         self.validate_plant(name)?;
+        self.validate_budget(name)?;
         self.validate_graph(name)
     }
 }

@@ -100,6 +100,7 @@ impl TimingModel {
             links: true,
             observer_computed: self.observer_input == ObserverInput::Computed,
             inject: vec![links, stalls],
+            failsafe: false,
         }
     }
 }

@@ -235,6 +235,7 @@ struct PlantView {
     commands_refused: u64,
     true_constraint_ratio: f64,
     failsafe_constraint_ratio: f64,
+    longest_stale_cycles: u64,
 }
 
 /// The plant's, controllers' and recorder's results as one view; `None` when the plant or
@@ -285,6 +286,7 @@ fn plant_view(names: &[String], results: &[Option<TaskResult>]) -> Result<Option
             pr.true_constraint_ratio
         },
         failsafe_constraint_ratio: pr.failsafe_constraint_ratio,
+        longest_stale_cycles: pr.longest_stale_cycles,
     }))
 }
 

@@ -148,6 +148,15 @@ pub(super) fn print_report(cfg: &Config, mode: Mode, r: &RunReport, dir: &Path) 
         tv.deadline_misses_before_convergence,
         us(tv.worst_jitter_before_convergence_ns)
     );
+    if let Some(m) = &r.margins {
+        println!(
+            "timing margins (tolerances searched in-process: {} runs, {:.1} s):",
+            m.tolerances.runs, m.tolerances.search_cpu_s
+        );
+        for l in m.lines() {
+            println!("  {l}");
+        }
+    }
     for e in &r.errors {
         println!("error: {e}");
     }

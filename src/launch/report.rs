@@ -163,6 +163,31 @@ pub(super) fn build_report(
             jitter_before = jitter_before.max(j);
         }
     }
+    // The timing budget: the control's tolerances, searched in-process after the run
+    // (no CPU taken from the loop), against what this run measured.
+    let margins = match (&plant, cfg.budget.search) {
+        (Some(p), true) => {
+            let t = crate::budget::tolerances(cfg)?;
+            // The control path's tasks: the recorder's lateness delays no command.
+            let worst_jitter_ns = task_rows
+                .iter()
+                .filter(|t| t.name != "recorder")
+                .filter_map(|t| t.run.as_ref().map(|r| r.jitter_ns.max))
+                .max()
+                .unwrap_or(0);
+            Some(crate::budget::margins(
+                cfg,
+                t,
+                crate::budget::Measured {
+                    longest_stale_cycles: p.longest_stale_cycles,
+                    worst_jitter_ns,
+                    misses: total_misses,
+                    cycles: total_cycles,
+                },
+            ))
+        }
+        _ => None,
+    };
     let mi = machine_info();
     let ending_s = match ending {
         Ending::Completed => "completed".to_string(),
@@ -242,6 +267,7 @@ pub(super) fn build_report(
         output_digest,
         inprocess_output_digest: ideal.output_digest.clone(),
         soak: None,
+        margins,
     };
     let mut soak_ok = true;
     if let Some(o) = soak {
@@ -257,6 +283,7 @@ pub(super) fn build_report(
             rt_fleet.as_ref(),
             plant.as_ref().map(|p| p.true_constraint_ratio),
         );
+        let (section, ok) = super::soak::margin_check(cfg, report.margins.as_ref(), section, ok);
         report.soak = Some(section);
         soak_ok = ok;
     }

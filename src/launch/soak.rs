@@ -179,3 +179,47 @@ pub(super) fn soak_checks(
         pass,
     )
 }
+
+/// The soak's timing-budget check: every margin of `report.json` `margins` at least
+/// `budget.min_margin` (docs/report-format.md, "Timing margins"). Appended to `section`.
+pub(super) fn margin_check(
+    cfg: &Config,
+    margins: Option<&crate::budget::Margins>,
+    mut section: SoakReport,
+    pass: bool,
+) -> (SoakReport, bool) {
+    let min = cfg.budget.min_margin;
+    let (ok, detail) = match margins {
+        Some(m) => {
+            let below = m.below();
+            let lines = m.lines().join("; ");
+            if below.is_empty() {
+                (true, format!("every margin at least {min}x: {lines}"))
+            } else {
+                (
+                    false,
+                    format!(
+                        "the {} margin{} below budget.min_margin = {min}x: {lines}",
+                        below.join(" and "),
+                        if below.len() > 1 { "s are" } else { " is" }
+                    ),
+                )
+            }
+        }
+        None if min == 0.0 => (true, "no margins computed, none required".into()),
+        None => (
+            !cfg.budget.search,
+            if cfg.budget.search {
+                "no margins: the plant or the recorder left no result".into()
+            } else {
+                "not checked: budget.search = false".into()
+            },
+        ),
+    };
+    section.checks.push(SoakCheck {
+        name: "timing margins".into(),
+        pass: ok,
+        detail,
+    });
+    (section, pass && ok)
+}

@@ -58,6 +58,9 @@ pub struct Setup {
     pub plant: crate::truth::PlantParams,
     /// Parts of the control law switched off for a study.
     pub ablation: crate::truth::Ablation,
+    /// Logical time too: the plant's fail-safe after `stale_after` steps without a fresh
+    /// command (a study of stalls; real time always has it).
+    pub logical_failsafe: bool,
 }
 
 impl Setup {
@@ -519,6 +522,10 @@ pub struct PlantReport {
     /// Commands refused: addressed to another vessel, non-finite, or beyond `tau_max`.
     #[serde(default)]
     pub commands_refused: u64,
+    /// The longest run of plant cycles in which a vessel got no fresh command, after its
+    /// first (the worst stall the vessels saw; 0: a fresh command every cycle).
+    #[serde(default)]
+    pub longest_stale_cycles: u64,
 }
 
 /// The plant as a task: one delay-edge input per vessel (its command). At logical time
@@ -532,6 +539,8 @@ pub struct PlantProcess {
     leader: Leader,
     bounds: crate::controller::Bounds,
     report: PlantReport,
+    /// Per vessel: cycles since its last fresh command (`u64::MAX` before its first).
+    stale_run: Vec<u64>,
 }
 
 impl PlantProcess {
@@ -544,6 +553,7 @@ impl PlantProcess {
             bounds: crate::controller::Bounds::new(&s.bounds),
             setup: s.clone(),
             report: PlantReport::default(),
+            stale_run: vec![u64::MAX; s.n()],
         }
     }
 
@@ -569,6 +579,26 @@ impl PlantProcess {
         }
         ok
     }
+
+    /// Counts vessel `i`'s cycles without a fresh command; in logical time with
+    /// `logical_failsafe`, applies the fail-safe of `graph.failsafe` once they exceed
+    /// `stale_after` (zero thrust, or the last command held).
+    fn stale(&mut self, i: usize, fresh: bool, logical: bool) {
+        let run = &mut self.stale_run[i];
+        if fresh {
+            *run = 0;
+        } else if *run != u64::MAX {
+            *run += 1;
+            self.report.longest_stale_cycles = self.report.longest_stale_cycles.max(*run);
+            if logical && self.setup.logical_failsafe && *run > self.setup.stale_after {
+                self.report.failsafe_engagements += (*run == self.setup.stale_after + 1) as u64;
+                self.report.failsafe_cycles += 1;
+                if self.setup.failsafe_zero {
+                    self.task.set_command(i, &[0.0; 3]);
+                }
+            }
+        }
+    }
 }
 
 impl Task for PlantProcess {
@@ -590,6 +620,7 @@ impl Task for PlantProcess {
                                 self.task.set_command(i, &c.tau);
                             }
                         }
+                        self.stale(i, inputs.fresh(i), true);
                     }
                     self.task.advance_logical(ctx.k - 1, h);
                 }
@@ -610,11 +641,11 @@ impl Task for PlantProcess {
                     let ts = c.map_or(0.0, |c| {
                         ctx.since_epoch_s(c.header.sample_ns).unwrap_or(0.0)
                     });
-                    if let crate::sea::Arrival::Stale { engaged } =
-                        self.sea.vessel(&mut self.task, i, ctx.k, c, tc, ts)
-                    {
+                    let a = self.sea.vessel(&mut self.task, i, ctx.k, c, tc, ts);
+                    if let crate::sea::Arrival::Stale { engaged } = a {
                         self.report.failsafe_engagements += engaged as u64;
                     }
+                    self.stale(i, matches!(a, crate::sea::Arrival::Fresh { .. }), false);
                 }
                 self.sea.end(&mut self.task, ctx.k, out);
                 // The constraint as the sea sees it: true pose against the desired one.

@@ -23,6 +23,11 @@ pub struct Injection {
     pub stall_prob: f64,
     /// Releases a stall lasts.
     pub stall_cycles: u32,
+    /// A stall of `stall_cycles` beginning at this release of the task (0 = its first),
+    /// deterministic, besides those of `stall_prob` (`None`: none). The timing budget's
+    /// search places stalls with it at chosen onsets.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stall_at: Option<u64>,
     /// Seed of the random choices.
     pub seed: u64,
 }
@@ -37,6 +42,7 @@ impl Default for Injection {
             transport_delay_cycles: 0,
             stall_prob: 0.0,
             stall_cycles: 0,
+            stall_at: None,
             seed: 1,
         }
     }
@@ -60,7 +66,8 @@ impl Injection {
             && (self.delay_prob > 0.0
                 || self.drop_prob > 0.0
                 || self.transport_delay_cycles > 0
-                || self.stall_prob > 0.0)
+                || self.stall_prob > 0.0
+                || (self.stall_at.is_some() && self.stall_cycles > 0))
     }
 
     /// The random stream of task `index` (each task its own, reproducible).
@@ -112,6 +119,8 @@ pub struct Injector {
     rng: SplitMix64,
     stalled_left: u32,
     realtime: bool,
+    /// Releases decided so far (the index of the next one).
+    released: u64,
     /// Releases that were stalled or whose output was dropped.
     pub hits: u64,
 }
@@ -124,6 +133,7 @@ impl Injector {
             model: model.clone(),
             stalled_left: 0,
             realtime,
+            released: 0,
             hits: 0,
         }
     }
@@ -137,10 +147,15 @@ impl Injector {
     #[inline]
     pub fn decide(&mut self) -> Decision {
         let mut d = Decision::default();
+        let release = self.released;
+        self.released += 1;
+        let scheduled = self.model.stall_at == Some(release) && self.model.stall_cycles > 0;
         if self.stalled_left > 0 {
             self.stalled_left -= 1;
             d.stalled = true;
-        } else if self.model.stall_prob > 0.0 && self.rng.unit() < self.model.stall_prob {
+        } else if scheduled
+            || (self.model.stall_prob > 0.0 && self.rng.unit() < self.model.stall_prob)
+        {
             if self.realtime {
                 d.freeze_cycles = self.model.stall_cycles;
             } else {
@@ -176,5 +191,25 @@ mod tests {
         assert!(!m(&["controller"]).applies_to("controllers.1"));
         assert!(!m(&["controller"]).applies_to("observer.1"));
         assert!(!m(&[]).applies_to("controller.0"));
+    }
+
+    #[test]
+    fn a_scheduled_stall_begins_at_its_release_and_lasts_its_cycles() {
+        let m = Injection {
+            tasks: vec!["controller".into()],
+            stall_cycles: 3,
+            stall_at: Some(2),
+            ..Injection::default()
+        };
+        assert!(m.is_active());
+        let mut inj = Injector::new(&m, 0, false);
+        let stalled: Vec<bool> = (0..8).map(|_| inj.decide().stalled).collect();
+        assert_eq!(
+            stalled,
+            [false, false, true, true, true, false, false, false]
+        );
+        let mut rt = Injector::new(&m, 0, true);
+        let freeze: Vec<u32> = (0..4).map(|_| rt.decide().freeze_cycles).collect();
+        assert_eq!(freeze, [0, 0, 3, 0]);
     }
 }

@@ -1,0 +1,377 @@
+//! The timing budget derived from the control: how long a stall, how late a command and
+//! how many missing commands the barrier of *this* configuration rides out, found by a
+//! small in-process search, and a launch's measured timing held against it as margins
+//! (`report.json` `margins`, docs/report-format.md "Timing margins").
+//!
+//! Why a search and not a table: the tolerances depend on every gain, bound, disturbance
+//! and the fail-safe of the configuration, so a table measured once for the paper's
+//! setup would silently be wrong for any other. The search runs after the real-time run
+//! (when the report is written, beside the in-process oracle run it already makes), so
+//! it takes no CPU from the loop; it runs tens of short in-process runs, its CPU time is
+//! in the report (`search_cpu_s`).
+//!
+//! The models, each the in-process executor's of `flotilla sweep`:
+//! - **stall**: every controller stops for L steps from onset t0, and the plant applies
+//!   the real-time fail-safe (`graph.stale_after`, `graph.failsafe`) as it would in real
+//!   time. The tolerance is the largest L the barrier holds through, bisected, and the
+//!   minimum over the onsets `budget.stall_onsets_s` (start-up transient against steady
+//!   state). Held against: the longest run of plant cycles a vessel got no fresh command.
+//! - **lateness**: a constant extra command delay of D steps from t = 0. Held against:
+//!   the worst release jitter of any task (a task that late delays its output by that
+//!   much).
+//! - **misses**: independent dropped commands of probability p (seed 1). Held against:
+//!   the share of all task cycles that missed their deadline.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use flotilla_runtime::exec::inject::Injection;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{Config, Study};
+use crate::exec::inprocess::{self, TimingModel};
+
+/// The largest stall the barrier held at one onset.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StallTolerance {
+    /// When the stall began (s).
+    pub onset_s: f64,
+    /// The longest stall held (s).
+    pub tolerated_s: f64,
+    /// The shortest stall tried that broke the barrier (s; `None`: none up to
+    /// `budget.max_stall_s`).
+    pub broke_at_s: Option<f64>,
+}
+
+/// What the control tolerates, from the in-process search.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Tolerances {
+    /// Per onset.
+    pub stall_onsets: Vec<StallTolerance>,
+    /// The stall tolerance: the minimum over the onsets (s).
+    pub stall_s: f64,
+    /// The longest constant extra command delay held (s).
+    pub delay_s: f64,
+    /// The largest probability of a dropped command held.
+    pub drop_prob: f64,
+    /// In-process runs made.
+    pub runs: u64,
+    /// CPU (here: wall) time the search took (s).
+    pub search_cpu_s: f64,
+}
+
+/// One measured figure against its tolerance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Margin {
+    /// What the launch measured (s, or a share of cycles for misses).
+    pub measured: f64,
+    /// What the control tolerates (same unit).
+    pub tolerated: f64,
+    /// `tolerated / measured`.
+    pub margin: f64,
+    /// The margin is a lower bound: the search found no break up to its cap, or the
+    /// measured figure is below its resolution (no miss at all: one miss assumed).
+    pub at_least: bool,
+}
+
+/// `report.json` `margins`: the launch's timing against the control's tolerances.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Margins {
+    /// The tolerances found.
+    pub tolerances: Tolerances,
+    /// The longest time a vessel went without a fresh command, against the stall
+    /// tolerance.
+    pub stall: Margin,
+    /// The worst release jitter of any task, against the delay tolerance.
+    pub lateness: Margin,
+    /// The deadline-miss share of all cycles, against the drop tolerance.
+    pub misses: Margin,
+    /// `budget.min_margin`: the smallest margin `flotilla soak` accepts.
+    pub min_margin: f64,
+}
+
+impl Margins {
+    /// The margins below `min_margin`, by name.
+    pub fn below(&self) -> Vec<&'static str> {
+        [
+            ("stall", &self.stall),
+            ("lateness", &self.lateness),
+            ("misses", &self.misses),
+        ]
+        .into_iter()
+        .filter(|(_, m)| m.margin.is_nan() || m.margin < self.min_margin)
+        .map(|(n, _)| n)
+        .collect()
+    }
+
+    /// One line per margin, as printed and in report.md.
+    pub fn lines(&self) -> Vec<String> {
+        let t = &self.tolerances;
+        let ms = |s: f64| format!("{:.1} ms", s * 1e3);
+        let x = |m: &Margin| {
+            format!(
+                "margin {}{:.1}x",
+                if m.at_least { ">= " } else { "" },
+                m.margin
+            )
+        };
+        let worst_onset = t
+            .stall_onsets
+            .iter()
+            .min_by(|a, b| a.tolerated_s.total_cmp(&b.tolerated_s))
+            .map_or(f64::NAN, |o| o.onset_s);
+        vec![
+            format!(
+                "worst stall {} without a fresh command, the barrier tolerates about {} (least at onset {} s): {}",
+                ms(self.stall.measured),
+                ms(self.stall.tolerated),
+                worst_onset,
+                x(&self.stall)
+            ),
+            format!(
+                "worst lateness {}, the barrier tolerates a constant command delay of about {}: {}",
+                ms(self.lateness.measured),
+                ms(self.lateness.tolerated),
+                x(&self.lateness)
+            ),
+            format!(
+                "miss rate {:.2e}, the barrier tolerates about {:.2} of the commands dropped: {}",
+                self.misses.measured,
+                self.misses.tolerated,
+                x(&self.misses)
+            ),
+        ]
+    }
+}
+
+/// Whether the barrier held (and the state stayed finite) in one in-process run.
+fn holds(cfg: &Config, tm: &TimingModel, runs: &mut u64) -> Result<bool> {
+    *runs += 1;
+    let (r, _) = inprocess::run_with(cfg, None, tm)?;
+    Ok(r.fleet.constraint_ratio < 1.0 && r.fleet.nonfinite_state_samples == 0)
+}
+
+/// `cfg` shortened to `duration` (at least one step).
+fn shortened(cfg: &Config, duration: f64) -> Config {
+    let mut c = cfg.clone();
+    c.duration = duration.min(cfg.duration).max(cfg.step);
+    c
+}
+
+/// The largest integer in `[lo, cap]` for which `ok` holds, given `ok(lo)`: doubling from
+/// `start`, then bisecting to within 5 % (at least one step). Returns (largest held,
+/// smallest broken).
+fn search(
+    lo: u64,
+    start: u64,
+    cap: u64,
+    mut ok: impl FnMut(u64) -> Result<bool>,
+) -> Result<(u64, Option<u64>)> {
+    let (mut lo, mut hi) = (lo, None);
+    let mut x = start.max(lo + 1).min(cap);
+    loop {
+        if ok(x)? {
+            lo = x;
+            if x >= cap {
+                break;
+            }
+            x = (x * 2).min(cap);
+        } else {
+            hi = Some(x);
+            break;
+        }
+    }
+    if let Some(mut h) = hi {
+        while h - lo > (lo / 20).max(1) {
+            let mid = lo + (h - lo) / 2;
+            if ok(mid)? {
+                lo = mid;
+            } else {
+                h = mid;
+            }
+        }
+        hi = Some(h);
+    }
+    Ok((lo, hi))
+}
+
+/// The control's tolerances for `cfg`, searched in-process.
+pub fn tolerances(cfg: &Config) -> Result<Tolerances> {
+    let t0 = Instant::now();
+    let h = cfg.step;
+    let b = &cfg.budget;
+    let mut runs = 0;
+    let ideal = TimingModel::ideal();
+    let mut onsets: Vec<f64> = b
+        .stall_onsets_s
+        .iter()
+        .copied()
+        .filter(|&t| t < cfg.duration)
+        .collect();
+    if onsets.is_empty() {
+        onsets.push(cfg.duration / 2.0);
+    }
+    let cap = ((b.max_stall_s / h).round() as u64).max(1);
+    let start = ((0.01 / h).round() as u64).max(1);
+    let mut stall_onsets = Vec::new();
+    for &onset in &onsets {
+        let at = (onset / h).round() as u64;
+        let (lo, hi) = search(0, start, cap, |len| {
+            let mut c = shortened(cfg, onset + len as f64 * h + 2.0);
+            c.study = Study {
+                failsafe: true,
+                inject: vec![Injection {
+                    tasks: vec!["controller".into()],
+                    stall_cycles: len.min(u32::MAX as u64) as u32,
+                    stall_at: Some(at),
+                    ..Injection::default()
+                }],
+                ..Study::default()
+            };
+            holds(&c, &ideal, &mut runs)
+        })?;
+        stall_onsets.push(StallTolerance {
+            onset_s: onset,
+            tolerated_s: lo as f64 * h,
+            broke_at_s: hi.map(|x| x as f64 * h),
+        });
+    }
+    let short = shortened(cfg, 10.0);
+    let (delay, _) = search(0, 1, cap, |d| {
+        let tm = TimingModel {
+            delay_steps: d as usize,
+            ..TimingModel::ideal()
+        };
+        holds(&short, &tm, &mut runs)
+    })?;
+    // Drop probabilities in percent, up to 90 %.
+    let (drop, _) = search(0, 5, 90, |p| {
+        let tm = TimingModel {
+            drop_prob: p as f64 / 100.0,
+            ..TimingModel::ideal()
+        };
+        holds(&short, &tm, &mut runs)
+    })?;
+    Ok(Tolerances {
+        stall_s: stall_onsets
+            .iter()
+            .map(|o| o.tolerated_s)
+            .fold(f64::INFINITY, f64::min),
+        stall_onsets,
+        delay_s: delay as f64 * h,
+        drop_prob: drop as f64 / 100.0,
+        runs,
+        search_cpu_s: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// What a launch measured, for [`margins`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Measured {
+    /// The longest run of plant cycles a vessel got no fresh command.
+    pub longest_stale_cycles: u64,
+    /// The worst release jitter of any task (ns).
+    pub worst_jitter_ns: u64,
+    /// Deadline misses over all tasks.
+    pub misses: u64,
+    /// Cycles over all tasks.
+    pub cycles: u64,
+}
+
+/// The margins of a launch of `cfg` that measured `m`, against tolerances `t`.
+pub fn margins(cfg: &Config, t: Tolerances, m: Measured) -> Margins {
+    let h = cfg.step;
+    let capped_stall = t.stall_onsets.iter().any(|o| o.broke_at_s.is_none());
+    let margin = |measured: f64, floor: f64, tolerated: f64, capped: bool| {
+        let at = measured.max(floor);
+        Margin {
+            measured,
+            tolerated,
+            margin: tolerated / at,
+            at_least: capped || measured < floor,
+        }
+    };
+    let cap = cfg.budget.max_stall_s;
+    Margins {
+        // A gap between fresh commands is the stale run plus the cycle that ends it.
+        stall: margin(
+            (m.longest_stale_cycles + 1) as f64 * h,
+            h,
+            t.stall_s,
+            capped_stall && t.stall_s >= cap - h,
+        ),
+        lateness: margin(
+            m.worst_jitter_ns as f64 * 1e-9,
+            1e-6,
+            t.delay_s,
+            t.delay_s >= cap - h,
+        ),
+        misses: margin(
+            m.misses as f64 / m.cycles.max(1) as f64,
+            1.0 / m.cycles.max(1) as f64,
+            t.drop_prob,
+            t.drop_prob >= 0.9,
+        ),
+        min_margin: cfg.budget.min_margin,
+        tolerances: t,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_search_brackets_the_threshold_within_five_percent() {
+        for threshold in [1u64, 7, 130, 999] {
+            let (lo, hi) = search(0, 10, 2000, |x| Ok(x <= threshold)).unwrap();
+            let hi = hi.unwrap();
+            // lo held, hi broke, and they are within 5 % (one step at least).
+            assert!(lo <= threshold && hi > threshold, "{threshold}: {lo} {hi}");
+            assert!(hi - lo <= (lo / 20).max(1), "{threshold}: {lo} {hi}");
+        }
+        // Never broken up to the cap: the cap, and no break.
+        assert_eq!(search(0, 10, 2000, |_| Ok(true)).unwrap(), (2000, None));
+        // Broken at once: nothing held beyond the known-good lower end.
+        assert_eq!(search(0, 10, 2000, |_| Ok(false)).unwrap().0, 0);
+    }
+
+    #[test]
+    fn margins_are_tolerance_over_measured_and_flag_lower_bounds() {
+        let cfg = Config::paper();
+        let t = Tolerances {
+            stall_onsets: vec![StallTolerance {
+                onset_s: 5.0,
+                tolerated_s: 0.3,
+                broke_at_s: Some(0.31),
+            }],
+            stall_s: 0.3,
+            delay_s: 0.006,
+            drop_prob: 0.4,
+            runs: 1,
+            search_cpu_s: 0.0,
+        };
+        let m = margins(
+            &cfg,
+            t,
+            Measured {
+                longest_stale_cycles: 3,
+                worst_jitter_ns: 2_000_000,
+                misses: 0,
+                cycles: 1000,
+            },
+        );
+        assert!((m.stall.measured - 0.004).abs() < 1e-12);
+        assert!((m.stall.margin - 75.0).abs() < 1e-9 && !m.stall.at_least);
+        assert!((m.lateness.margin - 3.0).abs() < 1e-9);
+        // No miss: against one miss in the run, as a lower bound.
+        assert!((m.misses.margin - 400.0).abs() < 1e-9 && m.misses.at_least);
+        assert!(m.below().is_empty());
+        let strict = Margins {
+            min_margin: 100.0,
+            ..m.clone()
+        };
+        assert_eq!(strict.below(), ["stall", "lateness"]);
+        assert!(m.lines()[0].contains("margin 75.0x"), "{:?}", m.lines());
+    }
+}
