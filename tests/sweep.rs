@@ -20,6 +20,8 @@ fn a_tiny_sweep_gives_plausible_results() {
             "0,32",
             "--stalls",
             "0,200",
+            "--uncertainties",
+            "0,0.3",
             "--spot-checks",
             "delay=4",
         ])
@@ -65,7 +67,15 @@ fn a_tiny_sweep_gives_plausible_results() {
         get("delay", 32.0, "computed"),
     );
     assert!(c32["iae"].as_f64().unwrap() > c0["iae"].as_f64().unwrap());
-    assert_eq!(s["first_failures"].as_array().unwrap().len(), 4);
+    assert_eq!(s["first_failures"].as_array().unwrap().len(), 5);
+    // The model-uncertainty axis: no model error is the ideal run; 30 % is another plant.
+    let (u0, u3) = (
+        get("uncertainty", 0.0, "applied"),
+        get("uncertainty", 0.3, "applied"),
+    );
+    assert_eq!(u0["constraint_ratio"], s["ideal"]["constraint_ratio"]);
+    assert_ne!(u3["iae"], u0["iae"]);
+    assert!(u3["constraint_ratio"].as_f64().unwrap() < 1.0);
     // The spot check ran the real graph with a 4-cycle transport delay in every controller:
     // harmless in-process, and the real-time run kept the barrier too.
     let spots = s["spot_checks"].as_array().unwrap();
