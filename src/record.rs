@@ -44,6 +44,8 @@ pub struct Recorder {
     t_ix_done: bool,
     cfg: Config,
     model: VesselModel,
+    /// Time each vessel's commands spent at `tau_max`, per axis (s).
+    saturated: Vec<V3>,
 }
 
 fn v3(a: &[f64; 3]) -> V3 {
@@ -74,6 +76,7 @@ impl Recorder {
             t_ix: vec![None; cfg.vessels.len()],
             t_ix_done: false,
             model: VesselModel::new(&cfg.vessel),
+            saturated: vec![V3::zeros(); cfg.vessels.len()],
             cfg: cfg.clone(),
         })
     }
@@ -134,6 +137,11 @@ impl Recorder {
                 tau_d: &td,
                 tau_d_hat: &tdh,
             };
+            for j in 0..3 {
+                if c.tau[j].abs() >= self.cfg.controller.tau_max[j] {
+                    self.saturated[i][j] += dt;
+                }
+            }
             if finite_sample(&z, &bounds)
                 && flotilla_tasks::math::finite3(&nu)
                 && p.eta.iter().all(|x| x.is_finite())
@@ -193,7 +201,11 @@ impl Recorder {
             .accs
             .iter()
             .zip(&self.t_ix)
-            .map(|(a, t)| a.finish(*t))
+            .zip(&self.saturated)
+            .map(|((a, t), s)| flotilla_tasks::metrics::ControlMetrics {
+                saturated_s: (*s).into(),
+                ..a.finish(*t)
+            })
             .collect();
         let fleet = aggregate(&per);
         Ok((per, fleet))

@@ -416,6 +416,11 @@ mod tests {
             t_ix_s: Some(1.0),
             invalid_samples: 0,
             nonfinite_state_samples: 0,
+            saturated_s: flotilla_tasks::metrics::Uvr {
+                u: 0.1,
+                v: 0.2,
+                r: 0.0,
+            },
         }
     }
 

@@ -21,8 +21,8 @@ use std::path::Path;
 use flotilla_tasks::controller::Features;
 use flotilla_tasks::disturbance::DisturbanceParams;
 use flotilla_tasks::params::{
-    BoundParams, ControllerParams, HgoParams, MetricParams, ObserverParams, ReferenceParams,
-    VesselParams, VesselSetup,
+    BoundParams, ControllerParams, HgoParams, MetricParams, ObserverParams, RecoveryParams,
+    ReferenceParams, VesselParams, VesselSetup,
 };
 use flotilla_tasks::roles::Setup;
 use serde::{Deserialize, Serialize};
@@ -83,6 +83,9 @@ pub struct Config {
     /// Metric definitions.
     #[serde(default)]
     pub metrics: MetricParams,
+    /// Recovery of the controllers and observers after a gap in their inputs.
+    #[serde(default)]
+    pub recovery: RecoveryParams,
     /// Process graph.
     #[serde(default)]
     pub graph: GraphConfig,
@@ -209,6 +212,7 @@ impl Config {
             observer: self.observer.clone(),
             stale_after: self.graph.stale_after as u64,
             failsafe_zero: self.graph.failsafe == FailSafe::Zero,
+            recovery: self.recovery.clone(),
         }
     }
 

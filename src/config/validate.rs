@@ -247,6 +247,27 @@ impl Config {
         each("controller.rbf.gamma", &n.gamma, &nonneg)?;
         nonneg("controller.rbf.sigma", n.sigma)?;
         each("controller.rbf.theta0", &n.theta0, &fin)?;
+        each(
+            "controller.saturation.rate_limit",
+            &c.saturation.rate_limit,
+            &nonneg,
+        )?;
+        let r = &self.recovery;
+        if !(1..=1_000_000).contains(&r.gap_steps) {
+            return Err(bad(
+                "recovery.gap_steps",
+                r.gap_steps.to_string(),
+                "must be an integer number of control steps in 1..=1000000",
+            ));
+        }
+        if r.ramp_cycles > 1_000_000 {
+            return Err(bad(
+                "recovery.ramp_cycles",
+                r.ramp_cycles.to_string(),
+                "must be an integer number of cycles in 0..=1000000",
+            ));
+        }
+        each("recovery.ramp_rate", &r.ramp_rate, &nonneg)?;
         let h = &self.hgo;
         pos("hgo.m", h.m)?;
         pos("hgo.m1", h.m1)?;
@@ -456,5 +477,35 @@ mod tests {
             e.contains("vessels[0].initial[0]") && e.contains("initial bound"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn saturation_and_recovery_values_are_checked_with_the_field() {
+        let base = minimal_fleet();
+        let e = err(&format!(
+            "{base}[controller.saturation]\nrate_limit = [1000.0, -1.0, 0.0]\n"
+        ));
+        assert!(
+            e.contains("controller.saturation.rate_limit[1]") && e.contains(">= 0"),
+            "{e}"
+        );
+        let e = err(&format!(
+            "{base}[controller.saturation]\nanti_windup = \"sometimes\"\n"
+        ));
+        assert!(e.contains("sometimes") && e.contains("conditional"), "{e}");
+        let e = err(&format!("{base}[recovery]\ngap_steps = 0\n"));
+        assert!(
+            e.contains("recovery.gap_steps") && e.contains("1..="),
+            "{e}"
+        );
+        let e = err(&format!("{base}[recovery]\nramp_rate = [1.0, 1.0, inf]\n"));
+        assert!(e.contains("recovery.ramp_rate[2]"), "{e}");
+        let e = err(&format!(
+            "{base}[reference]\nformation_heading = \"north\"\n"
+        ));
+        assert!(e.contains("north") && e.contains("tangent"), "{e}");
+        // Every new section accepts its documented values.
+        let ok = format!("{base}[controller.saturation]\nanti_windup = \"conditional\"\nrate_limit = [5000.0, 5000.0, 0.0]\n[recovery]\nenabled = true\ngap_steps = 30\nramp_cycles = 50\n[reference]\nformation_heading = \"tangent\"\n");
+        Config::parse(&ok, "ok.toml").unwrap();
     }
 }

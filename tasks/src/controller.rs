@@ -7,7 +7,7 @@
 //! paper's four scenarios are configurations of one code path.
 
 use crate::math::{finite3, world_to_body, wrap_angle, SigPow};
-use crate::params::{BlfForm, BoundParams, ControllerParams};
+use crate::params::{AntiWindup, BlfForm, BoundParams, ControllerParams};
 use crate::rbf::Rbf;
 use crate::reference::PoseRef;
 use crate::vessel::VesselModel;
@@ -147,6 +147,46 @@ pub struct Controller {
     decay: f64,
     /// 1 / filter_tau (eq 25), for the filter's rate.
     inv_filter_tau: f64,
+    /// Anti-windup while a command is limited ([`AntiWindup`]).
+    anti_windup: AntiWindup,
+    /// Rate limit per axis (N/s, N m/s; 0 = none).
+    rate_limit: V3,
+    /// Any axis has a rate limit.
+    rate_limited: bool,
+    /// Recovery after a gap ([`Controller::recover`]): the step of the next RBF update,
+    /// the cycles left of the ramp, its rate and its longest step.
+    next_adapt_h: Option<f64>,
+    ramp_left: u32,
+    ramp_rate: V3,
+    ramp_h: f64,
+}
+
+impl Controller {
+    /// The commit of a step under anti-windup: `pf` the filter's next state, `excess` the
+    /// computed command minus the applied one (non-zero on a limited axis, its sign the
+    /// side of the limit). On a limited axis the RBF weights and P_F_j hold (freeze), or
+    /// hold only when their step would drive the command further that way (conditional):
+    /// the network's step moves f_hat_j with z2_j and the command (eq 46, -f_hat) against
+    /// it; the filter's step raises the command with P_F_j (through -c3 z2).
+    fn commit_anti_windup(&mut self, pf: &V3, z2: &V3, excess: &V3) {
+        let conditional = self.anti_windup == AntiWindup::Conditional;
+        let mut hold_w = [false; 3];
+        for j in 0..3 {
+            // (an infinite computed command is limited too; a NaN one never gets here:
+            // its step is refused as a numeric error)
+            if excess[j] != 0.0 && !excess[j].is_nan() {
+                let deeper_f = (pf[j] - self.pf[j]) * excess[j] > 0.0;
+                let deeper_w = z2[j] * excess[j] < 0.0;
+                if conditional && !deeper_f {
+                    self.pf[j] = pf[j];
+                }
+                hold_w[j] = !conditional || deeper_w;
+            } else {
+                self.pf[j] = pf[j];
+            }
+        }
+        self.rbf.commit_holding(hold_w);
+    }
 }
 
 /// Largest |xi| the barrier terms are evaluated at, so a sampled error that reached the
@@ -178,7 +218,52 @@ impl Controller {
             decay_h: f64::NAN,
             inv_filter_tau: 1.0 / p.filter_tau,
             decay: 0.0,
+            anti_windup: p.saturation.anti_windup,
+            rate_limit: V3::from(p.saturation.rate_limit),
+            rate_limited: p.saturation.rate_limit.iter().any(|&r| r > 0.0),
+            next_adapt_h: None,
+            ramp_left: 0,
+            ramp_rate: V3::zeros(),
+            ramp_h: 0.0,
             p: p.clone(),
+        }
+    }
+
+    /// Recovery after a gap in the controller's inputs (its task detected an interval
+    /// longer than the configured gap from the blocks' times): the DSC filter restarts at
+    /// the next step (P_F = P, as eq 25 at t = 0, instead of decaying across the gap), the
+    /// next RBF step of eq 45 is taken over `h` (the nominal step) instead of the gap, and
+    /// for `ramp_cycles` steps each command moves by at most `ramp_rate` per second (steps
+    /// counted at most `h` long).
+    pub fn recover(&mut self, h: f64, ramp_cycles: u32, ramp_rate: V3) {
+        self.started = false;
+        self.next_adapt_h = Some(h);
+        self.ramp_left = ramp_cycles;
+        self.ramp_rate = ramp_rate;
+        self.ramp_h = h;
+    }
+
+    /// The rate limits of this step of length `h`: each command within `last_tau` +- the
+    /// allowed change (the configured limit, and the ramp after a gap).
+    #[inline]
+    fn limit_rate(&mut self, tau: &mut V3, h: f64) {
+        let ramp = self.ramp_left > 0;
+        if ramp {
+            self.ramp_left -= 1;
+        }
+        for j in 0..3 {
+            let mut d = if self.rate_limit[j] > 0.0 {
+                self.rate_limit[j] * h
+            } else {
+                f64::INFINITY
+            };
+            if ramp && self.ramp_rate[j] > 0.0 {
+                d = d.min(self.ramp_rate[j] * h.min(self.ramp_h));
+            }
+            // (a NaN allowance limits nothing; `clamp` needs ordered finite-or-infinite ends)
+            if (0.0..f64::INFINITY).contains(&d) {
+                tau[j] = tau[j].clamp(self.last_tau[j] - d, self.last_tau[j] + d);
+            }
         }
     }
 
@@ -311,7 +396,8 @@ impl Controller {
             self.decay = (-h / self.p.filter_tau).exp();
         }
         // f_hat (eq 17) and the network's next weights (eq 45), committed below.
-        let f_hat = self.rbf.eval_step(nu_hat, &z2, h);
+        let h_adapt = self.next_adapt_h.take().unwrap_or(h);
+        let f_hat = self.rbf.eval_step(nu_hat, &z2, h_adapt);
         // Eq 46: the coupling J^T dV1/dz cancels the cross term of step 1.
         let couple = world_to_body(sn, cs, &grad) * self.p.coupling_gain;
         let mut tau = -self.c3.component_mul(&z2)
@@ -329,16 +415,25 @@ impl Controller {
                 + m.coriolis_times(nu_hat, &self.pf)
                 + m.damping_times(nu_hat, &self.pf);
         }
+        let unlimited = tau;
         for j in 0..3 {
             tau[j] = tau[j].clamp(-self.tau_max[j], self.tau_max[j]);
+        }
+        if self.rate_limited || self.ramp_left > 0 {
+            self.limit_rate(&mut tau, h);
         }
         let numeric_error = !(finite3(&tau) && finite3(&dpf));
         if numeric_error {
             tau = self.last_tau;
         } else {
             // Advance the filter and the network (eq 45) only with finite values.
-            self.pf = p + (self.pf - p) * self.decay;
-            self.rbf.commit();
+            let pf = p + (self.pf - p) * self.decay;
+            if self.anti_windup == AntiWindup::Off {
+                self.pf = pf;
+                self.rbf.commit();
+            } else {
+                self.commit_anti_windup(&pf, &z2, &(unlimited - tau));
+            }
             self.last_tau = tau;
         }
         ControlOutput {
@@ -349,5 +444,149 @@ impl Controller {
             theta_norm: self.rbf.weight_norms(),
             numeric_error,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::{SaturationParams, VesselParams};
+
+    /// A controller of scenario 4 with small limits, so that an error of 0.5 m saturates.
+    fn controller(saturation: SaturationParams) -> Controller {
+        let p = ControllerParams {
+            tau_max: [5.0, 5.0, 1.0],
+            saturation,
+            ..Default::default()
+        };
+        Controller::new(
+            &p,
+            Features::scenario(4).unwrap(),
+            &BoundParams::default(),
+            VesselModel::new(&VesselParams::default()),
+        )
+    }
+
+    /// `n` steps from rest 0.5 m behind and beside a reference moving at 1 m/s; the
+    /// commands, and the weights' per-axis norms after each step.
+    fn run(c: &mut Controller, n: usize) -> Vec<(V3, V3)> {
+        let h = 0.001;
+        (0..n)
+            .map(|k| {
+                let t = k as f64 * h;
+                let r = PoseRef {
+                    eta: V3::new(t, 0.0, 0.0),
+                    deta: V3::new(1.0, 0.0, 0.0),
+                    ddeta: V3::zeros(),
+                };
+                let eta = V3::new(-0.5, 0.5, 0.2);
+                let nu = V3::new(0.1 * (k as f64).sin(), 0.0, 0.0);
+                let o = c.step(t, &eta, &nu, &V3::zeros(), &r, h);
+                (o.tau, o.theta_norm)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn freeze_holds_the_weights_of_a_saturated_axis_and_off_does_not() {
+        let off = run(&mut controller(SaturationParams::default()), 50);
+        let frozen = run(
+            &mut controller(SaturationParams {
+                anti_windup: AntiWindup::Freeze,
+                ..Default::default()
+            }),
+            50,
+        );
+        let tau_max = [5.0, 5.0, 1.0];
+        // The same first command (nothing differs before the first commit).
+        assert_eq!(off[0].0, frozen[0].0);
+        let mut held = 0;
+        for k in 1..50 {
+            for (j, &max) in tau_max.iter().enumerate() {
+                if frozen[k].0[j].abs() >= max && frozen[k - 1].0[j].abs() >= max {
+                    // Saturated on both steps: the norm after step k - 1 is the one that
+                    // step k saw, and the frozen network did not move it.
+                    assert_eq!(frozen[k].1[j], frozen[k - 1].1[j], "step {k} axis {j}");
+                    held += 1;
+                }
+            }
+        }
+        assert!(held > 50, "the test saturated only {held} axis-steps");
+        // Without anti-windup the weights grow while saturated.
+        assert!(off[49].1.norm() > frozen[49].1.norm());
+    }
+
+    #[test]
+    fn conditional_integration_holds_no_more_than_freeze() {
+        let frozen = run(
+            &mut controller(SaturationParams {
+                anti_windup: AntiWindup::Freeze,
+                ..Default::default()
+            }),
+            200,
+        );
+        let cond = run(
+            &mut controller(SaturationParams {
+                anti_windup: AntiWindup::Conditional,
+                ..Default::default()
+            }),
+            200,
+        );
+        let off = run(&mut controller(SaturationParams::default()), 200);
+        let n = |v: &[(V3, V3)]| v[199].1.norm();
+        assert!(n(&frozen) <= n(&cond) && n(&cond) <= n(&off));
+    }
+
+    #[test]
+    fn the_rate_limit_bounds_every_change_of_the_command() {
+        let rate = [1000.0, 2000.0, 0.0];
+        let mut c = controller(SaturationParams {
+            rate_limit: rate,
+            ..Default::default()
+        });
+        let out = run(&mut c, 100);
+        let mut prev = V3::zeros();
+        let mut limited = false;
+        for (tau, _) in &out {
+            for j in 0..2 {
+                let d = (tau[j] - prev[j]).abs();
+                assert!(d <= rate[j] * 0.001 * (1.0 + 1e-12), "{d}");
+                limited |= d >= rate[j] * 0.001 * (1.0 - 1e-12);
+            }
+            prev = *tau;
+        }
+        assert!(limited);
+        // Axis 2 has no limit: its first command jumps to the saturation at once.
+        assert_eq!(out[0].0.z.abs(), 1.0);
+    }
+
+    #[test]
+    fn recovery_restarts_the_filter_and_ramps_the_commands() {
+        let mut c = controller(SaturationParams::default());
+        run(&mut c, 20);
+        let before = c.state().0;
+        let last = c.last_tau;
+        c.recover(0.001, 5, V3::new(100.0, 100.0, 10.0));
+        // The first step after a gap of 0.3 s moves each command by at most
+        // ramp_rate * h, and P_F starts over from the virtual control.
+        let r = PoseRef {
+            eta: V3::new(0.32, 0.0, 0.0),
+            deta: V3::new(1.0, 0.0, 0.0),
+            ddeta: V3::zeros(),
+        };
+        let o = c.step(
+            0.32,
+            &V3::new(-0.5, 0.5, 0.2),
+            &V3::zeros(),
+            &V3::zeros(),
+            &r,
+            0.3,
+        );
+        for j in 0..3 {
+            let lim = [0.1, 0.1, 0.01][j];
+            assert!((o.tau[j] - last[j]).abs() <= lim * (1.0 + 1e-12));
+        }
+        assert_ne!(c.state().0, before);
+        assert_eq!(c.ramp_left, 4);
     }
 }

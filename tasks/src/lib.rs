@@ -14,6 +14,7 @@ pub mod metrics;
 pub mod params;
 pub mod plant;
 pub mod rbf;
+pub mod recovery;
 pub mod reference;
 pub mod roles;
 pub mod sea;

@@ -38,6 +38,27 @@ impl From<V3> for Xyz {
     }
 }
 
+/// Per-body-axis triple [u, v, r] (surge, sway, yaw) as it appears in summaries.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Uvr {
+    /// Surge.
+    pub u: f64,
+    /// Sway.
+    pub v: f64,
+    /// Yaw.
+    pub r: f64,
+}
+
+impl From<V3> for Uvr {
+    fn from(v: V3) -> Self {
+        Self {
+            u: v.x,
+            v: v.y,
+            r: v.z,
+        }
+    }
+}
+
 /// The metrics of one vessel (or their fleet aggregate).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ControlMetrics {
@@ -71,6 +92,11 @@ pub struct ControlMetrics {
     /// makes the constraint ratio infinite): a numeric fault.
     #[serde(default)]
     pub nonfinite_state_samples: u64,
+    /// Time (s) each command of eq 46 spent at its limit abs(tau_j) = tau_max_j, per body
+    /// axis, summed over the samples' intervals (set by the recorder; the fleet's is the
+    /// worst vessel's per axis).
+    #[serde(default)]
+    pub saturated_s: Uvr,
 }
 
 /// A ratio, or JSON's `null` (what serde_json writes for infinity or NaN) read as
@@ -241,6 +267,7 @@ impl Accumulator {
             t_ix_s,
             invalid_samples: self.invalid,
             nonfinite_state_samples: self.nonfinite_state,
+            saturated_s: Uvr::default(),
         }
     }
 }
@@ -275,6 +302,11 @@ pub fn aggregate(v: &[ControlMetrics]) -> ControlMetrics {
         t_ix_s: worst(&|m| m.t_ix_s),
         invalid_samples: v.iter().map(|m| m.invalid_samples).sum(),
         nonfinite_state_samples: v.iter().map(|m| m.nonfinite_state_samples).sum(),
+        saturated_s: Uvr {
+            u: v.iter().map(|m| m.saturated_s.u).fold(0.0, f64::max),
+            v: v.iter().map(|m| m.saturated_s.v).fold(0.0, f64::max),
+            r: v.iter().map(|m| m.saturated_s.r).fold(0.0, f64::max),
+        },
     }
 }
 

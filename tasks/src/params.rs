@@ -58,6 +58,23 @@ pub struct ReferenceParams {
     pub start_angle: f64,
     /// Direction of travel.
     pub direction: Direction,
+    /// Which heading each follower is asked to hold (the leader's, as in the paper, or
+    /// its own path's tangent).
+    pub formation_heading: FormationHeading,
+}
+
+/// The desired heading of a follower on the formation (`reference.formation_heading`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FormationHeading {
+    /// The leader's heading psi_0(t) (the paper: eta_d = eta_0 + offset, the heading
+    /// unchanged). On a turn, a follower offset sideways then moves along a circle of
+    /// another radius while pointing along the leader's tangent: it crabs.
+    #[default]
+    Leader,
+    /// The tangent of the follower's own desired path, atan2(y_d', x_d'), taken on the
+    /// branch nearest the leader's heading (a departure from the paper, off by default).
+    Tangent,
 }
 
 impl Default for ReferenceParams {
@@ -69,6 +86,7 @@ impl Default for ReferenceParams {
             centre: None,
             start_angle: 0.0,
             direction: Direction::Ccw,
+            formation_heading: FormationHeading::Leader,
         }
     }
 }
@@ -171,6 +189,74 @@ pub struct ControllerParams {
     pub tau_max: [f64; 3],
     /// The RBF network.
     pub rbf: RbfParams,
+    /// What happens while a command is saturated: anti-windup and a rate limit.
+    pub saturation: SaturationParams,
+}
+
+/// Anti-windup of the adaptive law (eq 45) and the DSC filter (eq 25) on an axis whose
+/// command was limited (`controller.saturation.anti_windup`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AntiWindup {
+    /// The command is only clamped; the network and the filter integrate as if it were
+    /// applied (the paper).
+    #[default]
+    Off,
+    /// On an axis whose command was limited, the RBF weights and P_F hold for the step.
+    Freeze,
+    /// On such an axis, each holds only when its step would drive the command further
+    /// into the limit (conditional integration): the weights when z2_j pushes f_hat_j
+    /// that way, P_F_j when its change raises c3_j P_F_j that way.
+    Conditional,
+}
+
+/// Saturation handling of the commands of eq 46 (`[controller.saturation]`).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SaturationParams {
+    /// Anti-windup while a command is limited (by `tau_max` or the rate limit).
+    pub anti_windup: AntiWindup,
+    /// Largest change of each command per second [u, v, r] (N/s, N/s, N m/s); 0 leaves
+    /// that axis without a rate limit (the default: none).
+    pub rate_limit: [f64; 3],
+}
+
+/// Recovery after a gap in a task's logical time (`[recovery]`): what the controller and
+/// the disturbance observer do when the time since their previous input exceeds
+/// `gap_steps` control steps (a stalled machine, a frozen process). The test uses only
+/// the blocks' times, never a clock, so every executor takes the same decision.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecoveryParams {
+    /// Apply the policy (off by default: a gap is integrated over like any interval).
+    pub enabled: bool,
+    /// An interval longer than this many nominal steps is a gap.
+    pub gap_steps: u32,
+    /// The observer skips the gap: Phi is shifted by the velocity change over it, so the
+    /// sliding variable Xi, and so the estimate, resumes from its value before the gap
+    /// (instead of integrating eq 57 across an interval it did not observe).
+    pub observer_reinit: bool,
+    /// The controller restarts its DSC filter (P_F = P, as eq 25 at t = 0) and takes the
+    /// RBF step of eq 45 over one nominal step instead of the gap.
+    pub controller_restart: bool,
+    /// Cycles after a gap during which the controller's commands are rate-limited to
+    /// `ramp_rate` (0: none).
+    pub ramp_cycles: u32,
+    /// The rate limit of the ramp, per axis [u, v, r] (N/s, N/s, N m/s).
+    pub ramp_rate: [f64; 3],
+}
+
+impl Default for RecoveryParams {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            gap_steps: 20,
+            observer_reinit: true,
+            controller_restart: true,
+            ramp_cycles: 0,
+            ramp_rate: [20_000.0, 20_000.0, 5_000.0],
+        }
+    }
 }
 
 impl Default for ControllerParams {
@@ -187,6 +273,7 @@ impl Default for ControllerParams {
             model_feedforward: false,
             tau_max: [200.0, 200.0, 50.0],
             rbf: RbfParams::default(),
+            saturation: SaturationParams::default(),
         }
     }
 }

@@ -465,6 +465,24 @@ impl Rbf {
         self.norms = self.next_norms;
     }
 
+    /// [`Rbf::commit`] except on the axes `hold` marks, whose weights (and norms) stay as
+    /// they were: the anti-windup of a limited command (eq 45 stopped on that axis).
+    pub fn commit_holding(&mut self, hold: [bool; 3]) {
+        if hold.iter().any(|&h| h) {
+            for (n, w) in self.next.iter_mut().zip(&self.weights) {
+                for j in 0..3 {
+                    if hold[j] {
+                        n[j] = w[j];
+                    }
+                }
+            }
+            for (j, _) in hold.iter().enumerate().filter(|(_, &h)| h) {
+                self.next_norms[j] = self.norms[j];
+            }
+        }
+        self.commit();
+    }
+
     /// The weights, one row per node.
     pub fn weights(&self) -> &[V3] {
         &self.weights

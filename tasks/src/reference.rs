@@ -1,7 +1,9 @@
 //! The leader's trajectory eta_0(t) on a circle, with analytic derivatives, and each
 //! vessel's desired pose: the leader's pose plus a formation offset in the leader's frame.
+//! The desired heading is the leader's (the paper) or, with
+//! `reference.formation_heading = "tangent"`, the tangent of the vessel's own path.
 
-use crate::params::{Direction, ReferenceParams};
+use crate::params::{Direction, FormationHeading, ReferenceParams};
 use crate::V3;
 
 /// A pose and its first two time derivatives.
@@ -25,6 +27,8 @@ pub struct Leader {
     omega: f64,
     /// +1 counter-clockwise, -1 clockwise.
     s: f64,
+    /// Which heading a follower is given.
+    heading: FormationHeading,
 }
 
 impl Leader {
@@ -50,6 +54,7 @@ impl Leader {
             psi0,
             omega: s * p.speed / r,
             s,
+            heading: p.formation_heading,
         }
     }
 
@@ -86,12 +91,43 @@ impl Leader {
         // R(psi) o, and its derivatives w S R o and -w^2 R o (w constant).
         let ro = V3::new(cs * a - sn * b, sn * a + cs * b, 0.0);
         let sro = V3::new(-ro.y, ro.x, 0.0);
-        PoseRef {
+        let mut d = PoseRef {
             eta: l.eta + ro,
             deta: l.deta + sro * w,
             ddeta: l.ddeta - ro * (w * w),
+        };
+        if self.heading == FormationHeading::Tangent {
+            tangent_heading(&mut d, l.eta.z, w);
         }
+        d
     }
+}
+
+/// Squared speed below which a path has no tangent (a follower placed at the circle's
+/// centre): it keeps the leader's heading.
+const MIN_SPEED_SQ: f64 = 1e-12;
+
+/// Replaces the heading of `d` (which holds the leader's, `psi0`, turning at `w`) by the
+/// tangent of d's path: psi = atan2(y', x') on the branch nearest psi0 (continuous, as
+/// the rigidly turning formation keeps the difference constant), psi' = (x' y'' - y' x'')
+/// / v^2 and its derivative, with the circle's third derivatives x^(3) = -w^2 x' (and
+/// y^(3) = -w^2 y'): the heading and its derivatives stay consistent for the DSC (eqs
+/// 24-25 use eta_d and eta_d').
+#[inline]
+fn tangent_heading(d: &mut PoseRef, psi0: f64, w: f64) {
+    let (dx, dy) = (d.deta.x, d.deta.y);
+    let v2 = dx * dx + dy * dy;
+    if v2 <= MIN_SPEED_SQ {
+        return;
+    }
+    let (ddx, ddy) = (d.ddeta.x, d.ddeta.y);
+    let (dddx, dddy) = (-w * w * dx, -w * w * dy);
+    let num = dx * ddy - dy * ddx;
+    let dnum = dx * dddy - dy * dddx;
+    let dv2 = 2.0 * (dx * ddx + dy * ddy);
+    d.eta.z = psi0 + crate::math::wrap_angle(dy.atan2(dx) - psi0);
+    d.deta.z = num / v2;
+    d.ddeta.z = (dnum * v2 - num * dv2) / (v2 * v2);
 }
 
 #[cfg(test)]
@@ -140,5 +176,44 @@ mod tests {
             },
             [0.0, 3.0],
         );
+        for direction in [Direction::Ccw, Direction::Cw] {
+            let p = ReferenceParams {
+                direction,
+                formation_heading: FormationHeading::Tangent,
+                ..Default::default()
+            };
+            for o in [[1.5, -2.0], [6.4, 5.2], [0.0, 0.0], [-3.0, 20.0]] {
+                check_derivatives(&p, o);
+            }
+        }
+    }
+
+    #[test]
+    fn the_tangent_heading_points_along_the_followers_own_path() {
+        for direction in [Direction::Ccw, Direction::Cw] {
+            let leader = ReferenceParams {
+                direction,
+                ..Default::default()
+            };
+            let tangent = ReferenceParams {
+                formation_heading: FormationHeading::Tangent,
+                ..leader.clone()
+            };
+            let (a, b) = (Leader::new(&leader), Leader::new(&tangent));
+            for t in [0.0, 2.5, 17.0] {
+                // No offset: the leader's own pose.
+                assert!((b.desired(t, &[0.0, 0.0]).eta - a.at(t).eta).norm() < 1e-12);
+                let o = [4.8, 3.6];
+                let (pa, pb) = (a.desired(t, &o), b.desired(t, &o));
+                // The same position, only the heading differs: now along the velocity
+                // (no crab angle), near the leader's branch, turning at the leader's rate.
+                assert_eq!(pa.eta.xy(), pb.eta.xy());
+                let crab = pb.deta.y.atan2(pb.deta.x) - pb.eta.z;
+                assert!(crate::math::wrap_angle(crab).abs() < 1e-12, "{crab}");
+                assert!((pb.eta.z - pa.eta.z).abs() < std::f64::consts::PI);
+                assert!((pb.deta.z - pa.deta.z).abs() < 1e-12);
+                assert!(pb.ddeta.z.abs() < 1e-12);
+            }
+        }
     }
 }

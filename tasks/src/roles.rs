@@ -18,8 +18,8 @@ use crate::controller::{Controller, Features};
 use crate::disturbance::{Disturbance, DisturbanceParams};
 use crate::hgo::Hgo;
 use crate::params::{
-    BoundParams, ControllerParams, HgoParams, ObserverParams, ReferenceParams, VesselParams,
-    VesselSetup,
+    BoundParams, ControllerParams, HgoParams, ObserverParams, RecoveryParams, ReferenceParams,
+    VesselParams, VesselSetup,
 };
 use crate::plant::Plant;
 use crate::reference::Leader;
@@ -54,6 +54,8 @@ pub struct Setup {
     pub stale_after: u64,
     /// Real time: the fail-safe holds zero thrust (else the last command).
     pub failsafe_zero: bool,
+    /// Recovery after a gap in a task's inputs.
+    pub recovery: RecoveryParams,
 }
 
 impl Setup {
@@ -246,6 +248,7 @@ pub struct ObserverTask {
     last_t: Option<f64>,
     model: VesselModel,
     obs: Tsmdo,
+    gap: crate::recovery::GapPolicy,
     seq: u64,
 }
 
@@ -302,6 +305,7 @@ impl ObserverTask {
             last_t: None,
             model: VesselModel::new(&s.vessel),
             obs: Tsmdo::new(&s.observer),
+            gap: crate::recovery::GapPolicy::new(&s.recovery, s.step),
             seq: 0,
         }
     }
@@ -328,7 +332,11 @@ impl ObserverTask {
         self.last_t = Some(sensor.header.t);
         let nu_hat = v3(&sensor.vessels[i].nu_hat);
         let applied = v3(&plant.vessels[i].tau_applied);
-        let (n, hs) = crate::math::substeps(dt, h);
+        let (n, hs) = if self.gap.gap(dt) {
+            self.gap.observer(&mut self.obs, &nu_hat, dt, h)
+        } else {
+            crate::math::substeps(dt, h)
+        };
         let est = self
             .obs
             .step_substeps(&self.model, &nu_hat, &applied, n, hs);
@@ -357,6 +365,7 @@ pub struct ControllerTask {
     leader: Leader,
     offset: [f64; 2],
     ctrl: Controller,
+    gap: crate::recovery::GapPolicy,
     seq: u64,
 }
 
@@ -441,6 +450,7 @@ impl ControllerTask {
                 &s.bounds,
                 VesselModel::new(&s.vessel),
             ),
+            gap: crate::recovery::GapPolicy::new(&s.recovery, s.step),
             seq: 0,
         }
     }
@@ -463,6 +473,9 @@ impl ControllerTask {
         let t = sensor.header.t;
         let dt = self.last_t.map(|t0| t - t0).unwrap_or(h);
         self.last_t = Some(t);
+        if self.gap.gap(dt) {
+            self.gap.controller(&mut self.ctrl, h);
+        }
         let r = self.leader.desired(t, &self.offset);
         let eta = v3(&sensor.vessels[i].eta);
         let nu_hat = v3(&sensor.vessels[i].nu_hat);

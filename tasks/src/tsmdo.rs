@@ -119,6 +119,18 @@ impl Tsmdo {
         self.step(model, nu, tau_applied, hs)
     }
 
+    /// Skips a gap in the inputs (recovery, [`crate::recovery`]): Phi moves by the change
+    /// of the velocity estimate since the previous step, so the sliding variable
+    /// Xi = nu - Phi, and the estimate of eq 58, resume where they were before the gap
+    /// (the disturbance is taken as unchanged across it) instead of integrating eq 57
+    /// across an interval without measurements. Before the first step it does nothing.
+    pub fn skip_gap(&mut self, nu: &V3) {
+        if self.started && crate::math::finite3(nu) {
+            self.phi += nu - self.prev_nu;
+            self.prev_nu = *nu;
+        }
+    }
+
     /// (Phi, previous velocity, previous estimate, started): what a resumed observer needs.
     pub fn state(&self) -> (V3, V3, V3, bool) {
         (self.phi, self.prev_nu, self.prev_est, self.started)
