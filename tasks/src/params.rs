@@ -230,12 +230,18 @@ pub struct SaturationParams {
 pub struct RecoveryParams {
     /// Apply the policy (off by default: a gap is integrated over like any interval).
     pub enabled: bool,
-    /// An interval longer than this many nominal steps is a gap.
+    /// An interval longer than this many nominal steps (by more than half a step, so
+    /// that the rounding of logical times never counts) is a gap.
     pub gap_steps: u32,
     /// The observer skips the gap: Phi is shifted by the velocity change over it, so the
     /// sliding variable Xi, and so the estimate, resumes from its value before the gap
     /// (instead of integrating eq 57 across an interval it did not observe).
     pub observer_reinit: bool,
+    /// With `observer_reinit`: cycles after a gap during which the observer holds its
+    /// estimate (Phi follows the velocity estimate, Xi stays) while the HGO re-converges
+    /// to the moved vessel (its time constant is about `hgo.m`), instead of reading the
+    /// HGO's transient as a disturbance.
+    pub observer_hold_cycles: u32,
     /// The controller restarts its DSC filter (P_F = P, as eq 25 at t = 0) and takes the
     /// RBF step of eq 45 over one nominal step instead of the gap.
     pub controller_restart: bool,
@@ -252,6 +258,7 @@ impl Default for RecoveryParams {
             enabled: false,
             gap_steps: 20,
             observer_reinit: true,
+            observer_hold_cycles: 50,
             controller_restart: true,
             ramp_cycles: 0,
             ramp_rate: [20_000.0, 20_000.0, 5_000.0],

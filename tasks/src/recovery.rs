@@ -15,24 +15,30 @@ use crate::V3;
 /// The gap test and the policy of one task.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GapPolicy {
-    /// Intervals longer than this (s) are gaps; infinite when the policy is off.
+    /// Intervals longer than this (s) are gaps (`gap_steps` + 1/2 steps); infinite when
+    /// the policy is off.
     gap_s: f64,
     p: RecoveryParams,
     /// Gaps found so far.
     gaps: u64,
+    /// Observer: cycles left of the hold after a gap.
+    hold_left: u32,
 }
 
 impl GapPolicy {
     /// The policy of `p` for a task of nominal step `h`.
     pub fn new(p: &RecoveryParams, h: f64) -> Self {
         Self {
+            // Half a step more, so that the rounding of logical times (t_(k+1) - t_k is h
+            // to within ulps) never makes a gap.
             gap_s: if p.enabled {
-                p.gap_steps as f64 * h
+                (p.gap_steps as f64 + 0.5) * h
             } else {
                 f64::INFINITY
             },
             p: p.clone(),
             gaps: 0,
+            hold_left: 0,
         }
     }
 
@@ -49,17 +55,37 @@ impl GapPolicy {
         self.gaps
     }
 
-    /// The disturbance observer after a gap, given the velocity estimate now: with
-    /// `observer_reinit`, it skips the gap ([`Tsmdo::skip_gap`]) and returns the
-    /// sub-steps of one nominal step `h` for the step that follows; else the sub-steps
-    /// of `dt` (integrated across, as without a policy).
-    pub fn observer(&self, obs: &mut Tsmdo, nu_hat: &V3, dt: f64, h: f64) -> (u32, f64) {
-        if self.p.observer_reinit {
-            obs.skip_gap(nu_hat);
-            (1, h)
+    /// One step of the disturbance observer over `dt` since its previous input (nominal
+    /// step `h`), `nu` the velocity estimate and `applied` the plant's command. Without a
+    /// gap (or without `observer_reinit`) it is [`Tsmdo::step_substeps`] over `dt`. After
+    /// a gap the observer skips it ([`Tsmdo::skip_gap`]) and, for `observer_hold_cycles`
+    /// cycles, keeps skipping: the estimate holds its value from before the gap while the
+    /// HGO re-converges; then it integrates again from that Xi. With no hold, the step
+    /// after the skip is one nominal step.
+    pub fn observer_step(
+        &mut self,
+        obs: &mut Tsmdo,
+        model: &crate::vessel::VesselModel,
+        nu: &V3,
+        applied: &V3,
+        dt: f64,
+        h: f64,
+    ) -> V3 {
+        let gap = self.gap(dt) && self.p.observer_reinit;
+        if gap {
+            obs.skip_gap(nu);
+            self.hold_left = self.p.observer_hold_cycles;
+            if self.hold_left == 0 {
+                return obs.step(model, nu, applied, h);
+            }
+        } else if self.hold_left > 0 {
+            obs.skip_gap(nu);
+            self.hold_left -= 1;
         } else {
-            crate::math::substeps(dt, h)
+            let (n, hs) = crate::math::substeps(dt, h);
+            return obs.step_substeps(model, nu, applied, n, hs);
         }
+        obs.state().2
     }
 
     /// The controller after a gap: with `controller_restart`, the filter restart, the
@@ -92,5 +118,44 @@ mod tests {
         }
         assert!(p.gap(0.3));
         assert_eq!((off.gaps(), p.gaps()), (0, 1));
+    }
+
+    #[test]
+    fn after_a_gap_the_observer_holds_its_estimate_then_integrates_again() {
+        use crate::params::{ObserverParams, VesselParams};
+        let model = crate::vessel::VesselModel::new(&VesselParams::default());
+        let h = 0.001;
+        let on = RecoveryParams {
+            enabled: true,
+            observer_hold_cycles: 3,
+            ..Default::default()
+        };
+        let mut p = GapPolicy::new(&on, h);
+        let mut obs = Tsmdo::new(&ObserverParams::default());
+        // Converge on a constant push (no disturbance: the estimate moves, then settles).
+        let tau = V3::new(2.0, 0.0, 0.0);
+        let mut nu = V3::new(0.5, 0.0, 0.0);
+        for _ in 0..200 {
+            p.observer_step(&mut obs, &model, &nu, &tau, h, h);
+            nu.x += 0.001;
+        }
+        let (phi, prev_nu, before, _) = obs.state();
+        let xi_before = prev_nu - phi;
+        // A gap of 0.3 s and a velocity that jumped: the estimate holds for the gap's
+        // step and three more, whatever the velocity does.
+        for k in 0..4 {
+            nu.y += 0.2;
+            let dt = if k == 0 { 0.3 } else { h };
+            assert_eq!(p.observer_step(&mut obs, &model, &nu, &tau, dt, h), before);
+        }
+        // Xi is the one from before the gap (Phi followed the velocity).
+        let (phi, prev_nu, _, _) = obs.state();
+        assert!(((prev_nu - phi) - xi_before).norm() < 1e-12);
+        // Then it integrates again: the plain observer step from that state.
+        let mut plain = obs.clone();
+        let want = plain.step(&model, &nu, &tau, h);
+        let after = p.observer_step(&mut obs, &model, &nu, &tau, h, h);
+        assert_eq!(after, want);
+        assert_ne!(after, before);
     }
 }

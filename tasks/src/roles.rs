@@ -332,14 +332,9 @@ impl ObserverTask {
         self.last_t = Some(sensor.header.t);
         let nu_hat = v3(&sensor.vessels[i].nu_hat);
         let applied = v3(&plant.vessels[i].tau_applied);
-        let (n, hs) = if self.gap.gap(dt) {
-            self.gap.observer(&mut self.obs, &nu_hat, dt, h)
-        } else {
-            crate::math::substeps(dt, h)
-        };
         let est = self
-            .obs
-            .step_substeps(&self.model, &nu_hat, &applied, n, hs);
+            .gap
+            .observer_step(&mut self.obs, &self.model, &nu_hat, &applied, dt, h);
         out.header.seq = self.seq;
         out.header.step = sensor.header.step;
         out.header.t = sensor.header.t;
