@@ -272,6 +272,11 @@ pub fn print_summary(cfg: &Config, r: &RunResult, title: &str) {
         "barrier constraint {verdict}: max |z|/bound = {:.4}",
         r.fleet.constraint_ratio
     );
+    let sat = &r.fleet.saturated_s;
+    println!(
+        "commands at their limits (worst vessel per axis): u {:.3} s, v {:.3} s, r {:.3} s",
+        sat.u, sat.v, sat.r
+    );
 }
 
 /// `flotilla sim`: returns the run's [`outcome`] (every file is written in any case).

@@ -237,8 +237,8 @@ pub struct RecoveryParams {
     /// sliding variable Xi, and so the estimate, resumes from its value before the gap
     /// (instead of integrating eq 57 across an interval it did not observe).
     pub observer_reinit: bool,
-    /// With `observer_reinit`: cycles after a gap during which the observer holds its
-    /// estimate (Phi follows the velocity estimate, Xi stays) while the HGO re-converges
+    /// With `observer_reinit`: nominal steps of input time after a gap during which the
+    /// observer holds its estimate (Phi follows the velocity estimate, Xi stays) while the HGO re-converges
     /// to the moved vessel (its time constant is about `hgo.m`), instead of reading the
     /// HGO's transient as a disturbance.
     pub observer_hold_cycles: u32,

@@ -21,8 +21,10 @@ pub struct GapPolicy {
     p: RecoveryParams,
     /// Gaps found so far.
     gaps: u64,
-    /// Observer: cycles left of the hold after a gap.
-    hold_left: u32,
+    /// Observer: the input time (s) up to which the estimate holds after a gap.
+    hold_until: f64,
+    /// The hold's length in input time (s): `observer_hold_cycles` nominal steps.
+    hold_s: f64,
 }
 
 impl GapPolicy {
@@ -38,7 +40,8 @@ impl GapPolicy {
             },
             p: p.clone(),
             gaps: 0,
-            hold_left: 0,
+            hold_until: f64::NEG_INFINITY,
+            hold_s: p.observer_hold_cycles as f64 * h,
         }
     }
 
@@ -55,15 +58,19 @@ impl GapPolicy {
         self.gaps
     }
 
-    /// One step of the disturbance observer over `dt` since its previous input (nominal
-    /// step `h`), `nu` the velocity estimate and `applied` the plant's command. Without a
-    /// gap (or without `observer_reinit`) it is [`Tsmdo::step_substeps`] over `dt`. After
-    /// a gap the observer skips it ([`Tsmdo::skip_gap`]) and, for `observer_hold_cycles`
-    /// cycles, keeps skipping: the estimate holds its value from before the gap while the
-    /// HGO re-converges; then it integrates again from that Xi. With no hold, the step
-    /// after the skip is one nominal step.
+    /// One step of the disturbance observer at input time `t`, over `dt` since its
+    /// previous input (nominal step `h`), `nu` the velocity estimate and `applied` the
+    /// plant's command. Without a gap (or without `observer_reinit`) it is
+    /// [`Tsmdo::step_substeps`] over `dt`. After a gap the observer skips it
+    /// ([`Tsmdo::skip_gap`]) and keeps skipping for `observer_hold_cycles` nominal steps of
+    /// input time (not of its own cycles: after a stall the plant's time runs ahead of the
+    /// observer's releases while the graph catches up): the estimate holds its value from
+    /// before the gap while the HGO re-converges; then it integrates again from that Xi.
+    /// With no hold, the step after the skip is one nominal step.
+    #[allow(clippy::too_many_arguments)]
     pub fn observer_step(
         &mut self,
+        t: f64,
         obs: &mut Tsmdo,
         model: &crate::vessel::VesselModel,
         nu: &V3,
@@ -74,13 +81,12 @@ impl GapPolicy {
         let gap = self.gap(dt) && self.p.observer_reinit;
         if gap {
             obs.skip_gap(nu);
-            self.hold_left = self.p.observer_hold_cycles;
-            if self.hold_left == 0 {
+            self.hold_until = t + self.hold_s;
+            if self.hold_s <= 0.0 {
                 return obs.step(model, nu, applied, h);
             }
-        } else if self.hold_left > 0 {
+        } else if t < self.hold_until {
             obs.skip_gap(nu);
-            self.hold_left -= 1;
         } else {
             let (n, hs) = crate::math::substeps(dt, h);
             return obs.step_substeps(model, nu, applied, n, hs);
@@ -127,26 +133,33 @@ mod tests {
         let h = 0.001;
         let on = RecoveryParams {
             enabled: true,
-            observer_hold_cycles: 3,
+            observer_hold_cycles: 4,
             ..Default::default()
         };
         let mut p = GapPolicy::new(&on, h);
         let mut obs = Tsmdo::new(&ObserverParams::default());
+        let mut t = 0.0;
         // Converge on a constant push (no disturbance: the estimate moves, then settles).
         let tau = V3::new(2.0, 0.0, 0.0);
         let mut nu = V3::new(0.5, 0.0, 0.0);
         for _ in 0..200 {
-            p.observer_step(&mut obs, &model, &nu, &tau, h, h);
+            t += h;
+            p.observer_step(t, &mut obs, &model, &nu, &tau, h, h);
             nu.x += 0.001;
         }
         let (phi, prev_nu, before, _) = obs.state();
         let xi_before = prev_nu - phi;
         // A gap of 0.3 s and a velocity that jumped: the estimate holds for the gap's
-        // step and three more, whatever the velocity does.
+        // step and the steps within four steps of input time after it, whatever the
+        // velocity does.
         for k in 0..4 {
             nu.y += 0.2;
             let dt = if k == 0 { 0.3 } else { h };
-            assert_eq!(p.observer_step(&mut obs, &model, &nu, &tau, dt, h), before);
+            t += dt;
+            assert_eq!(
+                p.observer_step(t, &mut obs, &model, &nu, &tau, dt, h),
+                before
+            );
         }
         // Xi is the one from before the gap (Phi followed the velocity).
         let (phi, prev_nu, _, _) = obs.state();
@@ -154,7 +167,8 @@ mod tests {
         // Then it integrates again: the plain observer step from that state.
         let mut plain = obs.clone();
         let want = plain.step(&model, &nu, &tau, h);
-        let after = p.observer_step(&mut obs, &model, &nu, &tau, h, h);
+        t += h * 1.01;
+        let after = p.observer_step(t, &mut obs, &model, &nu, &tau, h, h);
         assert_eq!(after, want);
         assert_ne!(after, before);
     }

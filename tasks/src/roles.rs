@@ -332,9 +332,15 @@ impl ObserverTask {
         self.last_t = Some(sensor.header.t);
         let nu_hat = v3(&sensor.vessels[i].nu_hat);
         let applied = v3(&plant.vessels[i].tau_applied);
-        let est = self
-            .gap
-            .observer_step(&mut self.obs, &self.model, &nu_hat, &applied, dt, h);
+        let est = self.gap.observer_step(
+            sensor.header.t,
+            &mut self.obs,
+            &self.model,
+            &nu_hat,
+            &applied,
+            dt,
+            h,
+        );
         out.header.seq = self.seq;
         out.header.step = sensor.header.step;
         out.header.t = sensor.header.t;
