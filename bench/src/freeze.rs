@@ -48,6 +48,10 @@ pub struct FreezeArgs {
     /// Configuration file of the launches (default: the built-in paper setup).
     #[arg(long)]
     pub config: Option<std::path::PathBuf>,
+    /// Launch nothing: print the catch-up figures of these run folders (kept runs, or
+    /// their `flotilla replay --out` folders, e.g. replayed with another `[recovery]`).
+    #[arg(long, value_delimiter = ',')]
+    pub read: Vec<std::path::PathBuf>,
 }
 
 /// How violent the catch-up after the stall was, from `trajectory.csv` (every step). The
@@ -224,6 +228,31 @@ fn one(a: &FreezeArgs, stall: Duration, out: &Path) -> Result<(RunReport, Option
     Ok((r, status.code()))
 }
 
+/// `--read`: the catch-up figures of existing run folders.
+fn read(a: &FreezeArgs, tau_max: [f64; 3]) -> Result<Value> {
+    println!(
+        "{:<48} {:>9} {:>22} {:>22} {:>10} {:>7}",
+        "folder", "held s", "DO err after u/v/r N", "DO err before u/v/r N", "surge max", "sat ms"
+    );
+    let mut rows = Vec::new();
+    for d in &a.read {
+        let g = after_gap(d, tau_max)
+            .with_context(|| format!("{}: no usable trajectory.csv", d.display()))?;
+        let e = |x: &[f64; 3]| format!("{:.1}/{:.1}/{:.1}", x[0], x[1], x[2]);
+        println!(
+            "{:<48} {:>9.3} {:>22} {:>22} {:>10.3} {:>7.0}",
+            d.display().to_string(),
+            g.gap_s,
+            e(&g.do_error_max),
+            e(&g.do_error_before),
+            g.surge_max,
+            g.saturated_s * 1e3
+        );
+        rows.push(json!({"dir": d, "after_gap": g}));
+    }
+    Ok(json!({"bench": "freeze", "read": rows}))
+}
+
 /// Runs the sweep and prints the table.
 pub fn run(a: &FreezeArgs) -> Result<Value> {
     if !["all", "controllers", "observers"].contains(&a.which.as_str()) {
@@ -232,11 +261,14 @@ pub fn run(a: &FreezeArgs) -> Result<Value> {
             a.which
         );
     }
-    let dir = crate::graphrun::WorkDir::new("freeze", a.keep)?;
     let cfg = match &a.config {
         Some(p) => flotilla::config::Config::load(p)?,
         None => flotilla::config::Config::paper(),
     };
+    if !a.read.is_empty() {
+        return read(a, cfg.controller.tau_max);
+    }
+    let dir = crate::graphrun::WorkDir::new("freeze", a.keep)?;
     println!(
         "freeze: {} stopped about {} s into a {} s scenario-{} launch, {} runs per stall, {}",
         a.which,
