@@ -100,6 +100,24 @@ fn lockstep_with_semaphore_events_equals_in_process_and_leaves_nothing() {
     equals_in_process_with_wake("semaphore");
 }
 
+/// Issue 15's options (anti-windup, rate limit, tangent heading, the recovery policy)
+/// depend on the tasks' inputs only: lockstep stays bit-equal to in-process with them on.
+#[test]
+fn lockstep_equals_in_process_with_saturation_heading_and_recovery_options_on() {
+    let d = TmpDir::new("i15-cfg");
+    let cfg = d.path().join("i15.toml");
+    let toml = paper_toml().replace(
+        "direction = \"ccw\"",
+        "direction = \"ccw\"\nformation_heading = \"tangent\"",
+    ) + "\n[controller.saturation]\nanti_windup = \"conditional\"\nrate_limit = [20000.0, 20000.0, 5000.0]\n\n[recovery]\nenabled = true\n";
+    assert!(toml.contains("formation_heading = \"tangent\""));
+    std::fs::write(&cfg, toml).unwrap();
+    trajectories_equal(
+        &["--config", cfg.to_str().unwrap(), "--duration", "2"],
+        "i15",
+    );
+}
+
 #[test]
 fn lockstep_equals_in_process_for_every_scenario_and_disturbance() {
     for s in ["1", "2", "3", "4"] {
