@@ -23,8 +23,8 @@ use std::path::Path;
 use flotilla_tasks::controller::Features;
 use flotilla_tasks::disturbance::DisturbanceParams;
 use flotilla_tasks::params::{
-    BoundParams, ControllerParams, HgoParams, MetricParams, ObserverParams, ReferenceParams,
-    VesselParams, VesselSetup,
+    BoundParams, ControllerParams, HgoParams, MetricParams, ObserverParams, RecoveryParams,
+    ReferenceParams, VesselParams, VesselSetup,
 };
 use flotilla_tasks::roles::Setup;
 pub use flotilla_tasks::truth::{Ablation, PlantParams, PlantVessel};
@@ -87,6 +87,9 @@ pub struct Config {
     /// Metric definitions.
     #[serde(default)]
     pub metrics: MetricParams,
+    /// Recovery of the controllers and observers after a gap in their inputs.
+    #[serde(default)]
+    pub recovery: RecoveryParams,
     /// Process graph.
     #[serde(default)]
     pub graph: GraphConfig,
@@ -231,6 +234,7 @@ impl Config {
             plant: self.plant.clone(),
             ablation: self.ablation,
             logical_failsafe: self.study.failsafe,
+            recovery: self.recovery.clone(),
         }
     }
 

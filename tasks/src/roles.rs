@@ -18,8 +18,8 @@ use crate::controller::{Controller, Features};
 use crate::disturbance::{Disturbance, DisturbanceParams};
 use crate::hgo::Hgo;
 use crate::params::{
-    BoundParams, ControllerParams, HgoParams, ObserverParams, ReferenceParams, VesselParams,
-    VesselSetup,
+    BoundParams, ControllerParams, HgoParams, ObserverParams, RecoveryParams, ReferenceParams,
+    VesselParams, VesselSetup,
 };
 use crate::plant::Plant;
 use crate::reference::Leader;
@@ -61,6 +61,8 @@ pub struct Setup {
     /// Logical time too: the plant's fail-safe after `stale_after` steps without a fresh
     /// command (a study of stalls; real time always has it).
     pub logical_failsafe: bool,
+    /// Recovery after a gap in a task's inputs.
+    pub recovery: RecoveryParams,
 }
 
 impl Setup {
@@ -253,6 +255,7 @@ pub struct ObserverTask {
     last_t: Option<f64>,
     model: VesselModel,
     obs: Tsmdo,
+    gap: crate::recovery::GapPolicy,
     seq: u64,
 }
 
@@ -309,6 +312,7 @@ impl ObserverTask {
             last_t: None,
             model: VesselModel::new(&s.vessel),
             obs: Tsmdo::new(&s.observer),
+            gap: crate::recovery::GapPolicy::new(&s.recovery, s.step),
             seq: 0,
         }
     }
@@ -335,10 +339,15 @@ impl ObserverTask {
         self.last_t = Some(sensor.header.t);
         let nu_hat = v3(&sensor.vessels[i].nu_hat);
         let applied = v3(&plant.vessels[i].tau_applied);
-        let (n, hs) = crate::math::substeps(dt, h);
-        let est = self
-            .obs
-            .step_substeps(&self.model, &nu_hat, &applied, n, hs);
+        let est = self.gap.observer_step(
+            sensor.header.t,
+            &mut self.obs,
+            &self.model,
+            &nu_hat,
+            &applied,
+            dt,
+            h,
+        );
         out.header.seq = self.seq;
         out.header.step = sensor.header.step;
         out.header.t = sensor.header.t;
@@ -366,6 +375,7 @@ pub struct ControllerTask {
     ctrl: Controller,
     /// Eq 46 uses the observer's estimate (`[ablation]`; else 0).
     use_do: bool,
+    gap: crate::recovery::GapPolicy,
     seq: u64,
 }
 
@@ -451,6 +461,7 @@ impl ControllerTask {
                 VesselModel::new(&s.vessel),
             ),
             use_do: s.ablation.disturbance_observer,
+            gap: crate::recovery::GapPolicy::new(&s.recovery, s.step),
             seq: 0,
         }
     }
@@ -473,6 +484,9 @@ impl ControllerTask {
         let t = sensor.header.t;
         let dt = self.last_t.map(|t0| t - t0).unwrap_or(h);
         self.last_t = Some(t);
+        if self.gap.gap(dt) {
+            self.gap.controller(&mut self.ctrl, h);
+        }
         let r = self.leader.desired(t, &self.offset);
         let eta = v3(&sensor.vessels[i].eta);
         let nu_hat = v3(&sensor.vessels[i].nu_hat);
