@@ -9,6 +9,7 @@ pub mod launch;
 pub mod paper;
 pub mod plots;
 pub mod record;
+pub mod record_events;
 pub mod replay;
 pub mod report;
 pub mod report_md;

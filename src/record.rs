@@ -44,6 +44,8 @@ pub struct Recorder {
     t_ix_done: bool,
     cfg: Config,
     model: VesselModel,
+    /// Events and the true error (issue 15).
+    ev: crate::record_events::Events,
 }
 
 fn v3(a: &[f64; 3]) -> V3 {
@@ -69,11 +71,12 @@ impl Recorder {
             csv,
             unflushed: 0,
             accs: (0..cfg.vessels.len())
-                .map(|_| Accumulator::new(&cfg.metrics))
+                .map(|_| Accumulator::new(&crate::record_events::resolved_metrics(cfg)))
                 .collect(),
             t_ix: vec![None; cfg.vessels.len()],
             t_ix_done: false,
             model: VesselModel::new(&cfg.vessel),
+            ev: crate::record_events::Events::new(cfg),
             cfg: cfg.clone(),
         })
     }
@@ -104,6 +107,7 @@ impl Recorder {
                 }
             }
         }
+        self.ev.before_step(t, plant, &mut self.accs);
         // Whether this step's rows are written (once per step, not per vessel).
         let write = k.is_multiple_of(self.every) && self.csv.is_some();
         for i in 0..self.accs.len() {
@@ -139,6 +143,7 @@ impl Recorder {
                 && p.eta.iter().all(|x| x.is_finite())
             {
                 self.accs[i].push(&sample);
+                self.ev.push_true(i, p, &mut self.accs[i]);
             } else {
                 self.push_nonfinite(i, t, p, &sample);
             }
@@ -189,11 +194,12 @@ impl Recorder {
         if let Some(w) = self.csv.as_mut() {
             w.flush()?;
         }
+        self.ev.close(&mut self.accs);
         let per: Vec<ControlMetrics> = self
             .accs
             .iter()
             .zip(&self.t_ix)
-            .map(|(a, t)| a.finish(*t))
+            .map(|(a, t)| self.ev.finish(a.finish(*t), &self.cfg, &self.model))
             .collect();
         let fleet = aggregate(&per);
         Ok((per, fleet))
@@ -236,6 +242,7 @@ impl Recorder {
             bounds: &bounds,
             ..*s
         });
+        self.accs[i].push_true(&z, &bounds);
     }
 }
 

@@ -413,9 +413,35 @@ mod tests {
             constraint_ratio: 0.5,
             hgo_convergence_s: Some(1.0),
             do_convergence_s: Some(1.0),
+            true_constraint_ratio: 0.5,
+            convergence: convergence(),
             t_ix_s: Some(1.0),
             invalid_samples: 0,
             nonfinite_state_samples: 0,
+        }
+    }
+
+    /// Convergence figures with every optional part present.
+    fn convergence() -> flotilla_tasks::convergence::ConvergenceMetrics {
+        use flotilla_tasks::convergence::{ConvergenceEvent, EventKind, Uvr};
+        let uvr = Uvr::new([Some(1.0), Some(2.0), Some(3.0)]);
+        flotilla_tasks::convergence::ConvergenceMetrics {
+            do_last_entry_s: Some(1.0),
+            hgo_last_entry_s: Some(1.0),
+            do_convergence_axis_s: uvr,
+            hgo_convergence_axis_s: uvr,
+            do_in_band_fraction: Some(0.9),
+            hgo_in_band_fraction: Some(0.9),
+            t_ix_axis_s: uvr,
+            t_ix_k2_over_sigma: uvr,
+            events: vec![ConvergenceEvent {
+                kind: EventKind::Stall,
+                start_s: 1.0,
+                end_s: 1.2,
+                do_reconverged_s: Some(0.1),
+                hgo_reconverged_s: Some(0.1),
+            }],
+            events_dropped: 0,
         }
     }
 

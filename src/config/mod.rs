@@ -15,6 +15,7 @@ mod limits;
 mod read;
 mod validate;
 mod validate_graph;
+mod validate_metrics;
 
 use std::path::Path;
 

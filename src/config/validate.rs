@@ -373,6 +373,7 @@ impl Config {
         pos("metrics.settle_band", self.metrics.settle_band)?;
         pos("metrics.hgo_tolerance", self.metrics.hgo_tolerance)?;
         pos("metrics.do_tolerance", self.metrics.do_tolerance)?;
+        self.validate_metrics(name)?;
         self.validate_graph(name)
     }
 }

@@ -253,6 +253,11 @@ impl Disturbance {
         V3::from(d)
     }
 
+    /// The switching times of the steps (any axis, in configuration order, repeats kept).
+    pub fn step_times(&self) -> Vec<f64> {
+        self.steps.iter().map(|s| s.time).collect()
+    }
+
     /// An upper bound on |tau_d_j(t)| per axis (the Sigma of assumption 3).
     pub fn bound(&self) -> V3 {
         let mut b = [0.0; 3];

@@ -7,6 +7,7 @@
 //! Equation numbers refer to `formation-control-paper.txt`.
 
 pub mod controller;
+pub mod convergence;
 pub mod disturbance;
 pub mod hgo;
 pub mod math;

@@ -7,13 +7,17 @@
 //! - overshoot of a component is the largest excursion past zero on the side opposite to its
 //!   initial error (absolute, in m or rad; for a zero initial error, the largest |z|);
 //! - settling time is the start of the first interval after which every |z_j| stays within
-//!   `settle_band`; a convergence time is the same for |nu_hat - nu| (HGO) and
-//!   |tau_d_hat - tau_d| (DO) against their tolerances; `None` when the last sample is
-//!   still outside.
+//!   `settle_band`, `None` when the last sample is still outside; the *last entry* of an
+//!   observer is the same for |nu_hat - nu| (HGO) and |tau_d_hat - tau_d| (DO) against
+//!   their single tolerances (`do_last_entry_s`, `hgo_last_entry_s`);
+//! - a convergence time (`do_convergence_s`, `hgo_convergence_s`) is the first dwell-long
+//!   entry into the per-axis bands, with events and re-convergence
+//!   ([`crate::convergence`], docs/paper-interpretation.md 11a).
 
 use serde::{Deserialize, Serialize};
 
 use crate::controller::BoundsAt;
+use crate::convergence::{ConvergenceMetrics, EventKind, Tracker};
 use crate::params::MetricParams;
 use crate::V3;
 
@@ -56,10 +60,19 @@ pub struct ControlMetrics {
     /// passes for a held constraint.
     #[serde(deserialize_with = "de_ratio")]
     pub constraint_ratio: f64,
-    /// HGO convergence time (s).
+    /// HGO convergence time (s): the first dwell-long entry into `metrics.hgo_band`.
     pub hgo_convergence_s: Option<f64>,
-    /// Disturbance-observer convergence time (s).
+    /// Disturbance-observer convergence time (s): the first dwell-long entry into
+    /// `metrics.do_band`.
     pub do_convergence_s: Option<f64>,
+    /// max over the run of |z_j| / bound_j of the true pose against the desired one (the
+    /// recorded `constraint_ratio` uses the controllers' z, from measurements); infinite
+    /// (JSON `null`) when a sample was not finite.
+    #[serde(default, deserialize_with = "de_ratio")]
+    pub true_constraint_ratio: f64,
+    /// Per-axis convergence, in-band fractions, events, t_ix per axis (flattened).
+    #[serde(flatten)]
+    pub convergence: ConvergenceMetrics,
     /// Finite-time bound t_ix of Lemma 3.3 / eq 62 (s), `None` without a K3 term.
     pub t_ix_s: Option<f64>,
     /// Samples whose error was not finite. Each counts against the constraint ratio:
@@ -117,6 +130,9 @@ pub struct Accumulator {
     last_settled: bool,
     last_hgo_ok: bool,
     last_do_ok: bool,
+    /// First convergence, per axis, events.
+    conv: Tracker,
+    true_ratio: f64,
     /// The sample at t = 0 counts as "outside" only if it is.
     samples: u64,
     invalid: u64,
@@ -140,6 +156,8 @@ impl Accumulator {
             last_settled: true,
             last_hgo_ok: true,
             last_do_ok: true,
+            conv: Tracker::new(V3::from(p.do_band), V3::from(p.hgo_band), p.dwell_s),
+            true_ratio: 0.0,
             samples: 0,
             invalid: 0,
             nonfinite_state: 0,
@@ -152,6 +170,29 @@ impl Accumulator {
         self.invalid += 1;
         self.nonfinite_state += 1;
         self.ratio = f64::INFINITY;
+        self.true_ratio = f64::INFINITY;
+    }
+
+    /// Adds the true error of a sample (the true pose against the desired one) to
+    /// `true_constraint_ratio`; a non-finite one makes it infinite.
+    #[inline]
+    pub fn push_true(&mut self, z: &V3, bounds: &BoundsAt) {
+        if !crate::math::finite3(z) {
+            self.true_ratio = f64::INFINITY;
+            return;
+        }
+        let r = crate::controller::Bounds::ratio(bounds, z);
+        self.true_ratio = if r.is_nan() {
+            f64::INFINITY
+        } else {
+            self.true_ratio.max(r)
+        };
+    }
+
+    /// Notes an event over [start_s, end_s] (its re-convergence follows from the samples
+    /// after it).
+    pub fn event(&mut self, kind: EventKind, start_s: f64, end_s: f64) {
+        self.conv.event(kind, start_s, end_s);
     }
 
     /// Adds a sample whose reported error was not finite, measured instead from the true
@@ -217,6 +258,8 @@ impl Accumulator {
         if !self.last_do_ok {
             self.do_bad_until = end;
         }
+        self.conv
+            .push(s.t, s.dt, &(s.tau_d_hat - s.tau_d), &(s.nu_hat - s.nu));
         self.samples += 1;
     }
 
@@ -229,6 +272,7 @@ impl Accumulator {
                 None
             }
         };
+        let (do_first, hgo_first) = self.conv.first();
         ControlMetrics {
             ise: self.ise.into(),
             iae: self.iae.into(),
@@ -236,8 +280,14 @@ impl Accumulator {
             overshoot: self.overshoot.into(),
             settling_time_s: when(self.last_settled, self.unsettled_until),
             constraint_ratio: self.ratio,
-            hgo_convergence_s: when(self.last_hgo_ok, self.hgo_bad_until),
-            do_convergence_s: when(self.last_do_ok, self.do_bad_until),
+            hgo_convergence_s: hgo_first,
+            do_convergence_s: do_first,
+            true_constraint_ratio: self.true_ratio,
+            convergence: ConvergenceMetrics {
+                hgo_last_entry_s: when(self.last_hgo_ok, self.hgo_bad_until),
+                do_last_entry_s: when(self.last_do_ok, self.do_bad_until),
+                ..self.conv.finish()
+            },
             t_ix_s,
             invalid_samples: self.invalid,
             nonfinite_state_samples: self.nonfinite_state,
@@ -272,6 +322,13 @@ pub fn aggregate(v: &[ControlMetrics]) -> ControlMetrics {
         constraint_ratio: v.iter().map(|m| m.constraint_ratio).fold(0.0, f64::max),
         hgo_convergence_s: worst(&|m| m.hgo_convergence_s),
         do_convergence_s: worst(&|m| m.do_convergence_s),
+        true_constraint_ratio: v
+            .iter()
+            .map(|m| m.true_constraint_ratio)
+            .fold(0.0, f64::max),
+        convergence: crate::convergence::aggregate(
+            &v.iter().map(|m| &m.convergence).collect::<Vec<_>>(),
+        ),
         t_ix_s: worst(&|m| m.t_ix_s),
         invalid_samples: v.iter().map(|m| m.invalid_samples).sum(),
         nonfinite_state_samples: v.iter().map(|m| m.nonfinite_state_samples).sum(),
@@ -307,6 +364,7 @@ mod tests {
         assert!((m.iae.x - 0.5 / 3.0 * (1.0 - (-15.0f64).exp())).abs() < 1e-3);
         assert!((m.settling_time_s.unwrap() - 10f64.ln() / 3.0).abs() < 2e-3);
         assert_eq!(m.hgo_convergence_s, Some(0.0));
+        assert_eq!(m.convergence.hgo_last_entry_s, Some(0.0));
         assert_eq!(m.overshoot.x, 0.0);
         assert!((m.constraint_ratio - 0.5).abs() < 1e-3);
     }

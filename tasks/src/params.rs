@@ -260,6 +260,18 @@ pub struct MetricParams {
     pub hgo_tolerance: f64,
     /// The DO has converged once |tau_d_hat - tau_d| stays at or below this (N, N m).
     pub do_tolerance: f64,
+    /// Per-axis band of the DO error [u, v, r] (N, N, N m): f beta_inf c1 c3 with f = 0.2
+    /// (docs/paper-interpretation.md 11a).
+    pub do_band: [f64; 3],
+    /// Per-axis band of the HGO error [u, v, r] (m/s, m/s, rad/s): f beta_inf c1.
+    pub hgo_band: [f64; 3],
+    /// Widens the DO band to this fraction of the disturbance bound of the axis (0: off).
+    pub do_band_relative: f64,
+    /// An observer has converged at t when in band over [t, t + dwell_s] (s).
+    pub dwell_s: f64,
+    /// A gap in the plant's time longer than this between recorded samples is a stall
+    /// event (s).
+    pub stall_s: f64,
 }
 
 impl Default for MetricParams {
@@ -268,6 +280,11 @@ impl Default for MetricParams {
             settle_band: 0.05,
             hgo_tolerance: 0.05,
             do_tolerance: 1.0,
+            do_band: [5.2, 6.8, 0.56],
+            hgo_band: [0.02, 0.02, 0.02],
+            do_band_relative: 0.0,
+            dwell_s: 0.05,
+            stall_s: 0.02,
         }
     }
 }

@@ -157,6 +157,47 @@ pub fn finite_time_bound(p: &ObserverParams, model: &VesselModel, xi0: &V3) -> O
     Some(1.0 / (c1 * (1.0 - sigma)) * ((c1 * v0.powf(1.0 - sigma) + c2) / c2).ln())
 }
 
+/// The bound of Lemma 3.3 per body axis j, each with its own gains and inertia:
+/// Upsilon_3j = 1/2 m_jj Xi_j^2 obeys Upsilon' <= -C1_j Upsilon - C2_j Upsilon^sigma with
+/// C1_j = 2 K1_j / m_jj and C2_j = K3_j (2 / m_jj)^sigma (eq 62 for one axis), so
+/// t_ix,j = 1 / (C1_j (1 - sigma)) ln((C1_j Upsilon_3j(0)^(1 - sigma) + C2_j) / C2_j).
+/// [`finite_time_bound`] pairs the smallest K1 (yaw) with the largest inertia (sway),
+/// which no axis has. `None` for an axis without K3 or K1, or sigma not in (0, 1). The
+/// bound holds only under the lemma's assumption K2_j >= Sigma_j ([`k2_over_sigma`]).
+pub fn finite_time_bound_axes(
+    p: &ObserverParams,
+    model: &VesselModel,
+    xi0: &V3,
+) -> [Option<f64>; 3] {
+    let sigma = (p.p + p.q) / (2.0 * p.q);
+    let mut out = [None; 3];
+    for (j, o) in out.iter_mut().enumerate() {
+        let (k1, k3, m) = (p.k1[j], p.k3[j], model.m[j]);
+        if k3 <= 0.0 || k1 <= 0.0 || m <= 0.0 || !(sigma > 0.0 && sigma < 1.0) {
+            continue;
+        }
+        let c1 = 2.0 * k1 / m;
+        let c2 = k3 * (2.0 / m).powf(sigma);
+        let v0 = 0.5 * m * xi0[j] * xi0[j];
+        *o = Some(1.0 / (c1 * (1.0 - sigma)) * ((c1 * v0.powf(1.0 - sigma) + c2) / c2).ln());
+    }
+    out
+}
+
+/// K2_j / Sigma_j per axis, Sigma_j the bound on |tau_d,j| (assumption 3): eq 61's second
+/// line drops the Sigma |Xi| term by assuming K2 >= Sigma, so below 1 Lemma 3.3's bound
+/// is the formula's value, not a guarantee. `None` for an axis without disturbance (the
+/// assumption holds trivially).
+pub fn k2_over_sigma(p: &ObserverParams, sigma_bound: &V3) -> [Option<f64>; 3] {
+    let mut out = [None; 3];
+    for (j, o) in out.iter_mut().enumerate() {
+        if sigma_bound[j] > 0.0 {
+            *o = Some(p.k2[j] / sigma_bound[j]);
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -294,5 +335,29 @@ mod tests {
             finite_time_bound(&no_k3, &model, &V3::new(0.1, 0.0, 0.0)),
             None
         );
+    }
+
+    #[test]
+    fn the_per_axis_bound_is_no_longer_than_the_bound_that_mixes_the_axes() {
+        // Each axis has its own K1 and inertia: none is as slow as the smallest K1 with
+        // the largest inertia, which the scalar bound pairs.
+        let model = VesselModel::new(&VesselParams::default());
+        let p = ObserverParams::default();
+        let xi0 = V3::new(-5.0 / 930.0, -10.0 / 1250.0, 0.0);
+        let scalar = finite_time_bound(&p, &model, &xi0).unwrap();
+        let axes = finite_time_bound_axes(&p, &model, &xi0);
+        for (j, t) in axes.iter().enumerate() {
+            let t = t.unwrap();
+            assert!(t >= 0.0 && t < scalar, "axis {j}: {t} vs {scalar}");
+        }
+        assert_eq!(axes[2], Some(0.0), "no initial error in yaw");
+        let no_k3 = ObserverParams {
+            k3: [20.0, 0.0, 2.0],
+            ..p.clone()
+        };
+        assert_eq!(finite_time_bound_axes(&no_k3, &model, &xi0)[1], None);
+        // Eq 73's bound of 10 per axis against K2 = [5, 5, 1]: the assumption fails.
+        let k = k2_over_sigma(&p, &V3::new(10.0, 10.0, 0.0));
+        assert_eq!(k, [Some(0.5), Some(0.5), None]);
     }
 }

@@ -1,0 +1,139 @@
+//! What the recorder adds for issue 15 (docs/paper-interpretation.md 11a): the events
+//! (disturbance steps from the configuration, stalls of the plant's time, the plant's
+//! fail-safe episodes per vessel), the true error of every sample (the true pose against
+//! the desired one: `true_constraint_ratio`), the DO band widened by
+//! `metrics.do_band_relative`, and t_ix per axis with the lemma's assumption K2 >= Sigma.
+
+use flotilla_ipc_types::{PlantBlock, PlantVessel, FLAG_FAILSAFE};
+use flotilla_tasks::controller::{Bounds, BoundsAt};
+use flotilla_tasks::convergence::{EventKind, Uvr};
+use flotilla_tasks::disturbance::Disturbance;
+use flotilla_tasks::metrics::{Accumulator, ControlMetrics};
+use flotilla_tasks::params::MetricParams;
+use flotilla_tasks::reference::Leader;
+use flotilla_tasks::tsmdo::{finite_time_bound_axes, k2_over_sigma};
+use flotilla_tasks::vessel::VesselModel;
+use flotilla_tasks::V3;
+
+use crate::config::Config;
+
+/// `[metrics]` with the DO band widened to `do_band_relative` times the disturbance bound
+/// of each axis (band_j = max(do_band_j, do_band_relative Sigma_j)).
+pub fn resolved_metrics(cfg: &Config) -> MetricParams {
+    let mut m = cfg.metrics.clone();
+    if m.do_band_relative > 0.0 {
+        let sigma = Disturbance::new(&cfg.disturbance).bound();
+        for j in 0..3 {
+            m.do_band[j] = m.do_band[j].max(m.do_band_relative * sigma[j]);
+        }
+    }
+    m
+}
+
+/// The recorder's event detection and true-error state.
+pub struct Events {
+    /// Switching times of the disturbance's steps after t = 0, sorted, distinct.
+    steps: Vec<f64>,
+    next_step: usize,
+    stall_s: f64,
+    last_t: Option<f64>,
+    /// Per vessel: since when the fail-safe is on.
+    failsafe_since: Vec<Option<f64>>,
+    leader: Leader,
+    bounds: Bounds,
+    offsets: Vec<[f64; 2]>,
+    /// The bounds at the current step's time.
+    now: Option<(f64, BoundsAt)>,
+}
+
+impl Events {
+    /// The state for a configuration.
+    pub fn new(cfg: &Config) -> Self {
+        let d = Disturbance::new(&cfg.disturbance);
+        let mut steps: Vec<f64> = d.step_times().into_iter().filter(|&t| t > 0.0).collect();
+        steps.sort_by(f64::total_cmp);
+        steps.dedup();
+        Self {
+            steps,
+            next_step: 0,
+            stall_s: cfg.metrics.stall_s,
+            last_t: None,
+            failsafe_since: vec![None; cfg.vessels.len()],
+            leader: Leader::new(&cfg.reference),
+            bounds: Bounds::new(&cfg.bounds),
+            offsets: cfg.vessels.iter().map(|v| v.offset).collect(),
+            now: None,
+        }
+    }
+
+    /// Before the samples of the step at `t`: notes the steps that have switched by `t`,
+    /// a stall (the plant's time jumped), and each vessel's fail-safe episode that began
+    /// or ended.
+    #[inline]
+    pub fn before_step(&mut self, t: f64, plant: &PlantBlock, accs: &mut [Accumulator]) {
+        while self.next_step < self.steps.len() && t >= self.steps[self.next_step] {
+            let s = self.steps[self.next_step];
+            accs.iter_mut()
+                .for_each(|a| a.event(EventKind::DisturbanceStep, s, s));
+            self.next_step += 1;
+        }
+        if let Some(t0) = self.last_t {
+            if t - t0 > self.stall_s {
+                accs.iter_mut()
+                    .for_each(|a| a.event(EventKind::Stall, t0, t));
+            }
+        }
+        self.last_t = Some(t);
+        for (i, a) in accs.iter_mut().enumerate() {
+            let on = plant.vessel_flags[i] & FLAG_FAILSAFE != 0;
+            match (on, self.failsafe_since[i]) {
+                (true, None) => self.failsafe_since[i] = Some(t),
+                (false, Some(t0)) => {
+                    a.event(EventKind::Failsafe, t0, t);
+                    self.failsafe_since[i] = None;
+                }
+                _ => {}
+            }
+        }
+        self.now = Some((t, self.bounds.at(t)));
+    }
+
+    /// Adds vessel `i`'s true error at the current step (the controller's arithmetic on
+    /// the true pose: without noise and at logical time it is the recorded z, bit for bit).
+    #[inline]
+    pub fn push_true(&mut self, i: usize, p: &PlantVessel, acc: &mut Accumulator) {
+        let Some((t, b)) = self.now.as_ref() else {
+            return;
+        };
+        let d = self.leader.desired(*t, &self.offsets[i]);
+        let mut z = V3::from(p.eta) - d.eta;
+        z.z = flotilla_tasks::math::wrap_angle(z.z);
+        acc.push_true(&z, b);
+    }
+
+    /// At the end of the run: a fail-safe episode still open ends at the last sample.
+    pub fn close(&mut self, accs: &mut [Accumulator]) {
+        let Some(t) = self.last_t else { return };
+        for (i, a) in accs.iter_mut().enumerate() {
+            if let Some(t0) = self.failsafe_since[i].take() {
+                a.event(EventKind::Failsafe, t0, t);
+            }
+        }
+    }
+
+    /// A vessel's metrics with t_ix per axis and K2 / Sigma (from the initial estimation
+    /// error carried by the linear gain, as the scalar t_ix: docs §10).
+    pub fn finish(
+        &self,
+        mut m: ControlMetrics,
+        cfg: &Config,
+        model: &VesselModel,
+    ) -> ControlMetrics {
+        let d = Disturbance::new(&cfg.disturbance);
+        let k1 = V3::from(cfg.observer.k1);
+        let xi0 = (-d.at(0.0)).component_div(&k1);
+        m.convergence.t_ix_axis_s = Uvr::new(finite_time_bound_axes(&cfg.observer, model, &xi0));
+        m.convergence.t_ix_k2_over_sigma = Uvr::new(k2_over_sigma(&cfg.observer, &d.bound()));
+        m
+    }
+}
