@@ -3,6 +3,7 @@
 //! recording and reports. The `flotilla` binary is a thin command line over this library.
 
 pub mod config;
+pub mod convergence_print;
 pub mod exec;
 pub mod harness;
 pub mod launch;

@@ -193,8 +193,10 @@ pub fn summary(cfg: &Config, r: &RunResult, executor: &str) -> crate::report::Su
 }
 
 /// The outcome of an in-process run by the barrier: `numeric_fault` when a vessel's
-/// state went non-finite, `constraint_violated` when max |z|/bound reached 1, else
-/// `completed`; with what was found.
+/// state went non-finite, `constraint_violated` when max |z|/bound of the *true* pose
+/// (`true_constraint_ratio`) reached 1, else `completed`; with what was found. The
+/// recorded ratio, from the controllers' measured errors, reads higher under sensor
+/// noise without the vessel leaving its bound (issue 15).
 pub fn outcome(m: &ControlMetrics) -> (flotilla_runtime::launch::Ending, Option<String>) {
     use flotilla_runtime::launch::Ending;
     if m.nonfinite_state_samples > 0 {
@@ -205,12 +207,12 @@ pub fn outcome(m: &ControlMetrics) -> (flotilla_runtime::launch::Ending, Option<
                 m.nonfinite_state_samples
             )),
         )
-    } else if m.constraint_ratio.is_nan() || m.constraint_ratio >= 1.0 {
+    } else if m.true_constraint_ratio.is_nan() || m.true_constraint_ratio >= 1.0 {
         (
             Ending::ConstraintViolated,
             Some(format!(
-                "max |z|/bound reached {:.4}: the barrier constraint needs it below 1",
-                m.constraint_ratio
+                "max |z|/bound reached {:.4} (true state; measured errors {:.4}): the barrier constraint needs it below 1",
+                m.true_constraint_ratio, m.constraint_ratio
             )),
         )
     } else {
@@ -263,14 +265,15 @@ pub fn print_summary(cfg: &Config, r: &RunResult, title: &str) {
         row(i.to_string(), m);
     }
     row("fleet".into(), &r.fleet);
-    let verdict = if r.fleet.constraint_ratio < 1.0 {
+    crate::convergence_print::print_convergence(cfg, &r.fleet);
+    let verdict = if r.fleet.true_constraint_ratio < 1.0 {
         "held"
     } else {
         "VIOLATED"
     };
     println!(
-        "barrier constraint {verdict}: max |z|/bound = {:.4}",
-        r.fleet.constraint_ratio
+        "barrier constraint {verdict}: max |z|/bound = {:.4} (true state; measured errors {:.4})",
+        r.fleet.true_constraint_ratio, r.fleet.constraint_ratio
     );
 }
 
