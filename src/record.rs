@@ -189,6 +189,12 @@ impl Recorder {
         Ok(())
     }
 
+    /// Real time: the plant's block of time `t` came `late_s` after its release (stalls,
+    /// [`crate::record_events::Events::lateness`]).
+    pub fn lateness(&mut self, t: f64, late_s: f64) {
+        self.ev.lateness(t, late_s, &mut self.accs);
+    }
+
     /// Flushes the CSV and returns per-vessel and fleet metrics.
     pub fn finish(mut self) -> Result<(Vec<ControlMetrics>, ControlMetrics)> {
         if let Some(w) = self.csv.as_mut() {
@@ -368,6 +374,11 @@ impl flotilla_runtime::task::Task for RecorderTask {
             self.worst = (0..n)
                 .map(|i| block_ratio(cmd(i)))
                 .fold(self.worst, f64::max);
+        }
+        if let (true, Some(rec)) = (realtime, self.rec.as_mut()) {
+            if let Some(p) = ctx.since_epoch_s(plant.header.publish_ns) {
+                rec.lateness(plant.header.t, p - plant.header.t);
+            }
         }
         if let Some(rec) = self.rec.as_mut() {
             if let Err(e) = rec.record(plant.header.step, dt, plant, sensor, dist, cmd) {

@@ -44,6 +44,9 @@ pub struct Events {
     offsets: Vec<[f64; 2]>,
     /// The bounds at the current step's time.
     now: Option<(f64, BoundsAt)>,
+    /// Real time: the plant's current late run (time of its first late block, the
+    /// longest lateness), while its blocks come more than `stall_s` after their release.
+    late: Option<(f64, f64)>,
 }
 
 impl Events {
@@ -63,6 +66,7 @@ impl Events {
             bounds: Bounds::new(&cfg.bounds),
             offsets: cfg.vessels.iter().map(|v| v.offset).collect(),
             now: None,
+            late: None,
         }
     }
 
@@ -98,6 +102,20 @@ impl Events {
         self.now = Some((t, self.bounds.at(t)));
     }
 
+    /// Real time: the plant's block of time `t` was published `late_s` after its release.
+    /// A run of blocks later than `metrics.stall_s` is a stall (a frozen machine: the plant
+    /// catches up release by release, so its time has no gap), noted when the plant is
+    /// back on time as [first late block, that + the longest lateness].
+    pub fn lateness(&mut self, t: f64, late_s: f64, accs: &mut [Accumulator]) {
+        if late_s > self.stall_s {
+            let run = self.late.get_or_insert((t, late_s));
+            run.1 = run.1.max(late_s);
+        } else if let Some((t0, worst)) = self.late.take() {
+            accs.iter_mut()
+                .for_each(|a| a.event(EventKind::Stall, t0, t0 + worst));
+        }
+    }
+
     /// Adds vessel `i`'s true error at the current step (the controller's arithmetic on
     /// the true pose: without noise and at logical time it is the recorded z, bit for bit).
     #[inline]
@@ -113,6 +131,10 @@ impl Events {
 
     /// At the end of the run: a fail-safe episode still open ends at the last sample.
     pub fn close(&mut self, accs: &mut [Accumulator]) {
+        if let Some((t0, worst)) = self.late.take() {
+            accs.iter_mut()
+                .for_each(|a| a.event(EventKind::Stall, t0, t0 + worst));
+        }
         let Some(t) = self.last_t else { return };
         for (i, a) in accs.iter_mut().enumerate() {
             if let Some(t0) = self.failsafe_since[i].take() {

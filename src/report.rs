@@ -229,6 +229,32 @@ pub struct TimingVsConvergence {
     pub deadline_misses_before_convergence: u64,
     /// The worst release jitter in those buckets (ns).
     pub worst_jitter_before_convergence_ns: u64,
+    /// Each event of the graph run (fleet: steps, stalls, fail-safe episodes) with the
+    /// timing from its start to the observers' re-convergence.
+    #[serde(default)]
+    pub events: Vec<EventTiming>,
+}
+
+/// One event of a launch, the observers' recovery after it, and the timing over it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EventTiming {
+    /// `disturbance_step`, `stall` or `failsafe`.
+    pub kind: flotilla_tasks::convergence::EventKind,
+    /// When it began (s since T0).
+    pub start_s: f64,
+    /// When it ended (s since T0).
+    pub end_s: f64,
+    /// DO re-convergence after the end (s; `None`: not before the end of the run).
+    pub do_reconverged_s: Option<f64>,
+    /// HGO re-convergence after the end (s).
+    pub hgo_reconverged_s: Option<f64>,
+    /// end_s + the later of the two, or `None` if either never re-converged.
+    pub reconverged_by_s: Option<f64>,
+    /// Misses of all tasks in the timeline buckets from the event's start to
+    /// `reconverged_by_s` (to the end of the run without one).
+    pub deadline_misses: u64,
+    /// The worst release jitter in those buckets (ns).
+    pub worst_jitter_ns: u64,
 }
 
 /// What the machine is and granted.
@@ -534,6 +560,16 @@ mod tests {
                 observers_converged_by_s: 1.0,
                 deadline_misses_before_convergence: 0,
                 worst_jitter_before_convergence_ns: 0,
+                events: vec![EventTiming {
+                    kind: flotilla_tasks::convergence::EventKind::Stall,
+                    start_s: 1.0,
+                    end_s: 1.2,
+                    do_reconverged_s: Some(0.1),
+                    hgo_reconverged_s: Some(0.05),
+                    reconverged_by_s: Some(1.3),
+                    deadline_misses: 3,
+                    worst_jitter_ns: 200_000_000,
+                }],
             },
             machine: MachineReport {
                 kernel: "k".into(),

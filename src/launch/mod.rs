@@ -9,6 +9,7 @@
 //! the paper's verdict. Building the report is `report.rs`, the soak verdicts `soak.rs`,
 //! the console summary `print.rs`.
 
+mod events;
 mod print;
 mod report;
 mod soak;
@@ -320,7 +321,9 @@ fn judge_view(p: &PlantView) -> Option<flotilla_runtime::launch::Verdict> {
             ),
         });
     }
-    let (t, r) = (p.true_constraint_ratio, p.fleet.constraint_ratio);
+    // The recorder's true ratio (true pose against the desired one), not the measured
+    // errors, which sensor noise inflates (issue 15).
+    let (t, r) = (p.true_constraint_ratio, p.fleet.true_constraint_ratio);
     let worst = if t.is_nan() || r.is_nan() {
         f64::INFINITY
     } else {
@@ -329,7 +332,8 @@ fn judge_view(p: &PlantView) -> Option<flotilla_runtime::launch::Verdict> {
     (worst >= 1.0).then(|| Verdict {
         ending: Ending::ConstraintViolated,
         detail: format!(
-            "max |z|/bound reached {worst:.4} (true state {t:.4}, recorded errors {r:.4}): the barrier constraint needs it below 1"
+            "max |z|/bound reached {worst:.4} (true state {t:.4} at the plant, {r:.4} recorded; measured errors {:.4}): the barrier constraint needs it below 1",
+            p.fleet.constraint_ratio
         ),
     })
 }

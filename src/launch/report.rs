@@ -225,6 +225,7 @@ pub(super) fn build_report(
             observers_converged_by_s: until,
             deadline_misses_before_convergence: misses_before,
             worst_jitter_before_convergence_ns: jitter_before,
+            events: super::events::event_timing(rt_fleet.as_ref(), &results, cfg.duration),
         },
         machine: MachineReport {
             kernel: mi.kernel.clone(),

@@ -139,7 +139,10 @@ pub(super) fn soak_checks(
         None => misses + stale + skipped,
     };
     add("no sample lost beyond misses and stale inputs", lost <= bound, format!("{lost} samples overwritten unseen, at most {bound} explained by lateness; {misses} misses, {skipped} skipped releases, {stale} stale inputs counted"));
-    let ratio = fleet.map(|f| f.constraint_ratio).unwrap_or(f64::INFINITY);
+    // The recorder's true ratio: sensor noise inflates the measured one (issue 15).
+    let ratio = fleet
+        .map(|f| f.true_constraint_ratio)
+        .unwrap_or(f64::INFINITY);
     let true_ratio = true_ratio.unwrap_or(0.0);
     let worst = if ratio.is_nan() || true_ratio.is_nan() {
         f64::INFINITY
@@ -150,7 +153,7 @@ pub(super) fn soak_checks(
         "barrier constraint held",
         worst < 1.0,
         format!(
-            "max |z|/bound = {worst:.4} (recorded errors {ratio:.4}, true state {true_ratio:.4})"
+            "max |z|/bound = {worst:.4} (recorded true state {ratio:.4}, at the plant {true_ratio:.4})"
         ),
     );
     let ppm = if cycles > 0 {

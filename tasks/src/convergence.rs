@@ -45,7 +45,9 @@ impl Uvr {
 pub enum EventKind {
     /// A step of the disturbance (eq 74's switches, `[[disturbance.steps]]`) after t = 0.
     DisturbanceStep,
-    /// The plant's time advanced by more than `metrics.stall_s` between two samples.
+    /// The plant published more than `metrics.stall_s` after its release (real time: a
+    /// frozen machine or plant, from the first late release for the longest lateness),
+    /// or its time advanced by more than that between two samples.
     Stall,
     /// The plant applied the fail-safe to the vessel (its `FAIL_SAFE` flag).
     Failsafe,
@@ -235,13 +237,10 @@ impl Tracker {
         self.dov.push(t, dt, do_err);
         self.hgo.push(t, dt, hgo_err);
         let end = t + dt;
-        for e in self.events.iter_mut().rev() {
-            if e.do_reconverged_s.is_some() && e.hgo_reconverged_s.is_some() {
-                // Events are noted at or after their ends, so in order of their ends, and
-                // one that ended earlier re-converges no later: the older are resolved.
-                break;
-            }
-            if e.end_s > t {
+        for e in self.events.iter_mut() {
+            // A stall is noted once the plant has caught up, possibly before its end and
+            // after a later-noted event: every open one is looked at (at most MAX_EVENTS).
+            if (e.do_reconverged_s.is_some() && e.hgo_reconverged_s.is_some()) || e.end_s > t {
                 continue;
             }
             if e.do_reconverged_s.is_none() {
