@@ -16,3 +16,4 @@ pub mod report;
 pub mod report_md;
 pub mod sim;
 pub mod sweep;
+pub mod sweep_noise;

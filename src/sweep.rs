@@ -42,6 +42,10 @@ pub struct SweepArgs {
     /// Mean time between stalls of one controller (s).
     #[arg(long, default_value_t = 1.0)]
     pub stall_every: f64,
+    /// Standard deviations of the x and y position noise (m), the noise axis (issue 15;
+    /// `hgo.noise_std`, heading noise as configured); `none`: no noise axis.
+    #[arg(long, value_delimiter = ',', default_value = "0,0.0001,0.001,0.01")]
+    pub noise: Vec<String>,
     /// Points checked in real time as `factor=value` (drop, delay, stall), or `none`:
     /// each launches the process graph with that timing injected into every controller.
     #[arg(
@@ -300,6 +304,7 @@ pub fn point(
 pub fn sweep(a: &SweepArgs) -> Result<()> {
     let cfg = a.o.resolve()?;
     let spots = parse_spots(&a.spot_checks)?;
+    let noise_levels = crate::sweep_noise::parse(&a.noise)?;
     let dir = a.o.out_dir("sweep")?;
     let ideal = inprocess::run(&cfg, None)?;
     let t_ix = ideal.fleet.t_ix_s;
@@ -426,14 +431,19 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
     if !spots.is_empty() {
         println!("(left: in-process with the simulated timing model; right: the real-time graph; run folders in {}/spot)", dir.display());
     }
+    let noise = crate::sweep_noise::run(&cfg, &noise_levels, a.seeds, &dir)?;
+    crate::sweep_noise::print(&noise);
     write_json(
         &dir.join("sweep.json"),
-        &json!({"config_hash": cfg.hash(), "duration_s": cfg.duration, "t_ix_s": t_ix, "ideal": crate::sim::metrics_json(&ideal.fleet), "points": points, "first_failures": firsts, "spot_checks": checks}),
+        &json!({"config_hash": cfg.hash(), "duration_s": cfg.duration, "t_ix_s": t_ix, "ideal": crate::sim::metrics_json(&ideal.fleet), "points": points, "first_failures": firsts, "spot_checks": checks, "noise": noise}),
     )?;
     if let Err(e) = plot(&dir.join("sweep.png"), &points, &checks, t_ix) {
         eprintln!("flotilla: warning: no sweep.png: {e:#}");
     }
     println!("wrote {}/sweep.json and sweep.png", dir.display());
+    if !noise.is_empty() {
+        println!("(sweep.json's `noise` holds the noise axis)");
+    }
     Ok(())
 }
 
