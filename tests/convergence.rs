@@ -96,6 +96,17 @@ fn without_noise_the_true_ratio_is_the_measured_one_and_with_1_cm_both_are_repor
 }
 
 #[test]
+fn the_noise_configuration_holds_the_true_barrier_through_1_cm_of_noise() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/noise-1cm.toml");
+    let c = Config::load(std::path::Path::new(path)).unwrap();
+    assert_eq!(c.hgo.noise_std, [0.01, 0.01, 0.0]);
+    let r = inprocess::run(&c, None).unwrap();
+    let (meas, tru) = (r.fleet.constraint_ratio, r.fleet.true_constraint_ratio);
+    assert!(tru < 1.0 && meas > tru, "true {tru}, measured {meas}");
+    assert_eq!(flotilla::sim::outcome(&r.fleet).0.to_string(), "completed");
+}
+
+#[test]
 fn a_200_ms_freeze_in_real_time_is_an_event_the_observers_recover_from() {
     let _graph = graph_slot();
     let d = TmpDir::new("conv-freeze");
