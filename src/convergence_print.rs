@@ -130,3 +130,75 @@ pub fn print_convergence(cfg: &Config, m: &ControlMetrics) {
         }
     }
 }
+
+/// The convergence section of `report.md`: first convergence against the last entry, the
+/// true against the measured ratio, per-axis convergence against t_ix with K2/Sigma, and
+/// the events (with the timing until re-convergence for a launch).
+pub fn markdown(m: &ControlMetrics, timing: Option<&[crate::report::EventTiming]>) -> String {
+    let c = &m.convergence;
+    let mut out = String::from("\n## Convergence and events\n\n");
+    out += &format!(
+        "DO first converged {} (last entry into the old single tolerance {}), in band {} of the time after; HGO {} (last entry {}), in band {}. Constraint ratio of the true pose {:.4}, of the measured errors {:.4}.\n\n",
+        secs(m.do_convergence_s),
+        secs(c.do_last_entry_s),
+        pct(c.do_in_band_fraction),
+        secs(m.hgo_convergence_s),
+        secs(c.hgo_last_entry_s),
+        pct(c.hgo_in_band_fraction),
+        m.true_constraint_ratio,
+        m.constraint_ratio
+    );
+    out += "| per axis | surge | sway | yaw |\n|---|---|---|---|\n";
+    let f = |x: Option<f64>| x.map_or("-".to_string(), |x| format!("{x:.3}"));
+    for (name, v) in [
+        ("DO converged (s)", c.do_convergence_axis_s),
+        ("t_ix, Lemma 3.3 (s)", c.t_ix_axis_s),
+        ("HGO converged (s)", c.hgo_convergence_axis_s),
+        (
+            "K2 / Sigma (>= 1: the lemma's assumption holds)",
+            c.t_ix_k2_over_sigma,
+        ),
+    ] {
+        let [a, b, d] = v.get();
+        out += &format!("| {name} | {} | {} | {} |\n", f(a), f(b), f(d));
+    }
+    let failing = k2_failing(&c.t_ix_k2_over_sigma);
+    if !failing.is_empty() {
+        out += &format!(
+            "\nK2 < Sigma on {}: t_ix there is the formula's value, not a guarantee.\n",
+            failing.join(", ")
+        );
+    }
+    match timing {
+        Some(t) if !t.is_empty() => {
+            out += "\n| event | start s | end s | DO re-converged s | HGO re-converged s | misses until then | worst jitter ms |\n|---|---|---|---|---|---|---|\n";
+            for e in t {
+                out += &format!(
+                    "| {} | {:.3} | {:.3} | {} | {} | {} | {:.1} |\n",
+                    event_name(e.kind),
+                    e.start_s,
+                    e.end_s,
+                    f(e.do_reconverged_s),
+                    f(e.hgo_reconverged_s),
+                    e.deadline_misses,
+                    e.worst_jitter_ns as f64 / 1e6
+                );
+            }
+        }
+        _ if !c.events.is_empty() => {
+            out += "\n| event | start s | end s | DO re-converged s | HGO re-converged s |\n|---|---|---|---|---|\n";
+            for e in &c.events {
+                out += &format!(
+                    "| {} | {:.3} | {:.3} | {} | {} |\n",
+                    event_name(e.kind),
+                    e.start_s,
+                    e.end_s,
+                    f(e.do_reconverged_s),
+                    f(e.hgo_reconverged_s)
+                );
+            }
+        }
+        _ => out += "\nNo events (disturbance steps, stalls, fail-safe episodes).\n",
+    }
+    out
+}

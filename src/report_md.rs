@@ -140,6 +140,9 @@ pub fn write_report_md(dir: &Path) -> Result<PathBuf> {
             ],
         );
         let _ = writeln!(out, "\nBefore the observers converged ({} s): {} deadline misses, worst release jitter {} us. Fail-safe engaged {} times ({} vessel-cycles), max abs(z)/bound of the true state {} (during fail-safe {}).", f(Some(tv.observers_converged_by_s), 3), tv.deadline_misses_before_convergence, us(Some(tv.worst_jitter_before_convergence_ns)), or_null(r.failsafe_engagements), or_null(r.failsafe_cycles), f(r.true_constraint_ratio, 4), f(r.failsafe_constraint_ratio, 4));
+        if let Some(g) = &tv.graph {
+            out += &crate::convergence_print::markdown(g, Some(&tv.events));
+        }
         if !r.outages.is_empty() {
             out.push_str("\n## Outages\n\n| task | cause | noticed s | restarted s | recovered s |\n|---|---|---|---|---|\n");
             for x in &r.outages {
@@ -197,6 +200,7 @@ pub fn write_report_md(dir: &Path) -> Result<PathBuf> {
         let refs: Vec<(&str, Option<&ControlMetrics>)> =
             rows.iter().map(|(n, m)| (n.as_str(), Some(*m))).collect();
         metrics_table(&mut out, &refs);
+        out += &crate::convergence_print::markdown(&s.metrics, None);
     }
     out.push_str("\nDefinitions of every figure: docs/paper-interpretation.md (metrics) and docs/report-format.md (fields).\n");
     figures(&mut out, dir);
