@@ -59,7 +59,8 @@ impl Events {
         Self {
             steps,
             next_step: 0,
-            stall_s: cfg.metrics.stall_s,
+            // A gap of one step is no stall.
+            stall_s: cfg.metrics.stall_s.max(1.5 * cfg.step),
             last_t: None,
             failsafe_since: vec![None; cfg.vessels.len()],
             leader: Leader::new(&cfg.reference),

@@ -35,18 +35,21 @@ impl Config {
                 "must be a fraction of the disturbance bound in [0, 10] (0: off)",
             ));
         }
-        if !(m.dwell_s.is_finite() && m.dwell_s >= 0.0 && m.dwell_s <= self.duration) {
+        // A dwell longer than the run is allowed: nothing converges then (a short run).
+        if !(m.dwell_s.is_finite() && (0.0..=MAX_MAGNITUDE).contains(&m.dwell_s)) {
             return Err(bad(
                 "metrics.dwell_s".into(),
                 m.dwell_s,
-                "must be a finite number of seconds >= 0 and at most `duration`",
+                "must be a finite number of seconds >= 0 and at most 1e9",
             ));
         }
-        if !(m.stall_s.is_finite() && m.stall_s > self.step && m.stall_s <= MAX_MAGNITUDE) {
+        // Below 1.5 steps the recorder uses 1.5 steps (a gap of one step is no stall), so a
+        // configuration with a long step loads with the default.
+        if !(m.stall_s.is_finite() && m.stall_s > 0.0 && m.stall_s <= MAX_MAGNITUDE) {
             return Err(bad(
                 "metrics.stall_s".into(),
                 m.stall_s,
-                "must be a finite number of seconds longer than `step` (a gap of one step is no stall)",
+                "must be a finite number of seconds > 0 and at most 1e9",
             ));
         }
         Ok(())
@@ -69,13 +72,10 @@ mod tests {
             e.contains("metrics.do_band_relative") && e.contains("-0.1"),
             "{e}"
         );
-        let e = err(&format!("{base}[metrics]\ndwell_s = 100.0\n"));
-        assert!(
-            e.contains("metrics.dwell_s") && e.contains("duration"),
-            "{e}"
-        );
-        let e = err(&format!("{base}[metrics]\nstall_s = 0.0005\n"));
-        assert!(e.contains("metrics.stall_s") && e.contains("0.0005"), "{e}");
+        let e = err(&format!("{base}[metrics]\ndwell_s = -0.05\n"));
+        assert!(e.contains("metrics.dwell_s") && e.contains(">= 0"), "{e}");
+        let e = err(&format!("{base}[metrics]\nstall_s = 0.0\n"));
+        assert!(e.contains("metrics.stall_s") && e.contains("> 0"), "{e}");
         // The paper's configurations, which predate these keys, still load.
         crate::config::Config::parse(&base, "ok.toml").unwrap();
     }

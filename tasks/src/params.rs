@@ -269,8 +269,8 @@ pub struct MetricParams {
     pub do_band_relative: f64,
     /// An observer has converged at t when in band over [t, t + dwell_s] (s).
     pub dwell_s: f64,
-    /// A gap in the plant's time longer than this between recorded samples is a stall
-    /// event (s).
+    /// A plant block published this much after its release (real time), or a gap in the
+    /// plant's time this long, is a stall event (s; at least 1.5 steps are used).
     pub stall_s: f64,
 }
 
