@@ -160,3 +160,79 @@ impl Events {
         m
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use flotilla_tasks::convergence::ConvergenceEvent;
+
+    fn kinds(accs: &[Accumulator]) -> Vec<Vec<ConvergenceEvent>> {
+        accs.iter()
+            .map(|a| a.finish(None).convergence.events)
+            .collect()
+    }
+
+    #[test]
+    fn steps_late_runs_and_fail_safe_flags_become_events() {
+        let mut cfg = Config::paper();
+        cfg.disturbance.kind = flotilla_tasks::disturbance::DisturbanceKind::Eq74;
+        let mut ev = Events::new(&cfg);
+        let mut accs: Vec<Accumulator> = (0..cfg.vessels.len())
+            .map(|_| Accumulator::new(&cfg.metrics))
+            .collect();
+        let mut plant = PlantBlock::default();
+        let h = cfg.step;
+        for k in 0..7000u64 {
+            let t = k as f64 * h;
+            // Vessel 2 under the fail-safe from 2.0 to 2.3 s; the plant 0.2 s late at
+            // 3.0 s, catching up by 1 ms per release.
+            plant.vessel_flags[2] = if (2.0..2.3).contains(&t) {
+                FLAG_FAILSAFE
+            } else {
+                0
+            };
+            let late = if (3.0..3.2).contains(&t) {
+                0.2 - (t - 3.0)
+            } else {
+                0.0005
+            };
+            ev.lateness(t, late, &mut accs);
+            ev.before_step(t, &plant, &mut accs);
+        }
+        ev.close(&mut accs);
+        let all = kinds(&accs);
+        for (i, e) in all.iter().enumerate() {
+            let steps: Vec<f64> = e
+                .iter()
+                .filter(|e| e.kind == EventKind::DisturbanceStep)
+                .map(|e| e.start_s)
+                .collect();
+            assert_eq!(
+                steps,
+                vec![6.0],
+                "vessel {i}: the step at 0 is the start-up"
+            );
+            let stalls: Vec<_> = e.iter().filter(|e| e.kind == EventKind::Stall).collect();
+            assert_eq!(stalls.len(), 1, "vessel {i}: {e:?}");
+            assert!((stalls[0].start_s - 3.0).abs() < 1e-9);
+            assert!((stalls[0].end_s - 3.2).abs() < 1e-9, "{:?}", stalls[0]);
+            let fs: Vec<_> = e.iter().filter(|e| e.kind == EventKind::Failsafe).collect();
+            if i == 2 {
+                assert_eq!(fs.len(), 1);
+                assert!((fs[0].start_s - 2.0).abs() < 1e-9 && (fs[0].end_s - 2.3).abs() < 2e-3);
+            } else {
+                assert!(fs.is_empty(), "vessel {i}: {fs:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_do_band_widens_to_a_fraction_of_the_disturbance_bound() {
+        let mut cfg = Config::paper();
+        assert_eq!(resolved_metrics(&cfg).do_band, cfg.metrics.do_band);
+        // Eq 73 bounds every axis by 10: a fifth of it is 2 (wider than yaw's 0.56 only).
+        cfg.metrics.do_band_relative = 0.2;
+        let b = resolved_metrics(&cfg).do_band;
+        assert_eq!(b, [5.2, 6.8, 2.0]);
+    }
+}
