@@ -65,6 +65,12 @@ pub fn k2_failing(k: &Uvr) -> Vec<&'static str> {
 /// Prints the fleet's convergence figures (the worst vessel's), the per-axis t_ix with
 /// the lemma's assumption, and the events.
 pub fn print_convergence(cfg: &Config, m: &ControlMetrics) {
+    print_figures(cfg, m);
+    print_event_list(m);
+}
+
+/// [`print_convergence`] without the events (a launch prints them with their timing).
+pub fn print_figures(cfg: &Config, m: &ControlMetrics) {
     let c = &m.convergence;
     let p = &cfg.metrics;
     println!(
@@ -118,6 +124,10 @@ pub fn print_convergence(cfg: &Config, m: &ControlMetrics) {
             opt(m.t_ix_s)
         );
     }
+}
+
+fn print_event_list(m: &ControlMetrics) {
+    let c = &m.convergence;
     if c.events.is_empty() {
         println!("  events: none");
     } else {

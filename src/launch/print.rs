@@ -148,6 +148,9 @@ pub(super) fn print_report(cfg: &Config, mode: Mode, r: &RunReport, dir: &Path) 
         tv.deadline_misses_before_convergence,
         us(tv.worst_jitter_before_convergence_ns)
     );
+    if let Some(g) = &tv.graph {
+        crate::convergence_print::print_figures(cfg, g);
+    }
     super::events::print_events(&tv.events);
     for e in &r.errors {
         println!("error: {e}");
