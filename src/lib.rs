@@ -4,15 +4,18 @@
 
 pub mod budget;
 pub mod config;
+pub mod convergence_print;
 pub mod exec;
 pub mod harness;
 pub mod launch;
 pub mod paper;
 pub mod plots;
 pub mod record;
+pub mod record_events;
 pub mod replay;
 pub mod report;
 pub mod report_md;
 pub mod sim;
 pub mod sweep;
 pub mod uncertainty;
+pub mod sweep_noise;

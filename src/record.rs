@@ -46,6 +46,8 @@ pub struct Recorder {
     model: VesselModel,
     /// Time each vessel's commands spent at `tau_max`, per axis (s).
     saturated: Vec<V3>,
+    /// Events and the true error (issue 15).
+    ev: crate::record_events::Events,
 }
 
 fn v3(a: &[f64; 3]) -> V3 {
@@ -71,12 +73,13 @@ impl Recorder {
             csv,
             unflushed: 0,
             accs: (0..cfg.vessels.len())
-                .map(|_| Accumulator::new(&cfg.metrics))
+                .map(|_| Accumulator::new(&crate::record_events::resolved_metrics(cfg)))
                 .collect(),
             t_ix: vec![None; cfg.vessels.len()],
             t_ix_done: false,
             model: VesselModel::new(&cfg.vessel),
             saturated: vec![V3::zeros(); cfg.vessels.len()],
+            ev: crate::record_events::Events::new(cfg),
             cfg: cfg.clone(),
         })
     }
@@ -107,6 +110,7 @@ impl Recorder {
                 }
             }
         }
+        self.ev.before_step(t, plant, &mut self.accs);
         // Whether this step's rows are written (once per step, not per vessel).
         let write = k.is_multiple_of(self.every) && self.csv.is_some();
         for i in 0..self.accs.len() {
@@ -147,6 +151,7 @@ impl Recorder {
                 && p.eta.iter().all(|x| x.is_finite())
             {
                 self.accs[i].push(&sample);
+                self.ev.push_true(i, p, &mut self.accs[i]);
             } else {
                 self.push_nonfinite(i, t, p, &sample);
             }
@@ -192,19 +197,29 @@ impl Recorder {
         Ok(())
     }
 
+    /// Real time: the plant's block of time `t` came `late_s` after its release (stalls,
+    /// [`crate::record_events::Events::lateness`]).
+    pub fn lateness(&mut self, t: f64, late_s: f64) {
+        self.ev.lateness(t, late_s, &mut self.accs);
+    }
+
     /// Flushes the CSV and returns per-vessel and fleet metrics.
     pub fn finish(mut self) -> Result<(Vec<ControlMetrics>, ControlMetrics)> {
         if let Some(w) = self.csv.as_mut() {
             w.flush()?;
         }
+        self.ev.close(&mut self.accs);
         let per: Vec<ControlMetrics> = self
             .accs
             .iter()
             .zip(&self.t_ix)
             .zip(&self.saturated)
-            .map(|((a, t), s)| flotilla_tasks::metrics::ControlMetrics {
-                saturated_s: (*s).into(),
-                ..a.finish(*t)
+            .map(|((a, t), s)| {
+                let m = flotilla_tasks::metrics::ControlMetrics {
+                    saturated_s: (*s).into(),
+                    ..a.finish(*t)
+                };
+                self.ev.finish(m, &self.cfg, &self.model)
             })
             .collect();
         let fleet = aggregate(&per);
@@ -248,6 +263,7 @@ impl Recorder {
             bounds: &bounds,
             ..*s
         });
+        self.accs[i].push_true(&z, &bounds);
     }
 }
 
@@ -373,6 +389,11 @@ impl flotilla_runtime::task::Task for RecorderTask {
             self.worst = (0..n)
                 .map(|i| block_ratio(cmd(i)))
                 .fold(self.worst, f64::max);
+        }
+        if let (true, Some(rec)) = (realtime, self.rec.as_mut()) {
+            if let Some(p) = ctx.since_epoch_s(plant.header.publish_ns) {
+                rec.lateness(plant.header.t, p - plant.header.t);
+            }
         }
         if let Some(rec) = self.rec.as_mut() {
             if let Err(e) = rec.record(plant.header.step, dt, plant, sensor, dist, cmd) {

@@ -146,6 +146,9 @@ pub fn write_report_md(dir: &Path) -> Result<PathBuf> {
                 let _ = writeln!(out, "- {l}");
             }
         }
+        if let Some(g) = &tv.graph {
+            out += &crate::convergence_print::markdown(g, Some(&tv.events));
+        }
         if !r.outages.is_empty() {
             out.push_str("\n## Outages\n\n| task | cause | noticed s | restarted s | recovered s |\n|---|---|---|---|---|\n");
             for x in &r.outages {
@@ -203,6 +206,7 @@ pub fn write_report_md(dir: &Path) -> Result<PathBuf> {
         let refs: Vec<(&str, Option<&ControlMetrics>)> =
             rows.iter().map(|(n, m)| (n.as_str(), Some(*m))).collect();
         metrics_table(&mut out, &refs);
+        out += &crate::convergence_print::markdown(&s.metrics, None);
     }
     out.push_str("\nDefinitions of every figure: docs/paper-interpretation.md (metrics) and docs/report-format.md (fields).\n");
     figures(&mut out, dir);

@@ -17,6 +17,7 @@ mod plant;
 mod read;
 mod validate;
 mod validate_graph;
+mod validate_metrics;
 
 use std::path::Path;
 

@@ -157,6 +157,10 @@ pub(super) fn print_report(cfg: &Config, mode: Mode, r: &RunReport, dir: &Path) 
             println!("  {l}");
         }
     }
+    if let Some(g) = &tv.graph {
+        crate::convergence_print::print_figures(cfg, g);
+    }
+    super::events::print_events(&tv.events);
     for e in &r.errors {
         println!("error: {e}");
     }
