@@ -17,5 +17,5 @@ pub mod report;
 pub mod report_md;
 pub mod sim;
 pub mod sweep;
-pub mod uncertainty;
 pub mod sweep_noise;
+pub mod uncertainty;
