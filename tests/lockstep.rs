@@ -106,10 +106,24 @@ fn lockstep_with_semaphore_events_equals_in_process_and_leaves_nothing() {
 fn lockstep_equals_in_process_with_saturation_heading_and_recovery_options_on() {
     let d = TmpDir::new("i15-cfg");
     let cfg = d.path().join("i15.toml");
-    let toml = paper_toml().replace(
-        "direction = \"ccw\"",
-        "direction = \"ccw\"\nformation_heading = \"tangent\"",
-    ) + "\n[controller.saturation]\nanti_windup = \"conditional\"\nrate_limit = [20000.0, 20000.0, 5000.0]\n\n[recovery]\nenabled = true\n";
+    let toml = paper_toml()
+        .replace(
+            "formation_heading = \"leader\"",
+            "formation_heading = \"tangent\"",
+        )
+        .replace("anti_windup = \"off\"", "anti_windup = \"conditional\"")
+        .replace(
+            "rate_limit = [0.0, 0.0, 0.0]",
+            "rate_limit = [20000.0, 20000.0, 5000.0]",
+        )
+        .replace("enabled = false\ngap_steps", "enabled = true\ngap_steps");
+    for on in [
+        "anti_windup = \"conditional\"",
+        "rate_limit = [20000.0",
+        "enabled = true\ngap_steps",
+    ] {
+        assert!(toml.contains(on), "{on}");
+    }
     assert!(toml.contains("formation_heading = \"tangent\""));
     std::fs::write(&cfg, toml).unwrap();
     trajectories_equal(
