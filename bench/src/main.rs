@@ -3,6 +3,7 @@
 
 mod conditions;
 mod cyclictest;
+mod direct;
 mod freeze;
 mod graph;
 mod graphrun;
@@ -85,32 +86,58 @@ fn main() -> Result<()> {
         Cmd::Freeze(a) => freeze::run(&a)?,
         Cmd::Inprocess { reps, n, duration } => {
             let cpu = flotilla_runtime::procfs::cpu_model().unwrap_or_default();
-            println!("in-process executor, {duration} s simulated at h = 1 ms, median of {reps} runs, one thread, no output files");
+            println!("in-process executor, {duration} s simulated at h = 1 ms, median of {reps} runs, one thread, no output files; beside it the same tasks stepped by a hand-written loop (direct calls, no digest), alternated run by run");
             println!("cpu: {cpu}");
             println!(
-                "{:>5} {:>12} {:>12} {:>14} {:>16}",
-                "N", "wall ms", "min ms", "x real time", "ns / vessel-step"
+                "{:>5} {:>12} {:>12} {:>14} {:>16} {:>12} {:>16}",
+                "N",
+                "wall ms",
+                "min ms",
+                "x real time",
+                "ns / vessel-step",
+                "direct ms",
+                "generic / direct"
             );
             let mut rows = Vec::new();
             for &k in &n {
                 let mut c = Config::paper().with_fleet(k);
+                // Phases that fit N vessels in a period (the configuration is validated
+                // before it runs; in-process the phases change nothing).
+                graphrun::fit_staggers(&mut c);
                 c.duration = duration;
-                let mut walls = Vec::new();
-                for _ in 0..reps {
-                    walls.push(inprocess::run(&c, None)?.wall_s);
+                let (mut walls, mut floor, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+                for r in 0..reps {
+                    let (g, d) = if r % 2 == 0 {
+                        let g = inprocess::run(&c, None)?;
+                        (g, direct::run(&c)?)
+                    } else {
+                        let d = direct::run(&c)?;
+                        (inprocess::run(&c, None)?, d)
+                    };
+                    if r == 0 && serde_json::to_value(&g.fleet)? != serde_json::to_value(&d.fleet)?
+                    {
+                        anyhow::bail!("N = {k}: the hand-written loop computed other fleet metrics than the executor, so it is no floor for it");
+                    }
+                    walls.push(g.wall_s);
+                    floor.push(d.wall_s);
+                    ratios.push(g.wall_s / d.wall_s);
                 }
                 let min = walls.iter().copied().fold(f64::INFINITY, f64::min);
                 let med = median(walls);
+                let direct_med = median(floor);
+                let ratio = median(ratios);
                 let per = med * 1e9 / (c.steps() as f64 * k as f64);
                 println!(
-                    "{:>5} {:>12.2} {:>12.2} {:>14.0} {:>16.0}",
+                    "{:>5} {:>12.2} {:>12.2} {:>14.0} {:>16.0} {:>12.2} {:>16.3}",
                     k,
                     med * 1e3,
                     min * 1e3,
                     duration / med,
-                    per
+                    per,
+                    direct_med * 1e3,
+                    ratio
                 );
-                rows.push(json!({"n": k, "wall_ms_median": med * 1e3, "wall_ms_min": min * 1e3, "realtime_factor": duration / med, "ns_per_vessel_step": per}));
+                rows.push(json!({"n": k, "wall_ms_median": med * 1e3, "wall_ms_min": min * 1e3, "realtime_factor": duration / med, "ns_per_vessel_step": per, "direct_ms_median": direct_med * 1e3, "generic_over_direct_median": ratio}));
             }
             json!({"bench": "inprocess", "duration_s": duration, "reps": reps, "cpu": cpu, "rows": rows})
         }

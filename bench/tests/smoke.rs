@@ -539,3 +539,32 @@ fn freeze_runs_tiny_measures_the_stall_and_cleans_up() {
     let e = String::from_utf8_lossy(&bad.stderr);
     assert!(e.contains("--which") && e.contains("controllers"), "{e}");
 }
+
+/// The in-process benchmark's floor (the same tasks stepped by a hand-written loop)
+/// computes the executor's fleet metrics (the command refuses to report otherwise), at a
+/// fleet size that needs fitted phases too.
+#[test]
+fn inprocess_runs_tiny_beside_its_hand_written_floor() {
+    let path = json_path("inprocess");
+    let (stdout, v) = run(&[
+        "inprocess",
+        "--n",
+        "1,10",
+        "--reps",
+        "2",
+        "--duration",
+        "0.3",
+        "--json",
+        path.to_str().unwrap(),
+    ]);
+    assert!(stdout.contains("generic / direct"), "{stdout}");
+    let rows = v["rows"].as_array().expect("rows");
+    assert_eq!(rows.len(), 2);
+    for r in rows {
+        assert!(r["direct_ms_median"].as_f64().unwrap() > 0.0, "{r}");
+        assert!(
+            r["generic_over_direct_median"].as_f64().unwrap() > 0.0,
+            "{r}"
+        );
+    }
+}
