@@ -204,6 +204,10 @@ pub struct TaskRun {
     pub overhead_ns: Option<Pct>,
     /// Input samples overwritten unseen.
     pub lost_inputs: u64,
+    /// CPU time of the task's process over its life (ns, the scheduler's count from
+    /// `/proc/self/schedstat`); `null` where the kernel does not give it.
+    #[serde(default)]
+    pub cpu_ns: Option<u64>,
     /// Real time: when it was ready (s from T0).
     pub ready_s: Option<f64>,
     /// Restarts by the launcher.
@@ -532,6 +536,7 @@ mod tests {
                     response_ns: pct,
                     overhead_ns: Some(pct),
                     lost_inputs: 0,
+                    cpu_ns: Some(1),
                     ready_s: Some(-0.1),
                     restarts: 0,
                     resumed: false,

@@ -68,6 +68,11 @@ fn a_short_launch_runs_2n_plus_2_processes_reports_and_leaves_nothing() {
         }
         assert!(["SCHED_FIFO", "SCHED_OTHER"].contains(&x.policy.as_str()));
         assert!(x.completed);
+        // Every task ran on a CPU: its process's scheduler count is there and nonzero
+        // (this kernel has schedstats), and below the run's wall time on every CPU.
+        let cpu = x.cpu_ns.unwrap_or_else(|| panic!("{}: no cpu_ns", t.name));
+        let most = r.wall_time_s * 1e9 * r.machine.cpus as f64;
+        assert!(cpu > 0 && (cpu as f64) < most, "{}: cpu_ns {cpu}", t.name);
     }
     let latency = r.latency_ns.expect("a latency histogram");
     assert!(ordered(&latency));

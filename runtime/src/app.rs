@@ -332,6 +332,11 @@ pub struct TaskResult {
     pub digest: u64,
     /// What the task itself reports ([`crate::task::Task::report`]).
     pub extras: Option<serde_json::Value>,
+    /// CPU time the task's process ran over its whole life, start-up included (ns, the
+    /// scheduler's count, [`crate::procfs::self_cpu_ns`]), read after its loop; `None`
+    /// where the kernel does not give it (and in results written before it existed).
+    #[serde(default)]
+    pub cpu_ns: Option<u64>,
 }
 
 /// Path of a task's result file.
@@ -648,6 +653,7 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
         injected: collected.injected,
         digest: collected.digest.finish(),
         extras: task.report(),
+        cpu_ns: crate::procfs::self_cpu_ns(),
     };
     let path = result_path(&args.out, &spec.name);
     // Through a temporary name: a full disk leaves no result (named in the error), never

@@ -94,6 +94,14 @@ pub fn rss_kib(pid: u32) -> Option<u64> {
         .ok()
 }
 
+/// CPU time this process's threads have run, in ns: the scheduler's own count, the first
+/// field of `/proc/self/schedstat` (it includes a virtual machine's steal time, as every
+/// CPU clock of a guest does). `None` where the file is missing (no schedstats).
+pub fn self_cpu_ns() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/schedstat").ok()?;
+    s.split_whitespace().next()?.parse().ok()
+}
+
 /// Open file descriptors of `pid` (entries of `/proc/<pid>/fd`).
 pub fn open_fds(pid: u32) -> Option<u64> {
     Some(std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count() as u64)

@@ -111,6 +111,7 @@ pub(super) fn build_report(
                 response_ns: (&s.response).into(),
                 overhead_ns: overhead.as_ref().map(Pct::from),
                 lost_inputs: r.lost_inputs,
+                cpu_ns: r.cpu_ns,
                 ready_s: r.ready_s,
                 restarts: sv.restarts.get(name).copied().unwrap_or(0),
                 resumed: r.resumed,
