@@ -29,10 +29,9 @@ pub struct DirectRun {
     pub fleet: ControlMetrics,
 }
 
-fn concrete<T: 'static>(t: &mut Box<dyn AnyTask>, what: &str) -> Result<*mut T> {
-    t.as_any_mut()
-        .downcast_mut::<T>()
-        .map(|r| r as *mut T)
+/// Task `t` as its concrete type.
+fn concrete<'a, T: 'static>(t: Option<&'a mut Box<dyn AnyTask>>, what: &str) -> Result<&'a mut T> {
+    t.and_then(|t| t.as_any_mut().downcast_mut::<T>())
         .with_context(|| {
             format!("the paper's graph has no {what} where the direct loop expects one")
         })
@@ -75,26 +74,23 @@ pub fn run(cfg: &Config) -> Result<DirectRun> {
     if tasks.len() != 2 * n + 3 || !one_tick {
         bail!("the direct loop expects 2N + 3 tasks, every one but the recorder (a drain task: it steps at every tick with new samples) at one tick");
     }
-    // The tasks in the order of `Paper::graph`: plant, sensor, observers, controllers,
-    // recorder. The boxes stay where they are until the end; the pointers do not outlive
-    // them, and each task is used through one of them only.
-    let plant = concrete::<PlantProcess>(&mut tasks[0], "plant")?;
-    let sensor = concrete::<SensorTask>(&mut tasks[1], "sensor")?;
-    let mut obs = Vec::with_capacity(n);
-    let mut ctl = Vec::with_capacity(n);
-    for i in 0..n {
-        obs.push(concrete::<ObserverTask>(&mut tasks[2 + i], "observer")?);
-        ctl.push(concrete::<ControllerTask>(
-            &mut tasks[2 + n + i],
-            "controller",
-        )?);
+    for t in tasks.iter_mut() {
+        t.on_start();
     }
-    let rec = concrete::<RecorderTask>(&mut tasks[2 * n + 2], "recorder")?;
-    // SAFETY: see above: distinct boxes, alive until `tasks` drops at the end.
-    let (plant, sensor, rec) = unsafe { (&mut *plant, &mut *sensor, &mut *rec) };
-    let mut obs: Vec<&mut ObserverTask> = obs.into_iter().map(|p| unsafe { &mut *p }).collect();
-    let mut ctl: Vec<&mut ControllerTask> = ctl.into_iter().map(|p| unsafe { &mut *p }).collect();
-
+    // The tasks in the order of `Paper::graph`: plant, sensor, observers, controllers,
+    // recorder, each borrowed once from the list.
+    let mut it = tasks.iter_mut();
+    let plant = concrete::<PlantProcess>(it.next(), "plant")?;
+    let sensor = concrete::<SensorTask>(it.next(), "sensor")?;
+    let mut obs = Vec::with_capacity(n);
+    for _ in 0..n {
+        obs.push(concrete::<ObserverTask>(it.next(), "observer")?);
+    }
+    let mut ctl = Vec::with_capacity(n);
+    for _ in 0..n {
+        ctl.push(concrete::<ControllerTask>(it.next(), "controller")?);
+    }
+    let rec = concrete::<RecorderTask>(it.next(), "recorder")?;
     let mut plant_b = PlantBlock::default();
     let mut sensor_b = SensorBlock::default();
     let mut dist_b = vec![DisturbanceBlock::default(); n];
@@ -103,9 +99,6 @@ pub fn run(cfg: &Config) -> Result<DirectRun> {
     let mut store: Vec<Slot<'static>> = Vec::with_capacity(2 * n + 2);
     let tick_s = graph.tick_s();
     let ticks = graph.ticks(cfg.duration);
-    for t in tasks.iter_mut() {
-        t.on_start();
-    }
     let start = Instant::now();
     for tick in 0..ticks {
         let ctx = StepContext {
