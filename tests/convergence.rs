@@ -111,20 +111,13 @@ fn a_200_ms_freeze_in_real_time_is_an_event_the_observers_recover_from() {
     let _graph = graph_slot();
     let d = TmpDir::new("conv-freeze");
     let l = Launch::start(&["launch", "--duration", "4"], d.path());
-    let mut names = vec!["plant".to_string(), "sensor".to_string()];
-    for i in 0..5 {
-        names.push(format!("observer.{i}"));
-        names.push(format!("controller.{i}"));
-    }
-    let pids: Vec<i32> = names.iter().map(|n| task_pid(l.pid(), n)).collect();
-    std::thread::sleep(Duration::from_millis(2500)); // about 1.6 s into the run
-    for &p in &pids {
-        signal(p, libc::SIGSTOP);
-    }
-    std::thread::sleep(Duration::from_millis(200));
-    for &p in &pids {
-        signal(p, libc::SIGCONT);
-    }
+    // About 1.6 s into the run.
+    freeze_graph(
+        l.pid(),
+        5,
+        Duration::from_millis(2500),
+        Duration::from_millis(200),
+    );
     let out = l.wait(Duration::from_secs(60));
     let r = report(d.path());
     let err = String::from_utf8_lossy(&out.stderr);

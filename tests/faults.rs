@@ -244,20 +244,13 @@ fn a_frozen_machine_is_measured_and_the_barrier_rides_out_a_150_ms_freeze() {
     // catches up.
     let d = TmpDir::new("freeze");
     let l = Launch::start(&["launch", "--duration", "4", "--scenario", "4"], d.path());
-    let mut names = vec!["plant".to_string(), "sensor".to_string()];
-    for i in 0..5 {
-        names.push(format!("observer.{i}"));
-        names.push(format!("controller.{i}"));
-    }
-    let pids: Vec<i32> = names.iter().map(|n| task_pid(l.pid(), n)).collect();
-    std::thread::sleep(Duration::from_millis(2500)); // about 1.6 s into the run
-    for &p in &pids {
-        signal(p, libc::SIGSTOP);
-    }
-    std::thread::sleep(Duration::from_millis(150));
-    for &p in &pids {
-        signal(p, libc::SIGCONT);
-    }
+    // About 1.6 s into the run.
+    freeze_graph(
+        l.pid(),
+        5,
+        Duration::from_millis(2500),
+        Duration::from_millis(150),
+    );
     let r = report_of_success(&l.wait(Duration::from_secs(60)), d.path());
     assert_eq!(r.outcome, "completed");
     let late = worst_lateness_ns(&r);

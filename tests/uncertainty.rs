@@ -1,19 +1,12 @@
 //! Model uncertainty (docs/paper-interpretation.md section 14): the true plant of
 //! `[plant]` against the nominal `[vessel]`, and the 2 x 2 ablation of `sim --compare`.
 
-use std::path::PathBuf;
-use std::process::Command;
+mod common;
 
+use common::{bin, TmpDir};
 use flotilla::config::{Config, PlantParams};
 use flotilla::exec::inprocess;
 use flotilla::uncertainty::{Table, CELLS, LEVELS};
-
-fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("flotilla-unc-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn mean_iae(m: &flotilla_tasks::metrics::ControlMetrics) -> f64 {
     (m.iae.x + m.iae.y + m.iae.psi) / 3.0
@@ -52,10 +45,10 @@ fn a_true_plant_thirty_percent_heavier_keeps_the_barrier_in_scenario_4() {
 /// docs/paper-interpretation.md section 14 states, with margin.
 #[test]
 fn compare_json_holds_the_ablation_in_the_documented_direction() {
-    let d = tmp("compare");
-    let out = Command::new(env!("CARGO_BIN_EXE_flotilla"))
+    let d = TmpDir::new("unc-compare");
+    let out = bin()
         .args(["sim", "--compare", "--out"])
-        .arg(&d)
+        .arg(d.path())
         .output()
         .unwrap();
     assert!(
@@ -66,7 +59,7 @@ fn compare_json_holds_the_ablation_in_the_documented_direction() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("Model uncertainty"), "{stdout}");
     let v: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(d.join("compare.json")).unwrap()).unwrap();
+        serde_json::from_slice(&std::fs::read(d.path().join("compare.json")).unwrap()).unwrap();
     let t: Table = serde_json::from_value(v["uncertainty"].clone()).unwrap();
     assert_eq!(t.rows.len(), LEVELS.len());
     for r in &t.rows {
@@ -113,5 +106,4 @@ fn compare_json_holds_the_ablation_in_the_documented_direction() {
             assert!(a < b, "RBF {rbf}: {} -> {}", w[0].relative, w[1].relative);
         }
     }
-    let _ = std::fs::remove_dir_all(&d);
 }

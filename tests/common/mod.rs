@@ -257,6 +257,26 @@ pub fn task_pid(launcher: u32, name: &str) -> i32 {
     }
 }
 
+/// Freezes the whole real-time graph of `launcher` (plant, sensor and every vessel's
+/// observer and controller; the recorder keeps running) for `freeze`, `after` from now:
+/// a machine that stops, as a VM's host preemption does.
+pub fn freeze_graph(launcher: u32, vessels: usize, after: Duration, freeze: Duration) {
+    let mut names = vec!["plant".to_string(), "sensor".to_string()];
+    for i in 0..vessels {
+        names.push(format!("observer.{i}"));
+        names.push(format!("controller.{i}"));
+    }
+    let pids: Vec<i32> = names.iter().map(|n| task_pid(launcher, n)).collect();
+    std::thread::sleep(after);
+    for &p in &pids {
+        signal(p, libc::SIGSTOP);
+    }
+    std::thread::sleep(freeze);
+    for &p in &pids {
+        signal(p, libc::SIGCONT);
+    }
+}
+
 /// Sends `sig` to `pid` (errors ignored: the process may be gone).
 pub fn signal(pid: i32, sig: i32) {
     // SAFETY: kill has no memory-safety preconditions.
