@@ -17,8 +17,10 @@
 //!   minimum over the onsets `budget.stall_onsets_s` (start-up transient against steady
 //!   state). Held against: the longest run of plant cycles a vessel got no fresh command.
 //! - **lateness**: a constant extra command delay of D steps from t = 0. Held against:
-//!   the worst release jitter of any task (a task that late delays its output by that
-//!   much).
+//!   the sustained release jitter of the control tasks, their worst 99th percentile (a
+//!   lateness that 1 % of the cycles reach at least). A single late release is not a
+//!   constant delay but a stall of that length: the worst jitter (the maximum) is held
+//!   against the stall tolerance, beside the longest run without a fresh command.
 //! - **misses**: independent dropped commands of probability p (seed 1). Held against:
 //!   the share of all task cycles that missed their deadline.
 
@@ -79,10 +81,11 @@ pub struct Margin {
 pub struct Margins {
     /// The tolerances found.
     pub tolerances: Tolerances,
-    /// The longest time a vessel went without a fresh command, against the stall
-    /// tolerance.
+    /// The longest time a vessel went without a fresh command, or the worst release jitter
+    /// of a control task if longer, against the stall tolerance.
     pub stall: Margin,
-    /// The worst release jitter of any task, against the delay tolerance.
+    /// The sustained release jitter (worst p99 of the control tasks), against the delay
+    /// tolerance.
     pub lateness: Margin,
     /// The deadline-miss share of all cycles, against the drop tolerance.
     pub misses: Margin,
@@ -122,14 +125,14 @@ impl Margins {
             .map_or(f64::NAN, |o| o.onset_s);
         vec![
             format!(
-                "worst stall {} without a fresh command, the barrier tolerates about {} (least at onset {} s): {}",
+                "worst stall {} (without a fresh command, or a task released that late), the barrier tolerates about {} (least at onset {} s): {}",
                 ms(self.stall.measured),
                 ms(self.stall.tolerated),
                 worst_onset,
                 x(&self.stall)
             ),
             format!(
-                "worst lateness {}, the barrier tolerates a constant command delay of about {}: {}",
+                "sustained lateness {} (p99 release jitter), the barrier tolerates a constant command delay of about {}: {}",
                 ms(self.lateness.measured),
                 ms(self.lateness.tolerated),
                 x(&self.lateness)
@@ -270,8 +273,11 @@ pub fn tolerances(cfg: &Config) -> Result<Tolerances> {
 pub struct Measured {
     /// The longest run of plant cycles a vessel got no fresh command.
     pub longest_stale_cycles: u64,
-    /// The worst release jitter of any task (ns).
+    /// The worst release jitter of any control task (ns): a one-off stall of that length.
     pub worst_jitter_ns: u64,
+    /// The worst 99th percentile of release jitter of any control task (ns): a lateness
+    /// sustained over 1 % of the cycles.
+    pub sustained_jitter_ns: u64,
     /// Deadline misses over all tasks.
     pub misses: u64,
     /// Cycles over all tasks.
@@ -293,15 +299,16 @@ pub fn margins(cfg: &Config, t: Tolerances, m: Measured) -> Margins {
     };
     let cap = cfg.budget.max_stall_s;
     Margins {
-        // A gap between fresh commands is the stale run plus the cycle that ends it.
+        // A gap between fresh commands is the stale run plus the cycle that ends it; a
+        // task released that late once stalls its output as long.
         stall: margin(
-            (m.longest_stale_cycles + 1) as f64 * h,
+            ((m.longest_stale_cycles + 1) as f64 * h).max(m.worst_jitter_ns as f64 * 1e-9),
             h,
             t.stall_s,
             capped_stall && t.stall_s >= cap - h,
         ),
         lateness: margin(
-            m.worst_jitter_ns as f64 * 1e-9,
+            m.sustained_jitter_ns as f64 * 1e-9,
             1e-6,
             t.delay_s,
             t.delay_s >= cap - h,
@@ -357,6 +364,7 @@ mod tests {
             Measured {
                 longest_stale_cycles: 3,
                 worst_jitter_ns: 2_000_000,
+                sustained_jitter_ns: 2_000_000,
                 misses: 0,
                 cycles: 1000,
             },
@@ -373,5 +381,22 @@ mod tests {
         };
         assert_eq!(strict.below(), ["stall", "lateness"]);
         assert!(m.lines()[0].contains("margin 75.0x"), "{:?}", m.lines());
+        // One release 60 ms late is a 60-ms stall, not a constant delay of 60 ms: it is
+        // held against the stall tolerance; the lateness margin takes the 99th percentile.
+        let once = margins(
+            &cfg,
+            m.tolerances.clone(),
+            Measured {
+                longest_stale_cycles: 3,
+                worst_jitter_ns: 60_000_000,
+                sustained_jitter_ns: 200_000,
+                misses: 0,
+                cycles: 1000,
+            },
+        );
+        assert!((once.stall.measured - 0.06).abs() < 1e-12);
+        assert!((once.stall.margin - 5.0).abs() < 1e-9);
+        assert!((once.lateness.measured - 0.0002).abs() < 1e-12);
+        assert!((once.lateness.margin - 30.0).abs() < 1e-9);
     }
 }

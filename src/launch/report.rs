@@ -170,18 +170,21 @@ pub(super) fn build_report(
         (Some(p), true) => {
             let t = crate::budget::tolerances(cfg)?;
             // The control path's tasks: the recorder's lateness delays no command.
-            let worst_jitter_ns = task_rows
-                .iter()
-                .filter(|t| t.name != "recorder")
-                .filter_map(|t| t.run.as_ref().map(|r| r.jitter_ns.max))
-                .max()
-                .unwrap_or(0);
+            let jitter = |f: fn(&crate::report::Pct) -> u64| {
+                task_rows
+                    .iter()
+                    .filter(|t| t.name != "recorder")
+                    .filter_map(|t| t.run.as_ref().map(|r| f(&r.jitter_ns)))
+                    .max()
+                    .unwrap_or(0)
+            };
             Some(crate::budget::margins(
                 cfg,
                 t,
                 crate::budget::Measured {
                     longest_stale_cycles: p.longest_stale_cycles,
-                    worst_jitter_ns,
+                    worst_jitter_ns: jitter(|p| p.max),
+                    sustained_jitter_ns: jitter(|p| p.p99),
                     misses: total_misses,
                     cycles: total_cycles,
                 },

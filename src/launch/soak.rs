@@ -47,7 +47,10 @@ pub(super) fn soak_checks(
             results.len()
         ),
     );
-    // Memory and descriptors: first check against last.
+    // Memory and descriptors: first check against last. A drain task (the recorder) may
+    // also grow by its backlog's bound: its queues fill up to its rings' depth when one
+    // input falls behind the others (a stall of the host), which is a bound, not a leak.
+    let backlog_kib = drain_backlog_kib(cfg);
     let (first, last) = (checks.first(), checks.last());
     let mut growth = Vec::new();
     let mut mem_ok = checks.len() >= 2;
@@ -61,7 +64,8 @@ pub(super) fn soak_checks(
                 (Some((r0, f0)), Some((r1, f1))) => {
                     let dr = *r1 as i64 - *r0 as i64;
                     let df = *f1 as i64 - *f0 as i64;
-                    mem_ok &= dr <= o.max_rss_growth_kib as i64 && df <= 0;
+                    let allowed = o.max_rss_growth_kib + backlog_kib(name);
+                    mem_ok &= dr <= allowed as i64 && df <= 0;
                     growth.push(Growth {
                         task: name.clone(),
                         rss_kib_first: *r0,
@@ -85,9 +89,10 @@ pub(super) fn soak_checks(
         "memory and descriptors flat",
         mem_ok,
         format!(
-            "{} checks; worst resident growth {worst} KiB (limit {}), descriptors unchanged: {}",
+            "{} checks; worst resident growth {worst} KiB (limit {}, plus the recorder's backlog bound {} KiB), descriptors unchanged: {}",
             checks.len(),
             o.max_rss_growth_kib,
+            results.iter().map(|(n, _)| backlog_kib(n)).max().unwrap_or(0),
             growth.iter().all(|g| g.fds_first == g.fds_last)
         ),
     );
@@ -225,4 +230,34 @@ pub(super) fn margin_check(
         detail,
     });
     (section, pass && ok)
+}
+
+/// Per task name, the backlog a drain task may hold by design (KiB; 0 for other tasks),
+/// from [`flotilla_runtime::graph::Graph::drain_backlog_bytes`] and the built tasks' block
+/// sizes.
+fn drain_backlog_kib(cfg: &Config) -> impl Fn(&str) -> u64 {
+    let env = crate::paper::env(None, None);
+    let bound: Vec<(String, u64)> =
+        match flotilla_runtime::app::build::<crate::paper::Paper>(cfg, &env) {
+            Ok((g, tasks)) => {
+                let sizes: Vec<usize> = tasks.iter().map(|t| t.output_type().size).collect();
+                g.spec
+                    .tasks
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, t)| t.drain)
+                    .map(|(c, t)| {
+                        let kib = g.drain_backlog_bytes(c, &sizes).div_ceil(1024);
+                        (t.name.clone(), kib as u64)
+                    })
+                    .collect()
+            }
+            Err(_) => Vec::new(),
+        };
+    move |name: &str| {
+        bound
+            .iter()
+            .find(|(n, _)| n == name)
+            .map_or(0, |(_, kib)| *kib)
+    }
 }

@@ -213,6 +213,26 @@ impl Graph {
         ((RING_S * per_s).ceil() as usize).clamp(64, 8192)
     }
 
+    /// The most memory drain task `c` holds in its backlog by design (bytes): every ring
+    /// of its inputs held in full, [`Graph::ring_depth`] blocks of `sizes[producer]`
+    /// bytes each (`sizes`: every task's output size, in graph order), rounded up to the
+    /// power of two its queue's capacity doubles to. A drain task's
+    /// resident memory may grow by this much when one input falls behind the others; it
+    /// is a bound, not a leak. 0 for a task that is not a drain task.
+    pub fn drain_backlog_bytes(&self, c: usize, sizes: &[usize]) -> usize {
+        if !self.spec.tasks[c].drain {
+            return 0;
+        }
+        self.inputs[c]
+            .iter()
+            .enumerate()
+            .map(|(j, i)| {
+                self.ring_depth(c, j).next_power_of_two()
+                    * sizes.get(i.producer).copied().unwrap_or(0)
+            })
+            .sum()
+    }
+
     /// Lockstep: producer `p` released at `r` waits until drain task `c` has taken every
     /// tick up to `r - lag` (half a ring of `p`'s samples), so that the ring never
     /// overflows; the drain task runs freely otherwise.

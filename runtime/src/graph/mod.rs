@@ -247,6 +247,15 @@ mod tests {
         assert_eq!(g.drain_consumers(0), vec![(4, 0)]);
         assert_eq!(g.ring_depth(4, 0), 8192);
         assert_eq!(g.drain_lag(0, 4), 4096);
+        // Its backlog's bound: each input's ring in full, at its producer's block size.
+        let inputs = g.inputs[4].len();
+        let sizes = [100, 7, 7, 7, 0];
+        let expect: usize = (0..inputs)
+            .map(|j| g.ring_depth(4, j).next_power_of_two() * sizes[g.inputs[4][j].producer])
+            .sum();
+        assert_eq!(g.drain_backlog_bytes(4, &sizes), expect);
+        assert!(expect >= 8192 * 100, "{expect}");
+        assert_eq!(g.drain_backlog_bytes(0, &sizes), 0);
         let mut read = s.clone();
         read.tasks[3].inputs.push(Edge::on("recorder"));
         let e = Graph::structure(read).unwrap_err().to_string();
