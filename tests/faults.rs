@@ -36,8 +36,10 @@ fn killed_and_restarted(task: &str) {
     assert!(o.cause.contains("signal 9"));
     let (noticed, restarted, recovered) =
         (o.noticed_s, o.restarted_s.unwrap(), o.recovered_s.unwrap());
+    // The kill lands 2.5 s after the launch started, which is 1-2 s into the run when
+    // a loaded machine takes that long to start the graph: only the order is asserted.
     assert!(
-        noticed > 1.5 && noticed <= restarted && restarted <= recovered && recovered < 6.0,
+        noticed > 0.0 && noticed <= restarted && restarted <= recovered && recovered < 6.0,
         "{o:?}"
     );
     let row = r.task(task).unwrap();

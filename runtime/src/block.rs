@@ -121,7 +121,7 @@ pub const STATE_BYTES: usize = 16 * 1024;
 /// of a task that has state, and kept by the launcher for a restart.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("flotilla::StateBlob::v1")]
+#[type_name("flotilla::StateBlob::v2")]
 pub struct StateBlob {
     /// Common header.
     pub header: Header,
@@ -129,9 +129,21 @@ pub struct StateBlob {
     pub type_hash: u64,
     /// Valid bytes in `bytes`.
     pub len: u32,
+    /// Keeps `bytes` 8-byte aligned, so that [`StateBlob::put_with`] writes a value in
+    /// place (v2; v1 had `bytes` at offset 60).
+    pub _pad: u32,
     /// The value's bytes.
     pub bytes: [u8; STATE_BYTES],
 }
+
+// `put_with` views `bytes` as a plain-data value of alignment up to 8.
+const _: () = assert!(core::mem::offset_of!(StateBlob, bytes) % 8 == 0);
+const _: () = assert!(core::mem::align_of::<StateBlob>() >= 8);
+
+/// The tag that starts a state file ([`StateBlob::to_file_bytes`]): the file format is
+/// that of the first layout and did not change with the block's (v2 only moved `bytes`
+/// in memory), so files written before still load.
+const STATE_FILE_TAG: &str = "flotilla::StateBlob::v1";
 
 impl Default for StateBlob {
     fn default() -> Self {
@@ -139,6 +151,7 @@ impl Default for StateBlob {
             header: Header::default(),
             type_hash: 0,
             len: 0,
+            _pad: 0,
             bytes: [0; STATE_BYTES],
         }
     }
@@ -180,6 +193,32 @@ impl StateBlob {
         true
     }
 
+    /// Writes a `T` in place: `fill` gets the stored value's bytes as a `&mut T`, with no
+    /// copy and no allocation (a 12-KB controller state was built in a heap box, copied
+    /// in, and copied out again every cycle before). Fields `fill` leaves alone keep the
+    /// value of the previous `put_with` of the same type, or zero the first time (and
+    /// after a value of another type). `false`, and the blob empty, if a `T` does not fit
+    /// or needs an alignment above 8.
+    pub fn put_with<T: PlainData>(&mut self, fill: impl FnOnce(&mut T)) -> bool {
+        let n = core::mem::size_of::<T>();
+        if n > STATE_BYTES || core::mem::align_of::<T>() > 8 {
+            self.len = 0;
+            self.type_hash = 0;
+            return false;
+        }
+        let hash = fnv1a(type_name_of::<T>());
+        if self.type_hash != hash || self.len as usize != n {
+            self.bytes[..n].fill(0);
+        }
+        // SAFETY: `bytes` is 8-byte aligned (asserted above) and holds n bytes, T needs
+        // at most 8, and every bit pattern (zero included) is a valid T (PlainData).
+        let v = unsafe { &mut *(self.bytes.as_mut_ptr() as *mut T) };
+        fill(v);
+        self.len = n as u32;
+        self.type_hash = hash;
+        true
+    }
+
     /// The stored value, if it is a `T` of this layout.
     pub fn get<T: PlainData>(&self) -> Option<T> {
         let n = core::mem::size_of::<T>();
@@ -197,7 +236,7 @@ impl StateBlob {
 
     /// The blob as file bytes: its type name, a NUL, then the used part.
     pub fn to_file_bytes(&self) -> Vec<u8> {
-        let name = type_name_of::<StateBlob>();
+        let name = STATE_FILE_TAG;
         let mut out = Vec::with_capacity(name.len() + 13 + self.len as usize);
         out.extend_from_slice(name.as_bytes());
         out.push(0);
@@ -209,7 +248,7 @@ impl StateBlob {
 
     /// Reads what [`StateBlob::to_file_bytes`] wrote; `None` for anything else.
     pub fn from_file_bytes(bytes: &[u8]) -> Option<StateBlob> {
-        let name = type_name_of::<StateBlob>();
+        let name = STATE_FILE_TAG;
         let rest = bytes.strip_prefix(name.as_bytes())?.strip_prefix(&[0u8])?;
         if rest.len() < 12 {
             return None;
@@ -427,6 +466,34 @@ mod tests {
         let back = StateBlob::from_file_bytes(&s.to_file_bytes()).unwrap();
         assert_eq!(back.get::<A>(), Some(A { x: 1.5, n: 7 }));
         assert!(StateBlob::from_file_bytes(b"garbage").is_none());
+        // The file format is the first layout's: a file written by v1 still loads.
+        let mut v1 = b"flotilla::StateBlob::v1\0".to_vec();
+        v1.extend_from_slice(&s.type_hash.to_le_bytes());
+        v1.extend_from_slice(&s.len.to_le_bytes());
+        v1.extend_from_slice(&s.bytes[..s.len as usize]);
+        assert_eq!(v1, s.to_file_bytes());
+        // In place: the same value as `put`; a field left alone keeps the previous
+        // value of the same type, and is zero after a value of another type.
+        let mut p = StateBlob::default();
+        assert!(p.put_with(|a: &mut A| *a = A { x: 1.5, n: 7 }));
+        assert_eq!(
+            (p.get::<A>(), p.type_hash, p.len),
+            (s.get::<A>(), s.type_hash, s.len)
+        );
+        assert!(p.put_with(|a: &mut A| a.x = 2.5));
+        assert_eq!(p.get::<A>(), Some(A { x: 2.5, n: 7 }));
+        assert!(p.put_with(|b: &mut B| b.x = 3.0));
+        assert!(p.put_with(|a: &mut A| a.x = 4.0));
+        assert_eq!(p.get::<A>(), Some(A { x: 4.0, n: 0 }));
+        #[repr(C)]
+        #[derive(Debug, Clone, Copy, ZeroCopySend)]
+        #[type_name("test::Big::v1")]
+        struct Big {
+            b: [u8; STATE_BYTES + 1],
+        }
+        unsafe impl PlainData for Big {}
+        assert!(!p.put_with(|_: &mut Big| ()));
+        assert!(p.is_empty() && p.get::<A>().is_none());
     }
 
     #[test]

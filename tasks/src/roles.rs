@@ -737,9 +737,7 @@ impl Task for ObserverTask {
     }
 
     fn save(&self, state: &mut StateBlob) -> bool {
-        let mut b = ObserverStateBlock::default();
-        ObserverTask::save(self, &mut b);
-        state.put(&b)
+        state.put_with(|b: &mut ObserverStateBlock| ObserverTask::save(self, b))
     }
 
     fn restore(&mut self, state: &StateBlob) -> Result<(), String> {
@@ -792,9 +790,8 @@ impl Task for ControllerTask {
     }
 
     fn save(&self, state: &mut StateBlob) -> bool {
-        let mut b = Box::<ControllerStateBlock>::default();
-        ControllerTask::save(self, &mut b);
-        state.put(&*b)
+        // In place: no 12-KB box per cycle (issue 17).
+        state.put_with(|b: &mut ControllerStateBlock| ControllerTask::save(self, b))
     }
 
     fn restore(&mut self, state: &StateBlob) -> Result<(), String> {

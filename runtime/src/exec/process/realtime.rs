@@ -196,7 +196,8 @@ pub(super) fn realtime<T: Task>(
             }
             rec[col::DONE] = now_ns();
             env.out.log.push(&rec);
-            let c = timer.complete(&rel);
+            // One clock read for the log's end and the cycle's completion.
+            let c = timer.complete_at(&rel, rec[col::DONE]);
             env.out.overhead.record(c.exec_ns.saturating_sub(step_ns));
             let t = rel.release_ns.saturating_sub(env.epoch_ns) as f64 * 1e-9;
             env.out
