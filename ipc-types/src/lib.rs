@@ -14,7 +14,7 @@ pub const LAYOUT_VERSION: u32 = 1;
 pub const MAX_VESSELS: usize = 128;
 
 pub use flotilla_runtime::block::{
-    Header, Message, PlainData, StatusBlock, FLAG_NUMERIC_ERROR, FLAG_SAFE_OUTPUT,
+    Header, Message, PlainData, StatusBlock, UsedPrefix, FLAG_NUMERIC_ERROR, FLAG_SAFE_OUTPUT,
     FLAG_STALE_INPUT, FLAG_VALID,
 };
 
@@ -53,6 +53,13 @@ impl Message for PlantBlock {
         d.slice(&self.vessel_flags[..n]);
         d.slice(&self.vessels[..n]);
     }
+    fn used_prefix(&self) -> Option<UsedPrefix<Self>> {
+        // Entries at and beyond `n` are zero (the plant writes only its vessels).
+        let n = (self.n as usize).min(MAX_VESSELS);
+        Some(UsedPrefix::of(
+            core::mem::offset_of!(PlantBlock, vessels) + n * core::mem::size_of::<PlantVessel>(),
+        ))
+    }
 }
 
 impl Message for SensorBlock {
@@ -67,6 +74,12 @@ impl Message for SensorBlock {
         d.value(&self.n);
         // SensorVessel is 6 f64s: no padding.
         d.slice(&self.vessels[..(self.n as usize).min(MAX_VESSELS)]);
+    }
+    fn used_prefix(&self) -> Option<UsedPrefix<Self>> {
+        let n = (self.n as usize).min(MAX_VESSELS);
+        Some(UsedPrefix::of(
+            core::mem::offset_of!(SensorBlock, vessels) + n * core::mem::size_of::<SensorVessel>(),
+        ))
     }
 }
 
@@ -266,6 +279,10 @@ pub struct ObserverStateBlock {
 
 // SAFETY: both are repr(C) structs of u32, u64, f64 and arrays of them.
 unsafe impl PlainData for ControllerStateBlock {}
+// SAFETY: integers, floats and arrays of them (the header included), `#[repr(C)]`.
+unsafe impl PlainData for PlantBlock {}
+// SAFETY: as PlantBlock.
+unsafe impl PlainData for SensorBlock {}
 // SAFETY: as above.
 unsafe impl PlainData for ObserverStateBlock {}
 
@@ -339,6 +356,51 @@ mod tests {
         assert!(
             blob.put(&ControllerStateBlock::default()),
             "the largest state fits"
+        );
+    }
+
+    #[test]
+    fn a_fleet_blocks_used_prefix_holds_its_vessels_and_nothing_else_is_set() {
+        let mut p = PlantBlock {
+            n: 5,
+            ..Default::default()
+        };
+        p.header.seq = 9;
+        for i in 0..5 {
+            p.vessel_flags[i] = FLAG_FAILSAFE;
+            p.vessels[i].eta = [i as f64 + 1.0, 2.0, 3.0];
+            p.vessels[i].tau_applied = [-1.0; 3];
+        }
+        // A copy of only the prefix into a zeroed block (what a fresh shared-memory
+        // sample holds) gives the same block.
+        let used = p.used_prefix().unwrap().len();
+        assert_eq!(used, 568 + 5 * 96);
+        let mut q = PlantBlock::default();
+        // SAFETY: `used` is within both blocks, and a byte copy of plain data.
+        unsafe {
+            core::ptr::copy_nonoverlapping(
+                &p as *const PlantBlock as *const u8,
+                &mut q as *mut PlantBlock as *mut u8,
+                used,
+            )
+        };
+        assert_eq!((q.header, q.n), (p.header, p.n));
+        assert_eq!(q.vessel_flags, p.vessel_flags);
+        assert_eq!(q.vessels, p.vessels);
+        let mut s = SensorBlock {
+            n: 128,
+            ..Default::default()
+        };
+        s.vessels[127].eta = [1.0; 3];
+        assert_eq!(
+            s.used_prefix().unwrap().len(),
+            core::mem::size_of::<SensorBlock>(),
+            "a full fleet uses the whole block"
+        );
+        s.n = u32::MAX;
+        assert_eq!(
+            s.used_prefix().unwrap().len(),
+            core::mem::size_of::<SensorBlock>()
         );
     }
 

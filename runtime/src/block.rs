@@ -62,6 +62,55 @@ pub trait Message: Block + Default + Send + Sync {
     fn digest(&self, d: &mut Digest) {
         d.block_without_stamps(self);
     }
+    /// The leading bytes that hold this block's value, when its tail is unused and zero
+    /// (a fleet block's slots beyond the vessel count): the process executors then copy
+    /// only those into shared memory (issue 17: a 12-KB fleet block of 5 vessels holds
+    /// 1 KB). `None`, the default: the whole block. Readers must not read the tail.
+    fn used_prefix(&self) -> Option<UsedPrefix<Self>> {
+        None
+    }
+}
+
+/// How many leading bytes of a [`PlainData`] block hold its value
+/// ([`Message::used_prefix`]). It exists only for plain-data types, so that any bytes the
+/// unused tail of a shared-memory sample holds are a valid value.
+pub struct UsedPrefix<T> {
+    len: usize,
+    _t: core::marker::PhantomData<fn() -> T>,
+}
+
+impl<T: PlainData> UsedPrefix<T> {
+    /// The first `len` bytes of a `T` (at most its size).
+    pub fn of(len: usize) -> Self {
+        Self {
+            len: len.min(core::mem::size_of::<T>()),
+            _t: core::marker::PhantomData,
+        }
+    }
+}
+
+impl<T> UsedPrefix<T> {
+    /// The length in bytes.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether no byte is used.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
+impl<T> Clone for UsedPrefix<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for UsedPrefix<T> {}
+impl<T> core::fmt::Debug for UsedPrefix<T> {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "UsedPrefix({})", self.len)
+    }
 }
 
 /// Implements [`Message`] for blocks whose header field is named `header`.

@@ -27,6 +27,7 @@ fn publisher_on<T: Block>(
         wakes: Vec::new(),
         published: 0,
         name: name.to_owned(),
+        prefix_high: 0,
     })
 }
 
@@ -54,6 +55,8 @@ pub struct Publisher<T: Block> {
     wakes: Vec<Notifier>,
     published: u64,
     name: String,
+    /// The longest prefix [`Publisher::publish_prefix`] copied so far.
+    prefix_high: usize,
 }
 
 impl<T: Block> Debug for Publisher<T> {
@@ -95,6 +98,36 @@ impl<T: Block> Publisher<T> {
         sample.payload_mut().write(*value);
         // SAFETY: the payload was fully written just above.
         let sample = unsafe { sample.assume_init() };
+        sample.send()?;
+        self.after_send()
+    }
+
+    /// Like [`Publisher::publish`], copying only the first `used` bytes of `value`, and at
+    /// least as many as any earlier publication of this publisher copied (so that a
+    /// sample never keeps bytes of a longer earlier value past the new one's end). The
+    /// rest of the sample keeps what its shared memory holds: zero, or the zero tail of
+    /// an earlier value. Readers must not read past `used`.
+    pub fn publish_prefix(
+        &mut self,
+        value: &T,
+        used: crate::block::UsedPrefix<T>,
+    ) -> Result<(), TransportError> {
+        let n = used.len().max(self.prefix_high);
+        self.prefix_high = n;
+        let mut sample = self.port.loan_uninit()?;
+        // SAFETY: n is at most size_of::<T>() (UsedPrefix clamps it), and a byte copy
+        // may carry padding. The payload's other bytes are shared memory the OS zeroed
+        // or an earlier sample of this publisher wrote: initialised bytes, and a valid
+        // `T` whatever they are, since `UsedPrefix<T>` exists only for plain-data `T`
+        // (every bit pattern of its fields is a value).
+        let sample = unsafe {
+            core::ptr::copy_nonoverlapping(
+                value as *const T as *const u8,
+                sample.payload_mut().as_mut_ptr() as *mut u8,
+                n,
+            );
+            sample.assume_init()
+        };
         sample.send()?;
         self.after_send()
     }

@@ -18,9 +18,20 @@ impl<O: Message> Out<O> {
     /// Publishes a computed sample on the topic and into every ring.
     #[inline]
     pub(super) fn send(&mut self, b: &O) -> Result<(), TransportError> {
-        self.main.publish(b)?;
-        for r in &mut self.rings {
-            r.publish(b)?;
+        match b.used_prefix() {
+            // Only the bytes in use (a fleet block's vessels), into the topic and rings.
+            Some(used) => {
+                self.main.publish_prefix(b, used)?;
+                for r in &mut self.rings {
+                    r.publish_prefix(b, used)?;
+                }
+            }
+            None => {
+                self.main.publish(b)?;
+                for r in &mut self.rings {
+                    r.publish(b)?;
+                }
+            }
         }
         Ok(())
     }
