@@ -101,6 +101,24 @@ impl<T> UsedPrefix<T> {
     }
 }
 
+/// Copies `src` into `dst`: only [`Message::used_prefix`] when the block has one (the
+/// rest of `dst` keeps its bytes, which readers do not read), else the whole block.
+#[inline]
+pub fn copy_used<T: Message>(src: &T, dst: &mut T) {
+    match src.used_prefix() {
+        // SAFETY: the prefix lies within both blocks, and `UsedPrefix<T>` exists only for
+        // plain-data `T`, so any mix of two values' bytes is a value.
+        Some(u) => unsafe {
+            core::ptr::copy_nonoverlapping(
+                src as *const T as *const u8,
+                dst as *mut T as *mut u8,
+                u.len(),
+            )
+        },
+        None => *dst = *src,
+    }
+}
+
 impl<T> Clone for UsedPrefix<T> {
     fn clone(&self) -> Self {
         *self

@@ -99,7 +99,11 @@ pub trait ErasedStage: Send {
 
 struct Stage<T: Message> {
     sub: Subscriber<T>,
-    queue: std::collections::VecDeque<T>,
+    /// Boxed so that a sample is copied once, and only its used prefix: into a spare box
+    /// when taken, and swapped with `current` when stepped on.
+    queue: std::collections::VecDeque<Box<T>>,
+    /// Boxes to take samples into (grown as a backlog needs, off the real-time path).
+    spare: Vec<Box<T>>,
     cap: usize,
     current: Box<T>,
     has_current: bool,
@@ -116,7 +120,7 @@ impl<T: Message> ErasedStage for Stage<T> {
         if self.queue.len() >= self.cap {
             return Ok(0);
         }
-        let (queue, cap) = (&mut self.queue, self.cap);
+        let (queue, spare, cap) = (&mut self.queue, &mut self.spare, self.cap);
         let (newest, last_seq, lost) = (&mut self.newest, &mut self.last_seq, &mut self.lost);
         self.sub.take_each(|b| {
             let h = b.header();
@@ -125,7 +129,9 @@ impl<T: Message> ErasedStage for Stage<T> {
             }
             *last_seq = Some(h.seq);
             *newest = Some(newest.map_or(h.step, |n| n.max(h.step)));
-            queue.push_back(*b);
+            let mut slot = spare.pop().unwrap_or_default();
+            crate::block::copy_used(b, &mut slot);
+            queue.push_back(slot);
             queue.len() < cap
         })
     }
@@ -143,7 +149,8 @@ impl<T: Message> ErasedStage for Stage<T> {
     }
     fn advance(&mut self) {
         if let Some(b) = self.queue.pop_front() {
-            *self.current = b;
+            let old = std::mem::replace(&mut self.current, b);
+            self.spare.push(old);
             self.has_current = true;
         }
     }
@@ -162,7 +169,7 @@ impl<T: Message> ErasedStage for Stage<T> {
 }
 
 /// Opens the reading end of ring `name` of `depth` samples of `T`, with a stage of as
-/// many (preallocated).
+/// many (grown as a backlog needs, off the real-time path).
 pub fn open_stage<T: Message>(
     tr: &Transport,
     name: &str,
@@ -172,6 +179,7 @@ pub fn open_stage<T: Message>(
         sub: tr.ring_subscriber::<T>(name, depth)?,
         // Grown as a backlog needs (off the real-time path), up to `depth`.
         queue: std::collections::VecDeque::with_capacity(depth.min(16)),
+        spare: Vec::new(),
         cap: depth,
         current: Box::default(),
         has_current: false,

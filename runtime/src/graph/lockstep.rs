@@ -215,8 +215,8 @@ impl Graph {
 
     /// The most memory drain task `c` holds in its backlog by design (bytes): every ring
     /// of its inputs held in full, [`Graph::ring_depth`] blocks of `sizes[producer]`
-    /// bytes each (`sizes`: every task's output size, in graph order), rounded up to the
-    /// power of two its queue's capacity doubles to. A drain task's
+    /// bytes each (`sizes`: every task's output size, in graph order), and the current
+    /// sample of each. A drain task's
     /// resident memory may grow by this much when one input falls behind the others; it
     /// is a bound, not a leak. 0 for a task that is not a drain task.
     pub fn drain_backlog_bytes(&self, c: usize, sizes: &[usize]) -> usize {
@@ -226,10 +226,7 @@ impl Graph {
         self.inputs[c]
             .iter()
             .enumerate()
-            .map(|(j, i)| {
-                self.ring_depth(c, j).next_power_of_two()
-                    * sizes.get(i.producer).copied().unwrap_or(0)
-            })
+            .map(|(j, i)| (self.ring_depth(c, j) + 1) * sizes.get(i.producer).copied().unwrap_or(0))
             .sum()
     }
 

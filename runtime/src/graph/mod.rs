@@ -251,7 +251,7 @@ mod tests {
         let inputs = g.inputs[4].len();
         let sizes = [100, 7, 7, 7, 0];
         let expect: usize = (0..inputs)
-            .map(|j| g.ring_depth(4, j).next_power_of_two() * sizes[g.inputs[4][j].producer])
+            .map(|j| (g.ring_depth(4, j) + 1) * sizes[g.inputs[4][j].producer])
             .sum();
         assert_eq!(g.drain_backlog_bytes(4, &sizes), expect);
         assert!(expect >= 8192 * 100, "{expect}");
