@@ -51,6 +51,9 @@ enum Cmd {
     /// Re-run a real-time run's recorded timing in-process (every task step on the inputs
     /// it used) and compare the trajectory with the recorded one; exit 1 when it differs.
     Replay(flotilla::replay::ReplayArgs),
+    /// Convert an existing run folder (trajectory.csv, report.json, timing logs) to
+    /// record.mcap, also one made before MCAP recording.
+    Export(flotilla::export::ExportArgs),
     /// One process of the graph (started by `launch`).
     #[command(hide = true)]
     Task(TaskArgs),
@@ -98,6 +101,7 @@ fn main() {
             Err(e) => Err(e),
         },
         Cmd::Sweep(a) => flotilla::sweep::sweep(&a),
+        Cmd::Export(a) => flotilla::export::export(&a),
         Cmd::Replay(a) => match flotilla::replay::replay(&a) {
             Ok(true) => Ok(()),
             Ok(false) => std::process::exit(1),

@@ -48,6 +48,22 @@ pub struct Recorder {
     saturated: Vec<V3>,
     /// Events and the true error (issue 15).
     ev: crate::record_events::Events,
+    /// `record.mcap` and the live view (`[record]`), fed the same rows.
+    mcap: Option<crate::record_mcap::PaperMcap>,
+    /// The step's rows, one per vessel (reused).
+    rows: Vec<crate::record_mcap::RowValues>,
+    /// The step's publish times (reused).
+    stamps: crate::record_mcap::Stamps,
+}
+
+/// Where the recorder's MCAP goes: the file (`dir/record.mcap` when `[record] mcap`),
+/// and the live view's address.
+#[derive(Debug, Clone, Default)]
+pub struct McapOut {
+    /// Write `record.mcap` into the run folder.
+    pub file: bool,
+    /// Serve the live view on this address.
+    pub live: Option<String>,
 }
 
 fn v3(a: &[f64; 3]) -> V3 {
@@ -57,6 +73,42 @@ fn v3(a: &[f64; 3]) -> V3 {
 impl Recorder {
     /// A streaming recorder; rows go to `dir/trajectory.csv` when `dir` is given.
     pub fn new(cfg: &Config, dir: Option<&Path>, every: u64) -> Result<Self> {
+        Self::with_mcap(cfg, dir, every, &McapOut::default())
+    }
+
+    /// [`Recorder::new`], also writing `record.mcap` into `dir` and serving the live view
+    /// as `out` asks.
+    pub fn with_mcap(cfg: &Config, dir: Option<&Path>, every: u64, out: &McapOut) -> Result<Self> {
+        let n = cfg.vessels.len();
+        let mut sinks = flotilla_runtime::mcap_sink::Sinks {
+            file_every: cfg.mcap_every(),
+            live_every: cfg.live_every(),
+            ..Default::default()
+        };
+        if let (true, Some(d)) = (out.file, dir) {
+            sinks.file = Some(flotilla_runtime::mcap_sink::McapSink::create(
+                &d.join(flotilla_runtime::mcap_sink::FILE_NAME),
+            )?);
+        }
+        if let Some(a) = &out.live {
+            let l = flotilla_runtime::mcap_sink::LiveSink::start(a, "flotilla")?;
+            println!(
+                "flotilla: live view on ws://{}:{} (Foxglove: Open connection, Foxglove WebSocket)",
+                a.rsplit_once(':').map_or("127.0.0.1", |h| h.0),
+                l.port
+            );
+            sinks.live = Some(l);
+        }
+        let mcap = if sinks.file.is_some() || sinks.live.is_some() {
+            Some(crate::record_mcap::PaperMcap::new(
+                sinks,
+                n,
+                cfg.step,
+                crate::record_mcap::unix_now_ns(),
+            )?)
+        } else {
+            None
+        };
         let csv = match dir {
             Some(d) => {
                 let path = d.join("trajectory.csv");
@@ -81,6 +133,14 @@ impl Recorder {
             saturated: vec![V3::zeros(); cfg.vessels.len()],
             ev: crate::record_events::Events::new(cfg),
             cfg: cfg.clone(),
+            mcap,
+            rows: vec![[0.0; 33]; n],
+            stamps: crate::record_mcap::Stamps {
+                plant: 0,
+                sensor: 0,
+                dist: vec![0; n],
+                cmd: vec![0; n],
+            },
         })
     }
 
@@ -113,6 +173,11 @@ impl Recorder {
         self.ev.before_step(t, plant, &mut self.accs);
         // Whether this step's rows are written (once per step, not per vessel).
         let write = k.is_multiple_of(self.every) && self.csv.is_some();
+        let to_mcap = self.mcap.as_ref().is_some_and(|m| m.wants(k));
+        if to_mcap {
+            self.stamps.plant = plant.header.publish_ns;
+            self.stamps.sensor = sensor.header.publish_ns;
+        }
         for i in 0..self.accs.len() {
             let p = &plant.vessels[i];
             let c = cmds(i);
@@ -155,36 +220,46 @@ impl Recorder {
             } else {
                 self.push_nonfinite(i, t, p, &sample);
             }
-            if write {
-                let mut row = Row {
-                    t,
-                    vessel: i as u32,
-                    v: [0.0; 33],
-                };
+            if write || to_mcap {
+                let row = &mut self.rows[i];
                 let mut n = 0;
                 let mut put = |a: &[f64; 3]| {
-                    row.v[n..n + 3].copy_from_slice(a);
+                    row[n..n + 3].copy_from_slice(a);
                     n += 3;
                 };
                 for a in [&p.eta, &p.nu, &c.eta_d, &c.z] {
                     put(a);
                 }
                 for j in 0..3 {
-                    row.v[n] = c.lo[j];
-                    row.v[n + 1] = c.hi[j];
+                    row[n] = c.lo[j];
+                    row[n + 1] = c.hi[j];
                     n += 2;
                 }
                 let mut put = |a: &[f64; 3]| {
-                    row.v[n..n + 3].copy_from_slice(a);
+                    row[n..n + 3].copy_from_slice(a);
                     n += 3;
                 };
                 for a in [&c.tau, &p.tau_d, &d.tau_d_hat, &s.nu_hat, &c.theta_norm] {
                     put(a);
                 }
+                if to_mcap {
+                    self.stamps.dist[i] = d.header.publish_ns;
+                    self.stamps.cmd[i] = c.header.publish_ns;
+                }
+            }
+            if write {
+                let row = Row {
+                    t,
+                    vessel: i as u32,
+                    v: self.rows[i],
+                };
                 if let Some(w) = self.csv.as_mut() {
                     write_row(w, &row)?;
                 }
             }
+        }
+        if let (true, Some(m)) = (to_mcap, self.mcap.as_mut()) {
+            m.step(k, t, &self.stamps, &self.rows);
         }
         self.t_ix_done = true;
         self.unflushed += 1;
@@ -203,11 +278,23 @@ impl Recorder {
         self.ev.lateness(t, late_s, &mut self.accs);
     }
 
-    /// Flushes the CSV and returns per-vessel and fleet metrics.
-    pub fn finish(mut self) -> Result<(Vec<ControlMetrics>, ControlMetrics)> {
+    /// Flushes the CSV, closes `record.mcap` and returns per-vessel and fleet metrics
+    /// and what the MCAP output wrote.
+    pub fn finish(mut self) -> Result<(Vec<ControlMetrics>, ControlMetrics, McapWritten)> {
         if let Some(w) = self.csv.as_mut() {
             w.flush()?;
         }
+        let mcap = match self.mcap.take() {
+            Some(m) => {
+                let (messages, errors, error) = m.finish();
+                McapWritten {
+                    messages,
+                    errors,
+                    error,
+                }
+            }
+            None => McapWritten::default(),
+        };
         self.ev.close(&mut self.accs);
         let per: Vec<ControlMetrics> = self
             .accs
@@ -223,7 +310,7 @@ impl Recorder {
             })
             .collect();
         let fleet = aggregate(&per);
-        Ok((per, fleet))
+        Ok((per, fleet, mcap))
     }
 }
 
@@ -298,6 +385,20 @@ pub struct RecorderResult {
     pub dropped_rows: u64,
     /// The first error writing trajectory.csv, if any.
     pub error: Option<String>,
+    /// What the recorder wrote to `record.mcap` (absent in reports from before it).
+    #[serde(default)]
+    pub mcap: McapWritten,
+}
+
+/// The recorder's MCAP output, as it reports it.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct McapWritten {
+    /// Messages written to `record.mcap` (0: off).
+    pub messages: u64,
+    /// Messages that could not be encoded or written.
+    pub errors: u64,
+    /// The first such error.
+    pub error: Option<String>,
 }
 
 /// The recorder as a task of the graph: a drain task
@@ -323,7 +424,15 @@ impl RecorderTask {
     pub fn new(cfg: &Config, env: &flotilla_runtime::app::BuildEnv) -> Result<Self> {
         let n = cfg.vessels.len();
         Ok(Self {
-            rec: Some(Recorder::new(cfg, env.out.as_deref(), cfg.record_every)?),
+            rec: Some(Recorder::with_mcap(
+                cfg,
+                env.out.as_deref(),
+                cfg.record_every,
+                &McapOut {
+                    file: cfg.mcap_on(env.mode.is_some()) && env.out.is_some(),
+                    live: cfg.record.live.clone().filter(|_| env.mode.is_some()),
+                },
+            )?),
             n,
             h: cfg.step,
             gauge_on: env.mode.is_some(),
@@ -408,12 +517,13 @@ impl flotilla_runtime::task::Task for RecorderTask {
         if let Some(rec) = self.rec.take() {
             let dropped_rows = 0;
             match rec.finish() {
-                Ok((vessels, fleet)) => {
+                Ok((vessels, fleet, mcap)) => {
                     self.result = Some(RecorderResult {
                         vessels,
                         fleet,
                         dropped_rows,
                         error: self.error.take(),
+                        mcap,
                     })
                 }
                 Err(e) => self.error = Some(format!("{e:#}")),

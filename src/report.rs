@@ -91,6 +91,8 @@ pub struct RunReport {
     pub commands_from_stale_data: Option<u64>,
     /// Trajectory rows not written.
     pub dropped_trajectory_rows: Option<u64>,
+    /// What the recorder wrote to `record.mcap` (`None` without its result).
+    pub record_mcap: Option<crate::record::McapWritten>,
     /// Fleet metrics of the graph run.
     pub metrics: Option<ControlMetrics>,
     /// Per-vessel metrics of the graph run.
@@ -566,6 +568,11 @@ mod tests {
             commands_refused: Some(0),
             commands_from_stale_data: Some(0),
             dropped_trajectory_rows: Some(0),
+            record_mcap: Some(crate::record::McapWritten {
+                messages: 1,
+                errors: 0,
+                error: Some("x".into()),
+            }),
             metrics: Some(metrics()),
             vessels: Some(vec![metrics()]),
             timing_vs_convergence: TimingVsConvergence {

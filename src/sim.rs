@@ -36,6 +36,19 @@ pub struct Overrides {
     /// never written over).
     #[arg(long)]
     pub force: bool,
+    /// Serve the Foxglove live view on ADDR (host:port, default 127.0.0.1:8765) from the
+    /// recorder while the graph runs (`launch`, `soak`; `record.live`).
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+    pub live: Option<String>,
+    /// Keep every N-th step in record.mcap (`record.mcap_every`; 1: full rate).
+    #[arg(long, value_name = "N")]
+    pub mcap_every: Option<u64>,
+    /// Write record.mcap (`record.mcap = true`; the default of `launch` and `soak`).
+    #[arg(long, conflicts_with = "no_mcap")]
+    pub mcap: bool,
+    /// Write no record.mcap (`record.mcap = false`).
+    #[arg(long)]
+    pub no_mcap: bool,
 }
 
 fn parse_disturbance(s: &str) -> Result<DisturbanceKind, String> {
@@ -75,6 +88,18 @@ impl Overrides {
         }
         if let Some(r) = self.record_every {
             c.record_every = r;
+        }
+        if let Some(a) = &self.live {
+            c.record.live = Some(a.clone());
+        }
+        if let Some(e) = self.mcap_every {
+            c.record.mcap_every = Some(e);
+        }
+        if self.mcap {
+            c.record.mcap = Some(true);
+        }
+        if self.no_mcap {
+            c.record.mcap = Some(false);
         }
         let src = format!("{name} with command-line overrides");
         c.validate(&src)
@@ -152,8 +177,9 @@ pub fn refuse_if_not_empty(dir: &std::path::Path) -> Result<()> {
 }
 
 /// Files whose presence marks a folder as holding a run of some command.
-pub const RUN_FILES: [&str; 6] = [
+pub const RUN_FILES: [&str; 7] = [
     "report.json",
+    "record.mcap",
     "summary.json",
     "compare.json",
     "sweep.json",
@@ -297,6 +323,9 @@ pub fn sim(o: &Overrides) -> Result<flotilla_runtime::launch::Ending> {
         &serde_json::to_vec_pretty(&cfg)?,
     )?;
     println!("wrote {}/trajectory.csv and summary.json", dir.display());
+    if cfg.mcap_on(false) {
+        crate::record_mcap::finalize_and_print(&dir, &cfg, "summary.json");
+    }
     let plots = crate::plots::write_plots(&dir)?;
     println!("wrote {} plots in {}/plots", plots.len(), dir.display());
     let md = crate::report_md::write_report_md(&dir)?;

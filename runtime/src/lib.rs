@@ -18,6 +18,7 @@ pub mod files;
 pub mod gate;
 pub mod graph;
 pub mod launch;
+pub mod mcap_sink;
 pub mod metrics;
 pub mod procfs;
 pub mod rt;

@@ -15,6 +15,7 @@ mod graph;
 mod limits;
 mod plant;
 mod read;
+mod record;
 mod validate;
 mod validate_graph;
 mod validate_metrics;
@@ -40,6 +41,7 @@ pub use limits::{
     MEMORY_BUDGET_BYTES, MIN_STEP_S,
 };
 use read::read_bounded;
+pub use record::RecordParams;
 
 /// The built-in default: `configs/paper.toml`, compiled into the binary.
 pub const PAPER_TOML: &str = include_str!("../../configs/paper.toml");
@@ -112,6 +114,11 @@ pub struct Config {
     /// tolerates (`report.json` `margins`), and the factor `flotilla soak` requires.
     #[serde(default, skip_serializing_if = "BudgetParams::is_default")]
     pub budget: BudgetParams,
+    /// The recorder's MCAP output and the live view (absent: the defaults, `record.mcap` in
+    /// launches and soaks; not written then, so the hash of an existing configuration is
+    /// unchanged).
+    #[serde(default, skip_serializing_if = "RecordParams::is_default")]
+    pub record: RecordParams,
     /// In-process studies only (never in a file): graph variants and timing faults.
     #[serde(skip)]
     pub study: Study,
@@ -239,10 +246,19 @@ impl Config {
         }
     }
 
-    /// A stable hash (SHA-256, hex) of the resolved configuration.
+    /// A stable hash (SHA-256, hex) of the resolved configuration, `[record]` left out.
     pub fn hash(&self) -> String {
         use sha2::{Digest, Sha256};
-        let json = serde_json::to_string(self).expect("serialisable");
+        // `[record]` says what is written and served, not what runs: it is left out, so
+        // a run with `--live` or `--mcap` has the hash of the same run without.
+        let json = if self.record.is_default() {
+            serde_json::to_string(self)
+        } else {
+            let mut c = self.clone();
+            c.record = RecordParams::default();
+            serde_json::to_string(&c)
+        }
+        .expect("serialisable");
         let d = Sha256::digest(json.as_bytes());
         d.iter().map(|b| format!("{b:02x}")).collect()
     }

@@ -396,6 +396,7 @@ impl Config {
         pos("metrics.do_tolerance", self.metrics.do_tolerance)?;
         self.validate_plant(name)?;
         self.validate_budget(name)?;
+        self.validate_record(name)?;
         self.validate_metrics(name)?;
         self.validate_graph(name)
     }

@@ -211,6 +211,9 @@ pub fn launch_with(
             return Err(e.context(format!("wrote the small report {}", path.display())));
         }
     };
+    if cfg.mcap_on(true) {
+        crate::record_mcap::finalize_and_print(&dir, &cfg, "report.json");
+    }
     match crate::plots::write_plots(&dir) {
         Ok(p) => println!("wrote {} plots in {}/plots", p.len(), dir.display()),
         Err(e) => eprintln!("flotilla: warning: no plots: {e:#}"),
@@ -230,6 +233,7 @@ struct PlantView {
     vessels: Vec<flotilla_tasks::metrics::ControlMetrics>,
     fleet: flotilla_tasks::metrics::ControlMetrics,
     dropped_rows: u64,
+    mcap: crate::record::McapWritten,
     failsafe_engagements: u64,
     failsafe_cycles: u64,
     commands_from_stale_data: u64,
@@ -275,6 +279,7 @@ fn plant_view(names: &[String], results: &[Option<TaskResult>]) -> Result<Option
         vessels: rr.vessels,
         fleet: rr.fleet,
         dropped_rows: rr.dropped_rows,
+        mcap: rr.mcap.clone(),
         failsafe_engagements: pr.failsafe_engagements,
         failsafe_cycles: pr.failsafe_cycles,
         commands_from_stale_data: pr.commands_from_stale_data,

@@ -243,6 +243,7 @@ pub(super) fn build_report(
         commands_refused: plant.as_ref().map(|p| p.commands_refused),
         commands_from_stale_data: plant.as_ref().map(|p| p.commands_from_stale_data),
         dropped_trajectory_rows: plant.as_ref().map(|p| p.dropped_rows),
+        record_mcap: plant.as_ref().map(|p| p.mcap.clone()),
         metrics: rt_fleet.clone(),
         vessels: plant.as_ref().map(|p| p.vessels.clone()),
         timing_vs_convergence: TimingVsConvergence {
