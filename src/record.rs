@@ -409,6 +409,10 @@ pub struct McapWritten {
 /// graph).
 pub struct RecorderTask {
     rec: Option<Recorder>,
+    /// What the recorder writes, opened at its `on_start`: every process of the graph
+    /// builds every task (to check the graph), and only the recorder's own process may
+    /// create (and so truncate) its files or bind the live view's port.
+    files: Option<(Config, std::path::PathBuf, McapOut)>,
     n: usize,
     h: f64,
     /// The worst ratio for the status block (the process graph's progress line).
@@ -420,19 +424,21 @@ pub struct RecorderTask {
 }
 
 impl RecorderTask {
-    /// The recorder of `cfg`, writing into `env.out` when given.
+    /// The recorder of `cfg`, writing into `env.out` when given (from its start on).
     pub fn new(cfg: &Config, env: &flotilla_runtime::app::BuildEnv) -> Result<Self> {
         let n = cfg.vessels.len();
+        let out = McapOut {
+            file: cfg.mcap_on(env.mode.is_some()) && env.out.is_some(),
+            live: cfg.record.live.clone().filter(|_| env.mode.is_some()),
+        };
+        let files = match &env.out {
+            Some(d) => Some((cfg.clone(), d.clone(), out)),
+            None if out.live.is_some() => Some((cfg.clone(), std::path::PathBuf::new(), out)),
+            None => None,
+        };
         Ok(Self {
-            rec: Some(Recorder::with_mcap(
-                cfg,
-                env.out.as_deref(),
-                cfg.record_every,
-                &McapOut {
-                    file: cfg.mcap_on(env.mode.is_some()) && env.out.is_some(),
-                    live: cfg.record.live.clone().filter(|_| env.mode.is_some()),
-                },
-            )?),
+            rec: Some(Recorder::new(cfg, None, cfg.record_every)?),
+            files,
             n,
             h: cfg.step,
             gauge_on: env.mode.is_some(),
@@ -509,6 +515,17 @@ impl flotilla_runtime::task::Task for RecorderTask {
                 if self.error.is_none() {
                     self.error = Some(format!("{e:#}"));
                 }
+            }
+        }
+    }
+
+    fn on_start(&mut self) {
+        if let Some((cfg, dir, out)) = self.files.take() {
+            let dir = (!dir.as_os_str().is_empty()).then_some(dir.as_path());
+            match Recorder::with_mcap(&cfg, dir, cfg.record_every, &out) {
+                Ok(r) => self.rec = Some(r),
+                // The metrics go on without the files; the report says why.
+                Err(e) => self.error = Some(format!("{e:#}")),
             }
         }
     }

@@ -139,12 +139,11 @@ fn check_common(s: &Value, dir: &Path, report_file: &str, vessels: usize) {
         (t * 1e9).round() as u64,
         "the last poses are of the CSV's last time"
     );
-    let poses = fleet["last"]["poses"].as_array().unwrap();
+    let poses = fleet["last_poses"].as_array().unwrap();
     assert_eq!(poses.len(), vessels);
     for (i, p) in poses.iter().enumerate() {
-        let f = |v: &Value| v.as_f64().unwrap();
-        let (x, y) = (f(&p["position"]["x"]), f(&p["position"]["y"]));
-        let (qz, qw) = (f(&p["orientation"]["z"]), f(&p["orientation"]["w"]));
+        let f = |j: usize| p[j].as_str().unwrap().parse::<f64>().unwrap();
+        let (x, y, qz, qw) = (f(0), f(1), f(2), f(3));
         let want = last[&i];
         assert_eq!((x, y), (want[0], want[1]), "vessel {i}");
         let psi = 2.0 * qz.atan2(qw);
@@ -194,7 +193,15 @@ fn the_mcap_of_a_launch_counts_every_cycle_and_the_recorders_drops() {
     let _graph = graph_slot();
     let d = TmpDir::new("mcap-launch");
     let out = launch(
-        &["launch", "--duration", "1", "--mcap-every", "1"],
+        &[
+            "launch",
+            "--duration",
+            "1",
+            "--mcap-every",
+            "1",
+            "--record-every",
+            "1",
+        ],
         d.path(),
         Duration::from_secs(60),
     );

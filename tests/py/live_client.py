@@ -1,4 +1,5 @@
-"""A Foxglove WebSocket protocol client (foxglove.websocket.v1) for tests/mcap.rs:
+"""A Foxglove WebSocket protocol client for tests/mcap.rs (subprotocol foxglove.sdk.v1, the
+foxglove crate's name for the protocol that was foxglove.websocket.v1; both are offered):
 connects to ws://ADDR, waits for the server's `advertise`, subscribes to TOPIC and
 prints, as JSON, the log times (ns) of the first N `messageData` frames it receives, or
 an error after TIMEOUT seconds. Binary messageData frame: opcode 0x01, u32 subscription
@@ -16,7 +17,7 @@ async def run(addr, topic, n, timeout):
     last_err = None
     while True:
         try:
-            ws = await websockets.connect(f"ws://{addr}", subprotocols=["foxglove.websocket.v1"],
+            ws = await websockets.connect(f"ws://{addr}", subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"],
                                           max_size=None, open_timeout=2)
             break
         except Exception as e:  # the server may not listen yet

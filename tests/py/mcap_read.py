@@ -31,6 +31,11 @@ def main(path):
             t["last_publish_time"] = message.publish_time
             t["last"] = MessageToDict(decoded, preserving_proto_field_name=True,
                                       always_print_fields_with_no_presence=True)
+            if schema and schema.name == "foxglove.PosesInFrame":
+                # The doubles themselves (json.dumps writes the shortest round trip);
+                # MessageToDict may round them.
+                t["last_poses"] = [[repr(v) for v in (p.position.x, p.position.y, p.orientation.z, p.orientation.w)]
+                                   for p in decoded.poses]
         f.seek(0)
         reader = make_reader(f)
         meta = {m.name: sorted(m.metadata.keys()) for m in reader.iter_metadata()}
