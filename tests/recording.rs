@@ -106,5 +106,28 @@ fn a_stopped_recorder_holds_up_no_task_and_counts_the_samples_it_lost() {
         widest_gap(&times) > 0.5,
         "the lost second shows as a gap in the rows"
     );
+    // record.mcap, the recorder's other output, has the same steps as the CSV (both every
+    // 10th by default): what the rings overwrote is missing from both, and counted.
+    let bytes = std::fs::read(d.path().join("record.mcap")).unwrap();
+    let poses = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic == "/fleet/poses")
+        .count();
+    assert_eq!(poses, times.len(), "one pose message per CSV step");
+    let m = r.record_mcap.as_ref().expect("the recorder's MCAP figures");
+    assert_eq!(m.errors, 0, "{m:?}");
+    // Nobody waited for it: no control task missed more deadlines than a quiet run's noise
+    // (a few per thousand cycles on these 2-core machines).
+    for t in r.tasks.iter().filter(|t| t.name != "recorder") {
+        let run = task(&t.name);
+        assert!(
+            run.deadline_misses * 100 <= run.cycles,
+            "{}: {} misses in {} cycles",
+            t.name,
+            run.deadline_misses,
+            run.cycles
+        );
+    }
     assert_clean(&r);
 }
