@@ -45,6 +45,11 @@ pub struct GraphArgs {
     /// Keep the run folders (printed) instead of removing them.
     #[arg(long)]
     pub keep: bool,
+    /// Instead: N alternated pairs of launches without and with the live view
+    /// (`--live`) and one connected client subscribed to every channel; prints the median
+    /// ratio (with / without) of the tasks' jitter p99 and its spread (bench/src/live.rs).
+    #[arg(long, value_name = "N")]
+    pub live_pairs: Option<u64>,
 }
 
 struct OursRun {
@@ -127,6 +132,9 @@ fn some(p: Percentiles) -> Option<Percentiles> {
 
 /// Runs `flotilla-bench graph`; prints the tables and returns the JSON document.
 pub fn run(a: &GraphArgs) -> Result<Value> {
+    if let Some(n) = a.live_pairs {
+        return crate::live::run(a, n);
+    }
     if a.duration == 0 || a.rounds == 0 {
         bail!("--duration and --rounds must be positive");
     }
@@ -213,6 +221,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
             lockstep: false,
             timeout: Duration::from_secs(a.duration + 60),
             window: Some(graphrun::middle_window(threads, cfg.duration)),
+            live: None,
         })?;
         watcher.sample();
         let activity = watcher.between(t0, Instant::now());

@@ -252,6 +252,8 @@ pub struct LaunchSpec<'a> {
     /// Measure the tasks' CPU between these two times after the start (the middle of the
     /// run), see [`SteadyCpu`].
     pub window: Option<(Duration, Duration)>,
+    /// `--live ADDR`: serve the Foxglove live view.
+    pub live: Option<String>,
 }
 
 /// The middle half of a real-time run of `processes` tasks lasting `duration` s, after the
@@ -284,6 +286,10 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
     if spec.lockstep {
         args.push("--mode".into());
         args.push("lockstep".into());
+    }
+    if let Some(a) = &spec.live {
+        args.push("--live".into());
+        args.push(a.clone());
     }
     let command = std::iter::once(exe.display().to_string())
         .chain(args.iter().cloned())

@@ -7,6 +7,7 @@ mod direct;
 mod freeze;
 mod graph;
 mod graphrun;
+mod live;
 mod ring;
 mod scale;
 mod stats;
