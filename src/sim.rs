@@ -26,7 +26,8 @@ pub struct Overrides {
     /// Duration in seconds.
     #[arg(long)]
     pub duration: Option<f64>,
-    /// Output folder (default runs/<command>-<timestamp>).
+    /// Output folder (default runs/<local time>-<command>, e.g.
+    /// runs/2026-12-17T05-49-23-launch).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Keep every N-th step in trajectory.csv.
@@ -87,11 +88,11 @@ impl Overrides {
         let dir = match &self.out {
             Some(d) => d.clone(),
             None => {
-                let ts = std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map(|d| d.as_secs())
-                    .unwrap_or(0);
-                PathBuf::from("runs").join(format!("{command}-{ts}-{}", std::process::id()))
+                // Named by the local time and claimed (created) at once: two runs started
+                // in the same second get different folders.
+                let base = Path::new(flotilla_runtime::run_folder::DEFAULT_RUNS);
+                flotilla_runtime::run_folder::create(base, command)
+                    .with_context(|| format!("cannot create a run folder in {}", base.display()))?
             }
         };
         // The task processes get the folder on their command line, as text.

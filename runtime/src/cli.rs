@@ -251,21 +251,23 @@ fn extras_text(v: &Option<serde_json::Value>) -> String {
     }
 }
 
-fn default_out(name: &str, mode: Mode) -> PathBuf {
-    let secs = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
+/// A new run folder `runs/<local time>-<name>-<mode>/` ([`crate::run_folder`]), created.
+fn default_out(name: &str, mode: Mode) -> Result<PathBuf, String> {
     let m = match mode {
         Mode::Realtime => "realtime",
         Mode::Lockstep => "lockstep",
     };
-    PathBuf::from("runs").join(format!("{name}-{m}-{secs}-{}", std::process::id()))
+    let base = Path::new(crate::run_folder::DEFAULT_RUNS);
+    crate::run_folder::create(base, &format!("{name}-{m}"))
+        .map_err(|e| format!("cannot create a run folder in {}: {e}", base.display()))
 }
 
 fn launch_cmd<A: CliApp>(c: &Common, mode: Mode) -> Result<ExitCode, String> {
     let (cfg, source) = config::<A>(c)?;
-    let out = c.out.clone().unwrap_or_else(|| default_out(A::NAME, mode));
+    let out = match &c.out {
+        Some(o) => o.clone(),
+        None => default_out(A::NAME, mode)?,
+    };
     let mut opts = LaunchOptions::current_exe(A::NAME).map_err(|e| e.to_string())?;
     A::launch_options(&cfg, &mut opts);
     let r = launch::launch::<A>(&cfg, mode, &out, &opts).map_err(|e| match e {

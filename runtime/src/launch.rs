@@ -55,6 +55,7 @@
 //! # Ok::<(), flotilla_runtime::launch::LaunchError>(())
 //! ```
 
+mod inspect;
 mod resources;
 mod spawn;
 mod supervise;
@@ -73,6 +74,7 @@ use crate::metrics::TaskMetrics;
 use crate::run::{cleanup_stale, RunId};
 use crate::supervisor::{install_stop_handler, ChildEvent, Supervisor};
 
+pub use inspect::{inspect_command, write_iceoryx2_config, IOX2_CONFIG_FILE};
 pub use resources::{resources, ResourceCheck};
 pub use spawn::{build_id, task_spawn_options};
 pub use supervise::{Outage, Supervision};
@@ -571,6 +573,8 @@ pub fn run<A: App>(
             .map_err(io_err("cannot create the run's root folder", &run.0.root))?;
         debug_assert!(run.0.root.starts_with(&runs));
     }
+    // iceoryx2's tools on the live graph: `cd <out> && iox2 service list` (inspect.rs).
+    write_iceoryx2_config(out, &run.0)?;
     // Like cyclictest: keep the CPUs out of deep idle states for the whole run.
     let pm_qos = match opts.cpu_latency.then(|| crate::rt::request_cpu_latency(0)) {
         Some(Ok(f)) => Some(f),
@@ -615,6 +619,7 @@ pub fn run<A: App>(
             run.0.prefix,
             out.display()
         );
+        eprintln!("{who}: inspect the live graph: {}", inspect_command(out));
     }
     let mut sv = Supervision {
         pids,

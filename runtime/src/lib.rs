@@ -22,6 +22,7 @@ pub mod metrics;
 pub mod procfs;
 pub mod rt;
 pub mod run;
+pub mod run_folder;
 pub mod sem_ipc;
 pub mod supervisor;
 pub mod task;

@@ -177,7 +177,7 @@ pub fn launch_with(
             2.0 * cfg.step
         );
     }
-    let dir = o.out_dir("launch")?;
+    let dir = o.out_dir(if soak.is_some() { "soak" } else { "launch" })?;
     let opts = launch_options(&cfg, mode, soak)?;
     let launched = flotilla_runtime::launch::run::<Paper>(&cfg, mode, &dir, &opts)?;
     let soak_ok = match report::build_report(&cfg, &dir, &launched, soak) {
