@@ -14,6 +14,7 @@ fn a_short_soak_checks_every_property_and_passes() {
     // machine decides misses and jitter, not the code.
     let cfg = paper_with(d.path(), "soak", "[budget]\nmin_margin = 0.0\n");
     let run = d.path().join("run");
+    let junit = d.path().join("soak.xml");
     let out = launch(
         &[
             "soak",
@@ -25,6 +26,8 @@ fn a_short_soak_checks_every_property_and_passes() {
             "1",
             "--max-miss-ppm",
             "1000000",
+            "--junit",
+            junit.to_str().unwrap(),
         ],
         &run,
         Duration::from_secs(60),
@@ -60,7 +63,41 @@ fn a_short_soak_checks_every_property_and_passes() {
         assert_eq!(c.tasks.len(), 13);
     }
     assert!(stdout.contains("soak: every check passed"));
+    // The JUnit file: one passing case per check, in order.
+    let cases = junit_cases(&junit);
+    let case_names: Vec<&str> = cases.iter().map(|c| c.0.as_str()).collect();
+    assert_eq!(case_names, names);
+    assert!(cases.iter().all(|c| c.1.is_none()), "{cases:?}");
     assert_clean(&r);
+}
+
+/// The test cases of a JUnit XML file, parsed by Python's `xml.etree` (an XML parser
+/// that is not ours): each case's name and, if it failed, its failure's message. Also
+/// checks the suite's `tests` and `failures` counts against the cases.
+fn junit_cases(path: &std::path::Path) -> Vec<(String, Option<String>)> {
+    let script = r#"
+import json, sys, xml.etree.ElementTree as ET
+root = ET.parse(sys.argv[1]).getroot()
+assert root.tag == "testsuites", root.tag
+(suite,) = root.findall("testsuite")
+cases = suite.findall("testcase")
+fails = [c.find("failure") for c in cases]
+assert int(suite.get("tests")) == len(cases)
+assert int(suite.get("failures")) == sum(f is not None for f in fails)
+print(json.dumps([[c.get("name"), None if f is None else f.get("message")] for c, f in zip(cases, fails)]))
+"#;
+    let out = std::process::Command::new("python3")
+        .args(["-c", script])
+        .arg(path)
+        .output()
+        .expect("python3 runs");
+    assert!(
+        out.status.success(),
+        "{}: {}",
+        path.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
 }
 
 #[test]
@@ -122,6 +159,7 @@ fn a_margin_below_the_configured_factor_fails_the_soak() {
         "[budget]\nmin_margin = 1e9\nstall_onsets_s = [0.1, 1.0]\n",
     );
     let run = d.path().join("run");
+    let junit = d.path().join("soak.xml");
     let out = launch(
         &[
             "soak",
@@ -133,6 +171,8 @@ fn a_margin_below_the_configured_factor_fails_the_soak() {
             "1",
             "--max-miss-ppm",
             "1000000",
+            "--junit",
+            junit.to_str().unwrap(),
         ],
         &run,
         Duration::from_secs(90),
@@ -177,6 +217,20 @@ fn a_margin_below_the_configured_factor_fails_the_soak() {
         .unwrap();
     assert!(!c.pass);
     assert_eq!(r.soak_passed(), Some(false));
+    // The JUnit file: one case per check, the failed one with the check's figures.
+    let cases = junit_cases(&junit);
+    assert_eq!(cases.len(), soak.checks.len());
+    for (case, check) in cases.iter().zip(&soak.checks) {
+        assert_eq!(case.0, check.name);
+        assert_eq!(
+            case.1.as_deref(),
+            (!check.pass).then_some(check.detail.as_str())
+        );
+    }
+    assert!(cases.iter().any(|c| c.0 == "timing margins"
+        && c.1
+            .as_ref()
+            .is_some_and(|m| m.contains("below budget.min_margin"))));
     assert!(std::fs::read_to_string(run.join("report.md"))
         .unwrap()
         .contains("## Timing margins"));

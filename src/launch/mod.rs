@@ -10,6 +10,7 @@
 //! the console summary `print.rs`.
 
 mod events;
+pub mod junit;
 mod print;
 mod report;
 mod soak;
@@ -49,6 +50,10 @@ pub struct SoakOptions {
     /// last check (KiB).
     #[arg(long, default_value_t = 1024)]
     pub max_rss_growth_kib: u64,
+    /// Also write the checks as JUnit XML to FILE (one test case per check, a failed
+    /// check as a failure with its figures), for CI systems (docs/ci.md).
+    #[arg(long, value_name = "FILE")]
+    pub junit: Option<std::path::PathBuf>,
 }
 
 impl SoakOptions {
@@ -73,6 +78,21 @@ impl SoakOptions {
                 self.max_rss_growth_kib,
                 1u64 << 30
             );
+        }
+        if let Some(j) = &self.junit {
+            // Refused before the run, not after it: its folder must exist, the name must
+            // be free for a file.
+            let parent = j.parent().filter(|p| !p.as_os_str().is_empty());
+            if parent.is_some_and(|p| !p.is_dir()) {
+                anyhow::bail!(
+                    "--junit {}: the folder {} does not exist; give a file in an existing folder",
+                    j.display(),
+                    parent.map(|p| p.display().to_string()).unwrap_or_default()
+                );
+            }
+            if j.is_dir() {
+                anyhow::bail!("--junit {}: is a folder; give a file name", j.display());
+            }
         }
         if duration_s < 2.0 * self.check_every {
             anyhow::bail!(

@@ -290,6 +290,10 @@ pub(super) fn build_report(
         soak_ok = ok;
     }
     sim::write_json(&dir.join("report.json"), &report.to_value())?;
+    if let (Some(path), Some(s)) = (soak.and_then(|o| o.junit.as_ref()), &report.soak) {
+        super::junit::write_junit(path, s, dir, wall_s)?;
+        println!("wrote {}", path.display());
+    }
     super::print::print_report(cfg, mode, &report, dir);
     if let Some(checks) = report.soak.as_ref().map(|s| &s.checks) {
         println!(
