@@ -15,6 +15,7 @@ pub mod record_events;
 pub mod replay;
 pub mod report;
 pub mod report_md;
+pub mod runs;
 pub mod sim;
 pub mod sweep;
 pub mod sweep_noise;

@@ -51,6 +51,9 @@ enum Cmd {
     /// Re-run a real-time run's recorded timing in-process (every task step on the inputs
     /// it used) and compare the trajectory with the recorded one; exit 1 when it differs.
     Replay(flotilla::replay::ReplayArgs),
+    /// List the recorded runs (default folder runs/), newest first: kind, start, outcome
+    /// and headline figures (miss rate, worst true |z|/bound, IAE).
+    Runs(flotilla::runs::RunsArgs),
     /// One process of the graph (started by `launch`).
     #[command(hide = true)]
     Task(TaskArgs),
@@ -103,6 +106,7 @@ fn main() {
             Ok(false) => std::process::exit(1),
             Err(e) => Err(e),
         },
+        Cmd::Runs(a) => flotilla::runs::runs(&a),
         Cmd::Task(a) => {
             let stop = flotilla_runtime::install_stop_handler();
             flotilla_runtime::app::task_main::<flotilla::paper::Paper>(&a, stop)
