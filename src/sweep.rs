@@ -108,6 +108,10 @@ pub struct SpotCheck {
     pub miss_share: f64,
     /// Vessel-cycles under the plant's fail-safe.
     pub failsafe_cycles: u64,
+    /// Deadline misses of all tasks of the real-time run (for the progress bar; not in
+    /// sweep.json, whose `miss_share` holds them as a share).
+    #[serde(skip)]
+    pub deadline_misses: u64,
 }
 
 /// Parses `factor=value` spot checks (`none`: no check).
@@ -237,6 +241,7 @@ fn spot_check(
         iae: (m.iae.x + m.iae.y + m.iae.psi) / 3.0,
         miss_share: rep.deadline_misses_total as f64 / cycles,
         failsafe_cycles: rep.failsafe_cycles.unwrap_or(0),
+        deadline_misses: rep.deadline_misses_total,
     })
 }
 
@@ -336,52 +341,94 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
     let ideal = inprocess::run(&cfg, None)?;
     let t_ix = ideal.fleet.t_ix_s;
     let mut points = Vec::new();
+    let levels: Vec<f64> = a.uncertainties.iter().flatten().copied().collect();
+    // Progress: one step per point and spot check, the uncertainty points as one; the
+    // worst ratio is the worst seed's, the misses the spot checks' (the points run a
+    // simulated timing model, which misses no deadline).
+    let steps = a.drops.len() + 2 * a.delays.len() + a.stalls.len() + spots.len();
+    let mut view = flotilla_runtime::progress::ProgressView::new(
+        "sweep",
+        (steps + usize::from(!levels.is_empty())) as u64,
+        flotilla_runtime::progress::Unit::Steps,
+        "ratio",
+        true,
+        true,
+    );
+    // Lines of the table, printed above the bar.
+    macro_rules! outln {
+        ($($a:tt)*) => { view.println(&format!($($a)*)) }
+    }
+    let mut misses = 0u64;
+    let done = |view: &mut flotilla_runtime::progress::ProgressView, p: &Point| {
+        let note = format!("{} {} {:?}", p.factor, p.value, p.observer);
+        let k = view.position();
+        view.update(k + 1, 0, p.constraint_ratio_max, &note);
+    };
     for &d in &a.drops {
-        points.push(point(
+        let p = point(
             &cfg,
             "drop",
             d,
             ObserverInput::Applied,
             a.seeds,
             a.stall_every,
-        )?);
+        )?;
+        done(&mut view, &p);
+        points.push(p);
     }
     for obs in [ObserverInput::Applied, ObserverInput::Computed] {
         for &d in &a.delays {
             // A constant delay has no randomness: one seed.
-            points.push(point(&cfg, "delay", d as f64, obs, 1, a.stall_every)?);
+            let p = point(&cfg, "delay", d as f64, obs, 1, a.stall_every)?;
+            done(&mut view, &p);
+            points.push(p);
         }
     }
     for &s in &a.stalls {
-        points.push(point(
+        let p = point(
             &cfg,
             "stall",
             s as f64,
             ObserverInput::Applied,
             a.seeds,
             a.stall_every,
-        )?);
+        )?;
+        done(&mut view, &p);
+        points.push(p);
     }
-    let levels: Vec<f64> = a.uncertainties.iter().flatten().copied().collect();
-    points.extend(crate::uncertainty::sweep_points(&cfg, &levels)?);
+    if !levels.is_empty() {
+        let u = crate::uncertainty::sweep_points(&cfg, &levels)?;
+        let worst = u.iter().map(|p| p.constraint_ratio_max).fold(0.0, f64::max);
+        let k = view.position();
+        view.update(k + 1, 0, worst, "model uncertainty");
+        points.extend(u);
+    }
     let opt = |x: Option<f64>| {
         x.map(|v| format!("{v:.3}"))
             .unwrap_or_else(|| "never".into())
     };
-    println!("timing sweep, in-process with a simulated timing model: scenario {}, {} s at h = {} s, {} seeds (delays: 1)", cfg.scenario, cfg.duration, cfg.step, a.seeds);
-    println!(
+    outln!("timing sweep, in-process with a simulated timing model: scenario {}, {} s at h = {} s, {} seeds (delays: 1)", cfg.scenario, cfg.duration, cfg.step, a.seeds);
+    outln!(
         "ideal timing: ratio {:.4}, DO {} s, HGO {} s, t_ix {}",
         ideal.fleet.constraint_ratio,
         opt(ideal.fleet.do_convergence_s),
         opt(ideal.fleet.hgo_convergence_s),
         opt(t_ix)
     );
-    println!(
+    outln!(
         "{:>6} {:>7} {:>9} {:>7} {:>9} {:>9} {:>9} {:>8} {:>9}",
-        "factor", "value", "observer", "late %", "ratio", "ratio max", "IAE", "DO s", "DO fails"
+        "factor",
+        "value",
+        "observer",
+        "late %",
+        "ratio",
+        "ratio max",
+        "IAE",
+        "DO s",
+        "DO fails"
     );
     for p in &points {
-        println!(
+        outln!(
             "{:>6} {:>7} {:>9} {:>7.2} {:>9.4} {:>9.4} {:>9.5} {:>8} {:>6}/{}",
             p.factor,
             p.value,
@@ -416,16 +463,16 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
             .iter()
             .find(|p| p.do_failed * 2 > p.seeds)
             .map(|p| p.value);
-        println!("{factor:>6} ({:?} input): barrier first violated at {}, DO first fails (most seeds never converge) at {}", obs, barrier.map(|v| v.to_string()).unwrap_or("-".into()), observer.map(|v| v.to_string()).unwrap_or("-".into()));
+        outln!("{factor:>6} ({:?} input): barrier first violated at {}, DO first fails (most seeds never converge) at {}", obs, barrier.map(|v| v.to_string()).unwrap_or("-".into()), observer.map(|v| v.to_string()).unwrap_or("-".into()));
         firsts.push(json!({"factor": factor, "observer": obs, "barrier_first_violated_at": barrier, "observer_first_fails_at": observer}));
     }
     let mut checks = Vec::new();
     if !spots.is_empty() {
-        println!(
+        outln!(
             "spot checks in real time ({} s each, the factor injected into every controller's process; observer fed the applied command):",
             cfg.duration
         );
-        println!(
+        outln!(
             "{:>6} {:>7} | {:>9} {:>8} {:>9} | {:>9} {:>9} {:>8} {:>9} {:>7} {:>9}",
             "factor",
             "value",
@@ -442,7 +489,15 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
     }
     for &(factor, value) in &spots {
         let c = spot_check(&cfg, factor, value, a, &dir)?;
-        println!(
+        misses += c.deadline_misses;
+        let k = view.position();
+        view.update(
+            k + 1,
+            misses,
+            c.true_constraint_ratio,
+            &format!("spot check {factor} {value} in real time"),
+        );
+        outln!(
             "{:>6} {:>7} | {:>9.4} {:>8} {:>9.5} | {:>9.4} {:>9.4} {:>8} {:>9.5} {:>7.3} {:>9}",
             factor,
             value,
@@ -458,6 +513,7 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
         );
         checks.push(c);
     }
+    view.finish();
     if !spots.is_empty() {
         println!("(left: in-process with the simulated timing model; right: the real-time graph; run folders in {}/spot)", dir.display());
     }

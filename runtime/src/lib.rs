@@ -20,6 +20,7 @@ pub mod graph;
 pub mod launch;
 pub mod metrics;
 pub mod procfs;
+pub mod progress;
 pub mod rt;
 pub mod run;
 pub mod run_folder;

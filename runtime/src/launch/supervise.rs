@@ -155,8 +155,20 @@ pub(super) fn supervise(
         + duration
         + Duration::from_secs(if p.mode == Mode::Lockstep { 3600 } else { 10 });
     let watchdog = p.watchdog;
-    let mut last_progress = Instant::now();
-    let tty = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    // A bar for a soak and for runs longer than 5 s (on a terminal), the redrawn line
+    // for shorter ones, a plain line every 10 s in a log.
+    let mut view = crate::progress::ProgressView::new(
+        "",
+        (p.duration_s * 1e3) as u64,
+        crate::progress::Unit::RunMillis,
+        &p.opts.progress.gauge,
+        p.opts.verbose,
+        p.duration_s > 5.0 || p.opts.resource_checks.is_some(),
+    );
+    // A line above the progress bar.
+    macro_rules! say {
+        ($($a:tt)*) => { view.say(&format!($($a)*)) }
+    }
     let mut exited = 0usize;
     let mut last_poll = Instant::now();
     loop {
@@ -166,7 +178,6 @@ pub(super) fn supervise(
         let held_up = last_poll.elapsed() > Duration::from_millis(40);
         last_poll = Instant::now();
         if stop.load(Ordering::Relaxed) {
-            eprintln!();
             return Ending::Interrupted;
         }
         for (_, s) in saved_state.iter_mut() {
@@ -190,8 +201,8 @@ pub(super) fn supervise(
             let name = ev.name().to_string();
             let n = sv.restarts.get(&name).copied().unwrap_or(0);
             if restartable(&name) && in_run && n < p.opts.restart.max_restarts {
-                eprintln!(
-                    "\r{who}: {what}; restarting it in {} ms (restart {} of at most {})",
+                say!(
+                    "{who}: {what}; restarting it in {} ms (restart {} of at most {})",
                     p.backoff(n).as_millis(),
                     n + 1,
                     p.opts.restart.max_restarts
@@ -207,7 +218,6 @@ pub(super) fn supervise(
                 pending.push((name, Instant::now() + p.backoff(n)));
                 continue;
             }
-            eprintln!();
             return Ending::Failed(what);
         }
         // Restarts that are due: resume from the last published state.
@@ -254,9 +264,6 @@ pub(super) fn supervise(
             }
         }
         if exited == p.names.len() {
-            if tty {
-                eprintln!();
-            }
             return Ending::Completed;
         }
         if elapsed > hard_end {
@@ -271,7 +278,7 @@ pub(super) fn supervise(
             let alive = c.tasks.iter().filter(|t| t.1.is_some()).count();
             let rss: u64 = c.tasks.iter().filter_map(|t| t.1.map(|r| r.0)).sum();
             let fds: u64 = c.tasks.iter().filter_map(|t| t.1.map(|r| r.1)).sum();
-            eprintln!("\rsoak check at {run_s:.0} s: {alive}/{} processes alive, resident {:.1} MiB, {fds} open descriptors", c.tasks.len(), rss as f64 / 1024.0);
+            say!("soak check at {run_s:.0} s: {alive}/{} processes alive, resident {:.1} MiB, {fds} open descriptors", c.tasks.len(), rss as f64 / 1024.0);
             sv.checks.push(c);
         }
         // Watchdog, recoveries and progress from the status blocks.
@@ -295,7 +302,7 @@ pub(super) fn supervise(
                         let back = !o.died || o.restarted_s.is_some();
                         if back {
                             o.recovered_s = Some(since_epoch(t0));
-                            eprintln!("\r{who}: task {name} publishes again ({:.3} s after the outage was noticed)", since_epoch(t0) - o.noticed_s);
+                            say!("{who}: task {name} publishes again ({:.3} s after the outage was noticed)", since_epoch(t0) - o.noticed_s);
                         }
                     }
                 }
@@ -333,8 +340,8 @@ pub(super) fn supervise(
                     .iter()
                     .any(|o| o.task == *name && o.recovered_s.is_none());
                 if !open && !restarting {
-                    eprintln!(
-                        "\r{who}: task {name} silent for more than {} ms (frozen or stalled)",
+                    say!(
+                        "{who}: task {name} silent for more than {} ms (frozen or stalled)",
                         limit.as_millis()
                     );
                     sv.outages.push(Outage {
@@ -368,8 +375,8 @@ pub(super) fn supervise(
                         );
                     }
                     if (open.is_none() && !restarting) || escalate.is_some() {
-                        eprintln!(
-                            "\r{who}: task {name} stopped publishing (silent for more than {} ms){}",
+                        say!(
+                            "{who}: task {name} stopped publishing (silent for more than {} ms){}",
                             watchdog.as_millis(),
                             if drain(name) {
                                 "; a drain task: its producers never wait for it, what it does not take in time is lost and counted"
@@ -399,20 +406,6 @@ pub(super) fn supervise(
                 }
             }
         }
-        if p.opts.verbose
-            && last_progress.elapsed() > Duration::from_millis(if tty { 250 } else { 5000 })
-        {
-            last_progress = Instant::now();
-            let t = step as f64 * p.tick_s;
-            let line = format!(
-                "  t = {t:6.2} / {:.1} s   deadline misses {misses}   worst {} {worst:.3}",
-                p.duration_s, p.opts.progress.gauge
-            );
-            if tty {
-                eprint!("\r{line}");
-            } else {
-                eprintln!("{line}");
-            }
-        }
+        view.update((step as f64 * p.tick_s * 1e3) as u64, misses, worst, "");
     }
 }
