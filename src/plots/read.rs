@@ -21,14 +21,23 @@ pub(crate) struct Trajectory {
 }
 
 impl Trajectory {
+    /// Parses trajectory.csv's text with the `csv` crate. Tolerant of a run cut short:
+    /// a row of the wrong length (a truncated last line) is skipped, a field that is no
+    /// number reads as NaN, a row without a finite time or a whole vessel id is skipped.
     pub(crate) fn parse(text: &str) -> Result<Self> {
-        let mut lines = text.lines();
-        let header: Vec<String> = lines
-            .next()
-            .ok_or_else(|| anyhow!("empty file (no header)"))?
-            .split(',')
-            .map(|s| s.trim().to_string())
-            .collect();
+        let mut rd = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        let mut records = rd.records();
+        let header: Vec<String> = match records.next() {
+            Some(Ok(h)) if !(h.len() == 1 && h[0].is_empty()) => {
+                h.iter().map(str::to_string).collect()
+            }
+            Some(Err(e)) => bail!("unreadable header: {e}"),
+            _ => bail!("empty file (no header)"),
+        };
         let ix = |name: &str| header.iter().position(|h| h == name);
         let (it, iv) = match (ix("t"), ix("vessel")) {
             (Some(a), Some(b)) => (a, b),
@@ -37,20 +46,18 @@ impl Trajectory {
         let n = header.len();
         let mut vessels: BTreeMap<u32, Vec<Vec<f64>>> = BTreeMap::new();
         let mut row = vec![f64::NAN; n];
-        for line in lines {
-            let line = line.trim();
-            if line.is_empty() {
-                continue;
-            }
-            let mut count = 0;
-            for (k, field) in line.split(',').enumerate() {
-                if k < n {
-                    row[k] = field.trim().parse().unwrap_or(f64::NAN);
-                }
-                count += 1;
-            }
-            if count != n || !row[it].is_finite() {
+        for rec in records {
+            let Ok(rec) = rec else {
+                continue; // not UTF-8, or otherwise unreadable
+            };
+            if rec.len() != n {
                 continue; // truncated or malformed row
+            }
+            for (k, field) in rec.iter().enumerate() {
+                row[k] = field.parse().unwrap_or(f64::NAN);
+            }
+            if !row[it].is_finite() {
+                continue;
             }
             let v = row[iv];
             if !(v >= 0.0 && v <= u32::MAX as f64 && v.fract() == 0.0) {
@@ -337,4 +344,27 @@ pub(crate) fn hgrm_at(h: &Hgrm, q: f64) -> Option<f64> {
         .or(h.rows.last())
         .map(|r| r.value)
         .filter(|v| v.is_finite())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_cut_short_trajectory_reads_its_whole_rows() {
+        let text =
+            "t, vessel, x\n0.0,0,1.5\n0.0,1,2.5\n\n0.1,0,x\n0.1,1\n0.2,0,3.5,9\nnan,0,1\n0.2,1,4.";
+        let t = Trajectory::parse(text).unwrap();
+        assert_eq!(t.header, ["t", "vessel", "x"]);
+        // vessel 0: 0.0 and 0.1 (x not a number: NaN); the 4-field and NaN-time rows go.
+        let v0 = &t.vessels[&0];
+        assert_eq!(v0[0], [0.0, 0.1]);
+        assert_eq!(v0[2][0], 1.5);
+        assert!(v0[2][1].is_nan());
+        // vessel 1: the 2-field row goes; the last line without a newline is whole.
+        assert_eq!(t.vessels[&1][2], [2.5, 4.0]);
+        assert_eq!(t.t_range, Some((0.0, 0.2)));
+        assert!(Trajectory::parse("").is_err());
+        assert!(Trajectory::parse("a,b\n1,2\n").is_err());
+    }
 }
