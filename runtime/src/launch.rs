@@ -619,7 +619,12 @@ pub fn run<A: App>(
             run.0.prefix,
             out.display()
         );
-        eprintln!("{who}: inspect the live graph: {}", inspect_command(out));
+        // Not eprintln!: a reader of stderr that went away (`2>&1 | head -1`) must not
+        // end the launcher (a write error is ignored, as the progress lines' are).
+        let _ = std::io::Write::write_all(
+            &mut std::io::stderr(),
+            format!("{who}: inspect the live graph: {}\n", inspect_command(out)).as_bytes(),
+        );
     }
     let mut sv = Supervision {
         pids,

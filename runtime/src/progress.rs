@@ -14,6 +14,13 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 /// How often the plain line is printed when stderr is not a terminal.
 pub const PLAIN_EVERY: Duration = Duration::from_secs(10);
 
+/// Writes `text` to stderr, ignoring a failure: a reader of the launcher's stderr that
+/// went away (a closed pipe) must not end the run, as `eprintln!` would (it panics).
+fn err(text: &str) {
+    use std::io::Write;
+    let _ = std::io::stderr().write_all(text.as_bytes());
+}
+
 /// What the bar counts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Unit {
@@ -150,9 +157,9 @@ impl ProgressView {
             line.push_str(&format!("   ({note})"));
         }
         if tty && self.unit == Unit::RunMillis {
-            eprint!("\r{line}");
+            err(&format!("\r{line}"));
         } else {
-            eprintln!("{line}");
+            err(&format!("{line}\n"));
         }
     }
 
@@ -172,8 +179,8 @@ impl ProgressView {
     /// Prints `line` on stderr, above the bar if there is one.
     pub fn say(&self, line: &str) {
         match &self.bar {
-            Some(b) => b.suspend(|| eprintln!("{line}")),
-            None => eprintln!("\r{line}"),
+            Some(b) => b.suspend(|| err(&format!("{line}\n"))),
+            None => err(&format!("\r{line}\n")),
         }
     }
 
@@ -186,7 +193,7 @@ impl ProgressView {
             && self.last_plain.is_some()
             && std::io::IsTerminal::is_terminal(&std::io::stderr())
         {
-            eprintln!();
+            err("\n");
         }
     }
 }
