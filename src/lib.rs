@@ -17,6 +17,7 @@ pub mod record_mcap;
 pub mod replay;
 pub mod report;
 pub mod report_md;
+pub mod runs;
 pub mod sim;
 pub mod sweep;
 pub mod sweep_noise;

@@ -54,6 +54,9 @@ enum Cmd {
     /// Convert an existing run folder (trajectory.csv, report.json, timing logs) to
     /// record.mcap, also one made before MCAP recording.
     Export(flotilla::export::ExportArgs),
+    /// List the recorded runs (default folder runs/), newest first: kind, start, outcome
+    /// and headline figures (miss rate, worst true |z|/bound, IAE).
+    Runs(flotilla::runs::RunsArgs),
     /// One process of the graph (started by `launch`).
     #[command(hide = true)]
     Task(TaskArgs),
@@ -107,6 +110,7 @@ fn main() {
             Ok(false) => std::process::exit(1),
             Err(e) => Err(e),
         },
+        Cmd::Runs(a) => flotilla::runs::runs(&a),
         Cmd::Task(a) => {
             let stop = flotilla_runtime::install_stop_handler();
             flotilla_runtime::app::task_main::<flotilla::paper::Paper>(&a, stop)
