@@ -36,6 +36,10 @@ enum Cmd {
         /// realtime: wall clock and fixed cycles; lockstep: logical time, as fast as possible.
         #[arg(long, value_enum, default_value = "realtime")]
         mode: Mode,
+        /// Run the graph over the hosts of this file (TOML `[[hosts]]`, docs/multi-host.md),
+        /// each in its own network namespace, the edges between hosts over Zenoh.
+        #[arg(long, value_name = "FILE")]
+        hosts: Option<std::path::PathBuf>,
     },
     /// The real-time graph for a long run, checking processes, memory, descriptors, lost
     /// samples, the barrier constraint and the miss rate; exit 1 when a check fails.
@@ -54,6 +58,9 @@ enum Cmd {
     /// One process of the graph (started by `launch`).
     #[command(hide = true)]
     Task(TaskArgs),
+    /// One host's share of a multi-host run (started by `launch --hosts`).
+    #[command(hide = true)]
+    Node(flotilla_runtime::hosts::node::NodeArgs),
 }
 
 fn main() {
@@ -74,7 +81,25 @@ fn main() {
                 }
             }
         }
-        Cmd::Launch { o, mode } => match launch::launch(&o, mode) {
+        Cmd::Launch {
+            o,
+            mode,
+            hosts: Some(file),
+        } => match launch::launch_hosts(&o, mode, &file) {
+            Ok(true) => Ok(()),
+            Ok(false) => std::process::exit(1),
+            Err(e) => Err(e),
+        },
+        Cmd::Node(a) => match launch::node(&a) {
+            Ok(true) => Ok(()),
+            Ok(false) => std::process::exit(1),
+            Err(e) => Err(e),
+        },
+        Cmd::Launch {
+            o,
+            mode,
+            hosts: None,
+        } => match launch::launch(&o, mode) {
             Ok(Ending::Completed) => Ok(()),
             Ok(Ending::Interrupted) => std::process::exit(130),
             Ok(Ending::Failed(e)) => Err(anyhow::anyhow!("{e} (the report was written)")),

@@ -76,6 +76,7 @@ impl Config {
                 output: topic(kind, i),
                 // The recorder takes every sample, off the real-time path.
                 drain: kind == "recorder",
+                host: flotilla_runtime::graph::LOCAL_HOST.into(),
             }
         };
         let tt = &g.tasks;
@@ -127,7 +128,11 @@ impl Config {
         rec.extend((0..n).map(|i| Edge::on(topic("observer", i))));
         rec.extend((0..n).map(|i| Edge::on(topic("controller", i))));
         tasks.push(task("recorder", 0, &tt.recorder, rec));
-        GraphSpec { tick_ns, tasks }
+        GraphSpec {
+            tick_ns,
+            tasks,
+            hosts: Vec::new(),
+        }
     }
 }
 

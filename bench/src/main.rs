@@ -13,6 +13,7 @@ mod stats;
 mod throughput;
 mod timer;
 mod transport;
+mod zenoh;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -67,6 +68,12 @@ enum Cmd {
     /// A ring member of `wake-ring` (started by it; not for direct use).
     #[command(hide = true)]
     WakeRingPeer(ring::RingPeerArgs),
+    /// Block one-way latency over Zenoh between two network namespaces against raw UDP
+    /// between the same two, in alternating rounds of one run (root needed).
+    Zenoh(zenoh::ZenohArgs),
+    /// One side of `zenoh` (started by it in a namespace; not for direct use).
+    #[command(hide = true)]
+    ZenohPeer(zenoh::ZenohPeerArgs),
     /// The pong side of `transport` (started by it; not for direct use).
     #[command(hide = true)]
     TransportPeer(transport::PeerArgs),
@@ -76,6 +83,8 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     let out = match cli.cmd {
         Cmd::TransportPeer(a) => return transport::peer(a),
+        Cmd::ZenohPeer(a) => return zenoh::peer(a),
+        Cmd::Zenoh(a) => zenoh::run(&a)?,
         Cmd::WakeRingPeer(a) => return ring::peer(a),
         Cmd::WakeRing(a) => ring::run(&a)?,
         Cmd::Transport(a) => transport::run(&a)?,

@@ -35,12 +35,12 @@
 //!         let task = |name: &str, period_ns, inputs: Vec<Edge>| TaskSpec {
 //!             name: name.into(), kind: name.into(), index: 0, period_ns, phase_ns: 0,
 //!             deadline_ns: 0, policy: Default::default(), cpu: None, priority: None,
-//!             inputs, output: name.into(), drain: false,
+//!             inputs, output: name.into(), drain: false, host: "local".into(),
 //!         };
 //!         GraphSpec { tick_ns: 1_000_000, tasks: vec![
 //!             task("counter", 1_000_000, vec![]),
 //!             task("reader", 4_000_000, vec![Edge::on("counter")]),
-//!         ]}
+//!         ], hosts: vec![]}
 //!     }
 //!     fn build(_: &f64, spec: &TaskSpec, _: &BuildEnv) -> Result<Box<dyn AnyTask>, String> {
 //!         Ok(match spec.kind.as_str() {

@@ -243,6 +243,9 @@ pub struct PortType {
     pub(crate) id: TypeId,
     pub(crate) open: crate::exec::ports::OpenSubscriber,
     pub(crate) open_stage: crate::exec::ports::OpenStage,
+    pub(crate) open_bytes: crate::exec::ports::OpenBytesPublisher,
+    /// Where the block's [`Header`] starts within its bytes.
+    pub(crate) header_offset: usize,
 }
 
 impl core::fmt::Debug for PortType {
@@ -266,7 +269,32 @@ impl PortType {
             id: TypeId::of::<T>(),
             open: crate::exec::ports::open_subscriber::<T>,
             open_stage: crate::exec::ports::open_stage::<T>,
+            open_bytes: crate::exec::ports::open_bytes_publisher::<T>,
+            header_offset: {
+                let b = T::default();
+                (b.header() as *const Header as usize) - (&b as *const T as usize)
+            },
         }
+    }
+
+    /// The block's header, read from its bytes (`None` when `bytes` is not one block of
+    /// this type): what a bridge needs of a block it forwards as bytes.
+    pub fn header_in(&self, bytes: &[u8]) -> Option<Header> {
+        if bytes.len() != self.size {
+            return None;
+        }
+        let h =
+            bytes.get(self.header_offset..self.header_offset + core::mem::size_of::<Header>())?;
+        // SAFETY: `h` holds `size_of::<Header>()` bytes of a block of this type, at its
+        // header's offset; `Header` is plain data, and the read is unaligned.
+        Some(unsafe { core::ptr::read_unaligned(h.as_ptr() as *const Header) })
+    }
+
+    /// The block's type name with its layout version, as a Zenoh key-expression chunk
+    /// (`::` becomes `.`, e.g. `flotilla.PlantBlock.v1`): an edge's key carries it, so
+    /// that two builds of other layouts never match.
+    pub fn key_chunk(&self) -> String {
+        self.name.replace("::", ".")
     }
 }
 

@@ -86,7 +86,14 @@ enum Cmd {
         /// Real time (wall clock, the start gate) or lockstep (logical time, equal to sim).
         #[arg(long, value_enum, default_value = "realtime")]
         mode: Mode,
+        /// Runs the graph over the hosts of this file (TOML: `[[hosts]]`), each in its
+        /// own network namespace, the edges between hosts over Zenoh.
+        #[arg(long, value_name = "FILE")]
+        hosts: Option<PathBuf>,
     },
+    /// One host's share of a multi-host run (started by `launch --hosts`).
+    #[command(hide = true)]
+    Node(crate::hosts::node::NodeArgs),
     /// Re-runs the timing logs of a real-time run and compares its digest.
     Replay {
         /// The run folder (with report.json, config.resolved.json, timing/).
@@ -106,7 +113,17 @@ pub fn main<A: CliApp>() -> ExitCode {
     };
     let r = match cli.cmd {
         Cmd::Sim(c) => sim::<A>(&c),
-        Cmd::Launch { common, mode } => launch_cmd::<A>(&common, mode),
+        Cmd::Launch {
+            common,
+            mode,
+            hosts: None,
+        } => launch_cmd::<A>(&common, mode),
+        Cmd::Launch {
+            common,
+            mode,
+            hosts: Some(file),
+        } => hosts_cmd::<A>(&common, mode, &file),
+        Cmd::Node(args) => node_cmd::<A>(&args),
         Cmd::Replay { dir } => replay::<A>(&dir),
         Cmd::Task(args) => {
             let stop = crate::supervisor::install_stop_handler();
@@ -274,6 +291,69 @@ fn launch_cmd<A: CliApp>(c: &Common, mode: Mode) -> Result<ExitCode, String> {
     })?;
     print_report(&r);
     println!("wrote {}", out.join(launch::REPORT_FILE).display());
+    Ok(if r.outcome.is_completed() {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+fn hosts_cmd<A: CliApp>(c: &Common, mode: Mode, file: &Path) -> Result<ExitCode, String> {
+    let (cfg, _) = config::<A>(c)?;
+    let hosts = crate::hosts::HostsFile::load(file).map_err(|e| e.to_string())?;
+    let out = c
+        .out
+        .clone()
+        .unwrap_or_else(|| crate::hosts::launcher::default_out(A::NAME));
+    let mut opts = LaunchOptions::current_exe(A::NAME).map_err(|e| e.to_string())?;
+    A::launch_options(&cfg, &mut opts);
+    let r = crate::hosts::launcher::launch_hosts::<A>(&cfg, &hosts, mode, &out, &opts)
+        .map_err(|e| e.to_string())?;
+    print_hosts_report(&r);
+    println!("wrote {}", out.join(launch::REPORT_FILE).display());
+    Ok(if r.outcome == "completed" {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+/// Prints a multi-host report: one line per host, then per task.
+pub fn print_hosts_report(r: &crate::hosts::launcher::HostsReport) {
+    println!(
+        "run over {} hosts: {} in {:.2} s",
+        r.hosts.len(),
+        r.outcome,
+        r.wall_s
+    );
+    for h in &r.hosts {
+        println!(
+            "  host {:<10} {:<14} clock offset {:>8} ns (rtt {:>7} ns)  {}",
+            h.name,
+            h.address,
+            h.clock_offset_ns.map_or("-".into(), |o| o.to_string()),
+            h.clock_rtt_ns.map_or("-".into(), |o| o.to_string()),
+            h.outcome
+        );
+    }
+    println!(
+        "  zenoh: {} sent, {} arrived, {} lost, {} dropped by injected faults",
+        r.zenoh.sent, r.zenoh.arrived, r.zenoh.lost, r.zenoh.injected_lost
+    );
+    for t in &r.tasks {
+        println!(
+            "  {:<12} on {:<10} {:>8} cycles {:>6} misses {:>7} stale",
+            t.name, t.host, t.cycles, t.deadline_misses, t.stale_inputs
+        );
+    }
+}
+
+fn node_cmd<A: CliApp>(args: &crate::hosts::node::NodeArgs) -> Result<ExitCode, String> {
+    let cfg: A::Config = app::read_config(&args.config).map_err(|e| e.to_string())?;
+    let mut opts = LaunchOptions::current_exe(A::NAME).map_err(|e| e.to_string())?;
+    A::launch_options(&cfg, &mut opts);
+    let r = crate::hosts::node::node::<A>(args, opts).map_err(|e| e.to_string())?;
+    print_report(&r);
     Ok(if r.outcome.is_completed() {
         ExitCode::SUCCESS
     } else {

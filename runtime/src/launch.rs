@@ -172,6 +172,10 @@ impl TryFrom<String> for Ending {
     }
 }
 
+fn local_host() -> String {
+    crate::graph::LOCAL_HOST.to_owned()
+}
+
 /// Release jitter of a task (ns): in real time the wake-up's lateness after the planned
 /// release; in lockstep the wait for inputs.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
@@ -191,6 +195,9 @@ pub struct TaskRow {
     pub name: String,
     /// Task type.
     pub kind: String,
+    /// The host it ran on (`local` on one machine).
+    #[serde(default = "local_host")]
+    pub host: String,
     /// Its own period (ns).
     pub period_ns: u64,
     /// Its release offset (ns).
@@ -298,6 +305,9 @@ pub enum LaunchError {
         /// What is wrong.
         msg: String,
     },
+    /// A multi-host run that cannot be started as asked (nothing was started).
+    #[error("{0}")]
+    Hosts(String),
     /// The children could not be started (the run was cleaned up).
     #[error(transparent)]
     Spawn(#[from] crate::supervisor::SupervisorError),
@@ -386,6 +396,43 @@ pub struct LaunchOptions {
     pub teardown_grace: Duration,
     /// Print the start line, removed leftovers and the progress line.
     pub verbose: bool,
+    /// Run only one host's share of a multi-host graph (`node --host NAME`): its tasks,
+    /// started at the common epoch the hook returns. `None`: every task, one machine.
+    pub host: Option<HostRole>,
+}
+
+/// What a host of a multi-host launch does around its share of the run
+/// ([`HostRole::hooks`]; the node of [`crate::hosts`] implements it).
+pub trait HostHooks: Send + Sync {
+    /// The run's identity is made (its root exists) and no task is started yet: the
+    /// host's bridge starts on it.
+    fn started(&self, run: &RunId);
+    /// This host's tasks are ready: returns the common epoch (CLOCK_MONOTONIC ns) from
+    /// the multi-host launcher, given this host's own proposal; an error fails the start.
+    fn epoch(&self, proposal_ns: u64) -> Result<u64, String>;
+    /// The tasks are gone and the run's shared memory is about to be removed: the bridge
+    /// stops.
+    fn stopping(&self);
+}
+
+/// One host's share of a multi-host launch ([`LaunchOptions::host`]).
+#[derive(Clone)]
+pub struct HostRole {
+    /// The host.
+    pub name: String,
+    /// The tasks it runs (the others run elsewhere).
+    pub tasks: Vec<String>,
+    /// Its bridge and the common epoch.
+    pub hooks: std::sync::Arc<dyn HostHooks>,
+}
+
+impl core::fmt::Debug for HostRole {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("HostRole")
+            .field("name", &self.name)
+            .field("tasks", &self.tasks)
+            .finish_non_exhaustive()
+    }
 }
 
 impl LaunchOptions {
@@ -413,6 +460,7 @@ impl LaunchOptions {
             cpu_latency: false,
             teardown_grace: Duration::from_millis(700),
             verbose: true,
+            host: None,
         })
     }
 }
@@ -524,7 +572,30 @@ pub fn run<A: App>(
             o.duration_s
         )));
     }
-    let names: Vec<String> = graph.spec.tasks.iter().map(|t| t.name.clone()).collect();
+    // One host's share, or every task.
+    let local: Vec<usize> = match &opts.host {
+        Some(h) => {
+            if mode == Mode::Lockstep {
+                return Err(LaunchError::Hosts(
+                    "--mode lockstep across hosts is not built yet (issue 18): run the multi-host graph in real time".into(),
+                ));
+            }
+            let mut v = Vec::with_capacity(h.tasks.len());
+            for n in &h.tasks {
+                v.push(graph.find(n).ok_or_else(|| {
+                    LaunchError::Hosts(format!("host {:?}: no task {n:?} in the graph", h.name))
+                })?);
+            }
+            if v.is_empty() {
+                return Err(LaunchError::Hosts(format!("host {:?} has no task", h.name)));
+            }
+            v.sort_unstable();
+            v
+        }
+        None => (0..graph.len()).collect(),
+    };
+    let local_specs: Vec<TaskSpec> = local.iter().map(|&i| graph.spec.tasks[i].clone()).collect();
+    let names: Vec<String> = local_specs.iter().map(|t| t.name.clone()).collect();
     let who = &opts.name;
 
     // The folder of the runs' roots must be this user's alone (created 0700, or checked)
@@ -571,6 +642,9 @@ pub fn run<A: App>(
             .map_err(io_err("cannot create the run's root folder", &run.0.root))?;
         debug_assert!(run.0.root.starts_with(&runs));
     }
+    if let Some(h) = &opts.host {
+        h.hooks.started(&run.0);
+    }
     // Like cyclictest: keep the CPUs out of deep idle states for the whole run.
     let pm_qos = match opts.cpu_latency.then(|| crate::rt::request_cpu_latency(0)) {
         Some(Ok(f)) => Some(f),
@@ -599,7 +673,14 @@ pub fn run<A: App>(
     let mut sup = Supervisor::spawn_with(first, &spawn_options)?;
     let mut gate = spawn::Gate::default();
     if gated {
-        gate = spawn::open_gate(&mut sup, &run.0, &names, opts, stop);
+        gate = spawn::open_gate(
+            &mut sup,
+            &run.0,
+            &names,
+            opts,
+            stop,
+            opts.host.as_ref().map(|h| &*h.hooks),
+        );
         epoch_ns = gate.epoch_ns;
         // Restarts join at the epoch the gate fixed.
         for s in &mut specs {
@@ -628,9 +709,7 @@ pub fn run<A: App>(
     // its status intervals and two polls (so that the status rate alone never looks
     // frozen). With a status every 10 cycles and a 20-ms poll, a freeze is noticed at
     // most a status interval and a poll later than the limit.
-    let outage_after = graph
-        .spec
-        .tasks
+    let outage_after = local_specs
         .iter()
         .map(|t| {
             (mode == Mode::Realtime && o.outage_cycles > 0).then(|| {
@@ -648,7 +727,7 @@ pub fn run<A: App>(
             .iter()
             .map(|n| gated && opts.restart.tasks.contains(n))
             .collect(),
-        drain: graph.spec.tasks.iter().map(|t| t.drain).collect(),
+        drain: local_specs.iter().map(|t| t.drain).collect(),
         mode,
         epoch_ns,
         duration_s: o.duration_s,
@@ -682,6 +761,9 @@ pub fn run<A: App>(
     let wall_s = started.elapsed().as_secs_f64();
     let cpu_latency_granted = pm_qos.is_some();
     drop(pm_qos);
+    if let Some(h) = &opts.host {
+        h.hooks.stopping();
+    }
     let id = run.0.clone();
     drop(run); // the shared memory and root folder go now, before the results are read
     let left = id.leftovers();
@@ -709,7 +791,7 @@ pub fn run<A: App>(
         mode,
         ending,
         verdict,
-        tasks: graph.spec.tasks.clone(),
+        tasks: local_specs,
         names,
         results,
         supervision: sv,
@@ -794,6 +876,7 @@ fn row(t: &TaskSpec, r: Option<TaskResult>) -> TaskRow {
     let mut row = TaskRow {
         name: t.name.clone(),
         kind: t.kind.clone(),
+        host: t.host.clone(),
         period_ns: t.period_ns,
         phase_ns: t.phase_ns,
         cycles: 0,

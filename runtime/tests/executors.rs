@@ -56,6 +56,7 @@ fn spec(name: &str, period_ns: u64, inputs: Vec<Edge>) -> TaskSpec {
         inputs,
         output: name.into(),
         drain: false,
+        host: "local".into(),
     }
 }
 
@@ -68,6 +69,7 @@ fn graph() -> GraphSpec {
             spec("b", 2000, vec![Edge::on("a")]),
             spec("c", 4000, vec![Edge::on("b")]),
         ],
+        hosts: Vec::new(),
     }
 }
 

@@ -391,6 +391,15 @@ impl Config {
                 "must be at most 1000",
             ));
         }
+        for (i, l) in inj.links.iter().enumerate() {
+            l.validate(i).map_err(|e| {
+                bad(
+                    &format!("inject.links[{}].{}", e.index, e.field),
+                    e.value.clone(),
+                    e.allowed,
+                )
+            })?;
+        }
         pos("metrics.settle_band", self.metrics.settle_band)?;
         pos("metrics.hgo_tolerance", self.metrics.hgo_tolerance)?;
         pos("metrics.do_tolerance", self.metrics.do_tolerance)?;

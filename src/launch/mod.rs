@@ -149,6 +149,29 @@ fn launch_options(cfg: &Config, mode: Mode, soak: Option<&SoakOptions>) -> Resul
     Ok(o)
 }
 
+/// `launch --hosts FILE`: the paper's graph over the file's hosts (the runtime's
+/// multi-host launcher, [`flotilla_runtime::hosts::launcher`]); true when it completed.
+pub fn launch_hosts(o: &Overrides, mode: Mode, file: &std::path::Path) -> Result<bool> {
+    let cfg = o.resolve()?;
+    let hosts = flotilla_runtime::hosts::HostsFile::load(file)?;
+    let dir = o.out_dir("hosts")?;
+    let opts = launch_options(&cfg, mode, None)?;
+    let r =
+        flotilla_runtime::hosts::launcher::launch_hosts::<Paper>(&cfg, &hosts, mode, &dir, &opts)?;
+    flotilla_runtime::cli::print_hosts_report(&r);
+    println!("wrote {}", dir.join("report.json").display());
+    Ok(r.outcome == "completed")
+}
+
+/// One host's share of a multi-host run (`node`, started by [`launch_hosts`]); true when
+/// it completed.
+pub fn node(a: &flotilla_runtime::hosts::node::NodeArgs) -> Result<bool> {
+    let cfg: Config = flotilla_runtime::app::read_config(&a.config)?;
+    let opts = launch_options(&cfg, Mode::Realtime, None)?;
+    let r = flotilla_runtime::hosts::node::node::<Paper>(a, opts)?;
+    Ok(r.outcome.is_completed())
+}
+
 /// [`launch`], with the soak checks when `soak` is given; the bool is "every soak check
 /// passed" (true without soak).
 pub fn launch_with(

@@ -33,6 +33,9 @@ pub struct Config {
     pub setpoint: SetpointCfg,
     /// The graph: one entry per task.
     pub tasks: Vec<TaskEntry>,
+    /// The hosts the tasks may name besides `local` (none: one machine).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub hosts: Vec<String>,
 }
 
 /// Run-wide options.
@@ -139,6 +142,17 @@ pub struct TaskEntry {
     pub inputs: Vec<Edge>,
     /// The topic it publishes.
     pub output: String,
+    /// The host it runs on (`local` by default; any other must be in `hosts`).
+    #[serde(default = "local_host", skip_serializing_if = "is_local")]
+    pub host: String,
+}
+
+fn local_host() -> String {
+    flotilla_runtime::graph::LOCAL_HOST.to_owned()
+}
+
+fn is_local(h: &str) -> bool {
+    h == flotilla_runtime::graph::LOCAL_HOST
 }
 
 impl Config {
@@ -247,8 +261,10 @@ impl Config {
                     inputs: t.inputs.clone(),
                     output: t.output.clone(),
                     drain: false,
+                    host: t.host.clone(),
                 })
                 .collect(),
+            hosts: self.hosts.clone(),
         }
     }
 }

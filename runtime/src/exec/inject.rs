@@ -30,6 +30,11 @@ pub struct Injection {
     pub stall_at: Option<u64>,
     /// Seed of the random choices.
     pub seed: u64,
+    /// Faults of the links between hosts, applied by the bridges of a multi-host run to
+    /// the blocks they receive (`[[inject.links]]`; none by default, and without effect
+    /// on one host).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub links: Vec<crate::net::LinkFaults>,
 }
 
 impl Default for Injection {
@@ -44,6 +49,7 @@ impl Default for Injection {
             stall_cycles: 0,
             stall_at: None,
             seed: 1,
+            links: Vec::new(),
         }
     }
 }

@@ -5,10 +5,14 @@ use core::any::Any;
 
 use crate::block::{Header, Message};
 use crate::task::Slot;
-use crate::transport::{Subscriber, Transport, TransportError};
+use crate::transport::{Publisher, Subscriber, Transport, TransportError};
 
 /// How a [`crate::block::PortType`] opens the reading end of a ring of its block type.
 pub type OpenStage = fn(&Transport, &str, usize) -> Result<Box<dyn ErasedStage>, TransportError>;
+
+/// How a [`crate::block::PortType`] opens a publisher of its block type fed with bytes.
+pub type OpenBytesPublisher =
+    fn(&Transport, &str) -> Result<Box<dyn ErasedPublisher>, TransportError>;
 
 /// How a [`crate::block::PortType`] opens a subscriber of its block type.
 pub type OpenSubscriber = fn(&Transport, &str) -> Result<Box<dyn ErasedSubscriber>, TransportError>;
@@ -25,6 +29,17 @@ pub trait ErasedSubscriber: Send {
     fn held_header(&self) -> Option<&Header>;
     /// The held sample as a step's input (absent before the first one; not fresh).
     fn slot(&self) -> Slot<'_>;
+    /// The held sample as its bytes (a bridge forwards them over Zenoh). Padding bytes,
+    /// where a block has any, carry whatever the producer left there.
+    fn held_bytes(&self) -> Option<&[u8]>;
+}
+
+/// The bytes of a block (its whole size, padding included).
+fn bytes_of<T: Message>(b: &T) -> &[u8] {
+    // SAFETY: `T` is a plain `#[repr(C)]` block of `size_of::<T>()` bytes, alive for the
+    // borrow; its padding is read as it lies in memory (the producer's sample), which is
+    // what iceoryx2 itself copies for a sample.
+    unsafe { core::slice::from_raw_parts(b as *const T as *const u8, core::mem::size_of::<T>()) }
 }
 
 struct Typed<T: Message>(Subscriber<T>);
@@ -56,6 +71,56 @@ impl<T: Message> ErasedSubscriber for Typed<T> {
     fn slot(&self) -> Slot<'_> {
         Slot::new(self.0.held(), false)
     }
+    #[inline]
+    fn held_bytes(&self) -> Option<&[u8]> {
+        self.0.held().map(bytes_of)
+    }
+}
+
+/// A publisher whose block type is known only to itself, fed with a block's bytes.
+pub trait ErasedPublisher: Send {
+    /// Publishes `bytes` as one block; false (nothing sent) when they are not one block
+    /// of the type (another size).
+    fn publish_bytes(&mut self, bytes: &[u8]) -> Result<bool, TransportError>;
+    /// Samples sent so far.
+    fn published(&self) -> u64;
+}
+
+struct TypedPub<T: Message>(Publisher<T>);
+
+// As for `Typed`: used from the one thread that owns it.
+unsafe impl<T: Message> Send for TypedPub<T> {}
+
+impl<T: Message> ErasedPublisher for TypedPub<T> {
+    fn publish_bytes(&mut self, bytes: &[u8]) -> Result<bool, TransportError> {
+        if bytes.len() != core::mem::size_of::<T>() {
+            return Ok(false);
+        }
+        // SAFETY: every byte of the sample is written from `bytes`, which hold one block
+        // of `T` as its producer (a build of the same layout: the edge's key carries the
+        // type name and layout version) published it.
+        unsafe {
+            self.0.publish_uninit(|m| {
+                core::ptr::copy_nonoverlapping(
+                    bytes.as_ptr(),
+                    m.as_mut_ptr() as *mut u8,
+                    bytes.len(),
+                )
+            })?;
+        }
+        Ok(true)
+    }
+    fn published(&self) -> u64 {
+        self.0.published()
+    }
+}
+
+/// Opens a publisher of `T` on `topic`, fed with bytes.
+pub fn open_bytes_publisher<T: Message>(
+    tr: &Transport,
+    topic: &str,
+) -> Result<Box<dyn ErasedPublisher>, TransportError> {
+    Ok(Box::new(TypedPub(tr.publisher::<T>(topic)?)))
 }
 
 /// Opens a subscriber of `T` on `topic`.

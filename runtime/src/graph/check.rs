@@ -5,7 +5,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::OnceLock;
 
-use super::{Graph, GraphError, GraphSpec, Input};
+use super::{Graph, GraphError, GraphSpec, Input, LOCAL_HOST};
 use crate::block::PortType;
 
 fn name_ok(n: &str) -> bool {
@@ -40,6 +40,16 @@ impl Graph {
         if spec.tasks.is_empty() {
             return Err(GraphError::Empty);
         }
+        let mut hosts = BTreeSet::from([LOCAL_HOST]);
+        for h in &spec.hosts {
+            let ok = !h.is_empty()
+                && h.len() <= 32
+                && h.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-'));
+            if !ok || !hosts.insert(h.as_str()) {
+                return Err(GraphError::BadHost(h.clone()));
+            }
+        }
         let mut names = BTreeSet::new();
         let mut producer: BTreeMap<&str, usize> = BTreeMap::new();
         for (i, t) in spec.tasks.iter().enumerate() {
@@ -68,6 +78,13 @@ impl Graph {
                     task: t.name.clone(),
                     deadline_ns: t.deadline_ns,
                     period_ns: t.period_ns,
+                });
+            }
+            if !hosts.contains(t.host.as_str()) {
+                return Err(GraphError::UnknownHost {
+                    task: t.name.clone(),
+                    host: t.host.clone(),
+                    known: hosts.iter().copied().collect::<Vec<_>>().join(", "),
                 });
             }
             if let Some(p) = t.priority {
@@ -120,6 +137,16 @@ impl Graph {
                 None
             } else if t.inputs.is_empty() {
                 Some("needs at least one input".to_string())
+            } else if let Some((e, p)) = t
+                .inputs
+                .iter()
+                .zip(&inputs[c])
+                .find(|(_, p)| spec.tasks[p.producer].host != t.host)
+            {
+                Some(format!(
+                    "reads every sample through a ring of its own host, but its input {:?} comes from host {:?}",
+                    e.topic, spec.tasks[p.producer].host
+                ))
             } else {
                 t.inputs.iter().find(|e| e.delay).map(|e| {
                     format!(

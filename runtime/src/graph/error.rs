@@ -123,6 +123,19 @@ pub enum GraphError {
         /// What is wrong.
         why: String,
     },
+    /// A task on a host the graph does not list.
+    #[error("graph: task {task:?}: `host` = {host:?} is not one of the graph's hosts ({known})")]
+    UnknownHost {
+        /// Task.
+        task: String,
+        /// The host it names.
+        host: String,
+        /// The hosts there are.
+        known: String,
+    },
+    /// A host name that cannot be used (in a key expression, a namespace, a file).
+    #[error("graph: `hosts` entry {0:?} must be 1-32 characters of letters, digits, '_', '-' (and unique)")]
+    BadHost(String),
     /// An unknown task type.
     #[error("graph: task {task:?}: `kind` {kind:?} is not a task type of this application (known: {known})")]
     UnknownKind {

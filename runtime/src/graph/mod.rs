@@ -5,7 +5,7 @@
 //!
 //! Here: the validated [`Graph`] and its schedule; the description is `spec.rs`, its
 //! errors `error.rs`, the checks `check.rs`, the lockstep derivations (wake-ups, acks,
-//! priorities, drain rings) `lockstep.rs`.
+//! priorities, drain rings) `lockstep.rs`, the edges that cross hosts `hosts.rs`.
 //!
 //! # Rate semantics
 //!
@@ -27,12 +27,13 @@
 //! let task = |name: &str, input: Edge| TaskSpec {
 //!     name: name.into(), kind: name.into(), index: 0, period_ns: 1_000_000, phase_ns: 0,
 //!     deadline_ns: 0, policy: Default::default(), cpu: None, priority: None,
-//!     inputs: vec![input], output: name.into(), drain: false,
+//!     inputs: vec![input], output: name.into(), drain: false, host: "local".into(),
 //! };
 //! let ports = vec![(vec![PortType::of::<Tick>()], PortType::of::<Tick>()); 2];
 //! let spec = |back: Edge| GraphSpec {
 //!     tick_ns: 1_000_000,
 //!     tasks: vec![task("a", back), task("b", Edge::on("a"))],
+//!     hosts: vec![],
 //! };
 //! let err = Graph::new(spec(Edge::on("b")), &ports).unwrap_err();
 //! assert!(err.to_string().contains("without a delay"), "{err}");
@@ -42,13 +43,15 @@
 
 mod check;
 mod error;
+mod hosts;
 mod lockstep;
 mod spec;
 
 use std::sync::OnceLock;
 
 pub use error::GraphError;
-pub use spec::{Edge, GraphSpec, TaskSpec};
+pub use hosts::{BridgePlan, Crossing};
+pub use spec::{Edge, GraphSpec, TaskSpec, LOCAL_HOST};
 
 /// Seconds of samples a drain task's ring holds ([`Graph::ring_depth`]): how long the
 /// drain task may stall before its producers overwrite samples it has not taken.
@@ -173,6 +176,7 @@ mod tests {
             inputs: inputs.to_vec(),
             output: name.into(),
             drain: false,
+            host: LOCAL_HOST.into(),
         }
     }
 
@@ -201,7 +205,42 @@ mod tests {
                     ],
                 ),
             ],
+            hosts: Vec::new(),
         }
+    }
+
+    #[test]
+    fn hosts_are_checked_and_crossing_edges_derived() {
+        // Unknown host: one line naming the task and the field.
+        let mut s = loop_graph();
+        s.tasks[0].host = "sea".into();
+        let e = Graph::structure(s.clone()).unwrap_err().to_string();
+        assert!(e.contains("task \"plant\": `host` = \"sea\""), "{e}");
+        // Listed: the plant's output and the controller's cross; the recorder (a drain
+        // task) may not read across hosts.
+        s.hosts = vec!["sea".into()];
+        s.tasks[4].drain = true;
+        let e = Graph::structure(s.clone()).unwrap_err().to_string();
+        assert!(e.contains("recorder") && e.contains("host \"sea\""), "{e}");
+        s.tasks[4].inputs.retain(|e| e.topic != "plant");
+        let g = Graph::structure(s.clone()).unwrap();
+        let c = g.crossing();
+        let topics: Vec<(&str, &str, &[String])> = c
+            .iter()
+            .map(|c| (c.topic.as_str(), c.from.as_str(), c.to.as_slice()))
+            .collect();
+        assert_eq!(
+            topics,
+            vec![
+                ("plant", "sea", &["local".to_string()][..]),
+                ("controller", "local", &["sea".to_string()][..]),
+            ]
+        );
+        assert_eq!(g.tasks_on("sea"), vec![0]);
+        assert_eq!(g.used_hosts(), vec!["sea".to_string(), "local".to_string()]);
+        // Bad host names are refused.
+        s.hosts = vec!["a b".into()];
+        assert!(matches!(Graph::structure(s), Err(GraphError::BadHost(_))));
     }
 
     #[test]

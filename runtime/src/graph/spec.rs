@@ -76,6 +76,22 @@ pub struct TaskSpec {
     /// may read its output, and no producer waits for it in real time.
     #[serde(default, skip_serializing_if = "core::ops::Not::not")]
     pub drain: bool,
+    /// The host the task runs on ([`LOCAL_HOST`] by default): an edge whose producer and
+    /// consumer are on different hosts crosses over Zenoh ([`crate::net`]), every other
+    /// edge stays on iceoryx2. Any other name must be one of [`GraphSpec::hosts`].
+    #[serde(default = "local_host", skip_serializing_if = "is_local")]
+    pub host: String,
+}
+
+/// The host of a task that names none: the one machine of a single-host graph.
+pub const LOCAL_HOST: &str = "local";
+
+fn local_host() -> String {
+    LOCAL_HOST.to_owned()
+}
+
+fn is_local(h: &str) -> bool {
+    h == LOCAL_HOST
 }
 
 impl TaskSpec {
@@ -109,4 +125,7 @@ pub struct GraphSpec {
     pub tick_ns: u64,
     /// The tasks, in start order.
     pub tasks: Vec<TaskSpec>,
+    /// The hosts the tasks may name besides [`LOCAL_HOST`] (none: a single-host graph).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub hosts: Vec<String>,
 }

@@ -133,6 +133,7 @@ pub(super) fn open_gate(
     names: &[String],
     o: &LaunchOptions,
     stop: &AtomicBool,
+    common: Option<&dyn super::HostHooks>,
 ) -> Gate {
     let spawned = Instant::now();
     let mut gate = Gate::default();
@@ -171,6 +172,13 @@ pub(super) fn open_gate(
     gate.startup_s = Some(spawned.elapsed().as_secs_f64());
     let margin = Duration::from_millis(50 + 2 * names.len() as u64);
     gate.epoch_ns = now_ns() + margin.as_nanos() as u64;
+    // A host of a multi-host run: every host starts at the launcher's epoch.
+    if let (Some(hook), None) = (common, &gate.failure) {
+        match hook.epoch(gate.epoch_ns) {
+            Ok(e) => gate.epoch_ns = e,
+            Err(why) => gate.failure = Some(Ending::Failed(format!("no common epoch: {why}"))),
+        }
+    }
     for name in names {
         if let Some(mut stdin) = sup.take_stdin(name) {
             if gate.failure.is_none() {

@@ -1,0 +1,247 @@
+//! The servo over two hosts, as real processes with real Zenoh sessions: the plant on a
+//! "rig" host, the encoder, filter, setpoint and controller on a "ctl" host, the plant and
+//! command edges crossing between them. With network namespaces (root only; skipped with
+//! a message otherwise) and without (plain processes over loopback). Every test checks
+//! that nothing is left behind: processes, `/dev/shm` files, namespaces, links.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const SERVO: &str = env!("CARGO_BIN_EXE_servo");
+
+fn folder(test: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("servo-hosts-{}-{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn is_root() -> bool {
+    // SAFETY: geteuid has no preconditions.
+    unsafe { libc::geteuid() == 0 }
+}
+
+fn processes_in(dir: &Path) -> Vec<u32> {
+    use flotilla_runtime::procfs;
+    let needle = dir.display().to_string();
+    procfs::pids()
+        .into_iter()
+        .filter(|&pid| pid != std::process::id())
+        .filter(|&pid| procfs::cmdline(pid).is_some_and(|c| c.contains(&needle)))
+        .collect()
+}
+
+/// `/dev/shm` entries of runs tagged with one of `hosts` (the nodes' run prefixes).
+fn shm_of(hosts: &[&str]) -> Vec<String> {
+    let tags: Vec<String> = hosts.iter().map(|h| format!("flservo{h}-")).collect();
+    std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| tags.iter().any(|t| n.starts_with(t)))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Namespaces and links of the launcher `pid`.
+fn net_leftovers(pid: u32) -> Vec<String> {
+    flotilla_runtime::hosts::netns::leftovers_of(pid)
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    let t = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&t).unwrap()
+}
+
+/// Writes a hosts file and runs `servo launch --hosts` into `dir`; checks that nothing is
+/// left behind and returns the output and the report.
+fn launch(
+    dir: &Path,
+    isolation: &str,
+    rig: &str,
+    ctl: &str,
+    extra: &str,
+) -> (Output, serde_json::Value) {
+    let hosts = dir.join("hosts.toml");
+    std::fs::write(
+        &hosts,
+        format!(
+            "isolation = \"{isolation}\"\n{extra}\n\
+             [[hosts]]\nname = \"{rig}\"\ntasks = [\"plant\"]\n\
+             [[hosts]]\nname = \"{ctl}\"\ntasks = [\"encoder\", \"kalman\", \"setpoint\", \"controller\"]\n"
+        ),
+    )
+    .unwrap();
+    let out = dir.join("run");
+    let child = Command::new(SERVO)
+        .args(["launch", "--duration", "2", "--hosts"])
+        .arg(&hosts)
+        .arg("--out")
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(
+        processes_in(dir),
+        Vec::<u32>::new(),
+        "processes left behind"
+    );
+    assert_eq!(
+        shm_of(&[rig, ctl]),
+        Vec::<String>::new(),
+        "/dev/shm files left behind"
+    );
+    assert_eq!(
+        net_leftovers(pid),
+        Vec::<String>::new(),
+        "namespaces or links left behind"
+    );
+    let log = |h: &str| {
+        std::fs::read_to_string(out.join("hosts").join(h).join("node.log")).unwrap_or_default()
+    };
+    let r_path = out.join("report.json");
+    assert!(
+        r_path.exists(),
+        "no report: {}{}\nrig: {}\nctl: {}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+        log(rig),
+        log(ctl)
+    );
+    let r = json(&r_path);
+    assert_eq!(
+        r["outcome"],
+        "completed",
+        "{}{}\nrig: {}\nctl: {}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+        log(rig),
+        log(ctl)
+    );
+    (o, r)
+}
+
+/// What holds of every two-host run: each task on its host and running, both crossing
+/// edges carried, the counts adding up.
+fn check_two_hosts(r: &serde_json::Value, rig: &str, ctl: &str) {
+    let tasks = r["tasks"].as_array().unwrap();
+    assert_eq!(tasks.len(), 5);
+    for t in tasks {
+        let want = if t["name"] == "plant" { rig } else { ctl };
+        assert_eq!(t["host"], want, "task {}", t["name"]);
+        assert!(
+            t["cycles"].as_u64().unwrap() > 0,
+            "task {} never ran",
+            t["name"]
+        );
+        assert_eq!(t["completed"], true, "task {}", t["name"]);
+    }
+    let hosts = r["hosts"].as_array().unwrap();
+    assert_eq!(hosts.len(), 2);
+    let z = &r["zenoh"];
+    assert!(z["sent"].as_u64().unwrap() > 100, "{z}");
+    // A TCP link loses nothing: every block sent arrived but the last few in flight at the
+    // end; the gaps the receivers see are the blocks the sending bridge never saw (a
+    // latest-value service overwritten between two of its cycles), give or take those.
+    let n = |f: &str| z[f].as_u64().unwrap();
+    let (sent, arrived, lost, missed) = (n("sent"), n("arrived"), n("lost"), n("missed"));
+    assert!(arrived <= sent && arrived + 50 >= sent, "{z}");
+    assert!(lost.abs_diff(missed) <= 50, "{z}");
+    for h in hosts {
+        let b = &h["bridge"];
+        let edges = b["edges"]
+            .as_array()
+            .unwrap_or_else(|| panic!("no bridge edges: {b}"));
+        // rig sends the plant and receives the command; ctl the other way round.
+        assert_eq!(edges.len(), 2, "{b}");
+        for e in edges {
+            if e["direction"] == "receive" {
+                assert!(e["forwarded"].as_u64().unwrap() > 0, "{e}");
+                let l = &e["latency"];
+                assert_eq!(l["count"], e["forwarded"], "{e}");
+                assert!(l["p50"].as_u64().unwrap() > 0, "{e}");
+                let a = e["arrived"].as_u64().unwrap();
+                let kept = e["forwarded"].as_u64().unwrap()
+                    + e["injected_lost"].as_u64().unwrap()
+                    + e["overflow"].as_u64().unwrap();
+                assert_eq!(
+                    a, kept,
+                    "every arrival forwarded, dropped by a fault or overflowed: {e}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn two_hosts_as_processes_over_loopback() {
+    let d = folder("loopback");
+    let (_, r) = launch(&d, "none", "rigl", "ctll", "");
+    check_two_hosts(&r, "rigl", "ctll");
+    assert_eq!(r["isolation"], "none");
+    for h in r["hosts"].as_array().unwrap() {
+        assert!(h["namespace"].is_null());
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn two_hosts_in_network_namespaces() {
+    if !is_root() {
+        eprintln!("skipped: two_hosts_in_network_namespaces needs root (ip netns, veth pairs)");
+        return;
+    }
+    let d = folder("netns");
+    let (_, r) = launch(&d, "netns", "rign", "ctln", "");
+    check_two_hosts(&r, "rign", "ctln");
+    for h in r["hosts"].as_array().unwrap() {
+        assert!(h["namespace"].as_str().unwrap().starts_with("fl"), "{h}");
+        // One machine: both clocks are CLOCK_MONOTONIC of one kernel, so the measured
+        // offset lies within half the round trip.
+        let off = h["clock_offset_ns"].as_i64().unwrap();
+        let rtt = h["clock_rtt_ns"].as_u64().unwrap();
+        assert!(
+            off.unsigned_abs() <= rtt / 2 + 1,
+            "offset {off} ns, rtt {rtt} ns"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn injected_link_loss_is_counted_and_the_loop_goes_on() {
+    let d = folder("loss");
+    let extra = "[[links]]\nhosts = [\"rigf\"]\ntopics = [\"command\"]\nloss = 0.2\nseed = 3\n";
+    let isolation = if is_root() { "netns" } else { "none" };
+    let (_, r) = launch(&d, isolation, "rigf", "ctlf", extra);
+    check_two_hosts(&r, "rigf", "ctlf");
+    let rig = r["hosts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|h| h["name"] == "rigf")
+        .unwrap();
+    let e = rig["bridge"]["edges"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["topic"] == "command")
+        .unwrap();
+    let rate = e["injected_lost"].as_f64().unwrap() / e["arrived"].as_f64().unwrap();
+    assert!((0.1..0.3).contains(&rate), "injected loss rate {rate}: {e}");
+    // The controller's side saw no injected loss: the model names the rig only.
+    let ctl = r["hosts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|h| h["name"] == "ctlf")
+        .unwrap();
+    for e in ctl["bridge"]["edges"].as_array().unwrap() {
+        assert_eq!(e["injected_lost"], 0, "{e}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

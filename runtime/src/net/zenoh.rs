@@ -1,0 +1,218 @@
+//! The Zenoh side of an edge: one peer-mode session per process ([`ZenohNet`]), with
+//! explicit endpoints, multicast scouting off and no router, and its publishers and
+//! subscribers as [`EdgeSender`] / [`EdgeReceiver`].
+//!
+//! Zenoh runs its own threads (a tokio runtime inside the session); its calls here use
+//! its synchronous API (`Wait`). A send copies the block's bytes into a Zenoh buffer (an
+//! allocation), a receive takes the bytes Zenoh's threads queued: the bridge that uses
+//! them is no real-time task, and its cost is what `flotilla-bench zenoh` measures.
+
+use serde::{Deserialize, Serialize};
+use zenoh::handlers::{RingChannel, RingChannelHandler};
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::sample::Sample;
+use zenoh::Wait;
+
+use super::{edge_key, EdgeReceiver, EdgeSender, NetError};
+use crate::block::PortType;
+
+/// How a process's Zenoh session reaches the others: peer mode, explicit endpoints
+/// (`tcp/ADDR:PORT` or `udp/ADDR:PORT`), no multicast scouting.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZenohOptions {
+    /// Endpoints this session listens on.
+    #[serde(default)]
+    pub listen: Vec<String>,
+    /// Endpoints of the other peers (or of a router) this session connects to.
+    #[serde(default)]
+    pub connect: Vec<String>,
+}
+
+fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> NetError {
+    let what = what.into();
+    move |e| NetError::Zenoh {
+        what,
+        msg: e.to_string(),
+    }
+}
+
+impl ZenohOptions {
+    /// The session's Zenoh configuration.
+    pub fn config(&self) -> Result<zenoh::Config, NetError> {
+        let mut c = zenoh::Config::default();
+        let set = |c: &mut zenoh::Config, k: &str, v: String| {
+            c.insert_json5(k, &v)
+                .map_err(zerr(format!("config {k} = {v}")))
+        };
+        set(&mut c, "mode", "\"peer\"".into())?;
+        set(&mut c, "scouting/multicast/enabled", "false".into())?;
+        let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+        set(&mut c, "listen/endpoints", list(&self.listen))?;
+        set(&mut c, "connect/endpoints", list(&self.connect))?;
+        // Keep trying the peers that are not up yet (hosts start in any order).
+        set(&mut c, "connect/timeout_ms", "-1".into())?;
+        set(&mut c, "connect/exit_on_failure", "false".into())?;
+        set(&mut c, "listen/exit_on_failure", "true".into())?;
+        Ok(c)
+    }
+}
+
+/// One Zenoh session of a process, in one domain (a run's identity: part of every key).
+pub struct ZenohNet {
+    session: zenoh::Session,
+    domain: String,
+}
+
+impl core::fmt::Debug for ZenohNet {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("ZenohNet")
+            .field("domain", &self.domain)
+            .field("zid", &self.session.zid())
+            .finish_non_exhaustive()
+    }
+}
+
+impl ZenohNet {
+    /// Opens a peer session with `options` in `domain`.
+    pub fn open(options: &ZenohOptions, domain: &str) -> Result<ZenohNet, NetError> {
+        if !super::valid_key_part(domain) {
+            return Err(NetError::Zenoh {
+                what: "domain".into(),
+                msg: format!("{domain:?} is not a key-expression chunk"),
+            });
+        }
+        let session = zenoh::open(options.config()?)
+            .wait()
+            .map_err(zerr("open session"))?;
+        Ok(ZenohNet {
+            session,
+            domain: domain.to_owned(),
+        })
+    }
+
+    /// The run's domain.
+    pub fn domain(&self) -> &str {
+        &self.domain
+    }
+
+    /// The underlying session (for control messages: epoch, clock offsets).
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
+    /// How many other Zenoh peers this session is connected to now.
+    pub fn peers(&self) -> usize {
+        self.session.info().peers_zid().wait().count()
+    }
+
+    /// The sending end of the edge carrying `topic` (blocks of `port`).
+    pub fn sender(&self, topic: &str, port: &PortType) -> Result<ZenohSender, NetError> {
+        let key = edge_key(&self.domain, topic, port);
+        let publisher = self
+            .session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Drop)
+            .priority(Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(zerr(format!("declare publisher {key}")))?;
+        Ok(ZenohSender {
+            publisher,
+            key,
+            sent: 0,
+        })
+    }
+
+    /// The receiving end of the edge carrying `topic`, queueing at most `depth` blocks
+    /// (the oldest is overwritten when full).
+    pub fn receiver(
+        &self,
+        topic: &str,
+        port: &PortType,
+        depth: usize,
+    ) -> Result<ZenohReceiver, NetError> {
+        let key = edge_key(&self.domain, topic, port);
+        let subscriber = self
+            .session
+            .declare_subscriber(key.clone())
+            .with(RingChannel::new(depth.max(1)))
+            .wait()
+            .map_err(zerr(format!("declare subscriber {key}")))?;
+        Ok(ZenohReceiver {
+            subscriber,
+            key,
+            size: port.size,
+            received: 0,
+        })
+    }
+}
+
+/// The Zenoh publisher of one edge.
+pub struct ZenohSender {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    key: String,
+    sent: u64,
+}
+
+impl ZenohSender {
+    /// The edge's key expression.
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+impl EdgeSender for ZenohSender {
+    fn send(&mut self, bytes: &[u8]) -> Result<(), NetError> {
+        self.publisher
+            .put(bytes)
+            .wait()
+            .map_err(zerr(format!("put {}", self.key)))?;
+        self.sent += 1;
+        Ok(())
+    }
+    fn sent(&self) -> u64 {
+        self.sent
+    }
+}
+
+/// The Zenoh subscriber of one edge, with its bounded queue.
+pub struct ZenohReceiver {
+    subscriber: zenoh::pubsub::Subscriber<RingChannelHandler<Sample>>,
+    key: String,
+    size: usize,
+    received: u64,
+}
+
+impl ZenohReceiver {
+    /// The edge's key expression.
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+impl EdgeReceiver for ZenohReceiver {
+    fn recv(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<bool, NetError> {
+        let Some(sample) = self
+            .subscriber
+            .try_recv()
+            .map_err(zerr(format!("receive {}", self.key)))?
+        else {
+            return Ok(false);
+        };
+        let bytes = sample.payload().to_bytes();
+        if bytes.len() != self.size {
+            return Err(NetError::Size {
+                key: self.key.clone(),
+                got: bytes.len(),
+                want: self.size,
+            });
+        }
+        self.received += 1;
+        f(&bytes);
+        Ok(true)
+    }
+    fn received(&self) -> u64 {
+        self.received
+    }
+}
