@@ -118,7 +118,8 @@ pub fn peer(a: ZenohPeerArgs) -> Result<()> {
             .declare_subscriber(key)
             .callback(move |s| {
                 let now = now_ns();
-                if let Some((_, _, t)) = read_stamp(&s.payload().to_bytes()) {
+                // Only the measured blocks (kind 0), not the warm-up ones.
+                if let Some((0, _, t)) = read_stamp(&s.payload().to_bytes()) {
                     let mut g = zc.lock().unwrap();
                     g.0.record_between(t, now);
                     g.1 += 1;

@@ -245,3 +245,87 @@ fn injected_link_loss_is_counted_and_the_loop_goes_on() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn a_host_that_dies_is_named_and_the_other_runs_on() {
+    if !is_root() {
+        eprintln!("skipped: a_host_that_dies_is_named_and_the_other_runs_on needs root (ip netns)");
+        return;
+    }
+    let d = folder("kill");
+    let hosts = d.join("hosts.toml");
+    std::fs::write(
+        &hosts,
+        "[[hosts]]\nname = \"rigk\"\ntasks = [\"plant\"]\n\
+         [[hosts]]\nname = \"ctlk\"\ntasks = [\"encoder\", \"kalman\", \"setpoint\", \"controller\"]\n",
+    )
+    .unwrap();
+    let out = d.join("run");
+    let child = Command::new(SERVO)
+        .args(["launch", "--duration", "3", "--hosts"])
+        .arg(&hosts)
+        .arg("--out")
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    // Once the run is going (both hosts' reports reserved), kill the ctl node.
+    let t0 = std::time::Instant::now();
+    let node = loop {
+        use flotilla_runtime::procfs;
+        let found = procfs::pids().into_iter().find(|&p| {
+            procfs::cmdline(p).is_some_and(|c| {
+                c.contains("node")
+                    && c.contains("ctlk")
+                    && c.contains(&out.display().to_string())
+                    && !c.contains("unshare")
+            })
+        });
+        if let Some(p) = found {
+            if t0.elapsed() > std::time::Duration::from_millis(1500) {
+                break p;
+            }
+        }
+        assert!(
+            t0.elapsed() < std::time::Duration::from_secs(20),
+            "no ctl node"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    };
+    // SAFETY: kill has no memory preconditions.
+    unsafe { libc::kill(node as i32, libc::SIGKILL) };
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(processes_in(&d), Vec::<u32>::new(), "processes left behind");
+    assert_eq!(
+        net_leftovers(pid),
+        Vec::<String>::new(),
+        "namespaces or links left behind"
+    );
+    let r = json(&out.join("report.json"));
+    assert_eq!(
+        r["lost_hosts"],
+        serde_json::json!(["ctlk"]),
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    assert!(
+        r["outcome"]
+            .as_str()
+            .unwrap()
+            .contains("host ctlk was lost"),
+        "{}",
+        r["outcome"]
+    );
+    let rig = &r["hosts"][0];
+    assert_eq!(rig["name"], "rigk");
+    assert_eq!(
+        rig["outcome"], "completed",
+        "the plant's host runs to its end: {rig}"
+    );
+    let plant = &r["tasks"][0];
+    assert_eq!(plant["name"], "plant");
+    assert_eq!(plant["completed"], true);
+    let _ = std::fs::remove_dir_all(&d);
+}
