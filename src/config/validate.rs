@@ -416,6 +416,20 @@ mod tests {
     use crate::config::Config;
 
     #[test]
+    fn link_faults_in_inject_are_read_and_checked() {
+        let base = minimal_fleet();
+        let e = err(&format!("{base}[[inject.links]]\nloss = 1.5\n"));
+        assert!(
+            e.contains("inject.links[0].loss") && e.contains("1.5") && e.contains("probability"),
+            "{e}"
+        );
+        let e = err(&format!("{base}[[inject.links]]\nburst_prob = 0.1\n"));
+        assert!(e.contains("inject.links[0].burst_len"), "{e}");
+        let e = err(&format!("{base}[[inject.links]]\nlos = 0.1\n"));
+        assert!(e.contains("los"), "an unknown field is refused: {e}");
+    }
+
+    #[test]
     fn bad_values_name_the_field_the_value_and_what_is_allowed() {
         let base = minimal_fleet();
         let e = err(&format!("step = -0.001\n{base}"));
