@@ -55,6 +55,7 @@
 //! # Ok::<(), flotilla_runtime::launch::LaunchError>(())
 //! ```
 
+mod host;
 mod resources;
 mod spawn;
 mod supervise;
@@ -73,6 +74,7 @@ use crate::metrics::TaskMetrics;
 use crate::run::{cleanup_stale, RunId};
 use crate::supervisor::{install_stop_handler, ChildEvent, Supervisor};
 
+pub use host::{HostHooks, HostRole};
 pub use resources::{resources, ResourceCheck};
 pub use spawn::{build_id, task_spawn_options};
 pub use supervise::{Outage, Supervision};
@@ -399,40 +401,6 @@ pub struct LaunchOptions {
     /// Run only one host's share of a multi-host graph (`node --host NAME`): its tasks,
     /// started at the common epoch the hook returns. `None`: every task, one machine.
     pub host: Option<HostRole>,
-}
-
-/// What a host of a multi-host launch does around its share of the run
-/// ([`HostRole::hooks`]; the node of [`crate::hosts`] implements it).
-pub trait HostHooks: Send + Sync {
-    /// The run's identity is made (its root exists) and no task is started yet: the
-    /// host's bridge starts on it.
-    fn started(&self, run: &RunId);
-    /// This host's tasks are ready: returns the common epoch (CLOCK_MONOTONIC ns) from
-    /// the multi-host launcher, given this host's own proposal; an error fails the start.
-    fn epoch(&self, proposal_ns: u64) -> Result<u64, String>;
-    /// The tasks are gone and the run's shared memory is about to be removed: the bridge
-    /// stops.
-    fn stopping(&self);
-}
-
-/// One host's share of a multi-host launch ([`LaunchOptions::host`]).
-#[derive(Clone)]
-pub struct HostRole {
-    /// The host.
-    pub name: String,
-    /// The tasks it runs (the others run elsewhere).
-    pub tasks: Vec<String>,
-    /// Its bridge and the common epoch.
-    pub hooks: std::sync::Arc<dyn HostHooks>,
-}
-
-impl core::fmt::Debug for HostRole {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.debug_struct("HostRole")
-            .field("name", &self.name)
-            .field("tasks", &self.tasks)
-            .finish_non_exhaustive()
-    }
 }
 
 impl LaunchOptions {

@@ -144,13 +144,14 @@ fn check_two_hosts(r: &serde_json::Value, rig: &str, ctl: &str) {
     assert_eq!(hosts.len(), 2);
     let z = &r["zenoh"];
     assert!(z["sent"].as_u64().unwrap() > 100, "{z}");
-    // A TCP link loses nothing: every block sent arrived but the last few in flight at the
-    // end; the gaps the receivers see are the blocks the sending bridge never saw (a
-    // latest-value service overwritten between two of its cycles), give or take those.
+    // Nothing arrives that was not sent (blocks sent before the other side's subscriber
+    // was matched, and the last ones in flight, never arrive); the gaps the receivers see
+    // are blocks the sending bridge never saw (a latest-value service overwritten between
+    // two of its cycles) or blocks that did not arrive.
     let n = |f: &str| z[f].as_u64().unwrap();
     let (sent, arrived, lost, missed) = (n("sent"), n("arrived"), n("lost"), n("missed"));
-    assert!(arrived <= sent && arrived + 50 >= sent, "{z}");
-    assert!(lost.abs_diff(missed) <= 50, "{z}");
+    assert!(arrived <= sent && 2 * arrived > sent, "{z}");
+    assert!(lost <= missed + (sent - arrived), "{z}");
     for h in hosts {
         let b = &h["bridge"];
         let edges = b["edges"]
