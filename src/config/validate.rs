@@ -391,6 +391,15 @@ impl Config {
                 "must be at most 1000",
             ));
         }
+        for (i, l) in inj.links.iter().enumerate() {
+            l.validate(i).map_err(|e| {
+                bad(
+                    &format!("inject.links[{}].{}", e.index, e.field),
+                    e.value.clone(),
+                    e.allowed,
+                )
+            })?;
+        }
         pos("metrics.settle_band", self.metrics.settle_band)?;
         pos("metrics.hgo_tolerance", self.metrics.hgo_tolerance)?;
         pos("metrics.do_tolerance", self.metrics.do_tolerance)?;
@@ -406,6 +415,20 @@ impl Config {
 mod tests {
     use crate::config::tests::{err, minimal_fleet};
     use crate::config::Config;
+
+    #[test]
+    fn link_faults_in_inject_are_read_and_checked() {
+        let base = minimal_fleet();
+        let e = err(&format!("{base}[[inject.links]]\nloss = 1.5\n"));
+        assert!(
+            e.contains("inject.links[0].loss") && e.contains("1.5") && e.contains("probability"),
+            "{e}"
+        );
+        let e = err(&format!("{base}[[inject.links]]\nburst_prob = 0.1\n"));
+        assert!(e.contains("inject.links[0].burst_len"), "{e}");
+        let e = err(&format!("{base}[[inject.links]]\nlos = 0.1\n"));
+        assert!(e.contains("los"), "an unknown field is refused: {e}");
+    }
 
     #[test]
     fn bad_values_name_the_field_the_value_and_what_is_allowed() {
