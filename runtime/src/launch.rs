@@ -55,8 +55,8 @@
 //! # Ok::<(), flotilla_runtime::launch::LaunchError>(())
 //! ```
 
-mod inspect;
 mod host;
+mod inspect;
 mod resources;
 mod spawn;
 mod supervise;
@@ -75,8 +75,8 @@ use crate::metrics::TaskMetrics;
 use crate::run::{cleanup_stale, RunId};
 use crate::supervisor::{install_stop_handler, ChildEvent, Supervisor};
 
-pub use inspect::{inspect_command, write_iceoryx2_config, IOX2_CONFIG_FILE};
 pub use host::{HostHooks, HostRole};
+pub use inspect::{inspect_command, write_iceoryx2_config, IOX2_CONFIG_FILE};
 pub use resources::{resources, ResourceCheck};
 pub use spawn::{build_id, task_spawn_options};
 pub use supervise::{Outage, Supervision};
