@@ -6,15 +6,15 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-const SERVO: &str = env!("CARGO_BIN_EXE_servo");
+mod common;
+
+use common::{json, processes_in, SERVO};
+
 const DEFAULT: &str = include_str!("../servo.toml");
 
 /// A fresh folder for one test.
 fn folder(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("servo-test-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::folder("test", test)
 }
 
 /// Files and folders a launcher of pid `pid` left in `/dev/shm` and the runs folders.
@@ -40,27 +40,10 @@ fn leftovers(pid: u32) -> Vec<PathBuf> {
     out
 }
 
-/// Processes whose command line mentions `dir` (the task processes of a launch into it).
-fn processes_in(dir: &Path) -> Vec<u32> {
-    use flotilla_runtime::procfs;
-    let needle = dir.display().to_string();
-    procfs::pids()
-        .into_iter()
-        .filter(|&pid| pid != std::process::id())
-        .filter(|&pid| procfs::cmdline(pid).is_some_and(|c| c.contains(&needle)))
-        .collect()
-}
-
 /// Runs `servo args...`, then checks that it left nothing behind.
 fn servo(args: &[&str], dir: &Path) -> Output {
-    let child = Command::new(SERVO)
-        .args(args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id();
-    let out = child.wait_with_output().unwrap();
+    let os: Vec<&std::ffi::OsStr> = args.iter().map(std::ffi::OsStr::new).collect();
+    let (pid, out) = common::run(&os);
     assert_eq!(
         leftovers(pid),
         Vec::<PathBuf>::new(),
@@ -76,11 +59,6 @@ fn servo(args: &[&str], dir: &Path) -> Output {
 
 fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    let t = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&t).unwrap()
 }
 
 fn sim_digest(dir: &Path, extra: &[&str]) -> String {

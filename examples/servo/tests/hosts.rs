@@ -7,28 +7,17 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-const SERVO: &str = env!("CARGO_BIN_EXE_servo");
+mod common;
+
+use common::{json, processes_in, SERVO};
 
 fn folder(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("servo-hosts-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::folder("hosts", test)
 }
 
 fn is_root() -> bool {
     // SAFETY: geteuid has no preconditions.
     unsafe { libc::geteuid() == 0 }
-}
-
-fn processes_in(dir: &Path) -> Vec<u32> {
-    use flotilla_runtime::procfs;
-    let needle = dir.display().to_string();
-    procfs::pids()
-        .into_iter()
-        .filter(|&pid| pid != std::process::id())
-        .filter(|&pid| procfs::cmdline(pid).is_some_and(|c| c.contains(&needle)))
-        .collect()
 }
 
 /// `/dev/shm` entries of runs tagged with one of `hosts` (the nodes' run prefixes).
@@ -47,11 +36,6 @@ fn shm_of(hosts: &[&str]) -> Vec<String> {
 /// Namespaces and links of the launcher `pid`.
 fn net_leftovers(pid: u32) -> Vec<String> {
     flotilla_runtime::hosts::netns::leftovers_of(pid)
-}
-
-fn json(path: &Path) -> serde_json::Value {
-    let t = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    serde_json::from_str(&t).unwrap()
 }
 
 /// Writes a hosts file and runs `servo launch --hosts` into `dir`; checks that nothing is
@@ -74,17 +58,15 @@ fn launch(
     )
     .unwrap();
     let out = dir.join("run");
-    let child = Command::new(SERVO)
-        .args(["launch", "--duration", "2", "--hosts"])
-        .arg(&hosts)
-        .arg("--out")
-        .arg(&out)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let pid = child.id();
-    let o = child.wait_with_output().unwrap();
+    let (pid, o) = common::run(&[
+        "launch".as_ref(),
+        "--duration".as_ref(),
+        "2".as_ref(),
+        "--hosts".as_ref(),
+        hosts.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
     assert_eq!(
         processes_in(dir),
         Vec::<u32>::new(),
