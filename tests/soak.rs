@@ -6,6 +6,30 @@ use std::time::Duration;
 
 use common::*;
 
+/// `flotilla soak` of `cfg` for `duration` s with checks every second and the miss-rate
+/// limit lifted, into `out`, with `extra` arguments; killed after `timeout`.
+fn soak(
+    cfg: &str,
+    duration: &str,
+    extra: &[&str],
+    out: &std::path::Path,
+    timeout: u64,
+) -> std::process::Output {
+    let mut args = vec![
+        "soak",
+        "--config",
+        cfg,
+        "--duration",
+        duration,
+        "--check-every",
+        "1",
+        "--max-miss-ppm",
+        "1000000",
+    ];
+    args.extend_from_slice(extra);
+    launch(&args, out, Duration::from_secs(timeout))
+}
+
 #[test]
 fn a_short_soak_checks_every_property_and_passes() {
     let _graph = graph_slot();
@@ -15,22 +39,12 @@ fn a_short_soak_checks_every_property_and_passes() {
     let cfg = paper_with(d.path(), "soak", "[budget]\nmin_margin = 0.0\n");
     let run = d.path().join("run");
     let junit = d.path().join("soak.xml");
-    let out = launch(
-        &[
-            "soak",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--duration",
-            "5",
-            "--check-every",
-            "1",
-            "--max-miss-ppm",
-            "1000000",
-            "--junit",
-            junit.to_str().unwrap(),
-        ],
+    let out = soak(
+        cfg.to_str().unwrap(),
+        "5",
+        &["--junit", junit.to_str().unwrap()],
         &run,
-        Duration::from_secs(60),
+        60,
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
@@ -106,21 +120,7 @@ fn a_failed_soak_check_exits_1_and_names_it() {
     let d = TmpDir::new("soak-fail");
     // The paper's printed gains leave the barrier constraint within a second.
     let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper-literal.toml");
-    let out = launch(
-        &[
-            "soak",
-            "--config",
-            cfg,
-            "--duration",
-            "3",
-            "--check-every",
-            "1",
-            "--max-miss-ppm",
-            "1000000",
-        ],
-        d.path(),
-        Duration::from_secs(60),
-    );
+    let out = soak(cfg, "3", &[], d.path(), 60);
     assert_eq!(
         out.status.code(),
         Some(1),
@@ -160,22 +160,12 @@ fn a_margin_below_the_configured_factor_fails_the_soak() {
     );
     let run = d.path().join("run");
     let junit = d.path().join("soak.xml");
-    let out = launch(
-        &[
-            "soak",
-            "--config",
-            cfg.to_str().unwrap(),
-            "--duration",
-            "2",
-            "--check-every",
-            "1",
-            "--max-miss-ppm",
-            "1000000",
-            "--junit",
-            junit.to_str().unwrap(),
-        ],
+    let out = soak(
+        cfg.to_str().unwrap(),
+        "2",
+        &["--junit", junit.to_str().unwrap()],
         &run,
-        Duration::from_secs(90),
+        90,
     );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert_eq!(
