@@ -1,9 +1,11 @@
 //! A floor for the in-process executor: the paper's own tasks, stepped by a loop written
 //! by hand for the paper's graph (typed blocks, each task's `Task::step` called directly:
-//! no type erasure, no slots refreshed from publication counts, no digest).
+//! no type erasure, no slots refreshed from publication counts), with or without the
+//! determinism digest that every executor computes (fed by hand, typed and inlined).
 //! `flotilla-bench inprocess` alternates it with the generic executor in one run, so that
 //! the generic loop's cost is a ratio on the same task code, whatever the tasks have
-//! gained since. It is a benchmark's reference, not an executor: it knows the paper's
+//! gained since: against the loop without the digest (the loop and the digest feature
+//! together) and with it (the loop alone, doing the same work). It is a benchmark's reference, not an executor: it knows the paper's
 //! graph (plant, sensor, N observers, N controllers, recorder, period 1 tick, the plant's
 //! commands on delay edges) and refuses any other.
 
@@ -15,7 +17,7 @@ use flotilla::paper::Paper;
 use flotilla::record::RecorderTask;
 use flotilla_ipc_types::{CommandBlock, DisturbanceBlock, PlantBlock, SensorBlock};
 use flotilla_runtime::app::{build, BuildEnv};
-use flotilla_runtime::block::{Message, Tick};
+use flotilla_runtime::block::{combine, Digest, Message, Tick};
 use flotilla_runtime::task::{AnyTask, Clock, Inputs, Slot, StepContext, Task};
 use flotilla_tasks::metrics::ControlMetrics;
 use flotilla_tasks::roles::{ControllerTask, ObserverTask, PlantProcess, SensorTask};
@@ -27,6 +29,8 @@ pub struct DirectRun {
     pub wall_s: f64,
     /// The recorder's fleet metrics.
     pub fleet: ControlMetrics,
+    /// The run's `output_digest`, when the loop computed it.
+    pub output_digest: Option<String>,
 }
 
 /// Task `t` as its concrete type.
@@ -37,14 +41,19 @@ fn concrete<'a, T: 'static>(t: Option<&'a mut Box<dyn AnyTask>>, what: &str) -> 
         })
 }
 
-/// Stamps a published block as the executors do (sequence, tick, source; no clock).
-fn stamp<M: Message>(b: &mut M, seq: u64, tick: u64, source: u32) {
+/// Stamps a published block as the executors do (sequence, tick, source; no clock), and
+/// feeds it into its task's digest when the run keeps digests.
+#[inline(always)]
+fn stamp<M: Message>(b: &mut M, seq: u64, tick: u64, source: u32, d: Option<&mut Digest>) {
     let h = b.header_mut();
     h.seq = seq;
     h.step = tick;
     h.source = source;
     h.publish_ns = 0;
     h.sample_ns = 0;
+    if let Some(d) = d {
+        b.digest(d);
+    }
 }
 
 /// The slot vector emptied, its allocation kept, for slots of another lifetime (no
@@ -56,8 +65,9 @@ fn recycle<'b>(mut v: Vec<Slot<'_>>) -> Vec<Slot<'b>> {
         .collect()
 }
 
-/// Runs `cfg` (the paper's graph, without study options) with the hand-written loop.
-pub fn run(cfg: &Config) -> Result<DirectRun> {
+/// Runs `cfg` (the paper's graph, without study options) with the hand-written loop;
+/// `digest`: with the determinism digest of every published block, as the executors.
+pub fn run(cfg: &Config, digest: bool) -> Result<DirectRun> {
     if cfg.study.links || cfg.study.observer_computed {
         bail!("the direct loop runs the paper's plain graph only (no [study] links or computed-command observers)");
     }
@@ -99,6 +109,14 @@ pub fn run(cfg: &Config) -> Result<DirectRun> {
     let mut store: Vec<Slot<'static>> = Vec::with_capacity(2 * n + 2);
     let tick_s = graph.tick_s();
     let ticks = graph.ticks(cfg.duration);
+    // One digest per task, in graph order (plant, sensor, observers, controllers,
+    // recorder), as the executors keep them.
+    let mut digests: Vec<Digest> = (0..2 * n + 3).map(|_| Digest::new()).collect();
+    let (d_plant, rest) = digests.split_first_mut().expect("2N + 3 digests");
+    let (d_sensor, rest) = rest.split_first_mut().expect("2N + 3 digests");
+    let (d_obs, rest) = rest.split_at_mut(n);
+    let (d_ctl, d_rec) = rest.split_at_mut(n);
+    let d_rec = &mut d_rec[0];
     let start = Instant::now();
     for tick in 0..ticks {
         let ctx = StepContext {
@@ -117,21 +135,28 @@ pub fn run(cfg: &Config) -> Result<DirectRun> {
         );
         Task::step(plant, &ctx, &Inputs::new(&cmds), &mut plant_b);
         store = recycle(cmds);
-        stamp(&mut plant_b, tick, tick, 0);
+        stamp(&mut plant_b, tick, tick, 0, digest.then_some(&mut *d_plant));
         Task::step(
             sensor,
             &ctx,
             &Inputs::new(&[Slot::new(Some(&plant_b), true)]),
             &mut sensor_b,
         );
-        stamp(&mut sensor_b, tick, tick, 1);
+        stamp(
+            &mut sensor_b,
+            tick,
+            tick,
+            1,
+            digest.then_some(&mut *d_sensor),
+        );
         for i in 0..n {
             let ins = [
                 Slot::new(Some(&sensor_b), true),
                 Slot::new(Some(&plant_b), true),
             ];
             Task::step(&mut *obs[i], &ctx, &Inputs::new(&ins), &mut dist_b[i]);
-            stamp(&mut dist_b[i], tick, tick, (2 + i) as u32);
+            let d = digest.then_some(&mut d_obs[i]);
+            stamp(&mut dist_b[i], tick, tick, (2 + i) as u32, d);
         }
         for i in 0..n {
             let ins = [
@@ -139,7 +164,8 @@ pub fn run(cfg: &Config) -> Result<DirectRun> {
                 Slot::new(Some(&dist_b[i]), true),
             ];
             Task::step(&mut *ctl[i], &ctx, &Inputs::new(&ins), &mut cmd_b[i]);
-            stamp(&mut cmd_b[i], tick, tick, (2 + n + i) as u32);
+            let d = digest.then_some(&mut d_ctl[i]);
+            stamp(&mut cmd_b[i], tick, tick, (2 + n + i) as u32, d);
         }
         let mut r = recycle(std::mem::take(&mut store));
         r.push(Slot::new(Some(&plant_b), true));
@@ -147,6 +173,13 @@ pub fn run(cfg: &Config) -> Result<DirectRun> {
         r.extend(dist_b.iter().map(|d| Slot::new(Some(d), true)));
         r.extend(cmd_b.iter().map(|c| Slot::new(Some(c), true)));
         Task::step(rec, &ctx, &Inputs::new(&r), &mut tick_b);
+        stamp(
+            &mut tick_b,
+            tick,
+            tick,
+            (2 * n + 2) as u32,
+            digest.then_some(&mut *d_rec),
+        );
         store = recycle(r);
     }
     let wall_s = start.elapsed().as_secs_f64();
@@ -158,8 +191,13 @@ pub fn run(cfg: &Config) -> Result<DirectRun> {
         .downcast_ref::<RecorderTask>()
         .and_then(|r| r.result())
         .context("the recorder reported nothing")?;
+    let output_digest = digest.then(|| {
+        let per_task: Vec<u64> = digests.iter().map(|d| d.finish()).collect();
+        combine(&per_task)
+    });
     Ok(DirectRun {
         wall_s,
         fleet: rec.fleet.clone(),
+        output_digest,
     })
 }

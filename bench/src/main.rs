@@ -96,17 +96,19 @@ fn main() -> Result<()> {
         Cmd::Freeze(a) => freeze::run(&a)?,
         Cmd::Inprocess { reps, n, duration } => {
             let cpu = flotilla_runtime::procfs::cpu_model().unwrap_or_default();
-            println!("in-process executor, {duration} s simulated at h = 1 ms, median of {reps} runs, one thread, no output files; beside it the same tasks stepped by a hand-written loop (direct calls, no digest), alternated run by run");
+            println!("in-process executor, {duration} s simulated at h = 1 ms, median of {reps} runs, one thread, no output files; beside it the same tasks stepped by a hand-written loop (direct calls), without and with the determinism digest, the three alternated run by run");
             println!("cpu: {cpu}");
             println!(
-                "{:>5} {:>12} {:>12} {:>14} {:>16} {:>12} {:>16}",
+                "{:>5} {:>10} {:>10} {:>12} {:>10} {:>10} {:>12} {:>10} {:>12}",
                 "N",
                 "wall ms",
                 "min ms",
                 "x real time",
-                "ns / vessel-step",
+                "ns/v-step",
                 "direct ms",
-                "generic / direct"
+                "+digest ms",
+                "/ direct",
+                "/ +digest"
             );
             let mut rows = Vec::new();
             for &k in &n {
@@ -115,39 +117,60 @@ fn main() -> Result<()> {
                 // before it runs; in-process the phases change nothing).
                 graphrun::fit_staggers(&mut c);
                 c.duration = duration;
-                let (mut walls, mut floor, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+                let (mut walls, mut floor, mut floor_d) = (Vec::new(), Vec::new(), Vec::new());
+                let (mut ratios, mut ratios_d) = (Vec::new(), Vec::new());
                 for r in 0..reps {
-                    let (g, d) = if r % 2 == 0 {
-                        let g = inprocess::run(&c, None)?;
-                        (g, direct::run(&c)?)
-                    } else {
-                        let d = direct::run(&c)?;
-                        (inprocess::run(&c, None)?, d)
-                    };
-                    if r == 0 && serde_json::to_value(&g.fleet)? != serde_json::to_value(&d.fleet)?
-                    {
-                        anyhow::bail!("N = {k}: the hand-written loop computed other fleet metrics than the executor, so it is no floor for it");
+                    // The three in a rotating order, so that none always runs first.
+                    let (mut g, mut d, mut dd) = (None, None, None);
+                    for j in 0..3 {
+                        match (r + j) % 3 {
+                            0 => g = Some(inprocess::run(&c, None)?),
+                            1 => d = Some(direct::run(&c, false)?),
+                            _ => dd = Some(direct::run(&c, true)?),
+                        }
+                    }
+                    let (g, d, dd) = (g.expect("run"), d.expect("run"), dd.expect("run"));
+                    if r == 0 {
+                        let fleet = serde_json::to_value(&g.fleet)?;
+                        if fleet != serde_json::to_value(&d.fleet)?
+                            || fleet != serde_json::to_value(&dd.fleet)?
+                        {
+                            anyhow::bail!("N = {k}: the hand-written loop computed other fleet metrics than the executor, so it is no floor for it");
+                        }
+                        if dd.output_digest.as_deref() != Some(g.output_digest.as_str()) {
+                            anyhow::bail!(
+                                "N = {k}: the hand-written loop's digest {:?} is not the executor's {}, so it is no floor for it",
+                                dd.output_digest,
+                                g.output_digest
+                            );
+                        }
                     }
                     walls.push(g.wall_s);
                     floor.push(d.wall_s);
+                    floor_d.push(dd.wall_s);
                     ratios.push(g.wall_s / d.wall_s);
+                    ratios_d.push(g.wall_s / dd.wall_s);
                 }
                 let min = walls.iter().copied().fold(f64::INFINITY, f64::min);
                 let med = median(walls);
                 let direct_med = median(floor);
+                let direct_d_med = median(floor_d);
                 let ratio = median(ratios);
+                let ratio_d = median(ratios_d);
                 let per = med * 1e9 / (c.steps() as f64 * k as f64);
                 println!(
-                    "{:>5} {:>12.2} {:>12.2} {:>14.0} {:>16.0} {:>12.2} {:>16.3}",
+                    "{:>5} {:>10.2} {:>10.2} {:>12.0} {:>10.0} {:>10.2} {:>12.2} {:>10.3} {:>12.3}",
                     k,
                     med * 1e3,
                     min * 1e3,
                     duration / med,
                     per,
                     direct_med * 1e3,
-                    ratio
+                    direct_d_med * 1e3,
+                    ratio,
+                    ratio_d
                 );
-                rows.push(json!({"n": k, "wall_ms_median": med * 1e3, "wall_ms_min": min * 1e3, "realtime_factor": duration / med, "ns_per_vessel_step": per, "direct_ms_median": direct_med * 1e3, "generic_over_direct_median": ratio}));
+                rows.push(json!({"n": k, "wall_ms_median": med * 1e3, "wall_ms_min": min * 1e3, "realtime_factor": duration / med, "ns_per_vessel_step": per, "direct_ms_median": direct_med * 1e3, "direct_digest_ms_median": direct_d_med * 1e3, "generic_over_direct_median": ratio, "generic_over_direct_digest_median": ratio_d}));
             }
             json!({"bench": "inprocess", "duration_s": duration, "reps": reps, "cpu": cpu, "rows": rows})
         }

@@ -114,7 +114,9 @@ impl Message for DisturbanceBlock {
     }
     fn digest(&self, d: &mut flotilla_runtime::block::Digest) {
         d.header(&self.header);
-        d.value(&(self.vessel as u64, self.tau_d_hat));
+        // The bytes of `(vessel as u64, tau_d_hat)`, fed word by word from the block.
+        d.words([self.vessel as u64]);
+        d.slice(&self.tau_d_hat);
     }
 }
 

@@ -475,6 +475,40 @@ impl Digest {
         }
     }
 
+    /// Feeds 8-byte words, as their little-endian bytes (the same bytes as
+    /// [`Digest::value`] of the array on this target), written straight into the buffer:
+    /// no temporary on the stack, so no store that a wider load has to wait for (a
+    /// store-forwarding stall cost the digest of a 64-byte block a third of its time).
+    #[inline(always)]
+    pub fn words<const K: usize>(&mut self, w: [u64; K]) {
+        let n = 8 * K;
+        if self.len + n > DIGEST_BUF {
+            self.spill_words(&w);
+            return;
+        }
+        self.total += n as u64;
+        for (j, x) in w.iter().enumerate() {
+            // SAFETY: `len + 8 K <= DIGEST_BUF`: every word lies inside the buffer.
+            unsafe {
+                self.buf
+                    .as_mut_ptr()
+                    .add(self.len + 8 * j)
+                    .cast::<u64>()
+                    .write_unaligned(x.to_le());
+            }
+        }
+        self.len += n;
+    }
+
+    /// The rare path of [`Digest::words`]: the buffer is full.
+    #[cold]
+    #[inline(never)]
+    fn spill_words(&mut self, w: &[u64]) {
+        for x in w {
+            self.bytes(&x.to_le_bytes());
+        }
+    }
+
     /// Feeds the bytes of a plain value.
     #[inline(always)]
     pub fn value<T: Copy>(&mut self, v: &T) {
@@ -495,7 +529,7 @@ impl Digest {
     /// Feeds a header without its clock stamps (one piece).
     #[inline(always)]
     pub fn header(&mut self, h: &Header) {
-        self.value(&[
+        self.words([
             h.seq,
             h.step,
             h.t.to_bits(),

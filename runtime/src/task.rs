@@ -321,6 +321,18 @@ pub trait AnyTask: Send {
     /// Stamps `out`'s header (`seq`, `step`, `source`, no clock stamps) and feeds it into
     /// `d`: the in-process executor's publication, in one call.
     fn stamp_digest_any(&self, out: &mut dyn Any, seq: u64, step: u64, source: u32, d: &mut Digest);
+    /// [`AnyTask::step_any`] then [`AnyTask::stamp_digest_any`] with the step's tick, in
+    /// one call: the in-process executor's plain release (one virtual call and one type
+    /// check instead of two).
+    fn step_publish_any(
+        &mut self,
+        ctx: &StepContext,
+        inputs: &Inputs<'_>,
+        out: &mut dyn Any,
+        seq: u64,
+        source: u32,
+        d: &mut Digest,
+    );
     /// Copies one output block into another (both of the task's output type).
     fn copy_any(&self, from: &dyn Any, to: &mut dyn Any);
     /// The header of `out`.
@@ -403,6 +415,28 @@ impl<T: Task> AnyTask for Erased<T> {
             h.sample_ns = 0;
             o.digest(d);
         }
+    }
+    #[inline]
+    fn step_publish_any(
+        &mut self,
+        ctx: &StepContext,
+        inputs: &Inputs<'_>,
+        out: &mut dyn Any,
+        seq: u64,
+        source: u32,
+        d: &mut Digest,
+    ) {
+        let o = out
+            .downcast_mut::<T::Output>()
+            .expect("the executor passes the task's own output type");
+        self.0.step(ctx, inputs, o);
+        let h = o.header_mut();
+        h.seq = seq;
+        h.step = ctx.tick;
+        h.source = source;
+        h.publish_ns = 0;
+        h.sample_ns = 0;
+        o.digest(d);
     }
     #[inline]
     fn copy_any(&self, from: &dyn Any, to: &mut dyn Any) {

@@ -203,3 +203,87 @@ fn a_drain_task_is_stepped_once_per_tick_with_a_sample_and_sees_every_sample() {
     assert_eq!(t.seen[1], vec![0, 4, 8, 12]);
     assert_eq!(o.steps[3], 16);
 }
+
+/// Logs, per input, (tick, the sample's tick) of every release at which it saw the
+/// input new, and the ticks at which it was stepped.
+struct FreshLog {
+    inputs: usize,
+    fresh: Vec<Vec<(u64, u64)>>,
+    steps: Vec<u64>,
+}
+
+impl Task for FreshLog {
+    type Output = Value;
+    fn inputs(&self) -> Vec<PortType> {
+        vec![PortType::of::<Value>(); self.inputs]
+    }
+    fn step(&mut self, ctx: &StepContext, i: &Inputs<'_>, out: &mut Value) {
+        self.steps.push(ctx.tick);
+        for j in 0..self.inputs {
+            if i.fresh(j) {
+                let h = i.header::<Value>(j).expect("a fresh input has a sample");
+                self.fresh[j].push((ctx.tick, h.step));
+            }
+        }
+        out.x = ctx.tick as f64;
+    }
+}
+
+/// The loop skips the freshness look-ups of a task whose producers publish at each of its
+/// releases (their periods divide its own); a slower producer is looked up every time. Both
+/// must show the task exactly what the rate semantics say.
+#[test]
+fn inputs_are_new_exactly_when_their_producer_published_since_the_previous_release() {
+    let lag = || {
+        boxed(Lag {
+            x: 0.0,
+            gain: 0.5,
+            inputs: 0,
+            flip_at: None,
+        })
+    };
+    let log = |inputs: usize| {
+        boxed(FreshLog {
+            inputs,
+            fresh: vec![Vec::new(); inputs],
+            steps: Vec::new(),
+        })
+    };
+    // f every tick, s every 4; k every 2 reads f (steady) and s (slower); m every 2
+    // reads only f, and k over a delay edge (both publish at each of its releases).
+    let s = GraphSpec {
+        tick_ns: 1000,
+        tasks: vec![
+            spec("f", 1000, vec![]),
+            spec("s", 4000, vec![]),
+            spec("m", 2000, vec![Edge::on("f"), Edge::delayed("k")]),
+            spec("k", 2000, vec![Edge::on("f"), Edge::on("s")]),
+        ],
+        hosts: Vec::new(),
+    };
+    let mut tasks: Vec<Box<dyn AnyTask>> = vec![lag(), lag(), log(2), log(2)];
+    let ports: Vec<_> = tasks
+        .iter()
+        .map(|t| (t.input_types(), t.output_type()))
+        .collect();
+    let g = Graph::new(s, &ports).unwrap();
+    inprocess::run(&g, &mut tasks, 16, &[]);
+    let get = |i: usize| tasks[i].as_any().downcast_ref::<FreshLog>().unwrap();
+    let every2: Vec<u64> = (0..16).step_by(2).collect();
+    let (m, k) = (get(2), get(3));
+    assert_eq!(k.steps, every2);
+    assert_eq!(
+        k.fresh[0],
+        every2.iter().map(|&t| (t, t)).collect::<Vec<_>>()
+    );
+    assert_eq!(k.fresh[1], vec![(0, 0), (4, 4), (8, 8), (12, 12)]);
+    // m comes before k in the order (k's edge to it is a delay edge): at tick 0 k has no
+    // sample yet, and from tick 2 on m sees k's sample of its previous release, new.
+    assert_eq!(m.steps, every2);
+    assert_eq!(
+        m.fresh[0],
+        every2.iter().map(|&t| (t, t)).collect::<Vec<_>>()
+    );
+    let from_k: Vec<(u64, u64)> = every2[1..].iter().map(|&t| (t, t - 2)).collect();
+    assert_eq!(m.fresh[1], from_k);
+}

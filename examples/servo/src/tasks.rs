@@ -105,7 +105,7 @@ impl Message for Command {
     }
     fn digest(&self, d: &mut Digest) {
         d.header(&self.header);
-        d.value(&[
+        d.words([
             self.voltage.to_bits(),
             self.setpoint.to_bits(),
             self.error.to_bits(),

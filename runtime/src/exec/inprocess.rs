@@ -149,6 +149,12 @@ impl Wiring {
         (any, absent)
     }
 
+    /// Whether every input of task `i` (plain or delay edge) has had a sample.
+    fn all_present(&self, i: usize) -> bool {
+        let (lo, hi) = self.range[i];
+        self.edges[lo..hi].iter().all(|e| e.seen != u64::MAX)
+    }
+
     /// Task `i`'s inputs for its step.
     #[inline]
     fn inputs(&self, i: usize) -> Inputs<'_> {
@@ -168,10 +174,17 @@ struct Node {
     period_s: f64,
     i: usize,
     drain: bool,
+    /// Under a timing fault ([`step_faulty`]).
+    faulty: bool,
+    /// Every input is new at every release once each has a sample (see [`Node::steady`]).
+    steady: bool,
+    /// Steady, and each input has had its sample: the slots stay as they are (present and
+    /// new), so the release skips [`Wiring::refresh`].
+    settled: bool,
 }
 
 impl Node {
-    fn all(graph: &Graph) -> Vec<Node> {
+    fn all(graph: &Graph, faulty: &[bool]) -> Vec<Node> {
         graph
             .order
             .iter()
@@ -182,8 +195,31 @@ impl Node {
                 period_s: graph.spec.tasks[i].period_ns as f64 * 1e-9,
                 next: 0,
                 k: 0,
+                faulty: faulty[i],
+                steady: Node::steady(graph, i, faulty),
+                settled: false,
             })
             .collect()
+    }
+
+    /// Whether, once each of task `i`'s inputs has a sample, every release of it finds
+    /// every input new. In-process, task j is released at every multiple of its period
+    /// and then publishes (nothing stalls or drops it: no timing fault; no drain task,
+    /// which publishes only when its inputs did). A producer whose period divides the
+    /// consumer's has published at each of the consumer's release ticks: before it on a
+    /// plain edge (it comes earlier in the order), after its previous release on a delay
+    /// edge. A drain task is released at every tick at which an input published, so its
+    /// inputs are all new at each release only when every producer publishes every tick.
+    fn steady(graph: &Graph, i: usize, faulty: &[bool]) -> bool {
+        graph.inputs[i].iter().all(|e| {
+            let p = e.producer;
+            let every = if graph.spec.tasks[i].drain {
+                graph.period_ticks[p] == 1
+            } else {
+                graph.period_ticks[i].is_multiple_of(graph.period_ticks[p])
+            };
+            every && !faulty[p] && !graph.spec.tasks[p].drain
+        })
     }
 }
 
@@ -239,7 +275,6 @@ pub fn run(
     assert_eq!(tasks.len(), n, "one task per graph task");
     let tick_s = graph.tick_s();
     let blocks = Blocks::new(tasks);
-    let mut nodes = Node::all(graph);
     let mut wiring = Wiring::of(graph, &blocks);
     let mut pubs = vec![0u64; n];
     let mut digests: Vec<Digest> = (0..n).map(|_| Digest::new()).collect();
@@ -259,6 +294,10 @@ pub fn run(
             })
         })
         .collect();
+    let mut nodes = Node::all(
+        graph,
+        &faulty.iter().map(Option::is_some).collect::<Vec<bool>>(),
+    );
     for t in tasks.iter_mut() {
         t.on_start();
     }
@@ -269,7 +308,13 @@ pub fn run(
             if !node.drain && node.next != tick {
                 continue;
             }
-            let (any, absent) = wiring.refresh(node.i, &pubs);
+            let (any, absent) = if node.settled {
+                (true, false)
+            } else {
+                let (any, absent) = wiring.refresh(node.i, &pubs);
+                node.settled = node.steady && wiring.all_present(node.i);
+                (any, absent)
+            };
             if node.drain && !any {
                 continue;
             }
@@ -291,15 +336,14 @@ pub fn run(
             let mine = unsafe { blocks.mine(i) };
             let inputs = wiring.inputs(i);
             let task = &mut tasks[i];
-            let publish = match faulty[i].as_mut() {
-                None => {
-                    task.step_any(&ctx, &inputs, &mut *mine);
-                    steps[i] += 1;
-                    true
-                }
-                Some(f) => step_faulty(f, &mut **task, &ctx, &inputs, mine, &mut steps[i]),
-            };
-            if publish {
+            if !node.faulty {
+                task.step_publish_any(&ctx, &inputs, mine, pubs[i], i as u32, &mut digests[i]);
+                steps[i] += 1;
+                pubs[i] += 1;
+                continue;
+            }
+            let f = faulty[i].as_mut().expect("a faulty node has its injector");
+            if step_faulty(f, &mut **task, &ctx, &inputs, mine, &mut steps[i]) {
                 task.stamp_digest_any(&mut *mine, pubs[i], tick, i as u32, &mut digests[i]);
                 pubs[i] += 1;
             }
