@@ -61,6 +61,9 @@ enum Cmd {
     /// List the recorded runs (default folder runs/), newest first: kind, start, outcome
     /// and headline figures (miss rate, worst true |z|/bound, IAE).
     Runs(flotilla::runs::RunsArgs),
+    /// Check what decides real-time behaviour on this machine (kernel, limits, cpus,
+    /// clocks) and say what to change; `launch` records the same checks in its report.
+    Doctor(flotilla_runtime::doctor::DoctorArgs),
     /// One process of the graph (started by `launch`).
     #[command(hide = true)]
     Task(TaskArgs),
@@ -136,6 +139,11 @@ fn main() {
             Err(e) => Err(e),
         },
         Cmd::Runs(a) => flotilla::runs::runs(&a),
+        Cmd::Doctor(a) => match flotilla_runtime::doctor::command(&a) {
+            Ok(0) => Ok(()),
+            Ok(code) => std::process::exit(code.into()),
+            Err(e) => Err(anyhow::anyhow!(e)),
+        },
         Cmd::Task(a) => {
             let stop = flotilla_runtime::install_stop_handler();
             flotilla_runtime::app::task_main::<flotilla::paper::Paper>(&a, stop)

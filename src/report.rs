@@ -286,6 +286,10 @@ pub struct MachineReport {
     pub affinity_granted: bool,
     /// Every task that asked for mlockall got it.
     pub mlockall_granted: bool,
+    /// The preflight of the machine at the launch (`flotilla doctor`'s checks: name,
+    /// value, verdict, advice).
+    #[serde(default)]
+    pub preflight: Vec<flotilla_runtime::doctor::Check>,
     /// The tasks' real-time warnings, `<task>: <warning>`.
     pub warnings: Vec<String>,
 }
@@ -601,6 +605,12 @@ mod tests {
                 sched_fifo_granted: true,
                 affinity_granted: true,
                 mlockall_granted: true,
+                preflight: vec![flotilla_runtime::doctor::Check {
+                    name: "preemption".into(),
+                    value: "PREEMPT_DYNAMIC (voluntary), not PREEMPT_RT".into(),
+                    verdict: flotilla_runtime::doctor::Verdict::Warn,
+                    advice: "a PREEMPT_RT kernel bounds the worst-case wake-up latency".into(),
+                }],
                 warnings: vec![],
             },
             lockstep_wake: Some(LockstepWake::Futex),

@@ -78,6 +78,17 @@ fn a_short_launch_runs_2n_plus_2_processes_reports_and_leaves_nothing() {
     assert!(ordered(&latency));
     assert!(latency.count > 1000);
     assert!(r.machine.cpus > 0 && !r.machine.kernel.is_empty());
+    // The machine's preflight, the checks `flotilla doctor` prints, with this machine's
+    // answers (the clock source as the report's own field reads it).
+    let names: Vec<&str> = r
+        .machine
+        .preflight
+        .iter()
+        .map(|c| c.name.as_str())
+        .collect();
+    assert_eq!(names.len(), 11, "{names:?}");
+    let clock = r.machine.preflight.iter().find(|c| c.name == "clocksource");
+    assert!(clock.is_some_and(|c| c.value.starts_with(&r.machine.clocksource)));
     assert_eq!(r.vessels.as_ref().unwrap().len(), 5);
     assert!(r.timing_vs_convergence.inprocess.constraint_ratio > 0.0);
     // Files of the run folder.

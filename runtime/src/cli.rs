@@ -99,6 +99,8 @@ enum Cmd {
         /// The run folder (with report.json, config.resolved.json, timing/).
         dir: PathBuf,
     },
+    /// Checks what decides real-time behaviour on this machine and says what to change.
+    Doctor(crate::doctor::DoctorArgs),
     /// One task process of a launch (started by the launcher).
     #[command(hide = true)]
     Task(TaskArgs),
@@ -125,6 +127,7 @@ pub fn main<A: CliApp>() -> ExitCode {
         } => hosts_cmd::<A>(&common, mode, &file),
         Cmd::Node(args) => node_cmd::<A>(&args),
         Cmd::Replay { dir } => replay::<A>(&dir),
+        Cmd::Doctor(args) => crate::doctor::command(&args).map(ExitCode::from),
         Cmd::Task(args) => {
             let stop = crate::supervisor::install_stop_handler();
             match app::task_main::<A>(&args, stop) {

@@ -13,6 +13,7 @@ pub mod block;
 pub mod cli;
 pub mod clock;
 pub mod cycle;
+pub mod doctor;
 pub mod exec;
 pub mod files;
 pub mod gate;

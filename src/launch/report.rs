@@ -266,6 +266,7 @@ pub(super) fn build_report(
             sched_fifo_granted: all_fifo,
             affinity_granted: all_affinity,
             mlockall_granted: all_mlock,
+            preflight: flotilla_runtime::doctor::preflight(),
             warnings,
         },
         lockstep_wake: (mode == Mode::Lockstep).then_some(cfg.graph.lockstep_wake),
