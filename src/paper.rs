@@ -18,7 +18,7 @@ use flotilla_runtime::task::{boxed, AnyTask};
 use flotilla_runtime::transport::Wake;
 use flotilla_tasks::roles::{ControllerTask, ObserverTask, PlantProcess, SensorTask};
 
-use crate::config::{Config, LockstepWake, TaskTiming};
+use crate::config::{Config, LockstepWake, Release, TaskTiming};
 use crate::record::RecorderTask;
 
 /// The paper's application.
@@ -77,7 +77,16 @@ impl Config {
                 // The recorder takes every sample, off the real-time path.
                 drain: kind == "recorder",
                 host: flotilla_runtime::graph::LOCAL_HOST.into(),
+                trigger: None,
             }
+        };
+        // Event-chained kinds: released by their chain input (the first plain input
+        // below: the plant's block, the sensor's, the observer's, the controller's).
+        let chained = |mut t: TaskSpec, timing: &TaskTiming, trigger: String| {
+            if timing.release == Release::Chained {
+                t.trigger = Some(trigger);
+            }
+            t
         };
         let tt = &g.tasks;
         let mut tasks = Vec::with_capacity(2 * n + 3);
@@ -94,20 +103,32 @@ impl Config {
             &tt.plant,
             (0..n).map(|i| Edge::delayed(to_plant(i))).collect(),
         ));
-        tasks.push(task("sensor", 0, &tt.sensor, vec![Edge::on("plant")]));
+        tasks.push(chained(
+            task("sensor", 0, &tt.sensor, vec![Edge::on("plant")]),
+            &tt.sensor,
+            "plant".into(),
+        ));
         for i in 0..n {
             let mut inputs = vec![Edge::on("sensor"), Edge::on("plant")];
             if self.study.observer_computed {
                 inputs.push(Edge::delayed(topic("controller", i)));
             }
-            tasks.push(task("observer", i, &tt.observer, inputs));
+            tasks.push(chained(
+                task("observer", i, &tt.observer, inputs),
+                &tt.observer,
+                "sensor".into(),
+            ));
         }
         for i in 0..n {
-            tasks.push(task(
-                "controller",
-                i,
+            tasks.push(chained(
+                task(
+                    "controller",
+                    i,
+                    &tt.controller,
+                    vec![Edge::on("sensor"), Edge::on(topic("observer", i))],
+                ),
                 &tt.controller,
-                vec![Edge::on("sensor"), Edge::on(topic("observer", i))],
+                topic("observer", i),
             ));
         }
         if self.study.links {

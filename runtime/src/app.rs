@@ -35,7 +35,7 @@
 //!         let task = |name: &str, period_ns, inputs: Vec<Edge>| TaskSpec {
 //!             name: name.into(), kind: name.into(), index: 0, period_ns, phase_ns: 0,
 //!             deadline_ns: 0, policy: Default::default(), cpu: None, priority: None,
-//!             inputs, output: name.into(), drain: false, host: "local".into(),
+//!             inputs, output: name.into(), drain: false, host: "local".into(), trigger: None,
 //!         };
 //!         GraphSpec { tick_ns: 1_000_000, tasks: vec![
 //!             task("counter", 1_000_000, vec![]),

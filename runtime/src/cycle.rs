@@ -219,6 +219,48 @@ impl CycleTimer {
         }
     }
 
+    /// The next release without sleeping (an event-chained task waits for its trigger
+    /// instead), advancing like [`CycleTimer::wait_next`] (and skipping the same releases
+    /// under [`MissPolicy::Skip`]); `wake_ns` is the release, for the caller to replace.
+    #[inline]
+    pub fn take_next(&mut self) -> Release {
+        let mut k = self.next_k;
+        let mut skipped = 0;
+        if self.spec.policy == MissPolicy::Skip {
+            let now = now_ns();
+            if now >= self.release_of(k + 1) {
+                let resume = self.first_k_after(now);
+                skipped = resume - k;
+                k = resume;
+                self.metrics.record_skipped(skipped);
+            }
+        }
+        self.next_k = k + 1;
+        let release_ns = self.release_of(k);
+        Release {
+            k,
+            release_ns,
+            wake_ns: release_ns,
+            skipped,
+        }
+    }
+
+    /// Moves `rel` forward to release `k` (an event-chained task whose trigger already
+    /// holds a later sample than the release it waited for), counting the releases passed
+    /// over as skipped; the next release is `k + 1`.
+    #[inline]
+    pub fn jump_to(&mut self, rel: &mut Release, k: u64) {
+        if k <= rel.k {
+            return;
+        }
+        let n = k - rel.k;
+        self.metrics.record_skipped(n);
+        rel.skipped += n;
+        rel.k = k;
+        rel.release_ns = self.release_of(k);
+        self.next_k = self.next_k.max(k + 1);
+    }
+
     /// Ends the cycle of `rel` now: records jitter, execution and response time and a
     /// deadline miss if any.
     #[inline]

@@ -57,6 +57,7 @@ fn spec(name: &str, period_ns: u64, inputs: Vec<Edge>) -> TaskSpec {
         output: name.into(),
         drain: false,
         host: "local".into(),
+        trigger: None,
     }
 }
 

@@ -35,6 +35,24 @@ pub struct TaskTiming {
     pub priority: Option<i32>,
     /// Deadline-miss policy.
     pub policy: MissPolicy,
+    /// Real time: `"timer"` (at `phase_us + i * stagger_us` every period) or `"chained"`
+    /// (released by the arrival of its chain input: the sensor by the plant's block, an
+    /// observer by the sensor's, controller i by observer i's; the phase is then unused,
+    /// and the deadline counts from the release of the chain's first timer-released task:
+    /// docs/architecture.md 5, "Event-chained release"). The plant and the recorder are
+    /// always timer-released. Lockstep and `sim` are unchanged by it.
+    pub release: Release,
+}
+
+/// How a task kind is released in real time ([`TaskTiming::release`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Release {
+    /// At `epoch + phase + k * period`.
+    #[default]
+    Timer,
+    /// By the arrival of the kind's chain input (runtime `TaskSpec::trigger`).
+    Chained,
 }
 
 impl Default for TaskTiming {
@@ -47,6 +65,7 @@ impl Default for TaskTiming {
             cpu: None,
             priority: None,
             policy: MissPolicy::Continue,
+            release: Release::Timer,
         }
     }
 }
@@ -275,5 +294,58 @@ mod tests {
                 assert_eq!(serde_json::from_str::<Config>(&null).unwrap(), c);
             }
         }
+    }
+
+    #[test]
+    fn the_chained_schedule_is_the_paper_but_for_its_releases_and_the_plant_cannot_be_chained() {
+        use super::Release;
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let paper = Config::load(&root.join("paper.toml")).unwrap();
+        let chained = Config::load(&root.join("paper-chained.toml")).unwrap();
+        let t = &chained.graph.tasks;
+        assert_eq!(t.plant.release, Release::Timer);
+        for k in [&t.sensor, &t.observer, &t.controller] {
+            assert_eq!(k.release, Release::Chained);
+        }
+        // Everything but the per-kind timing is paper.toml's.
+        let mut same = chained.clone();
+        same.graph.tasks = paper.graph.tasks.clone();
+        assert_eq!(same, paper);
+        // In the graph: the triggers, each chain's source the plant.
+        let spec = chained.graph_spec();
+        let g = flotilla_runtime::graph::Graph::structure(spec.clone()).unwrap();
+        for (i, task) in spec.tasks.iter().enumerate() {
+            let want = match task.kind.as_str() {
+                "sensor" => Some("plant".to_string()),
+                "observer" => Some("sensor".to_string()),
+                "controller" => Some(format!("disturbance/{}", task.index)),
+                _ => None,
+            };
+            assert_eq!(task.trigger, want, "{}", task.name);
+            if want.is_some() {
+                assert_eq!(g.chain(i).unwrap().source, 0, "{}", task.name);
+            }
+        }
+        assert!(paper.graph_spec().tasks.iter().all(|t| t.trigger.is_none()));
+        let base = minimal_fleet();
+        for kind in ["plant", "recorder"] {
+            let e = Config::parse(
+                &format!("{base}[graph.tasks.{kind}]\nrelease = \"chained\"\n"),
+                "x",
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(
+                e.contains(&format!("graph.tasks.{kind}.release")) && e.contains("\"timer\""),
+                "{e}"
+            );
+        }
+        let e = Config::parse(
+            &format!("{base}[graph.tasks.sensor]\nrelease = \"event\"\n"),
+            "x",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("release") && e.contains("event"), "{e}");
     }
 }

@@ -35,7 +35,7 @@ use serde::{Deserialize, Serialize};
 pub use budget::BudgetParams;
 pub use error::ConfigError;
 pub use faults::{FaultConfig, InjectConfig};
-pub use graph::{FailSafe, GraphConfig, GraphTasks, LockstepWake, TaskTiming};
+pub use graph::{FailSafe, GraphConfig, GraphTasks, LockstepWake, Release, TaskTiming};
 pub use limits::{
     MAX_CONFIG_BYTES, MAX_DISTURBANCE_TERMS, MAX_DURATION_S, MAX_MAGNITUDE, MAX_STEPS,
     MEMORY_BUDGET_BYTES, MIN_STEP_S,

@@ -169,6 +169,13 @@ impl Config {
             if let Some(c) = t.cpu {
                 cpu_ok(f("cpu"), c)?;
             }
+            if t.release == super::graph::Release::Chained && matches!(kind, "plant" | "recorder") {
+                return Err(bad(
+                    f("release"),
+                    "\"chained\"".into(),
+                    format!("must be \"timer\" for the {kind}: the sensor, observers and controllers may be chained (the plant heads the loop and samples the sea at its releases; the recorder drains its rings on its own period)"),
+                ));
+            }
             if let Some(p) = t.priority {
                 if !(1..=99).contains(&p) {
                     return Err(bad(

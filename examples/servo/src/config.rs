@@ -262,6 +262,7 @@ impl Config {
                     output: t.output.clone(),
                     drain: false,
                     host: t.host.clone(),
+                    trigger: None,
                 })
                 .collect(),
             hosts: self.hosts.clone(),

@@ -173,12 +173,15 @@ impl Graph {
                 });
             }
         }
+        // Before the cycle check, so that a chained cycle is named as one.
+        let chains = super::chain::chains(&spec, &inputs)?;
         let mut g = Graph {
             spec,
             inputs,
             period_ticks,
             order: Vec::new(),
             acks: OnceLock::new(),
+            chains,
         };
         g.order = g.topological()?;
         Ok(g)

@@ -146,4 +146,14 @@ pub enum GraphError {
         /// Registered kinds.
         known: String,
     },
+    /// An event-chained release that cannot work.
+    #[error("graph: task {task:?}: `trigger` = {topic:?} {why}")]
+    Trigger {
+        /// Task.
+        task: String,
+        /// The trigger topic it names.
+        topic: String,
+        /// What is wrong.
+        why: String,
+    },
 }

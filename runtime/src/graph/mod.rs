@@ -27,7 +27,7 @@
 //! let task = |name: &str, input: Edge| TaskSpec {
 //!     name: name.into(), kind: name.into(), index: 0, period_ns: 1_000_000, phase_ns: 0,
 //!     deadline_ns: 0, policy: Default::default(), cpu: None, priority: None,
-//!     inputs: vec![input], output: name.into(), drain: false, host: "local".into(),
+//!     inputs: vec![input], output: name.into(), drain: false, host: "local".into(), trigger: None,
 //! };
 //! let ports = vec![(vec![PortType::of::<Tick>()], PortType::of::<Tick>()); 2];
 //! let spec = |back: Edge| GraphSpec {
@@ -41,6 +41,7 @@
 //! assert_eq!(g.order, vec![0, 1]);
 //! ```
 
+mod chain;
 mod check;
 mod error;
 mod hosts;
@@ -49,6 +50,7 @@ mod spec;
 
 use std::sync::OnceLock;
 
+pub use chain::Chain;
 pub use error::GraphError;
 pub use hosts::{BridgePlan, Crossing};
 pub use spec::{Edge, GraphSpec, TaskSpec, LOCAL_HOST};
@@ -83,6 +85,8 @@ pub struct Graph {
     /// executor needs them, so the in-process and real-time executors never pay for the
     /// derivation.
     pub(super) acks: OnceLock<Vec<Vec<usize>>>,
+    /// Per task, its event-chained release ([`Graph::chain`]).
+    pub(super) chains: Vec<Option<Chain>>,
 }
 
 impl Graph {
@@ -177,6 +181,7 @@ mod tests {
             output: name.into(),
             drain: false,
             host: LOCAL_HOST.into(),
+            trigger: None,
         }
     }
 

@@ -81,6 +81,16 @@ pub struct TaskSpec {
     /// edge stays on iceoryx2. Any other name must be one of [`GraphSpec::hosts`].
     #[serde(default = "local_host", skip_serializing_if = "is_local")]
     pub host: String,
+    /// Event-chained release (real time): the topic of one plain input whose arrival
+    /// releases the task, instead of the timer at `epoch + phase + k * period`. Release k
+    /// is the arrival of the trigger's sample of tick k; the deadline is measured from the
+    /// release of the chain's time-triggered source (the first task up the trigger edges
+    /// without a trigger), and a trigger that has not come by then releases the task
+    /// anyway, on the newest inputs, as a timer would (counted stale and missed). The
+    /// phase is ignored; the period must equal the trigger's producer's. Lockstep and
+    /// in-process are data-driven already and do not change ([`crate::graph`] `chain`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trigger: Option<String>,
 }
 
 /// The host of a task that names none: the one machine of a single-host graph.

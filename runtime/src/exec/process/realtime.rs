@@ -1,5 +1,7 @@
-//! The real-time loop: releases at `epoch + phase + k * period`, the newest sample of
-//! every input, stale and lost counting, fault injection, saved state and the timing log.
+//! The real-time loop: releases at `epoch + phase + k * period`, or at the arrival of an
+//! event-chained task's trigger ([`crate::graph::Chain`], bounded by its deadline from the
+//! chain source's release), the newest sample of every input, stale and lost counting,
+//! fault injection, saved state and the timing log.
 
 use std::sync::atomic::Ordering;
 
@@ -59,7 +61,25 @@ pub(super) fn realtime<T: Task>(
         env.out.rt = Some(rt::apply(&env.rt));
     }
     env.out.ready_ns = Some(now_ns());
-    let cycle = spec.cycle();
+    let mut cycle = spec.cycle();
+    // Event-chained: the releases are the chain source's (its phase), the deadline this
+    // task's own, counted from them; the trigger's producer notifies the listener.
+    let chain = g.chain(me).map(|c| (c, g.spec.tasks[c.source].phase_ns));
+    if let Some((_, phase)) = chain {
+        cycle.phase_ns = phase;
+    }
+    let chained = match chain {
+        Some((c, _)) => Some((
+            env.transport
+                .listener(&g.chain_word(&spec.inputs[c.trigger].topic))?,
+            c.trigger,
+        )),
+        None => None,
+    };
+    for w in g.chain_words_of(me) {
+        out.main.add_wake(env.transport.notifier(&w)?);
+    }
+    let deadline_ns = cycle.effective_deadline_ns();
     let mut timer = if env.start.join {
         CycleTimer::new_from_now(env.epoch_ns, cycle)
     } else {
@@ -82,7 +102,34 @@ pub(super) fn realtime<T: Task>(
             if stop.load(Ordering::Relaxed) {
                 break;
             }
-            let rel: Release = timer.wait_next();
+            let mut pre_fresh = false;
+            let rel: Release = match &chained {
+                None => timer.wait_next(),
+                Some((listener, j)) => {
+                    let mut rel = timer.take_next();
+                    if rel.release_ns >= end_ns {
+                        break;
+                    }
+                    let due = rel.release_ns + deadline_ns;
+                    // Until the trigger holds the sample of this release (or a later
+                    // one) or the deadline passes: then on the newest inputs, as a
+                    // timer-released task would.
+                    loop {
+                        pre_fresh |= ports.subs[*j].latest()?;
+                        let held = ports.subs[*j].held_header().map(|h| h.step);
+                        if let Some(step) = held.filter(|&s| s >= rel.k * period) {
+                            timer.jump_to(&mut rel, step / period);
+                            break;
+                        }
+                        if stop.load(Ordering::Relaxed) || now_ns() >= due {
+                            break;
+                        }
+                        listener.wait_until(due)?;
+                    }
+                    rel.wake_ns = now_ns().max(rel.release_ns);
+                    rel
+                }
+            };
             if rel.release_ns >= end_ns || stop.load(Ordering::Relaxed) {
                 break;
             }
@@ -95,7 +142,8 @@ pub(super) fn realtime<T: Task>(
             let mut stale = false;
             let mut absent = false;
             for j in 0..n_in {
-                let fresh = ports.subs[j].latest()?;
+                let fresh = ports.subs[j].latest()?
+                    || (pre_fresh && chained.as_ref().is_some_and(|c| c.1 == j));
                 ports.fresh[j] = fresh;
                 match ports.subs[j].held_header() {
                     Some(h) => {

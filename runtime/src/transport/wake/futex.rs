@@ -288,6 +288,60 @@ impl Wait for FutexListener {
         }
     }
 
+    fn wait_until(&self, deadline_ns: u64) -> Result<bool, TransportError> {
+        let (seen, bit) = (&self.seen, self.bit);
+        let w = self.word.shared();
+        if self.drain()? > 0 {
+            return Ok(true);
+        }
+        // FUTEX_WAIT_BITSET takes an absolute CLOCK_MONOTONIC timeout (without
+        // FUTEX_CLOCK_REALTIME): the deadline itself, nothing to compute per wake-up.
+        let ts = libc::timespec {
+            tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+            tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+        };
+        loop {
+            w.sleepers.store(1, Ordering::SeqCst);
+            if w.seq.load(Ordering::SeqCst) != seen.get() {
+                return Ok(self.drain()? > 0);
+            }
+            // SAFETY: FUTEX_WAIT_BITSET on an aligned u32 of a shared mapping, a valid
+            // absolute timespec, a non-zero bit set.
+            let rc = unsafe {
+                libc::syscall(
+                    libc::SYS_futex,
+                    w.seq.as_ptr(),
+                    libc::FUTEX_WAIT_BITSET,
+                    seen.get(),
+                    &ts as *const libc::timespec,
+                    core::ptr::null::<u32>(),
+                    bit,
+                )
+            };
+            if rc < 0 {
+                let e = std::io::Error::last_os_error();
+                match e.raw_os_error() {
+                    Some(libc::EAGAIN) => {}
+                    Some(libc::ETIMEDOUT) | Some(libc::EINTR) => return Ok(self.drain()? > 0),
+                    _ => {
+                        return Err(TransportError::Futex {
+                            op: "wait",
+                            source: e,
+                        })
+                    }
+                }
+            }
+            if self.drain()? > 0 {
+                return Ok(true);
+            }
+            // A ticker's wake-up of this listener, or a spurious one: sleep again unless
+            // the deadline has passed.
+            if crate::clock::now_ns() >= deadline_ns {
+                return Ok(false);
+            }
+        }
+    }
+
     #[inline]
     fn drain(&self) -> Result<u64, TransportError> {
         let now = self.word.shared().seq.load(Ordering::SeqCst);

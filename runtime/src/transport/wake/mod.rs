@@ -28,6 +28,16 @@ trait Wait {
     /// notifications; whether there was at least one (see [`Listener::wait`]).
     fn wait(&self, timeout: Duration) -> Result<bool, TransportError>;
 
+    /// Blocks until a notification arrives or CLOCK_MONOTONIC reaches `deadline_ns`
+    /// (see [`Listener::wait_until`]).
+    fn wait_until(&self, deadline_ns: u64) -> Result<bool, TransportError> {
+        let now = crate::clock::now_ns();
+        if now >= deadline_ns {
+            return Ok(self.drain()? > 0);
+        }
+        self.wait(Duration::from_nanos(deadline_ns - now))
+    }
+
     /// Takes pending notifications without blocking; how many there were.
     fn drain(&self) -> Result<u64, TransportError>;
 }
@@ -67,6 +77,15 @@ impl Wait for ListenerKind {
             ListenerKind::Iceoryx2(l) => l.wait(timeout),
             ListenerKind::Futex(l) => l.wait(timeout),
             ListenerKind::Semaphore(l) => l.wait(timeout),
+        }
+    }
+
+    #[inline]
+    fn wait_until(&self, deadline_ns: u64) -> Result<bool, TransportError> {
+        match self {
+            ListenerKind::Iceoryx2(l) => l.wait_until(deadline_ns),
+            ListenerKind::Futex(l) => l.wait_until(deadline_ns),
+            ListenerKind::Semaphore(l) => l.wait_until(deadline_ns),
         }
     }
 
@@ -172,6 +191,18 @@ impl Listener {
     /// returns once `timeout` has passed, to within a tick (a semaphore listener likewise).
     pub fn wait(&self, timeout: Duration) -> Result<bool, TransportError> {
         self.inner.wait(timeout)
+    }
+
+    /// Blocks (no spinning) until a notification arrives or `CLOCK_MONOTONIC` reaches
+    /// `deadline_ns` (absolute), and takes all pending notifications; whether there was
+    /// at least one. The bounded wait of an event-chained release in real time
+    /// ([`crate::graph::Chain`]): a futex listener sleeps in one `FUTEX_WAIT_BITSET` with
+    /// that absolute timeout (the kernel's hrtimer, exact to the timer slack); the
+    /// iceoryx2 kinds fall back to [`Listener::wait`] with the time left, which with
+    /// semaphore events returns only at the next ticker tick (up to 25 ms late).
+    #[inline]
+    pub fn wait_until(&self, deadline_ns: u64) -> Result<bool, TransportError> {
+        self.inner.wait_until(deadline_ns)
     }
 
     /// Takes pending notifications without blocking; returns how many there were.
