@@ -40,7 +40,10 @@ pub struct TaskTiming {
     /// observer by the sensor's, controller i by observer i's; the phase is then unused,
     /// and the deadline counts from the release of the chain's first timer-released task:
     /// docs/architecture.md 5, "Event-chained release"). The plant and the recorder are
-    /// always timer-released. Lockstep and `sim` are unchanged by it.
+    /// always timer-released. Lockstep and `sim` are unchanged by it. Not written when
+    /// `"timer"`, so the resolved configuration (and its `config_hash`) of a schedule
+    /// without chains is what it was before this field.
+    #[serde(skip_serializing_if = "Release::is_timer")]
     pub release: Release,
 }
 
@@ -53,6 +56,12 @@ pub enum Release {
     Timer,
     /// By the arrival of the kind's chain input (runtime `TaskSpec::trigger`).
     Chained,
+}
+
+impl Release {
+    fn is_timer(&self) -> bool {
+        *self == Release::Timer
+    }
 }
 
 impl Default for TaskTiming {
