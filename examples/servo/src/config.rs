@@ -145,6 +145,10 @@ pub struct TaskEntry {
     /// The host it runs on (`local` by default; any other must be in `hosts`).
     #[serde(default = "local_host", skip_serializing_if = "is_local")]
     pub host: String,
+    /// Real time: released by the arrival of this input instead of its timer (the
+    /// runtime's `TaskSpec::trigger`; the period must equal the trigger's producer's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trigger: Option<String>,
 }
 
 fn local_host() -> String {
@@ -262,7 +266,7 @@ impl Config {
                     output: t.output.clone(),
                     drain: false,
                     host: t.host.clone(),
-                    trigger: None,
+                    trigger: t.trigger.clone(),
                 })
                 .collect(),
             hosts: self.hosts.clone(),

@@ -220,6 +220,22 @@ fn a_bad_graph_exits_2_with_one_line_naming_the_task_and_field_and_starts_nothin
             DEFAULT.replace("period_us = 4000", "period_us = 4100"),
             r#"task "controller": `period_us` = 4100"#,
         ),
+        (
+            "trigger-input",
+            DEFAULT.replace(
+                "name = \"kalman\"\n",
+                "name = \"kalman\"\ntrigger = \"command\"\n",
+            ),
+            r#"task "kalman": `trigger` = "command" is not one of its inputs"#,
+        ),
+        (
+            "trigger-period",
+            DEFAULT.replace(
+                "name = \"encoder\"\n",
+                "name = \"encoder\"\ntrigger = \"plant\"\n",
+            ),
+            r#"task "encoder": `trigger` = "plant" comes from "plant" with period 500000 ns"#,
+        ),
     ];
     for (name, toml, expected) in cases {
         let cfg = d.join(format!("{name}.toml"));
