@@ -1,6 +1,7 @@
 //! Flotilla's benchmarks. `cargo run --release -p flotilla-bench -- <name>`; see
 //! docs/BENCHMARKS.md for each command, its conditions and the latest figures.
 
+mod chain;
 mod conditions;
 mod cyclictest;
 mod direct;
@@ -55,6 +56,10 @@ enum Cmd {
     /// The paper's process graph (`flotilla launch`) against cyclictest, interleaved: per-task
     /// jitter, runtime overhead, sensor-to-actuator latency, deadline misses.
     Graph(graph::GraphArgs),
+    /// The sensor-to-actuator path per schedule (timer phases as shipped and tightened,
+    /// event-chained on one cpu and spread), alternated rounds, beside a same-core futex
+    /// wake ring: latency, misses, and the control against in-process.
+    Chain(chain::ChainArgs),
     /// Lockstep (`flotilla launch --mode lockstep`) against in-process steps per second, and
     /// the per-step cost split.
     Throughput(throughput::ThroughputArgs),
@@ -91,6 +96,7 @@ fn main() -> Result<()> {
         Cmd::Transport(a) => transport::run(&a)?,
         Cmd::Timer(a) => timer::run(&a)?,
         Cmd::Graph(a) => graph::run(&a)?,
+        Cmd::Chain(a) => chain::run(&a)?,
         Cmd::Throughput(a) => throughput::run(&a)?,
         Cmd::Scale(a) => scale::run(&a)?,
         Cmd::Freeze(a) => freeze::run(&a)?,
