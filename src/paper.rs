@@ -71,7 +71,13 @@ impl Config {
                 deadline_ns: t.deadline_us.map(|d| (d * 1e3).round() as u64).unwrap_or(0),
                 policy: t.policy,
                 cpu,
-                priority: t.priority,
+                priority: t.priority.map(|p| {
+                    if per_vessel {
+                        p - t.priority_step * i as i32
+                    } else {
+                        p
+                    }
+                }),
                 inputs,
                 output: topic(kind, i),
                 // The recorder takes every sample, off the real-time path.

@@ -12,7 +12,10 @@
 //!   wake-up a same-core one);
 //! - `chained-spread`: the chained releases with `graph.spread_vessels` (vessel i's observer
 //!   and controller on cpu i mod 2: vessels 1 and 3 take one cross-core wake-up, from the
-//!   sensor, and run beside the others).
+//!   sensor, and run beside the others);
+//! - `chained-vessel`: chained-spread with `priority_step = 2` for observers and
+//!   controllers (observer i at 78 - 2i, controller i at 77 - 2i), so that on each cpu a
+//!   vessel's controller runs right after its observer instead of after every observer.
 //!
 //! Per launch: the report's sensor-to-actuator latency (command publication minus the
 //! plant's release it was computed from), deadline misses, stale inputs, the commands from
@@ -42,7 +45,7 @@ pub struct ChainArgs {
     /// Rounds; each runs every schedule once and the floor.
     #[arg(long, default_value_t = 2)]
     pub rounds: u64,
-    /// Schedules to run (timed, tight, chained, chained-spread).
+    /// Schedules to run (timed, tight, chained, chained-spread, chained-vessel).
     #[arg(
         long,
         value_delimiter = ',',
@@ -68,7 +71,7 @@ pub fn schedule(name: &str) -> Result<Config> {
             t.controller.stagger_us = 30.0;
             t.controller.cpu = Some(0);
         }
-        "chained" | "chained-spread" => {
+        "chained" | "chained-spread" | "chained-vessel" => {
             for (k, prio) in [
                 (&mut t.sensor, 79),
                 (&mut t.observer, 78),
@@ -81,10 +84,18 @@ pub fn schedule(name: &str) -> Result<Config> {
                 k.priority = Some(prio);
             }
             t.sensor.policy = MissPolicy::Continue;
-            c.graph.spread_vessels = name == "chained-spread";
+            c.graph.spread_vessels = name != "chained";
+            if name == "chained-vessel" {
+                // Vessel by vessel: observer i, controller i, observer i + 1, ...
+                // (The plant at 60, below the chain, so that the sensor would preempt its
+                // publication, measured no faster and with more misses: 2 rounds,
+                // 2026-12-17 23:59 UTC, docs/BENCHMARKS.md.)
+                t.observer.priority_step = 2;
+                t.controller.priority_step = 2;
+            }
         }
         other => {
-            bail!("unknown schedule {other:?} (allowed: timed, tight, chained, chained-spread)")
+            bail!("unknown schedule {other:?} (allowed: timed, tight, chained, chained-spread, chained-vessel)")
         }
     }
     Ok(c)
@@ -262,7 +273,13 @@ mod tests {
 
     #[test]
     fn every_schedule_is_a_valid_configuration_and_chained_is_the_shipped_file() {
-        for s in ["timed", "tight", "chained", "chained-spread"] {
+        for s in [
+            "timed",
+            "tight",
+            "chained",
+            "chained-spread",
+            "chained-vessel",
+        ] {
             let c = schedule(s).unwrap();
             c.validate(s).unwrap_or_else(|e| panic!("{s}: {e}"));
         }

@@ -45,6 +45,17 @@ pub struct TaskTiming {
     /// without chains is what it was before this field.
     #[serde(skip_serializing_if = "Release::is_timer")]
     pub release: Release,
+    /// Observers and controllers: vessel i's SCHED_FIFO priority is `priority - i *
+    /// priority_step` (0: every vessel the kind's `priority`). With observer 78 and
+    /// controller 77, both with step 2, a chained schedule on one cpu runs observer 0,
+    /// controller 0, observer 1, ... instead of every observer before any controller.
+    /// Not written when 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub priority_step: i32,
+}
+
+fn is_zero(v: &i32) -> bool {
+    *v == 0
 }
 
 /// How a task kind is released in real time ([`TaskTiming::release`]).
@@ -75,6 +86,7 @@ impl Default for TaskTiming {
             priority: None,
             policy: MissPolicy::Continue,
             release: Release::Timer,
+            priority_step: 0,
         }
     }
 }
@@ -346,6 +358,31 @@ mod tests {
             .to_string();
             assert!(
                 e.contains(&format!("graph.tasks.{kind}.release")) && e.contains("\"timer\""),
+                "{e}"
+            );
+        }
+        // Per-vessel priorities: within 1..=99 for every vessel, observers and
+        // controllers only.
+        let step = |kind: &str, prio: i32, step: i32| {
+            Config::parse(
+                &format!("{base}[graph.tasks.{kind}]\npriority = {prio}\npriority_step = {step}\n"),
+                "x",
+            )
+        };
+        let c = step("observer", 78, 2).unwrap();
+        let prios: Vec<Option<i32>> = c
+            .graph_spec()
+            .tasks
+            .iter()
+            .filter(|t| t.kind == "observer")
+            .map(|t| t.priority)
+            .collect();
+        let n = c.vessels.len() as i32;
+        assert_eq!(prios, (0..n).map(|i| Some(78 - 2 * i)).collect::<Vec<_>>());
+        for (kind, prio, s) in [("observer", 5, 2), ("observer", 98, -1), ("sensor", 79, 1)] {
+            let e = step(kind, prio, s).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("graph.tasks.{kind}.priority_step")),
                 "{e}"
             );
         }

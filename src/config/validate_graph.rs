@@ -185,6 +185,18 @@ impl Config {
                     ));
                 }
             }
+            if t.priority_step != 0 {
+                let last = t
+                    .priority
+                    .map(|p| p - t.priority_step * (self.vessels.len() as i32 - 1));
+                if !per_vessel || !last.is_some_and(|l| (1..=99).contains(&l)) {
+                    return Err(bad(
+                        f("priority_step"),
+                        t.priority_step.to_string(),
+                        format!("must keep every vessel's priority (priority - i * priority_step, here down to {}) within 1..=99, and is for observers and controllers with a priority only", last.map_or("none".into(), |l| l.to_string())),
+                    ));
+                }
+            }
         }
         let need = self.preallocated_bytes();
         if need > MEMORY_BUDGET_BYTES {
