@@ -169,12 +169,31 @@ impl Config {
             if let Some(c) = t.cpu {
                 cpu_ok(f("cpu"), c)?;
             }
+            if t.release == super::graph::Release::Chained && matches!(kind, "plant" | "recorder") {
+                return Err(bad(
+                    f("release"),
+                    "\"chained\"".into(),
+                    format!("must be \"timer\" for the {kind}: the sensor, observers and controllers may be chained (the plant heads the loop and samples the sea at its releases; the recorder drains its rings on its own period)"),
+                ));
+            }
             if let Some(p) = t.priority {
                 if !(1..=99).contains(&p) {
                     return Err(bad(
                         f("priority"),
                         p.to_string(),
                         "must be a SCHED_FIFO priority 1..=99 (omit it for SCHED_OTHER)".into(),
+                    ));
+                }
+            }
+            if t.priority_step != 0 {
+                let last = t
+                    .priority
+                    .map(|p| p - t.priority_step * (self.vessels.len() as i32 - 1));
+                if !per_vessel || !last.is_some_and(|l| (1..=99).contains(&l)) {
+                    return Err(bad(
+                        f("priority_step"),
+                        t.priority_step.to_string(),
+                        format!("must keep every vessel's priority (priority - i * priority_step, here down to {}) within 1..=99, and is for observers and controllers with a priority only", last.map_or("none".into(), |l| l.to_string())),
                     ));
                 }
             }
