@@ -100,18 +100,26 @@ pub fn task_spawn_options() -> SpawnOptions {
     o
 }
 
-/// A fingerprint of the running executable (FNV-1a 64 of its bytes, hex), so that a
+/// A fingerprint of the running executable (xxh3-64 of its bytes, hex), so that a
 /// replay can tell whether a run was recorded by the same build; `None` if the executable
-/// cannot be read.
+/// cannot be read. Read in 1-MiB pieces into a streaming hash: a release build with debug
+/// lines is some 200 MB, which a byte-at-a-time hash took most of a second over (issue 17,
+/// goal 6: the whole lockstep command).
 pub fn build_id() -> Option<String> {
-    let exe = std::env::current_exe().ok()?;
-    let bytes = std::fs::read(exe).ok()?;
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    use std::hash::Hasher;
+    use std::io::Read;
+    let mut f = std::fs::File::open(std::env::current_exe().ok()?).ok()?;
+    let mut h = twox_hash::XxHash3_64::new();
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        match f.read(&mut buf) {
+            Ok(0) => break,
+            Ok(n) => h.write(&buf[..n]),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(_) => return None,
+        }
     }
-    Some(format!("{h:016x}"))
+    Some(format!("{:016x}", h.finish()))
 }
 
 /// What the start gate gave: the epoch, how long start-up took, children that ended
