@@ -18,6 +18,7 @@ pub mod replay;
 pub mod report;
 pub mod report_md;
 pub mod runs;
+pub mod shape;
 pub mod sim;
 pub mod sweep;
 pub mod sweep_noise;

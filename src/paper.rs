@@ -44,40 +44,14 @@ pub fn task_name(kind: &str, i: usize) -> String {
 impl Config {
     /// The process graph of this configuration, as data.
     pub fn graph_spec(&self) -> GraphSpec {
+        if self.vessel_shape() {
+            return self.shape_graph_spec();
+        }
         let n = self.vessels.len();
         let tick_ns = (self.step * 1e9).round() as u64;
-        let cpus = flotilla_runtime::rt::cpu_count();
         let g = &self.graph;
         let task = |kind: &str, i: usize, t: &TaskTiming, inputs: Vec<Edge>| {
-            let per_vessel = matches!(kind, "observer" | "controller");
-            let cpu = match t.cpu {
-                Some(c) if g.spread_vessels && per_vessel => Some((c + i) % cpus),
-                c => c,
-            };
-            let period_ns = if kind == "recorder" {
-                // The recorder's period is how often it drains its rings: 10 ms.
-                tick_ns * (10_000_000 / tick_ns).max(1)
-            } else {
-                t.period_us
-                    .map(|p| (p * 1e3).round() as u64)
-                    .unwrap_or(tick_ns)
-            };
-            TaskSpec {
-                name: task_name(kind, i),
-                kind: kind.into(),
-                index: i,
-                period_ns,
-                phase_ns: ((t.phase_us + t.stagger_us * i as f64) * 1e3).round() as u64,
-                deadline_ns: t.deadline_us.map(|d| (d * 1e3).round() as u64).unwrap_or(0),
-                policy: t.policy,
-                cpu,
-                priority: t.priority,
-                inputs,
-                output: topic(kind, i),
-                // The recorder takes every sample, off the real-time path.
-                drain: kind == "recorder",
-                host: flotilla_runtime::graph::LOCAL_HOST.into(),
-            }
+            self.task_spec(kind, i, t, inputs)
         };
         let tt = &g.tasks;
         let mut tasks = Vec::with_capacity(2 * n + 3);
@@ -134,6 +108,44 @@ impl Config {
             hosts: Vec::new(),
         }
     }
+
+    /// The task of `kind` (vessel `i`) with timing `t` and `inputs`, named and publishing
+    /// as the paper's graph does ([`task_name`], [`topic`]).
+    pub fn task_spec(&self, kind: &str, i: usize, t: &TaskTiming, inputs: Vec<Edge>) -> TaskSpec {
+        let tick_ns = (self.step * 1e9).round() as u64;
+        let cpus = flotilla_runtime::rt::cpu_count();
+        let g = &self.graph;
+
+        let per_vessel = matches!(kind, "observer" | "controller");
+        let cpu = match t.cpu {
+            Some(c) if g.spread_vessels && per_vessel => Some((c + i) % cpus),
+            c => c,
+        };
+        let period_ns = if kind == "recorder" {
+            // The recorder's period is how often it drains its rings: 10 ms.
+            tick_ns * (10_000_000 / tick_ns).max(1)
+        } else {
+            t.period_us
+                .map(|p| (p * 1e3).round() as u64)
+                .unwrap_or(tick_ns)
+        };
+        TaskSpec {
+            name: task_name(kind, i),
+            kind: kind.into(),
+            index: i,
+            period_ns,
+            phase_ns: ((t.phase_us + t.stagger_us * i as f64) * 1e3).round() as u64,
+            deadline_ns: t.deadline_us.map(|d| (d * 1e3).round() as u64).unwrap_or(0),
+            policy: t.policy,
+            cpu,
+            priority: t.priority,
+            inputs,
+            output: topic(kind, i),
+            // The recorder takes every sample, off the real-time path.
+            drain: kind == "recorder",
+            host: flotilla_runtime::graph::LOCAL_HOST.into(),
+        }
+    }
 }
 
 impl App for Paper {
@@ -144,6 +156,11 @@ impl App for Paper {
     }
 
     fn build(cfg: &Config, spec: &TaskSpec, env: &BuildEnv) -> Result<Box<dyn AnyTask>, String> {
+        if cfg.vessel_shape() {
+            if let Some(t) = crate::shape::build(cfg, spec)? {
+                return Ok(t);
+            }
+        }
         let s = cfg.setup();
         let i = spec.index;
         Ok(match spec.kind.as_str() {
@@ -159,7 +176,7 @@ impl App for Paper {
             "recorder" => boxed(RecorderTask::new(cfg, env).map_err(|e| format!("{e:#}"))?),
             k => {
                 return Err(format!(
-                    "`kind` {k:?} is not a task type of flotilla (known: plant, sensor, observer, controller, recorder, link)"
+                    "`kind` {k:?} is not a task type of flotilla (known: plant, sensor, observer, controller, recorder, link; with `deployment.shape = \"vessels\"` also leader, port, uplink)"
                 ))
             }
         })

@@ -151,7 +151,7 @@ impl Recorder {
         k: u64,
         dt: f64,
         plant: &PlantBlock,
-        sensor: &SensorBlock,
+        sensor: Measured<'_, 'b>,
         dist: impl Fn(usize) -> &'b DisturbanceBlock,
         cmds: impl Fn(usize) -> &'b CommandBlock,
     ) -> Result<()> {
@@ -176,12 +176,12 @@ impl Recorder {
         let to_mcap = self.mcap.as_ref().is_some_and(|m| m.wants(k));
         if to_mcap {
             self.stamps.plant = plant.header.publish_ns;
-            self.stamps.sensor = sensor.header.publish_ns;
+            self.stamps.sensor = sensor.publish_ns();
         }
         for i in 0..self.accs.len() {
             let p = &plant.vessels[i];
             let c = cmds(i);
-            let s = &sensor.vessels[i];
+            let s = sensor.vessel(i);
             let d = dist(i);
             let bounds = BoundsAt {
                 lo: v3(&c.lo),
@@ -314,6 +314,34 @@ impl Recorder {
     }
 }
 
+/// The measurements of a recorded step: the fleet's sensor block (the paper's graph), or
+/// each vessel's own sensor block (the `vessels` shape, from the uplinks).
+#[derive(Clone, Copy)]
+pub enum Measured<'f, 'b> {
+    /// One block for the fleet.
+    Fleet(&'b SensorBlock),
+    /// Vessel i's block is `f(i)`.
+    Vessels(&'f dyn Fn(usize) -> &'b flotilla_ipc_types::VesselSensorBlock),
+}
+
+impl<'b> Measured<'_, 'b> {
+    #[inline]
+    fn vessel(&self, i: usize) -> &'b flotilla_ipc_types::SensorVessel {
+        match self {
+            Measured::Fleet(s) => &s.vessels[i],
+            Measured::Vessels(f) => &f(i).state,
+        }
+    }
+
+    /// The publication time of the fleet's block, or of vessel 0's.
+    fn publish_ns(&self) -> u64 {
+        match self {
+            Measured::Fleet(s) => s.header.publish_ns,
+            Measured::Vessels(f) => f(0).header.publish_ns,
+        }
+    }
+}
+
 /// A sample's error and bounds are finite (with the vessel's true state: the common case).
 #[inline]
 fn finite_sample(z: &V3, b: &BoundsAt) -> bool {
@@ -415,6 +443,8 @@ pub struct RecorderTask {
     files: Option<(Config, std::path::PathBuf, McapOut)>,
     n: usize,
     h: f64,
+    /// The `vessels` shape: inputs `plant` and every `uplink/<i>`.
+    shape: bool,
     /// The worst ratio for the status block (the process graph's progress line).
     gauge_on: bool,
     last_t: f64,
@@ -441,6 +471,7 @@ impl RecorderTask {
             files,
             n,
             h: cfg.step,
+            shape: cfg.vessel_shape(),
             gauge_on: env.mode.is_some(),
             last_t: 0.0,
             worst: 0.0,
@@ -460,6 +491,11 @@ impl flotilla_runtime::task::Task for RecorderTask {
 
     fn inputs(&self) -> Vec<flotilla_runtime::block::PortType> {
         use flotilla_runtime::block::PortType;
+        if self.shape {
+            let mut v = vec![PortType::of::<PlantBlock>()];
+            v.extend((0..self.n).map(|_| PortType::of::<flotilla_ipc_types::UplinkBlock>()));
+            return v;
+        }
         let mut v = vec![PortType::of::<PlantBlock>(), PortType::of::<SensorBlock>()];
         v.extend((0..self.n).map(|_| PortType::of::<DisturbanceBlock>()));
         v.extend((0..self.n).map(|_| PortType::of::<CommandBlock>()));
@@ -475,15 +511,30 @@ impl flotilla_runtime::task::Task for RecorderTask {
         let plant = inputs
             .get::<PlantBlock>(0)
             .expect("a plain input is present");
-        let sensor = inputs
-            .get::<SensorBlock>(1)
-            .expect("a plain input is present");
         out.header.t = plant.header.t;
-        let realtime = matches!(ctx.clock, flotilla_runtime::task::Clock::Wall { .. });
         if !inputs.fresh(0) {
             return; // the same plant block again: recorded already
         }
+        if self.shape {
+            let up = |i: usize| {
+                inputs
+                    .get::<flotilla_ipc_types::UplinkBlock>(1 + i)
+                    .expect("a plain input is present")
+            };
+            let sensor = |i: usize| &up(i).sensor;
+            self.record_step(
+                ctx,
+                inputs,
+                Measured::Vessels(&sensor),
+                |i| &up(i).dist,
+                |i| &up(i).command,
+            );
+            return;
+        }
         let n = self.n;
+        let sensor = inputs
+            .get::<SensorBlock>(1)
+            .expect("a plain input is present");
         let dist = |i: usize| {
             inputs
                 .get::<DisturbanceBlock>(2 + i)
@@ -494,29 +545,7 @@ impl flotilla_runtime::task::Task for RecorderTask {
                 .get::<CommandBlock>(2 + n + i)
                 .expect("a plain input is present")
         };
-        let dt = if realtime {
-            plant.header.t - self.last_t
-        } else {
-            self.h
-        };
-        self.last_t = plant.header.t;
-        if self.gauge_on {
-            self.worst = (0..n)
-                .map(|i| block_ratio(cmd(i)))
-                .fold(self.worst, f64::max);
-        }
-        if let (true, Some(rec)) = (realtime, self.rec.as_mut()) {
-            if let Some(p) = ctx.since_epoch_s(plant.header.publish_ns) {
-                rec.lateness(plant.header.t, p - plant.header.t);
-            }
-        }
-        if let Some(rec) = self.rec.as_mut() {
-            if let Err(e) = rec.record(plant.header.step, dt, plant, sensor, dist, cmd) {
-                if self.error.is_none() {
-                    self.error = Some(format!("{e:#}"));
-                }
-            }
-        }
+        self.record_step(ctx, inputs, Measured::Fleet(sensor), dist, cmd);
     }
 
     fn on_start(&mut self) {
@@ -556,6 +585,48 @@ impl flotilla_runtime::task::Task for RecorderTask {
         match &self.result {
             Some(r) => serde_json::to_value(r).ok(),
             None => Some(serde_json::json!({ "error": self.error })),
+        }
+    }
+}
+
+impl RecorderTask {
+    /// Records the step of the fresh plant block (input 0) with the measurements,
+    /// estimates and commands given.
+    fn record_step<'b>(
+        &mut self,
+        ctx: &flotilla_runtime::task::StepContext,
+        inputs: &flotilla_runtime::task::Inputs<'b>,
+        sensor: Measured<'_, 'b>,
+        dist: impl Fn(usize) -> &'b DisturbanceBlock,
+        cmd: impl Fn(usize) -> &'b CommandBlock,
+    ) {
+        let plant = inputs
+            .get::<PlantBlock>(0)
+            .expect("a plain input is present");
+        let realtime = matches!(ctx.clock, flotilla_runtime::task::Clock::Wall { .. });
+        let n = self.n;
+        let dt = if realtime {
+            plant.header.t - self.last_t
+        } else {
+            self.h
+        };
+        self.last_t = plant.header.t;
+        if self.gauge_on {
+            self.worst = (0..n)
+                .map(|i| block_ratio(cmd(i)))
+                .fold(self.worst, f64::max);
+        }
+        if let (true, Some(rec)) = (realtime, self.rec.as_mut()) {
+            if let Some(p) = ctx.since_epoch_s(plant.header.publish_ns) {
+                rec.lateness(plant.header.t, p - plant.header.t);
+            }
+        }
+        if let Some(rec) = self.rec.as_mut() {
+            if let Err(e) = rec.record(plant.header.step, dt, plant, sensor, dist, cmd) {
+                if self.error.is_none() {
+                    self.error = Some(format!("{e:#}"));
+                }
+            }
         }
     }
 }

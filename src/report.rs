@@ -116,6 +116,10 @@ pub struct RunReport {
     /// `None` with `budget.search = false` or without the plant's result.
     #[serde(default)]
     pub margins: Option<crate::budget::Margins>,
+    /// The `vessels` deployment shape: per vessel, how stale the leader's broadcast was
+    /// at its controller (absent in the paper's graph).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub leader: Option<Vec<flotilla_tasks::shape::LeaderStaleness>>,
 }
 
 /// The run's iceoryx2 prefix and root folder (both removed at teardown).
@@ -411,6 +415,10 @@ pub struct Summary {
     pub metrics: ControlMetrics,
     /// Per-vessel metrics.
     pub vessels: Vec<ControlMetrics>,
+    /// The `vessels` deployment shape: per vessel, how stale the leader's broadcast was
+    /// at its controller (absent in the paper's graph).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub leader: Option<Vec<flotilla_tasks::shape::LeaderStaleness>>,
 }
 
 impl Summary {
@@ -631,6 +639,16 @@ mod tests {
                 lost_inputs: 0,
             }),
             margins: Some(margins()),
+            leader: Some(vec![flotilla_tasks::shape::LeaderStaleness {
+                between: flotilla_tasks::shape::Between::Extrapolate,
+                updates: 40,
+                stale_cycles: 1960,
+                longest_stale_cycles: 49,
+                lost: 0,
+                no_leader_cycles: 0,
+                age_max_s: 0.049,
+                age_mean_s: 0.0245,
+            }]),
         }
     }
 

@@ -216,6 +216,7 @@ pub fn summary(cfg: &Config, r: &RunResult, executor: &str) -> crate::report::Su
         output_digest: r.output_digest.clone(),
         metrics: r.fleet.clone(),
         vessels: r.vessels.clone(),
+        leader: r.leader.clone(),
     }
 }
 

@@ -286,6 +286,9 @@ unsafe impl PlainData for SensorBlock {}
 // SAFETY: as above.
 unsafe impl PlainData for ObserverStateBlock {}
 
+mod shape;
+pub use shape::{LeaderBlock, UplinkBlock, VesselSensorBlock, VesselStateBlock};
+
 /// Service names of the process graph, relative to the run's prefix.
 pub mod service {
     /// The plant's state block.

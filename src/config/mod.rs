@@ -8,6 +8,7 @@
 //! their limits live in the submodules and are re-exported here.
 
 mod budget;
+mod deployment;
 mod error;
 mod faults;
 mod fleet;
@@ -33,6 +34,7 @@ pub use flotilla_tasks::truth::{Ablation, PlantParams, PlantVessel};
 use serde::{Deserialize, Serialize};
 
 pub use budget::BudgetParams;
+pub use deployment::{Between, Deployment, Shape};
 pub use error::ConfigError;
 pub use faults::{FaultConfig, InjectConfig};
 pub use graph::{FailSafe, GraphConfig, GraphTasks, LockstepWake, TaskTiming};
@@ -119,6 +121,11 @@ pub struct Config {
     /// unchanged).
     #[serde(default, skip_serializing_if = "RecordParams::is_default")]
     pub record: RecordParams,
+    /// The graph's shape: the paper's (absent) or the fleet's deployment shape over
+    /// separate computers (`shape = "vessels"`; not written when default, so the hash of
+    /// an existing configuration is unchanged).
+    #[serde(default, skip_serializing_if = "Deployment::is_default")]
+    pub deployment: Deployment,
     /// In-process studies only (never in a file): graph variants and timing faults.
     #[serde(skip)]
     pub study: Study,

@@ -406,6 +406,7 @@ impl Config {
         self.validate_plant(name)?;
         self.validate_budget(name)?;
         self.validate_record(name)?;
+        self.validate_deployment(name)?;
         self.validate_metrics(name)?;
         self.validate_graph(name)
     }

@@ -25,6 +25,8 @@ pub struct RunResult {
     pub steps: u64,
     /// The run's determinism fingerprint.
     pub output_digest: String,
+    /// The `vessels` shape: each controller's staleness of the leader's broadcast.
+    pub leader: Option<Vec<flotilla_tasks::shape::LeaderStaleness>>,
 }
 
 /// What the disturbance observer integrates under a timing model.
@@ -146,9 +148,24 @@ pub fn run_with(cfg: &Config, out: Option<&Path>, tm: &TimingModel) -> Result<(R
             wall_s: run.outcome.wall_s,
             steps: run.outcome.ticks,
             output_digest: run.outcome.output_digest.clone(),
+            leader: leader_staleness(&run.tasks),
         },
         late as f64 / total.max(1) as f64,
     ))
+}
+
+/// The controllers' staleness of the leader's broadcast, in graph order (`None`: the
+/// paper's graph, whose controllers compute the leader's state from time).
+fn leader_staleness(
+    tasks: &[Box<dyn flotilla_runtime::task::AnyTask>],
+) -> Option<Vec<flotilla_tasks::shape::LeaderStaleness>> {
+    use flotilla_tasks::shape::VesselControllerTask;
+    let v: Vec<_> = tasks
+        .iter()
+        .filter_map(|t| t.as_any().downcast_ref::<VesselControllerTask>())
+        .map(|c| c.staleness().clone())
+        .collect();
+    (!v.is_empty()).then_some(v)
 }
 
 /// Median execution time (ns) of one step of each kind — plant, sensor, one observer, one

@@ -339,6 +339,22 @@ fn plant_view(names: &[String], results: &[Option<TaskResult>]) -> Result<Option
     }))
 }
 
+/// The `vessels` shape: every controller's staleness of the leader's broadcast, from its
+/// result, in graph order (`None`: no controller reported one, the paper's graph).
+fn leader_staleness(
+    names: &[String],
+    results: &[Option<TaskResult>],
+) -> Option<Vec<flotilla_tasks::shape::LeaderStaleness>> {
+    let v: Vec<_> = names
+        .iter()
+        .zip(results)
+        .filter(|(n, _)| n.starts_with("controller."))
+        .filter_map(|(_, r)| r.as_ref()?.extras.clone())
+        .filter_map(|x| serde_json::from_value(x).ok())
+        .collect();
+    (!v.is_empty()).then_some(v)
+}
+
 /// The paper's verdict on a launch whose tasks completed ([`flotilla_runtime::app::App::judge`]):
 /// [`Ending::NumericFault`] when a vessel's true state went non-finite,
 /// [`Ending::ConstraintViolated`] when the worst of the true constraint ratio (the plant's,

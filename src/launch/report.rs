@@ -273,6 +273,7 @@ pub(super) fn build_report(
         output_digest,
         inprocess_output_digest: ideal.output_digest.clone(),
         soak: None,
+        leader: super::leader_staleness(&l.names, &l.results),
         margins,
     };
     let mut soak_ok = true;

@@ -19,6 +19,7 @@ pub mod recovery;
 pub mod reference;
 pub mod roles;
 pub mod sea;
+pub mod shape;
 pub mod truth;
 pub mod tsmdo;
 pub mod vessel;

@@ -86,6 +86,22 @@ impl Leader {
     #[inline]
     pub fn desired(&self, t: f64, offset: &[f64; 2]) -> PoseRef {
         let (l, (sn, cs)) = self.at_with(t);
+        self.offset_by(&l, sn, cs, offset)
+    }
+
+    /// Desired pose of a vessel with `offset` from a leader state `l` given from outside
+    /// (the leader's broadcast, held or extrapolated): the same formation as
+    /// [`Leader::desired`], with the heading's turn rate `l.deta.z` taken as constant.
+    #[inline]
+    pub fn desired_of(&self, l: &PoseRef, offset: &[f64; 2]) -> PoseRef {
+        let (sn, cs) = crate::math::sin_cos(l.eta.z);
+        self.offset_by(l, sn, cs, offset)
+    }
+
+    /// The formation offset applied to the leader's state `l` whose heading has sine `sn`
+    /// and cosine `cs`.
+    #[inline]
+    fn offset_by(&self, l: &PoseRef, sn: f64, cs: f64, offset: &[f64; 2]) -> PoseRef {
         let w = l.deta.z;
         let [a, b] = *offset;
         // R(psi) o, and its derivatives w S R o and -w^2 R o (w constant).

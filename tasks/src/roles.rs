@@ -334,23 +334,32 @@ impl ObserverTask {
         h: f64,
         out: &mut DisturbanceBlock,
     ) {
+        let (s, p) = (&sensor.vessels[self.i], &plant.vessels[self.i]);
+        let (step, t) = (sensor.header.step, sensor.header.t);
+        self.step_on(step, t, &s.nu_hat, &p.tau_applied, h, out);
+    }
+
+    /// [`ObserverTask::step`] on this vessel's values alone: the sensor block's step and
+    /// time, its velocity estimate and the command the plant applied.
+    pub fn step_on(
+        &mut self,
+        step: u64,
+        t: f64,
+        nu_hat: &[f64; 3],
+        applied: &[f64; 3],
+        h: f64,
+        out: &mut DisturbanceBlock,
+    ) {
         let i = self.i;
-        let dt = self.last_t.map(|t| sensor.header.t - t).unwrap_or(h);
-        self.last_t = Some(sensor.header.t);
-        let nu_hat = v3(&sensor.vessels[i].nu_hat);
-        let applied = v3(&plant.vessels[i].tau_applied);
-        let est = self.gap.observer_step(
-            sensor.header.t,
-            &mut self.obs,
-            &self.model,
-            &nu_hat,
-            &applied,
-            dt,
-            h,
-        );
+        let dt = self.last_t.map(|t0| t - t0).unwrap_or(h);
+        self.last_t = Some(t);
+        let (nu_hat, applied) = (v3(nu_hat), v3(applied));
+        let est = self
+            .gap
+            .observer_step(t, &mut self.obs, &self.model, &nu_hat, &applied, dt, h);
         out.header.seq = self.seq;
-        out.header.step = sensor.header.step;
-        out.header.t = sensor.header.t;
+        out.header.step = step;
+        out.header.t = t;
         out.header.source = source::OBSERVER_BASE + i as u32;
         out.header.flags = if self.obs.faulted() {
             FLAG_VALID | FLAG_NUMERIC_ERROR
@@ -480,24 +489,43 @@ impl ControllerTask {
         h: f64,
         out: &mut CommandBlock,
     ) {
-        let i = self.i;
         let t = sensor.header.t;
+        let r = self.leader.desired(t, &self.offset);
+        let s = &sensor.vessels[self.i];
+        self.step_on(sensor.header.step, t, s, dist, &r, h, out);
+    }
+
+    /// [`ControllerTask::step`] on this vessel's measurement `s` of step `step` at time
+    /// `t`, towards the desired pose `r` (eta_d and its derivatives, eqs 20-25) given from
+    /// outside: the leader's broadcast in the deployment shape.
+    #[allow(clippy::too_many_arguments)]
+    #[inline]
+    pub fn step_on(
+        &mut self,
+        step: u64,
+        t: f64,
+        s: &flotilla_ipc_types::SensorVessel,
+        dist: &DisturbanceBlock,
+        r: &crate::reference::PoseRef,
+        h: f64,
+        out: &mut CommandBlock,
+    ) {
+        let i = self.i;
         let dt = self.last_t.map(|t0| t - t0).unwrap_or(h);
         self.last_t = Some(t);
         if self.gap.gap(dt) {
             self.gap.controller(&mut self.ctrl, h);
         }
-        let r = self.leader.desired(t, &self.offset);
-        let eta = v3(&sensor.vessels[i].eta);
-        let nu_hat = v3(&sensor.vessels[i].nu_hat);
+        let eta = v3(&s.eta);
+        let nu_hat = v3(&s.nu_hat);
         let tau_d_hat = if self.use_do {
             v3(&dist.tau_d_hat)
         } else {
             V3::zeros()
         };
-        let o = self.ctrl.step(t, &eta, &nu_hat, &tau_d_hat, &r, dt);
+        let o = self.ctrl.step(t, &eta, &nu_hat, &tau_d_hat, r, dt);
         out.header.seq = self.seq;
-        out.header.step = sensor.header.step;
+        out.header.step = step;
         out.header.t = t;
         out.header.source = source::CONTROLLER_BASE + i as u32;
         out.header.flags = if o.numeric_error {
