@@ -176,7 +176,7 @@ impl App for Paper {
             "recorder" => boxed(RecorderTask::new(cfg, env).map_err(|e| format!("{e:#}"))?),
             k => {
                 return Err(format!(
-                    "`kind` {k:?} is not a task type of flotilla (known: plant, sensor, observer, controller, recorder, link; with `deployment.shape = \"vessels\"` also leader, port, uplink)"
+                    "`kind` {k:?} is not a task type of flotilla (known: plant, sensor, observer, controller, recorder, link; with `deployment.shape = \"vessels\"` also leader, port, telemetry, uplink)"
                 ))
             }
         })

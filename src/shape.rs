@@ -8,22 +8,26 @@
 //! | `port.<i>` | port | `plant` | `vessel/<i>` | sea |
 //! | `sensor.<i>` | sensor | `vessel/<i>` | `sensor/<i>` | vessel i |
 //! | `observer.<i>` | observer | `sensor/<i>`, `vessel/<i>` | `disturbance/<i>` | vessel i |
-//! | `controller.<i>` | controller | `sensor/<i>`, `disturbance/<i>`, `leader` | `command/<i>` | vessel i |
-//! | `uplink.<i>` | uplink | `sensor/<i>`, `disturbance/<i>`, `command/<i>` | `uplink/<i>` | sea |
+//! | `controller.<i>` | controller | `sensor/<i>`, `disturbance/<i>`, `leader` (delay edge) | `command/<i>` | vessel i |
+//! | `telemetry.<i>` | telemetry | `sensor/<i>`, `disturbance/<i>`, `command/<i>` | `telemetry/<i>` | vessel i |
+//! | `uplink.<i>` | uplink | `telemetry/<i>` | `uplink/<i>` | sea |
 //! | `recorder` | recorder (drain) | `plant`, every `uplink/<i>` | `recorder` | sea |
 //!
 //! Why ports and uplinks: the plant integrates the fleet as one (one fleet block, as in
 //! the paper's graph), and a task has one output. A port per vessel publishes that
 //! vessel's state alone, so that what crosses to a vessel's host is one vessel's block,
 //! never the fleet's; and the recorder, a drain task, may only read topics of its own
-//! host, so an uplink per vessel on the sea republishes what came back from the vessel.
-//! Both are copies on the sea host: in the logical executors they run in the same tick
-//! as their inputs, so the recorder sees each step's measurement, estimate and command
-//! as in the paper's graph.
+//! host: a telemetry task per vessel on the vessel's host puts its measurement, estimate
+//! and command into one block (one crossing topic instead of three: the sea's bridge
+//! receives 10 topics at 1 kHz, not 15), and an uplink per vessel on the sea republishes
+//! it there. Ports, telemetry and uplinks are copies: in the logical executors they run
+//! in the same tick as their inputs, so the recorder sees each step's measurement,
+//! estimate and command as in the paper's graph.
 //!
 //! Real-time timing: the leader takes the sensor kind's CPU and priority at phase 0, the
-//! ports the plant's 50 us after it, the uplinks the recorder's (SCHED_OTHER, unpinned)
-//! at 900 us; sensors, observers and controllers their own kinds'.
+//! ports the plant's 50 us after it, the telemetry tasks and uplinks the recorder's
+//! (SCHED_OTHER, unpinned) at 900 and 950 us; sensors, observers and controllers their
+//! own kinds'.
 
 use flotilla_runtime::graph::{Edge, GraphSpec, TaskSpec};
 use flotilla_runtime::task::{boxed, AnyTask};
@@ -35,8 +39,10 @@ use crate::config::{Config, TaskTiming};
 
 /// Phase of the ports after the plant (us).
 const PORT_AFTER_US: f64 = 50.0;
-/// Phase of the uplinks (us): after the last controller of a small fleet.
+/// Phase of the telemetry tasks (us): after the last controller of a small fleet.
 const UPLINK_PHASE_US: f64 = 900.0;
+/// Phase of the uplinks after the telemetry tasks (us).
+const UPLINK_AFTER_US: f64 = 50.0;
 
 impl Config {
     /// The `vessels` deployment shape's graph (module docs), every task on the `local`
@@ -51,7 +57,7 @@ impl Config {
             s.output = out;
             s
         };
-        let mut tasks = Vec::with_capacity(5 * n + 3);
+        let mut tasks = Vec::with_capacity(6 * n + 3);
         let mut leader = self.task_spec(
             "leader",
             0,
@@ -101,7 +107,12 @@ impl Config {
                 "controller",
                 i,
                 &tt.controller,
-                vec![Edge::on(&s), Edge::on(&d), Edge::on("leader")],
+                // The broadcast over a delay edge: a step's command uses the broadcast of
+                // the step before (a radio's arrival), and it is no part of the chain's
+                // sample time (`sample_ns`: the oldest of the plain inputs), which the
+                // sea checks against `graph.stale_after`: a 50-ms-old broadcast is the
+                // reference's age, not the measurement's.
+                vec![Edge::on(&s), Edge::on(&d), Edge::delayed("leader")],
                 format!("command/{i}"),
             ));
         }
@@ -114,7 +125,21 @@ impl Config {
                 .iter()
                 .map(|t| Edge::on(format!("{t}/{i}")))
                 .collect();
-            tasks.push(per("uplink", i, &uplink, inputs, format!("uplink/{i}")));
+            tasks.push(per(
+                "telemetry",
+                i,
+                &uplink,
+                inputs,
+                format!("telemetry/{i}"),
+            ));
+        }
+        let relay = TaskTiming {
+            phase_us: UPLINK_PHASE_US + UPLINK_AFTER_US,
+            ..tt.recorder.clone()
+        };
+        for i in 0..n {
+            let inputs = vec![Edge::on(format!("telemetry/{i}"))];
+            tasks.push(per("uplink", i, &relay, inputs, format!("uplink/{i}")));
         }
         let mut rec = vec![Edge::on("plant")];
         rec.extend((0..n).map(|i| Edge::on(format!("uplink/{i}"))));
@@ -142,7 +167,10 @@ pub fn build(cfg: &Config, spec: &TaskSpec) -> Result<Option<Box<dyn AnyTask>>, 
                 .then_some(cfg.faults.nan_at_s);
             boxed(VesselControllerTask::new(&s, i, cfg.deployment.leader_between).with_nan_at(nan))
         }
-        "uplink" => boxed(UplinkTask::new(i)),
+        "telemetry" => boxed(UplinkTask::new(i)),
+        "uplink" => boxed(flotilla_runtime::task::Relay::<
+            flotilla_ipc_types::UplinkBlock,
+        >::default()),
         _ => return Ok(None),
     }))
 }
@@ -172,9 +200,16 @@ mod tests {
         let g = flotilla_runtime::graph::Graph::structure(c.graph_spec()).unwrap();
         let names: Vec<&str> = g.spec.tasks.iter().map(|t| t.name.as_str()).collect();
         let n = c.vessels.len();
-        assert_eq!(names.len(), 5 * n + 3);
+        assert_eq!(names.len(), 6 * n + 3);
         for i in 0..n {
-            for k in ["port", "sensor", "observer", "controller", "uplink"] {
+            for k in [
+                "port",
+                "sensor",
+                "observer",
+                "controller",
+                "telemetry",
+                "uplink",
+            ] {
                 assert!(names.contains(&format!("{k}.{i}").as_str()), "{k}.{i}");
             }
         }

@@ -43,20 +43,21 @@ fn the_vessels_shape_is_the_same_in_process_and_in_lockstep() {
     let sim = flotilla::report::Summary::read(b.path()).unwrap();
     assert_eq!(r.output_digest.as_deref(), Some(sim.output_digest.as_str()));
     assert_eq!(r.inprocess_output_digest, sim.output_digest);
-    // 5 vessels: leader, plant, recorder and five tasks each.
-    assert_eq!(r.tasks.len(), 28);
-    // The leader's staleness, per vessel, equal in both: at 20 Hz and 1 ms, one update
-    // per 50 steps, the other 49 on a held broadcast, never older than 49 steps.
+    // 5 vessels: leader, plant, recorder and six tasks each.
+    assert_eq!(r.tasks.len(), 33);
+    // The leader's staleness, per vessel, equal in both: at 20 Hz and 1 ms over the delay
+    // edge, no broadcast at step 0, then one update per 50 steps (at steps 1, 51, ...),
+    // the other 49 on a held one, never older than 50 steps.
     let (lr, ls) = (r.leader.expect("report.json leader"), sim.leader.unwrap());
     assert_eq!(lr, ls);
     assert_eq!(lr.len(), 5);
     for s in &lr {
-        assert_eq!((s.updates, s.stale_cycles), (20, 980), "{s:?}");
+        assert_eq!((s.updates, s.stale_cycles), (20, 979), "{s:?}");
         assert_eq!(
             (s.longest_stale_cycles, s.lost, s.no_leader_cycles),
-            (49, 0, 0)
+            (49, 0, 1)
         );
-        assert!(s.age_max_s > 0.0488 && s.age_max_s < 0.0492, "{s:?}");
+        assert!(s.age_max_s > 0.0498 && s.age_max_s < 0.0502, "{s:?}");
     }
     assert_clean(&report(a.path()));
 }

@@ -172,8 +172,14 @@ fn launch_options(cfg: &Config, mode: Mode, soak: Option<&SoakOptions>) -> Resul
 /// `launch --hosts FILE`: the paper's graph over the file's hosts (the runtime's
 /// multi-host launcher, [`flotilla_runtime::hosts::launcher`]); true when it completed.
 pub fn launch_hosts(o: &Overrides, mode: Mode, file: &std::path::Path) -> Result<bool> {
-    let cfg = o.resolve()?;
     let hosts = flotilla_runtime::hosts::HostsFile::load(file)?;
+    // The configuration the hosts file names, unless the command names one.
+    let mut o = o.clone();
+    if o.config.is_none() {
+        o.config = hosts.config_path(file);
+    }
+    let o = &o;
+    let cfg = o.resolve()?;
     let dir = o.out_dir("hosts")?;
     let opts = launch_options(&cfg, mode, None)?;
     let r =

@@ -366,23 +366,27 @@ impl Task for VesselControllerTask {
     }
 
     fn step(&mut self, _: &StepContext, inputs: &Inputs<'_>, out: &mut CommandBlock) {
-        let (Some(s), Some(d), Some(l)) = (
+        let (Some(s), Some(d)) = (
             inputs.get::<VesselSensorBlock>(0),
             inputs.get::<DisturbanceBlock>(1),
-            inputs.get::<LeaderBlock>(2),
         ) else {
+            self.inner.safe_output(out);
             return;
         };
         let t = s.header.t;
-        if l.header.flags & FLAG_VALID == 0 {
-            // No broadcast yet (real time, before the first one crossed): no reference to
-            // steer to, so zero thrust, as the plant's fail-safe would apply.
+        let leader = inputs
+            .get::<LeaderBlock>(2)
+            .filter(|l| l.header.flags & FLAG_VALID != 0);
+        let Some(l) = leader else {
+            // No broadcast yet (the first step, over the delay edge; in real time until
+            // the first one crossed): no reference to steer to, so zero thrust, as the
+            // plant's fail-safe would apply.
             self.stale.no_leader_cycles += 1;
             self.inner.safe_output(out);
             out.header.t = t;
             out.header.step = s.header.step;
             return;
-        }
+        };
         let age = t - l.header.t;
         self.count(l, inputs.fresh(2), age);
         let r = self

@@ -91,6 +91,11 @@ pub struct HostsFile {
     pub links: Vec<LinkFaults>,
     /// The hosts.
     pub hosts: Vec<HostEntry>,
+    /// The application's configuration for this deployment: a file named relative to
+    /// the hosts file, used when the command names none (`--config`). Absent: the
+    /// command's own default.
+    #[serde(default)]
+    pub config: Option<String>,
 }
 
 fn default_bridge_period_us() -> u64 {
@@ -129,6 +134,13 @@ impl HostsFile {
             msg: m,
         })?;
         Ok(f)
+    }
+
+    /// The configuration file the hosts file at `path` names ([`HostsFile::config`]),
+    /// relative to that file's folder.
+    pub fn config_path(&self, path: &Path) -> Option<std::path::PathBuf> {
+        let c = self.config.as_ref()?;
+        Some(path.parent().unwrap_or(Path::new(".")).join(c))
     }
 
     fn check(&self) -> Result<(), String> {

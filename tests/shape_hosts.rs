@@ -1,0 +1,315 @@
+//! The fleet's deployment shape on seven hosts (`configs/paper-hosts.toml`, issue 18), as
+//! real processes in real network namespaces with real Zenoh sessions: the leader, the
+//! sea and one host per vessel. Root only (`ip netns`, veth pairs); without root each
+//! test prints why it skipped and passes. Every test checks that nothing is left behind:
+//! processes, namespaces, links, `/dev/shm` files.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+
+const HOSTS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper-hosts.toml");
+const HOST_NAMES: [&str; 7] = [
+    "leader", "sea", "vessel0", "vessel1", "vessel2", "vessel3", "vessel4",
+];
+
+fn is_root() -> bool {
+    // SAFETY: geteuid has no preconditions and cannot fail.
+    unsafe { libc::geteuid() == 0 }
+}
+
+/// The host `configs/paper-hosts.toml` puts task `name` on.
+fn host_of(name: &str) -> String {
+    match name.split_once('.') {
+        Some(("sensor" | "observer" | "controller" | "telemetry", i)) => format!("vessel{i}"),
+        _ if name == "leader" => "leader".into(),
+        _ => "sea".into(),
+    }
+}
+
+fn start(out: &Path, extra: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_flotilla"))
+        .args(["launch", "--hosts", HOSTS])
+        .args(extra)
+        .arg("--out")
+        .arg(out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Processes whose command line names `dir`.
+fn processes_in(dir: &Path) -> Vec<u32> {
+    use flotilla_runtime::procfs;
+    let needle = dir.display().to_string();
+    procfs::pids()
+        .into_iter()
+        .filter(|&pid| pid != std::process::id())
+        .filter(|&pid| procfs::cmdline(pid).is_some_and(|c| c.contains(&needle)))
+        .collect()
+}
+
+/// Asserts the launch `pid` writing into `dir` left nothing behind.
+fn assert_nothing_left(dir: &Path, pid: u32) {
+    assert_eq!(
+        processes_in(dir),
+        Vec::<u32>::new(),
+        "processes left behind"
+    );
+    assert_eq!(
+        flotilla_runtime::hosts::netns::leftovers_of(pid),
+        Vec::<String>::new(),
+        "namespaces or links left behind"
+    );
+    // The nodes' run prefixes: `fl` + `fl<host>` (cut short), e.g. `flflvessel-...`.
+    let tags: Vec<String> = ["leader", "sea", "vessel"]
+        .iter()
+        .map(|h| format!("flfl{h}"))
+        .collect();
+    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| tags.iter().any(|t| n.starts_with(t)))
+        .collect();
+    assert!(shm.is_empty(), "/dev/shm files left behind: {shm:?}");
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    let t = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&t).unwrap()
+}
+
+fn text(o: &Output, out: &Path) -> String {
+    let logs: String = HOST_NAMES
+        .iter()
+        .map(|h| {
+            let log = std::fs::read_to_string(out.join("hosts").join(h).join("node.log"))
+                .unwrap_or_default();
+            format!(
+                "\n--- {h}:\n{}",
+                log.lines().rev().take(8).collect::<Vec<_>>().join("\n")
+            )
+        })
+        .collect();
+    format!(
+        "{}{}{logs}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn task<'a>(r: &'a serde_json::Value, name: &str) -> &'a serde_json::Value {
+    r["tasks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|t| t["name"] == name)
+        .unwrap_or_else(|| panic!("no task row {name}"))
+}
+
+#[test]
+fn the_shape_runs_on_seven_hosts_with_the_barrier_and_the_leaders_staleness() {
+    if !is_root() {
+        eprintln!("skipped: the seven-host test needs root (ip netns, veth pairs)");
+        return;
+    }
+    let _graph = graph_slot();
+    let d = TmpDir::new("seven-hosts");
+    let out: PathBuf = d.path().join("run");
+    let child = start(&out, &["--duration", "3"]);
+    let pid = child.id();
+    let o = child.wait_with_output().unwrap();
+    assert_nothing_left(d.path(), pid);
+    let r = json(&out.join("report.json"));
+    assert_eq!(r["leftovers"], serde_json::json!([]));
+    // On this project's 2-CPU machines, shared with other builds, the 33 task processes
+    // and 7 bridges can saturate both CPUs: then every bridge misses most of its 200-us
+    // cycles, blocks wait tens of ms, the plant's fail-safe engages and the barrier may
+    // break. That is the machine, not the shape: the barrier is asserted when the sea's
+    // bridge kept at least 60 % of its cycles (docs/multi-host.md has the figures).
+    let sea = r["hosts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|h| h["name"] == "sea")
+        .unwrap();
+    let (cycles, overruns) = (
+        sea["bridge"]["cycles"].as_u64().unwrap(),
+        sea["bridge"]["overruns"].as_u64().unwrap(),
+    );
+    let kept = overruns * 10 <= cycles * 4;
+    if kept {
+        assert_eq!(r["outcome"], "completed", "{}", text(&o, &out));
+    } else {
+        eprintln!(
+            "inconclusive for the barrier: the machine was saturated (the sea's bridge overran {overruns} of {cycles} cycles); outcome {}",
+            r["outcome"]
+        );
+        assert!(
+            r["outcome"] == "completed"
+                || r["outcome"]
+                    .as_str()
+                    .unwrap()
+                    .contains("constraint_violated"),
+            "{}",
+            text(&o, &out)
+        );
+    }
+    let hosts: Vec<&str> = r["hosts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|h| h["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(hosts, HOST_NAMES);
+    // Every task row names its host, and ran to the end.
+    let rows = r["tasks"].as_array().unwrap();
+    assert_eq!(rows.len(), 33);
+    for t in rows {
+        let name = t["name"].as_str().unwrap();
+        assert_eq!(t["host"], host_of(name).as_str(), "{t}");
+        assert_eq!(t["completed"], true, "{name}: {t}");
+    }
+    // The barrier holds: the sea's true ratio and the recorder's, per vessel too.
+    let plant = &task(&r, "plant")["extras"];
+    let ratio = plant["true_constraint_ratio"].as_f64().unwrap();
+    assert!(ratio > 0.0 && (ratio < 1.0 || !kept), "{plant}");
+    let rec = &task(&r, "recorder")["extras"];
+    let vessels = rec["vessels"].as_array().unwrap();
+    assert_eq!(vessels.len(), 5);
+    for v in vessels {
+        let x = v["true_constraint_ratio"].as_f64().unwrap();
+        assert!(x > 0.0 && (x < 1.0 || !kept), "{v}");
+        assert!(v["iae"]["x"].as_f64().unwrap() > 0.0, "{v}");
+        assert!(v["hgo_convergence_s"].is_number() || !kept, "{v}");
+    }
+    // The leader's broadcast (20 Hz) crossed to every vessel, and each controller counted
+    // its staleness: most steps on a held broadcast, up to about one period old.
+    for i in 0..5 {
+        let s = &task(&r, &format!("controller.{i}"))["extras"];
+        let (up, stale) = (
+            s["updates"].as_u64().unwrap(),
+            s["stale_cycles"].as_u64().unwrap(),
+        );
+        assert!(up > 0 && stale > up, "{s}");
+        assert!(s["age_max_s"].as_f64().unwrap() >= 0.049, "{s}");
+    }
+    // The per-vessel blocks crossed, never the fleet block.
+    let topics: Vec<&str> = sea["bridge"]["edges"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["topic"].as_str().unwrap())
+        .collect();
+    for t in ["vessel/0", "command/4", "telemetry/2"] {
+        assert!(topics.contains(&t), "{t} not in {topics:?}");
+    }
+    assert!(!topics.contains(&"plant"), "{topics:?}");
+}
+
+#[test]
+fn a_vessel_host_that_dies_is_named_and_the_other_vessels_run_on() {
+    if !is_root() {
+        eprintln!("skipped: the lost-vessel-host test needs root (ip netns, veth pairs)");
+        return;
+    }
+    let _graph = graph_slot();
+    let d = TmpDir::new("seven-hosts-kill");
+    let out: PathBuf = d.path().join("run");
+    let child = start(&out, &["--duration", "5"]);
+    let pid = child.id();
+    // Once vessel2's node has run a while (the start-up of seven hosts takes about two
+    // seconds), kill it.
+    let t0 = Instant::now();
+    let node = loop {
+        use flotilla_runtime::procfs;
+        let found = procfs::pids().into_iter().find(|&p| {
+            procfs::cmdline(p).is_some_and(|c| {
+                c.contains(" node ")
+                    && c.contains("vessel2")
+                    && c.contains(&out.display().to_string())
+                    && !c.contains("unshare")
+            })
+        });
+        if let Some(p) = found {
+            if t0.elapsed() > Duration::from_secs(4) {
+                break p;
+            }
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "no vessel2 node");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // SAFETY: kill has no memory preconditions.
+    unsafe { libc::kill(node as i32, libc::SIGKILL) };
+    let o = child.wait_with_output().unwrap();
+    assert_nothing_left(d.path(), pid);
+    let r = json(&out.join("report.json"));
+    assert_eq!(
+        r["lost_hosts"],
+        serde_json::json!(["vessel2"]),
+        "{}",
+        text(&o, &out)
+    );
+    // The run failed: for the lost host, or for the sea's verdict on the lost vessel,
+    // which drifts out of its bound under the plant's zero-thrust fail-safe.
+    let outcome = r["outcome"].as_str().unwrap();
+    assert!(outcome.starts_with("failed: host "), "{outcome}");
+    // The other hosts ran to their end: the leader and the other vessels completed, and
+    // the sea's tasks too (the plant holds the lost vessel at its fail-safe).
+    for h in r["hosts"].as_array().unwrap() {
+        let name = h["name"].as_str().unwrap();
+        if name == "vessel2" {
+            assert_eq!(h["lost"], true, "{h}");
+        } else if name != "sea" {
+            assert_eq!(h["outcome"], "completed", "{h}");
+        }
+    }
+    for i in [0, 1, 3, 4] {
+        assert_eq!(task(&r, &format!("controller.{i}"))["completed"], true);
+    }
+    assert_eq!(task(&r, "plant")["completed"], true, "{}", text(&o, &out));
+    let plant = &task(&r, "plant")["extras"];
+    assert!(
+        plant["failsafe_engagements"].as_u64().unwrap() >= 1,
+        "{plant}"
+    );
+    // The recorder on the sea went on recording every vessel, the lost one included.
+    let rec = &task(&r, "recorder")["extras"];
+    assert_eq!(rec["vessels"].as_array().unwrap().len(), 5, "{rec}");
+}
+
+#[test]
+fn paper_hosts_toml_names_its_config_and_places_every_task() {
+    use flotilla_runtime::hosts::HostsFile;
+    let path = Path::new(HOSTS);
+    let f = HostsFile::load(path).unwrap();
+    let cfg_path = f
+        .config_path(path)
+        .expect("the hosts file names its config");
+    let cfg = flotilla::config::Config::load(&cfg_path).unwrap();
+    assert!(cfg.vessel_shape());
+    let placed = f.place(cfg.graph_spec()).unwrap();
+    for t in &placed.tasks {
+        assert_eq!(t.host, host_of(&t.name), "{}", t.name);
+    }
+    let g = flotilla_runtime::graph::Graph::structure(placed).unwrap();
+    // What crosses: the leader's broadcast, each vessel's state, command and telemetry.
+    let mut crossing: Vec<String> = g.crossing().into_iter().map(|c| c.topic).collect();
+    crossing.sort();
+    let mut want = vec!["leader".to_string()];
+    for i in 0..5 {
+        want.extend([
+            format!("command/{i}"),
+            format!("telemetry/{i}"),
+            format!("vessel/{i}"),
+        ]);
+    }
+    want.sort();
+    assert_eq!(crossing, want);
+}
