@@ -313,3 +313,102 @@ fn paper_hosts_toml_names_its_config_and_places_every_task() {
     want.sort();
     assert_eq!(crossing, want);
 }
+
+#[test]
+fn the_leaders_radio_link_is_rate_limited_by_tbf_during_the_run_only() {
+    if !is_root() {
+        eprintln!("skipped: the radio-link test needs root (ip netns, tc)");
+        return;
+    }
+    let _graph = graph_slot();
+    let d = TmpDir::new("seven-hosts-radio");
+    // configs/paper-hosts.toml with the leader's link at 250 kbit/s.
+    let text = std::fs::read_to_string(HOSTS).unwrap();
+    let vessels = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper-vessels.toml");
+    let text = text
+        .replace(
+            "config = \"paper-vessels.toml\"",
+            &format!("config = {vessels:?}"),
+        )
+        .replace(
+            "name = \"leader\"\ntasks = [\"leader\"]",
+            "name = \"leader\"\ntasks = [\"leader\"]\nrate_kbit = 250",
+        );
+    assert!(text.contains("rate_kbit = 250") && text.contains(vessels));
+    let hosts = d.path().join("radio.toml");
+    std::fs::write(&hosts, text).unwrap();
+    let out: PathBuf = d.path().join("run");
+    let child = Command::new(env!("CARGO_BIN_EXE_flotilla"))
+        .args(["launch", "--duration", "3", "--hosts"])
+        .arg(&hosts)
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    // While it runs, the leader's namespace shows the qdisc on its veth.
+    let plan = out.join("hosts.resolved.json");
+    let t0 = Instant::now();
+    let shown = loop {
+        if let Ok(t) = std::fs::read_to_string(&plan) {
+            let p: serde_json::Value = serde_json::from_str(&t).unwrap();
+            let ns = p["hosts"][0]["namespace"].as_str().unwrap().to_string();
+            let o = Command::new("ip")
+                .args(["netns", "exec", &ns, "tc", "qdisc", "show", "dev", "eth0"])
+                .output()
+                .unwrap();
+            break String::from_utf8_lossy(&o.stdout).into_owned();
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "no plan written");
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let o = child.wait_with_output().unwrap();
+    assert!(
+        shown.contains("tbf") && shown.contains("250Kbit"),
+        "tc showed: {shown}"
+    );
+    // At the end the veth and its qdisc are gone with the namespaces.
+    assert_nothing_left(d.path(), pid);
+    let r = json(&out.join("report.json"));
+    assert_eq!(r["hosts"][0]["name"], "leader");
+    assert_eq!(r["hosts"][0]["rate_kbit"], 250, "{}", text_of(&o));
+    // The broadcast's latency over the limited link is measured at every vessel host.
+    for h in &r["hosts"].as_array().unwrap()[2..] {
+        let e = h["bridge"]["edges"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["topic"] == "leader")
+            .unwrap_or_else(|| panic!("no leader edge: {h}"));
+        assert!(e["latency"]["count"].as_u64().unwrap() > 0, "{e}");
+    }
+}
+
+fn text_of(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+#[test]
+fn a_bad_rate_limit_is_refused_naming_the_field() {
+    let d = TmpDir::new("rate-refused");
+    let load = |text: &str| {
+        let p = d.path().join("h.toml");
+        std::fs::write(&p, text).unwrap();
+        flotilla_runtime::hosts::HostsFile::load(&p).map_err(|e| e.to_string())
+    };
+    let host = "[[hosts]]\nname = \"leader\"\ntasks = [\"leader\"]\n";
+    assert!(load(&format!("{host}rate_kbit = 250\n")).is_ok());
+    let e = load(&format!("{host}rate_kbit = 4\n")).unwrap_err();
+    assert!(
+        e.contains("hosts[0].rate_kbit") && e.contains("from 8"),
+        "{e}"
+    );
+    let e = load(&format!("isolation = \"none\"\n{host}rate_kbit = 250\n")).unwrap_err();
+    assert!(e.contains("rate_kbit") && e.contains("netns"), "{e}");
+}

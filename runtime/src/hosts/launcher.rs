@@ -62,6 +62,9 @@ pub struct HostRow {
     pub clock_rtt_ns: Option<u64>,
     /// Its bridge's report (`bridge.json`), as the node wrote it.
     pub bridge: Option<serde_json::Value>,
+    /// The `tbf` limit of its outgoing link (kbit/s; `rate_kbit` of the hosts file).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rate_kbit: Option<u32>,
 }
 
 /// Zenoh traffic summed over the bridges.
@@ -175,6 +178,13 @@ pub fn launch_hosts<A: App>(
         Isolation::Netns => Some(Fabric::new(file.hosts.len()).map_err(HostsError::Invalid)?),
         Isolation::None => None,
     };
+    if let Some(f) = &fabric {
+        for (k, h) in file.hosts.iter().enumerate() {
+            if let Some(r) = h.rate_kbit {
+                f.limit_rate(k, r).map_err(HostsError::Invalid)?;
+            }
+        }
+    }
     let launcher_addr = fabric
         .as_ref()
         .map_or("127.0.0.1".to_string(), |f| f.launcher_addr.clone());
@@ -426,6 +436,7 @@ pub fn launch_hosts<A: App>(
             clock_offset_ns: offsets[k].map(|o| o.offset_ns),
             clock_rtt_ns: offsets[k].map(|o| o.rtt_ns),
             bridge,
+            rate_kbit: file.hosts[k].rate_kbit,
         });
     }
     let tasks: Vec<TaskRow> = rows

@@ -70,6 +70,11 @@ pub struct HostEntry {
     /// `host` in the graph. Empty: the graph's own `host` fields decide.
     #[serde(default)]
     pub tasks: Vec<String>,
+    /// The host's outgoing link limited to this rate (kbit/s) by the `tbf` qdisc on its
+    /// veth (a radio link, e.g. 250), for the run's length: the veth and its qdisc go
+    /// at the end. Only with `isolation = "netns"`. Absent: the veth's own rate.
+    #[serde(default)]
+    pub rate_kbit: Option<u32>,
 }
 
 /// The hosts file of `launch --hosts FILE` (TOML).
@@ -159,6 +164,18 @@ impl HostsFile {
         }
         let mut seen = std::collections::BTreeSet::new();
         for (i, h) in self.hosts.iter().enumerate() {
+            if let Some(r) = h.rate_kbit {
+                if !(8..=10_000_000).contains(&r) {
+                    return Err(format!(
+                        "`hosts[{i}].rate_kbit` = {r}: must be from 8 to 10000000 kbit/s"
+                    ));
+                }
+                if self.isolation != Isolation::Netns {
+                    return Err(format!(
+                        "`hosts[{i}].rate_kbit` = {r}: needs `isolation = \"netns\"` (the tbf qdisc goes on the host's veth)"
+                    ));
+                }
+            }
             let ok = !h.name.is_empty()
                 && h.name.len() <= 32
                 && h.name

@@ -133,6 +133,44 @@ impl Fabric {
         Ok(f)
     }
 
+    /// Limits host `k`'s outgoing link to `kbit` kbit/s: the `tbf` qdisc on its end of
+    /// the veth (`eth0` in its namespace), with a bucket of 10 ms of the rate (at least
+    /// 4 KiB, more than one frame) and packets queued at most 200 ms before they are
+    /// dropped. It goes with the veth at the end of the run.
+    pub fn limit_rate(&self, k: usize, kbit: u32) -> Result<(), String> {
+        let burst = (kbit as u64 * 1000 / 8 / 100).max(4096);
+        let (rate, burst) = (format!("{kbit}kbit"), burst.to_string());
+        let args = [
+            "netns",
+            "exec",
+            &self.hosts[k].0,
+            "tc",
+            "qdisc",
+            "add",
+            "dev",
+            "eth0",
+            "root",
+            "tbf",
+            "rate",
+            &rate,
+            "burst",
+            &burst,
+            "latency",
+            "200ms",
+        ];
+        let out = Command::new("ip")
+            .args(args)
+            .output()
+            .map_err(|e| format!("tc (tbf on host {k}): {e}"))?;
+        if !out.status.success() {
+            return Err(format!(
+                "tc qdisc add ... tbf rate {rate}: {}",
+                String::from_utf8_lossy(&out.stderr).trim()
+            ));
+        }
+        Ok(())
+    }
+
     /// The command that runs `program args` as host `k`: in its namespace, in a private
     /// mount namespace with a private tmpfs on `/dev/shm` (and the run folders in it).
     pub fn command(&self, k: usize, program: &str, args: &[String]) -> (String, Vec<String>) {
