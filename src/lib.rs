@@ -21,5 +21,6 @@ pub mod runs;
 pub mod shape;
 pub mod sim;
 pub mod sweep;
+pub mod sweep_leader;
 pub mod sweep_noise;
 pub mod uncertainty;

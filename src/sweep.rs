@@ -63,6 +63,10 @@ pub struct SweepArgs {
         default_value = "drop=0.4,delay=24,stall=200"
     )]
     pub spot_checks: Vec<String>,
+    /// Also sweep the leader's link in the fleet's deployment shape (rate 5-50 Hz, delay
+    /// 0-200 ms, loss 0-50 %, bursts; `sweep.json` `leader_link`, docs/multi-host.md).
+    #[arg(long)]
+    pub leader_link: bool,
 }
 
 /// A relative model error of `--uncertainties` (`none`: no point), in (-1, 99].
@@ -519,10 +523,13 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
     }
     let noise = crate::sweep_noise::run(&cfg, &noise_levels, a.seeds, &dir)?;
     crate::sweep_noise::print(&noise);
-    write_json(
-        &dir.join("sweep.json"),
-        &json!({"config_hash": cfg.hash(), "duration_s": cfg.duration, "t_ix_s": t_ix, "ideal": crate::sim::metrics_json(&ideal.fleet), "points": points, "first_failures": firsts, "spot_checks": checks, "noise": noise}),
-    )?;
+    let mut doc = json!({"config_hash": cfg.hash(), "duration_s": cfg.duration, "t_ix_s": t_ix, "ideal": crate::sim::metrics_json(&ideal.fleet), "points": points, "first_failures": firsts, "spot_checks": checks, "noise": noise});
+    if a.leader_link {
+        let l = crate::sweep_leader::run(&cfg, a.seeds)?;
+        crate::sweep_leader::print(&l);
+        doc["leader_link"] = json!(l);
+    }
+    write_json(&dir.join("sweep.json"), &doc)?;
     if let Err(e) = plot(&dir.join("sweep.png"), &points, &checks, t_ix) {
         eprintln!("flotilla: warning: no sweep.png: {e:#}");
     }

@@ -48,6 +48,11 @@ impl Default for Deployment {
 }
 
 impl Deployment {
+    /// Sets the broadcast rate (a study's: the caller keeps it a whole number of steps).
+    pub fn rate_hz_set(&mut self, hz: f64) {
+        self.leader_rate_hz = hz;
+    }
+
     /// The defaults (not written into a resolved configuration, so its hash is unchanged).
     pub fn is_default(&self) -> bool {
         *self == Self::default()
