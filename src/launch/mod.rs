@@ -172,8 +172,14 @@ fn launch_options(cfg: &Config, mode: Mode, soak: Option<&SoakOptions>) -> Resul
 /// `launch --hosts FILE`: the paper's graph over the file's hosts (the runtime's
 /// multi-host launcher, [`flotilla_runtime::hosts::launcher`]); true when it completed.
 pub fn launch_hosts(o: &Overrides, mode: Mode, file: &std::path::Path) -> Result<bool> {
-    let cfg = o.resolve()?;
     let hosts = flotilla_runtime::hosts::HostsFile::load(file)?;
+    // The configuration the hosts file names, unless the command names one.
+    let mut o = o.clone();
+    if o.config.is_none() {
+        o.config = hosts.config_path(file);
+    }
+    let o = &o;
+    let cfg = o.resolve()?;
     let dir = o.out_dir("hosts")?;
     let opts = launch_options(&cfg, mode, None)?;
     let r =
@@ -337,6 +343,22 @@ fn plant_view(names: &[String], results: &[Option<TaskResult>]) -> Result<Option
         failsafe_constraint_ratio: pr.failsafe_constraint_ratio,
         longest_stale_cycles: pr.longest_stale_cycles,
     }))
+}
+
+/// The `vessels` shape: every controller's staleness of the leader's broadcast, from its
+/// result, in graph order (`None`: no controller reported one, the paper's graph).
+fn leader_staleness(
+    names: &[String],
+    results: &[Option<TaskResult>],
+) -> Option<Vec<flotilla_tasks::shape::LeaderStaleness>> {
+    let v: Vec<_> = names
+        .iter()
+        .zip(results)
+        .filter(|(n, _)| n.starts_with("controller."))
+        .filter_map(|(_, r)| r.as_ref()?.extras.clone())
+        .filter_map(|x| serde_json::from_value(x).ok())
+        .collect();
+    (!v.is_empty()).then_some(v)
 }
 
 /// The paper's verdict on a launch whose tasks completed ([`flotilla_runtime::app::App::judge`]):

@@ -70,6 +70,11 @@ pub struct HostEntry {
     /// `host` in the graph. Empty: the graph's own `host` fields decide.
     #[serde(default)]
     pub tasks: Vec<String>,
+    /// The host's outgoing link limited to this rate (kbit/s) by the `tbf` qdisc on its
+    /// veth (a radio link, e.g. 250), for the run's length: the veth and its qdisc go
+    /// at the end. Only with `isolation = "netns"`. Absent: the veth's own rate.
+    #[serde(default)]
+    pub rate_kbit: Option<u32>,
 }
 
 /// The hosts file of `launch --hosts FILE` (TOML).
@@ -91,6 +96,11 @@ pub struct HostsFile {
     pub links: Vec<LinkFaults>,
     /// The hosts.
     pub hosts: Vec<HostEntry>,
+    /// The application's configuration for this deployment: a file named relative to
+    /// the hosts file, used when the command names none (`--config`). Absent: the
+    /// command's own default.
+    #[serde(default)]
+    pub config: Option<String>,
 }
 
 fn default_bridge_period_us() -> u64 {
@@ -131,6 +141,13 @@ impl HostsFile {
         Ok(f)
     }
 
+    /// The configuration file the hosts file at `path` names ([`HostsFile::config`]),
+    /// relative to that file's folder.
+    pub fn config_path(&self, path: &Path) -> Option<std::path::PathBuf> {
+        let c = self.config.as_ref()?;
+        Some(path.parent().unwrap_or(Path::new(".")).join(c))
+    }
+
     fn check(&self) -> Result<(), String> {
         if self.hosts.is_empty() {
             return Err("`hosts`: at least one host is needed".into());
@@ -147,6 +164,18 @@ impl HostsFile {
         }
         let mut seen = std::collections::BTreeSet::new();
         for (i, h) in self.hosts.iter().enumerate() {
+            if let Some(r) = h.rate_kbit {
+                if !(8..=10_000_000).contains(&r) {
+                    return Err(format!(
+                        "`hosts[{i}].rate_kbit` = {r}: must be from 8 to 10000000 kbit/s"
+                    ));
+                }
+                if self.isolation != Isolation::Netns {
+                    return Err(format!(
+                        "`hosts[{i}].rate_kbit` = {r}: needs `isolation = \"netns\"` (the tbf qdisc goes on the host's veth)"
+                    ));
+                }
+            }
             let ok = !h.name.is_empty()
                 && h.name.len() <= 32
                 && h.name
