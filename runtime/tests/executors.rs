@@ -288,3 +288,72 @@ fn inputs_are_new_exactly_when_their_producer_published_since_the_previous_relea
     let from_k: Vec<(u64, u64)> = every2[1..].iter().map(|&t| (t, t - 2)).collect();
     assert_eq!(m.fresh[1], from_k);
 }
+
+/// Logs, at every step, its input's value and whether it was new.
+struct ReadLog {
+    reads: Vec<(f64, bool)>,
+}
+
+impl Task for ReadLog {
+    type Output = Value;
+    fn inputs(&self) -> Vec<PortType> {
+        vec![PortType::of::<Value>()]
+    }
+    fn step(&mut self, _: &StepContext, i: &Inputs<'_>, out: &mut Value) {
+        if let Some(v) = i.get::<Value>(0) {
+            self.reads.push((v.x, i.fresh(0)));
+        }
+        out.x = self.reads.len() as f64;
+    }
+}
+
+/// A dropped output is computed but never published: readers keep seeing the last
+/// published block, unchanged, as not new (the real-time executors never write it).
+#[test]
+fn a_dropped_output_leaves_the_readers_block_as_it_was() {
+    let s = GraphSpec {
+        tick_ns: 1000,
+        tasks: vec![
+            spec("p", 1000, vec![]),
+            spec("r", 1000, vec![Edge::on("p")]),
+        ],
+        hosts: Vec::new(),
+    };
+    // p writes its tick: every output differs from the one before.
+    let mut tasks: Vec<Box<dyn AnyTask>> = vec![
+        boxed(FreshLog {
+            inputs: 0,
+            fresh: Vec::new(),
+            steps: Vec::new(),
+        }),
+        boxed(ReadLog { reads: Vec::new() }),
+    ];
+    let ports: Vec<_> = tasks
+        .iter()
+        .map(|t| (t.input_types(), t.output_type()))
+        .collect();
+    let g = Graph::new(s, &ports).unwrap();
+    let drop = flotilla_runtime::exec::inject::Injection {
+        tasks: vec!["p".into()],
+        drop_prob: 0.5,
+        seed: 7,
+        ..Default::default()
+    };
+    let o = inprocess::run(&g, &mut tasks, 200, &[drop]);
+    let r = &tasks[1].as_any().downcast_ref::<ReadLog>().unwrap().reads;
+    assert!(
+        o.injected[0] > 20 && o.injected[0] < 180,
+        "{:?}",
+        o.injected
+    );
+    let stale: Vec<usize> = (1..r.len()).filter(|&k| !r[k].1).collect();
+    assert!(!stale.is_empty());
+    for k in stale {
+        // Not new: the same value as at the previous step (the last one published).
+        assert_eq!(r[k].0, r[k - 1].0, "step {k}: {:?}", &r[k - 1..=k]);
+    }
+    // A new value differs from the one before (p's output changes at every step).
+    for k in (1..r.len()).filter(|&k| r[k].1) {
+        assert_ne!(r[k].0, r[k - 1].0, "step {k}");
+    }
+}

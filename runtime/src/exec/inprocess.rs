@@ -254,7 +254,11 @@ fn step_faulty(
     f.queue.push_back(slot);
     if f.queue.len() > f.inj.transport_delay() {
         let out = f.queue.pop_front().expect("non-empty");
-        task.copy_any(&*out, mine);
+        // A dropped output never reaches the readers' block, as in real time (where it
+        // is never written to the topic): they keep reading the last published one.
+        if !d.dropped {
+            task.copy_any(&*out, mine);
+        }
         f.spare.push(out);
         !d.dropped
     } else {
