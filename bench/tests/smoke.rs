@@ -557,14 +557,20 @@ fn inprocess_runs_tiny_beside_its_hand_written_floor() {
         "--json",
         path.to_str().unwrap(),
     ]);
-    assert!(stdout.contains("generic / direct"), "{stdout}");
+    assert!(
+        stdout.contains("/ direct") && stdout.contains("/ +digest"),
+        "{stdout}"
+    );
     let rows = v["rows"].as_array().expect("rows");
     assert_eq!(rows.len(), 2);
     for r in rows {
-        assert!(r["direct_ms_median"].as_f64().unwrap() > 0.0, "{r}");
-        assert!(
-            r["generic_over_direct_median"].as_f64().unwrap() > 0.0,
-            "{r}"
-        );
+        for k in [
+            "direct_ms_median",
+            "direct_digest_ms_median",
+            "generic_over_direct_median",
+            "generic_over_direct_digest_median",
+        ] {
+            assert!(r[k].as_f64().unwrap() > 0.0, "{k}: {r}");
+        }
     }
 }
