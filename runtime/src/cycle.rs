@@ -196,27 +196,10 @@ impl CycleTimer {
     /// first release in the future.
     #[inline]
     pub fn wait_next(&mut self) -> Release {
-        let mut k = self.next_k;
-        let mut skipped = 0;
-        if self.spec.policy == MissPolicy::Skip {
-            let now = now_ns();
-            if now >= self.release_of(k + 1) {
-                let resume = self.first_k_after(now);
-                skipped = resume - k;
-                k = resume;
-                self.metrics.record_skipped(skipped);
-            }
-        }
-        let release_ns = self.release_of(k);
-        sleep_until_ns(release_ns);
-        let wake_ns = now_ns().max(release_ns);
-        self.next_k = k + 1;
-        Release {
-            k,
-            release_ns,
-            wake_ns,
-            skipped,
-        }
+        let mut r = self.take_next();
+        sleep_until_ns(r.release_ns);
+        r.wake_ns = now_ns().max(r.release_ns);
+        r
     }
 
     /// The next release without sleeping (an event-chained task waits for its trigger

@@ -369,6 +369,19 @@ pub fn boxed<T: Task>(t: T) -> Box<dyn AnyTask> {
 
 struct Erased<T>(T);
 
+/// The in-process publication of `o`: its header stamped (`seq`, `step`, `source`, no
+/// clock stamps) and the block fed into `d`.
+#[inline(always)]
+fn stamp_digest<O: Message>(o: &mut O, seq: u64, step: u64, source: u32, d: &mut Digest) {
+    let h = o.header_mut();
+    h.seq = seq;
+    h.step = step;
+    h.source = source;
+    h.publish_ns = 0;
+    h.sample_ns = 0;
+    o.digest(d);
+}
+
 impl<T: Task> AnyTask for Erased<T> {
     fn input_types(&self) -> Vec<PortType> {
         self.0.inputs()
@@ -407,13 +420,7 @@ impl<T: Task> AnyTask for Erased<T> {
         d: &mut Digest,
     ) {
         if let Some(o) = out.downcast_mut::<T::Output>() {
-            let h = o.header_mut();
-            h.seq = seq;
-            h.step = step;
-            h.source = source;
-            h.publish_ns = 0;
-            h.sample_ns = 0;
-            o.digest(d);
+            stamp_digest(o, seq, step, source, d);
         }
     }
     #[inline]
@@ -430,13 +437,7 @@ impl<T: Task> AnyTask for Erased<T> {
             .downcast_mut::<T::Output>()
             .expect("the executor passes the task's own output type");
         self.0.step(ctx, inputs, o);
-        let h = o.header_mut();
-        h.seq = seq;
-        h.step = ctx.tick;
-        h.source = source;
-        h.publish_ns = 0;
-        h.sample_ns = 0;
-        o.digest(d);
+        stamp_digest(o, seq, ctx.tick, source, d);
     }
     #[inline]
     fn copy_any(&self, from: &dyn Any, to: &mut dyn Any) {

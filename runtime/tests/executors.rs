@@ -144,31 +144,6 @@ fn a_digest_covers_payload_and_header_but_not_the_clock_stamps() {
     assert_ne!(d(&v), a);
 }
 
-/// Counts what it is stepped on: per input, the samples it saw fresh and their ticks.
-struct Tally {
-    inputs: usize,
-    seen: Vec<Vec<u64>>,
-    steps: Vec<u64>,
-}
-
-impl Task for Tally {
-    type Output = Value;
-    fn inputs(&self) -> Vec<PortType> {
-        vec![PortType::of::<Value>(); self.inputs]
-    }
-    fn step(&mut self, ctx: &StepContext, i: &Inputs<'_>, out: &mut Value) {
-        self.steps.push(ctx.tick);
-        for j in 0..self.inputs {
-            if i.fresh(j) {
-                let h = i.header::<Value>(j).expect("a fresh input has a sample");
-                assert_eq!(h.step, ctx.tick, "a drain step sees its tick's samples");
-                self.seen[j].push(h.step);
-            }
-        }
-        out.x = self.steps.len() as f64;
-    }
-}
-
 #[test]
 fn a_drain_task_is_stepped_once_per_tick_with_a_sample_and_sees_every_sample() {
     let mut s = graph();
@@ -185,9 +160,9 @@ fn a_drain_task_is_stepped_once_per_tick_with_a_sample_and_sees_every_sample() {
             })
         })
         .collect();
-    tasks.push(boxed(Tally {
+    tasks.push(boxed(FreshLog {
         inputs: 2,
-        seen: vec![Vec::new(); 2],
+        fresh: vec![Vec::new(); 2],
         steps: Vec::new(),
     }));
     let ports: Vec<_> = tasks
@@ -196,12 +171,13 @@ fn a_drain_task_is_stepped_once_per_tick_with_a_sample_and_sees_every_sample() {
         .collect();
     let g = Graph::new(s, &ports).unwrap();
     let o = inprocess::run(&g, &mut tasks, 16, &[]);
-    let t = tasks[3].as_any().downcast_ref::<Tally>().unwrap();
+    let t = tasks[3].as_any().downcast_ref::<FreshLog>().unwrap();
     // Not at its own period (5 ticks): at every tick a (every tick) published, from tick
     // 0 (c publishes from tick 0: its input b does, a's delay edge is empty at 0).
     assert_eq!(t.steps, (0..16).collect::<Vec<_>>());
-    assert_eq!(t.seen[0], (0..16).collect::<Vec<_>>());
-    assert_eq!(t.seen[1], vec![0, 4, 8, 12]);
+    // Each new sample is its tick's: (release tick, sample tick).
+    assert_eq!(t.fresh[0], (0..16).map(|k| (k, k)).collect::<Vec<_>>());
+    assert_eq!(t.fresh[1], vec![(0, 0), (4, 4), (8, 8), (12, 12)]);
     assert_eq!(o.steps[3], 16);
 }
 

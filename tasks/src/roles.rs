@@ -104,13 +104,15 @@ pub mod source {
     pub const OBSERVER_BASE: u32 = 2000;
 }
 
+/// A block's `[f64; 3]` as a vector.
 #[inline]
-fn v3(a: &[f64; 3]) -> V3 {
+pub(crate) fn v3(a: &[f64; 3]) -> V3 {
     V3::new(a[0], a[1], a[2])
 }
 
+/// A vector as a block's `[f64; 3]`.
 #[inline]
-fn arr(v: &V3) -> [f64; 3] {
+pub(crate) fn arr(v: &V3) -> [f64; 3] {
     [v.x, v.y, v.z]
 }
 

@@ -28,7 +28,7 @@ use flotilla_runtime::task::{Clock, Inputs, StepContext, Task};
 
 use crate::hgo::Hgo;
 use crate::reference::{Leader, PoseRef};
-use crate::roles::{ControllerTask, ObserverTask, Setup};
+use crate::roles::{arr, v3, ControllerTask, ObserverTask, Setup};
 use crate::V3;
 
 /// Task identifier of the leader in block headers.
@@ -39,16 +39,6 @@ pub const PORT_BASE: u32 = 3000;
 pub const VESSEL_SENSOR_BASE: u32 = 4000;
 /// A vessel's uplink is `UPLINK_BASE + i`.
 pub const UPLINK_BASE: u32 = 5000;
-
-#[inline]
-fn v3(a: &[f64; 3]) -> V3 {
-    V3::new(a[0], a[1], a[2])
-}
-
-#[inline]
-fn arr(v: &V3) -> [f64; 3] {
-    [v.x, v.y, v.z]
-}
 
 /// How a follower fills in the leader's state between two broadcasts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]

@@ -148,25 +148,12 @@ impl Graph {
 
 #[cfg(test)]
 mod tests {
-    use super::super::{Edge, Graph, GraphSpec, TaskSpec, LOCAL_HOST};
-    use crate::cycle::MissPolicy;
+    use super::super::{Edge, Graph, GraphSpec, TaskSpec};
 
     fn task(name: &str, inputs: &[Edge], trigger: Option<&str>) -> TaskSpec {
         TaskSpec {
-            name: name.into(),
-            kind: name.into(),
-            index: 0,
-            period_ns: 1000,
-            phase_ns: 0,
-            deadline_ns: 0,
-            policy: MissPolicy::Continue,
-            cpu: None,
-            priority: None,
-            inputs: inputs.to_vec(),
-            output: name.into(),
-            drain: false,
-            host: LOCAL_HOST.into(),
             trigger: trigger.map(str::to_owned),
+            ..super::super::tests::task(name, 1000, inputs)
         }
     }
 

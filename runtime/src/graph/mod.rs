@@ -166,7 +166,8 @@ mod tests {
     use super::*;
     use crate::cycle::MissPolicy;
 
-    fn task(name: &str, period: u64, inputs: &[Edge]) -> TaskSpec {
+    /// A plain task of `period` ns reading `inputs` (also the graph checks' tests').
+    pub(super) fn task(name: &str, period: u64, inputs: &[Edge]) -> TaskSpec {
         TaskSpec {
             name: name.into(),
             kind: name.split('.').next().unwrap().into(),
