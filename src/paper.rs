@@ -232,6 +232,7 @@ impl App for Paper {
         o.mlockall = g.mlockall;
         o.timer_slack_ns = Some(g.timer_slack_ns);
         o.timing_log_s = g.timing_log_s;
+        o.cpu_sample_every = g.cpu_sample_every;
         o.lockstep_cpu = g.lockstep_cpu;
         o.outage_cycles = g.outage_after_cycles;
         o.lockstep_priority = g.lockstep_priority;

@@ -214,6 +214,25 @@ pub struct TaskRun {
     /// `/proc/self/schedstat`); `null` where the kernel does not give it.
     #[serde(default)]
     pub cpu_ns: Option<u64>,
+    /// Real time: the loop thread's CPU time from ready to the end of its loop (ns).
+    #[serde(default)]
+    pub loop_cpu_ns: Option<u64>,
+    /// Real time, sampled cycles: the thread's CPU time per cycle, the kernel's sleep and
+    /// wake-up paths included (ns); `None` when not sampled.
+    #[serde(default)]
+    pub cpu_cycle_ns: Option<Pct>,
+    /// Sampled cycles that ran in one piece: CPU time minus the step's (ns).
+    #[serde(default)]
+    pub cpu_overhead_ns: Option<Pct>,
+    /// Sampled cycles: time runnable but waiting for a cpu (ns).
+    #[serde(default)]
+    pub run_delay_ns: Option<Pct>,
+    /// Cycles sampled for the three above.
+    #[serde(default)]
+    pub cpu_samples: u64,
+    /// Of them, cycles taken off the cpu at least once between wake-up and end.
+    #[serde(default)]
+    pub cpu_preempted: u64,
     /// Real time: when it was ready (s from T0).
     pub ready_s: Option<f64>,
     /// Restarts by the launcher.
@@ -551,6 +570,12 @@ mod tests {
                     overhead_ns: Some(pct),
                     lost_inputs: 0,
                     cpu_ns: Some(1),
+                    loop_cpu_ns: Some(1),
+                    cpu_cycle_ns: Some(pct),
+                    cpu_overhead_ns: Some(pct),
+                    run_delay_ns: Some(pct),
+                    cpu_samples: 1,
+                    cpu_preempted: 0,
                     ready_s: Some(-0.1),
                     restarts: 0,
                     resumed: false,

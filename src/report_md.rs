@@ -115,17 +115,18 @@ pub fn write_report_md(dir: &Path) -> Result<PathBuf> {
         for w in &m.warnings {
             let _ = writeln!(out, "- warning: {w}");
         }
-        out.push_str("\n## Timing per task (us)\n\n| task | pid | cpu | policy | cycles | misses | skipped | stale | lost | restarts | jitter p50 | p99 | p99.9 | max | exec p99 | response p99 | overhead p99 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+        out.push_str("\n## Timing per task (us)\n\n| task | pid | cpu | policy | cycles | misses | skipped | stale | lost | restarts | jitter p50 | p99 | p99.9 | max | exec p99 | response p99 | overhead p99 | CPU per cycle p50 | CPU overhead p99 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
         for t in &r.tasks {
             let x = t.run.as_ref();
             let _ = writeln!(
                 out,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 t.name, t.pid, or_null(x.and_then(|x| x.cpu)), x.map_or("-", |x| x.policy.as_str()),
                 or_null(x.map(|x| x.cycles)), or_null(x.map(|x| x.deadline_misses)), or_null(x.map(|x| x.skipped)),
                 or_null(x.map(|x| x.stale_inputs)), or_null(x.map(|x| x.lost_inputs)), or_null(x.map(|x| x.restarts)),
                 us(x.map(|x| x.jitter_ns.p50)), us(x.map(|x| x.jitter_ns.p99)), us(x.map(|x| x.jitter_ns.p999)), us(x.map(|x| x.jitter_ns.max)),
                 us(x.map(|x| x.exec_ns.p99)), us(x.map(|x| x.response_ns.p99)), us(x.and_then(|x| x.overhead_ns).map(|o| o.p99)),
+                us(x.and_then(|x| x.cpu_cycle_ns).map(|o| o.p50)), us(x.and_then(|x| x.cpu_overhead_ns).map(|o| o.p99)),
             );
         }
         let l = r.latency_ns;

@@ -73,6 +73,32 @@ fn a_short_launch_runs_2n_plus_2_processes_reports_and_leaves_nothing() {
         let cpu = x.cpu_ns.unwrap_or_else(|| panic!("{}: no cpu_ns", t.name));
         let most = r.wall_time_s * 1e9 * r.machine.cpus as f64;
         assert!(cpu > 0 && (cpu as f64) < most, "{}: cpu_ns {cpu}", t.name);
+        if t.name == "recorder" {
+            // A drain task: no cycle timer, no sampling.
+            assert_eq!(x.cpu_samples, 0);
+            continue;
+        }
+        // The loop thread's CPU is part of the process's, and one cycle in 16 (the
+        // default `graph.cpu_sample_every`) was sampled: cycles 0, 16, 32, ...
+        let lp = x
+            .loop_cpu_ns
+            .unwrap_or_else(|| panic!("{}: no loop_cpu_ns", t.name));
+        assert!(lp > 0 && lp <= cpu, "{}: loop {lp} of {cpu}", t.name);
+        assert!(
+            x.cpu_samples.abs_diff(cycles.div_ceil(16)) <= 2,
+            "{}: {} samples of {cycles} cycles",
+            t.name,
+            x.cpu_samples
+        );
+        assert!(x.cpu_preempted <= x.cpu_samples);
+        let cc = x.cpu_cycle_ns.expect("sampled CPU per cycle");
+        let rd = x.run_delay_ns.expect("sampled run delay");
+        assert!(ordered(&cc) && ordered(&rd) && cc.count == x.cpu_samples);
+        // The overhead counts only the cycles that ran in one piece.
+        let co = x.cpu_overhead_ns.expect("sampled CPU overhead");
+        assert!(ordered(&co) && co.count + x.cpu_preempted == x.cpu_samples);
+        // The loop's CPU time is at most its wall time: about `cycles` periods.
+        assert!(lp < (cycles + 50) * period, "{}: {lp}", t.name);
     }
     let latency = r.latency_ns.expect("a latency histogram");
     assert!(ordered(&latency));

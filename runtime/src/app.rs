@@ -112,6 +112,10 @@ pub struct RunOptions {
     /// Real time: a task silent for this many of its own cycles (at least two status
     /// intervals) is an outage of the report, long before the watchdog (0: off).
     pub outage_cycles: u64,
+    /// Real time: the thread's CPU counters are read around one cycle in this many
+    /// (`cpu_cycle`, `cpu_overhead`, `run_delay` of the result; 0: off). Each read is a
+    /// system call of about 2 us here, made outside the cycle's timed part.
+    pub cpu_sample_every: u64,
 }
 
 impl RunOptions {
@@ -130,6 +134,7 @@ impl RunOptions {
             slow_start: None,
             status_every: 10,
             outage_cycles: 60,
+            cpu_sample_every: 16,
         }
     }
 }
@@ -337,6 +342,27 @@ pub struct TaskResult {
     /// where the kernel does not give it (and in results written before it existed).
     #[serde(default)]
     pub cpu_ns: Option<u64>,
+    /// Real time: the loop thread's CPU time from ready to the end of its loop (ns, the
+    /// scheduler's count); `None` where not read.
+    #[serde(default)]
+    pub loop_cpu_ns: Option<u64>,
+    /// Real time, sampled cycles: the thread's CPU time per cycle, the kernel's sleep and
+    /// wake-up paths included, encoded histogram (ns; empty when not sampled).
+    #[serde(default)]
+    pub cpu_cycle: String,
+    /// Sampled cycles that ran in one piece: their CPU time minus the step's, encoded
+    /// histogram (ns).
+    #[serde(default)]
+    pub cpu_overhead: String,
+    /// Sampled cycles: time runnable but waiting for a cpu, encoded histogram (ns).
+    #[serde(default)]
+    pub run_delay: String,
+    /// Cycles sampled for the three histograms above.
+    #[serde(default)]
+    pub cpu_samples: u64,
+    /// Of them, cycles taken off the cpu at least once between wake-up and end.
+    #[serde(default)]
+    pub cpu_preempted: u64,
 }
 
 /// Path of a task's result file.
@@ -601,6 +627,7 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
                     inject: &o.inject,
                     shared_wake: o.wake == Wake::Futex,
                     status_every: o.status_every,
+                    cpu_sample_every: o.cpu_sample_every,
                     out: collected,
                 };
                 let r = task.run_process(&mut penv);
@@ -654,6 +681,12 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
         digest: collected.digest.finish(),
         extras: task.report(),
         cpu_ns: crate::procfs::self_cpu_ns(),
+        loop_cpu_ns: collected.loop_cpu_ns,
+        cpu_cycle: enc(&collected.cpu_cycle),
+        cpu_overhead: enc(&collected.cpu_overhead),
+        run_delay: enc(&collected.run_delay),
+        cpu_samples: collected.cpu_samples,
+        cpu_preempted: collected.cpu_preempted,
     };
     let path = result_path(&args.out, &spec.name);
     // Through a temporary name: a full disk leaves no result (named in the error), never

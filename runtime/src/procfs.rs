@@ -102,6 +102,89 @@ pub fn self_cpu_ns() -> Option<u64> {
     s.split_whitespace().next()?.parse().ok()
 }
 
+/// The scheduler's three counters of one thread (`/proc/thread-self/schedstat`,
+/// `Documentation/scheduler/sched-stats.rst`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct SchedCounters {
+    /// Time spent on a cpu (ns): the thread's CPU time, kernel paths included (and, in a
+    /// virtual machine, the steal time while it was on a vcpu).
+    pub exec_ns: u64,
+    /// Time spent runnable on a run queue, waiting for a cpu (ns).
+    pub run_delay_ns: u64,
+    /// Times the thread was put on a cpu.
+    pub pcount: u64,
+}
+
+impl SchedCounters {
+    /// Parses the file's one line (`exec run_delay pcount`); `None` unless three numbers.
+    pub fn parse(text: &[u8]) -> Option<SchedCounters> {
+        let mut v = [0u64; 3];
+        let mut i = 0;
+        let mut in_num = false;
+        for &b in text {
+            match b {
+                b'0'..=b'9' => {
+                    if i >= 3 {
+                        return None;
+                    }
+                    v[i] = v[i].checked_mul(10)?.checked_add(u64::from(b - b'0'))?;
+                    in_num = true;
+                }
+                b' ' | b'\n' | b'\t' => {
+                    if in_num {
+                        i += 1;
+                        in_num = false;
+                    }
+                }
+                _ => return None,
+            }
+        }
+        i += in_num as usize;
+        (i == 3).then_some(SchedCounters {
+            exec_ns: v[0],
+            run_delay_ns: v[1],
+            pcount: v[2],
+        })
+    }
+
+    /// `self - earlier`, counter by counter (0 where a counter went backwards).
+    pub fn since(&self, earlier: &SchedCounters) -> SchedCounters {
+        SchedCounters {
+            exec_ns: self.exec_ns.saturating_sub(earlier.exec_ns),
+            run_delay_ns: self.run_delay_ns.saturating_sub(earlier.run_delay_ns),
+            pcount: self.pcount.saturating_sub(earlier.pcount),
+        }
+    }
+}
+
+/// The calling thread's `/proc/thread-self/schedstat`, opened once and re-read with one
+/// `pread` into a stack buffer: no allocation, one system call (about 2 us on these
+/// virtual machines, so the real-time loop reads it only outside its timed part, on
+/// sampled cycles).
+pub struct ThreadSched {
+    file: std::fs::File,
+}
+
+impl ThreadSched {
+    /// Opens the file for the calling thread (only that thread may read it meaningfully);
+    /// `None` where the kernel has no schedstats.
+    pub fn open() -> Option<ThreadSched> {
+        let file = std::fs::File::open("/proc/thread-self/schedstat").ok()?;
+        let t = ThreadSched { file };
+        t.read()?;
+        Some(t)
+    }
+
+    /// The counters now.
+    #[inline]
+    pub fn read(&self) -> Option<SchedCounters> {
+        use std::os::unix::fs::FileExt;
+        let mut buf = [0u8; 96];
+        let n = self.file.read_at(&mut buf, 0).ok()?;
+        SchedCounters::parse(&buf[..n])
+    }
+}
+
 /// Open file descriptors of `pid` (entries of `/proc/<pid>/fd`).
 pub fn open_fds(pid: u32) -> Option<u64> {
     Some(std::fs::read_dir(format!("/proc/{pid}/fd")).ok()?.count() as u64)
@@ -169,5 +252,48 @@ mod tests {
         assert!(load1() >= 0.0);
         // A pid that cannot exist.
         assert!(stat(u32::MAX).is_none() && !alive(u32::MAX));
+    }
+
+    #[test]
+    fn schedstat_line_parses_and_rejects_what_is_not_three_numbers() {
+        let c = SchedCounters::parse(b"359850370 23175357 15\n").unwrap();
+        assert_eq!(
+            c,
+            SchedCounters {
+                exec_ns: 359850370,
+                run_delay_ns: 23175357,
+                pcount: 15
+            }
+        );
+        assert_eq!(SchedCounters::parse(b"1 2 3").unwrap().pcount, 3);
+        for bad in [
+            &b""[..],
+            b"1 2",
+            b"1 2 3 4",
+            b"1 x 3",
+            b"99999999999999999999 1 1",
+        ] {
+            assert!(SchedCounters::parse(bad).is_none(), "{bad:?}");
+        }
+        let later = SchedCounters {
+            exec_ns: 10,
+            run_delay_ns: 1,
+            pcount: 20,
+        };
+        let d = later.since(&c);
+        assert_eq!((d.exec_ns, d.run_delay_ns, d.pcount), (0, 0, 5));
+    }
+
+    #[test]
+    fn this_thread_counts_its_own_cpu_time() {
+        let t = ThreadSched::open().expect("schedstats on Linux");
+        let a = t.read().unwrap();
+        // Spin until the thread's CPU clock has moved by a millisecond.
+        let mut b = t.read().unwrap();
+        while b.exec_ns < a.exec_ns + 1_000_000 {
+            std::hint::black_box(0u64.wrapping_add(1));
+            b = t.read().unwrap();
+        }
+        assert!(b.since(&a).exec_ns >= 1_000_000 && b.pcount >= a.pcount);
     }
 }

@@ -219,6 +219,11 @@ pub struct GraphConfig {
     /// Real time: seconds of every task's timing (release, wake-up, completion, inputs
     /// used) logged from the start of the run for `flotilla replay`; 0 turns the log off.
     pub timing_log_s: f64,
+    /// Real time: every task reads its thread's CPU counters around one cycle in this many
+    /// (the report's `cpu_cycle_ns`, `cpu_overhead_ns`, `run_delay_ns`): one system call of
+    /// about 2 us before the wait and one after the cycle's end, outside its timed part; 0
+    /// turns the sampling off.
+    pub cpu_sample_every: u64,
     /// Lockstep runs give the tasks SCHED_FIFO priorities in data-flow order: the sensor
     /// this, the observers one less, the controllers two less, the plant three less, so
     /// that on one CPU a producer notifies all its consumers before any of them runs
@@ -236,6 +241,10 @@ pub struct GraphConfig {
     pub tasks: GraphTasks,
 }
 
+fn default_cpu_sample_every() -> u64 {
+    16
+}
+
 impl Default for GraphConfig {
     fn default() -> Self {
         Self {
@@ -251,6 +260,7 @@ impl Default for GraphConfig {
             restart_backoff_ms: 100,
             lockstep_cpu: Some(0),
             timing_log_s: 60.0,
+            cpu_sample_every: default_cpu_sample_every(),
             lockstep_priority: 80,
             spread_vessels: false,
             lockstep_wake: LockstepWake::Futex,

@@ -56,6 +56,13 @@ impl Config {
                 "must be a number of seconds in 0..=3600 (0 turns the log off)".into(),
             ));
         }
+        if g.cpu_sample_every > 1_000_000 {
+            return Err(bad(
+                "graph.cpu_sample_every".into(),
+                g.cpu_sample_every.to_string(),
+                "must be a number of cycles in 0..=1000000 (0 turns the CPU sampling off)".into(),
+            ));
+        }
         if g.spread_vessels && (g.tasks.observer.cpu.is_none() || g.tasks.controller.cpu.is_none())
         {
             return Err(bad(

@@ -76,6 +76,13 @@ pub(super) fn build_report(
         let overhead = LatencyRecorder::decode(&r.overhead)
             .map(|l| l.percentiles())
             .ok();
+        // A sampled histogram, or `None` when nothing was sampled (or it is undecodable).
+        let sampled = |enc: &str| {
+            LatencyRecorder::decode(enc)
+                .ok()
+                .filter(|l| !l.hist.is_empty())
+                .map(|l| Pct::from(&l.percentiles()))
+        };
         total_cycles += s.cycles;
         total_misses += s.deadline_misses;
         all_fifo &= r.rt.fifo_granted || t.rt.priority.is_none();
@@ -112,6 +119,12 @@ pub(super) fn build_report(
                 overhead_ns: overhead.as_ref().map(Pct::from),
                 lost_inputs: r.lost_inputs,
                 cpu_ns: r.cpu_ns,
+                loop_cpu_ns: r.loop_cpu_ns,
+                cpu_cycle_ns: sampled(&r.cpu_cycle),
+                cpu_overhead_ns: sampled(&r.cpu_overhead),
+                run_delay_ns: sampled(&r.run_delay),
+                cpu_samples: r.cpu_samples,
+                cpu_preempted: r.cpu_preempted,
                 ready_s: r.ready_s,
                 restarts: sv.restarts.get(name).copied().unwrap_or(0),
                 resumed: r.resumed,

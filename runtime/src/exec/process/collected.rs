@@ -64,6 +64,22 @@ pub struct Collected {
     pub lost_inputs: u64,
     /// Real time: execution time minus the task's own step.
     pub overhead: LatencyRecorder,
+    /// Real time, sampled cycles ([`super::ProcessEnv::cpu_sample_every`]): the thread's
+    /// CPU time from just before the wait to the cycle's end (the kernel's sleep and
+    /// wake-up paths, the inputs, the step, the publication).
+    pub cpu_cycle: LatencyRecorder,
+    /// Sampled cycles that ran in one piece (put on a cpu once): that CPU time minus the
+    /// step's; the runtime's own cost per cycle, kernel paths included, as CPU.
+    pub cpu_overhead: LatencyRecorder,
+    /// Sampled cycles: time runnable but waiting for a cpu (the wake-up's wait, and any
+    /// preemption before the cycle's end).
+    pub run_delay: LatencyRecorder,
+    /// Cycles sampled.
+    pub cpu_samples: u64,
+    /// Of them, cycles taken off the cpu at least once between wake-up and end.
+    pub cpu_preempted: u64,
+    /// The thread's CPU time over its loop, from ready to the end (ns), if read.
+    pub loop_cpu_ns: Option<u64>,
     /// The output's sample-to-publication latency.
     pub latency: LatencyRecorder,
     /// Fresh inputs: their publication to this task's wake-up.
@@ -95,6 +111,12 @@ impl Collected {
             timeline: Timeline::new(duration_s),
             lost_inputs: 0,
             overhead: LatencyRecorder::new(),
+            cpu_cycle: LatencyRecorder::new(),
+            cpu_overhead: LatencyRecorder::new(),
+            run_delay: LatencyRecorder::new(),
+            cpu_samples: 0,
+            cpu_preempted: 0,
+            loop_cpu_ns: None,
             latency: LatencyRecorder::new(),
             pickup: LatencyRecorder::new(),
             faults: Vec::new(),

@@ -32,6 +32,7 @@ use crate::task::Task;
 use crate::transport::{Transport, TransportError};
 
 mod collected;
+mod cpu;
 mod drain;
 mod inputs;
 mod lockstep;
@@ -129,6 +130,8 @@ pub struct ProcessEnv<'a> {
     pub shared_wake: bool,
     /// Publish the status block every this many cycles.
     pub status_every: u64,
+    /// Real time: read the thread's CPU counters around one cycle in this many (0: off).
+    pub cpu_sample_every: u64,
     /// What the loop collected.
     pub out: Collected,
 }

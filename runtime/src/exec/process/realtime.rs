@@ -14,6 +14,7 @@ use crate::rt;
 use crate::task::{Clock, StepContext, Task};
 use crate::transport::Publisher;
 
+use super::cpu::CpuSampler;
 use super::inputs::{first_sample_ns, Ports};
 use super::output::{stamp_and_publish, Out, Status};
 use super::{ProcessEnv, ProcessError};
@@ -97,11 +98,13 @@ pub(super) fn realtime<T: Task>(
     let mut rec = vec![NONE; timing_log::width(n_in)];
     let mut state = Box::<StateBlob>::default();
     let stop = env.stop;
+    let mut cpu = CpuSampler::start(env.cpu_sample_every);
     let r = (|| -> Result<(), ProcessError> {
         loop {
             if stop.load(Ordering::Relaxed) {
                 break;
             }
+            cpu.before_wait();
             let mut pre_fresh = false;
             let rel: Release = match &chained {
                 None => timer.wait_next(),
@@ -246,6 +249,7 @@ pub(super) fn realtime<T: Task>(
             env.out.log.push(&rec);
             // One clock read for the log's end and the cycle's completion.
             let c = timer.complete_at(&rel, rec[col::DONE]);
+            cpu.after_cycle(step_ns, &mut env.out);
             env.out.overhead.record(c.exec_ns.saturating_sub(step_ns));
             let t = rel.release_ns.saturating_sub(env.epoch_ns) as f64 * 1e-9;
             env.out
@@ -258,6 +262,7 @@ pub(super) fn realtime<T: Task>(
         }
         Ok(())
     })();
+    cpu.finish(&mut env.out);
     env.out.metrics = timer.take_metrics();
     r
 }
