@@ -21,6 +21,7 @@ use serde_json::{json, Value};
 
 use crate::conditions::Machine;
 use crate::cyclictest;
+use crate::floor::{self, Floor};
 use crate::graphrun::{self, hdr_to_us_buckets, pct_us_json, us1, Activity, LaunchSpec, Watcher};
 use crate::stats::{bucket_ratio, show_bucket, show_ratio, BucketValue, UsBuckets};
 
@@ -50,6 +51,10 @@ pub struct GraphArgs {
     /// ratio (with / without) of the tasks' jitter p99 and its spread (bench/src/live.rs).
     #[arg(long, value_name = "N")]
     pub live_pairs: Option<u64>,
+    /// Do not run the process floor (one absolute `clock_nanosleep` process per task, at
+    /// its cpu and priority, after each round's cyclictest).
+    #[arg(long)]
+    pub no_floor: bool,
 }
 
 struct OursRun {
@@ -211,6 +216,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
     let watcher = Watcher::start();
     let mut ours: Vec<OursRun> = Vec::new();
     let mut cts: Vec<CtRun> = Vec::new();
+    let mut floors: Vec<Floor> = Vec::new();
     for round in 1..=a.rounds {
         let out = work.path.join(format!("run-{round}"));
         let t0 = Instant::now();
@@ -249,6 +255,15 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
         } else {
             let _ = std::fs::remove_dir_all(&out);
         }
+        // The floor mirrors the tasks that ran the real-time loop: their cpu and priority.
+        let placement: Vec<(Option<usize>, Option<i32>)> = run
+            .report
+            .tasks
+            .iter()
+            .filter_map(|t| t.run.as_ref())
+            .filter(|x| x.loop_cpu_ns.is_some())
+            .map(|x| (x.cpu, x.priority))
+            .collect();
         ours.push(OursRun {
             round,
             run,
@@ -310,6 +325,25 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
                 stderr: o.stderr.trim().to_owned(),
                 activity,
             });
+        }
+        if !a.no_floor && !placement.is_empty() {
+            match floor::run(
+                &placement,
+                period_us * 1000,
+                Duration::from_secs(a.duration),
+                cfg.graph.cpu_sample_every.max(1),
+            ) {
+                Ok(f) => {
+                    println!(
+                        "# floor {round}     {} processes, absolute clock_nanosleep at {period_us} us, each at its task's cpu and priority: {} us CPU per wake-up{}",
+                        f.processes,
+                        f.cpu_us_per_cycle().map_or("-".into(), |v| format!("{v:.2}")),
+                        if f.rt_granted { "" } else { " (SCHED_FIFO or affinity NOT granted)" }
+                    );
+                    floors.push(f);
+                }
+                Err(e) => println!("# floor {round}     NOT RUN: {e:#}"),
+            }
         }
         let _ = std::io::stdout().flush();
     }
@@ -619,6 +653,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
         if cts.is_empty() { "-".to_owned() } else { format!("{ct_cpu:.2} s") },
         ct_per.map_or("-".into(), |v| format!("{v:.1}"))
     );
+    let cpu = cpu_figures(&ours, &floors, ct_per)?;
     let met = |r: Option<f64>| match r {
         Some(x) if x <= 1.2 => "met",
         Some(_) => "NOT met",
@@ -666,6 +701,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
         "cyclictest_runs": ct_json,
         "graph": {"pooled_jitter": fig_json(&fo), "deadline_misses": m_all, "cycles": c_all, "miss_rate": miss_rate, "cpu_s": graph_cpu, "cpu_us_per_cycle": graph_per},
         "cyclictest_cpu": {"cpu_s": ct_cpu, "cpu_us_per_wakeup": ct_per},
+        "loop_cpu": cpu,
         "cyclictest": fc.as_ref().map(fig_json),
         "ratio_graph_over_cyclictest": {"p50": r50, "p99": r99},
         "tasks": tasks_json,
@@ -688,4 +724,151 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
     result["work_dir"] = json!(work.path);
     result["kept"] = json!(a.keep);
     Ok(result)
+}
+
+/// A task's sampled figures over the rounds: p50 the rounds' mean, p99 the worst round's.
+fn sampled(
+    rows: &[&flotilla::report::TaskRun],
+    f: fn(&flotilla::report::TaskRun) -> Option<flotilla::report::Pct>,
+) -> Option<(f64, f64)> {
+    let v: Vec<flotilla::report::Pct> = rows.iter().filter_map(|r| f(r)).collect();
+    (!v.is_empty()).then(|| {
+        (
+            v.iter().map(|p| p.p50 as f64).sum::<f64>() / v.len() as f64 / 1e3,
+            v.iter().map(|p| p.p99).max().unwrap_or(0) as f64 / 1e3,
+        )
+    })
+}
+
+/// CPU inside the loops (each task thread's scheduler count, start-up excluded) against the
+/// process floor and cyclictest, and the sampled cycles per task; printed, and returned as
+/// the JSON of the result's `loop_cpu`.
+fn cpu_figures(ours: &[OursRun], floors: &[Floor], ct_per: Option<f64>) -> Result<Value> {
+    let rows: Vec<&flotilla::report::TaskReport> = ours
+        .iter()
+        .flat_map(|o| o.run.report.tasks.iter())
+        .collect();
+    let (mut loop_cpu, mut loop_cycles) = (0u64, 0u64);
+    for x in rows.iter().filter_map(|t| t.run.as_ref()) {
+        if let Some(c) = x.loop_cpu_ns {
+            loop_cpu += c;
+            loop_cycles += x.cycles;
+        }
+    }
+    let graph = (loop_cycles > 0).then(|| loop_cpu as f64 / 1e3 / loop_cycles as f64);
+    let (fc, fn_) = floors
+        .iter()
+        .fold((0u64, 0u64), |(c, n), f| (c + f.loop_cpu_ns, n + f.cycles));
+    let floor = (fn_ > 0).then(|| fc as f64 / 1e3 / fn_ as f64);
+    let mut fh = LatencyRecorder::new();
+    for f in floors {
+        fh.merge(&f.cpu_cycle)?;
+    }
+    let fp = some(fh.percentiles());
+    let ratio = |a: Option<f64>, b: Option<f64>| match (a, b) {
+        (Some(a), Some(b)) if b > 0.0 => Some(a / b),
+        _ => None,
+    };
+    let r_floor = ratio(graph, floor);
+    let r_ct = ratio(graph, ct_per);
+    let show = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2}"));
+    let verdict = |r: Option<f64>| match r {
+        Some(x) if x <= 1.5 => "met",
+        Some(_) => "NOT met",
+        None => "not decidable",
+    };
+    println!();
+    println!(
+        "{:<13} {:>10} {:>9} {:>9} {:>9} {:>9} {:>10}",
+        "task", "cpu/cycle", "cyc p50", "cyc p99", "ovh p50", "ovh p99", "preempted"
+    );
+    let names: Vec<String> = ours[0].run.tasks.iter().map(|t| t.name.clone()).collect();
+    let mut tasks = Vec::new();
+    let mut worst: Option<(String, f64)> = None;
+    for name in &names {
+        let runs: Vec<&flotilla::report::TaskRun> = rows
+            .iter()
+            .filter(|t| t.name == *name)
+            .filter_map(|t| t.run.as_ref())
+            .filter(|x| x.loop_cpu_ns.is_some())
+            .collect();
+        if runs.is_empty() {
+            continue;
+        }
+        let lc: u64 = runs.iter().filter_map(|x| x.loop_cpu_ns).sum();
+        let cy: u64 = runs.iter().map(|x| x.cycles).sum();
+        let per = (cy > 0).then(|| lc as f64 / 1e3 / cy as f64);
+        let cc = sampled(&runs, |x| x.cpu_cycle_ns);
+        let co = sampled(&runs, |x| x.cpu_overhead_ns);
+        let samples: u64 = runs.iter().map(|x| x.cpu_samples).sum();
+        let pre: u64 = runs.iter().map(|x| x.cpu_preempted).sum();
+        if let Some((_, p99)) = co {
+            if worst.as_ref().is_none_or(|w| p99 > w.1) {
+                worst = Some((name.clone(), p99));
+            }
+        }
+        println!(
+            "{:<13} {:>10} {:>9} {:>9} {:>9} {:>9} {:>10}",
+            name,
+            show(per),
+            show(cc.map(|c| c.0)),
+            show(cc.map(|c| c.1)),
+            show(co.map(|c| c.0)),
+            show(co.map(|c| c.1)),
+            format!("{pre}/{samples}")
+        );
+        tasks.push(json!({
+            "name": name, "cpu_us_per_cycle": per,
+            "cpu_cycle_us": cc.map(|c| json!({"p50": c.0, "p99": c.1})),
+            "cpu_overhead_us": co.map(|c| json!({"p50": c.0, "p99": c.1})),
+            "samples": samples, "preempted": pre,
+        }));
+    }
+    println!(
+        "(us of CPU from each thread's /proc/thread-self/schedstat: cpu/cycle = the loop's CPU over its cycles, start-up excluded; cyc = a sampled cycle (one in 16) from before its wait to its end, the kernel's sleep and wake-up included; ovh = cyc minus the step, cycles that ran in one piece; p50 the rounds' mean, p99 the worst round's)"
+    );
+    println!(
+        "process floor (one clock_nanosleep process per task, same cpu and priority, same reads): {} us CPU per wake-up; sampled cycle p50 {} p99 {} us",
+        show(floor),
+        show(fp.map(|p| p.p50 as f64 / 1e3)),
+        show(fp.map(|p| p.p99 as f64 / 1e3))
+    );
+    println!(
+        "goal: CPU per task cycle at most 1.5x the floor: graph {} us / process floor {} = {} ({}); / cyclictest's per wake-up {} = {} ({})",
+        show(graph),
+        show(floor),
+        show(r_floor),
+        verdict(r_floor),
+        show(ct_per),
+        show(r_ct),
+        verdict(r_ct)
+    );
+    let above = match (&worst, fp) {
+        (Some(w), Some(p)) => Some(w.1 - p.p99 as f64 / 1e3),
+        _ => None,
+    };
+    println!(
+        "goal: runtime overhead p99 < 5 us of CPU in every task: worst {} = {} us ({}); {} us above the floor's sampled p99 (its sleep, wake-up and counter read)",
+        worst.as_ref().map_or("-", |w| w.0.as_str()),
+        show(worst.as_ref().map(|w| w.1)),
+        match &worst {
+            Some(w) if w.1 < 5.0 => "met",
+            Some(_) => "NOT met",
+            None => "not decidable",
+        },
+        show(above)
+    );
+    Ok(json!({
+        "graph_us_per_cycle": graph,
+        "floor_us_per_wakeup": floor,
+        "floor_processes": floors.first().map(|f| f.processes),
+        "floor_rt_granted": floors.iter().all(|f| f.rt_granted),
+        "floor_cycle_us": fp.map(|p| json!({"p50": p.p50 as f64 / 1e3, "p99": p.p99 as f64 / 1e3})),
+        "ratio_graph_over_floor": r_floor,
+        "ratio_graph_over_cyclictest": r_ct,
+        "worst_cpu_overhead_task": worst.as_ref().map(|w| w.0.clone()),
+        "worst_cpu_overhead_p99_us": worst.as_ref().map(|w| w.1),
+        "worst_cpu_overhead_above_floor_p99_us": above,
+        "tasks": tasks,
+    }))
 }

@@ -5,6 +5,7 @@ mod chain;
 mod conditions;
 mod cyclictest;
 mod direct;
+mod floor;
 mod freeze;
 mod graph;
 mod graphrun;
@@ -80,6 +81,9 @@ enum Cmd {
     /// One side of `zenoh` (started by it in a namespace; not for direct use).
     #[command(hide = true)]
     ZenohPeer(zenoh::ZenohPeerArgs),
+    /// One process of the graph benchmark's floor (started by it; not for direct use).
+    #[command(hide = true)]
+    Sleeper(floor::SleeperArgs),
     /// The pong side of `transport` (started by it; not for direct use).
     #[command(hide = true)]
     TransportPeer(transport::PeerArgs),
@@ -89,6 +93,7 @@ fn main() -> Result<()> {
     let cli = Cli::parse();
     let out = match cli.cmd {
         Cmd::TransportPeer(a) => return transport::peer(a),
+        Cmd::Sleeper(a) => return floor::sleeper(a),
         Cmd::ZenohPeer(a) => return zenoh::peer(a),
         Cmd::Zenoh(a) => zenoh::run(&a)?,
         Cmd::WakeRingPeer(a) => return ring::peer(a),

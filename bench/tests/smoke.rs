@@ -262,6 +262,10 @@ fn graph_runs_tiny_and_cleans_up() {
         "goal: graph jitter within 1.2x cyclictest",
         "not decidable",
         "goal: runtime overhead p99 < 5 us",
+        "goal: CPU per task cycle at most 1.5x the floor",
+        "goal: runtime overhead p99 < 5 us of CPU",
+        "# floor 2",
+        "cpu/cycle",
         "NOT RUN",
         "clocksource",
         "SCHED_FIFO",
@@ -307,6 +311,25 @@ fn graph_runs_tiny_and_cleans_up() {
     }
     assert!(v["goals"]["jitter_p50_within_1_2x"].is_null());
     assert!(v["goals"]["overhead_p99_below_5us"].is_boolean());
+    // The CPU inside the loops against the process floor, run beside it: both measured,
+    // one floor process per real-time task, and a sampled cycle per task.
+    let c = &v["loop_cpu"];
+    assert!(
+        c["graph_us_per_cycle"].as_f64().is_some_and(|x| x > 0.0),
+        "{c}"
+    );
+    assert!(
+        c["floor_us_per_wakeup"].as_f64().is_some_and(|x| x > 0.0),
+        "{c}"
+    );
+    assert!(c["ratio_graph_over_floor"].is_number(), "{c}");
+    assert_eq!(c["floor_processes"], 12);
+    let ct = c["tasks"].as_array().expect("loop_cpu.tasks");
+    assert_eq!(ct.len(), 12);
+    for t in ct {
+        assert!(t["samples"].as_u64().is_some_and(|s| s > 50), "{t}");
+        assert!(t["cpu_cycle_us"]["p99"].is_number(), "{t}");
+    }
     assert_work_dir_removed(&v);
 }
 
