@@ -203,6 +203,13 @@ pub struct StateBlob {
     pub bytes: [u8; STATE_BYTES],
 }
 
+// SAFETY: `#[repr(C)]`, made of integers and a byte array (the header's too), without
+// padding: every bit pattern is a valid blob. The real-time loop writes a task's state
+// straight into a loaned sample ([`crate::transport::Publisher::publish_in_place`]).
+unsafe impl PlainData for StateBlob {}
+const _: () =
+    assert!(core::mem::size_of::<StateBlob>() == core::mem::size_of::<Header>() + 16 + STATE_BYTES);
+
 // `put_with` views `bytes` as a plain-data value of alignment up to 8.
 const _: () = assert!(core::mem::offset_of!(StateBlob, bytes) % 8 == 0);
 const _: () = assert!(core::mem::align_of::<StateBlob>() >= 8);

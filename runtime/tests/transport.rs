@@ -377,3 +377,40 @@ fn a_topic_takes_one_publisher_and_a_dead_ones_slot_is_free_again() {
             .expect("the dead publisher's slot is free");
     }
 }
+
+#[test]
+fn a_state_blob_is_written_in_place_and_a_declined_fill_sends_nothing() {
+    use flotilla_runtime::block::StateBlob;
+    let guard = RunGuard::new("inplace");
+    let run = &guard.0;
+    let tp = Transport::open(run, "producer").unwrap();
+    let tc = Transport::open(run, "consumer").unwrap();
+    let mut publ = tp.publisher::<StateBlob>("state/x").unwrap();
+    let mut sub = tc.subscriber::<StateBlob>("state/x").unwrap();
+    // A sample never written is zero: an empty blob. Declined, it is not sent.
+    let sent = publ
+        .publish_in_place(|s| {
+            assert!(s.is_empty() && s.header.seq == 0);
+            false
+        })
+        .unwrap();
+    assert!(!sent);
+    assert_eq!(publ.published(), 0);
+    assert!(sub.latest().unwrap().is_none());
+    for k in 1..=6u64 {
+        let sent = publ
+            .publish_in_place(|s| {
+                s.header.seq = k;
+                s.type_hash = 7;
+                s.len = k as u32;
+                s.bytes[..k as usize].fill(k as u8);
+                true
+            })
+            .unwrap();
+        assert!(sent);
+        let got = sub.latest().unwrap().expect("sent");
+        assert_eq!((got.header.seq, got.type_hash, got.len), (k, 7, k as u32));
+        assert!(got.bytes[..k as usize].iter().all(|&b| b == k as u8));
+    }
+    assert_eq!(publ.published(), 6);
+}

@@ -166,6 +166,33 @@ impl<T: Block> Publisher<T> {
         self.after_send()
     }
 
+    /// Loans a sample and lets `fill` write the block in place over what the sample's
+    /// memory holds: zero (shared memory is zeroed when created) or an earlier block of
+    /// this publisher (each publisher has its own data segment), a valid `T` either way
+    /// since `T` is plain data. The zero-copy path for a large block written field by
+    /// field, such as a task's saved state. Sends the sample and notifies the attached
+    /// wakes only if `fill` returns true; otherwise the loan goes back unsent. `Ok(sent)`.
+    pub fn publish_in_place(
+        &mut self,
+        fill: impl FnOnce(&mut T) -> bool,
+    ) -> Result<bool, TransportError>
+    where
+        T: crate::block::PlainData,
+    {
+        let mut sample = self.port.loan_uninit()?;
+        // SAFETY: the payload's bytes are initialised (see above), and every bit pattern
+        // of a plain-data `T` is a valid `T`.
+        let slot = unsafe { sample.payload_mut().assume_init_mut() };
+        if !fill(slot) {
+            return Ok(false);
+        }
+        // SAFETY: as above: the payload holds a valid `T`.
+        let sample = unsafe { sample.assume_init() };
+        sample.send()?;
+        self.after_send()?;
+        Ok(true)
+    }
+
     /// Connects to subscribers that appeared since the last send (and hands them the
     /// history sample). Sending does this too.
     pub fn update_connections(&self) -> Result<(), TransportError> {

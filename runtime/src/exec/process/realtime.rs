@@ -96,7 +96,6 @@ pub(super) fn realtime<T: Task>(
     let n_in = ports.subs.len();
     let mut last_seq = vec![u64::MAX; n_in];
     let mut rec = vec![NONE; timing_log::width(n_in)];
-    let mut state = Box::<StateBlob>::default();
     let stop = env.stop;
     let mut cpu = CpuSampler::start(env.cpu_sample_every);
     let r = (|| -> Result<(), ProcessError> {
@@ -237,12 +236,17 @@ pub(super) fn realtime<T: Task>(
                     }
                 }
                 if let Some(p) = state_port.as_mut() {
-                    if task.save(&mut state) {
-                        state.header.seq = env.out.published.saturating_sub(1);
-                        state.header.step = tick;
-                        state.header.publish_ns = now_ns();
-                        p.publish(&state)?;
-                    }
+                    // Saved straight into a loaned sample: no 16-KB copy per cycle.
+                    let seq = env.out.published.saturating_sub(1);
+                    p.publish_in_place(|s| {
+                        if !task.save(s) {
+                            return false;
+                        }
+                        s.header.seq = seq;
+                        s.header.step = tick;
+                        s.header.publish_ns = now_ns();
+                        true
+                    })?;
                 }
             }
             rec[col::DONE] = now_ns();
