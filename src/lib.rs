@@ -12,6 +12,7 @@ pub mod launch;
 pub mod paper;
 pub mod plots;
 pub mod record;
+pub mod record_csv;
 pub mod record_events;
 pub mod record_mcap;
 pub mod replay;

@@ -1,11 +1,9 @@
 //! Recording a run: `trajectory.csv` rows at full round-trip precision and the online
 //! control metrics, fed the same blocks by every executor.
 
-use std::fs::File;
-use std::io::{BufWriter, Write};
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use flotilla_ipc_types::{CommandBlock, DisturbanceBlock, PlantBlock, SensorBlock};
 use flotilla_tasks::controller::BoundsAt;
 use flotilla_tasks::metrics::{aggregate, Accumulator, ControlMetrics, Sample};
@@ -18,14 +16,7 @@ use crate::config::Config;
 /// Column names of trajectory.csv, in order.
 pub const CSV_HEADER: &str = "t,vessel,x,y,psi,u,v,r,x_d,y_d,psi_d,z_x,z_y,z_psi,lo_x,hi_x,lo_y,hi_y,lo_psi,hi_psi,tau_u,tau_v,tau_r,taud_u,taud_v,taud_r,taud_hat_u,taud_hat_v,taud_hat_r,u_hat,v_hat,r_hat,theta_u,theta_v,theta_r";
 
-/// One trajectory.csv row.
-#[derive(Debug, Clone, Copy)]
-struct Row {
-    t: f64,
-    vessel: u32,
-    /// eta, nu, eta_d, z, (lo, hi) interleaved, tau, tau_d, tau_d_hat, nu_hat, theta_norm.
-    v: [f64; 33],
-}
+use crate::record_csv::{Columns, CsvSink, Row};
 
 /// Recorded steps between two flushes of trajectory.csv to the file (1 s at the
 /// paper's 1-ms step): what a run killed at any moment loses at most.
@@ -35,7 +26,8 @@ pub const FLUSH_EVERY_STEPS: u64 = 1000;
 /// in the recorder, a drain task off the real-time path, so its I/O delays no task.
 pub struct Recorder {
     every: u64,
-    csv: Option<BufWriter<File>>,
+    /// trajectory.csv's writer thread (`crate::record_csv`).
+    csv: Option<CsvSink>,
     /// Steps recorded since the last flush.
     unflushed: u64,
     accs: Vec<Accumulator>,
@@ -73,12 +65,19 @@ fn v3(a: &[f64; 3]) -> V3 {
 impl Recorder {
     /// A streaming recorder; rows go to `dir/trajectory.csv` when `dir` is given.
     pub fn new(cfg: &Config, dir: Option<&Path>, every: u64) -> Result<Self> {
-        Self::with_mcap(cfg, dir, every, &McapOut::default())
+        Self::with_mcap(cfg, dir, every, &McapOut::default(), false)
     }
 
     /// [`Recorder::new`], also writing `record.mcap` into `dir` and serving the live view
-    /// as `out` asks.
-    pub fn with_mcap(cfg: &Config, dir: Option<&Path>, every: u64, out: &McapOut) -> Result<Self> {
+    /// as `out` asks; `keep` keeps trajectory.csv's numbers in memory too, for
+    /// [`Recorder::finish`] to return (the plots of an in-process run).
+    pub fn with_mcap(
+        cfg: &Config,
+        dir: Option<&Path>,
+        every: u64,
+        out: &McapOut,
+        keep: bool,
+    ) -> Result<Self> {
         let n = cfg.vessels.len();
         let mut sinks = flotilla_runtime::mcap_sink::Sinks {
             file_every: cfg.mcap_every(),
@@ -112,11 +111,9 @@ impl Recorder {
         let csv = match dir {
             Some(d) => {
                 let path = d.join("trajectory.csv");
-                let f = File::create(&path)
-                    .with_context(|| format!("cannot create {}", path.display()))?;
-                let mut w = BufWriter::with_capacity(1 << 20, f);
-                writeln!(w, "{CSV_HEADER}")?;
-                Some(w)
+                // A chunk holds the rows between two flushes.
+                let rows = FLUSH_EVERY_STEPS as usize * n;
+                Some(CsvSink::create(&path, CSV_HEADER, rows, keep)?)
             }
             None => None,
         };
@@ -254,7 +251,7 @@ impl Recorder {
                     v: self.rows[i],
                 };
                 if let Some(w) = self.csv.as_mut() {
-                    write_row(w, &row)?;
+                    w.push(row)?;
                 }
             }
         }
@@ -278,12 +275,13 @@ impl Recorder {
         self.ev.lateness(t, late_s, &mut self.accs);
     }
 
-    /// Flushes the CSV, closes `record.mcap` and returns per-vessel and fleet metrics
-    /// and what the MCAP output wrote.
-    pub fn finish(mut self) -> Result<(Vec<ControlMetrics>, ControlMetrics, McapWritten)> {
-        if let Some(w) = self.csv.as_mut() {
-            w.flush()?;
-        }
+    /// Flushes the CSV, closes `record.mcap` and returns per-vessel and fleet metrics,
+    /// what the MCAP output wrote, and trajectory.csv's numbers when kept.
+    pub fn finish(mut self) -> Result<Finished> {
+        let columns = match self.csv.take() {
+            Some(w) => w.finish()?,
+            None => None,
+        };
         let mcap = match self.mcap.take() {
             Some(m) => {
                 let (messages, errors, error) = m.finish();
@@ -310,7 +308,7 @@ impl Recorder {
             })
             .collect();
         let fleet = aggregate(&per);
-        Ok((per, fleet, mcap))
+        Ok((per, fleet, mcap, columns))
     }
 }
 
@@ -382,13 +380,14 @@ impl Recorder {
     }
 }
 
-fn write_row(w: &mut impl Write, row: &Row) -> std::io::Result<()> {
-    write!(w, "{},{}", row.t, row.vessel)?;
-    for x in &row.v {
-        write!(w, ",{x}")?;
-    }
-    writeln!(w)
-}
+/// What [`Recorder::finish`] returns: per-vessel and fleet metrics, what the MCAP
+/// output wrote, and trajectory.csv's numbers when kept.
+pub type Finished = (
+    Vec<ControlMetrics>,
+    ControlMetrics,
+    McapWritten,
+    Option<Columns>,
+);
 
 /// max_j |z_j| / bound_j of one command block (the constraint ratio at that step).
 pub fn block_ratio(c: &CommandBlock) -> f64 {
@@ -451,6 +450,10 @@ pub struct RecorderTask {
     worst: f64,
     error: Option<String>,
     result: Option<RecorderResult>,
+    /// Keep trajectory.csv's numbers in memory (in-process: the plots are drawn from them).
+    keep: bool,
+    /// trajectory.csv's numbers, once stopped (when kept).
+    columns: Option<Columns>,
 }
 
 impl RecorderTask {
@@ -477,12 +480,20 @@ impl RecorderTask {
             worst: 0.0,
             error: None,
             result: None,
+            keep: env.mode.is_none(),
+            columns: None,
         })
     }
 
     /// The result, once the task has stopped.
     pub fn result(&self) -> Option<&RecorderResult> {
         self.result.as_ref()
+    }
+
+    /// trajectory.csv's numbers, once the task has stopped, in an in-process run that
+    /// wrote the file (else `None`); taken, so a second call returns `None`.
+    pub fn take_columns(&mut self) -> Option<Columns> {
+        self.columns.take()
     }
 }
 
@@ -551,7 +562,7 @@ impl flotilla_runtime::task::Task for RecorderTask {
     fn on_start(&mut self) {
         if let Some((cfg, dir, out)) = self.files.take() {
             let dir = (!dir.as_os_str().is_empty()).then_some(dir.as_path());
-            match Recorder::with_mcap(&cfg, dir, cfg.record_every, &out) {
+            match Recorder::with_mcap(&cfg, dir, cfg.record_every, &out, self.keep) {
                 Ok(r) => self.rec = Some(r),
                 // The metrics go on without the files; the report says why.
                 Err(e) => self.error = Some(format!("{e:#}")),
@@ -563,7 +574,8 @@ impl flotilla_runtime::task::Task for RecorderTask {
         if let Some(rec) = self.rec.take() {
             let dropped_rows = 0;
             match rec.finish() {
-                Ok((vessels, fleet, mcap)) => {
+                Ok((vessels, fleet, mcap, columns)) => {
+                    self.columns = columns;
                     self.result = Some(RecorderResult {
                         vessels,
                         fleet,

@@ -314,7 +314,7 @@ pub fn print_summary(cfg: &Config, r: &RunResult, title: &str) {
 pub fn sim(o: &Overrides) -> Result<flotilla_runtime::launch::Ending> {
     let cfg = o.resolve()?;
     let dir = o.out_dir("sim")?;
-    let r = inprocess::run(&cfg, Some(&dir))?;
+    let mut r = inprocess::run(&cfg, Some(&dir))?;
     print_summary(&cfg, &r, "in-process");
     write_json(
         &dir.join("summary.json"),
@@ -328,7 +328,8 @@ pub fn sim(o: &Overrides) -> Result<flotilla_runtime::launch::Ending> {
     if cfg.mcap_on(false) {
         crate::record_mcap::finalize_and_print(&dir, &cfg, "summary.json");
     }
-    let plots = crate::plots::write_plots(&dir)?;
+    // Drawn from the numbers written to trajectory.csv, not from parsing it again.
+    let plots = crate::plots::write_plots_with(&dir, r.trajectory.take())?;
     println!("wrote {} plots in {}/plots", plots.len(), dir.display());
     let md = crate::report_md::write_report_md(&dir)?;
     println!("wrote {}", md.display());

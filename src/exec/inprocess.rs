@@ -27,6 +27,9 @@ pub struct RunResult {
     pub output_digest: String,
     /// The `vessels` shape: each controller's staleness of the leader's broadcast.
     pub leader: Option<Vec<flotilla_tasks::shape::LeaderStaleness>>,
+    /// trajectory.csv's numbers as written, when the run wrote the file: what the plots
+    /// draw from without parsing it again ([`crate::plots::write_plots_with`]).
+    pub trajectory: Option<crate::record_csv::Columns>,
 }
 
 /// What the disturbance observer integrates under a timing model.
@@ -121,7 +124,12 @@ pub fn run_with(cfg: &Config, out: Option<&Path>, tm: &TimingModel) -> Result<(R
     if !tm.is_ideal() {
         cfg.study = tm.study(cfg.step);
     }
-    let run = run_inprocess::<Paper>(&cfg, &env(out, None)).map_err(anyhow::Error::from)?;
+    let mut run = run_inprocess::<Paper>(&cfg, &env(out, None)).map_err(anyhow::Error::from)?;
+    let trajectory = run
+        .tasks
+        .last_mut()
+        .and_then(|t| t.as_any_mut().downcast_mut::<RecorderTask>())
+        .and_then(RecorderTask::take_columns);
     let rec = run
         .tasks
         .last()
@@ -149,6 +157,7 @@ pub fn run_with(cfg: &Config, out: Option<&Path>, tm: &TimingModel) -> Result<(R
             steps: run.outcome.ticks,
             output_digest: run.outcome.output_digest.clone(),
             leader: leader_staleness(&run.tasks),
+            trajectory,
         },
         late as f64 / total.max(1) as f64,
     ))

@@ -35,8 +35,8 @@ use series::{plot_control, plot_weights};
 use timing::{plot_jitter, plot_latency};
 use tracking::plot_tracking;
 
-/// Draws one plot into the given file.
-type Job<'a> = Box<dyn Fn(&Path) -> Result<()> + 'a>;
+/// Draws one plot into the given file (on any of the drawing threads).
+type Job<'a> = Box<dyn Fn(&Path) -> Result<()> + Send + Sync + 'a>;
 
 /// A plot that was not written, and why.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -61,7 +61,17 @@ pub struct PlotOutcome {
 /// warning on stderr; use [`plot_run`] to get the reasons instead. Fails only when
 /// `trajectory.csv` cannot be read or `dir/plots` cannot be created.
 pub fn write_plots(dir: &Path) -> Result<Vec<PathBuf>> {
-    let out = plot_run(dir)?;
+    write_plots_with(dir, None)
+}
+
+/// [`write_plots`], drawing from `trajectory` (the numbers the in-process recorder wrote
+/// to `trajectory.csv`, [`crate::exec::inprocess::RunResult::trajectory`]) when given
+/// instead of parsing the file again; the figures are the same.
+pub fn write_plots_with(
+    dir: &Path,
+    trajectory: Option<crate::record_csv::Columns>,
+) -> Result<Vec<PathBuf>> {
+    let out = plot_run_with(dir, trajectory)?;
     for s in &out.skipped {
         eprintln!("plot {} skipped: {}", s.plot, s.reason);
     }
@@ -70,10 +80,24 @@ pub fn write_plots(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// [`write_plots`], returning the skipped plots with their reasons instead of printing them.
 pub fn plot_run(dir: &Path) -> Result<PlotOutcome> {
+    plot_run_with(dir, None)
+}
+
+/// [`plot_run`], from `trajectory` when given ([`write_plots_with`]). The figures are
+/// drawn on as many threads as there are cpus (at most one per figure).
+pub fn plot_run_with(
+    dir: &Path,
+    trajectory: Option<crate::record_csv::Columns>,
+) -> Result<PlotOutcome> {
     let csv = dir.join("trajectory.csv");
-    let text =
-        std::fs::read_to_string(&csv).with_context(|| format!("cannot read {}", csv.display()))?;
-    let traj = Trajectory::parse(&text).with_context(|| format!("in {}", csv.display()))?;
+    let traj = match trajectory {
+        Some(c) => Trajectory::from_columns(c),
+        None => {
+            let text = std::fs::read_to_string(&csv)
+                .with_context(|| format!("cannot read {}", csv.display()))?;
+            Trajectory::parse(&text).with_context(|| format!("in {}", csv.display()))?
+        }
+    };
     let out_dir = dir.join("plots");
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create {}", out_dir.display()))?;
@@ -104,18 +128,9 @@ pub fn plot_run(dir: &Path) -> Result<PlotOutcome> {
         }
         return Ok(outcome);
     }
-    for (name, job) in jobs {
+    let results = draw_all(&jobs, &out_dir);
+    for ((name, _), r) in jobs.iter().zip(results) {
         let path = out_dir.join(name);
-        // A plotting library panic (odd data we did not foresee) skips that plot only.
-        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job(&path)))
-            .unwrap_or_else(|p| {
-                let msg = p
-                    .downcast_ref::<&str>()
-                    .map(|s| s.to_string())
-                    .or_else(|| p.downcast_ref::<String>().cloned())
-                    .unwrap_or_else(|| "unknown panic".into());
-                Err(anyhow!("plotting panicked: {msg}"))
-            });
         match r {
             Ok(()) => outcome.written.push(path),
             Err(e) => {
@@ -128,6 +143,59 @@ pub fn plot_run(dir: &Path) -> Result<PlotOutcome> {
         }
     }
     Ok(outcome)
+}
+
+/// Draws every job into `out_dir`, on up to as many threads as there are cpus, each taking
+/// the next job not yet taken; the results in the jobs' order.
+fn draw_all(jobs: &[(&str, Job)], out_dir: &Path) -> Vec<Result<()>> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::Mutex;
+    let draw = |i: usize| {
+        let (name, job) = &jobs[i];
+        let path = out_dir.join(name);
+        // A plotting library panic (odd data we did not foresee) skips that plot only.
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job(&path))).unwrap_or_else(|p| {
+            let msg = p
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| p.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(anyhow!("plotting panicked: {msg}"))
+        })
+    };
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(jobs.len());
+    if threads <= 1 {
+        return (0..jobs.len()).map(draw).collect();
+    }
+    let next = AtomicUsize::new(0);
+    let results: Vec<Mutex<Option<Result<()>>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
+    let work = || loop {
+        let i = next.fetch_add(1, Ordering::Relaxed);
+        if i >= jobs.len() {
+            break;
+        }
+        let r = draw(i);
+        if let Ok(mut slot) = results[i].lock() {
+            *slot = Some(r);
+        }
+    };
+    std::thread::scope(|s| {
+        for _ in 1..threads {
+            s.spawn(work);
+        }
+        work();
+    });
+    results
+        .into_iter()
+        .map(|m| {
+            m.into_inner()
+                .ok()
+                .flatten()
+                .unwrap_or_else(|| Err(anyhow!("the drawing thread stopped")))
+        })
+        .collect()
 }
 
 #[cfg(test)]

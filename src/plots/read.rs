@@ -70,6 +70,33 @@ impl Trajectory {
                 c.push(x);
             }
         }
+        Ok(Self::sorted(header, it, vessels))
+    }
+
+    /// trajectory.csv's numbers as the recorder wrote them ([`crate::record_csv`]): the
+    /// same as [`Trajectory::parse`] of the file gives, since each number is written as
+    /// the shortest text that reads back as the same float (rows of a non-finite time,
+    /// which the recorder never writes, are left out as the parser would).
+    pub(crate) fn from_columns(mut vessels: crate::record_csv::Columns) -> Self {
+        let header: Vec<String> = crate::record::CSV_HEADER
+            .split(',')
+            .map(str::to_string)
+            .collect();
+        for cols in vessels.values_mut() {
+            if cols[0].iter().any(|t| !t.is_finite()) {
+                let keep: Vec<bool> = cols[0].iter().map(|t| t.is_finite()).collect();
+                for c in cols.iter_mut() {
+                    let mut k = keep.iter();
+                    c.retain(|_| *k.next().unwrap_or(&false));
+                }
+            }
+        }
+        vessels.retain(|_, c| !c[0].is_empty());
+        Self::sorted(header, 0, vessels)
+    }
+
+    /// Sorts each vessel's rows by time (column `it`) and finds the time range.
+    fn sorted(header: Vec<String>, it: usize, mut vessels: BTreeMap<u32, Vec<Vec<f64>>>) -> Self {
         let mut t_range: Option<(f64, f64)> = None;
         for cols in vessels.values_mut() {
             let t = &cols[it];
@@ -88,11 +115,11 @@ impl Trajectory {
                 });
             }
         }
-        Ok(Self {
+        Self {
             header,
             vessels,
             t_range,
-        })
+        }
     }
 
     pub(crate) fn col_ix(&self, name: &str) -> Option<usize> {
