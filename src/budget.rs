@@ -7,8 +7,9 @@
 //! and the fail-safe of the configuration, so a table measured once for the paper's
 //! setup would silently be wrong for any other. The search runs after the real-time run
 //! (when the report is written, beside the in-process oracle run it already makes), so
-//! it takes no CPU from the loop; it runs tens of short in-process runs, its CPU time is
-//! in the report (`search_cpu_s`).
+//! it takes no CPU from the loop, or beside a lockstep run (whose tasks share one cpu,
+//! `graph.lockstep_cpu`); it runs tens of short in-process runs in a few independent
+//! searches side by side, its CPU time is in the report (`search_cpu_s`).
 //!
 //! The models, each the in-process executor's of `flotilla sweep`:
 //! - **stall**: every controller stops for L steps from onset t0, and the plant applies
@@ -58,7 +59,8 @@ pub struct Tolerances {
     pub drop_prob: f64,
     /// In-process runs made.
     pub runs: u64,
-    /// CPU (here: wall) time the search took (s).
+    /// CPU time the search took (s): the sum of its searches' wall times (they run side
+    /// by side, one thread each at most per cpu).
     pub search_cpu_s: f64,
 }
 
@@ -198,13 +200,26 @@ fn search(
     Ok((lo, hi))
 }
 
-/// The control's tolerances for `cfg`, searched in-process.
+/// One of the searches of [`tolerances`], independent of the others.
+#[derive(Debug, Clone, Copy)]
+enum Search {
+    /// The stall tolerance at this onset (s).
+    Stall(f64),
+    /// The constant command delay.
+    Delay,
+    /// The drop probability.
+    Drop,
+}
+
+/// What one search found: (largest held, smallest broken), in steps or percent.
+type Found = (u64, Option<u64>);
+
+/// The control's tolerances for `cfg`, searched in-process: the searches (one per stall
+/// onset, the delay and the drops) are independent and run side by side
+/// ([`crate::par::map`]); `search_cpu_s` is the sum of their times.
 pub fn tolerances(cfg: &Config) -> Result<Tolerances> {
-    let t0 = Instant::now();
     let h = cfg.step;
     let b = &cfg.budget;
-    let mut runs = 0;
-    let ideal = TimingModel::ideal();
     let mut onsets: Vec<f64> = b
         .stall_onsets_s
         .iter()
@@ -214,47 +229,32 @@ pub fn tolerances(cfg: &Config) -> Result<Tolerances> {
     if onsets.is_empty() {
         onsets.push(cfg.duration / 2.0);
     }
-    let cap = ((b.max_stall_s / h).round() as u64).max(1);
-    let start = ((0.01 / h).round() as u64).max(1);
-    let mut stall_onsets = Vec::new();
-    for &onset in &onsets {
-        let at = (onset / h).round() as u64;
-        let (lo, hi) = search(0, start, cap, |len| {
-            let mut c = shortened(cfg, onset + len as f64 * h + 2.0);
-            c.study = Study {
-                failsafe: true,
-                inject: vec![Injection {
-                    tasks: vec!["controller".into()],
-                    stall_cycles: len.min(u32::MAX as u64) as u32,
-                    stall_at: Some(at),
-                    ..Injection::default()
-                }],
-                ..Study::default()
-            };
-            holds(&c, &ideal, &mut runs)
-        })?;
-        stall_onsets.push(StallTolerance {
-            onset_s: onset,
-            tolerated_s: lo as f64 * h,
-            broke_at_s: hi.map(|x| x as f64 * h),
-        });
+    // The longest first: the late onsets' runs are the longest.
+    let mut jobs: Vec<Search> = onsets.iter().rev().map(|&t| Search::Stall(t)).collect();
+    jobs.extend([Search::Delay, Search::Drop]);
+    let found = crate::par::map(&jobs, |&j| {
+        let t0 = Instant::now();
+        let mut runs = 0;
+        let r = run_search(cfg, j, &mut runs);
+        (r, runs, t0.elapsed().as_secs_f64())
+    });
+    let (mut runs, mut cpu_s) = (0, 0.0);
+    let (mut stall_onsets, mut delay, mut drop) = (Vec::new(), 0, 0);
+    for (&j, (r, n, s)) in jobs.iter().zip(found) {
+        runs += n;
+        cpu_s += s;
+        let (lo, hi) = r?;
+        match j {
+            Search::Stall(onset) => stall_onsets.push(StallTolerance {
+                onset_s: onset,
+                tolerated_s: lo as f64 * h,
+                broke_at_s: hi.map(|x| x as f64 * h),
+            }),
+            Search::Delay => delay = lo,
+            Search::Drop => drop = lo,
+        }
     }
-    let short = shortened(cfg, 10.0);
-    let (delay, _) = search(0, 1, cap, |d| {
-        let tm = TimingModel {
-            delay_steps: d as usize,
-            ..TimingModel::ideal()
-        };
-        holds(&short, &tm, &mut runs)
-    })?;
-    // Drop probabilities in percent, up to 90 %.
-    let (drop, _) = search(0, 5, 90, |p| {
-        let tm = TimingModel {
-            drop_prob: p as f64 / 100.0,
-            ..TimingModel::ideal()
-        };
-        holds(&short, &tm, &mut runs)
-    })?;
+    stall_onsets.reverse(); // in the onsets' order
     Ok(Tolerances {
         stall_s: stall_onsets
             .iter()
@@ -264,8 +264,51 @@ pub fn tolerances(cfg: &Config) -> Result<Tolerances> {
         delay_s: delay as f64 * h,
         drop_prob: drop as f64 / 100.0,
         runs,
-        search_cpu_s: t0.elapsed().as_secs_f64(),
+        search_cpu_s: cpu_s,
     })
+}
+
+/// One search of [`tolerances`], counting its in-process runs into `runs`.
+fn run_search(cfg: &Config, job: Search, runs: &mut u64) -> Result<Found> {
+    let h = cfg.step;
+    let cap = ((cfg.budget.max_stall_s / h).round() as u64).max(1);
+    let ideal = TimingModel::ideal();
+    let short = shortened(cfg, 10.0);
+    match job {
+        Search::Stall(onset) => {
+            let at = (onset / h).round() as u64;
+            let start = ((0.01 / h).round() as u64).max(1);
+            search(0, start, cap, |len| {
+                let mut c = shortened(cfg, onset + len as f64 * h + 2.0);
+                c.study = Study {
+                    failsafe: true,
+                    inject: vec![Injection {
+                        tasks: vec!["controller".into()],
+                        stall_cycles: len.min(u32::MAX as u64) as u32,
+                        stall_at: Some(at),
+                        ..Injection::default()
+                    }],
+                    ..Study::default()
+                };
+                holds(&c, &ideal, runs)
+            })
+        }
+        Search::Delay => search(0, 1, cap, |d| {
+            let tm = TimingModel {
+                delay_steps: d as usize,
+                ..TimingModel::ideal()
+            };
+            holds(&short, &tm, runs)
+        }),
+        // Drop probabilities in percent, up to 90 %.
+        Search::Drop => search(0, 5, 90, |p| {
+            let tm = TimingModel {
+                drop_prob: p as f64 / 100.0,
+                ..TimingModel::ideal()
+            };
+            holds(&short, &tm, runs)
+        }),
+    }
 }
 
 /// What a launch measured, for [`margins`].

@@ -10,6 +10,7 @@ pub mod export;
 pub mod harness;
 pub mod launch;
 pub mod paper;
+pub mod par;
 pub mod plots;
 pub mod record;
 pub mod record_csv;

@@ -391,8 +391,11 @@ pub fn rt_requests(graph: &Graph, o: &RunOptions, mode: Mode) -> Vec<RtRequest> 
         .enumerate()
         .map(|(i, t)| {
             // A drain task is off the real-time path: its memory (rings of a few seconds)
-            // is not locked, and in lockstep it keeps SCHED_OTHER.
-            let mut r = t.rt(o.mlockall && !t.drain, o.timer_slack_ns);
+            // is not locked, and in lockstep it keeps SCHED_OTHER. Lockstep has no
+            // deadline a page fault could miss: no task locks its memory there (locking
+            // a 200-MB executable's pages costs each process at start-up).
+            let lock = o.mlockall && !t.drain && mode != Mode::Lockstep;
+            let mut r = t.rt(lock, o.timer_slack_ns);
             if mode == Mode::Lockstep && !t.drain {
                 if let Some(c) = o.lockstep_cpu {
                     r.cpu = Some(c);

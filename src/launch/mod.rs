@@ -228,8 +228,11 @@ pub fn launch_with(
     }
     let dir = o.out_dir(if soak.is_some() { "soak" } else { "launch" })?;
     let opts = launch_options(&cfg, mode, soak)?;
+    // Lockstep is timed by its data alone and runs every task on one cpu: the in-process
+    // runs its report compares against are made meanwhile, on another.
+    let oracle = (mode == Mode::Lockstep).then(|| report::Oracle::spawn(&cfg));
     let launched = flotilla_runtime::launch::run::<Paper>(&cfg, mode, &dir, &opts)?;
-    let soak_ok = match report::build_report(&cfg, &dir, &launched, soak) {
+    let soak_ok = match report::build_report(&cfg, &dir, &launched, soak, oracle) {
         Ok(ok) => ok,
         Err(e) => {
             // The report is written last in every case: a small one into the room the

@@ -20,14 +20,48 @@ use crate::report::{
 };
 use crate::sim;
 
+/// The in-process runs a launch's report holds it against: the same configuration at
+/// ideal timing, and the timing budget's search (when `budget.search`). They depend on
+/// the configuration alone, so a lockstep launch makes them on a thread beside its run
+/// (its tasks share one cpu, `graph.lockstep_cpu`); a real-time one after it.
+pub(super) struct Oracle {
+    ideal: inprocess::RunResult,
+    tolerances: Option<crate::budget::Tolerances>,
+    /// The executable's fingerprint ([`build_id`]: it reads the whole executable, some
+    /// 200 MB with debug lines).
+    build_id: Option<String>,
+}
+
+impl Oracle {
+    /// Runs them (the search only when `search` and `budget.search`).
+    pub(super) fn run(cfg: &Config, search: bool) -> Result<Self> {
+        Ok(Self {
+            build_id: build_id(),
+            ideal: inprocess::run(cfg, None)?,
+            tolerances: match search && cfg.budget.search {
+                true => Some(crate::budget::tolerances(cfg)?),
+                false => None,
+            },
+        })
+    }
+
+    /// Runs them on a thread of their own.
+    pub(super) fn spawn(cfg: &Config) -> std::thread::JoinHandle<Result<Self>> {
+        let cfg = cfg.clone();
+        std::thread::spawn(move || Self::run(&cfg, true))
+    }
+}
+
 /// The paper's `report.json` of a launch: every task's row, the control figures against
 /// the in-process run of the same configuration, the machine, the soak verdicts; printed
-/// too. Returns whether every soak check passed (true without soak).
+/// too. Returns whether every soak check passed (true without soak). `oracle` is the
+/// [`Oracle`] started beside the run, if one was (else it is run here).
 pub(super) fn build_report(
     cfg: &Config,
     dir: &Path,
     l: &Launched,
     soak: Option<&SoakOptions>,
+    oracle: Option<std::thread::JoinHandle<Result<Oracle>>>,
 ) -> Result<bool> {
     let mode = l.mode;
     let (run, sv, ending) = (&l.run, &l.supervision, &l.ending);
@@ -145,8 +179,18 @@ pub(super) fn build_report(
         .iter()
         .all(|(_, r)| r.is_some())
         .then(|| flotilla_runtime::block::combine(&digests));
-    // The same configuration at ideal timing, for comparison.
-    let ideal = inprocess::run(cfg, None)?;
+    // The same configuration at ideal timing, for comparison, and the timing budget.
+    let Oracle {
+        ideal,
+        tolerances,
+        build_id,
+    } = match oracle {
+        Some(h) => h
+            .join()
+            .map_err(|_| anyhow::anyhow!("the in-process oracle's thread panicked"))??,
+        // The search is held against the plant's figures: none, no search.
+        None => Oracle::run(cfg, plant.is_some())?,
+    };
     let rt_fleet = plant.as_ref().map(|p| p.fleet.clone());
     let until = rt_fleet
         .as_ref()
@@ -164,11 +208,11 @@ pub(super) fn build_report(
             jitter_before = jitter_before.max(j);
         }
     }
-    // The timing budget: the control's tolerances, searched in-process after the run
-    // (no CPU taken from the loop), against what this run measured.
-    let margins = match (&plant, cfg.budget.search) {
-        (Some(p), true) => {
-            let t = crate::budget::tolerances(cfg)?;
+    // The timing budget: the control's tolerances, searched in-process after a real-time
+    // run (no CPU taken from the loop) or beside a lockstep one, against what this run
+    // measured.
+    let margins = match (&plant, tolerances) {
+        (Some(p), Some(t)) => {
             // The control path's tasks: the recorder's lateness delays no command.
             let jitter = |f: fn(&crate::report::Pct) -> u64| {
                 task_rows
@@ -228,7 +272,7 @@ pub(super) fn build_report(
         period_ns: graph::period_ns(cfg),
         processes: tasks.len(),
         config_hash: cfg.hash(),
-        build_id: build_id(),
+        build_id,
         run: RunNames {
             prefix: run.prefix.clone(),
             root: run.root.display().to_string(),

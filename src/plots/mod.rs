@@ -145,13 +145,10 @@ pub fn plot_run_with(
     Ok(outcome)
 }
 
-/// Draws every job into `out_dir`, on up to as many threads as there are cpus, each taking
-/// the next job not yet taken; the results in the jobs' order.
+/// Draws every job into `out_dir` ([`crate::par::map`]: on up to as many threads as there
+/// are cpus); the results in the jobs' order.
 fn draw_all(jobs: &[(&str, Job)], out_dir: &Path) -> Vec<Result<()>> {
-    use std::sync::atomic::{AtomicUsize, Ordering};
-    use std::sync::Mutex;
-    let draw = |i: usize| {
-        let (name, job) = &jobs[i];
+    crate::par::map(jobs, |(name, job)| {
         let path = out_dir.join(name);
         // A plotting library panic (odd data we did not foresee) skips that plot only.
         std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job(&path))).unwrap_or_else(|p| {
@@ -162,40 +159,7 @@ fn draw_all(jobs: &[(&str, Job)], out_dir: &Path) -> Vec<Result<()>> {
                 .unwrap_or_else(|| "unknown panic".into());
             Err(anyhow!("plotting panicked: {msg}"))
         })
-    };
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(jobs.len());
-    if threads <= 1 {
-        return (0..jobs.len()).map(draw).collect();
-    }
-    let next = AtomicUsize::new(0);
-    let results: Vec<Mutex<Option<Result<()>>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
-    let work = || loop {
-        let i = next.fetch_add(1, Ordering::Relaxed);
-        if i >= jobs.len() {
-            break;
-        }
-        let r = draw(i);
-        if let Ok(mut slot) = results[i].lock() {
-            *slot = Some(r);
-        }
-    };
-    std::thread::scope(|s| {
-        for _ in 1..threads {
-            s.spawn(work);
-        }
-        work();
-    });
-    results
-        .into_iter()
-        .map(|m| {
-            m.into_inner()
-                .ok()
-                .flatten()
-                .unwrap_or_else(|| Err(anyhow!("the drawing thread stopped")))
-        })
-        .collect()
+    })
 }
 
 #[cfg(test)]
@@ -261,6 +225,35 @@ mod tests {
             .unwrap();
         let l = leader_circle(&dir, &traj).unwrap();
         assert_eq!(l.radius, 12.0);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_numbers_kept_in_memory_read_as_the_file_parsed() {
+        let dir = temp_dir("mem");
+        let mut cfg = Config::paper();
+        cfg.duration = 0.5;
+        cfg.record_every = 3;
+        let r = crate::exec::inprocess::run(&cfg, Some(&dir)).unwrap();
+        let mem = Trajectory::from_columns(r.trajectory.expect("an in-process run keeps them"));
+        let text = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+        let file = Trajectory::parse(&text).unwrap();
+        assert_eq!(mem.header, file.header);
+        assert_eq!(mem.t_range, file.t_range);
+        assert_eq!(
+            mem.vessels.keys().collect::<Vec<_>>(),
+            file.vessels.keys().collect::<Vec<_>>()
+        );
+        assert_eq!(mem.vessels.len(), cfg.vessels.len());
+        for (v, cols) in &mem.vessels {
+            assert_eq!(cols.len(), file.vessels[v].len());
+            for (a, b) in cols.iter().zip(&file.vessels[v]) {
+                assert_eq!(a.len(), b.len());
+                for (x, y) in a.iter().zip(b) {
+                    assert!(x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()));
+                }
+            }
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
