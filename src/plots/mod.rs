@@ -35,8 +35,8 @@ use series::{plot_control, plot_weights};
 use timing::{plot_jitter, plot_latency};
 use tracking::plot_tracking;
 
-/// Draws one plot into the given file.
-type Job<'a> = Box<dyn Fn(&Path) -> Result<()> + 'a>;
+/// Draws one plot into the given file (on any of the drawing threads).
+type Job<'a> = Box<dyn Fn(&Path) -> Result<()> + Send + Sync + 'a>;
 
 /// A plot that was not written, and why.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -61,7 +61,17 @@ pub struct PlotOutcome {
 /// warning on stderr; use [`plot_run`] to get the reasons instead. Fails only when
 /// `trajectory.csv` cannot be read or `dir/plots` cannot be created.
 pub fn write_plots(dir: &Path) -> Result<Vec<PathBuf>> {
-    let out = plot_run(dir)?;
+    write_plots_with(dir, None)
+}
+
+/// [`write_plots`], drawing from `trajectory` (the numbers the in-process recorder wrote
+/// to `trajectory.csv`, [`crate::exec::inprocess::RunResult::trajectory`]) when given
+/// instead of parsing the file again; the figures are the same.
+pub fn write_plots_with(
+    dir: &Path,
+    trajectory: Option<crate::record_csv::Columns>,
+) -> Result<Vec<PathBuf>> {
+    let out = plot_run_with(dir, trajectory)?;
     for s in &out.skipped {
         eprintln!("plot {} skipped: {}", s.plot, s.reason);
     }
@@ -70,10 +80,24 @@ pub fn write_plots(dir: &Path) -> Result<Vec<PathBuf>> {
 
 /// [`write_plots`], returning the skipped plots with their reasons instead of printing them.
 pub fn plot_run(dir: &Path) -> Result<PlotOutcome> {
+    plot_run_with(dir, None)
+}
+
+/// [`plot_run`], from `trajectory` when given ([`write_plots_with`]). The figures are
+/// drawn on as many threads as there are cpus (at most one per figure).
+pub fn plot_run_with(
+    dir: &Path,
+    trajectory: Option<crate::record_csv::Columns>,
+) -> Result<PlotOutcome> {
     let csv = dir.join("trajectory.csv");
-    let text =
-        std::fs::read_to_string(&csv).with_context(|| format!("cannot read {}", csv.display()))?;
-    let traj = Trajectory::parse(&text).with_context(|| format!("in {}", csv.display()))?;
+    let traj = match trajectory {
+        Some(c) => Trajectory::from_columns(c),
+        None => {
+            let text = std::fs::read_to_string(&csv)
+                .with_context(|| format!("cannot read {}", csv.display()))?;
+            Trajectory::parse(&text).with_context(|| format!("in {}", csv.display()))?
+        }
+    };
     let out_dir = dir.join("plots");
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create {}", out_dir.display()))?;
@@ -104,18 +128,9 @@ pub fn plot_run(dir: &Path) -> Result<PlotOutcome> {
         }
         return Ok(outcome);
     }
-    for (name, job) in jobs {
+    let results = draw_all(&jobs, &out_dir);
+    for ((name, _), r) in jobs.iter().zip(results) {
         let path = out_dir.join(name);
-        // A plotting library panic (odd data we did not foresee) skips that plot only.
-        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job(&path)))
-            .unwrap_or_else(|p| {
-                let msg = p
-                    .downcast_ref::<&str>()
-                    .map(|s| s.to_string())
-                    .or_else(|| p.downcast_ref::<String>().cloned())
-                    .unwrap_or_else(|| "unknown panic".into());
-                Err(anyhow!("plotting panicked: {msg}"))
-            });
         match r {
             Ok(()) => outcome.written.push(path),
             Err(e) => {
@@ -128,6 +143,23 @@ pub fn plot_run(dir: &Path) -> Result<PlotOutcome> {
         }
     }
     Ok(outcome)
+}
+
+/// Draws every job into `out_dir` ([`crate::par::map`]: on up to as many threads as there
+/// are cpus); the results in the jobs' order.
+fn draw_all(jobs: &[(&str, Job)], out_dir: &Path) -> Vec<Result<()>> {
+    crate::par::map(jobs, |(name, job)| {
+        let path = out_dir.join(name);
+        // A plotting library panic (odd data we did not foresee) skips that plot only.
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job(&path))).unwrap_or_else(|p| {
+            let msg = p
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| p.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(anyhow!("plotting panicked: {msg}"))
+        })
+    })
 }
 
 #[cfg(test)]
@@ -193,6 +225,35 @@ mod tests {
             .unwrap();
         let l = leader_circle(&dir, &traj).unwrap();
         assert_eq!(l.radius, 12.0);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_numbers_kept_in_memory_read_as_the_file_parsed() {
+        let dir = temp_dir("mem");
+        let mut cfg = Config::paper();
+        cfg.duration = 0.5;
+        cfg.record_every = 3;
+        let r = crate::exec::inprocess::run(&cfg, Some(&dir)).unwrap();
+        let mem = Trajectory::from_columns(r.trajectory.expect("an in-process run keeps them"));
+        let text = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+        let file = Trajectory::parse(&text).unwrap();
+        assert_eq!(mem.header, file.header);
+        assert_eq!(mem.t_range, file.t_range);
+        assert_eq!(
+            mem.vessels.keys().collect::<Vec<_>>(),
+            file.vessels.keys().collect::<Vec<_>>()
+        );
+        assert_eq!(mem.vessels.len(), cfg.vessels.len());
+        for (v, cols) in &mem.vessels {
+            assert_eq!(cols.len(), file.vessels[v].len());
+            for (a, b) in cols.iter().zip(&file.vessels[v]) {
+                assert_eq!(a.len(), b.len());
+                for (x, y) in a.iter().zip(b) {
+                    assert!(x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()));
+                }
+            }
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
