@@ -120,6 +120,10 @@ pub struct RunReport {
     /// at its controller (absent in the paper's graph).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub leader: Option<Vec<flotilla_tasks::shape::LeaderStaleness>>,
+    /// Real time: the context of every deadline miss (`graph.miss_context`; absent when
+    /// off and in lockstep).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub misses: Option<flotilla_runtime::miss::MissReport>,
 }
 
 /// The run's iceoryx2 prefix and root folder (both removed at teardown).
@@ -659,6 +663,51 @@ mod tests {
                 age_max_s: 0.049,
                 age_mean_s: 0.0245,
             }]),
+            misses: Some(misses()),
+        }
+    }
+
+    fn misses() -> flotilla_runtime::miss::MissReport {
+        use flotilla_runtime::miss::{Cause, CauseCounts, IrqCount, MissContext, RanInstead};
+        flotilla_runtime::miss::MissReport {
+            sample_ms: 5.0,
+            trace: "sched_switch from ftrace instance i".into(),
+            trace_available: true,
+            lost_events: 0,
+            rises: 1,
+            windows: 1,
+            saved_full: false,
+            counted: 1,
+            logged: 1,
+            causes: CauseCounts {
+                foreign_process: 1,
+                ..Default::default()
+            },
+            misses: vec![MissContext {
+                task: "sensor".into(),
+                k: 7,
+                release_s: 0.007,
+                wake_ns: 900_000,
+                response_ns: 1_200_000,
+                lateness_ns: 200_000,
+                cpu: Some(1),
+                steal_ns: Some(0),
+                irq_ns: Some(0),
+                sample_span_ns: Some(5_000_000),
+                irqs: vec![IrqCount {
+                    source: "LOC (Local timer interrupts)".into(),
+                    count: 5,
+                }],
+                ran_instead: vec![RanInstead {
+                    comm: "hog".into(),
+                    pid: 9,
+                    kind: "process".into(),
+                    task: None,
+                    ns: 900_000,
+                }],
+                cause: Cause::ForeignProcess,
+            }],
+            notes: vec!["n".into()],
         }
     }
 

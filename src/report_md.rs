@@ -130,6 +130,13 @@ pub fn write_report_md(dir: &Path) -> Result<PathBuf> {
         }
         let l = r.latency_ns;
         let _ = writeln!(out, "\nSensor-to-actuator latency (sample to command applied): p50 {} us, p99 {} us, p99.9 {} us, max {} us. Deadline misses: {} of {} cycles.\n", us(l.map(|l| l.p50)), us(l.map(|l| l.p99)), us(l.map(|l| l.p999)), us(l.map(|l| l.max)), r.deadline_misses_total, r.cycles_total);
+        if let Some(m) = &r.misses {
+            out.push_str("## Why cycles missed\n\n");
+            for l in m.summary_lines() {
+                let _ = writeln!(out, "- {l}");
+            }
+            out.push('\n');
+        }
         out.push_str("## Timing against convergence\n\n");
         let tv = &r.timing_vs_convergence;
         metrics_table(

@@ -254,6 +254,9 @@ pub struct Report {
     pub prefix: String,
     /// One row per task, in graph order.
     pub tasks: Vec<TaskRow>,
+    /// Real time: the context of the deadline misses ([`crate::miss`]).
+    #[serde(default)]
+    pub misses: Option<crate::miss::MissReport>,
 }
 
 impl Report {
@@ -403,6 +406,9 @@ pub struct LaunchOptions {
     /// Run only one host's share of a multi-host graph (`node --host NAME`): its tasks,
     /// started at the common epoch the hook returns. `None`: every task, one machine.
     pub host: Option<HostRole>,
+    /// Real time: record the context of every deadline miss ([`crate::miss`]); `None`:
+    /// off.
+    pub miss: Option<crate::miss::MissOptions>,
 }
 
 impl LaunchOptions {
@@ -431,6 +437,7 @@ impl LaunchOptions {
             teardown_grace: Duration::from_millis(700),
             verbose: true,
             host: None,
+            miss: Some(crate::miss::MissOptions::default()),
         })
     }
 }
@@ -466,6 +473,8 @@ pub struct Launched {
     pub run: RunId,
     /// The PM QoS request of [`LaunchOptions::cpu_latency`] was granted.
     pub cpu_latency_granted: bool,
+    /// Real time with [`LaunchOptions::miss`]: the context of the deadline misses.
+    pub misses: Option<crate::miss::MissReport>,
 }
 
 /// Removes the run's shared memory and root folder when dropped, whatever happened.
@@ -642,6 +651,19 @@ pub fn run<A: App>(
         }
         spawn_options.pipe_stdin = true;
     }
+    // The miss recorder's threads, before the tasks (they are never in a task process).
+    let recorder = opts
+        .miss
+        .filter(|_| gated)
+        .map(crate::miss::Recorder::start);
+    if let Some(r) = recorder.as_ref().filter(|_| opts.verbose) {
+        if !r.tracing() {
+            eprintln!(
+                "{who}: miss context without the scheduler trace: {}",
+                r.trace_note()
+            );
+        }
+    }
     let mut sup = Supervisor::spawn_with(first, &spawn_options)?;
     let mut gate = spawn::Gate::default();
     if gated {
@@ -719,6 +741,7 @@ pub fn run<A: App>(
         specs: &specs,
         out,
         opts,
+        miss: recorder.as_ref(),
     };
     let ending = match gate.failure.take() {
         Some(e) => e,
@@ -765,7 +788,12 @@ pub fn run<A: App>(
             verdict = Some(v.detail);
         }
     }
+    let misses = recorder.map(|r| {
+        let logs = crate::miss::task_logs(out, &graph, &local, &results, &sv.pids);
+        r.finish(&logs, epoch_ns)
+    });
     Ok(Launched {
+        misses,
         mode,
         ending,
         verdict,
@@ -835,6 +863,7 @@ pub fn launch<A: App>(
         output_digest: digests.map(|d| combine(&d)),
         prefix: l.run.prefix,
         tasks: rows,
+        misses: l.misses,
     };
     let path = out.join(REPORT_FILE);
     let json = serde_json::to_vec_pretty(&report).map_err(|e| LaunchError::Format {

@@ -22,6 +22,7 @@ pub mod hosts;
 pub mod launch;
 pub mod mcap_sink;
 pub mod metrics;
+pub mod miss;
 pub mod net;
 pub mod procfs;
 pub mod progress;

@@ -232,6 +232,16 @@ pub struct GraphConfig {
     /// the CPU count, spreading large fleets over every CPU instead of one (false: every
     /// observer and controller on its kind's `cpu`, as in paper.toml).
     pub spread_vessels: bool,
+    /// Real time: the launcher records the context of every deadline miss (steal time
+    /// and interrupts of its cpu, what ran instead) for the report's `misses` section
+    /// (runtime/src/miss; false: off).
+    pub miss_context: bool,
+    /// With `miss_context`: also trace the scheduler (`sched_switch`, a private ftrace
+    /// instance) where tracefs is there and permitted, for what ran instead.
+    pub miss_trace: bool,
+    /// With `miss_context`: the period (ms) of the launcher's samples of `/proc/stat`
+    /// and `/proc/interrupts`.
+    pub miss_sample_ms: f64,
     /// Per-kind timing.
     pub tasks: GraphTasks,
 }
@@ -254,6 +264,9 @@ impl Default for GraphConfig {
             lockstep_priority: 80,
             spread_vessels: false,
             lockstep_wake: LockstepWake::Futex,
+            miss_context: true,
+            miss_trace: true,
+            miss_sample_ms: 5.0,
             tasks: GraphTasks::default(),
         }
     }

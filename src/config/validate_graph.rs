@@ -56,6 +56,13 @@ impl Config {
                 "must be a number of seconds in 0..=3600 (0 turns the log off)".into(),
             ));
         }
+        if !(g.miss_sample_ms.is_finite() && (1.0..=1000.0).contains(&g.miss_sample_ms)) {
+            return Err(bad(
+                "graph.miss_sample_ms".into(),
+                g.miss_sample_ms.to_string(),
+                "must be a number of milliseconds in 1..=1000".into(),
+            ));
+        }
         if g.spread_vessels && (g.tasks.observer.cpu.is_none() || g.tasks.controller.cpu.is_none())
         {
             return Err(bad(

@@ -166,6 +166,14 @@ fn launch_options(cfg: &Config, mode: Mode, soak: Option<&SoakOptions>) -> Resul
     o.progress.clock = Some("plant".into());
     o.progress.gauge = "|z|/bound".into();
     o.cpu_latency = true;
+    o.miss = cfg
+        .graph
+        .miss_context
+        .then(|| flotilla_runtime::miss::MissOptions {
+            sample_ms: cfg.graph.miss_sample_ms,
+            trace: cfg.graph.miss_trace,
+            ..Default::default()
+        });
     Ok(o)
 }
 

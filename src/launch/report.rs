@@ -275,6 +275,7 @@ pub(super) fn build_report(
         inprocess_output_digest: ideal.output_digest.clone(),
         soak: None,
         leader: super::leader_staleness(&l.names, &l.results),
+        misses: l.misses.clone(),
         margins,
     };
     let mut soak_ok = true;

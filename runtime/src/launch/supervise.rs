@@ -74,6 +74,8 @@ pub(super) struct Plan<'a> {
     pub opts: &'a LaunchOptions,
     /// How a replacement is started (the run's environment, no stdin pipe).
     pub spawn: SpawnOptions,
+    /// The miss recorder, told of the miss count and the pids at every poll.
+    pub miss: Option<&'a crate::miss::Recorder>,
 }
 
 impl Plan<'_> {
@@ -405,6 +407,9 @@ pub(super) fn supervise(
                     ));
                 }
             }
+        }
+        if let Some(r) = p.miss {
+            r.observe(misses, &sv.pids);
         }
         view.update((step as f64 * p.tick_s * 1e3) as u64, misses, worst, "");
     }
