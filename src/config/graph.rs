@@ -408,3 +408,28 @@ mod tests {
         assert!(e.contains("release") && e.contains("event"), "{e}");
     }
 }
+
+#[cfg(test)]
+mod miss_tests {
+    use crate::config::tests::minimal_fleet;
+    use crate::config::Config;
+
+    #[test]
+    fn miss_context_defaults_on_and_its_sample_period_is_validated() {
+        let base = minimal_fleet();
+        let c = Config::parse(&base, "x").unwrap();
+        assert!(c.graph.miss_context && c.graph.miss_trace);
+        assert_eq!(c.graph.miss_sample_ms, 5.0);
+        let off = Config::parse(&format!("{base}[graph]\nmiss_context = false\n"), "x").unwrap();
+        assert!(!off.graph.miss_context);
+        for bad in ["0.5", "2000.0", "nan"] {
+            let e = Config::parse(&format!("{base}[graph]\nmiss_sample_ms = {bad}\n"), "x")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("graph.miss_sample_ms") && e.contains("1..=1000"),
+                "{bad}: {e}"
+            );
+        }
+    }
+}

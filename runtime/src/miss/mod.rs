@@ -42,6 +42,8 @@ use trace::{Comms, Switch};
 pub const BACK_NS: u64 = 500_000_000;
 /// A cut is made this long after the rise, once the trace reader has caught up.
 pub const LAG_NS: u64 = 150_000_000;
+/// Longest a cut waits for the trace reader to catch up with its end.
+pub const MAX_WAIT_NS: u64 = 2_000_000_000;
 /// Rises of the miss count that are all cut.
 pub const FULL_CUTS: u64 = 32;
 /// After [`FULL_CUTS`], one rise in this many is cut.
@@ -132,6 +134,10 @@ struct Shared {
     tasks: Mutex<Vec<(String, u32)>>,
     layout: IrqLayout,
     rises: AtomicU64,
+    /// The time of the newest trace record read (0: none yet, or no trace).
+    trace_upto: AtomicU64,
+    /// The tracer runs.
+    tracing: AtomicBool,
 }
 
 /// The miss recorder of one launch: its threads, rings and trace instance.
@@ -163,6 +169,8 @@ impl Recorder {
             tasks: Mutex::new(Vec::new()),
             layout,
             rises: AtomicU64::new(0),
+            trace_upto: AtomicU64::new(0),
+            tracing: AtomicBool::new(false),
         });
         let mut threads = Vec::new();
         let (mut instance, mut trace_note) = (None, String::from("off (graph.miss_trace = false)"));
@@ -172,6 +180,7 @@ impl Recorder {
                     Ok(pipe) => {
                         trace_note =
                             format!("sched_switch from ftrace instance {}", inst.dir().display());
+                        shared.tracing.store(true, Ordering::Relaxed);
                         let s = shared.clone();
                         let cap = opts.trace_records;
                         if let Ok(h) = std::thread::Builder::new()
@@ -284,6 +293,9 @@ fn trace_loop(s: &Shared, mut pipe: std::fs::File, cap: usize) {
                 t.ring.push_back(sw);
             }
             t.lost = lost;
+            if let Some(x) = t.ring.back() {
+                s.trace_upto.store(x.ts_ns, Ordering::Relaxed);
+            }
             // The ring's names: the reader's, shared at the end of each read.
             if t.comms.len() != comms.len() {
                 t.comms = comms.clone();
@@ -345,7 +357,12 @@ fn sample_loop(s: &Shared, opts: MissOptions, cap: usize) {
             }
         }
         if let Some((from, due)) = pending {
-            if now >= due || stopping {
+            // Due once the trace reader has caught up with the due time (a reader held
+            // up on a loaded machine delays the cut, by at most MAX_WAIT_NS).
+            let caught_up = !s.tracing.load(Ordering::Relaxed)
+                || s.trace_upto.load(Ordering::Relaxed) >= due
+                || now >= due + MAX_WAIT_NS;
+            if (now >= due && caught_up) || stopping {
                 cut(s, from, now);
                 pending = None;
             }
