@@ -55,7 +55,15 @@ fn every_miss_is_explained_or_unknown_and_a_pinned_hog_is_what_ran_instead() {
         return;
     };
     let out = d.path().join("run");
-    let l = Launch::start(&["launch", "--duration", "3"], &out);
+    let cfg = paper_with(d.path(), "misses", "");
+    let cfg_text = std::fs::read_to_string(&cfg).unwrap().replacen(
+        "[graph]\n",
+        "[graph]\nmiss_context = true\n",
+        1,
+    );
+    std::fs::write(&cfg, cfg_text).unwrap();
+    let cfg = cfg.display().to_string();
+    let l = Launch::start(&["launch", "--config", &cfg, "--duration", "3"], &out);
     let launcher = l.pid();
     let o = l.wait(Duration::from_secs(120));
     drop(hog);

@@ -406,8 +406,9 @@ pub struct LaunchOptions {
     /// Run only one host's share of a multi-host graph (`node --host NAME`): its tasks,
     /// started at the common epoch the hook returns. `None`: every task, one machine.
     pub host: Option<HostRole>,
-    /// Real time: record the context of every deadline miss ([`crate::miss`]); `None`:
-    /// off.
+    /// Real time: record the context of every deadline miss ([`crate::miss`]); `None`
+    /// (the default of [`LaunchOptions::current_exe`]): off, as its reads of `/proc` and
+    /// `trace_pipe` cost the tasks p99 jitter on a kernel without full preemption.
     pub miss: Option<crate::miss::MissOptions>,
 }
 
@@ -437,7 +438,7 @@ impl LaunchOptions {
             teardown_grace: Duration::from_millis(700),
             verbose: true,
             host: None,
-            miss: Some(crate::miss::MissOptions::default()),
+            miss: None,
         })
     }
 }

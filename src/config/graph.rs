@@ -234,7 +234,9 @@ pub struct GraphConfig {
     pub spread_vessels: bool,
     /// Real time: the launcher records the context of every deadline miss (steal time
     /// and interrupts of its cpu, what ran instead) for the report's `misses` section
-    /// (runtime/src/miss; false: off).
+    /// (runtime/src/miss). Off by default: on this PREEMPT_DYNAMIC (voluntary) kernel the
+    /// launcher's reads of /proc and trace_pipe raised the tasks' p99 jitter in 5 of 5
+    /// alternated rounds (docs/BENCHMARKS.md, "miss context"); turn it on to diagnose.
     pub miss_context: bool,
     /// With `miss_context`: also trace the scheduler (`sched_switch`, a private ftrace
     /// instance) where tracefs is there and permitted, for what ran instead.
@@ -264,7 +266,7 @@ impl Default for GraphConfig {
             lockstep_priority: 80,
             spread_vessels: false,
             lockstep_wake: LockstepWake::Futex,
-            miss_context: true,
+            miss_context: false,
             miss_trace: true,
             miss_sample_ms: 5.0,
             tasks: GraphTasks::default(),
@@ -418,10 +420,10 @@ mod miss_tests {
     fn miss_context_defaults_on_and_its_sample_period_is_validated() {
         let base = minimal_fleet();
         let c = Config::parse(&base, "x").unwrap();
-        assert!(c.graph.miss_context && c.graph.miss_trace);
+        assert!(!c.graph.miss_context && c.graph.miss_trace);
         assert_eq!(c.graph.miss_sample_ms, 5.0);
-        let off = Config::parse(&format!("{base}[graph]\nmiss_context = false\n"), "x").unwrap();
-        assert!(!off.graph.miss_context);
+        let on = Config::parse(&format!("{base}[graph]\nmiss_context = true\n"), "x").unwrap();
+        assert!(on.graph.miss_context);
         for bad in ["0.5", "2000.0", "nan"] {
             let e = Config::parse(&format!("{base}[graph]\nmiss_sample_ms = {bad}\n"), "x")
                 .unwrap_err()
