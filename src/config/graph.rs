@@ -237,6 +237,18 @@ pub struct GraphConfig {
     /// the CPU count, spreading large fleets over every CPU instead of one (false: every
     /// observer and controller on its kind's `cpu`, as in paper.toml).
     pub spread_vessels: bool,
+    /// Real time: the launcher records the context of every deadline miss (steal time
+    /// and interrupts of its cpu, what ran instead) for the report's `misses` section
+    /// (runtime/src/miss). Off by default: on this PREEMPT_DYNAMIC (voluntary) kernel the
+    /// launcher's reads of /proc and trace_pipe raised the tasks' p99 jitter in 5 of 5
+    /// alternated rounds (docs/BENCHMARKS.md, "miss context"); turn it on to diagnose.
+    pub miss_context: bool,
+    /// With `miss_context`: also trace the scheduler (`sched_switch`, a private ftrace
+    /// instance) where tracefs is there and permitted, for what ran instead.
+    pub miss_trace: bool,
+    /// With `miss_context`: the period (ms) of the launcher's samples of `/proc/stat`
+    /// and `/proc/interrupts`.
+    pub miss_sample_ms: f64,
     /// Per-kind timing.
     pub tasks: GraphTasks,
 }
@@ -264,6 +276,9 @@ impl Default for GraphConfig {
             lockstep_priority: 80,
             spread_vessels: false,
             lockstep_wake: LockstepWake::Futex,
+            miss_context: false,
+            miss_trace: true,
+            miss_sample_ms: 5.0,
             tasks: GraphTasks::default(),
         }
     }
@@ -403,5 +418,30 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(e.contains("release") && e.contains("event"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod miss_tests {
+    use crate::config::tests::minimal_fleet;
+    use crate::config::Config;
+
+    #[test]
+    fn miss_context_defaults_on_and_its_sample_period_is_validated() {
+        let base = minimal_fleet();
+        let c = Config::parse(&base, "x").unwrap();
+        assert!(!c.graph.miss_context && c.graph.miss_trace);
+        assert_eq!(c.graph.miss_sample_ms, 5.0);
+        let on = Config::parse(&format!("{base}[graph]\nmiss_context = true\n"), "x").unwrap();
+        assert!(on.graph.miss_context);
+        for bad in ["0.5", "2000.0", "nan"] {
+            let e = Config::parse(&format!("{base}[graph]\nmiss_sample_ms = {bad}\n"), "x")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("graph.miss_sample_ms") && e.contains("1..=1000"),
+                "{bad}: {e}"
+            );
+        }
     }
 }

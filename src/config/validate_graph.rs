@@ -63,6 +63,13 @@ impl Config {
                 "must be a number of cycles in 0..=1000000 (0 turns the CPU sampling off)".into(),
             ));
         }
+        if !(g.miss_sample_ms.is_finite() && (1.0..=1000.0).contains(&g.miss_sample_ms)) {
+            return Err(bad(
+                "graph.miss_sample_ms".into(),
+                g.miss_sample_ms.to_string(),
+                "must be a number of milliseconds in 1..=1000".into(),
+            ));
+        }
         if g.spread_vessels && (g.tasks.observer.cpu.is_none() || g.tasks.controller.cpu.is_none())
         {
             return Err(bad(
