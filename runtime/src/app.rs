@@ -378,6 +378,10 @@ pub struct TaskArgs {
     /// A restart: resume from this saved state.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// Lockstep across hosts: also notify this host's bridge after each publication (the
+    /// output crosses hosts; [`crate::net::lockstep::BRIDGE_WAKE`]).
+    #[arg(long, hide = true)]
+    pub notify_bridge: bool,
 }
 
 /// The real-time requests of every task in `mode`: lockstep pins them to
@@ -600,6 +604,7 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
                     rt: rts[me].clone(),
                     inject: &o.inject,
                     shared_wake: o.wake == Wake::Futex,
+                    notify_bridge: args.notify_bridge,
                     status_every: o.status_every,
                     out: collected,
                 };

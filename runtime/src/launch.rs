@@ -545,11 +545,6 @@ pub fn run<A: App>(
     // One host's share, or every task.
     let local: Vec<usize> = match &opts.host {
         Some(h) => {
-            if mode == Mode::Lockstep {
-                return Err(LaunchError::Hosts(
-                    "--mode lockstep across hosts is not built yet (issue 18): run the multi-host graph in real time".into(),
-                ));
-            }
             let mut v = Vec::with_capacity(h.tasks.len());
             for n in &h.tasks {
                 v.push(graph.find(n).ok_or_else(|| {
@@ -631,6 +626,11 @@ pub fn run<A: App>(
     // step waits for its inputs, so a fixed allowance does.
     let gated = mode == Mode::Realtime;
     let mut epoch_ns = now_ns() + (400 + 40 * names.len() as u64) * 1_000_000;
+    // Lockstep across hosts: this host's bridge is up; the common epoch once every host's
+    // is (the data, not the epoch, orders the steps; the epoch only starts them together).
+    if let (Some(h), false) = (&opts.host, gated) {
+        epoch_ns = h.hooks.epoch(epoch_ns).map_err(LaunchError::Hosts)?;
+    }
     let started = Instant::now();
     let mut specs = spawn::child_specs(opts, &names, mode, &cfg_path, out, epoch_ns);
     let mut first = specs.clone();

@@ -148,6 +148,7 @@ fn bridged(n: u64, faults: Vec<LinkFaults>) -> (Vec<u64>, bridge::BridgeReport) 
     let plan_a = BridgePlan {
         send: vec![(topic.into(), port)],
         receive: vec![],
+        ..BridgePlan::default()
     };
     let ta = std::thread::spawn(move || {
         let tr = Transport::open(&a_run, "bridge").unwrap();
@@ -164,6 +165,7 @@ fn bridged(n: u64, faults: Vec<LinkFaults>) -> (Vec<u64>, bridge::BridgeReport) 
     let plan_b = BridgePlan {
         send: vec![],
         receive: vec![(topic.into(), port)],
+        ..BridgePlan::default()
     };
     let tb = std::thread::spawn(move || {
         let tr = Transport::open(&b_run, "bridge").unwrap();

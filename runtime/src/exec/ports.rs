@@ -84,6 +84,9 @@ pub trait ErasedPublisher: Send {
     fn publish_bytes(&mut self, bytes: &[u8]) -> Result<bool, TransportError>;
     /// Samples sent so far.
     fn published(&self) -> u64;
+    /// Connects subscribers that came since the last send (a late one then gets the
+    /// history sample without waiting for the next send).
+    fn update_connections(&self) -> Result<(), TransportError>;
 }
 
 struct TypedPub<T: Message>(Publisher<T>);
@@ -112,6 +115,9 @@ impl<T: Message> ErasedPublisher for TypedPub<T> {
     }
     fn published(&self) -> u64 {
         self.0.published()
+    }
+    fn update_connections(&self) -> Result<(), TransportError> {
+        self.0.update_connections()
     }
 }
 

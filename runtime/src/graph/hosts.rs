@@ -38,14 +38,18 @@ impl Graph {
 
     /// Every topic that crosses hosts, in the order of its producer.
     pub fn crossing(&self) -> Vec<Crossing> {
+        self.carried(false)
+    }
+
+    /// The topics the bridges carry: those that cross hosts ([`Graph::crossing`]) and,
+    /// in lockstep, also the outputs of the consumers a producer on another host waits
+    /// for as acks ([`Graph::acks`]: the producer reads their headers on its own host).
+    pub fn carried(&self, lockstep: bool) -> Vec<Crossing> {
         let mut out = Vec::new();
         for (p, t) in self.spec.tasks.iter().enumerate() {
-            let mut to: Vec<String> = self
-                .inputs
-                .iter()
-                .enumerate()
-                .filter(|(_, ins)| ins.iter().any(|i| i.producer == p))
-                .map(|(c, _)| self.spec.tasks[c].host.clone())
+            let mut to: Vec<String> = (0..self.len())
+                .filter(|&c| self.reads(c, p, lockstep))
+                .map(|c| self.spec.tasks[c].host.clone())
                 .filter(|h| *h != t.host)
                 .collect();
             to.sort();
@@ -62,21 +66,48 @@ impl Graph {
         out
     }
 
+    /// Whether task `c` reads task `p`'s output: as an input, or (in lockstep) as an ack.
+    fn reads(&self, c: usize, p: usize, lockstep: bool) -> bool {
+        self.inputs[c].iter().any(|i| i.producer == p) || (lockstep && self.acks()[c].contains(&p))
+    }
+
     /// What the bridge of `host` forwards, with each topic's block type (from
     /// `output_types`, every task's output type in graph order): the topics it sends
     /// (produced here, read elsewhere) and those it receives (read here, produced
-    /// elsewhere).
-    pub fn bridge_plan(&self, host: &str, output_types: &[PortType]) -> BridgePlan {
+    /// elsewhere). In `lockstep` also the acks' topics ([`Graph::carried`]), and the
+    /// wake-up words (`wake/<word>`, [`Graph::wake_name`] with `shared_wake`) of the
+    /// tasks here that read each received topic.
+    pub fn bridge_plan_for(
+        &self,
+        host: &str,
+        output_types: &[PortType],
+        lockstep: bool,
+        shared_wake: bool,
+    ) -> BridgePlan {
         let mut plan = BridgePlan::default();
-        for c in self.crossing() {
+        for c in self.carried(lockstep) {
             let port = output_types[c.producer];
             if c.from == host {
                 plan.send.push((c.topic.clone(), port));
+                plan.send_to.push(c.to.clone());
             } else if c.to.iter().any(|h| h == host) {
                 plan.receive.push((c.topic.clone(), port));
+                let mut words: Vec<String> = Vec::new();
+                for r in self.tasks_on(host) {
+                    let w = self.wake_name(r, shared_wake);
+                    if self.reads(r, c.producer, lockstep) && !words.contains(&w) {
+                        words.push(w);
+                    }
+                }
+                plan.wake.push(words);
             }
         }
         plan
+    }
+
+    /// The real-time bridge plan of `host`: [`Graph::bridge_plan_for`] without lockstep.
+    pub fn bridge_plan(&self, host: &str, output_types: &[PortType]) -> BridgePlan {
+        self.bridge_plan_for(host, output_types, false, false)
     }
 }
 
@@ -87,6 +118,11 @@ pub struct BridgePlan {
     pub send: Vec<(String, PortType)>,
     /// Received over Zenoh and published on this host's iceoryx2.
     pub receive: Vec<(String, PortType)>,
+    /// Per sent topic: the hosts that receive it.
+    pub send_to: Vec<Vec<String>>,
+    /// Lockstep, per received topic: the wake-up words of the tasks here that read it,
+    /// notified after each publication (empty in real time).
+    pub wake: Vec<Vec<String>>,
 }
 
 impl BridgePlan {

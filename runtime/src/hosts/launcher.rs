@@ -149,9 +149,9 @@ pub fn launch_hosts<A: App>(
     opts: &LaunchOptions,
 ) -> Result<HostsReport, HostsError> {
     let who = &opts.name;
-    if mode == Mode::Lockstep {
+    if mode == Mode::Lockstep && file.protocol == super::Protocol::Udp {
         return Err(HostsError::Invalid(
-            "--mode lockstep across hosts is not built yet (issue 18): use real time".into(),
+            "--mode lockstep across hosts needs reliable links: protocol = \"udp\" loses blocks; use protocol = \"tcp\"".into(),
         ));
     }
     let (graph, _) = app::build::<A>(cfg, &BuildEnv::default())
@@ -460,7 +460,12 @@ pub fn launch_hosts<A: App>(
     let outcome = match failure {
         Some(f) if f == "interrupted" => "interrupted".to_string(),
         Some(f) => format!("failed: {f}"),
-        None => match host_rows.iter().find(|h| h.outcome != "completed") {
+        // A lost host first: in lockstep the others then fail waiting for it.
+        None => match host_rows
+            .iter()
+            .find(|h| h.lost)
+            .or_else(|| host_rows.iter().find(|h| h.outcome != "completed"))
+        {
             None => "completed".into(),
             Some(h) if h.lost => format!("failed: host {} was lost: {}", h.name, h.outcome),
             Some(h) => format!("failed: host {}: {}", h.name, h.outcome),

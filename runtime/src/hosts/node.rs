@@ -8,6 +8,10 @@
 //! crossing edges, started on the host's run before the tasks and stopped after them;
 //! what it did goes to `DIR/bridge.json`. Over its Zenoh session it answers the
 //! launcher's clock queries and, once its tasks are ready, waits for the common epoch.
+//!
+//! In lockstep the bridge is the lockstep one ([`crate::net::lockstep`]): it carries the
+//! acks too, the tasks whose output it sends notify it, and the node holds the
+//! `ctl/running/<host>` token while its tasks run.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -16,12 +20,13 @@ use std::time::Duration;
 
 use crate::app::{self, App, BuildEnv};
 use crate::block::PortType;
+use crate::exec::process::Mode;
 use crate::graph::{BridgePlan, Graph};
 use crate::launch::{HostHooks, HostRole, LaunchOptions, Report};
 use crate::net::bridge::{self, BridgeOptions, BridgeReport};
-use crate::net::{ZenohNet, ZenohOptions};
+use crate::net::{Token, ZenohNet, ZenohOptions};
 use crate::run::RunId;
-use crate::transport::Transport;
+use crate::transport::{Transport, TransportOptions};
 
 use super::control::{serve_clock, EpochWait};
 use super::HostsPlan;
@@ -52,6 +57,10 @@ struct Hooks {
     epoch: EpochWait,
     plan: BridgePlan,
     options: BridgeOptions,
+    /// Lockstep: the tasks' transport options (their wake-up kind), for the bridge.
+    lockstep: Option<TransportOptions>,
+    /// Lockstep: held while this host's tasks run.
+    running: Mutex<Option<Token>>,
     stop: Arc<AtomicBool>,
     thread: Mutex<Option<std::thread::JoinHandle<Result<BridgeReport, String>>>>,
     report: Mutex<Option<Result<BridgeReport, String>>>,
@@ -66,11 +75,16 @@ impl HostHooks for Hooks {
             self.options.clone(),
             self.stop.clone(),
         );
+        let lockstep = self.lockstep.clone();
         let t = std::thread::Builder::new()
             .name("bridge".into())
-            .spawn(move || {
-                let tr = Transport::open(&run, "bridge").map_err(|e| e.to_string())?;
-                bridge::run(&plan, &tr, &net, &o, &stop).map_err(|e| e.to_string())
+            .spawn(move || match lockstep {
+                Some(topts) => crate::net::lockstep::run(&o.host, &plan, &run, &topts, &net, &stop)
+                    .map_err(|e| e.to_string()),
+                None => {
+                    let tr = Transport::open(&run, "bridge").map_err(|e| e.to_string())?;
+                    bridge::run(&plan, &tr, &net, &o, &stop).map_err(|e| e.to_string())
+                }
             });
         match t {
             Ok(t) => *self.thread.lock().unwrap_or_else(|e| e.into_inner()) = Some(t),
@@ -86,6 +100,13 @@ impl HostHooks for Hooks {
     }
 
     fn stopping(&self) {
+        // Our tasks are gone: the other hosts' lockstep bridges may stop sending to us.
+        drop(
+            self.running
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .take(),
+        );
         self.stop.store(true, Ordering::Relaxed);
         if let Some(t) = self.thread.lock().unwrap_or_else(|e| e.into_inner()).take() {
             let r = t
@@ -131,7 +152,25 @@ pub fn node<A: App>(args: &NodeArgs, mut opts: LaunchOptions) -> Result<Report, 
     drop(tasks);
     let placed =
         Graph::structure(plan.apply(graph.spec.clone())).map_err(|e| setup(e.to_string()))?;
-    let bridge_plan = placed.bridge_plan(&args.host, &types);
+    let lockstep = plan.mode == Mode::Lockstep;
+    let run_options = A::run_options(&cfg);
+    let shared_wake = run_options.wake == crate::transport::Wake::Futex;
+    let bridge_plan = placed.bridge_plan_for(&args.host, &types, lockstep, shared_wake);
+    // Lockstep: the tasks whose output the bridge sends notify it.
+    let bridged: Vec<String> = if lockstep {
+        me.tasks
+            .iter()
+            .filter(|n| {
+                placed.find(n).is_some_and(|i| {
+                    let out = &placed.spec.tasks[i].output;
+                    bridge_plan.send.iter().any(|(t, _)| t == out)
+                })
+            })
+            .cloned()
+            .collect()
+    } else {
+        Vec::new()
+    };
     let zopts = ZenohOptions {
         listen: vec![me.listen.clone()],
         connect: plan
@@ -145,8 +184,16 @@ pub fn node<A: App>(args: &NodeArgs, mut opts: LaunchOptions) -> Result<Report, 
     let net = Arc::new(ZenohNet::open(&zopts, &plan.domain).map_err(|e| setup(e.to_string()))?);
     let _clock = serve_clock(&net, &args.host).map_err(|e| setup(e.to_string()))?;
     let epoch = EpochWait::new(&net, &args.host).map_err(|e| setup(e.to_string()))?;
+    let running = if lockstep {
+        Some(
+            net.token(&crate::net::lockstep::running_token(&args.host))
+                .map_err(|e| setup(e.to_string()))?,
+        )
+    } else {
+        None
+    };
     let mut faults = plan.links.clone();
-    for inj in A::run_options(&cfg).inject {
+    for inj in run_options.inject.clone() {
         faults.extend(inj.links);
     }
     let hooks = Arc::new(Hooks {
@@ -160,6 +207,8 @@ pub fn node<A: App>(args: &NodeArgs, mut opts: LaunchOptions) -> Result<Report, 
             faults,
             ..BridgeOptions::default()
         },
+        lockstep: lockstep.then(|| app::transport_options(&graph, &run_options, Mode::Lockstep)),
+        running: Mutex::new(running),
         stop: Arc::new(AtomicBool::new(false)),
         thread: Mutex::new(None),
         report: Mutex::new(None),
@@ -167,6 +216,7 @@ pub fn node<A: App>(args: &NodeArgs, mut opts: LaunchOptions) -> Result<Report, 
     opts.host = Some(HostRole {
         name: args.host.clone(),
         tasks: me.tasks.clone(),
+        bridged,
         hooks: hooks.clone(),
     });
     opts.tag = format!("{}{}", opts.tag, args.host.replace(['-', '_'], ""));

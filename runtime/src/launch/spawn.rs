@@ -52,6 +52,9 @@ pub(super) fn child_specs(
                 ]
                 .map(String::from),
             );
+            if mode == Mode::Lockstep && o.host.as_ref().is_some_and(|h| h.bridged.contains(n)) {
+                args.push("--notify-bridge".into());
+            }
             ChildSpec::new(n.clone(), o.program.clone(), args)
         })
         .collect()

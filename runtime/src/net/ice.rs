@@ -22,6 +22,12 @@ impl IceSender {
             size: port.size,
         })
     }
+
+    /// Connects subscribers that came since the last send: a late one gets the newest
+    /// block (the history sample) now, not at the next send.
+    pub fn update_connections(&self) -> Result<(), NetError> {
+        Ok(self.port.update_connections()?)
+    }
 }
 
 impl EdgeSender for IceSender {

@@ -27,11 +27,12 @@
 pub mod bridge;
 mod faults;
 mod ice;
+pub mod lockstep;
 mod zenoh;
 
 pub use faults::{LinkFaults, LinkFaultsError};
 pub use ice::{IceReceiver, IceSender};
-pub use zenoh::{ZenohNet, ZenohOptions, ZenohReceiver, ZenohSender};
+pub use zenoh::{Token, ZenohForward, ZenohNet, ZenohOptions, ZenohReceiver, ZenohSender};
 
 use crate::block::PortType;
 use crate::transport::TransportError;

@@ -124,6 +124,93 @@ impl ZenohNet {
         })
     }
 
+    /// Lockstep: the reliable sending end of the edge carrying `topic`. Congestion
+    /// control Block: a put waits for room in the link's queue, never drops (on a tcp
+    /// link, the reliable one, nothing is lost and the order is kept).
+    pub fn reliable_sender(&self, topic: &str, port: &PortType) -> Result<ZenohSender, NetError> {
+        let key = edge_key(&self.domain, topic, port);
+        let publisher = self
+            .session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::RealTime)
+            .express(true)
+            .wait()
+            .map_err(zerr(format!("declare publisher {key}")))?;
+        Ok(ZenohSender {
+            publisher,
+            key,
+            sent: 0,
+        })
+    }
+
+    /// Lockstep: every block that arrives on the edge carrying `topic` goes, in order,
+    /// into `tx` as `(index, bytes)` (one channel for all of a bridge's edges; nothing is
+    /// dropped: the channel is unbounded, and in lockstep the acks bound what is in
+    /// flight). A payload of another size is passed on for the reader to refuse.
+    pub fn forward_all(
+        &self,
+        topic: &str,
+        port: &PortType,
+        index: usize,
+        tx: std::sync::mpsc::Sender<(usize, Vec<u8>)>,
+    ) -> Result<ZenohForward, NetError> {
+        let key = edge_key(&self.domain, topic, port);
+        let subscriber = self
+            .session
+            .declare_subscriber(key.clone())
+            .callback(move |sample: Sample| {
+                let _ = tx.send((index, sample.payload().to_bytes().into_owned()));
+            })
+            .wait()
+            .map_err(zerr(format!("declare subscriber {key}")))?;
+        Ok(ZenohForward {
+            _subscriber: subscriber,
+            key,
+        })
+    }
+
+    /// Declares the liveliness token `flotilla/<domain>/ctl/<rest>` (alive while held, and
+    /// while this session lives: a host that dies loses its tokens).
+    pub fn token(&self, rest: &str) -> Result<Token, NetError> {
+        let key = format!("flotilla/{}/ctl/{rest}", self.domain);
+        let t = self
+            .session
+            .liveliness()
+            .declare_token(key.clone())
+            .wait()
+            .map_err(zerr(format!("declare token {key}")))?;
+        Ok(Token { _token: t })
+    }
+
+    /// The last chunks of the live tokens `flotilla/<domain>/ctl/<prefix>/*` (e.g. the
+    /// hosts that declared `armed/<host>`), asking the peers (at most `timeout`).
+    pub fn tokens(
+        &self,
+        prefix: &str,
+        timeout: std::time::Duration,
+    ) -> Result<Vec<String>, NetError> {
+        let key = format!("flotilla/{}/ctl/{prefix}/*", self.domain);
+        let replies = self
+            .session
+            .liveliness()
+            .get(key.clone())
+            .timeout(timeout)
+            .wait()
+            .map_err(zerr(format!("liveliness get {key}")))?;
+        let mut v = Vec::new();
+        while let Ok(r) = replies.recv() {
+            if let Ok(s) = r.result() {
+                if let Some(last) = s.key_expr().as_str().rsplit('/').next() {
+                    if !v.iter().any(|x| x == last) {
+                        v.push(last.to_owned());
+                    }
+                }
+            }
+        }
+        Ok(v)
+    }
+
     /// The receiving end of the edge carrying `topic`, queueing at most `depth` blocks
     /// (the oldest is overwritten when full).
     pub fn receiver(
@@ -148,6 +235,24 @@ impl ZenohNet {
     }
 }
 
+/// A liveliness token ([`ZenohNet::token`]); undeclared when dropped.
+pub struct Token {
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+/// Lockstep: a subscriber that forwards every block ([`ZenohNet::forward_all`]).
+pub struct ZenohForward {
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+    key: String,
+}
+
+impl ZenohForward {
+    /// The edge's key expression.
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
 /// The Zenoh publisher of one edge.
 pub struct ZenohSender {
     publisher: zenoh::pubsub::Publisher<'static>,
@@ -159,6 +264,16 @@ impl ZenohSender {
     /// The edge's key expression.
     pub fn key(&self) -> &str {
         &self.key
+    }
+
+    /// Whether a subscriber of the key is known to this session now.
+    pub fn matching(&self) -> Result<bool, NetError> {
+        Ok(self
+            .publisher
+            .matching_status()
+            .wait()
+            .map_err(zerr(format!("matching status {}", self.key)))?
+            .matching())
     }
 }
 

@@ -92,6 +92,11 @@ pub(super) fn lockstep<T: Task>(
     for w in &woken {
         out.main.add_wake(tr.notifier(&format!("wake/{w}"))?);
     }
+    // Across hosts: the bridge that sends our output is one more consumer to wake.
+    if env.notify_bridge {
+        let w = crate::net::lockstep::BRIDGE_WAKE;
+        out.main.add_wake(tr.notifier(&format!("wake/{w}"))?);
+    }
     // Acks: the consumers we must not overrun, by their outputs' headers.
     let mut acks: Vec<(usize, Box<dyn ErasedSubscriber>)> = Vec::new();
     for &c in &g.acks()[me] {

@@ -127,6 +127,9 @@ pub struct ProcessEnv<'a> {
     pub inject: &'a [Injection],
     /// Lockstep: tasks of one kind share one wake-up word.
     pub shared_wake: bool,
+    /// Lockstep across hosts: notify the host's bridge too after each publication
+    /// ([`crate::net::lockstep::BRIDGE_WAKE`]).
+    pub notify_bridge: bool,
     /// Publish the status block every this many cycles.
     pub status_every: u64,
     /// What the loop collected.
