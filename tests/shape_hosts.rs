@@ -214,6 +214,99 @@ fn the_shape_runs_on_seven_hosts_with_the_barrier_and_the_leaders_staleness() {
 }
 
 #[test]
+fn the_seven_hosts_in_lockstep_give_the_one_host_digest_and_trajectory() {
+    if !is_root() {
+        eprintln!("skipped: the seven-host lockstep test needs root (ip netns, veth pairs)");
+        return;
+    }
+    let _graph = graph_slot();
+    let d = TmpDir::new("seven-lockstep");
+    let out: PathBuf = d.path().join("run");
+    let child = start(&out, &["--mode", "lockstep", "--duration", "1"]);
+    let pid = child.id();
+    let o = child.wait_with_output().unwrap();
+    assert_nothing_left(d.path(), pid);
+    let r = json(&out.join("report.json"));
+    assert_eq!(r["outcome"], "completed", "{}", text(&o, &out));
+    assert_eq!(r["mode"], "lockstep");
+    // The same graph on one host, in lockstep: its report has the in-process digest too.
+    let one = d.path().join("one");
+    let o1 = Command::new(env!("CARGO_BIN_EXE_flotilla"))
+        .args([
+            "launch",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "1",
+            "--config",
+        ])
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/configs/paper-vessels.toml"
+        ))
+        .arg("--out")
+        .arg(&one)
+        .output()
+        .unwrap();
+    assert!(
+        o1.status.success(),
+        "{}",
+        String::from_utf8_lossy(&o1.stderr)
+    );
+    let r1 = json(&one.join("report.json"));
+    assert_eq!(r1["output_digest"], r1["inprocess_output_digest"]);
+    assert_eq!(
+        r["output_digest"], r1["inprocess_output_digest"],
+        "seven hosts against in-process"
+    );
+    let traj = |p: PathBuf| std::fs::read(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    let (a, b) = (
+        traj(out.join("hosts/sea/trajectory.csv")),
+        traj(one.join("trajectory.csv")),
+    );
+    assert!(a.len() > 1000, "a trajectory of {} bytes", a.len());
+    assert!(a == b, "trajectory.csv differs between seven hosts and one");
+    // Reliable delivery: every block a bridge sent arrived, in order and without a gap, at
+    // every host that reads it as an input. The leader takes the controllers' commands
+    // only as acks (it must not overwrite a broadcast a controller still has to read) and
+    // stops taking them after its last release (20 Hz): there, fewer may arrive.
+    let z = &r["zenoh"];
+    assert!(z["sent"].as_u64().unwrap() > 1000, "{z}");
+    assert_eq!(z["injected_lost"], 0, "{z}");
+    let hosts = r["hosts"].as_array().unwrap();
+    let edges = |dir: &'static str| {
+        hosts.iter().flat_map(move |h| {
+            h["bridge"]["edges"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(move |e| e["direction"] == dir)
+                .map(move |e| (h["name"].as_str().unwrap(), e))
+        })
+    };
+    let mut receivers = 0;
+    for (from, e) in edges("send") {
+        for (to, x) in edges("receive").filter(|(_, x)| x["topic"] == e["topic"]) {
+            receivers += 1;
+            let (sent, got) = (
+                e["forwarded"].as_u64().unwrap(),
+                x["arrived"].as_u64().unwrap(),
+            );
+            // The only gaps a receiver sees are blocks its sender never took.
+            assert_eq!(x["lost"], e["missed"], "{from} -> {to}: {e} {x}");
+            if to == "leader" {
+                assert!(got <= sent && got > 0, "{from} -> {to}: {e} {x}");
+            } else {
+                assert_eq!(got, sent, "{from} -> {to}: {e} {x}");
+            }
+        }
+    }
+    // The leader's state to each vessel; vessel/i and uplink/i to vessel i; command/i to
+    // the sea and the leader; telemetry/i to the sea.
+    assert_eq!(receivers, 5 + 5 + 5 + 10 + 5, "{z}");
+}
+
+#[test]
 fn a_vessel_host_that_dies_is_named_and_the_other_vessels_run_on() {
     if !is_root() {
         eprintln!("skipped: the lost-vessel-host test needs root (ip netns, veth pairs)");

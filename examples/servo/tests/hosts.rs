@@ -47,6 +47,18 @@ fn launch(
     ctl: &str,
     extra: &str,
 ) -> (Output, serde_json::Value) {
+    launch_in(dir, isolation, rig, ctl, extra, "realtime")
+}
+
+/// [`launch`] in `mode` (`realtime` or `lockstep`).
+fn launch_in(
+    dir: &Path,
+    isolation: &str,
+    rig: &str,
+    ctl: &str,
+    extra: &str,
+    mode: &str,
+) -> (Output, serde_json::Value) {
     let hosts = dir.join("hosts.toml");
     std::fs::write(
         &hosts,
@@ -60,6 +72,8 @@ fn launch(
     let out = dir.join("run");
     let (pid, o) = common::run(&[
         "launch".as_ref(),
+        "--mode".as_ref(),
+        mode.as_ref(),
         "--duration".as_ref(),
         "2".as_ref(),
         "--hosts".as_ref(),
@@ -310,5 +324,40 @@ fn a_host_that_dies_is_named_and_the_other_runs_on() {
     let plant = &r["tasks"][0];
     assert_eq!(plant["name"], "plant");
     assert_eq!(plant["completed"], true);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn two_hosts_in_lockstep_give_the_in_process_digest() {
+    if !is_root() {
+        eprintln!(
+            "skipped: two_hosts_in_lockstep_give_the_in_process_digest needs root (ip netns, veth pairs)"
+        );
+        return;
+    }
+    let d = folder("lockstep");
+    let sim = d.join("sim");
+    let (_, o) = common::run(&[
+        "sim".as_ref(),
+        "--duration".as_ref(),
+        "2".as_ref(),
+        "--out".as_ref(),
+        sim.as_os_str(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let want = json(&sim.join("summary.json"))["output_digest"].clone();
+    let (_, r) = launch_in(&d, "netns", "rigs", "ctls", "", "lockstep");
+    assert_eq!(r["mode"], "lockstep");
+    assert_eq!(r["output_digest"], want, "the two hosts' digest is sim's");
+    for t in r["tasks"].as_array().unwrap() {
+        assert_eq!(t["completed"], true, "task {}", t["name"]);
+    }
+    // Reliable delivery: every block sent arrived; the only gaps the receiver sees are
+    // blocks the sending bridge never took (no release on the other host reads them).
+    let z = &r["zenoh"];
+    assert_eq!(z["sent"], z["arrived"], "{z}");
+    assert_eq!(z["lost"], z["missed"], "{z}");
+    assert_eq!(z["injected_lost"], 0, "{z}");
+    assert!(z["sent"].as_u64().unwrap() > 100, "{z}");
     let _ = std::fs::remove_dir_all(&d);
 }
