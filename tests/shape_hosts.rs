@@ -31,6 +31,45 @@ fn host_of(name: &str) -> String {
     }
 }
 
+/// The task that publishes `topic` in the deployment shape.
+fn producer_of(topic: &str) -> String {
+    match topic.split_once('/') {
+        Some(("vessel", i)) => format!("port.{i}"),
+        Some(("command", i)) => format!("controller.{i}"),
+        Some((kind, i)) => format!("{kind}.{i}"),
+        None => topic.to_owned(),
+    }
+}
+
+/// Zenoh message counts equal the publications: on every crossing edge the sending bridge
+/// took each block its producer published (`forwarded`, plus those its ring overwrote
+/// while it stalled, `missed`, which `report.json` counts; none are in flight at the end:
+/// the bridge sends what is left once its tasks are gone).
+fn assert_sent_equals_published(r: &serde_json::Value) -> u64 {
+    let mut missed = 0;
+    let mut edges = 0;
+    for h in r["hosts"].as_array().unwrap() {
+        for e in h["bridge"]["edges"].as_array().unwrap() {
+            if e["direction"] != "send" {
+                continue;
+            }
+            let topic = e["topic"].as_str().unwrap();
+            let published = task(r, &producer_of(topic))["published"].as_u64().unwrap();
+            let (sent, m) = (
+                e["forwarded"].as_u64().unwrap(),
+                e["missed"].as_u64().unwrap(),
+            );
+            assert!(published > 0, "{topic}: nothing published");
+            assert_eq!(sent + m, published, "{topic} from {}: {e}", h["name"]);
+            missed += m;
+            edges += 1;
+        }
+    }
+    // leader, vessel/i, uplink/i, command/i, telemetry/i.
+    assert_eq!(edges, 1 + 4 * 5);
+    missed
+}
+
 fn start(out: &Path, extra: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_flotilla"))
         .args(["launch", "--hosts", HOSTS])
@@ -211,6 +250,14 @@ fn the_shape_runs_on_seven_hosts_with_the_barrier_and_the_leaders_staleness() {
         assert!(topics.contains(&t), "{t} not in {topics:?}");
     }
     assert!(!topics.contains(&"plant"), "{topics:?}");
+    let missed = assert_sent_equals_published(&r);
+    // The rings hold half a second of samples: only a bridge that stalled that long
+    // misses any (on a saturated machine it may).
+    assert!(
+        missed == 0 || !kept,
+        "{missed} blocks missed: {}",
+        r["zenoh"]
+    );
 }
 
 #[test]
@@ -284,6 +331,7 @@ fn the_seven_hosts_in_lockstep_give_the_one_host_digest_and_trajectory() {
                 .map(move |e| (h["name"].as_str().unwrap(), e))
         })
     };
+    assert_sent_equals_published(&r);
     let mut receivers = 0;
     for (from, e) in edges("send") {
         for (to, x) in edges("receive").filter(|(_, x)| x["topic"] == e["topic"]) {

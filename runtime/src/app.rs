@@ -378,10 +378,11 @@ pub struct TaskArgs {
     /// A restart: resume from this saved state.
     #[arg(long)]
     pub resume: Option<PathBuf>,
-    /// Lockstep across hosts: also notify this host's bridge after each publication (the
-    /// output crosses hosts; [`crate::net::lockstep::BRIDGE_WAKE`]).
+    /// Across hosts: this host's bridge sends the task's output, so it also publishes
+    /// every sample into the bridge's ring ([`crate::graph::Graph::bridge_ring_name`]) and, in lockstep,
+    /// notifies the bridge ([`crate::net::lockstep::BRIDGE_WAKE`]).
     #[arg(long, hide = true)]
-    pub notify_bridge: bool,
+    pub bridged: bool,
 }
 
 /// The real-time requests of every task in `mode`: lockstep pins them to
@@ -604,7 +605,7 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
                     rt: rts[me].clone(),
                     inject: &o.inject,
                     shared_wake: o.wake == Wake::Futex,
-                    notify_bridge: args.notify_bridge,
+                    bridged: args.bridged,
                     status_every: o.status_every,
                     out: collected,
                 };

@@ -350,6 +350,7 @@ pub struct PortType {
     pub(crate) open: crate::exec::ports::OpenSubscriber,
     pub(crate) open_stage: crate::exec::ports::OpenStage,
     pub(crate) open_bytes: crate::exec::ports::OpenBytesPublisher,
+    pub(crate) open_ring: crate::exec::ports::OpenRingBytes,
     /// Where the block's [`Header`] starts within its bytes.
     pub(crate) header_offset: usize,
 }
@@ -376,6 +377,7 @@ impl PortType {
             open: crate::exec::ports::open_subscriber::<T>,
             open_stage: crate::exec::ports::open_stage::<T>,
             open_bytes: crate::exec::ports::open_bytes_publisher::<T>,
+            open_ring: crate::exec::ports::open_ring_bytes::<T>,
             header_offset: {
                 let b = T::default();
                 (b.header() as *const Header as usize) - (&b as *const T as usize)

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use flotilla_runtime::block::{Message, PortType, StatusBlock};
-use flotilla_runtime::graph::BridgePlan;
+use flotilla_runtime::graph::{BridgePlan, Graph};
 use flotilla_runtime::net::bridge::{self, BridgeOptions};
 use flotilla_runtime::net::{EdgeReceiver, EdgeSender, LinkFaults, ZenohNet, ZenohOptions};
 use flotilla_runtime::{RunId, Transport};
@@ -177,14 +177,22 @@ fn bridged(n: u64, faults: Vec<LinkFaults>) -> (Vec<u64>, bridge::BridgeReport) 
         };
         bridge::run(&plan_b, &tr, &zb, &o, &stop_b).unwrap()
     });
-    let mut publisher = a.tr.publisher::<StatusBlock>(topic).unwrap();
+    let mut topic_pub = a.tr.publisher::<StatusBlock>(topic).unwrap();
+    // The producer of a bridged topic feeds the bridge through its ring too.
+    let mut ring_pub =
+        a.tr.ring_publisher::<StatusBlock>(&Graph::bridge_ring_name(topic), 64)
+            .unwrap();
+    let mut publish = |b: &StatusBlock| {
+        topic_pub.publish(b).unwrap();
+        ring_pub.publish(b).unwrap();
+    };
     let mut sub = b.tr.subscriber::<StatusBlock>(topic).unwrap();
     // Wait until the path is up (a block published on a arrives on b), then publish `n`
     // more, 1 ms apart, reading b's latest-value service in between.
     let t0 = Instant::now();
     let mut seq = 0u64;
     loop {
-        publisher.publish(&status(seq)).unwrap();
+        publish(&status(seq));
         seq += 1;
         std::thread::sleep(Duration::from_millis(2));
         if sub.latest().unwrap().is_some() || t0.elapsed() > Duration::from_secs(10) {
@@ -198,7 +206,7 @@ fn bridged(n: u64, faults: Vec<LinkFaults>) -> (Vec<u64>, bridge::BridgeReport) 
     let first = seq;
     let mut seen = Vec::new();
     for _ in 0..n {
-        publisher.publish(&status(seq)).unwrap();
+        publish(&status(seq));
         seq += 1;
         std::thread::sleep(Duration::from_millis(1));
         let (b, fresh) = sub.latest_fresh().unwrap();

@@ -138,6 +138,24 @@ fn check_two_hosts(r: &serde_json::Value, rig: &str, ctl: &str) {
     }
     let hosts = r["hosts"].as_array().unwrap();
     assert_eq!(hosts.len(), 2);
+    // Zenoh message counts equal the publications: every block the producer of a
+    // crossing edge published was sent (none missed: its ring to the bridge holds half a
+    // second; none in flight: the bridge sends what is left once its tasks are gone).
+    for h in hosts {
+        for e in h["bridge"]["edges"].as_array().unwrap() {
+            if e["direction"] != "send" {
+                continue;
+            }
+            let producer = if e["topic"] == "plant" {
+                "plant"
+            } else {
+                "controller"
+            };
+            let row = tasks.iter().find(|t| t["name"] == producer).unwrap();
+            assert_eq!(e["forwarded"], row["published"], "{e} {row}");
+            assert_eq!(e["missed"], 0, "{e}");
+        }
+    }
     let z = &r["zenoh"];
     assert!(z["sent"].as_u64().unwrap() > 100, "{z}");
     // Nothing arrives that was not sent (blocks sent before the other side's subscriber

@@ -14,6 +14,41 @@ pub type OpenStage = fn(&Transport, &str, usize) -> Result<Box<dyn ErasedStage>,
 pub type OpenBytesPublisher =
     fn(&Transport, &str) -> Result<Box<dyn ErasedPublisher>, TransportError>;
 
+/// How a [`crate::block::PortType`] opens the reading end of a ring of its block type,
+/// handing out its blocks as bytes.
+pub type OpenRingBytes = fn(&Transport, &str, usize) -> Result<Box<dyn ErasedRing>, TransportError>;
+
+/// The reading end of a ring whose block type is known only to itself: every sample in
+/// order, as its bytes (what a bridge forwards).
+pub trait ErasedRing: Send {
+    /// Hands every sample that arrived, oldest first, to `f` as its bytes; returns how
+    /// many were taken.
+    fn take_each_bytes(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<u64, TransportError>;
+}
+
+struct RingBytes<T: Message>(Subscriber<T>);
+
+// As for `Typed`: used from the one thread that owns it.
+unsafe impl<T: Message> Send for RingBytes<T> {}
+
+impl<T: Message> ErasedRing for RingBytes<T> {
+    fn take_each_bytes(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<u64, TransportError> {
+        self.0.take_each(|b| {
+            f(bytes_of(b));
+            true
+        })
+    }
+}
+
+/// Opens the reading end of the ring `name` of `depth` samples of `T`, fed as bytes.
+pub fn open_ring_bytes<T: Message>(
+    tr: &Transport,
+    name: &str,
+    depth: usize,
+) -> Result<Box<dyn ErasedRing>, TransportError> {
+    Ok(Box::new(RingBytes(tr.ring_subscriber::<T>(name, depth)?)))
+}
+
 /// How a [`crate::block::PortType`] opens a subscriber of its block type.
 pub type OpenSubscriber = fn(&Transport, &str) -> Result<Box<dyn ErasedSubscriber>, TransportError>;
 

@@ -90,6 +90,7 @@ impl Graph {
             if c.from == host {
                 plan.send.push((c.topic.clone(), port));
                 plan.send_to.push(c.to.clone());
+                plan.send_depth.push(self.bridge_ring_depth(c.producer));
             } else if c.to.iter().any(|h| h == host) {
                 plan.receive.push((c.topic.clone(), port));
                 let mut words: Vec<String> = Vec::new();
@@ -111,6 +112,27 @@ impl Graph {
     }
 }
 
+/// Seconds of a producer's samples the ring to its host's bridge holds
+/// ([`Graph::bridge_ring_depth`]): how long the bridge may stall before samples are
+/// overwritten unsent (`missed`).
+pub const BRIDGE_RING_S: f64 = 0.5;
+
+impl Graph {
+    /// The ring into which the producer of `topic`, a topic its host's bridge sends,
+    /// also publishes every sample, so that the bridge sends each one (not only the
+    /// newest of its cycle). `:` is in no topic name.
+    pub fn bridge_ring_name(topic: &str) -> String {
+        format!("ring:bridge/{topic}")
+    }
+
+    /// Samples in the bridge's ring of task `p`'s output: [`BRIDGE_RING_S`] seconds of
+    /// its rate, within 64..=4096.
+    pub fn bridge_ring_depth(&self, p: usize) -> usize {
+        let per_s = 1e9 / self.spec.tasks[p].period_ns.max(1) as f64;
+        ((BRIDGE_RING_S * per_s).ceil() as usize).clamp(64, 4096)
+    }
+}
+
 /// The topics one host's bridge forwards ([`Graph::bridge_plan`]).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct BridgePlan {
@@ -120,6 +142,9 @@ pub struct BridgePlan {
     pub receive: Vec<(String, PortType)>,
     /// Per sent topic: the hosts that receive it.
     pub send_to: Vec<Vec<String>>,
+    /// Per sent topic: the depth of the ring its producer feeds the bridge through
+    /// ([`Graph::bridge_ring_depth`]; 64 when not given).
+    pub send_depth: Vec<usize>,
     /// Lockstep, per received topic: the wake-up words of the tasks here that read it,
     /// notified after each publication (empty in real time).
     pub wake: Vec<Vec<String>>,

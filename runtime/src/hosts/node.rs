@@ -156,21 +156,18 @@ pub fn node<A: App>(args: &NodeArgs, mut opts: LaunchOptions) -> Result<Report, 
     let run_options = A::run_options(&cfg);
     let shared_wake = run_options.wake == crate::transport::Wake::Futex;
     let bridge_plan = placed.bridge_plan_for(&args.host, &types, lockstep, shared_wake);
-    // Lockstep: the tasks whose output the bridge sends notify it.
-    let bridged: Vec<String> = if lockstep {
-        me.tasks
-            .iter()
-            .filter(|n| {
-                placed.find(n).is_some_and(|i| {
-                    let out = &placed.spec.tasks[i].output;
-                    bridge_plan.send.iter().any(|(t, _)| t == out)
-                })
+    // The tasks whose output the bridge sends feed its rings (and notify it in lockstep).
+    let bridged: Vec<String> = me
+        .tasks
+        .iter()
+        .filter(|n| {
+            placed.find(n).is_some_and(|i| {
+                let out = &placed.spec.tasks[i].output;
+                bridge_plan.send.iter().any(|(t, _)| t == out)
             })
-            .cloned()
-            .collect()
-    } else {
-        Vec::new()
-    };
+        })
+        .cloned()
+        .collect();
     let zopts = ZenohOptions {
         listen: vec![me.listen.clone()],
         connect: plan

@@ -25,9 +25,9 @@ pub struct HostRole {
     pub name: String,
     /// The tasks it runs (the others run elsewhere).
     pub tasks: Vec<String>,
-    /// Lockstep: those of its tasks whose output the host's bridge sends to other hosts;
-    /// each notifies the bridge after its publications
-    /// ([`crate::net::lockstep::BRIDGE_WAKE`]).
+    /// Those of its tasks whose output the host's bridge sends to other hosts: each also
+    /// publishes every sample into the bridge's ring (`Graph::bridge_ring_name`) and, in
+    /// lockstep, notifies the bridge ([`crate::net::lockstep::BRIDGE_WAKE`]).
     pub bridged: Vec<String>,
     /// Its bridge and the common epoch.
     pub hooks: std::sync::Arc<dyn HostHooks>,

@@ -52,8 +52,8 @@ pub(super) fn child_specs(
                 ]
                 .map(String::from),
             );
-            if mode == Mode::Lockstep && o.host.as_ref().is_some_and(|h| h.bridged.contains(n)) {
-                args.push("--notify-bridge".into());
+            if o.host.as_ref().is_some_and(|h| h.bridged.contains(n)) {
+                args.push("--bridged".into());
             }
             ChildSpec::new(n.clone(), o.program.clone(), args)
         })

@@ -4,9 +4,14 @@
 //!
 //! Each cycle (every [`BridgeOptions::period_ns`], absolute releases):
 //!
-//! 1. **send**: for each topic produced here and read elsewhere, the newest block of the
-//!    iceoryx2 service, if new since the previous cycle, is sent over Zenoh as its bytes
-//!    (best effort: dropped, never queued, when the link is congested);
+//! 1. **send**: for each topic produced here and read elsewhere, every block its producer
+//!    published since the previous cycle, taken from the ring the producer feeds the
+//!    bridge through ([`crate::graph::Graph::bridge_ring_name`], half a second of its
+//!    samples), is sent over Zenoh as its bytes, oldest first (best effort: dropped,
+//!    never queued, when the link is congested). A ring that overflowed (the bridge
+//!    stalled) shows as gaps in the sequence numbers, counted `missed`; after the run the
+//!    bridge sends what is left in the rings, so that `forwarded + missed` equals the
+//!    producer's publications;
 //! 2. **receive**: for each topic read here and produced elsewhere, every block that
 //!    arrived over Zenoh is taken, its sequence number checked (a gap counts the blocks
 //!    that never came as `lost`), and the link faults applied ([`LinkFaults`]): lost, or
@@ -25,10 +30,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use serde::{Deserialize, Serialize};
 
 use super::faults::{Fate, LinkState};
-use super::{EdgeReceiver, EdgeSender, IceReceiver, IceSender, LinkFaults, NetError, ZenohNet};
+use super::{EdgeReceiver, EdgeSender, IceSender, LinkFaults, NetError, ZenohNet};
 use crate::block::PortType;
 use crate::clock::{now_ns, sleep_until_ns};
-use crate::graph::BridgePlan;
+use crate::exec::ports::ErasedRing;
+use crate::graph::{BridgePlan, Graph};
 use crate::metrics::{LatencyRecorder, Percentiles};
 use crate::transport::Transport;
 
@@ -74,8 +80,8 @@ pub struct EdgeReport {
     pub key: String,
     /// Blocks forwarded (sent over Zenoh, or published on iceoryx2).
     pub forwarded: u64,
-    /// Send: blocks the producer published that the bridge never saw (overwritten in the
-    /// latest-value service between two of its cycles: gaps in the sequence numbers).
+    /// Send: blocks the producer published that the bridge never saw (overwritten in its
+    /// ring while the bridge stalled: gaps in the sequence numbers).
     pub missed: u64,
     /// Receive: blocks that arrived over Zenoh.
     pub arrived: u64,
@@ -111,9 +117,46 @@ pub struct BridgeReport {
 struct SendEdge {
     port: PortType,
     last_seq: Option<u64>,
-    from: IceReceiver,
+    from: Box<dyn ErasedRing>,
     to: super::ZenohSender,
     row: EdgeReport,
+}
+
+/// Opens the ring the producer of `plan.send[k]` feeds this bridge through.
+pub(super) fn open_ring(
+    tr: &Transport,
+    plan: &BridgePlan,
+    k: usize,
+) -> Result<Box<dyn ErasedRing>, NetError> {
+    let (topic, port) = &plan.send[k];
+    let depth = plan.send_depth.get(k).copied().unwrap_or(64);
+    Ok((port.open_ring)(
+        tr,
+        &Graph::bridge_ring_name(topic),
+        depth,
+    )?)
+}
+
+impl SendEdge {
+    /// Sends every block that arrived in the ring since the last call, oldest first.
+    fn send_new(&mut self) -> Result<(), NetError> {
+        let (to, row, port, last) = (&mut self.to, &mut self.row, &self.port, &mut self.last_seq);
+        let mut err = None;
+        self.from.take_each_bytes(&mut |bytes| {
+            if let Some(h) = port.header_in(bytes) {
+                // Before the first one taken, every earlier block was missed too.
+                row.missed += h.seq.saturating_sub(last.map_or(0, |l| l + 1));
+                *last = Some(h.seq);
+            }
+            if err.is_none() {
+                match to.send(bytes) {
+                    Ok(()) => row.forwarded += 1,
+                    Err(x) => err = Some(x),
+                }
+            }
+        })?;
+        err.map_or(Ok(()), Err)
+    }
 }
 
 struct Held {
@@ -212,12 +255,12 @@ pub fn run(
     stop: &AtomicBool,
 ) -> Result<BridgeReport, NetError> {
     let mut sends = Vec::with_capacity(plan.send.len());
-    for (topic, port) in &plan.send {
+    for (k, (topic, port)) in plan.send.iter().enumerate() {
         let to = net.sender(topic, port)?;
         sends.push(SendEdge {
             port: *port,
             last_seq: None,
-            from: IceReceiver::open(tr, topic, port)?,
+            from: open_ring(tr, plan, k)?,
             row: EdgeReport {
                 topic: topic.clone(),
                 direction: "send".into(),
@@ -273,23 +316,7 @@ pub fn run(
             report.overruns += 1;
         }
         for e in &mut sends {
-            let (to, row, port, last) = (&mut e.to, &mut e.row, &e.port, &mut e.last_seq);
-            let mut err = None;
-            e.from.recv(&mut |bytes| {
-                if let Some(h) = port.header_in(bytes) {
-                    if let Some(l) = *last {
-                        row.missed += h.seq.saturating_sub(l + 1);
-                    }
-                    *last = Some(h.seq);
-                }
-                match to.send(bytes) {
-                    Ok(()) => row.forwarded += 1,
-                    Err(x) => err = Some(x),
-                }
-            })?;
-            if let Some(x) = err {
-                return Err(x);
-            }
+            e.send_new()?;
         }
         for e in &mut receives {
             e.take_arrivals(now)?;
@@ -307,7 +334,11 @@ pub fn run(
             next = now_ns();
         }
     }
-    // What is still held and due within the bridge's last cycle goes out.
+    // What the producers published last (they are gone now) goes out, and what is
+    // still held and due within the bridge's last cycle.
+    for e in &mut sends {
+        e.send_new()?;
+    }
     for e in &mut receives {
         e.take_arrivals(now_ns())?;
         e.publish_due(now_ns(), opts.clock_offset_ns)?;

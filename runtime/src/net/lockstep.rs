@@ -3,9 +3,11 @@
 //! exactly the samples it would on its producer's host.
 //!
 //! - **On the producer's host** the bridge is a consumer of the topic: the producer
-//!   notifies the bridge's wake-up word ([`BRIDGE_WAKE`]) after each publication, as it
-//!   notifies its local consumers', and the bridge sends the new block over Zenoh,
-//!   reliably (congestion control Block, a tcp link: nothing lost, in order).
+//!   publishes every sample into the bridge's ring too
+//!   ([`crate::graph::Graph::bridge_ring_name`]) and notifies the bridge's wake-up word
+//!   ([`BRIDGE_WAKE`]) after each publication, as it notifies its local consumers'; the
+//!   bridge sends each block over Zenoh, in order, reliably (congestion control Block, a
+//!   tcp link: nothing lost).
 //! - **On the consumer's host** the bridge is the topic's producer: it publishes every
 //!   block that arrives, in order, on the host's own iceoryx2 service of the topic and
 //!   notifies the wake-up words of the tasks there that read it.
@@ -36,7 +38,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use super::bridge::{BridgeReport, EdgeReport};
-use super::{EdgeReceiver, EdgeSender, IceReceiver, IceSender, NetError, ZenohNet};
+use super::{EdgeSender, IceSender, NetError, ZenohNet};
 use crate::clock::now_ns;
 use crate::graph::BridgePlan;
 use crate::metrics::LatencyRecorder;
@@ -116,7 +118,7 @@ fn send(
     let tr = Transport::open_with(run, "bridge.out", topts.clone())?;
     let listener = tr.listener(&format!("wake/{BRIDGE_WAKE}"))?;
     let mut edges = Vec::with_capacity(plan.send.len());
-    for (topic, port) in &plan.send {
+    for (k, (topic, port)) in plan.send.iter().enumerate() {
         let to = net.reliable_sender(topic, port)?;
         let row = EdgeReport {
             topic: topic.clone(),
@@ -127,7 +129,7 @@ fn send(
         edges.push((
             *port,
             None::<u64>,
-            IceReceiver::open(&tr, topic, port)?,
+            super::bridge::open_ring(&tr, plan, k)?,
             to,
             row,
         ));
@@ -174,16 +176,16 @@ fn send(
     let mut pass = |report: &mut BridgeReport| -> Result<(), NetError> {
         for (port, last, from, to, row) in edges.iter_mut() {
             let mut failed = None;
-            from.recv(&mut |bytes| {
+            from.take_each_bytes(&mut |bytes| {
                 if let Some(h) = port.header_in(bytes) {
-                    if let Some(l) = *last {
-                        row.missed += h.seq.saturating_sub(l + 1);
-                    }
+                    row.missed += h.seq.saturating_sub(last.map_or(0, |l| l + 1));
                     *last = Some(h.seq);
                 }
-                match to.send(bytes) {
-                    Ok(()) => row.forwarded += 1,
-                    Err(x) => failed = Some(x),
+                if failed.is_none() {
+                    match to.send(bytes) {
+                        Ok(()) => row.forwarded += 1,
+                        Err(x) => failed = Some(x),
+                    }
                 }
             })?;
             if let Some(x) = failed {

@@ -93,7 +93,7 @@ pub(super) fn lockstep<T: Task>(
         out.main.add_wake(tr.notifier(&format!("wake/{w}"))?);
     }
     // Across hosts: the bridge that sends our output is one more consumer to wake.
-    if env.notify_bridge {
+    if env.bridged {
         let w = crate::net::lockstep::BRIDGE_WAKE;
         out.main.add_wake(tr.notifier(&format!("wake/{w}"))?);
     }

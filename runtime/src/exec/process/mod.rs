@@ -127,9 +127,10 @@ pub struct ProcessEnv<'a> {
     pub inject: &'a [Injection],
     /// Lockstep: tasks of one kind share one wake-up word.
     pub shared_wake: bool,
-    /// Lockstep across hosts: notify the host's bridge too after each publication
+    /// Across hosts: the host's bridge sends our output; publish every sample into its
+    /// ring too ([`Graph::bridge_ring_name`]) and, in lockstep, notify it
     /// ([`crate::net::lockstep::BRIDGE_WAKE`]).
-    pub notify_bridge: bool,
+    pub bridged: bool,
     /// Publish the status block every this many cycles.
     pub status_every: u64,
     /// What the loop collected.
@@ -158,6 +159,12 @@ pub fn run<T: Task>(task: &mut T, env: &mut ProcessEnv<'_>) -> Result<(), Proces
         main: env.transport.publisher(&spec.output)?,
         rings: Vec::new(),
     };
+    if env.bridged {
+        out.rings.push(env.transport.ring_publisher(
+            &Graph::bridge_ring_name(&spec.output),
+            g.bridge_ring_depth(me),
+        )?);
+    }
     for (c, j) in g.drain_consumers(me) {
         out.rings.push(
             env.transport
