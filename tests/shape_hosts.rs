@@ -250,14 +250,11 @@ fn the_shape_runs_on_seven_hosts_with_the_barrier_and_the_leaders_staleness() {
         assert!(topics.contains(&t), "{t} not in {topics:?}");
     }
     assert!(!topics.contains(&"plant"), "{topics:?}");
+    // Every publication sent or counted missed. How many are missed is the machine's: the
+    // rings hold 5 ms, and a saturated machine's bridges fall further behind (one run on
+    // this 2-CPU machine at load 7: 12 881 of 44 944 missed, docs/multi-host.md).
     let missed = assert_sent_equals_published(&r);
-    // The rings hold half a second of samples: only a bridge that stalled that long
-    // misses any (on a saturated machine it may).
-    assert!(
-        missed == 0 || !kept,
-        "{missed} blocks missed: {}",
-        r["zenoh"]
-    );
+    eprintln!("missed by the sending bridges: {missed}");
 }
 
 #[test]

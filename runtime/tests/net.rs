@@ -180,7 +180,7 @@ fn bridged(n: u64, faults: Vec<LinkFaults>) -> (Vec<u64>, bridge::BridgeReport) 
     let mut topic_pub = a.tr.publisher::<StatusBlock>(topic).unwrap();
     // The producer of a bridged topic feeds the bridge through its ring too.
     let mut ring_pub =
-        a.tr.ring_publisher::<StatusBlock>(&Graph::bridge_ring_name(topic), 64)
+        a.tr.ring_publisher::<StatusBlock>(&Graph::bridge_ring_name(topic), 4)
             .unwrap();
     let mut publish = |b: &StatusBlock| {
         topic_pub.publish(b).unwrap();

@@ -139,8 +139,9 @@ fn check_two_hosts(r: &serde_json::Value, rig: &str, ctl: &str) {
     let hosts = r["hosts"].as_array().unwrap();
     assert_eq!(hosts.len(), 2);
     // Zenoh message counts equal the publications: every block the producer of a
-    // crossing edge published was sent (none missed: its ring to the bridge holds half a
-    // second; none in flight: the bridge sends what is left once its tasks are gone).
+    // crossing edge published was sent or counted missed (its ring to the bridge holds
+    // 5 ms: only a bridge that late misses any); none is in flight: the bridge sends
+    // what is left once its tasks are gone.
     for h in hosts {
         for e in h["bridge"]["edges"].as_array().unwrap() {
             if e["direction"] != "send" {
@@ -152,8 +153,13 @@ fn check_two_hosts(r: &serde_json::Value, rig: &str, ctl: &str) {
                 "controller"
             };
             let row = tasks.iter().find(|t| t["name"] == producer).unwrap();
-            assert_eq!(e["forwarded"], row["published"], "{e} {row}");
-            assert_eq!(e["missed"], 0, "{e}");
+            let (sent, missed) = (
+                e["forwarded"].as_u64().unwrap(),
+                e["missed"].as_u64().unwrap(),
+            );
+            let published = row["published"].as_u64().unwrap();
+            assert_eq!(sent + missed, published, "{e} {row}");
+            assert!(missed * 10 <= published, "{e} {row}");
         }
     }
     let z = &r["zenoh"];

@@ -113,9 +113,11 @@ impl Graph {
 }
 
 /// Seconds of a producer's samples the ring to its host's bridge holds
-/// ([`Graph::bridge_ring_depth`]): how long the bridge may stall before samples are
-/// overwritten unsent (`missed`).
-pub const BRIDGE_RING_S: f64 = 0.5;
+/// ([`Graph::bridge_ring_depth`]): a few of the bridge's cycles (200 us by default), how
+/// late a cycle may be before samples are overwritten unsent (`missed`). Not more: in
+/// real time a bridge that fell further behind must send fresh blocks, not a backlog
+/// (on a saturated machine a half-second ring delayed the vessels' state by 0.2 s).
+pub const BRIDGE_RING_S: f64 = 0.005;
 
 impl Graph {
     /// The ring into which the producer of `topic`, a topic its host's bridge sends,
@@ -126,10 +128,10 @@ impl Graph {
     }
 
     /// Samples in the bridge's ring of task `p`'s output: [`BRIDGE_RING_S`] seconds of
-    /// its rate, within 64..=4096.
+    /// its rate, within 4..=64.
     pub fn bridge_ring_depth(&self, p: usize) -> usize {
         let per_s = 1e9 / self.spec.tasks[p].period_ns.max(1) as f64;
-        ((BRIDGE_RING_S * per_s).ceil() as usize).clamp(64, 4096)
+        ((BRIDGE_RING_S * per_s).ceil() as usize).clamp(4, 64)
     }
 }
 
@@ -143,7 +145,7 @@ pub struct BridgePlan {
     /// Per sent topic: the hosts that receive it.
     pub send_to: Vec<Vec<String>>,
     /// Per sent topic: the depth of the ring its producer feeds the bridge through
-    /// ([`Graph::bridge_ring_depth`]; 64 when not given).
+    /// ([`Graph::bridge_ring_depth`]; 4 when not given).
     pub send_depth: Vec<usize>,
     /// Lockstep, per received topic: the wake-up words of the tasks here that read it,
     /// notified after each publication (empty in real time).

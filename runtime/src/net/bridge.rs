@@ -6,8 +6,8 @@
 //!
 //! 1. **send**: for each topic produced here and read elsewhere, every block its producer
 //!    published since the previous cycle, taken from the ring the producer feeds the
-//!    bridge through ([`crate::graph::Graph::bridge_ring_name`], half a second of its
-//!    samples), is sent over Zenoh as its bytes, oldest first (best effort: dropped,
+//!    bridge through ([`crate::graph::Graph::bridge_ring_name`], 5 ms of its samples: a
+//!    late cycle loses nothing, a bridge far behind sends fresh blocks), is sent over Zenoh as its bytes, oldest first (best effort: dropped,
 //!    never queued, when the link is congested). A ring that overflowed (the bridge
 //!    stalled) shows as gaps in the sequence numbers, counted `missed`; after the run the
 //!    bridge sends what is left in the rings, so that `forwarded + missed` equals the
@@ -129,7 +129,7 @@ pub(super) fn open_ring(
     k: usize,
 ) -> Result<Box<dyn ErasedRing>, NetError> {
     let (topic, port) = &plan.send[k];
-    let depth = plan.send_depth.get(k).copied().unwrap_or(64);
+    let depth = plan.send_depth.get(k).copied().unwrap_or(4);
     Ok((port.open_ring)(
         tr,
         &Graph::bridge_ring_name(topic),
