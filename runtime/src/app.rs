@@ -404,6 +404,11 @@ pub struct TaskArgs {
     /// A restart: resume from this saved state.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// Across hosts: this host's bridge sends the task's output, so it also publishes
+    /// every sample into the bridge's ring ([`crate::graph::Graph::bridge_ring_name`]) and, in lockstep,
+    /// notifies the bridge ([`crate::net::lockstep::BRIDGE_WAKE`]).
+    #[arg(long, hide = true)]
+    pub bridged: bool,
 }
 
 /// The real-time requests of every task in `mode`: lockstep pins them to
@@ -629,6 +634,7 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
                     rt: rts[me].clone(),
                     inject: &o.inject,
                     shared_wake: o.wake == Wake::Futex,
+                    bridged: args.bridged,
                     status_every: o.status_every,
                     cpu_sample_every: o.cpu_sample_every,
                     out: collected,

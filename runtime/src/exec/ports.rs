@@ -14,6 +14,41 @@ pub type OpenStage = fn(&Transport, &str, usize) -> Result<Box<dyn ErasedStage>,
 pub type OpenBytesPublisher =
     fn(&Transport, &str) -> Result<Box<dyn ErasedPublisher>, TransportError>;
 
+/// How a [`crate::block::PortType`] opens the reading end of a ring of its block type,
+/// handing out its blocks as bytes.
+pub type OpenRingBytes = fn(&Transport, &str, usize) -> Result<Box<dyn ErasedRing>, TransportError>;
+
+/// The reading end of a ring whose block type is known only to itself: every sample in
+/// order, as its bytes (what a bridge forwards).
+pub trait ErasedRing: Send {
+    /// Hands every sample that arrived, oldest first, to `f` as its bytes; returns how
+    /// many were taken.
+    fn take_each_bytes(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<u64, TransportError>;
+}
+
+struct RingBytes<T: Message>(Subscriber<T>);
+
+// As for `Typed`: used from the one thread that owns it.
+unsafe impl<T: Message> Send for RingBytes<T> {}
+
+impl<T: Message> ErasedRing for RingBytes<T> {
+    fn take_each_bytes(&mut self, f: &mut dyn FnMut(&[u8])) -> Result<u64, TransportError> {
+        self.0.take_each(|b| {
+            f(bytes_of(b));
+            true
+        })
+    }
+}
+
+/// Opens the reading end of the ring `name` of `depth` samples of `T`, fed as bytes.
+pub fn open_ring_bytes<T: Message>(
+    tr: &Transport,
+    name: &str,
+    depth: usize,
+) -> Result<Box<dyn ErasedRing>, TransportError> {
+    Ok(Box::new(RingBytes(tr.ring_subscriber::<T>(name, depth)?)))
+}
+
 /// How a [`crate::block::PortType`] opens a subscriber of its block type.
 pub type OpenSubscriber = fn(&Transport, &str) -> Result<Box<dyn ErasedSubscriber>, TransportError>;
 
@@ -84,6 +119,9 @@ pub trait ErasedPublisher: Send {
     fn publish_bytes(&mut self, bytes: &[u8]) -> Result<bool, TransportError>;
     /// Samples sent so far.
     fn published(&self) -> u64;
+    /// Connects subscribers that came since the last send (a late one then gets the
+    /// history sample without waiting for the next send).
+    fn update_connections(&self) -> Result<(), TransportError>;
 }
 
 struct TypedPub<T: Message>(Publisher<T>);
@@ -112,6 +150,9 @@ impl<T: Message> ErasedPublisher for TypedPub<T> {
     }
     fn published(&self) -> u64 {
         self.0.published()
+    }
+    fn update_connections(&self) -> Result<(), TransportError> {
+        self.0.update_connections()
     }
 }
 

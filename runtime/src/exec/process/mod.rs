@@ -128,6 +128,10 @@ pub struct ProcessEnv<'a> {
     pub inject: &'a [Injection],
     /// Lockstep: tasks of one kind share one wake-up word.
     pub shared_wake: bool,
+    /// Across hosts: the host's bridge sends our output; publish every sample into its
+    /// ring too ([`Graph::bridge_ring_name`]) and, in lockstep, notify it
+    /// ([`crate::net::lockstep::BRIDGE_WAKE`]).
+    pub bridged: bool,
     /// Publish the status block every this many cycles.
     pub status_every: u64,
     /// Real time: read the thread's CPU counters around one cycle in this many (0: off).
@@ -158,6 +162,12 @@ pub fn run<T: Task>(task: &mut T, env: &mut ProcessEnv<'_>) -> Result<(), Proces
         main: env.transport.publisher(&spec.output)?,
         rings: Vec::new(),
     };
+    if env.bridged {
+        out.rings.push(env.transport.ring_publisher(
+            &Graph::bridge_ring_name(&spec.output),
+            g.bridge_ring_depth(me),
+        )?);
+    }
     for (c, j) in g.drain_consumers(me) {
         out.rings.push(
             env.transport
