@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use flotilla_runtime::clock::now_ns;
+use flotilla_runtime::clock::{now_ns, sleep_until_ns};
 use flotilla_runtime::metrics::LatencyRecorder;
 use flotilla_runtime::procfs::ThreadSched;
 use flotilla_runtime::rt::{self, RtRequest};
@@ -53,23 +53,6 @@ pub struct SleeperResult {
     pub rt_granted: bool,
 }
 
-fn sleep_until(t_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (t_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (t_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: a valid timespec; a null remainder is allowed with TIMER_ABSTIME.
-    while unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        )
-    } == libc::EINTR
-    {}
-}
-
 /// The floor process's loop.
 pub fn sleeper(a: SleeperArgs) -> Result<()> {
     let got = rt::apply(&RtRequest {
@@ -86,7 +69,7 @@ pub fn sleeper(a: SleeperArgs) -> Result<()> {
         let armed = (a.sample_every > 0 && k.is_multiple_of(a.sample_every))
             .then(|| sched.read())
             .flatten();
-        sleep_until(release);
+        sleep_until_ns(release);
         // The cycle's "work": one clock read, as a task stamps its wake-up.
         std::hint::black_box(now_ns());
         if let (Some(x), Some(y)) = (armed, sched.read()) {
