@@ -221,6 +221,9 @@ pub struct TaskRun {
     /// Real time: the loop thread's CPU time from ready to the end of its loop (ns).
     #[serde(default)]
     pub loop_cpu_ns: Option<u64>,
+    /// Real time: page faults the loop's thread took from ready to the end of its loop.
+    #[serde(default)]
+    pub loop_page_faults: Option<u64>,
     /// Real time, sampled cycles: the thread's CPU time per cycle, the kernel's sleep and
     /// wake-up paths included (ns); `None` when not sampled.
     #[serde(default)]
@@ -575,6 +578,7 @@ mod tests {
                     lost_inputs: 0,
                     cpu_ns: Some(1),
                     loop_cpu_ns: Some(1),
+                    loop_page_faults: Some(1),
                     cpu_cycle_ns: Some(pct),
                     cpu_overhead_ns: Some(pct),
                     run_delay_ns: Some(pct),

@@ -346,6 +346,10 @@ pub struct TaskResult {
     /// scheduler's count); `None` where not read.
     #[serde(default)]
     pub loop_cpu_ns: Option<u64>,
+    /// Real time: page faults (minor and major) the loop's thread took from ready to the
+    /// end of its loop; `None` where not read.
+    #[serde(default)]
+    pub loop_page_faults: Option<u64>,
     /// Real time, sampled cycles: the thread's CPU time per cycle, the kernel's sleep and
     /// wake-up paths included, encoded histogram (ns; empty when not sampled).
     #[serde(default)]
@@ -471,9 +475,23 @@ pub fn transport_options(graph: &Graph, o: &RunOptions, mode: Mode) -> Transport
         t.max_listeners = listeners.values().copied().max().unwrap_or(1) + 1;
         t.max_notifiers = n + 2;
     }
+    if mode == Mode::Realtime {
+        // A latest-value block is read by its consumers in the graph, the launcher (status
+        // and state blocks) and a host's bridge; one slot more for a replacement whose
+        // predecessor's port is not yet removed. A drain task's rings size themselves.
+        let readers = (0..n)
+            .map(|p| graph.consumers(p).len() - graph.drain_consumers(p).len())
+            .max()
+            .unwrap_or(0);
+        t.max_subscribers = readers + REAL_TIME_EXTRA_READERS;
+    }
     t.wake = o.wake;
     t
 }
+
+/// Subscriber slots a real-time service has beyond its graph consumers: the launcher, a
+/// host's bridge and a replacement's.
+pub const REAL_TIME_EXTRA_READERS: usize = 3;
 
 /// The largest configuration file read ([`read_config`], and an application's own
 /// loader should use it too): 1 MiB. A larger file (or `/dev/zero`) is refused.
@@ -691,6 +709,7 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
         extras: task.report(),
         cpu_ns: crate::procfs::self_cpu_ns(),
         loop_cpu_ns: collected.loop_cpu_ns,
+        loop_page_faults: collected.loop_page_faults,
         cpu_cycle: enc(&collected.cpu_cycle),
         cpu_overhead: enc(&collected.cpu_overhead),
         run_delay: enc(&collected.run_delay),

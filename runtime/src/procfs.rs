@@ -94,6 +94,15 @@ pub fn rss_kib(pid: u32) -> Option<u64> {
         .ok()
 }
 
+/// Page faults the calling thread has taken, minor and major (`getrusage(RUSAGE_THREAD)`,
+/// one system call); `None` if the call fails.
+pub fn thread_page_faults() -> Option<u64> {
+    // SAFETY: getrusage fills the zeroed struct it is given and reads nothing else.
+    let mut u: libc::rusage = unsafe { core::mem::zeroed() };
+    let rc = unsafe { libc::getrusage(libc::RUSAGE_THREAD, &mut u) };
+    (rc == 0).then(|| (u.ru_minflt as u64).saturating_add(u.ru_majflt as u64))
+}
+
 /// CPU time this process's threads have run, in ns: the scheduler's own count, the first
 /// field of `/proc/self/schedstat` (it includes a virtual machine's steal time, as every
 /// CPU clock of a guest does). `None` where the file is missing (no schedstats).

@@ -11,7 +11,9 @@ pub struct RtRequest {
     pub cpu: Option<usize>,
     /// SCHED_FIFO priority 1..=99 for the calling thread.
     pub priority: Option<i32>,
-    /// Lock all current and future pages in memory (`MCL_CURRENT | MCL_FUTURE`).
+    /// Lock every page in memory as it is first touched (`MCL_CURRENT | MCL_FUTURE |
+    /// MCL_ONFAULT`): a mapped page never touched (most of a 128-vessel block, the
+    /// executable's cold code) is neither resident nor locked.
     pub mlockall: bool,
     /// Timer slack of the calling thread in ns (`PR_SET_TIMERSLACK`; 1 is the minimum).
     pub timer_slack_ns: Option<u64>,
@@ -38,11 +40,14 @@ pub struct RtOutcome {
 pub fn apply(req: &RtRequest) -> RtOutcome {
     let mut out = RtOutcome::default();
 
-    // Locking faults in every mapped page: done first, before the thread is real-time,
-    // so that this work cannot hold off other real-time threads on the CPU.
+    // Locking is done first, before the thread is real-time, so that its work cannot hold
+    // off other real-time threads on the CPU. With MCL_ONFAULT a page is locked at its
+    // first touch, not at mapping: without it every mapped page was made resident (a
+    // drain ring of 2000 fleet blocks, 51 MB, of which a 5-vessel run writes 4 %).
     if req.mlockall {
         // SAFETY: plain system call with constant flags.
-        let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
+        let rc =
+            unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE | libc::MCL_ONFAULT) };
         if rc == 0 {
             out.mlockall_granted = true;
         } else {

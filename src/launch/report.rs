@@ -154,6 +154,7 @@ pub(super) fn build_report(
                 lost_inputs: r.lost_inputs,
                 cpu_ns: r.cpu_ns,
                 loop_cpu_ns: r.loop_cpu_ns,
+                loop_page_faults: r.loop_page_faults,
                 cpu_cycle_ns: sampled(&r.cpu_cycle),
                 cpu_overhead_ns: sampled(&r.cpu_overhead),
                 run_delay_ns: sampled(&r.run_delay),

@@ -60,6 +60,12 @@ pub use subscriber::Subscriber;
 use wake::sem::SemIpc;
 pub use wake::{Listener, Notifier};
 
+/// Connections a subscriber keeps after their publisher left, while it still borrows
+/// their samples (iceoryx2's `subscriber_expired_connection_buffer`, 128 by default). A
+/// service has one publisher and a subscriber borrows at most two samples, so a few
+/// replacements of a restarted producer fit.
+pub const EXPIRED_CONNECTIONS: usize = 4;
+
 /// Payload types the transport can carry: plain, fixed-size, shared-memory-safe data.
 pub trait Block: ZeroCopySend + Copy + Debug + 'static {}
 impl<T: ZeroCopySend + Copy + Debug + 'static> Block for T {}
@@ -109,6 +115,13 @@ impl Transport {
         // Used when this node creates a service, never checked when it opens one (the
         // builder's max_subscribers would be).
         config.defaults.publish_subscribe.max_subscribers = options.max_subscribers;
+        // Every subscriber preallocates (and writes) a slot per connection it may still
+        // hold samples of after its publisher left: iceoryx2's 128 cost 460 KB per
+        // subscriber, 10 MB in a launcher that watches 23 blocks.
+        config
+            .defaults
+            .publish_subscribe
+            .subscriber_expired_connection_buffer = EXPIRED_CONNECTIONS;
         let name = NodeName::new(node_name).map_err(|_| TransportError::InvalidName {
             what: "node name",
             name: node_name.to_owned(),

@@ -80,6 +80,8 @@ pub struct Collected {
     pub cpu_preempted: u64,
     /// The thread's CPU time over its loop, from ready to the end (ns), if read.
     pub loop_cpu_ns: Option<u64>,
+    /// Page faults the loop's thread took from ready to the end, if read.
+    pub loop_page_faults: Option<u64>,
     /// The output's sample-to-publication latency.
     pub latency: LatencyRecorder,
     /// Fresh inputs: their publication to this task's wake-up.
@@ -117,6 +119,7 @@ impl Collected {
             cpu_samples: 0,
             cpu_preempted: 0,
             loop_cpu_ns: None,
+            loop_page_faults: None,
             latency: LatencyRecorder::new(),
             pickup: LatencyRecorder::new(),
             faults: Vec::new(),

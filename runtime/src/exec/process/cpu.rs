@@ -23,6 +23,7 @@ pub(super) struct CpuSampler {
     cycles: u64,
     armed: Option<SchedCounters>,
     start: Option<SchedCounters>,
+    start_faults: Option<u64>,
 }
 
 impl CpuSampler {
@@ -31,12 +32,14 @@ impl CpuSampler {
     pub(super) fn start(every: u64) -> CpuSampler {
         let sched = ThreadSched::open();
         let start = sched.as_ref().and_then(ThreadSched::read);
+        let start_faults = crate::procfs::thread_page_faults();
         CpuSampler {
             sched,
             every,
             cycles: 0,
             armed: None,
             start,
+            start_faults,
         }
     }
 
@@ -73,8 +76,11 @@ impl CpuSampler {
         }
     }
 
-    /// After the loop: its whole CPU time.
+    /// After the loop: its whole CPU time and the page faults it took.
     pub(super) fn finish(&self, out: &mut Collected) {
+        if let (Some(a), Some(b)) = (self.start_faults, crate::procfs::thread_page_faults()) {
+            out.loop_page_faults = Some(b.saturating_sub(a));
+        }
         let end = self.sched.as_ref().and_then(ThreadSched::read);
         if let (Some(a), Some(b)) = (self.start, end) {
             out.loop_cpu_ns = Some(b.since(&a).exec_ns);
