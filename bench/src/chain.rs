@@ -201,6 +201,7 @@ pub fn run(a: &ChainArgs) -> Result<Value> {
                 timeout: Duration::from_secs(a.duration + 60),
                 window: None,
                 live: None,
+                memory: false,
             })?;
             let v = row(name, round, &run);
             print_row(&v);

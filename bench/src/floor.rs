@@ -100,6 +100,8 @@ pub struct Floor {
     pub cpu_cycle: LatencyRecorder,
     /// Every process got SCHED_FIFO and its cpu.
     pub rt_granted: bool,
+    /// The processes' summed PSS, when asked for.
+    pub pss: Option<flotilla_runtime::procfs::Pss>,
 }
 
 impl Floor {
@@ -110,12 +112,14 @@ impl Floor {
 }
 
 /// Runs one floor process per `(cpu, priority)` at `period_ns` for `duration`, all
-/// released together, and pools their results.
+/// released together, and pools their results; with `pss_after`, their summed PSS is read
+/// once, that long after the start (the first release is 0.5 s after it).
 pub fn run(
     placement: &[(Option<usize>, Option<i32>)],
     period_ns: u64,
     duration: Duration,
     sample_every: u64,
+    pss_after: Option<Duration>,
 ) -> Result<Floor> {
     let exe = std::env::current_exe()?;
     let cycles = (duration.as_nanos() as u64 / period_ns).max(1);
@@ -144,12 +148,26 @@ pub fn run(
         );
     }
     let deadline = Instant::now() + duration + Duration::from_secs(30);
+    let pss = pss_after.map(|d| {
+        std::thread::sleep(d);
+        let mut sum = flotilla_runtime::procfs::Pss::default();
+        for c in &children {
+            if let Some(p) = flotilla_runtime::procfs::pss(c.id()) {
+                sum.total_kib += p.total_kib;
+                sum.anon_kib += p.anon_kib;
+                sum.file_kib += p.file_kib;
+                sum.shmem_kib += p.shmem_kib;
+            }
+        }
+        sum
+    });
     let mut floor = Floor {
         processes: placement.len(),
         cycles: 0,
         loop_cpu_ns: 0,
         cpu_cycle: LatencyRecorder::new(),
         rt_granted: true,
+        pss,
     };
     let mut failure = None;
     for mut c in children {

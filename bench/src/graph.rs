@@ -228,6 +228,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
             timeout: Duration::from_secs(a.duration + 60),
             window: Some(graphrun::middle_window(threads, cfg.duration)),
             live: None,
+            memory: false,
         })?;
         watcher.sample();
         let activity = watcher.between(t0, Instant::now());
@@ -332,6 +333,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
                 period_us * 1000,
                 Duration::from_secs(a.duration),
                 cfg.graph.cpu_sample_every.max(1),
+                None,
             ) {
                 Ok(f) => {
                     println!(

@@ -171,6 +171,61 @@ pub struct LaunchRun {
     pub stderr: String,
     /// The tasks' CPU over the middle of the run (when asked for).
     pub steady: SteadyCpu,
+    /// The largest summed PSS of the launcher and its tasks seen while the run was due to
+    /// run (from its first second to its scheduled end), when asked for.
+    pub memory: Option<MemorySample>,
+    /// The same over the whole launch, the tasks' teardown included.
+    pub memory_peak: Option<MemorySample>,
+}
+
+/// The summed proportional set size of a run's processes at one moment.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct MemorySample {
+    /// Seconds after the launcher started.
+    pub at_s: f64,
+    /// The sum over the processes.
+    pub sum: procfs::Pss,
+    /// Processes summed (the launcher and its children).
+    pub processes: usize,
+    /// Per process: its task name (`launcher` for the launcher) and PSS.
+    pub per_process: Vec<(String, procfs::Pss)>,
+}
+
+impl MemorySample {
+    /// The launcher `pid` and its children now.
+    pub fn take(pid: u32, at_s: f64) -> MemorySample {
+        let mut m = MemorySample {
+            at_s,
+            ..MemorySample::default()
+        };
+        let mut add = |name: String, p: procfs::Pss| {
+            m.sum.total_kib += p.total_kib;
+            m.sum.anon_kib += p.anon_kib;
+            m.sum.file_kib += p.file_kib;
+            m.sum.shmem_kib += p.shmem_kib;
+            m.processes += 1;
+            m.per_process.push((name, p));
+        };
+        if let Some(p) = procfs::pss(pid) {
+            add("launcher".into(), p);
+        }
+        for (child, info) in scan_procs() {
+            if info.ppid != pid {
+                continue;
+            }
+            let name = procfs::args(child)
+                .and_then(|a| {
+                    a.windows(2)
+                        .find(|w| w[0] == "--name")
+                        .map(|w| w[1].clone())
+                })
+                .unwrap_or(info.comm);
+            if let Some(p) = procfs::pss(child) {
+                add(name, p);
+            }
+        }
+        m
+    }
 }
 
 impl LaunchRun {
@@ -254,6 +309,11 @@ pub struct LaunchSpec<'a> {
     pub window: Option<(Duration, Duration)>,
     /// `--live ADDR`: serve the Foxglove live view.
     pub live: Option<String>,
+    /// Sample the summed PSS of the launcher and its tasks every 0.5 s from the first
+    /// second on, keeping the largest while the run is due to run ([`LaunchRun::memory`]:
+    /// up to the start-up estimate of [`middle_window`] plus the duration) and over the
+    /// whole launch ([`LaunchRun::memory_peak`]).
+    pub memory: bool,
 }
 
 /// The middle half of a real-time run of `processes` tasks lasting `duration` s, after the
@@ -300,7 +360,28 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
     let mut cpu = CpuUse::default();
     let mut win0: Option<(Instant, BTreeMap<String, f64>)> = None;
     let mut steady = SteadyCpu::default();
+    let mut memory: Option<MemorySample> = None;
+    let mut memory_peak: Option<MemorySample> = None;
+    let mut next_memory = Duration::from_secs(1);
     let ended = child.wait_polling(spec.timeout, |pid, waited| {
+        if spec.memory && waited >= next_memory {
+            next_memory = waited + Duration::from_millis(500);
+            let m = MemorySample::take(pid, waited.as_secs_f64());
+            let larger = |x: &Option<MemorySample>| {
+                m.processes > 1 && x.as_ref().is_none_or(|x| m.sum.total_kib > x.sum.total_kib)
+            };
+            // The run's scheduled end: T0 after the start-up, then the duration.
+            let processes = m.processes.saturating_sub(1);
+            let due = middle_window(processes, spec.duration).0.as_secs_f64()
+                - 0.25 * spec.duration
+                + spec.duration;
+            if waited.as_secs_f64() <= due && larger(&memory) {
+                memory = Some(m.clone());
+            }
+            if larger(&memory_peak) {
+                memory_peak = Some(m);
+            }
+        }
         // The launcher's times while it runs: once it is reaped its /proc entry is gone.
         if let Some(s) = procfs::stat(pid) {
             cpu.launcher_s = (s.utime + s.stime) as f64 / tck;
@@ -418,6 +499,8 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
         leftovers,
         stderr,
         steady,
+        memory,
+        memory_peak,
     })
 }
 

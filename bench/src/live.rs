@@ -139,6 +139,7 @@ pub fn run(a: &GraphArgs, pairs: u64) -> Result<Value> {
                 timeout: Duration::from_secs(a.duration + 60),
                 window: None,
                 live: live.then(|| addr.clone()),
+                memory: false,
             })?;
             stop.store(true, Ordering::Relaxed);
             if let Some(t) = th {

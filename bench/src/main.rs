@@ -10,6 +10,7 @@ mod freeze;
 mod graph;
 mod graphrun;
 mod live;
+mod memory;
 mod ring;
 mod scale;
 mod stats;
@@ -66,6 +67,9 @@ enum Cmd {
     Throughput(throughput::ThroughputArgs),
     /// The real-time graph for growing fleets: CPU, jitter, misses, latency; table and PNG.
     Scale(scale::ScaleArgs),
+    /// Summed PSS of the real-time graph's processes, what it grows with (tasks, timing
+    /// log, duration), against as many bare processes in the same run.
+    Memory(memory::MemoryArgs),
     /// How long a stall of the machine the real-time loop rides out: SIGSTOP to the tasks
     /// of a scenario-4 launch for each stall length; worst lateness, barrier, fail-safe.
     Freeze(freeze::FreezeArgs),
@@ -104,6 +108,7 @@ fn main() -> Result<()> {
         Cmd::Chain(a) => chain::run(&a)?,
         Cmd::Throughput(a) => throughput::run(&a)?,
         Cmd::Scale(a) => scale::run(&a)?,
+        Cmd::Memory(a) => memory::run(&a)?,
         Cmd::Freeze(a) => freeze::run(&a)?,
         Cmd::Inprocess { reps, n, duration } => {
             let cpu = flotilla_runtime::procfs::cpu_model().unwrap_or_default();

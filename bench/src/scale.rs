@@ -130,6 +130,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
             timeout: Duration::from_secs_f64(a.duration * 3.0 + 90.0),
             window: Some(graphrun::middle_window(2 * n + 3, a.duration)),
             live: None,
+            memory: false,
         })?;
         watcher.sample();
         let activity = watcher.between(t0, Instant::now());

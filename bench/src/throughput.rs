@@ -165,6 +165,7 @@ pub fn run(a: &ThroughputArgs) -> Result<Value> {
             timeout: Duration::from_secs_f64(120.0 + 30.0 * a.duration),
             window: None,
             live: None,
+            memory: false,
         })?;
         watcher.sample();
         let activity = watcher.between(t0, Instant::now());

@@ -597,3 +597,67 @@ fn inprocess_runs_tiny_beside_its_hand_written_floor() {
         }
     }
 }
+
+#[test]
+fn memory_runs_tiny_and_cleans_up() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let path = json_path("memory");
+    let (stdout, v) = run(&[
+        "memory",
+        "--duration",
+        "3",
+        "--long",
+        "4",
+        "--n",
+        "7",
+        "--json",
+        path.to_str().unwrap(),
+    ]);
+    for needle in [
+        "PSS MiB",
+        "per proc",
+        "floor",
+        "goal 5:",
+        "grows with:",
+        "SCHED_FIFO",
+    ] {
+        assert!(stdout.contains(needle), "missing {needle:?} in\n{stdout}");
+    }
+    assert_eq!(v["bench"], "memory");
+    let cases = v["cases"].as_array().expect("cases");
+    assert_runs_clean(cases);
+    let labels: Vec<&str> = cases.iter().map(|c| c["label"].as_str().unwrap()).collect();
+    assert_eq!(labels, ["paper", "no log", "N", "long"]);
+    // The launcher and the paper graph's 13 tasks; N = 7 adds four tasks.
+    assert_eq!(cases[0]["processes"], 14);
+    assert_eq!(cases[2]["processes"], 18);
+    for c in cases {
+        // The sum is the sum of the per-process figures, each part at most the whole.
+        let per: u64 = c["per_process"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| p[1]["total_kib"].as_u64().unwrap())
+            .sum();
+        assert_eq!(
+            c["pss"]["total_kib"].as_u64().unwrap(),
+            per,
+            "{}",
+            c["label"]
+        );
+        let parts = ["anon_kib", "file_kib", "shmem_kib"]
+            .iter()
+            .map(|k| c["pss"][k].as_u64().unwrap())
+            .sum::<u64>();
+        assert!(parts <= per, "{}: parts {parts} > {per}", c["label"]);
+    }
+    // Four more processes hold more memory (a task costs megabytes).
+    assert!(
+        cases[2]["pss"]["total_kib"].as_u64() > cases[1]["pss"]["total_kib"].as_u64(),
+        "{v}"
+    );
+    assert_eq!(v["floor"]["processes"], 13);
+    assert!(v["floor"]["pss"]["total_kib"].as_u64().unwrap() > 0);
+    assert!(v["floor_ratio"].as_f64().unwrap() > 1.0);
+    assert_work_dir_removed(&v);
+}

@@ -94,6 +94,37 @@ pub fn rss_kib(pid: u32) -> Option<u64> {
         .ok()
 }
 
+/// A process's proportional set size (KiB): each resident page counted as its share among
+/// the processes that map it, so that summing over processes counts a shared page once.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Pss {
+    /// All of it.
+    pub total_kib: u64,
+    /// Private anonymous memory (heap, stacks, preallocated buffers).
+    pub anon_kib: u64,
+    /// File-backed (the executable and libraries).
+    pub file_kib: u64,
+    /// Shared memory (iceoryx2's segments in /dev/shm).
+    pub shmem_kib: u64,
+}
+
+/// `pid`'s PSS from `/proc/<pid>/smaps_rollup`; `None` if it is gone or unreadable.
+pub fn pss(pid: u32) -> Option<Pss> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/smaps_rollup")).ok()?;
+    let field = |name: &str| {
+        text.lines()
+            .find(|l| l.starts_with(name))
+            .and_then(|l| l[name.len()..].split_whitespace().next())
+            .and_then(|v| v.parse::<u64>().ok())
+    };
+    Some(Pss {
+        total_kib: field("Pss:")?,
+        anon_kib: field("Pss_Anon:").unwrap_or(0),
+        file_kib: field("Pss_File:").unwrap_or(0),
+        shmem_kib: field("Pss_Shmem:").unwrap_or(0),
+    })
+}
+
 /// Page faults the calling thread has taken, minor and major (`getrusage(RUSAGE_THREAD)`,
 /// one system call); `None` if the call fails.
 pub fn thread_page_faults() -> Option<u64> {
