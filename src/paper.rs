@@ -226,6 +226,16 @@ impl App for Paper {
         crate::launch::verdict(cfg, names, results)
     }
 
+    /// Each vessel's barrier on its own ([`crate::launch::vessel_verdicts`]): across hosts
+    /// a lost vessel host loses its vessel, and the others are judged without it.
+    fn judge_parts(
+        _cfg: &Config,
+        names: &[String],
+        results: &[Option<flotilla_runtime::app::TaskResult>],
+    ) -> Vec<flotilla_runtime::launch::PartVerdict> {
+        crate::launch::vessel_verdicts(names, results)
+    }
+
     fn run_options(cfg: &Config) -> RunOptions {
         let g = &cfg.graph;
         let mut o = RunOptions::new(cfg.duration);

@@ -35,7 +35,7 @@ use flotilla_tasks::shape::{
     LeaderTask, PortTask, UplinkTask, VesselControllerTask, VesselObserverTask, VesselSensorTask,
 };
 
-use crate::config::{Config, TaskTiming};
+use crate::config::{Config, MissPolicy, TaskTiming};
 
 /// Phase of the ports after the plant (us).
 const PORT_AFTER_US: f64 = 50.0;
@@ -43,6 +43,15 @@ const PORT_AFTER_US: f64 = 50.0;
 const UPLINK_PHASE_US: f64 = 900.0;
 /// Phase of the uplinks after the telemetry tasks (us).
 const UPLINK_AFTER_US: f64 = 50.0;
+/// SCHED_FIFO priority of the telemetry tasks and the uplinks (real time): just below the
+/// controllers (77), above the bridges' default 70 (`bridge_priority` of a hosts file).
+/// With the recorder's timing (SCHED_OTHER, miss policy `continue`) they starved behind
+/// the real-time bridges and other builds on a loaded 2-CPU machine, ran up to a second
+/// late, and the supervisor reported them stopped; at 60, below the bridges, their first
+/// release still came 2-3 s late (docs/multi-host.md, "The bridges' priority"). They
+/// also skip the releases that passed ([`MissPolicy::Skip`]) rather than run a backlog:
+/// what they carry is recorded, and a late copy is worth less than the next fresh one.
+const RELAY_PRIORITY: i32 = 76;
 
 impl Config {
     /// The `vessels` deployment shape's graph (module docs), every task on the `local`
@@ -118,6 +127,8 @@ impl Config {
         }
         let uplink = TaskTiming {
             phase_us: UPLINK_PHASE_US,
+            priority: Some(RELAY_PRIORITY),
+            policy: MissPolicy::Skip,
             ..tt.recorder.clone()
         };
         for i in 0..n {
@@ -135,6 +146,8 @@ impl Config {
         }
         let relay = TaskTiming {
             phase_us: UPLINK_PHASE_US + UPLINK_AFTER_US,
+            priority: Some(RELAY_PRIORITY),
+            policy: MissPolicy::Skip,
             ..tt.recorder.clone()
         };
         for i in 0..n {

@@ -17,6 +17,42 @@ const HOST_NAMES: [&str; 7] = [
     "leader", "sea", "vessel0", "vessel1", "vessel2", "vessel3", "vessel4",
 ];
 
+/// Above this share of steal time (the hypervisor ran other guests on our CPUs) a
+/// real-time run's barrier is not judged: the machine, not the graph, missed.
+const MAX_STEAL: f64 = 0.05;
+
+/// The machine's steal time over an interval (`/proc/stat`, first line).
+struct Steal {
+    start: (u64, u64),
+}
+
+impl Steal {
+    fn read() -> (u64, u64) {
+        let t = std::fs::read_to_string("/proc/stat").unwrap_or_default();
+        let v: Vec<u64> = t
+            .lines()
+            .next()
+            .unwrap_or("")
+            .split_whitespace()
+            .skip(1)
+            .filter_map(|x| x.parse().ok())
+            .collect();
+        // user nice system idle iowait irq softirq steal ...
+        (v.iter().take(8).sum(), v.get(7).copied().unwrap_or(0))
+    }
+    fn start() -> Steal {
+        Steal {
+            start: Steal::read(),
+        }
+    }
+    /// Steal as a share of all CPU time since the start.
+    fn fraction(&self) -> f64 {
+        let (t, s) = Steal::read();
+        let dt = t.saturating_sub(self.start.0).max(1);
+        s.saturating_sub(self.start.1) as f64 / dt as f64
+    }
+}
+
 fn is_root() -> bool {
     // SAFETY: geteuid has no preconditions and cannot fail.
     unsafe { libc::geteuid() == 0 }
@@ -160,45 +196,44 @@ fn the_shape_runs_on_seven_hosts_with_the_barrier_and_the_leaders_staleness() {
     let _graph = graph_slot();
     let d = TmpDir::new("seven-hosts");
     let out: PathBuf = d.path().join("run");
+    let steal = Steal::start();
     let child = start(&out, &["--duration", "3"]);
     let pid = child.id();
     let o = child.wait_with_output().unwrap();
     assert_nothing_left(d.path(), pid);
     let r = json(&out.join("report.json"));
     assert_eq!(r["leftovers"], serde_json::json!([]));
-    // On this project's 2-CPU machines, shared with other builds, the 33 task processes
-    // and 7 bridges can saturate both CPUs: then every bridge misses most of its 200-us
-    // cycles, blocks wait tens of ms, the plant's fail-safe engages and the barrier may
-    // break. The barrier is asserted only when the sea's bridge kept at least 60 % of
-    // its cycles and the plant's fail-safe never engaged (docs/multi-host.md has the
-    // figures: on these machines that is rare).
+    // The bridges and their Zenoh threads run under SCHED_FIFO (`bridge_priority`, 70 by
+    // default, below the tasks): without it, on this project's 2-CPU machines shared with
+    // other builds, they got a third of what the tasks left, commands waited 0.1-0.3 s,
+    // the plant's fail-safe engaged and the barrier broke in 4 of 4 runs
+    // (docs/multi-host.md, "The bridges' priority"). With it the barrier holds; the one
+    // reason left not to judge it is the machine's: a hypervisor that stole the CPUs.
+    for h in r["hosts"].as_array().unwrap() {
+        let rt = &h["bridge"]["rt"];
+        assert_eq!(rt["priority"], 70, "{}: {rt}", h["name"]);
+        assert_eq!(rt["fifo_granted"], true, "{}: {rt}", h["name"]);
+        assert!(
+            rt["zenoh_threads"].as_u64().unwrap() >= 3,
+            "{}: {rt}",
+            h["name"]
+        );
+    }
     let sea = r["hosts"]
         .as_array()
         .unwrap()
         .iter()
         .find(|h| h["name"] == "sea")
         .unwrap();
-    let (cycles, overruns) = (
-        sea["bridge"]["cycles"].as_u64().unwrap(),
-        sea["bridge"]["overruns"].as_u64().unwrap(),
-    );
-    // A command stream starved long enough for the plant's fail-safe is the other sign:
-    // the vessel then drifts at zero thrust, far out of a bound made for 0.1 m (on these
-    // machines both this build and 17576dd broke the barrier in 4 of 4 runs at load 3-6,
-    // with 6-81 fail-safe engagements; docs/multi-host.md).
-    let failsafe = r["tasks"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|t| t["name"] == "plant")
-        .and_then(|t| t["extras"]["failsafe_engagements"].as_u64())
-        .unwrap_or(0);
-    let kept = overruns * 10 <= cycles * 4 && failsafe == 0;
+    let stolen = steal.fraction();
+    let kept = stolen < MAX_STEAL;
     if kept {
         assert_eq!(r["outcome"], "completed", "{}", text(&o, &out));
+        assert_eq!(r["parts_held"], true, "{}", r["parts"]);
     } else {
         eprintln!(
-            "inconclusive for the barrier: the machine was saturated (the sea's bridge overran {overruns} of {cycles} cycles; the plant's fail-safe engaged {failsafe} times); outcome {}",
+            "inconclusive for the barrier: the hypervisor stole {:.1} % of the CPUs during the run; outcome {}",
+            100.0 * stolen,
             r["outcome"]
         );
         assert!(
@@ -210,6 +245,19 @@ fn the_shape_runs_on_seven_hosts_with_the_barrier_and_the_leaders_staleness() {
             "{}",
             text(&o, &out)
         );
+    }
+    // One verdict per vessel, each on the vessel's own host.
+    let parts = r["parts"].as_array().unwrap();
+    assert_eq!(parts.len(), 5, "{parts:?}");
+    for (i, p) in parts.iter().enumerate() {
+        assert_eq!(p["name"], format!("vessel {i}"), "{p}");
+        assert_eq!(
+            p["hosts"],
+            serde_json::json!(["sea", format!("vessel{i}")]),
+            "{p}"
+        );
+        assert_eq!(p["lost"], false, "{p}");
+        assert!(p["verdict"] == "held" || !kept, "{p}");
     }
     let hosts: Vec<&str> = r["hosts"]
         .as_array()
@@ -230,6 +278,12 @@ fn the_shape_runs_on_seven_hosts_with_the_barrier_and_the_leaders_staleness() {
     let plant = &task(&r, "plant")["extras"];
     let ratio = plant["true_constraint_ratio"].as_f64().unwrap();
     assert!(ratio > 0.0 && (ratio < 1.0 || !kept), "{plant}");
+    // No command stream starved for the plant's 20 ms.
+    assert!(
+        plant["failsafe_engagements"] == 0 || !kept,
+        "{plant}: {}",
+        text(&o, &out)
+    );
     let rec = &task(&r, "recorder")["extras"];
     let vessels = rec["vessels"].as_array().unwrap();
     assert_eq!(vessels.len(), 5);
@@ -374,6 +428,7 @@ fn a_vessel_host_that_dies_is_named_and_the_other_vessels_run_on() {
     let _graph = graph_slot();
     let d = TmpDir::new("seven-hosts-kill");
     let out: PathBuf = d.path().join("run");
+    let steal = Steal::start();
     let child = start(&out, &["--duration", "5"]);
     let pid = child.id();
     // Once vessel2's node has run a while (the start-up of seven hosts takes about two
@@ -434,6 +489,26 @@ fn a_vessel_host_that_dies_is_named_and_the_other_vessels_run_on() {
     // The recorder on the sea went on recording every vessel, the lost one included.
     let rec = &task(&r, "recorder")["extras"];
     assert_eq!(rec["vessels"].as_array().unwrap().len(), 5, "{rec}");
+    // The barrier is judged per vessel: vessel 2 is named lost with its host, not judged;
+    // the four others keep a verdict of their own, and it held.
+    let kept = steal.fraction() < MAX_STEAL;
+    let parts = r["parts"].as_array().unwrap();
+    assert_eq!(parts.len(), 5, "{parts:?}");
+    for (i, p) in parts.iter().enumerate() {
+        assert_eq!(p["name"], format!("vessel {i}"), "{p}");
+        if i == 2 {
+            assert_eq!(p["lost"], true, "{p}");
+            assert_eq!(p["verdict"], "lost", "{p}");
+            assert!(
+                p["hosts"].as_array().unwrap().contains(&"vessel2".into()),
+                "{p}"
+            );
+        } else {
+            assert_eq!(p["lost"], false, "{p}");
+            assert!(p["verdict"] == "held" || !kept, "{p}: {}", text(&o, &out));
+        }
+    }
+    assert!(r["parts_held"] == true || !kept, "{parts:?}");
 }
 
 #[test]
@@ -563,4 +638,89 @@ fn a_bad_rate_limit_is_refused_naming_the_field() {
     );
     let e = load(&format!("isolation = \"none\"\n{host}rate_kbit = 250\n")).unwrap_err();
     assert!(e.contains("rate_kbit") && e.contains("netns"), "{e}");
+}
+
+#[test]
+fn twenty_percent_loss_on_one_vessels_link_is_counted_and_the_barrier_holds() {
+    if !is_root() {
+        eprintln!("skipped: the lossy-link test needs root (ip netns, veth pairs)");
+        return;
+    }
+    let _graph = graph_slot();
+    let d = TmpDir::new("seven-hosts-loss");
+    // configs/paper-hosts.toml with vessel 1's link losing 20 % both ways: its state into
+    // vessel1, its commands into the sea.
+    let vessels = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper-vessels.toml");
+    let lossy = std::fs::read_to_string(HOSTS).unwrap().replace(
+        "config = \"paper-vessels.toml\"",
+        &format!("config = {vessels:?}"),
+    )
+        + "\n[[links]]\nhosts = [\"vessel1\"]\ntopics = [\"vessel/1\"]\nloss = 0.2\nseed = 5\n\
+         \n[[links]]\nhosts = [\"sea\"]\ntopics = [\"command/1\"]\nloss = 0.2\nseed = 6\n";
+    let hosts = d.path().join("lossy.toml");
+    std::fs::write(&hosts, lossy).unwrap();
+    let out: PathBuf = d.path().join("run");
+    let steal = Steal::start();
+    let child = Command::new(env!("CARGO_BIN_EXE_flotilla"))
+        .args(["launch", "--duration", "3", "--hosts"])
+        .arg(&hosts)
+        .arg("--out")
+        .arg(&out)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = child.id();
+    let o = child.wait_with_output().unwrap();
+    assert_nothing_left(d.path(), pid);
+    let r = json(&out.join("report.json"));
+    // The injected losses, on vessel 1's two edges only, at about their rate.
+    let edge = |host: &str, topic: &str| {
+        let h = r["hosts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|h| h["name"] == host)
+            .unwrap();
+        h["bridge"]["edges"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["topic"] == topic && e["direction"] == "receive")
+            .unwrap()
+            .clone()
+    };
+    for (host, topic) in [("vessel1", "vessel/1"), ("sea", "command/1")] {
+        let e = edge(host, topic);
+        let rate = e["injected_lost"].as_f64().unwrap() / e["arrived"].as_f64().unwrap();
+        assert!((0.1..0.3).contains(&rate), "{host} {topic}: {rate}: {e}");
+    }
+    for (host, topic) in [("vessel0", "vessel/0"), ("sea", "command/0")] {
+        assert_eq!(edge(host, topic)["injected_lost"], 0, "{host} {topic}");
+    }
+    // That vessel's stale inputs are counted: its sensor steps on a held state for each
+    // lost one, and the plant on a held command; the fail-safe engagements are counted
+    // (20 losses in a row, the fail-safe's `stale_after`, are too rare to be expected).
+    let lost_state = edge("vessel1", "vessel/1")["injected_lost"]
+        .as_u64()
+        .unwrap();
+    let sensor = task(&r, "sensor.1")["stale_inputs"].as_u64().unwrap();
+    assert!(
+        sensor * 2 >= lost_state,
+        "sensor.1 stale {sensor}, lost {lost_state}"
+    );
+    let plant = task(&r, "plant");
+    assert!(plant["stale_inputs"].as_u64().unwrap() > 0, "{plant}");
+    assert!(plant["extras"]["failsafe_engagements"].is_u64(), "{plant}");
+    // And the barrier holds, on every vessel.
+    let kept = steal.fraction() < MAX_STEAL;
+    if kept {
+        assert_eq!(r["outcome"], "completed", "{}", text(&o, &out));
+        assert_eq!(r["parts_held"], true, "{}", r["parts"]);
+    } else {
+        eprintln!(
+            "inconclusive for the barrier: the hypervisor stole the CPUs; outcome {}",
+            r["outcome"]
+        );
+    }
 }

@@ -177,6 +177,19 @@ pub trait App: 'static {
         let _ = (cfg, names, results);
         None
     }
+    /// The application's verdict on each part of the controlled system (e.g. each vessel
+    /// of a fleet), for a multi-host run to judge the parts whose hosts stayed on their
+    /// own (`launch --hosts`: a lost vessel host loses its vessel, the others keep their
+    /// verdict). `results` holds `None` for a task whose host wrote nothing. By default:
+    /// no parts.
+    fn judge_parts(
+        cfg: &Self::Config,
+        names: &[String],
+        results: &[Option<TaskResult>],
+    ) -> Vec<crate::launch::PartVerdict> {
+        let _ = (cfg, names, results);
+        Vec::new()
+    }
 }
 
 /// Why an application's run could not be made.

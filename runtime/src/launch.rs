@@ -75,7 +75,7 @@ use crate::supervisor::{install_stop_handler, ChildEvent, Supervisor};
 
 pub use host::{HostHooks, HostRole};
 pub use inspect::{inspect_command, write_iceoryx2_config, IOX2_CONFIG_FILE};
-pub use report::{Ending, Jitter, Report, TaskRow, Verdict};
+pub use report::{Ending, Jitter, PartVerdict, Report, TaskRow, Verdict};
 pub use resources::{resources, ResourceCheck};
 pub use spawn::{build_id, task_spawn_options};
 pub use supervise::{Outage, Supervision};

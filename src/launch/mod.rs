@@ -386,6 +386,39 @@ pub fn verdict(
     judge_view(&p)
 }
 
+/// The paper's verdict per vessel ([`flotilla_runtime::app::App::judge_parts`], for a run
+/// across hosts): vessel i held when its true max |z|/bound (the recorder's, from the
+/// plant's true pose) stayed below 1 with a finite state. Its own tasks are those named
+/// `<kind>.<i>` (in the deployment shape its port, sensor, observer, controller,
+/// telemetry and uplink), so a lost vessel host names it lost. Empty when the plant or
+/// the recorder left no result (the sea was lost: no vessel can be judged).
+pub fn vessel_verdicts(
+    names: &[String],
+    results: &[Option<TaskResult>],
+) -> Vec<flotilla_runtime::launch::PartVerdict> {
+    let Ok(Some(p)) = plant_view(names, results) else {
+        return Vec::new();
+    };
+    p.vessels
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            let own = format!(".{i}");
+            let r = v.true_constraint_ratio;
+            flotilla_runtime::launch::PartVerdict {
+                name: format!("vessel {i}"),
+                tasks: names
+                    .iter()
+                    .filter(|n| n.ends_with(&own))
+                    .cloned()
+                    .collect(),
+                ratio: r.is_finite().then_some(r),
+                held: v.nonfinite_state_samples == 0 && r.is_finite() && r < 1.0,
+            }
+        })
+        .collect()
+}
+
 fn judge_view(p: &PlantView) -> Option<flotilla_runtime::launch::Verdict> {
     use flotilla_runtime::launch::Verdict;
     if p.fleet.nonfinite_state_samples > 0 {

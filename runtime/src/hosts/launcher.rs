@@ -24,6 +24,7 @@ use serde::{Deserialize, Serialize};
 use super::control::{measure_offset, publish_epoch, ReadyWatch};
 use super::netns::{self, Fabric, HOST_RUNS_DIR};
 use super::node::BRIDGE_FILE;
+use super::parts::{self, PartRow};
 use super::{HostPlan, HostsError, HostsFile, HostsPlan, Isolation};
 use crate::app::{self, App, BuildEnv};
 use crate::block::combine;
@@ -111,6 +112,13 @@ pub struct HostsReport {
     pub tasks: Vec<TaskRow>,
     /// Namespaces or links that could not be removed (empty after a clean end).
     pub leftovers: Vec<String>,
+    /// The application's parts (the paper: its vessels), each judged on its own or named
+    /// lost with its host ([`super::parts`]); empty when the application has none.
+    #[serde(default)]
+    pub parts: Vec<PartRow>,
+    /// Every part that was not lost held (`None`: no part was judged).
+    #[serde(default)]
+    pub parts_held: Option<bool>,
 }
 
 fn free_port(addr: &str) -> Result<u16, HostsError> {
@@ -214,6 +222,8 @@ pub fn launch_hosts<A: App>(
         mode,
         isolation: file.isolation,
         bridge_period_ns: file.bridge_period_us * 1000,
+        bridge_priority: (file.bridge_priority > 0).then_some(file.bridge_priority),
+        bridge_cpu: file.bridge_cpu,
         launcher: launcher_ep.clone(),
         links: file.links.clone(),
         hosts,
@@ -471,6 +481,9 @@ pub fn launch_hosts<A: App>(
             Some(h) => format!("failed: host {}: {}", h.name, h.outcome),
         },
     };
+    let results = parts::results_by_host(&placed, &plan, out);
+    let parts = parts::judge::<A>(cfg, &placed, &results, &lost_hosts);
+    let parts_held = parts::held(&parts);
     let report = HostsReport {
         version: HOSTS_REPORT_VERSION,
         mode,
@@ -485,6 +498,8 @@ pub fn launch_hosts<A: App>(
         hosts: host_rows,
         tasks,
         leftovers,
+        parts,
+        parts_held,
     };
     let path = out.join(REPORT_FILE);
     let json =

@@ -12,12 +12,13 @@
 //!
 //! One concept per file: the hosts file and the plan here; the Zenoh control exchange
 //! (`control.rs`); the namespaces (`netns.rs`); the node (`node.rs`); the launcher and its
-//! report (`launcher.rs`).
+//! report (`launcher.rs`); the per-part verdict (`parts.rs`).
 
 pub mod control;
 pub mod launcher;
 pub mod netns;
 pub mod node;
+pub mod parts;
 
 use std::path::Path;
 
@@ -91,6 +92,16 @@ pub struct HostsFile {
     /// The bridges' cycle (us).
     #[serde(default = "default_bridge_period_us")]
     pub bridge_period_us: u64,
+    /// SCHED_FIFO priority of each host's bridge thread and of its Zenoh session's
+    /// threads (1-99; 0: SCHED_OTHER). 70 by default: below the paper's tasks (77-80),
+    /// above every SCHED_OTHER process ([`crate::net::bridge_rt`]). Refused by the
+    /// system: SCHED_OTHER with a warning in the bridge's report.
+    #[serde(default = "default_bridge_priority")]
+    pub bridge_priority: i32,
+    /// The CPU the bridge thread and its Zenoh threads are pinned to (absent: unpinned,
+    /// the scheduler places them). A CPU the machine lacks: unpinned, with a warning.
+    #[serde(default)]
+    pub bridge_cpu: Option<usize>,
     /// Link faults applied by the bridges (besides the application's `[[inject.links]]`).
     #[serde(default)]
     pub links: Vec<LinkFaults>,
@@ -105,6 +116,13 @@ pub struct HostsFile {
 
 fn default_bridge_period_us() -> u64 {
     200
+}
+
+/// The default [`HostsFile::bridge_priority`].
+pub const DEFAULT_BRIDGE_PRIORITY: i32 = 70;
+
+fn default_bridge_priority() -> i32 {
+    DEFAULT_BRIDGE_PRIORITY
 }
 
 /// Why a hosts file or plan is refused.
@@ -156,6 +174,17 @@ impl HostsFile {
             return Err(format!(
                 "`bridge_period_us` = {}: must be from 50 to 100000",
                 self.bridge_period_us
+            ));
+        }
+        if !(0..=99).contains(&self.bridge_priority) {
+            return Err(format!(
+                "`bridge_priority` = {}: must be from 1 to 99 (SCHED_FIFO), or 0 for SCHED_OTHER",
+                self.bridge_priority
+            ));
+        }
+        if let Some(c) = self.bridge_cpu.filter(|c| *c >= 1024) {
+            return Err(format!(
+                "`bridge_cpu` = {c}: must be a CPU index below 1024"
             ));
         }
         for (i, l) in self.links.iter().enumerate() {
@@ -275,6 +304,12 @@ pub struct HostsPlan {
     pub isolation: Isolation,
     /// The bridges' cycle (ns).
     pub bridge_period_ns: u64,
+    /// The bridges' SCHED_FIFO priority (`None`: SCHED_OTHER).
+    #[serde(default)]
+    pub bridge_priority: Option<i32>,
+    /// The bridges' CPU (`None`: unpinned).
+    #[serde(default)]
+    pub bridge_cpu: Option<usize>,
     /// The launcher's Zenoh endpoint (control: epoch and clock).
     pub launcher: String,
     /// Link faults for the bridges.

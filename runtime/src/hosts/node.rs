@@ -24,6 +24,7 @@ use crate::exec::process::Mode;
 use crate::graph::{BridgePlan, Graph};
 use crate::launch::{HostHooks, HostRole, LaunchOptions, Report};
 use crate::net::bridge::{self, BridgeOptions, BridgeReport};
+use crate::net::bridge_rt::{boost_zenoh_threads, BridgeRt};
 use crate::net::{Token, ZenohNet, ZenohOptions};
 use crate::run::RunId;
 use crate::transport::{Transport, TransportOptions};
@@ -61,6 +62,10 @@ struct Hooks {
     lockstep: Option<TransportOptions>,
     /// Lockstep: held while this host's tasks run.
     running: Mutex<Option<Token>>,
+    /// What the bridge thread and the Zenoh threads obtained (set by the bridge thread,
+    /// completed once every host is ready).
+    rt: Arc<Mutex<BridgeRt>>,
+    rt_ask: (Option<i32>, Option<usize>),
     stop: Arc<AtomicBool>,
     thread: Mutex<Option<std::thread::JoinHandle<Result<BridgeReport, String>>>>,
     report: Mutex<Option<Result<BridgeReport, String>>>,
@@ -76,14 +81,22 @@ impl HostHooks for Hooks {
             self.stop.clone(),
         );
         let lockstep = self.lockstep.clone();
+        let (rt, (prio, cpu)) = (self.rt.clone(), self.rt_ask);
         let t = std::thread::Builder::new()
             .name("bridge".into())
-            .spawn(move || match lockstep {
-                Some(topts) => crate::net::lockstep::run(&o.host, &plan, &run, &topts, &net, &stop)
-                    .map_err(|e| e.to_string()),
-                None => {
-                    let tr = Transport::open(&run, "bridge").map_err(|e| e.to_string())?;
-                    bridge::run(&plan, &tr, &net, &o, &stop).map_err(|e| e.to_string())
+            .spawn(move || {
+                // Before anything else: the bridge thread's own policy, inherited by any
+                // thread it starts (lockstep's receiver), and the Zenoh threads up now.
+                *rt.lock().unwrap_or_else(|e| e.into_inner()) = BridgeRt::apply(prio, cpu);
+                match lockstep {
+                    Some(topts) => {
+                        crate::net::lockstep::run(&o.host, &plan, &run, &topts, &net, &stop)
+                            .map_err(|e| e.to_string())
+                    }
+                    None => {
+                        let tr = Transport::open(&run, "bridge").map_err(|e| e.to_string())?;
+                        bridge::run(&plan, &tr, &net, &o, &stop).map_err(|e| e.to_string())
+                    }
                 }
             });
         match t {
@@ -96,7 +109,11 @@ impl HostHooks for Hooks {
     }
 
     fn epoch(&self, _proposal_ns: u64) -> Result<u64, String> {
-        self.epoch.wait(&self.net, Duration::from_secs(60))
+        let epoch = self.epoch.wait(&self.net, Duration::from_secs(60));
+        // Every host is ready, so every link is up: the Zenoh threads started since the
+        // bridge did (the rx runtime comes with the first link) get the bridge's policy.
+        boost_zenoh_threads(&mut self.rt.lock().unwrap_or_else(|e| e.into_inner()));
+        epoch
     }
 
     fn stopping(&self) {
@@ -206,6 +223,8 @@ pub fn node<A: App>(args: &NodeArgs, mut opts: LaunchOptions) -> Result<Report, 
         },
         lockstep: lockstep.then(|| app::transport_options(&graph, &run_options, Mode::Lockstep)),
         running: Mutex::new(running),
+        rt: Arc::new(Mutex::new(BridgeRt::default())),
+        rt_ask: (plan.bridge_priority, plan.bridge_cpu),
         stop: Arc::new(AtomicBool::new(false)),
         thread: Mutex::new(None),
         report: Mutex::new(None),
@@ -226,8 +245,12 @@ pub fn node<A: App>(args: &NodeArgs, mut opts: LaunchOptions) -> Result<Report, 
         .unwrap_or_else(|e| e.into_inner())
         .take()
         .unwrap_or_else(|| Err("the bridge never started".into()));
-    let doc = match &bridge {
-        Ok(r) => serde_json::to_value(r).unwrap_or_default(),
+    let rt = hooks.rt.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    for w in &rt.warnings {
+        eprintln!("{}: warning: {w}", args.host);
+    }
+    let doc = match bridge.map(|r| BridgeReport { rt, ..r }) {
+        Ok(r) => serde_json::to_value(&r).unwrap_or_default(),
         Err(e) => serde_json::json!({ "host": hooks.host, "error": e }),
     };
     let path = args.out.join(BRIDGE_FILE);

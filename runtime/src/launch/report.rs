@@ -59,6 +59,22 @@ pub struct Verdict {
     pub detail: String,
 }
 
+/// The application's judgement of one part of the controlled system, e.g. one vessel of
+/// a fleet ([`App::judge_parts`]): across hosts a part whose tasks ran on a host that was
+/// lost is reported lost, and the others are judged on their own.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PartVerdict {
+    /// The part (e.g. `vessel 2`).
+    pub name: String,
+    /// The tasks that serve it only (a host that ran one of them and was lost loses the
+    /// part).
+    pub tasks: Vec<String>,
+    /// The application's figure for it (the paper: the worst true max |z|/bound), if any.
+    pub ratio: Option<f64>,
+    /// Its constraint held.
+    pub held: bool,
+}
+
 impl std::fmt::Display for Ending {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {

@@ -97,6 +97,11 @@ pub struct EdgeReport {
     pub queue_max: u64,
     /// Receive: forward latency (ns), producer's publication to this host's.
     pub latency: Percentiles,
+    /// Receive: the age (ns) of the block's sample when published on this host: from its
+    /// header's `sample_ns` (the oldest measurement of the chain behind it) to this
+    /// host's publication. For a vessel's command at the sea: sensor to actuator.
+    #[serde(default)]
+    pub sample_age: Percentiles,
 }
 
 /// What a bridge did: `bridges[]` of the report.
@@ -112,6 +117,10 @@ pub struct BridgeReport {
     pub peers_max: u64,
     /// One row per forwarded edge: sent ones first.
     pub edges: Vec<EdgeReport>,
+    /// What the bridge thread and the Zenoh threads of its node obtained (SCHED_FIFO,
+    /// cpu): [`super::bridge_rt`].
+    #[serde(default)]
+    pub rt: super::bridge_rt::BridgeRt,
 }
 
 struct SendEdge {
@@ -162,6 +171,7 @@ impl SendEdge {
 struct Held {
     due_ns: u64,
     publish_ns: u64,
+    sample_ns: u64,
     bytes: Box<[u8]>,
 }
 
@@ -176,6 +186,7 @@ struct ReceiveEdge {
     head: usize,
     len: usize,
     latency: LatencyRecorder,
+    sample_age: LatencyRecorder,
     row: EdgeReport,
 }
 
@@ -214,6 +225,7 @@ impl ReceiveEdge {
                 // Never before an older block: order is kept.
                 s.due_ns = now + hold;
                 s.publish_ns = h.publish_ns;
+                s.sample_ns = h.sample_ns;
                 *len += 1;
                 row.queue_max = row.queue_max.max(*len as u64);
             })?;
@@ -237,6 +249,10 @@ impl ReceiveEdge {
             let published = now_ns();
             let remote = s.publish_ns.saturating_add_signed(-offset_ns);
             self.latency.record_between(remote, published);
+            if s.sample_ns != 0 {
+                let sampled = s.sample_ns.saturating_add_signed(-offset_ns);
+                self.sample_age.record_between(sampled, published);
+            }
             self.row.forwarded += 1;
             self.head = (self.head + 1) % self.slots.len();
             self.len -= 1;
@@ -294,12 +310,14 @@ pub fn run(
                 .map(|_| Held {
                     due_ns: 0,
                     publish_ns: 0,
+                    sample_ns: 0,
                     bytes: vec![0u8; port.size].into_boxed_slice(),
                 })
                 .collect(),
             head: 0,
             len: 0,
             latency: LatencyRecorder::new(),
+            sample_age: LatencyRecorder::new(),
         });
     }
     let mut report = BridgeReport {
@@ -346,6 +364,7 @@ pub fn run(
     report.edges.extend(sends.into_iter().map(|e| e.row));
     report.edges.extend(receives.into_iter().map(|mut e| {
         e.row.latency = e.latency.percentiles();
+        e.row.sample_age = e.sample_age.percentiles();
         e.row
     }));
     Ok(report)

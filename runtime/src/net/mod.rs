@@ -22,9 +22,11 @@
 //!
 //! One concept per file: the trait, its errors and the key here; the Zenoh session and its
 //! ports (`zenoh.rs`); the iceoryx2 ports as edges (`ice.rs`); the bridge's link faults
-//! (`faults.rs`) and the bridge's loop (`bridge.rs`).
+//! (`faults.rs`), the bridge's loop (`bridge.rs`) and its real-time treatment
+//! (`bridge_rt.rs`).
 
 pub mod bridge;
+pub mod bridge_rt;
 mod faults;
 mod ice;
 pub mod lockstep;
