@@ -43,15 +43,17 @@ const PORT_AFTER_US: f64 = 50.0;
 const UPLINK_PHASE_US: f64 = 900.0;
 /// Phase of the uplinks after the telemetry tasks (us).
 const UPLINK_AFTER_US: f64 = 50.0;
-/// SCHED_FIFO priority of the telemetry tasks and the uplinks (real time): just below the
-/// controllers (77), above the bridges' default 70 (`bridge_priority` of a hosts file).
-/// With the recorder's timing (SCHED_OTHER, miss policy `continue`) they starved behind
-/// the real-time bridges and other builds on a loaded 2-CPU machine, ran up to a second
-/// late, and the supervisor reported them stopped; at 60, below the bridges, their first
-/// release still came 2-3 s late (docs/multi-host.md, "The bridges' priority"). They
-/// also skip the releases that passed ([`MissPolicy::Skip`]) rather than run a backlog:
-/// what they carry is recorded, and a late copy is worth less than the next fresh one.
-const RELAY_PRIORITY: i32 = 76;
+/// SCHED_FIFO priority of the telemetry tasks and the uplinks (real time): below the
+/// bridges' default 70 (`bridge_priority` of a hosts file), which carry the commands,
+/// above every SCHED_OTHER process. With the recorder's timing (SCHED_OTHER, miss policy
+/// `continue`) they starved behind the real-time bridges and other builds on a loaded
+/// 2-CPU machine, ran up to a second late, and the supervisor reported them stopped;
+/// above the bridges (76) they delayed the commands (p50 6-8 ms instead of 0.5-1.1 ms at
+/// the sea, 114-130 fail-safe engagements instead of 15-18; docs/multi-host.md, "The
+/// bridges' priority"). They also skip the releases that passed ([`MissPolicy::Skip`])
+/// rather than run a backlog: what they carry is recorded, and a late copy is worth less
+/// than the next fresh one.
+const RELAY_PRIORITY: i32 = 60;
 
 impl Config {
     /// The `vessels` deployment shape's graph (module docs), every task on the `local`
