@@ -29,8 +29,11 @@
 //!   [`DRAIN_TIMEOUT`]. A host that dies loses its tokens with its session.
 //!
 //! Unlike the real-time bridge ([`super::bridge`]) this one has no cycle of its own (it
-//! runs on the wake-ups) and injects no link faults (lockstep is the oracle); Zenoh
-//! allocates per block (a put copies it, an arrival is a `Vec`).
+//! runs on the wake-ups) and injects no link faults (lockstep is the oracle). Zenoh
+//! allocates per block (a put copies it into a Zenoh buffer); an arrival is copied into
+//! a buffer of a preallocated pool ([`super::BufferPool`], 64 of the largest block's
+//! size), given back once published, so the bridge's own side allocates nothing per
+//! block while no more than the pool's buffers are in flight.
 
 use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -38,6 +41,10 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use super::bridge::{BridgeReport, EdgeReport};
+
+/// Buffers of the arrivals' pool: more than the blocks a lockstep run has in flight
+/// across one bridge (each producer waits for its consumers' acks).
+const POOL_BUFFERS: usize = 64;
 use super::{EdgeSender, IceSender, NetError, ZenohNet};
 use crate::clock::now_ns;
 use crate::graph::BridgePlan;
@@ -81,9 +88,11 @@ pub fn run(
 ) -> Result<BridgeReport, NetError> {
     // Receive side first: subscribers, then the armed token.
     let (tx, rx) = mpsc::channel::<(usize, Vec<u8>)>();
+    let largest = plan.receive.iter().map(|(_, p)| p.size).max().unwrap_or(0);
+    let pool = super::BufferPool::with(POOL_BUFFERS, largest);
     let mut forwards = Vec::with_capacity(plan.receive.len());
     for (j, (topic, port)) in plan.receive.iter().enumerate() {
-        forwards.push(net.forward_all(topic, port, j, tx.clone())?);
+        forwards.push(net.forward_all(topic, port, j, tx.clone(), pool.clone())?);
     }
     drop(tx);
     let _armed = net.token(&format!("armed/{host}"))?;
@@ -92,7 +101,7 @@ pub fn run(
         ..BridgeReport::default()
     };
     let (sends, receives) = std::thread::scope(|s| {
-        let receiver = s.spawn(|| receive(plan, run, topts, &forwards, rx, stop));
+        let receiver = s.spawn(|| receive(plan, run, topts, &forwards, rx, &pool, stop));
         let sent = send(host, plan, run, topts, net, stop, &mut report);
         // The receive side ends with the stop; an error on the send side stops it too.
         stop.store(true, Ordering::Relaxed);
@@ -221,6 +230,7 @@ fn receive(
     topts: &TransportOptions,
     forwards: &[super::ZenohForward],
     rx: mpsc::Receiver<(usize, Vec<u8>)>,
+    pool: &super::BufferPool,
     stop: &AtomicBool,
 ) -> Result<Vec<EdgeReport>, NetError> {
     let tr = Transport::open_with(run, "bridge.in", topts.clone())?;
@@ -284,6 +294,7 @@ fn receive(
                 for &k in &words[j] {
                     notifiers[k].1.notify()?;
                 }
+                pool.give(bytes);
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {
                 // A consumer that connected after our last publication gets it now.

@@ -34,7 +34,9 @@ mod zenoh;
 
 pub use faults::{LinkFaults, LinkFaultsError};
 pub use ice::{IceReceiver, IceSender};
-pub use zenoh::{Token, ZenohForward, ZenohNet, ZenohOptions, ZenohReceiver, ZenohSender};
+pub use zenoh::{
+    BufferPool, Token, ZenohForward, ZenohNet, ZenohOptions, ZenohReceiver, ZenohSender,
+};
 
 use crate::block::PortType;
 use crate::transport::TransportError;

@@ -147,20 +147,27 @@ impl ZenohNet {
     /// Lockstep: every block that arrives on the edge carrying `topic` goes, in order,
     /// into `tx` as `(index, bytes)` (one channel for all of a bridge's edges; nothing is
     /// dropped: the channel is unbounded, and in lockstep the acks bound what is in
-    /// flight). A payload of another size is passed on for the reader to refuse.
+    /// flight). The bytes are copied into a buffer taken from `pool` (the reader gives
+    /// each back once it has published the block), so that once the pool holds as many
+    /// buffers as are in flight no arrival allocates; an empty pool gives a new one. A
+    /// payload of another size is passed on for the reader to refuse.
     pub fn forward_all(
         &self,
         topic: &str,
         port: &PortType,
         index: usize,
         tx: std::sync::mpsc::Sender<(usize, Vec<u8>)>,
+        pool: BufferPool,
     ) -> Result<ZenohForward, NetError> {
         let key = edge_key(&self.domain, topic, port);
         let subscriber = self
             .session
             .declare_subscriber(key.clone())
             .callback(move |sample: Sample| {
-                let _ = tx.send((index, sample.payload().to_bytes().into_owned()));
+                let mut v = pool.take();
+                v.clear();
+                v.extend_from_slice(&sample.payload().to_bytes());
+                let _ = tx.send((index, v));
             })
             .wait()
             .map_err(zerr(format!("declare subscriber {key}")))?;
@@ -232,6 +239,44 @@ impl ZenohNet {
             size: port.size,
             received: 0,
         })
+    }
+}
+
+/// Lockstep: the buffers an arrival is copied into ([`ZenohNet::forward_all`]), shared by
+/// the Zenoh callbacks that fill them and the bridge thread that gives them back.
+#[derive(Debug, Clone, Default)]
+pub struct BufferPool(std::sync::Arc<std::sync::Mutex<Vec<Vec<u8>>>>);
+
+impl BufferPool {
+    /// A pool of `n` buffers of `size` bytes' capacity each.
+    pub fn with(n: usize, size: usize) -> BufferPool {
+        BufferPool(std::sync::Arc::new(std::sync::Mutex::new(
+            (0..n).map(|_| Vec::with_capacity(size)).collect(),
+        )))
+    }
+
+    /// A buffer: one given back earlier, or a new one when none is left.
+    pub fn take(&self) -> Vec<u8> {
+        self.0
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .pop()
+            .unwrap_or_default()
+    }
+
+    /// Gives `v` back for a later arrival.
+    pub fn give(&self, v: Vec<u8>) {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).push(v);
+    }
+
+    /// Buffers in the pool now.
+    pub fn len(&self) -> usize {
+        self.0.lock().unwrap_or_else(|e| e.into_inner()).len()
+    }
+
+    /// Whether the pool holds no buffer now.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 }
 
@@ -329,5 +374,26 @@ impl EdgeReceiver for ZenohReceiver {
     }
     fn received(&self) -> u64 {
         self.received
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::BufferPool;
+
+    #[test]
+    fn a_buffer_given_back_is_taken_again_and_an_empty_pool_gives_a_new_one() {
+        let pool = BufferPool::with(1, 152);
+        let mut a = pool.take();
+        assert!(a.capacity() >= 152);
+        assert!(pool.is_empty());
+        a.extend_from_slice(&[7u8; 152]);
+        let at = a.as_ptr();
+        pool.give(a);
+        assert_eq!(pool.len(), 1);
+        let b = pool.take();
+        assert_eq!(b.as_ptr(), at, "the same allocation comes back");
+        let c = pool.take();
+        assert_eq!(c.capacity(), 0, "none left: a new, empty one");
     }
 }
