@@ -40,6 +40,11 @@ enum Cmd {
         /// each in its own network namespace, the edges between hosts over Zenoh.
         #[arg(long, value_name = "FILE")]
         hosts: Option<std::path::PathBuf>,
+        /// Real time: take each task's CPU per cycle for the placement and the
+        /// schedulability check from this earlier run's report.json (`loop_cpu_ns /
+        /// cycles`) instead of the calibration before start.
+        #[arg(long, value_name = "FILE")]
+        wcet_from: Option<std::path::PathBuf>,
     },
     /// The real-time graph for a long run, checking processes, memory, descriptors, lost
     /// samples, the barrier constraint and the miss rate; exit 1 when a check fails.
@@ -94,6 +99,7 @@ fn main() {
             o,
             mode,
             hosts: Some(file),
+            ..
         } => match launch::launch_hosts(&o, mode, &file) {
             Ok(true) => Ok(()),
             Ok(false) => std::process::exit(1),
@@ -108,7 +114,8 @@ fn main() {
             o,
             mode,
             hosts: None,
-        } => match launch::launch(&o, mode) {
+            wcet_from,
+        } => match launch::launch(&o, mode, wcet_from.as_deref()) {
             Ok(Ending::Completed) => Ok(()),
             Ok(Ending::Interrupted) => std::process::exit(130),
             Ok(Ending::Failed(e)) => Err(anyhow::anyhow!("{e} (the report was written)")),
@@ -118,7 +125,7 @@ fn main() {
             }
             Err(e) => Err(e),
         },
-        Cmd::Soak { o, soak } => match launch::launch_with(&o, Mode::Realtime, Some(&soak)) {
+        Cmd::Soak { o, soak } => match launch::launch_with(&o, Mode::Realtime, Some(&soak), None) {
             Ok((Ending::Interrupted, _)) => std::process::exit(130),
             Ok((e, _)) if e.is_verdict() => {
                 eprintln!("flotilla: soak: outcome {e} (see the report)");

@@ -137,10 +137,12 @@ impl Config {
         let g = &self.graph;
 
         let per_vessel = matches!(kind, "observer" | "controller");
-        let cpu = match t.cpu {
+        let (cpu, auto_cpu) = t.cpu.split();
+        let cpu = match cpu {
             Some(c) if g.spread_vessels && per_vessel => Some((c + i) % cpus),
             c => c,
         };
+        let (priority, auto_priority) = t.priority.split();
         let period_ns = if kind == "recorder" {
             // The recorder's period is how often it drains its rings: 10 ms.
             tick_ns * (10_000_000 / tick_ns).max(1)
@@ -158,7 +160,7 @@ impl Config {
             deadline_ns: t.deadline_us.map(|d| (d * 1e3).round() as u64).unwrap_or(0),
             policy: t.policy,
             cpu,
-            priority: t.priority.map(|p| {
+            priority: priority.map(|p| {
                 if per_vessel {
                     p - t.priority_step * i as i32
                 } else {
@@ -171,6 +173,8 @@ impl Config {
             drain: kind == "recorder",
             host: flotilla_runtime::graph::LOCAL_HOST.into(),
             trigger: None,
+            auto_cpu,
+            auto_priority,
         }
     }
 }
@@ -236,6 +240,9 @@ impl App for Paper {
         o.lockstep_cpu = g.lockstep_cpu;
         o.outage_cycles = g.outage_after_cycles;
         o.lockstep_priority = g.lockstep_priority;
+        o.placement.schedulability = g.schedulability;
+        o.placement.cycle_overhead_ns = (g.cycle_overhead_us * 1e3).round() as u64;
+        o.placement.input_overhead_ns = (g.input_overhead_us * 1e3).round() as u64;
         o.wake = match g.lockstep_wake {
             LockstepWake::Futex => Wake::Futex,
             LockstepWake::Semaphore => Wake::Semaphore,

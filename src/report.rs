@@ -124,6 +124,11 @@ pub struct RunReport {
     /// off and in lockstep).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub misses: Option<flotilla_runtime::miss::MissReport>,
+    /// Real time: the placement the tasks got (cpu, priority, estimated C) and the
+    /// schedulability check (per-cpu utilization, bound, response-time analysis); absent
+    /// in lockstep.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub placement: Option<flotilla_runtime::placement::Plan>,
 }
 
 /// The run's iceoryx2 prefix and root folder (both removed at teardown).
@@ -689,6 +694,37 @@ mod tests {
                 age_mean_s: 0.0245,
             }]),
             misses: Some(misses()),
+            placement: Some(placement()),
+        }
+    }
+
+    fn placement() -> flotilla_runtime::placement::Plan {
+        use flotilla_runtime::placement::{CpuLoad, PlacedTask, Plan, Schedulability, Verdict};
+        Plan {
+            tasks: vec![PlacedTask {
+                name: "sensor".into(),
+                cpu: Some(0),
+                priority: Some(79),
+                cpu_auto: true,
+                priority_auto: true,
+                c_ns: 25_000,
+                c_from: "calibration".into(),
+                period_ns: 1_000_000,
+                deadline_ns: 1_000_000,
+                response_ns: Some(50_000),
+            }],
+            cpus: vec![CpuLoad {
+                cpu: 0,
+                tasks: 2,
+                utilization: 0.05,
+                bound: 0.83,
+                schedulable: true,
+                worst: Some(("sensor".into(), Some(50_000), 1_000_000)),
+            }],
+            verdict: Verdict::Schedulable,
+            check: Schedulability::Refuse,
+            unpinned: vec!["x".into()],
+            c_source: "c".into(),
         }
     }
 

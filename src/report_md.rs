@@ -115,6 +115,21 @@ pub fn write_report_md(dir: &Path) -> Result<PathBuf> {
         for w in &m.warnings {
             let _ = writeln!(out, "- warning: {w}");
         }
+        if let Some(p) = &r.placement {
+            let auto = p
+                .tasks
+                .iter()
+                .filter(|t| t.cpu_auto || t.priority_auto)
+                .count();
+            let _ = writeln!(
+                out,
+                "\nPlacement: {auto} of {} real-time tasks placed automatically; schedulability {:?} (check {:?}): {}.",
+                p.tasks.len(),
+                p.verdict,
+                p.check,
+                p.summary()
+            );
+        }
         out.push_str("\n## Timing per task (us)\n\n| task | pid | cpu | policy | cycles | misses | skipped | stale | lost | restarts | jitter p50 | p99 | p99.9 | max | exec p99 | response p99 | overhead p99 | CPU per cycle p50 | CPU overhead p99 |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
         for t in &r.tasks {
             let x = t.run.as_ref();

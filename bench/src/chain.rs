@@ -30,6 +30,7 @@ use std::time::Duration;
 use anyhow::{bail, Result};
 use clap::Args;
 use flotilla::config::{Config, MissPolicy, Release};
+use flotilla_runtime::placement::Choice;
 use serde_json::{json, Value};
 
 use crate::graphrun::{self, LaunchSpec};
@@ -60,6 +61,9 @@ pub struct ChainArgs {
 /// The schedule `name` applied to the paper's configuration.
 pub fn schedule(name: &str) -> Result<Config> {
     let mut c = Config::paper();
+    // The schedules compared here are placed by hand (the automatic placement is the
+    // default now; this benchmark measured them pinned as below).
+    c.graph.tasks.pin_by_hand();
     let t = &mut c.graph.tasks;
     match name {
         "timed" => {}
@@ -69,7 +73,7 @@ pub fn schedule(name: &str) -> Result<Config> {
             t.observer.stagger_us = 30.0;
             t.controller.phase_us = 130.0;
             t.controller.stagger_us = 30.0;
-            t.controller.cpu = Some(0);
+            t.controller.cpu = Choice::Fixed(0);
         }
         "chained" | "chained-spread" | "chained-vessel" => {
             for (k, prio) in [
@@ -80,8 +84,8 @@ pub fn schedule(name: &str) -> Result<Config> {
                 k.release = Release::Chained;
                 k.phase_us = 0.0;
                 k.stagger_us = 0.0;
-                k.cpu = Some(0);
-                k.priority = Some(prio);
+                k.cpu = Choice::Fixed(0);
+                k.priority = Choice::Fixed(prio);
             }
             t.sensor.policy = MissPolicy::Continue;
             c.graph.spread_vessels = name != "chained";

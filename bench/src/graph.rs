@@ -199,13 +199,7 @@ pub fn run(a: &GraphArgs) -> Result<Value> {
             &cfg.graph.tasks.observer,
             &cfg.graph.tasks.controller,
         ])
-        .map(|(k, t)| {
-            format!(
-                "{k} cpu {} prio {}",
-                t.cpu.map_or("-".into(), |c| c.to_string()),
-                t.priority.map_or("-".into(), |p| p.to_string())
-            )
-        })
+        .map(|(k, t)| format!("{k} cpu {} prio {}", t.cpu, t.priority))
         .collect();
     println!(
         "# compare     graph tasks pinned as configured ({}); cyclictest: {threads} threads, unpinned (no -a), all SCHED_FIFO {prio}, mlockall (-m)",

@@ -38,8 +38,9 @@ pub struct ScaleArgs {
     /// Keep the run folders (printed) instead of removing them.
     #[arg(long)]
     pub keep: bool,
-    /// Spread the per-vessel tasks over every CPU (`graph.spread_vessels = true`) instead
-    /// of the paper's pinning (all observers and controllers on cpu 1).
+    /// The placement by hand, spread: plant and sensor on cpu 0, vessel i's observer and
+    /// controller on (1 + i) mod the cpus (`graph.spread_vessels = true`), instead of the
+    /// default automatic placement.
     #[arg(long)]
     pub spread: bool,
 }
@@ -103,9 +104,9 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
     println!(
         "# placement   {}",
         if a.spread {
-            "--spread: vessel i's observer and controller on (their cpu + i) mod the cpus (graph.spread_vessels)"
+            "--spread: by hand (plant, sensor cpu 0; observers, controllers cpu 1), vessel i's observer and controller on (their cpu + i) mod the cpus (graph.spread_vessels)"
         } else {
-            "the paper's: every observer and controller on its kind's cpu"
+            "the default: automatic (cpu and priority \"auto\", the launcher's placement and schedulability check)"
         }
     );
     println!("# staggers    the paper's (observers 40 us, controllers 60 us apart) where N vessels fit, else observers over [200, 450) us and controllers over [450, 950) us");
@@ -115,7 +116,12 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
     let mut rows = Vec::new();
     for &n in &a.n {
         let mut cfg = Config::paper().with_fleet(n);
-        cfg.graph.spread_vessels = a.spread;
+        if a.spread {
+            // The placement by hand, spread: what `--spread` measured before the
+            // automatic placement became the default.
+            cfg.graph.tasks.pin_by_hand();
+            cfg.graph.spread_vessels = true;
+        }
         let staggers = graphrun::fit_staggers(&mut cfg);
         cfg.duration = a.duration;
         let cfg_path = work.path.join(format!("n{n}.toml"));

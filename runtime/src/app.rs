@@ -36,6 +36,7 @@
 //!             name: name.into(), kind: name.into(), index: 0, period_ns, phase_ns: 0,
 //!             deadline_ns: 0, policy: Default::default(), cpu: None, priority: None,
 //!             inputs, output: name.into(), drain: false, host: "local".into(), trigger: None,
+//!             auto_cpu: false, auto_priority: false,
 //!         };
 //!         GraphSpec { tick_ns: 1_000_000, tasks: vec![
 //!             task("counter", 1_000_000, vec![]),
@@ -116,6 +117,9 @@ pub struct RunOptions {
     /// (`cpu_cycle`, `cpu_overhead`, `run_delay` of the result; 0: off). Each read is a
     /// system call of about 2 us here, made outside the cycle's timed part.
     pub cpu_sample_every: u64,
+    /// Real time: the automatic placement and the schedulability check before start
+    /// ([`crate::placement`]).
+    pub placement: crate::placement::PlacementOptions,
 }
 
 impl RunOptions {
@@ -135,6 +139,7 @@ impl RunOptions {
             status_every: 10,
             outage_cycles: 60,
             cpu_sample_every: 16,
+            placement: Default::default(),
         }
     }
 }
@@ -409,6 +414,12 @@ pub struct TaskArgs {
     /// notifies the bridge ([`crate::net::lockstep::BRIDGE_WAKE`]).
     #[arg(long, hide = true)]
     pub bridged: bool,
+    /// Real time: the cpu the launcher's placement chose ([`crate::placement`]).
+    #[arg(long, hide = true)]
+    pub place_cpu: Option<usize>,
+    /// Real time: the SCHED_FIFO priority the launcher's placement chose.
+    #[arg(long, hide = true)]
+    pub place_priority: Option<i32>,
 }
 
 /// The real-time requests of every task in `mode`: lockstep pins them to
@@ -563,7 +574,12 @@ pub fn task_main<A: App>(args: &TaskArgs, stop: &'static AtomicBool) -> Result<(
         msg: "no task of this name in the graph".into(),
     })?;
     let o = A::run_options(&cfg);
-    let rts = rt_requests(&graph, &o, args.mode);
+    let mut rts = rt_requests(&graph, &o, args.mode);
+    if args.mode == Mode::Realtime {
+        // What the launcher's placement chose where the graph left it open.
+        rts[me].cpu = args.place_cpu.or(rts[me].cpu);
+        rts[me].priority = args.place_priority.or(rts[me].priority);
+    }
     let spec = graph.spec.tasks[me].clone();
     let out_types: Vec<PortType> = tasks.iter().map(|t| t.output_type()).collect();
     let mut task = tasks.swap_remove(me);

@@ -129,6 +129,10 @@ pub enum LaunchError {
     /// The folder of the runs' roots is not this user's alone (nothing was started).
     #[error(transparent)]
     RunsDir(#[from] crate::run::RunsDirError),
+    /// The schedulability check refused the graph's placement (nothing was started):
+    /// one line with each cpu's tasks, utilization, bound and analysis.
+    #[error("{0}")]
+    Schedulability(String),
 }
 
 /// Restarts of tasks that die (real time only: a lockstep run never restarts anything).
@@ -218,6 +222,10 @@ pub struct LaunchOptions {
     /// (the default of [`LaunchOptions::current_exe`]): off, as its reads of `/proc` and
     /// `trace_pipe` cost the tasks p99 jitter on a kernel without full preemption.
     pub miss: Option<crate::miss::MissOptions>,
+    /// Real time: measured CPU per cycle (ns) by task name, for the placement and its
+    /// check instead of the calibration ([`crate::placement::estimate::wcet_from_report`]);
+    /// empty: every task calibrated.
+    pub wcet: std::collections::BTreeMap<String, u64>,
 }
 
 impl LaunchOptions {
@@ -247,6 +255,7 @@ impl LaunchOptions {
             verbose: true,
             host: None,
             miss: None,
+            wcet: Default::default(),
         })
     }
 }
@@ -284,6 +293,9 @@ pub struct Launched {
     pub cpu_latency_granted: bool,
     /// Real time with [`LaunchOptions::miss`]: the context of the deadline misses.
     pub misses: Option<crate::miss::MissReport>,
+    /// Real time: the placement the tasks got and its schedulability check
+    /// ([`crate::placement`]).
+    pub placement: Option<crate::placement::Plan>,
 }
 
 /// Removes the run's shared memory and root folder when dropped, whatever happened.
@@ -333,8 +345,7 @@ pub fn run<A: App>(
     opts: &LaunchOptions,
 ) -> Result<Launched, LaunchError> {
     // Validate everything before anything starts (built as in-process: no run folder).
-    let (graph, tasks) = app::build::<A>(cfg, &BuildEnv::default())?;
-    drop(tasks);
+    let (graph, mut tasks) = app::build::<A>(cfg, &BuildEnv::default())?;
     let o = A::run_options(cfg);
     let ticks = graph.ticks(o.duration_s);
     if mode == Mode::Lockstep {
@@ -380,6 +391,25 @@ pub fn run<A: App>(
     let local_specs: Vec<TaskSpec> = local.iter().map(|&i| graph.spec.tasks[i].clone()).collect();
     let names: Vec<String> = local_specs.iter().map(|t| t.name.clone()).collect();
     let who = &opts.name;
+
+    // Real time: the placement (cpus and priorities the graph leaves to the launcher)
+    // and the schedulability check, from each task's step timed in-process here and the
+    // runtime's per-cycle cost (or a previous run's figures), before anything starts.
+    let placement = (mode == Mode::Realtime).then(|| {
+        let p = &o.placement;
+        let steps = crate::placement::estimate::calibrate(&graph, &mut tasks, p.calibrate_ticks);
+        let est = crate::placement::estimate::estimates(&graph, &steps, &opts.wcet, p);
+        crate::placement::Plan::new(&graph, &local, &est, &crate::rt::allowed_cpus(), p)
+    });
+    drop(tasks);
+    if let Some(p) = &placement {
+        if let Some(e) = p.refusal() {
+            return Err(LaunchError::Schedulability(e));
+        }
+        if let Some(w) = p.warning().filter(|_| opts.verbose) {
+            eprintln!("{who}: warning: {w}");
+        }
+    }
 
     // The folder of the runs' roots must be this user's alone (created 0700, or checked)
     // before anything is written, or anything in it removed or made.
@@ -451,6 +481,9 @@ pub fn run<A: App>(
     }
     let started = Instant::now();
     let mut specs = spawn::child_specs(opts, &names, mode, &cfg_path, out, epoch_ns);
+    if let Some(p) = &placement {
+        spawn::place_args(&mut specs, &names, p);
+    }
     let mut first = specs.clone();
     let restart_spawn = spawn::run_spawn_options(&run.0);
     let mut spawn_options = restart_spawn.clone();
@@ -602,6 +635,7 @@ pub fn run<A: App>(
         r.finish(&logs, epoch_ns)
     });
     Ok(Launched {
+        placement,
         misses,
         mode,
         ending,
@@ -673,6 +707,7 @@ pub fn launch<A: App>(
         prefix: l.run.prefix,
         tasks: rows,
         misses: l.misses,
+        placement: l.placement,
     };
     let path = out.join(REPORT_FILE);
     let json = serde_json::to_vec_pretty(&report).map_err(|e| LaunchError::Format {

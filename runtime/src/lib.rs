@@ -24,6 +24,7 @@ pub mod mcap_sink;
 pub mod metrics;
 pub mod miss;
 pub mod net;
+pub mod placement;
 pub mod procfs;
 pub mod progress;
 pub mod rt;

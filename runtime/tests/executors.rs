@@ -58,6 +58,8 @@ fn spec(name: &str, period_ns: u64, inputs: Vec<Edge>) -> TaskSpec {
         drain: false,
         host: "local".into(),
         trigger: None,
+        auto_cpu: false,
+        auto_priority: false,
     }
 }
 

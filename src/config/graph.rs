@@ -2,6 +2,7 @@
 //! lockstep executors' settings, each task kind's timing, and how a CPU index or `"none"`
 //! is read and written.
 
+use flotilla_runtime::placement::{Choice, Schedulability};
 use serde::{Deserialize, Serialize};
 
 use super::MissPolicy;
@@ -29,10 +30,14 @@ pub struct TaskTiming {
     pub stagger_us: f64,
     /// Relative deadline (us), at most the period.
     pub deadline_us: Option<f64>,
-    /// CPU to pin to (none: not pinned).
-    pub cpu: Option<usize>,
-    /// SCHED_FIFO priority 1..99 (none: SCHED_OTHER).
-    pub priority: Option<i32>,
+    /// CPU to pin to in real time: `"auto"` (the default: the launcher's placement,
+    /// from each task's estimated execution time, docs/architecture.md "Placement"), an
+    /// index, or `"none"` (not pinned).
+    pub cpu: Choice<usize>,
+    /// SCHED_FIFO priority 1..99 in real time: `"auto"` (the default:
+    /// deadline-monotonic, producers above consumers), a number, or `"none"`
+    /// (SCHED_OTHER).
+    pub priority: Choice<i32>,
     /// Deadline-miss policy.
     pub policy: MissPolicy,
     /// Real time: `"timer"` (at `phase_us + i * stagger_us` every period) or `"chained"`
@@ -82,8 +87,8 @@ impl Default for TaskTiming {
             phase_us: 0.0,
             stagger_us: 0.0,
             deadline_us: None,
-            cpu: None,
-            priority: None,
+            cpu: Choice::Auto,
+            priority: Choice::Auto,
             policy: MissPolicy::Continue,
             release: Release::Timer,
             priority_step: 0,
@@ -110,11 +115,12 @@ pub struct GraphTasks {
 
 impl Default for GraphTasks {
     fn default() -> Self {
-        let t = |phase_us: f64, stagger_us: f64, cpu: usize, priority: i32| TaskTiming {
+        // Cpus and priorities are the launcher's placement ("auto"); the placement before
+        // it (plant and sensor on cpu 0 at 80 and 79, observers and controllers on cpu 1
+        // at 78 and 77) is `cpu = 0`/`1` and `priority = 80`..`77` per kind.
+        let t = |phase_us: f64, stagger_us: f64| TaskTiming {
             phase_us,
             stagger_us,
-            cpu: Some(cpu),
-            priority: Some(priority),
             ..TaskTiming::default()
         };
         // Observers and controllers skip a release that passed entirely instead of running
@@ -124,12 +130,33 @@ impl Default for GraphTasks {
             ..t
         };
         Self {
-            plant: t(0.0, 0.0, 0, 80),
-            sensor: t(100.0, 0.0, 0, 79),
-            observer: skip(t(200.0, 40.0, 1, 78)),
-            controller: skip(t(450.0, 60.0, 1, 77)),
+            plant: t(0.0, 0.0),
+            sensor: t(100.0, 0.0),
+            observer: skip(t(200.0, 40.0)),
+            controller: skip(t(450.0, 60.0)),
             // The recorder drains its rings off the real-time path: SCHED_OTHER, not pinned.
-            recorder: TaskTiming::default(),
+            recorder: TaskTiming {
+                cpu: Choice::Off,
+                priority: Choice::Off,
+                ..TaskTiming::default()
+            },
+        }
+    }
+}
+
+impl GraphTasks {
+    /// The placement by hand that the automatic one replaced as the default: plant and
+    /// sensor on cpu 0 at SCHED_FIFO 80 and 79, every observer and controller on cpu 1
+    /// at 78 and 77 (in a file: `cpu = 0`/`1`, `priority = 80`..`77` per kind).
+    pub fn pin_by_hand(&mut self) {
+        for (t, cpu, prio) in [
+            (&mut self.plant, 0, 80),
+            (&mut self.sensor, 0, 79),
+            (&mut self.observer, 1, 78),
+            (&mut self.controller, 1, 77),
+        ] {
+            t.cpu = Choice::Fixed(cpu);
+            t.priority = Choice::Fixed(prio);
         }
     }
 }
@@ -233,10 +260,20 @@ pub struct GraphConfig {
     /// cheapest), or iceoryx2 event services over unix datagrams or over semaphores
     /// (docs/architecture.md 3.2, docs/BENCHMARKS.md).
     pub lockstep_wake: LockstepWake,
-    /// Real time: pin vessel i's observer and controller to (their kind's `cpu` + i) mod
-    /// the CPU count, spreading large fleets over every CPU instead of one (false: every
-    /// observer and controller on its kind's `cpu`, as in paper.toml).
+    /// Real time, superseded by the automatic placement (`cpu = "auto"`, the default):
+    /// with a kind's `cpu` set by hand, pin vessel i's observer and controller to (that
+    /// cpu + i) mod the CPU count (false: every observer and controller on its kind's
+    /// `cpu`). Ignored for a kind whose `cpu` is `"auto"` or `"none"`.
     pub spread_vessels: bool,
+    /// Real time: the schedulability check before start (docs/architecture.md,
+    /// "Placement"): `"refuse"` (exit 2 with the figures when the response-time analysis
+    /// of some cpu fails), `"warn"` (start anyway, with the figures), `"off"`.
+    pub schedulability: Schedulability,
+    /// Real time: the runtime's CPU cost per cycle beside a task's step (us), added to
+    /// each task's calibrated step for the placement and the check.
+    pub cycle_overhead_us: f64,
+    /// Real time: the runtime's further CPU cost per cycle per input a task reads (us).
+    pub input_overhead_us: f64,
     /// Real time: the launcher records the context of every deadline miss (steal time
     /// and interrupts of its cpu, what ran instead) for the report's `misses` section
     /// (runtime/src/miss). Off by default: on this PREEMPT_DYNAMIC (voluntary) kernel the
@@ -275,6 +312,9 @@ impl Default for GraphConfig {
             cpu_sample_every: default_cpu_sample_every(),
             lockstep_priority: 80,
             spread_vessels: false,
+            schedulability: Schedulability::Refuse,
+            cycle_overhead_us: 24.0,
+            input_overhead_us: 1.0,
             lockstep_wake: LockstepWake::Futex,
             miss_context: false,
             miss_trace: true,

@@ -460,7 +460,10 @@ mod tests {
         );
         // A cpu index is not checked against this machine (the task falls back, unpinned).
         let far = Config::parse(&format!("{base}[graph.tasks.plant]\ncpu = 64\n"), "x");
-        assert_eq!(far.unwrap().graph.tasks.plant.cpu, Some(64));
+        assert_eq!(
+            far.unwrap().graph.tasks.plant.cpu,
+            flotilla_runtime::placement::Choice::Fixed(64)
+        );
         let e = err(&format!("{base}[graph.tasks.plant]\nperiod_us = 0\n"));
         assert!(
             e.contains("graph.tasks.plant.period_us") && e.contains("> 0"),

@@ -70,12 +70,13 @@ impl Config {
                 "must be a number of milliseconds in 1..=1000".into(),
             ));
         }
-        if g.spread_vessels && (g.tasks.observer.cpu.is_none() || g.tasks.controller.cpu.is_none())
+        if g.spread_vessels
+            && (g.tasks.observer.cpu.fixed().is_none() || g.tasks.controller.cpu.fixed().is_none())
         {
             return Err(bad(
                 "graph.spread_vessels".into(),
                 "true".into(),
-                "needs graph.tasks.observer.cpu and graph.tasks.controller.cpu: vessels are spread from their kind's cpu".into(),
+                "needs graph.tasks.observer.cpu and graph.tasks.controller.cpu set to a cpu index: vessels are spread from their kind's cpu (superseded by cpu = \"auto\", the default, which places every task by its estimated execution time)".into(),
             ));
         }
         if g.outage_after_cycles > 1_000_000 {
@@ -130,6 +131,18 @@ impl Config {
                 "must be a SCHED_FIFO priority 4..=99 (data-flow order below it, the plant last), or 0 for the per-task priorities".into(),
             ));
         }
+        for (field, v) in [
+            ("graph.cycle_overhead_us", g.cycle_overhead_us),
+            ("graph.input_overhead_us", g.input_overhead_us),
+        ] {
+            if !(v.is_finite() && (0.0..=period_us).contains(&v)) {
+                return Err(bad(
+                    field.into(),
+                    v.to_string(),
+                    format!("must be a CPU time per cycle in us, 0..={period_us} (the period)"),
+                ));
+            }
+        }
         for (kind, t) in [
             ("plant", &g.tasks.plant),
             ("sensor", &g.tasks.sensor),
@@ -180,7 +193,7 @@ impl Config {
                     ));
                 }
             }
-            if let Some(c) = t.cpu {
+            if let Some(c) = t.cpu.fixed() {
                 cpu_ok(f("cpu"), c)?;
             }
             if t.release == super::graph::Release::Chained && matches!(kind, "plant" | "recorder") {
@@ -190,18 +203,19 @@ impl Config {
                     format!("must be \"timer\" for the {kind}: the sensor, observers and controllers may be chained (the plant heads the loop and samples the sea at its releases; the recorder drains its rings on its own period)"),
                 ));
             }
-            if let Some(p) = t.priority {
+            if let Some(p) = t.priority.fixed() {
                 if !(1..=99).contains(&p) {
                     return Err(bad(
                         f("priority"),
                         p.to_string(),
-                        "must be a SCHED_FIFO priority 1..=99 (omit it for SCHED_OTHER)".into(),
+                        "must be a SCHED_FIFO priority 1..=99, \"auto\" (the launcher's choice) or \"none\" (SCHED_OTHER)".into(),
                     ));
                 }
             }
             if t.priority_step != 0 {
                 let last = t
                     .priority
+                    .fixed()
                     .map(|p| p - t.priority_step * (self.vessels.len() as i32 - 1));
                 if !per_vessel || !last.is_some_and(|l| (1..=99).contains(&l)) {
                     return Err(bad(

@@ -134,12 +134,17 @@ mod tests {
             prio(&instances(&c, Mode::Realtime), "recorder"),
             (None, None)
         );
+        // Real time: the launcher's placement chooses (none here); pinned by hand, the
+        // graph holds them.
+        let rt = instances(&c, Mode::Realtime);
+        assert_eq!(prio(&rt, "plant"), (None, None));
+        let mut c = c;
+        c.graph.tasks.pin_by_hand();
         let rt = instances(&c, Mode::Realtime);
         assert_eq!(prio(&rt, "plant"), (Some(0), Some(80)));
         assert_eq!(prio(&rt, "sensor"), (Some(0), Some(79)));
         assert_eq!(prio(&rt, "observer.4"), (Some(1), Some(78)));
         assert_eq!(prio(&rt, "controller.0"), (Some(1), Some(77)));
-        let mut c = c;
         c.graph.lockstep_priority = 0;
         assert_eq!(
             prio(&instances(&c, Mode::Lockstep), "plant"),
@@ -151,6 +156,7 @@ mod tests {
     fn spread_vessels_alternates_the_per_vessel_tasks_over_the_cpus() {
         let cpus = flotilla_runtime::rt::cpu_count();
         let mut c = Config::paper();
+        c.graph.tasks.pin_by_hand();
         c.graph.spread_vessels = true;
         let g = instances(&c, Mode::Realtime);
         let cpu = |name: &str| g.iter().find(|t| t.name == name).unwrap().rt.cpu;
@@ -164,7 +170,7 @@ mod tests {
             .iter()
             .filter(|t| t.name != "recorder")
             .all(|t| t.rt.cpu == Some(0)));
-        c.graph.tasks.observer.cpu = None;
+        c.graph.tasks.observer.cpu = flotilla_runtime::placement::Choice::Auto;
         let e = c.validate("t").unwrap_err().to_string();
         assert!(e.contains("graph.spread_vessels"), "{e}");
     }

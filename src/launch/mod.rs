@@ -136,8 +136,8 @@ fn check_fits(cfg: &Config) -> Result<()> {
 }
 
 /// Runs the graph and returns how it ended (the report is written in every case).
-pub fn launch(o: &Overrides, mode: Mode) -> Result<Ending> {
-    launch_with(o, mode, None).map(|(e, _)| e)
+pub fn launch(o: &Overrides, mode: Mode, wcet_from: Option<&std::path::Path>) -> Result<Ending> {
+    launch_with(o, mode, None, wcet_from).map(|(e, _)| e)
 }
 
 /// How the runtime's launcher runs the paper's graph: observers and controllers restart
@@ -212,6 +212,7 @@ pub fn launch_with(
     o: &Overrides,
     mode: Mode,
     soak: Option<&SoakOptions>,
+    wcet_from: Option<&std::path::Path>,
 ) -> Result<(Ending, bool)> {
     let cfg = o.resolve()?;
     if let Some(s) = soak {
@@ -235,7 +236,11 @@ pub fn launch_with(
         );
     }
     let dir = o.out_dir(if soak.is_some() { "soak" } else { "launch" })?;
-    let opts = launch_options(&cfg, mode, soak)?;
+    let mut opts = launch_options(&cfg, mode, soak)?;
+    if let Some(f) = wcet_from {
+        opts.wcet = flotilla_runtime::placement::estimate::wcet_from_report(f)
+            .map_err(anyhow::Error::msg)?;
+    }
     // Lockstep is timed by its data alone and runs every task on one cpu: the in-process
     // runs its report compares against are made meanwhile, on another.
     let oracle = (mode == Mode::Lockstep).then(|| report::Oracle::spawn(&cfg));

@@ -333,6 +333,7 @@ pub(super) fn build_report(
         soak: None,
         leader: super::leader_staleness(&l.names, &l.results),
         misses: l.misses.clone(),
+        placement: l.placement.clone(),
         margins,
     };
     let mut soak_ok = true;

@@ -5,6 +5,7 @@ use std::path::Path;
 
 use flotilla_runtime::cycle::MissPolicy;
 use flotilla_runtime::graph::{Edge, GraphSpec, TaskSpec};
+use flotilla_runtime::placement::Choice;
 use serde::{Deserialize, Serialize};
 
 /// The compiled-in default (`examples/servo/servo.toml`).
@@ -131,12 +132,14 @@ pub struct TaskEntry {
     /// Deadline-miss policy: `continue`, `skip` or `abort`.
     #[serde(default)]
     pub policy: MissPolicy,
-    /// CPU to pin the process to.
+    /// Real time: the cpu to pin the process to, `"auto"` (the default: the launcher's
+    /// placement by estimated execution time) or `"none"` (not pinned).
     #[serde(default)]
-    pub cpu: Option<usize>,
-    /// SCHED_FIFO priority 1..=99 (none: SCHED_OTHER).
+    pub cpu: Choice<usize>,
+    /// Real time: SCHED_FIFO priority 1..=99, `"auto"` (the default: deadline-monotonic,
+    /// here rate-monotonic, producers above consumers) or `"none"` (SCHED_OTHER).
     #[serde(default)]
-    pub priority: Option<i32>,
+    pub priority: Choice<i32>,
     /// Inputs: `{ topic = "...", delay = false }`.
     #[serde(default)]
     pub inputs: Vec<Edge>,
@@ -260,8 +263,10 @@ impl Config {
                     phase_ns: t.phase_us * 1000,
                     deadline_ns: t.deadline_us * 1000,
                     policy: t.policy,
-                    cpu: t.cpu,
-                    priority: t.priority,
+                    cpu: t.cpu.fixed(),
+                    priority: t.priority.fixed(),
+                    auto_cpu: t.cpu.is_auto(),
+                    auto_priority: t.priority.is_auto(),
                     inputs: t.inputs.clone(),
                     output: t.output.clone(),
                     drain: false,

@@ -375,6 +375,19 @@ pub fn run(
 /// what a cycle must at least fit before a real-time launch is worth starting. The tasks
 /// are consumed (their state is advanced).
 pub fn measure_step_ns(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], ticks: u64) -> Vec<u64> {
+    step_times_ns(graph, tasks, ticks)
+        .into_iter()
+        .map(|mut v| {
+            v.sort_unstable();
+            v.get(v.len() / 2).copied().unwrap_or(0)
+        })
+        .collect()
+}
+
+/// Every step's execution time (ns) of each task over `ticks` in-process ticks, in the
+/// order stepped (the calibration of [`crate::placement::estimate`]). The tasks are
+/// consumed (their state is advanced).
+pub fn step_times_ns(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], ticks: u64) -> Vec<Vec<u64>> {
     let n = graph.len();
     let mut times: Vec<Vec<u64>> = vec![Vec::with_capacity(ticks as usize); n];
     let blocks = Blocks::new(tasks);
@@ -383,7 +396,12 @@ pub fn measure_step_ns(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], ticks: u64
     let tick_s = graph.tick_s();
     for tick in 0..ticks {
         for &i in &graph.order {
-            if !graph.released(i, tick) {
+            // A drain task is off the real-time path; a task steps once each plain
+            // input has a sample, as in every executor.
+            if !graph.released(i, tick) || graph.spec.tasks[i].drain {
+                continue;
+            }
+            if wiring.refresh(i, &pubs).1 {
                 continue;
             }
             let ctx = StepContext {
@@ -393,7 +411,6 @@ pub fn measure_step_ns(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], ticks: u64
                 period_s: graph.spec.tasks[i].period_ns as f64 * 1e-9,
                 clock: Clock::Logical,
             };
-            wiring.refresh(i, &pubs);
             // SAFETY: as in `run`.
             let mine = unsafe { blocks.mine(i) };
             let t0 = Instant::now();
@@ -403,10 +420,4 @@ pub fn measure_step_ns(graph: &Graph, tasks: &mut [Box<dyn AnyTask>], ticks: u64
         }
     }
     times
-        .into_iter()
-        .map(|mut v| {
-            v.sort_unstable();
-            v.get(v.len() / 2).copied().unwrap_or(0)
-        })
-        .collect()
 }

@@ -27,7 +27,7 @@
 //! let task = |name: &str, input: Edge| TaskSpec {
 //!     name: name.into(), kind: name.into(), index: 0, period_ns: 1_000_000, phase_ns: 0,
 //!     deadline_ns: 0, policy: Default::default(), cpu: None, priority: None,
-//!     inputs: vec![input], output: name.into(), drain: false, host: "local".into(), trigger: None,
+//!     inputs: vec![input], output: name.into(), drain: false, host: "local".into(), trigger: None, auto_cpu: false, auto_priority: false,
 //! };
 //! let ports = vec![(vec![PortType::of::<Tick>()], PortType::of::<Tick>()); 2];
 //! let spec = |back: Edge| GraphSpec {
@@ -183,6 +183,8 @@ mod tests {
             drain: false,
             host: LOCAL_HOST.into(),
             trigger: None,
+            auto_cpu: false,
+            auto_priority: false,
         }
     }
 

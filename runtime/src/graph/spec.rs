@@ -91,6 +91,16 @@ pub struct TaskSpec {
     /// in-process are data-driven already and do not change ([`crate::graph`] `chain`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub trigger: Option<String>,
+    /// Real time: when `cpu` is not set, the launcher chooses it
+    /// ([`crate::placement`]: worst-fit by utilization, chains kept on one cpu). Without
+    /// it, a task with no `cpu` is not pinned. Ignored for a drain task.
+    #[serde(default, skip_serializing_if = "core::ops::Not::not")]
+    pub auto_cpu: bool,
+    /// Real time: when `priority` is not set, the launcher chooses it
+    /// ([`crate::placement`]: deadline-monotonic, producers above consumers). Without it,
+    /// a task with no `priority` runs under SCHED_OTHER. Ignored for a drain task.
+    #[serde(default, skip_serializing_if = "core::ops::Not::not")]
+    pub auto_priority: bool,
 }
 
 /// The host of a task that names none: the one machine of a single-host graph.

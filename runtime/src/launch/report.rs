@@ -176,6 +176,10 @@ pub struct Report {
     /// Real time: the context of the deadline misses ([`crate::miss`]).
     #[serde(default)]
     pub misses: Option<crate::miss::MissReport>,
+    /// Real time: the placement the tasks got and its schedulability check
+    /// ([`crate::placement::Plan`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub placement: Option<crate::placement::Plan>,
 }
 
 impl Report {

@@ -60,6 +60,21 @@ pub(super) fn child_specs(
         .collect()
 }
 
+/// Adds the cpu and priority the placement chose for each task (`--place-cpu`,
+/// `--place-priority`) to its command line; restarts keep them.
+pub(super) fn place_args(specs: &mut [ChildSpec], names: &[String], plan: &crate::placement::Plan) {
+    for (s, n) in specs.iter_mut().zip(names) {
+        let (cpu, prio) = plan.chosen(n);
+        if let Some(c) = cpu {
+            s.args.extend(["--place-cpu".to_string(), c.to_string()]);
+        }
+        if let Some(p) = prio {
+            s.args
+                .extend(["--place-priority".to_string(), p.to_string()]);
+        }
+    }
+}
+
 /// Sets a task command line's `--epoch-ns` value (restarts join at the gate's epoch).
 pub(super) fn set_epoch_arg(spec: &mut ChildSpec, epoch_ns: u64) {
     if let Some(i) = spec.args.iter().position(|a| a == "--epoch-ns") {
