@@ -123,10 +123,10 @@ pub fn write_report_md(dir: &Path) -> Result<PathBuf> {
                 .count();
             let _ = writeln!(
                 out,
-                "\nPlacement: {auto} of {} real-time tasks placed automatically; schedulability {:?} (check {:?}): {}.",
+                "\nPlacement: {auto} of {} real-time tasks placed automatically; schedulability {} (check {}): {}.",
                 p.tasks.len(),
-                p.verdict,
-                p.check,
+                p.verdict.as_str(),
+                p.check.as_str(),
                 p.summary()
             );
         }

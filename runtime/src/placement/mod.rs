@@ -135,6 +135,28 @@ pub enum Verdict {
     Unschedulable,
 }
 
+impl Schedulability {
+    /// As a configuration writes it.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Schedulability::Refuse => "refuse",
+            Schedulability::Warn => "warn",
+            Schedulability::Off => "off",
+        }
+    }
+}
+
+impl Verdict {
+    /// As the report writes it.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Verdict::Schedulable => "schedulable",
+            Verdict::AboveBound => "above_bound",
+            Verdict::Unschedulable => "unschedulable",
+        }
+    }
+}
+
 /// A graph's placement and its check: what the launcher applies and records.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Plan {
