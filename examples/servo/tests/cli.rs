@@ -173,6 +173,34 @@ fn a_real_time_launch_runs_every_task_at_its_own_rate_and_its_replay_reproduces_
     periods.sort_unstable();
     periods.dedup();
     assert_eq!(periods, [500_000, 1_000_000, 4_000_000, 10_000_000]);
+    // The automatic placement (servo.toml sets no cpu or priority): its four rates get
+    // rate-monotonic SCHED_FIFO priorities (every deadline is its period), the two 1-kHz
+    // tasks in data-flow order (encoder, then kalman), every task pinned.
+    let placed = r["placement"]["tasks"].as_array().unwrap();
+    assert_eq!(placed.len(), 5);
+    let prio = |n: &str| {
+        let t = placed.iter().find(|t| t["name"] == n).unwrap();
+        assert_eq!(t["priority_auto"], true, "{n}");
+        assert!(t["cpu"].is_u64(), "{n}: {t}");
+        t["priority"].as_i64().unwrap()
+    };
+    for a in placed {
+        for b in placed {
+            if a["period_ns"].as_u64() < b["period_ns"].as_u64() {
+                let (pa, pb) = (
+                    prio(a["name"].as_str().unwrap()),
+                    prio(b["name"].as_str().unwrap()),
+                );
+                assert!(pa > pb, "{} {pa} vs {} {pb}", a["name"], b["name"]);
+            }
+        }
+    }
+    assert!(prio("encoder") > prio("kalman"));
+    assert_eq!(
+        ["plant", "encoder", "kalman", "controller", "setpoint"].map(prio),
+        [80, 79, 78, 77, 76]
+    );
+    assert_eq!(r["placement"]["verdict"], "schedulable");
     let by_name = |n: &str| tasks.iter().find(|t| t["name"] == n).unwrap();
     assert!(by_name("controller")["extras"]["final_error_rad"].is_f64());
     assert!(by_name("plant")["extras"]["final_angle_rad"].is_f64());
