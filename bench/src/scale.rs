@@ -16,7 +16,9 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Result};
 use clap::Args;
 use flotilla::config::Config;
+use flotilla::paper::Paper;
 use flotilla::plots::kit::{Figure, Mark, Scale, Series, XyChart, PALETTE};
+use flotilla_runtime::placement;
 use flotilla_runtime::Percentiles;
 use serde_json::{json, Value};
 
@@ -67,6 +69,19 @@ impl Row {
             self.misses as f64 * 100.0 / self.cycles as f64
         }
     }
+    /// The barrier per vessel: the worst true constraint ratio max |z|/bound over the
+    /// vessels, and how many stayed below 1.
+    fn barrier(&self) -> (Option<f64>, usize) {
+        let v = self.run.report.vessels.as_deref().unwrap_or_default();
+        let worst = v
+            .iter()
+            .map(|m| m.true_constraint_ratio)
+            .fold(None, |a: Option<f64>, x| Some(a.map_or(x, |a| a.max(x))));
+        (
+            worst,
+            v.iter().filter(|m| m.true_constraint_ratio < 1.0).count(),
+        )
+    }
     /// The tasks' CPU over the launcher's wall time on all cpus.
     fn cpu_pct(&self, cpus: usize) -> f64 {
         self.run.cpu.tasks_s() * 100.0 / (self.run.wall_s * cpus.max(1) as f64)
@@ -114,6 +129,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
     let _ = std::io::stdout().flush();
     let watcher = Watcher::start();
     let mut rows = Vec::new();
+    let mut refused = Vec::new();
     for &n in &a.n {
         let mut cfg = Config::paper().with_fleet(n);
         if a.spread {
@@ -124,11 +140,24 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         }
         let staggers = graphrun::fit_staggers(&mut cfg);
         cfg.duration = a.duration;
+        // What the launcher's placement and schedulability check will say, before it runs.
+        let plan = placement::plan_app::<Paper>(&cfg, &Default::default())?;
+        println!(
+            "# N = {n:<3}     placement: {} (check {}): {}",
+            plan.verdict.as_str(),
+            plan.check.as_str(),
+            plan.summary()
+        );
+        if let Some(why) = plan.refusal() {
+            println!("# N = {n:<3}     refused by the schedulability check before start: not run");
+            refused.push(json!({"n": n, "refused": why, "placement": plan}));
+            continue;
+        }
         let cfg_path = work.path.join(format!("n{n}.toml"));
         graphrun::write_config(&cfg, &cfg_path)?;
         let out = work.path.join(format!("run-n{n}"));
         let t0 = Instant::now();
-        let run = graphrun::launch(&LaunchSpec {
+        let run = match graphrun::launch(&LaunchSpec {
             config: &cfg_path,
             duration: a.duration,
             out: &out,
@@ -136,7 +165,16 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
             timeout: Duration::from_secs_f64(a.duration * 3.0 + 90.0),
             window: Some(graphrun::middle_window(2 * n + 3, a.duration)),
             live: None,
-        })?;
+        }) {
+            Ok(r) => r,
+            // The launcher's own calibration may land on the other side of the bound.
+            Err(e) if format!("{e:#}").contains("schedulability:") => {
+                println!("# N = {n:<3}     refused by the launcher's schedulability check: {e:#}");
+                refused.push(json!({"n": n, "refused": format!("{e:#}")}));
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
         watcher.sample();
         let activity = watcher.between(t0, Instant::now());
         let pooled = Percentiles::from_histogram(&run.pooled()?.jitter);
@@ -205,7 +243,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
 
     println!();
     println!(
-        "{:>4} {:>6} {:>8} {:>7} {:>9} {:>12} {:>13} {:>11} {:>9} {:>9} {:>9} {:>11}  worst task",
+        "{:>4} {:>6} {:>8} {:>7} {:>9} {:>12} {:>13} {:>11} {:>9} {:>9} {:>9} {:>11} {:>13}  worst task",
         "N",
         "procs",
         "cpu s",
@@ -218,6 +256,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         "miss %",
         "lat p99",
         "outcome",
+        "barrier held",
     );
     let us = |v: u64| format!("{:.1}", v as f64 / 1e3);
     let mut out_rows = Vec::new();
@@ -232,7 +271,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         };
         let per_cycle = (r.cycles > 0).then(|| r.run.cpu.tasks_s() * 1e6 / r.cycles as f64);
         println!(
-            "{:>4} {:>6} {:>8.2} {:>7.1} {:>9} {:>12} {:>13} {:>11} {:>9} {:>9.4} {:>9} {:>11}  {}",
+            "{:>4} {:>6} {:>8.2} {:>7.1} {:>9} {:>12} {:>13} {:>11} {:>9} {:>9.4} {:>9} {:>11} {:>13}  {}",
             r.n,
             r.procs,
             r.run.cpu.tasks_s(),
@@ -245,6 +284,12 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
             r.miss_pct(),
             r.lat_p99.map_or("-".into(), us),
             r.run.outcome().split(':').next().unwrap_or(""),
+            format!(
+                "{}/{} {}",
+                r.barrier().1,
+                r.n,
+                r.barrier().0.map_or("-".into(), |w| format!("{w:.3}"))
+            ),
             r.worst_p99.0
         );
         let mut j = r.run.summary_json();
@@ -265,6 +310,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         j["latency_us"] = json!(r.run.report.latency_ns);
         j["outages"] = json!(r.run.report.outages);
         j["foreign_activity"] = json!(r.activity);
+        j["barrier"] = json!({"worst_true_constraint_ratio": r.barrier().0, "vessels_held": r.barrier().1, "vessels": r.n});
         out_rows.push(j);
     }
     println!("(us; us/cycle = cpu s over all task cycles completed (cpu = the scheduler's runtime of the tasks); jitter = wake - release; 'all' = every task's histogram merged, 'worst' = the largest per-task p99 (named at the end), max over all tasks; misses = task cycles whose response exceeded the deadline (1 period), miss % of all task cycles; lat = sensor sample -> command published)");
@@ -275,8 +321,52 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         Err(e) => println!("no plot: {e:#}"),
     }
     println!();
+    for r in &refused {
+        println!(
+            "N = {}: refused by the schedulability check before start: {}",
+            r["n"],
+            r["refused"].as_str().unwrap_or("")
+        );
+    }
+    // The largest fleet the check accepts on this machine, up to the largest asked for.
+    let top = a.n.iter().copied().max().unwrap_or(1);
+    let largest = if refused.is_empty() {
+        None
+    } else {
+        let accepts = |n: usize| -> Result<bool> {
+            let mut cfg = Config::paper().with_fleet(n);
+            graphrun::fit_staggers(&mut cfg);
+            Ok(placement::plan_app::<Paper>(&cfg, &Default::default())?
+                .refusal()
+                .is_none())
+        };
+        let (mut lo, mut hi) = (0usize, top);
+        while lo < hi {
+            let mid = (lo + hi).div_ceil(2);
+            if accepts(mid)? {
+                lo = mid;
+            } else {
+                hi = mid - 1;
+            }
+        }
+        println!("largest fleet the schedulability check accepts here (same estimates): N = {lo} ({} processes)", 2 * lo + 3);
+        Some(lo)
+    };
     let five = rows.iter().find(|r| r.n == 5);
     let fifty = rows.iter().find(|r| r.n == 50);
+    for r in rows.iter().filter(|r| r.n != 5) {
+        let p = five.map(|p| r.worst_p99.1 as f64 / p.worst_p99.1.max(1) as f64);
+        println!(
+            "N = {}: misses {:.4} % of task cycles (aim < 0.1 %), worst-task p99 jitter {:.1} us = {} x N = 5's (aim <= 2), barrier held by {} of {} vessels (worst max |z|/bound {})",
+            r.n,
+            r.miss_pct(),
+            r.worst_p99.1 as f64 / 1e3,
+            p.map_or("-".into(), |p| format!("{p:.2}")),
+            r.barrier().1,
+            r.n,
+            r.barrier().0.map_or("-".into(), |w| format!("{w:.3}"))
+        );
+    }
     let goal = match (fifty, five) {
         (Some(f), Some(p)) => {
             let ratio = f.worst_p99.1 as f64 / p.worst_p99.1.max(1) as f64;
@@ -310,6 +400,8 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         "cpu_method": "cutime + cstime of /proc/<launcher>/stat, last read before the launcher exits (its reaped tasks); wait4 rusage of the launcher as a cross-check",
         "conditions": {"all_rt_granted": conditions_ok},
         "rows": out_rows,
+        "refused": refused,
+        "largest_n_accepted": largest,
         "plot": plotted.as_ref().ok().map(|_| plot_path.clone()),
         "work_dir": work.path, "kept": a.keep,
         "goals": {"n50_p99_within_2x_of_n5": goal},

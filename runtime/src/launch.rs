@@ -395,12 +395,8 @@ pub fn run<A: App>(
     // Real time: the placement (cpus and priorities the graph leaves to the launcher)
     // and the schedulability check, from each task's step timed in-process here and the
     // runtime's per-cycle cost (or a previous run's figures), before anything starts.
-    let placement = (mode == Mode::Realtime).then(|| {
-        let p = &o.placement;
-        let steps = crate::placement::estimate::calibrate(&graph, &mut tasks, p.calibrate_ticks);
-        let est = crate::placement::estimate::estimates(&graph, &steps, &opts.wcet, p);
-        crate::placement::Plan::new(&graph, &local, &est, &crate::rt::allowed_cpus(), p)
-    });
+    let placement = (mode == Mode::Realtime)
+        .then(|| crate::placement::plan_for(&graph, &mut tasks, &local, &opts.wcet, &o.placement));
     drop(tasks);
     if let Some(p) = &placement {
         if let Some(e) = p.refusal() {

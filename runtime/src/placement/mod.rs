@@ -135,6 +135,35 @@ pub enum Verdict {
     Unschedulable,
 }
 
+/// The placement of the tasks `local` of `graph` as a real-time launch makes it: each
+/// task's step calibrated in-process on `tasks` (the graph's tasks, built for it; their
+/// state is advanced), C from `wcet` where it names the task, the cpus this process may
+/// use, and the check.
+pub fn plan_for(
+    graph: &Graph,
+    tasks: &mut [Box<dyn crate::task::AnyTask>],
+    local: &[usize],
+    wcet: &std::collections::BTreeMap<String, u64>,
+    o: &PlacementOptions,
+) -> Plan {
+    let steps = estimate::calibrate(graph, tasks, o.calibrate_ticks);
+    let est = estimate::estimates(graph, &steps, wcet, o);
+    Plan::new(graph, local, &est, &crate::rt::allowed_cpus(), o)
+}
+
+/// [`plan_for`] an application's configuration, every task local: what `launch` would
+/// choose and check in real time, without starting anything (for a benchmark's or a
+/// tool's preflight).
+pub fn plan_app<A: crate::app::App>(
+    cfg: &A::Config,
+    wcet: &std::collections::BTreeMap<String, u64>,
+) -> Result<Plan, crate::app::AppError> {
+    let (graph, mut tasks) = crate::app::build::<A>(cfg, &crate::app::BuildEnv::default())?;
+    let local: Vec<usize> = (0..graph.len()).collect();
+    let o = A::run_options(cfg).placement;
+    Ok(plan_for(&graph, &mut tasks, &local, wcet, &o))
+}
+
 impl Schedulability {
     /// As a configuration writes it.
     pub fn as_str(&self) -> &'static str {
