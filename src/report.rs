@@ -718,6 +718,7 @@ mod tests {
                 tasks: 2,
                 utilization: 0.05,
                 bound: 0.83,
+                capacity: 0.95,
                 schedulable: true,
                 worst: Some(("sensor".into(), Some(50_000), 1_000_000)),
             }],

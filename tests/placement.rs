@@ -15,7 +15,7 @@ use common::*;
 fn config(d: &TmpDir, name: &str, overhead_us: f64, check: &str) -> std::path::PathBuf {
     let toml = paper_toml()
         .replace(
-            "cycle_overhead_us = 24.0",
+            "cycle_overhead_us = 28.0",
             &format!("cycle_overhead_us = {overhead_us:.1}"),
         )
         .replace(

@@ -210,11 +210,25 @@ impl LaunchRun {
 
     /// Every task's jitter (lockstep: wait) histogram merged.
     pub fn pooled(&self) -> Result<TaskMetrics> {
+        self.pooled_where(|_| true)
+    }
+
+    /// [`Self::pooled`] over the tasks whose name `keep` accepts.
+    pub fn pooled_where(&self, keep: impl Fn(&str) -> bool) -> Result<TaskMetrics> {
         let mut all = TaskMetrics::new();
-        for t in &self.tasks {
+        for t in self.tasks.iter().filter(|t| keep(&t.name)) {
             all.merge(&t.metrics)?;
         }
         Ok(all)
+    }
+
+    /// Whether task `name` is on the real-time path: in the report's placement (drain
+    /// tasks, the recorder, are not), or, without a placement, any task but the recorder.
+    pub fn is_realtime_task(&self, name: &str) -> bool {
+        match &self.report.placement {
+            Some(p) => p.tasks.iter().any(|t| t.name == name),
+            None => name != "recorder",
+        }
     }
 
     /// The JSON summary of this run kept by the benchmarks.

@@ -177,10 +177,18 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         };
         watcher.sample();
         let activity = watcher.between(t0, Instant::now());
-        let pooled = Percentiles::from_histogram(&run.pooled()?.jitter);
+        // Jitter of the real-time tasks: the recorder, a drain task at SCHED_OTHER every
+        // 10 ms off the real-time path, is left out.
+        let pooled =
+            Percentiles::from_histogram(&run.pooled_where(|n| run.is_realtime_task(n))?.jitter);
         let mut worst_p99 = (String::new(), 0u64);
         let mut worst_max = 0u64;
-        for t in &run.report.tasks {
+        for t in run
+            .report
+            .tasks
+            .iter()
+            .filter(|t| run.is_realtime_task(&t.name))
+        {
             let j = t.run.as_ref().map(|x| x.jitter_ns).unwrap_or_default();
             if j.p99 >= worst_p99.1 {
                 worst_p99 = (t.name.clone(), j.p99);
@@ -313,7 +321,7 @@ pub fn run(a: &ScaleArgs) -> Result<Value> {
         j["barrier"] = json!({"worst_true_constraint_ratio": r.barrier().0, "vessels_held": r.barrier().1, "vessels": r.n});
         out_rows.push(j);
     }
-    println!("(us; us/cycle = cpu s over all task cycles completed (cpu = the scheduler's runtime of the tasks); jitter = wake - release; 'all' = every task's histogram merged, 'worst' = the largest per-task p99 (named at the end), max over all tasks; misses = task cycles whose response exceeded the deadline (1 period), miss % of all task cycles; lat = sensor sample -> command published)");
+    println!("(us; us/cycle = cpu s over all task cycles completed (cpu = the scheduler's runtime of the tasks); jitter = wake - release; 'all' = every real-time task's histogram merged (not the recorder, a drain task at SCHED_OTHER), 'worst' = the largest per-task p99 (named at the end), max over those tasks; misses = task cycles whose response exceeded the deadline (1 period), miss % of all task cycles; lat = sensor sample -> command published)");
 
     let plotted = plot(&plot_path, &rows, a.duration, machine.cpus);
     match &plotted {

@@ -313,7 +313,7 @@ impl Default for GraphConfig {
             lockstep_priority: 80,
             spread_vessels: false,
             schedulability: Schedulability::Refuse,
-            cycle_overhead_us: 24.0,
+            cycle_overhead_us: 28.0,
             input_overhead_us: 1.0,
             lockstep_wake: LockstepWake::Futex,
             miss_context: false,

@@ -15,8 +15,9 @@
 //!   cpu is split into its tasks.
 //! - **The check** ([`Plan::new`]): per cpu, the utilization sum C_i/T_i against the
 //!   Liu-Layland bound n(2^(1/n) - 1) and the exact response-time analysis ([`rta`]) of the
-//!   SCHED_FIFO tasks pinned there. Above the bound with every response within its
-//!   deadline: a warning. A response past a deadline: refused (exit 2 from the launcher,
+//!   SCHED_FIFO tasks pinned there, and their utilization against the share of a cpu the
+//!   kernel lets them use ([`rt_capacity`]). Above the bound with every response within
+//!   its deadline: a warning. A response past a deadline: refused (exit 2 from the launcher,
 //!   one line with the cpu, its tasks, utilization and bound) unless
 //!   [`Schedulability::Warn`] or [`Schedulability::Off`].
 //!
@@ -63,18 +64,23 @@ pub struct PlacementOptions {
     pub input_overhead_ns: u64,
     /// In-process ticks of the calibration that times every task's step.
     pub calibrate_ticks: u64,
+    /// The share of each cpu SCHED_FIFO tasks may use before the kernel throttles them
+    /// (`sched_rt_runtime_us / sched_rt_period_us`, 0.95 by default; 1 when unlimited).
+    /// `None`: read from the kernel by [`plan_for`] (and 1 in [`Plan::new`]).
+    pub capacity: Option<f64>,
 }
 
 impl Default for PlacementOptions {
-    /// Refuse, priorities from 80, 24 us per cycle and 1 us per input (measured here:
+    /// Refuse, priorities from 80, 28 us per cycle and 1 us per input (measured here:
     /// docs/architecture.md, "Placement"), 200 calibration ticks.
     fn default() -> Self {
         PlacementOptions {
             schedulability: Schedulability::Refuse,
             priority_top: 80,
-            cycle_overhead_ns: 24_000,
+            cycle_overhead_ns: 28_000,
             input_overhead_ns: 1_000,
             calibrate_ticks: 200,
+            capacity: None,
         }
     }
 }
@@ -116,7 +122,11 @@ pub struct CpuLoad {
     pub utilization: f64,
     /// The Liu-Layland bound for that many tasks.
     pub bound: f64,
-    /// Every one of them meets its deadline in the response-time analysis.
+    /// The share of the cpu SCHED_FIFO tasks may use ([`PlacementOptions::capacity`]).
+    pub capacity: f64,
+    /// Every one of them meets its deadline in the response-time analysis, and their
+    /// utilization is within the capacity (above it the kernel throttles them for the
+    /// rest of its period, 50 ms of every second by default).
     pub schedulable: bool,
     /// The task with the largest response time relative to its deadline, its response
     /// (ns; `None` when past the deadline) and its deadline (ns).
@@ -148,7 +158,28 @@ pub fn plan_for(
 ) -> Plan {
     let steps = estimate::calibrate(graph, tasks, o.calibrate_ticks);
     let est = estimate::estimates(graph, &steps, wcet, o);
-    Plan::new(graph, local, &est, &crate::rt::allowed_cpus(), o)
+    let o = PlacementOptions {
+        capacity: Some(o.capacity.unwrap_or_else(rt_capacity)),
+        ..o.clone()
+    };
+    Plan::new(graph, local, &est, &crate::rt::allowed_cpus(), &o)
+}
+
+/// The share of a cpu the kernel lets SCHED_FIFO tasks use:
+/// `/proc/sys/kernel/sched_rt_runtime_us` over `sched_rt_period_us` (1 when unlimited,
+/// -1, or unreadable).
+pub fn rt_capacity() -> f64 {
+    let read = |f: &str| -> Option<i64> {
+        std::fs::read_to_string(format!("/proc/sys/kernel/{f}"))
+            .ok()?
+            .trim()
+            .parse()
+            .ok()
+    };
+    match (read("sched_rt_runtime_us"), read("sched_rt_period_us")) {
+        (Some(r), Some(p)) if r >= 0 && p > 0 => (r as f64 / p as f64).min(1.0),
+        _ => 1.0,
+    }
 }
 
 /// [`plan_for`] an application's configuration, every task local: what `launch` would
@@ -268,8 +299,14 @@ fn root(parent: &mut [usize], mut i: usize) -> usize {
 /// task (`None`: not chosen here), from `cpus` (at least one), given each task's
 /// utilization `u[i]` = C/T. Tasks pinned by hand count on their cpu first. Chains (a
 /// producer with exactly one real-time consumer, both placed here) go together where the
-/// chain fits under a utilization of 1; the rest worst-fit decreasing.
-pub fn cpus(graph: &Graph, tasks: &[usize], u: &[f64], cpus: &[usize]) -> Vec<Option<usize>> {
+/// chain fits within `capacity` (a utilization); the rest worst-fit decreasing.
+pub fn cpus(
+    graph: &Graph,
+    tasks: &[usize],
+    u: &[f64],
+    cpus: &[usize],
+    capacity: f64,
+) -> Vec<Option<usize>> {
     let mut out = vec![None; graph.len()];
     if cpus.is_empty() {
         return out;
@@ -328,7 +365,7 @@ pub fn cpus(graph: &Graph, tasks: &[usize], u: &[f64], cpus: &[usize]) -> Vec<Op
     let mut singles: Vec<usize> = Vec::new();
     for g in groups {
         let k = least(&load);
-        if g.len() == 1 || load[k] + sum(&g) <= 1.0 {
+        if g.len() == 1 || load[k] + sum(&g) <= capacity {
             for &i in &g {
                 out[i] = Some(cpus[k]);
             }
@@ -361,8 +398,9 @@ impl Plan {
         let u: Vec<f64> = (0..graph.len())
             .map(|i| est[i].c_ns as f64 / spec[i].period_ns.max(1) as f64)
             .collect();
+        let capacity = o.capacity.unwrap_or(1.0);
         let prio = priorities(graph, local, o.priority_top);
-        let cpu = cpus(graph, local, &u, allowed);
+        let cpu = cpus(graph, local, &u, allowed, capacity);
         let mut tasks: Vec<PlacedTask> = local
             .iter()
             .filter(|&&i| !spec[i].drain)
@@ -409,12 +447,14 @@ impl Plan {
                     worst = Some((k, rel));
                 }
             }
+            let utilization = rta::utilization(&set);
             loads.push(CpuLoad {
                 cpu: c,
                 tasks: set.len(),
-                utilization: rta::utilization(&set),
+                utilization,
                 bound: rta::liu_layland_bound(set.len()),
-                schedulable: r.iter().all(Option::is_some),
+                capacity,
+                schedulable: r.iter().all(Option::is_some) && utilization <= capacity,
                 worst: worst.map(|(k, _)| {
                     (
                         tasks[k].name.clone(),
@@ -466,6 +506,14 @@ impl Plan {
             .cpus
             .iter()
             .map(|l| {
+                let over = if l.utilization > l.capacity {
+                    format!(
+                        ", above the {:.2} the kernel lets SCHED_FIFO use (sched_rt_runtime_us)",
+                        l.capacity
+                    )
+                } else {
+                    String::new()
+                };
                 let worst = match &l.worst {
                     Some((n, Some(r), d)) => format!(
                         "worst response {:.0} us of {:.0} ({n})",
@@ -477,13 +525,14 @@ impl Plan {
                     }
                     None => String::new(),
                 };
+                let rta_ok = l.worst.as_ref().is_none_or(|w| w.1.is_some());
                 format!(
-                    "cpu {}: {} tasks, utilization {:.3}, Liu-Layland bound {:.3}, response-time analysis {} ({worst})",
+                    "cpu {}: {} tasks, utilization {:.3}{over}, Liu-Layland bound {:.3}, response-time analysis {} ({worst})",
                     l.cpu,
                     l.tasks,
                     l.utilization,
                     l.bound,
-                    if l.schedulable { "passes" } else { "fails" },
+                    if rta_ok { "passes" } else { "fails" },
                 )
             })
             .collect();

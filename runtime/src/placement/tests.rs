@@ -193,6 +193,7 @@ fn a_chain_that_fits_nowhere_is_split_and_an_overload_is_refused_naming_cpu_and_
         schedulability: Schedulability::Warn,
         ..Default::default()
     };
+    assert_eq!(plan.cpus[0].capacity, 1.0);
     let plan = Plan::new(&g, &all(&g), &est(&g, 25), &[0, 1], &o);
     assert!(plan.refusal().is_none());
     assert!(plan.warning().unwrap().contains("started anyway"));
@@ -224,4 +225,28 @@ fn above_the_bound_but_within_the_analysis_is_a_warning() {
     );
     let worst = plan.cpus[0].worst.clone().unwrap();
     assert_eq!(worst.1, Some(840_000));
+}
+
+#[test]
+fn a_cpu_past_the_kernels_real_time_share_is_unschedulable_though_its_analysis_passes() {
+    // 12 tasks of 80 us on one cpu: U = 0.96, every response within 1 ms (960 us), but
+    // above the 0.95 that sched_rt_runtime_us leaves SCHED_FIFO by default.
+    let g = fleet(5);
+    let o = PlacementOptions {
+        capacity: Some(0.95),
+        ..Default::default()
+    };
+    let plan = Plan::new(&g, &all(&g), &est(&g, 80), &[0], &o);
+    assert_eq!(plan.cpus[0].worst.clone().unwrap().1, Some(960_000));
+    assert_eq!(plan.verdict, Verdict::Unschedulable);
+    let e = plan.refusal().unwrap();
+    assert!(
+        e.contains("above the 0.95") && e.contains("analysis passes"),
+        "{e}"
+    );
+    // Unlimited: schedulable (above the bound).
+    let plan = Plan::new(&g, &all(&g), &est(&g, 80), &[0], &Default::default());
+    assert_eq!(plan.verdict, Verdict::AboveBound);
+    let cap = rt_capacity();
+    assert!(cap > 0.0 && cap <= 1.0, "{cap}");
 }
