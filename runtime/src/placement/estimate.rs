@@ -2,8 +2,10 @@
 //!
 //! - **Calibration** (the default, from a fresh clone with no argument): the launcher
 //!   builds every task anyway to validate the graph; it then steps them in-process for
-//!   [`PlacementOptions::calibrate_ticks`] ticks and takes each task's 99th-percentile step
-//!   time, and adds the runtime's per-cycle cost, which the in-process step does not
+//!   [`PlacementOptions::calibrate_ticks`] ticks and takes each task's 90th-percentile step
+//!   time (not the largest: the launcher runs at SCHED_OTHER, and a preemption during the
+//!   calibration on a loaded machine lands in a few samples; at the 99th percentile one
+//!   such sample refused a fleet that an earlier calibration accepted), and adds the runtime's per-cycle cost, which the in-process step does not
 //!   have: [`PlacementOptions::cycle_overhead_ns`] plus
 //!   [`PlacementOptions::input_overhead_ns`] per input. Those two are figures measured on
 //!   this machine's real-time graph (loop CPU per cycle minus the step), not measured at
@@ -33,7 +35,7 @@ pub struct Estimate {
     pub from: &'static str,
 }
 
-/// The 99th percentile of each task's step time over a short in-process run
+/// The 90th percentile of each task's step time over a short in-process run
 /// ([`crate::exec::inprocess::step_times_ns`]), per graph task.
 pub fn calibrate(
     graph: &Graph,
@@ -47,7 +49,7 @@ pub fn calibrate(
             if v.is_empty() {
                 0
             } else {
-                v[((v.len() - 1) * 99) / 100]
+                v[((v.len() - 1) * 90) / 100]
             }
         })
         .collect()
@@ -87,7 +89,7 @@ pub fn estimates(
 pub fn describe(est: &[Estimate], local: &[usize], o: &PlacementOptions) -> String {
     let from_report = local.iter().filter(|&&i| est[i].from == "report").count();
     let calibrated = format!(
-        "99th percentile of {} in-process steps + {:.1} us per cycle + {:.1} us per input",
+        "90th percentile of {} in-process steps + {:.1} us per cycle + {:.1} us per input",
         o.calibrate_ticks,
         o.cycle_overhead_ns as f64 / 1e3,
         o.input_overhead_ns as f64 / 1e3

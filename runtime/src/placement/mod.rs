@@ -21,7 +21,7 @@
 //!   one line with the cpu, its tasks, utilization and bound) unless
 //!   [`Schedulability::Warn`] or [`Schedulability::Off`].
 //!
-//! C comes from [`estimate`]: a task's step timed in-process (99th percentile of a short
+//! C comes from [`estimate`]: a task's step timed in-process (90th percentile of a short
 //! calibration) plus the runtime's per-cycle cost, or a previous run's measured CPU per
 //! cycle (`loop_cpu_ns / cycles` of its `report.json`).
 
