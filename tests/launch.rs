@@ -319,7 +319,10 @@ fn a_wrong_graph_is_refused_before_any_process_starts() {
             // Beyond what a cpu set holds. (A cpu this machine lacks is not refused: the task
             // runs unpinned, with a warning; tests/lockstep.rs.)
             "impossible cpu",
-            good.replace("cpu = 1\npriority = 78", "cpu = 1024\npriority = 78"),
+            good.replace(
+                "stagger_us = 40.0\ncpu = \"auto\"",
+                "stagger_us = 40.0\ncpu = 1024",
+            ),
             vec![
                 "graph.tasks.observer.cpu".into(),
                 "1024".into(),

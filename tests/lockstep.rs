@@ -295,9 +295,10 @@ fn a_cpu_the_machine_lacks_leaves_the_task_unpinned_with_a_warning() {
     let d = TmpDir::new("cpu-lacking");
     let cpu = flotilla_runtime::rt::cpu_count() + 62;
     let cfg = d.path().join("cpu.toml");
+    // The observers' section (the only kind staggered by 40 us).
     let toml = paper_toml().replace(
-        "cpu = 1\npriority = 78",
-        &format!("cpu = {cpu}\npriority = 78"),
+        "stagger_us = 40.0\ncpu = \"auto\"",
+        &format!("stagger_us = 40.0\ncpu = {cpu}"),
     );
     assert!(toml.contains(&format!("cpu = {cpu}")));
     std::fs::write(&cfg, toml).unwrap();
