@@ -464,6 +464,24 @@ mod tests {
             far.unwrap().graph.tasks.plant.cpu,
             flotilla_runtime::placement::Choice::Fixed(64)
         );
+        // The placement's settings: a cost per cycle, a check by name, "auto" or a value.
+        let e = err(&format!("{base}[graph]\ncycle_overhead_us = -1.0\n"));
+        assert!(
+            e.contains("graph.cycle_overhead_us") && e.contains("-1") && e.contains("0..="),
+            "{e}"
+        );
+        let e = err(&format!("{base}[graph]\nschedulability = \"maybe\"\n"));
+        assert!(e.contains("maybe") && e.contains("refuse"), "{e}");
+        let e = err(&format!("{base}[graph.tasks.plant]\npriority = \"high\"\n"));
+        assert!(
+            e.contains("high") && e.contains("\"auto\" or \"none\""),
+            "{e}"
+        );
+        let e = err(&format!("{base}[graph.tasks.plant]\npriority = 0\n"));
+        assert!(
+            e.contains("graph.tasks.plant.priority") && e.contains("\"auto\""),
+            "{e}"
+        );
         let e = err(&format!("{base}[graph.tasks.plant]\nperiod_us = 0\n"));
         assert!(
             e.contains("graph.tasks.plant.period_us") && e.contains("> 0"),

@@ -135,11 +135,13 @@ impl Config {
             ("graph.cycle_overhead_us", g.cycle_overhead_us),
             ("graph.input_overhead_us", g.input_overhead_us),
         ] {
-            if !(v.is_finite() && (0.0..=period_us).contains(&v)) {
+            // Not bounded by the period: a cost above it is the check's to refuse, with
+            // its figures.
+            if !(v.is_finite() && (0.0..=1e6).contains(&v)) {
                 return Err(bad(
                     field.into(),
                     v.to_string(),
-                    format!("must be a CPU time per cycle in us, 0..={period_us} (the period)"),
+                    "must be a CPU time per cycle in us, 0..=1000000".into(),
                 ));
             }
         }
