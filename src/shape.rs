@@ -30,6 +30,7 @@
 //! own kinds'.
 
 use flotilla_runtime::graph::{Edge, GraphSpec, TaskSpec};
+use flotilla_runtime::placement::Choice;
 use flotilla_runtime::task::{boxed, AnyTask};
 use flotilla_tasks::shape::{
     LeaderTask, PortTask, UplinkTask, VesselControllerTask, VesselObserverTask, VesselSensorTask,
@@ -129,7 +130,7 @@ impl Config {
         }
         let uplink = TaskTiming {
             phase_us: UPLINK_PHASE_US,
-            priority: Some(RELAY_PRIORITY),
+            priority: Choice::Fixed(RELAY_PRIORITY),
             policy: MissPolicy::Skip,
             ..tt.recorder.clone()
         };
@@ -148,7 +149,7 @@ impl Config {
         }
         let relay = TaskTiming {
             phase_us: UPLINK_PHASE_US + UPLINK_AFTER_US,
-            priority: Some(RELAY_PRIORITY),
+            priority: Choice::Fixed(RELAY_PRIORITY),
             policy: MissPolicy::Skip,
             ..tt.recorder.clone()
         };
