@@ -68,5 +68,9 @@ fn paper_vessels_toml_is_the_paper_with_the_shape() {
     assert!(v.vessel_shape());
     let mut as_paper = v.clone();
     as_paper.deployment = Default::default();
-    assert_eq!(as_paper, flotilla::config::Config::paper());
+    // The file keeps the placement by hand it was written with (the paper's default is
+    // now "auto"); its other fields were the paper's and still are.
+    let mut paper = flotilla::config::Config::paper();
+    paper.graph.tasks.pin_by_hand();
+    assert_eq!(as_paper, paper);
 }
