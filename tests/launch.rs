@@ -84,6 +84,16 @@ fn a_short_launch_runs_2n_plus_2_processes_reports_and_leaves_nothing() {
             .loop_cpu_ns
             .unwrap_or_else(|| panic!("{}: no loop_cpu_ns", t.name));
         assert!(lp > 0 && lp <= cpu, "{}: loop {lp} of {cpu}", t.name);
+        // Page faults of the loop's thread were read at both ends; the loop touches its
+        // pages in its first cycles, so far fewer than one per cycle.
+        let faults = x
+            .loop_page_faults
+            .unwrap_or_else(|| panic!("{}: no loop_page_faults", t.name));
+        assert!(
+            faults < cycles,
+            "{}: {faults} faults in {cycles} cycles",
+            t.name
+        );
         assert!(
             x.cpu_samples.abs_diff(cycles.div_ceil(16)) <= 2,
             "{}: {} samples of {cycles} cycles",

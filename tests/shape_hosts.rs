@@ -139,8 +139,14 @@ fn assert_sent_equals_published(r: &serde_json::Value, want_edges: usize) -> u64
 }
 
 fn start(out: &Path, extra: &[&str]) -> Child {
+    start_with(Path::new(HOSTS), out, extra)
+}
+
+/// `flotilla launch --hosts <hosts> <extra> --out <out>`, its output captured.
+fn start_with(hosts: &Path, out: &Path, extra: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_flotilla"))
-        .args(["launch", "--hosts", HOSTS])
+        .args(["launch", "--hosts"])
+        .arg(hosts)
         .args(extra)
         .arg("--out")
         .arg(out)
@@ -601,15 +607,7 @@ fn the_leaders_radio_link_is_rate_limited_by_tbf_during_the_run_only() {
     let hosts = d.path().join("radio.toml");
     std::fs::write(&hosts, text).unwrap();
     let out: PathBuf = d.path().join("run");
-    let child = Command::new(env!("CARGO_BIN_EXE_flotilla"))
-        .args(["launch", "--duration", "3", "--hosts"])
-        .arg(&hosts)
-        .arg("--out")
-        .arg(&out)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = start_with(&hosts, &out, &["--duration", "3"]);
     let pid = child.id();
     // While it runs, the leader's namespace shows the qdisc on its veth.
     let plan = out.join("hosts.resolved.json");
@@ -697,15 +695,7 @@ fn twenty_percent_loss_on_one_vessels_link_is_counted_and_the_barrier_holds() {
     std::fs::write(&hosts, lossy).unwrap();
     let out: PathBuf = d.path().join("run");
     let steal = Steal::start();
-    let child = Command::new(env!("CARGO_BIN_EXE_flotilla"))
-        .args(["launch", "--duration", "3", "--hosts"])
-        .arg(&hosts)
-        .arg("--out")
-        .arg(&out)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let child = start_with(&hosts, &out, &["--duration", "3"]);
     let pid = child.id();
     let o = child.wait_with_output().unwrap();
     assert_nothing_left(d.path(), pid);

@@ -153,10 +153,7 @@ pub fn run(
         let mut sum = flotilla_runtime::procfs::Pss::default();
         for c in &children {
             if let Some(p) = flotilla_runtime::procfs::pss(c.id()) {
-                sum.total_kib += p.total_kib;
-                sum.anon_kib += p.anon_kib;
-                sum.file_kib += p.file_kib;
-                sum.shmem_kib += p.shmem_kib;
+                sum += p;
             }
         }
         sum

@@ -199,10 +199,7 @@ impl MemorySample {
             ..MemorySample::default()
         };
         let mut add = |name: String, p: procfs::Pss| {
-            m.sum.total_kib += p.total_kib;
-            m.sum.anon_kib += p.anon_kib;
-            m.sum.file_kib += p.file_kib;
-            m.sum.shmem_kib += p.shmem_kib;
+            m.sum += p;
             m.processes += 1;
             m.per_process.push((name, p));
         };
@@ -325,7 +322,7 @@ pub struct LaunchSpec<'a> {
     pub live: Option<String>,
     /// Sample the summed PSS of the launcher and its tasks every 0.5 s from the first
     /// second on, keeping the largest while the run is due to run ([`LaunchRun::memory`]:
-    /// up to the start-up estimate of [`middle_window`] plus the duration) and over the
+    /// up to the start-up estimate [`startup_s`] plus the duration) and over the
     /// whole launch ([`LaunchRun::memory_peak`]).
     pub memory: bool,
 }
@@ -335,11 +332,17 @@ pub struct LaunchSpec<'a> {
 /// for 12 tasks here, taken as 0.1 s + 5 ms per task) and T0 follows 50 ms + 2 ms per
 /// task later.
 pub fn middle_window(processes: usize, duration: f64) -> (Duration, Duration) {
-    let start = 0.15 + 0.007 * processes as f64;
+    let start = startup_s(processes);
     (
         Duration::from_secs_f64(start + 0.25 * duration),
         Duration::from_secs_f64(start + 0.75 * duration),
     )
+}
+
+/// The estimated time from the launcher's start to T0 for `processes` tasks (s), see
+/// [`middle_window`].
+pub fn startup_s(processes: usize) -> f64 {
+    0.15 + 0.007 * processes as f64
 }
 
 /// Runs `flotilla launch` and reads what it wrote. Fails when the launcher wrote no
@@ -385,10 +388,7 @@ pub fn launch(spec: &LaunchSpec) -> Result<LaunchRun> {
                 m.processes > 1 && x.as_ref().is_none_or(|x| m.sum.total_kib > x.sum.total_kib)
             };
             // The run's scheduled end: T0 after the start-up, then the duration.
-            let processes = m.processes.saturating_sub(1);
-            let due = middle_window(processes, spec.duration).0.as_secs_f64()
-                - 0.25 * spec.duration
-                + spec.duration;
+            let due = startup_s(m.processes.saturating_sub(1)) + spec.duration;
             if waited.as_secs_f64() <= due && larger(&memory) {
                 memory = Some(m.clone());
             }

@@ -108,6 +108,15 @@ pub struct Pss {
     pub shmem_kib: u64,
 }
 
+impl core::ops::AddAssign for Pss {
+    fn add_assign(&mut self, o: Pss) {
+        self.total_kib += o.total_kib;
+        self.anon_kib += o.anon_kib;
+        self.file_kib += o.file_kib;
+        self.shmem_kib += o.shmem_kib;
+    }
+}
+
 /// `pid`'s PSS from `/proc/<pid>/smaps_rollup`; `None` if it is gone or unreadable.
 pub fn pss(pid: u32) -> Option<Pss> {
     let text = std::fs::read_to_string(format!("/proc/{pid}/smaps_rollup")).ok()?;

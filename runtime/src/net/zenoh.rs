@@ -108,31 +108,27 @@ impl ZenohNet {
 
     /// The sending end of the edge carrying `topic` (blocks of `port`).
     pub fn sender(&self, topic: &str, port: &PortType) -> Result<ZenohSender, NetError> {
-        let key = edge_key(&self.domain, topic, port);
-        let publisher = self
-            .session
-            .declare_publisher(key.clone())
-            .congestion_control(CongestionControl::Drop)
-            .priority(Priority::RealTime)
-            .express(true)
-            .wait()
-            .map_err(zerr(format!("declare publisher {key}")))?;
-        Ok(ZenohSender {
-            publisher,
-            key,
-            sent: 0,
-        })
+        self.declare_sender(topic, port, CongestionControl::Drop)
     }
 
     /// Lockstep: the reliable sending end of the edge carrying `topic`. Congestion
     /// control Block: a put waits for room in the link's queue, never drops (on a tcp
     /// link, the reliable one, nothing is lost and the order is kept).
     pub fn reliable_sender(&self, topic: &str, port: &PortType) -> Result<ZenohSender, NetError> {
+        self.declare_sender(topic, port, CongestionControl::Block)
+    }
+
+    fn declare_sender(
+        &self,
+        topic: &str,
+        port: &PortType,
+        congestion: CongestionControl,
+    ) -> Result<ZenohSender, NetError> {
         let key = edge_key(&self.domain, topic, port);
         let publisher = self
             .session
             .declare_publisher(key.clone())
-            .congestion_control(CongestionControl::Block)
+            .congestion_control(congestion)
             .priority(Priority::RealTime)
             .express(true)
             .wait()
