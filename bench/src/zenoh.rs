@@ -22,6 +22,7 @@ use anyhow::{bail, Context, Result};
 use flotilla_runtime::block::PortType;
 use flotilla_runtime::hosts::netns::Fabric;
 use flotilla_runtime::metrics::{LatencyRecorder, Percentiles};
+use flotilla_runtime::net::bridge_rt::{boost_zenoh_threads, BridgeRt};
 use flotilla_runtime::net::{EdgeSender, ZenohNet, ZenohOptions};
 use flotilla_runtime::now_ns;
 use zenoh::Wait;
@@ -44,6 +45,15 @@ pub struct ZenohArgs {
     /// The Zenoh link: tcp or udp.
     #[arg(long, default_value = "tcp")]
     pub link: String,
+    /// SCHED_FIFO priority of both sides' threads (sender, UDP receiver, Zenoh's
+    /// threads), as a host's bridge runs (`bridge_priority`, 70); 0 (the default):
+    /// SCHED_OTHER for both, the transports' own cost.
+    #[arg(long, default_value_t = 0)]
+    pub priority: i32,
+    /// Zenoh's low-latency transport (no batching queue, QoS off) instead of the
+    /// ordinary one the hosts' bridges use.
+    #[arg(long)]
+    pub lowlatency: bool,
 }
 
 /// Options of the hidden `zenoh-peer`.
@@ -107,9 +117,13 @@ pub fn peer(a: ZenohPeerArgs) -> Result<()> {
             &ZenohOptions {
                 listen: vec![ep(&a.me)],
                 connect: vec![],
+                lowlatency: b.lowlatency,
             },
             "bench",
         )?;
+        let prio = (b.priority > 0).then_some(b.priority);
+        let rt = Arc::new(Mutex::new(BridgeRt::apply(prio, None)));
+        let rtc = rt.clone();
         let z = Arc::new(Mutex::new((LatencyRecorder::new(), 0u64)));
         let zc = z.clone();
         let key = flotilla_runtime::net::edge_key("bench", "block", &port());
@@ -119,10 +133,15 @@ pub fn peer(a: ZenohPeerArgs) -> Result<()> {
             .callback(move |s| {
                 let now = now_ns();
                 // Only the measured blocks (kind 0), not the warm-up ones.
-                if let Some((0, _, t)) = read_stamp(&s.payload().to_bytes()) {
-                    let mut g = zc.lock().unwrap();
-                    g.0.record_between(t, now);
-                    g.1 += 1;
+                match read_stamp(&s.payload().to_bytes()) {
+                    Some((0, _, t)) => {
+                        let mut g = zc.lock().unwrap();
+                        g.0.record_between(t, now);
+                        g.1 += 1;
+                    }
+                    // A warm-up block: Zenoh's receiving threads exist by now.
+                    Some((3, 0, _)) => boost_zenoh_threads(&mut rtc.lock().unwrap()),
+                    _ => {}
                 }
             })
             .wait()
@@ -157,6 +176,7 @@ pub fn peer(a: ZenohPeerArgs) -> Result<()> {
         &ZenohOptions {
             listen: vec![],
             connect: vec![ep(&a.peer)],
+            lowlatency: b.lowlatency,
         },
         "bench",
     )?;
@@ -167,6 +187,7 @@ pub fn peer(a: ZenohPeerArgs) -> Result<()> {
         }
         std::thread::sleep(Duration::from_millis(10));
     }
+    let mut rt = BridgeRt::apply((b.priority > 0).then_some(b.priority), None);
     let mut tx = net.sender("block", &port())?;
     let sock = UdpSocket::bind((a.me.as_str(), 0))?;
     sock.connect((a.peer.as_str(), UDP_PORT))?;
@@ -177,6 +198,7 @@ pub fn peer(a: ZenohPeerArgs) -> Result<()> {
         tx.send(&buf)?;
         std::thread::sleep(Duration::from_millis(2));
     }
+    boost_zenoh_threads(&mut rt);
     let period = b.period_us * 1000;
     let mut next = now_ns();
     let (mut zs, mut us) = (0u64, 0u64);
@@ -211,6 +233,12 @@ pub fn run(a: &ZenohArgs) -> Result<serde_json::Value> {
     if a.size < STAMP || a.size > 60_000 {
         bail!("--size {}: must be from {STAMP} to 60000 bytes", a.size);
     }
+    if a.priority < 0 || a.priority > 99 {
+        bail!(
+            "--priority {}: must be 0 (SCHED_OTHER) or a SCHED_FIFO priority 1-99",
+            a.priority
+        );
+    }
     if a.link != "tcp" && a.link != "udp" {
         bail!("--link {}: must be tcp or udp", a.link);
     }
@@ -239,9 +267,14 @@ pub fn run(a: &ZenohArgs) -> Result<serde_json::Value> {
             &a.period_us.to_string(),
             "--link",
             &a.link,
+            "--priority",
+            &a.priority.to_string(),
         ]
         .map(String::from)
         .to_vec();
+        if a.lowlatency {
+            v.push("--lowlatency".into());
+        }
         if role == "recv" {
             v.extend(["--out".into(), result.display().to_string()]);
         }
@@ -275,8 +308,15 @@ pub fn run(a: &ZenohArgs) -> Result<serde_json::Value> {
     let _ = std::fs::remove_dir_all(&dir);
     let us = |ns: u64| ns as f64 / 1e3;
     let mut out = format!(
-        "one-way latency of a {} B block between two network namespaces (veth pairs on one bridge), every {} us, {} blocks per transport in alternating rounds of {}; Zenoh over {} (peer mode, express, drop on congestion)\n",
-        a.size, a.period_us, a.count, a.round, a.link
+        "one-way latency of a {} B block between two network namespaces (veth pairs on one bridge), every {} us, {} blocks per transport in alternating rounds of {}; Zenoh over {} (peer mode, express, drop on congestion, {} transport, ZENOH_RUNTIME {:?}); threads {}\n",
+        a.size,
+        a.period_us,
+        a.count,
+        a.round,
+        a.link,
+        if a.lowlatency { "low-latency" } else { "ordinary" },
+        std::env::var("ZENOH_RUNTIME").unwrap_or_else(|_| "unset".into()),
+        if a.priority > 0 { format!("SCHED_FIFO {}", a.priority) } else { "SCHED_OTHER".into() }
     );
     out += &format!(
         "{:<8} {:>7} {:>9} {:>9} {:>9} {:>9}\n",

@@ -27,6 +27,7 @@ fn pair(domain: &str) -> (ZenohNet, ZenohNet) {
         &ZenohOptions {
             listen: vec![ep.clone()],
             connect: vec![],
+            lowlatency: true,
         },
         domain,
     )
@@ -35,6 +36,7 @@ fn pair(domain: &str) -> (ZenohNet, ZenohNet) {
         &ZenohOptions {
             listen: vec![],
             connect: vec![ep],
+            lowlatency: true,
         },
         domain,
     )

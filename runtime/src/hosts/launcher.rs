@@ -236,6 +236,7 @@ pub fn launch_hosts<A: App>(
         &ZenohOptions {
             listen: vec![launcher_ep],
             connect: Vec::new(),
+            lowlatency: false,
         },
         &domain,
     )

@@ -194,6 +194,7 @@ pub fn node<A: App>(args: &NodeArgs, mut opts: LaunchOptions) -> Result<Report, 
             .map(|h| h.listen.clone())
             .chain([plan.launcher.clone()])
             .collect(),
+        lowlatency: false,
     };
     let net = Arc::new(ZenohNet::open(&zopts, &plan.domain).map_err(|e| setup(e.to_string()))?);
     let _clock = serve_clock(&net, &args.host).map_err(|e| setup(e.to_string()))?;

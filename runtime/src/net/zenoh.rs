@@ -27,7 +27,18 @@ pub struct ZenohOptions {
     /// Endpoints of the other peers (or of a router) this session connects to.
     #[serde(default)]
     pub connect: Vec<String>,
+    /// Zenoh's low-latency unicast transport (`transport/unicast/lowlatency`, QoS off):
+    /// no batching queue; blocks must fit one batch ([`LOWLATENCY_MAX_BLOCK`]). Used by
+    /// `flotilla-bench zenoh`; the hosts' bridges keep the ordinary transport, because
+    /// with it the seven-host mesh failed to come up in 3 of 5 launches here
+    /// (docs/multi-host.md, "Zenoh against UDP").
+    #[serde(default)]
+    pub lowlatency: bool,
 }
+
+/// The largest block the low-latency transport carries: it does not fragment, so a
+/// message must fit one batch (65 535 bytes, less Zenoh's own headers).
+pub const LOWLATENCY_MAX_BLOCK: usize = 65_000;
 
 fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> NetError {
     let what = what.into();
@@ -54,6 +65,10 @@ impl ZenohOptions {
         set(&mut c, "connect/timeout_ms", "-1".into())?;
         set(&mut c, "connect/exit_on_failure", "false".into())?;
         set(&mut c, "listen/exit_on_failure", "true".into())?;
+        if self.lowlatency {
+            set(&mut c, "transport/unicast/qos/enabled", "false".into())?;
+            set(&mut c, "transport/unicast/lowlatency", "true".into())?;
+        }
         Ok(c)
     }
 }
