@@ -67,6 +67,12 @@ pub struct SweepArgs {
     /// 0-200 ms, loss 0-50 %, bursts; `sweep.json` `leader_link`, docs/multi-host.md).
     #[arg(long)]
     pub leader_link: bool,
+    /// With `--leader-link`: points of it run in real time as `factor=value` (rate Hz,
+    /// delay ms, loss, burst broadcasts), or `none`: each launches the deployment shape
+    /// on its seven hosts (network namespaces as root, else processes over loopback),
+    /// the fault applied by each vessel host's bridge to the leader's broadcast.
+    #[arg(long, value_delimiter = ',', default_value = "loss=0.2,delay=100")]
+    pub leader_spots: Vec<String>,
 }
 
 /// A relative model error of `--uncertainties` (`none`: no point), in (-1, 99].
@@ -340,6 +346,11 @@ pub fn point(
 pub fn sweep(a: &SweepArgs) -> Result<()> {
     let cfg = a.o.resolve()?;
     let spots = parse_spots(&a.spot_checks)?;
+    let leader_spots = if a.leader_link {
+        crate::sweep_leader::parse_spots(&a.leader_spots)?
+    } else {
+        Vec::new()
+    };
     let noise_levels = crate::sweep_noise::parse(&a.noise)?;
     let dir = a.o.out_dir("sweep")?;
     let ideal = inprocess::run(&cfg, None)?;
@@ -528,6 +539,14 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
         let l = crate::sweep_leader::run(&cfg, a.seeds)?;
         crate::sweep_leader::print(&l);
         doc["leader_link"] = json!(l);
+        let mut checks = Vec::new();
+        for &(factor, value) in &leader_spots {
+            checks.push(crate::sweep_leader::spot_check(
+                &cfg, factor, value, a.seeds, &dir,
+            )?);
+        }
+        crate::sweep_leader::print_spots(&checks);
+        doc["leader_spots"] = json!(checks);
     }
     write_json(&dir.join("sweep.json"), &doc)?;
     if let Err(e) = plot(&dir.join("sweep.png"), &points, &checks, t_ix) {

@@ -6,6 +6,7 @@ use common::*;
 
 #[test]
 fn a_tiny_sweep_gives_plausible_results() {
+    let _graph = graph_slot();
     let d = TmpDir::new("sweep");
     let out = bin()
         .args([
@@ -94,4 +95,89 @@ fn a_tiny_sweep_gives_plausible_results() {
     assert_clean(&rep);
     let png = std::fs::read(d.path().join("sweep.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG\r\n\x1a\n") && png.len() > 10_000);
+}
+
+#[test]
+fn a_leader_link_point_runs_on_seven_hosts_beside_its_inprocess_point() {
+    let _graph = graph_slot();
+    let d = TmpDir::new("sweep-leader");
+    let args = |spots: &str| {
+        let mut c = bin();
+        c.args([
+            "sweep",
+            "--duration",
+            "3",
+            "--seeds",
+            "1",
+            "--drops",
+            "0",
+            "--delays",
+            "0",
+            "--stalls",
+            "0",
+            "--uncertainties",
+            "none",
+            "--noise",
+            "none",
+            "--spot-checks",
+            "none",
+            "--leader-link",
+            "--leader-spots",
+            spots,
+        ])
+        .arg("--out")
+        .arg(d.path());
+        c
+    };
+    // A delay the in-process side cannot express (whole broadcasts) is refused first.
+    let bad = args("delay=30").output().unwrap();
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && err.contains("delay 30"), "{err}");
+    assert!(!d.path().join("sweep.json").exists());
+    let out = args("loss=0.2,rate=5").output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(d.path().join("sweep.json")).unwrap()).unwrap();
+    let spots = s["leader_spots"].as_array().unwrap();
+    assert_eq!(spots.len(), 2);
+    // A 5-Hz leader reports its status every 10 of its cycles, 2 s apart: the watchdog
+    // waits for two of them and does not stop it (it did at 1 s).
+    let slow = &spots[1];
+    assert_eq!(
+        (slow["factor"].as_str(), slow["value"].as_f64()),
+        (Some("rate"), Some(5.0))
+    );
+    let outcome = slow["outcome"].as_str().unwrap();
+    assert!(!outcome.contains("stopped publishing"), "{slow}");
+    // 5 Hz, 3 s, 5 vessels: about 75 broadcasts forwarded.
+    assert!(slow["leader_arrived"].as_u64().unwrap() >= 50, "{slow}");
+    let c = &spots[0];
+    assert_eq!(c["factor"], "loss");
+    assert_eq!(c["inprocess"]["factor"], "loss");
+    // The vessel hosts' bridges dropped about a fifth of the leader's broadcasts
+    // (20 Hz, 3 s, 5 vessels: about 300 in all) and forwarded the rest.
+    let (lost, arrived) = (
+        c["leader_injected_lost"].as_u64().unwrap(),
+        c["leader_arrived"].as_u64().unwrap(),
+    );
+    let share = lost as f64 / (lost + arrived).max(1) as f64;
+    assert!(arrived > 150 && (0.08..0.35).contains(&share), "{c}");
+    // A lost broadcast leaves a controller on one more than a period old.
+    assert!(c["age_max_s"].as_f64().unwrap() > 0.06, "{c}");
+    let ratio = c["true_constraint_ratio"].as_f64().unwrap();
+    assert!(ratio > 0.0 && ratio.is_finite(), "{c}");
+    assert!(c["outcome"].is_string(), "{c}");
+    let iso = c["isolation"].as_str().unwrap();
+    assert!(iso == "netns" || iso == "none", "{c}");
+    let r: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(std::path::Path::new(c["run"].as_str().unwrap()).join("report.json"))
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(r["leftovers"], serde_json::json!([]), "{}", r["leftovers"]);
+    assert_eq!(r["hosts"].as_array().unwrap().len(), 7);
 }

@@ -196,8 +196,8 @@ pub struct LaunchOptions {
     /// `graph.startup_timeout_s`).
     pub startup_timeout_setting: Option<String>,
     /// A task whose status block has not changed for this long (plus 500 ms) is silent;
-    /// in lockstep at least 15 s. `None`: 1 s, or two status intervals of the slowest task
-    /// if longer.
+    /// in lockstep at least 15 s. Never less than two status intervals of the slowest
+    /// task; `None`: 1 s, or those two intervals if longer.
     pub watchdog: Option<Duration>,
     /// Which tasks are restarted when they die, and how.
     pub restart: Restart,
@@ -540,9 +540,10 @@ pub fn run<A: App>(
         startup_s: gate.startup_s,
         ..Default::default()
     };
-    let watchdog = opts
-        .watchdog
-        .unwrap_or_else(|| default_watchdog(&graph, o.status_every));
+    // Never below two status intervals of the slowest task: a 5-Hz task with a status
+    // every 10 cycles is quiet for 2 s between two, and a 1-s watchdog stopped it.
+    let floor = default_watchdog(&graph, o.status_every);
+    let watchdog = opts.watchdog.map_or(floor, |w| w.max(floor));
     // A freeze: silent for `outage_cycles` of the task's own cycles, and at least two of
     // its status intervals and two polls (so that the status rate alone never looks
     // frozen). With a status every 10 cycles and a 20-ms poll, a freeze is noticed at

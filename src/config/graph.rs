@@ -220,7 +220,9 @@ pub struct GraphConfig {
     pub stale_after: u32,
     /// The fail-safe.
     pub failsafe: FailSafe,
-    /// A task that has not published for this long (ms) is reported as stopped.
+    /// A task that has not published for this long (ms) is reported as stopped (raised
+    /// to two status intervals of the slowest task when it is shorter: a 5-Hz task
+    /// reports its status every 2 s).
     pub watchdog_ms: u64,
     /// Real time: a task silent for this many of its own cycles is an outage of the
     /// report (frozen or stalled), long before the watchdog (0: off).
