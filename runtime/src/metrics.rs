@@ -410,6 +410,52 @@ impl LatencyRecorder {
     }
 }
 
+/// Values a [`Pending`] holds before it adds them to its recorder.
+pub const PENDING: usize = 64;
+
+/// Values for a [`LatencyRecorder`] held back and added [`PENDING`] at a time, with the
+/// histogram's lines warm (as [`CycleBatch`] does for a task's three). The recorder is
+/// behind until [`Pending::flush`], which must be called before it is read.
+#[derive(Debug)]
+pub struct Pending {
+    v: [u64; PENDING],
+    n: usize,
+}
+
+impl Default for Pending {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Pending {
+    /// Nothing held.
+    pub fn new() -> Pending {
+        Pending {
+            v: [0; PENDING],
+            n: 0,
+        }
+    }
+
+    /// Holds `ns` for `into`, adding the batch when it is full.
+    #[inline]
+    pub fn push(&mut self, ns: u64, into: &mut LatencyRecorder) {
+        self.v[self.n] = ns;
+        self.n += 1;
+        if self.n == PENDING {
+            self.flush(into);
+        }
+    }
+
+    /// Adds what is held to `into`.
+    pub fn flush(&mut self, into: &mut LatencyRecorder) {
+        for &x in &self.v[..self.n] {
+            into.record(x);
+        }
+        self.n = 0;
+    }
+}
+
 /// `.hgrm` unit ratio for values in microseconds (histograms hold ns).
 pub const HGRM_US: f64 = 1_000.0;
 /// `.hgrm` unit ratio for values in milliseconds (histograms hold ns).
@@ -606,6 +652,19 @@ pub use b64::{base64_decode, base64_encode};
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn pending_values_reach_the_recorder_in_batches_and_on_flush() {
+        let (mut p, mut r) = (super::Pending::new(), super::LatencyRecorder::new());
+        for i in 0..150u64 {
+            p.push(1000 + i, &mut r);
+        }
+        assert_eq!(r.count(), 2 * super::PENDING as u64);
+        p.flush(&mut r);
+        assert_eq!(r.count(), 150);
+        assert_eq!(r.percentiles().min, 1000);
+        p.flush(&mut r);
+        assert_eq!(r.count(), 150, "a second flush adds nothing");
+    }
     use super::*;
 
     #[test]

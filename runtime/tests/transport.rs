@@ -414,3 +414,45 @@ fn a_state_blob_is_written_in_place_and_a_declined_fill_sends_nothing() {
     }
     assert_eq!(publ.published(), 6);
 }
+
+#[test]
+fn latest_until_next_takes_the_newest_whether_it_stops_early_or_drains() {
+    let guard = RunGuard::new("lun");
+    let run = &guard.0;
+    {
+        let t = Transport::open(run, "both").unwrap();
+        let mut publ = t.publisher::<P>("latest/data").unwrap();
+        let mut sub = t.subscriber::<P>("latest/data").unwrap();
+        let next = |held: &P, new: &P| new.seq == held.seq + 1;
+        let probe = |seq: u64| P {
+            seq,
+            stamp_ns: 0,
+            fill: [seq as u8; 256],
+        };
+        assert!(
+            !sub.latest_until_next(next).unwrap(),
+            "nothing published yet"
+        );
+        // The first sample, then the publisher's next ones (the early stop), then a gap
+        // (drained as by `latest`), then nothing new.
+        for (seq, received) in [(0, 1), (1, 2), (2, 3), (7, 4)] {
+            publ.publish(&probe(seq)).unwrap();
+            assert!(sub.latest_until_next(next).unwrap(), "seq {seq}");
+            assert_eq!(sub.held().map(|p| p.seq), Some(seq));
+            assert_eq!(sub.received(), received);
+        }
+        assert!(!sub.latest_until_next(next).unwrap());
+        assert_eq!(
+            sub.held().map(|p| p.seq),
+            Some(7),
+            "a stale read holds the value"
+        );
+        // Two publications between reads: the queue is one deep, so the newest is taken.
+        publ.publish(&probe(8)).unwrap();
+        publ.publish(&probe(9)).unwrap();
+        assert!(sub.latest_until_next(next).unwrap());
+        assert_eq!(sub.held().map(|p| p.seq), Some(9));
+    }
+    run.cleanup();
+    assert!(run.leftovers().is_empty(), "{:?}", run.leftovers());
+}

@@ -87,7 +87,9 @@ unsafe impl<T: Message> Send for Typed<T> {}
 impl<T: Message> ErasedSubscriber for Typed<T> {
     #[inline]
     fn latest(&mut self) -> Result<bool, TransportError> {
-        Ok(self.0.latest_fresh()?.1)
+        // The producer's next publication (sequence numbers count its publications).
+        self.0
+            .latest_until_next(|held, new| new.header().seq == held.header().seq.wrapping_add(1))
     }
     #[inline]
     fn latest_once(&mut self) -> Result<bool, TransportError> {

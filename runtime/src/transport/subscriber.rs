@@ -23,6 +23,7 @@ impl Transport {
             held: None,
             fresh: false,
             received: 0,
+            one_deep: true,
             name: name.to_owned(),
         })
     }
@@ -48,6 +49,7 @@ impl Transport {
             held: None,
             fresh: false,
             received: 0,
+            one_deep: false,
             name: name.to_owned(),
         })
     }
@@ -59,6 +61,9 @@ pub struct Subscriber<T: Block> {
     held: Option<Sample<ipc::Service, T, ()>>,
     fresh: bool,
     received: u64,
+    /// A latest-value service: each publisher's queue to this subscriber holds one
+    /// sample, the newest (a ring's holds `depth`).
+    one_deep: bool,
     name: String,
 }
 
@@ -108,6 +113,30 @@ impl<T: Block> Subscriber<T> {
             self.received += 1;
         }
         Ok(self.held.as_deref())
+    }
+
+    /// Like [`Subscriber::latest_fresh`] (returning only whether something new came),
+    /// but on a latest-value service it stops after a sample for which
+    /// `next(held, sample)` says it is the publisher's next one after the held sample:
+    /// the publisher's queue (one deep) is then empty, and the `receive` that would find
+    /// it so is saved. Anything else (the first sample, a gap, a second publisher after
+    /// a restart) is drained as by `latest`.
+    #[inline]
+    pub fn latest_until_next(
+        &mut self,
+        next: impl Fn(&T, &T) -> bool,
+    ) -> Result<bool, TransportError> {
+        self.fresh = false;
+        while let Some(sample) = self.port.receive()? {
+            let done = self.one_deep && self.held.as_deref().is_some_and(|h| next(h, &sample));
+            self.held = Some(sample);
+            self.fresh = true;
+            self.received += 1;
+            if done {
+                break;
+            }
+        }
+        Ok(self.fresh)
     }
 
     /// The sample held since the last [`Subscriber::latest`], without looking for news.

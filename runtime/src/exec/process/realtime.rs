@@ -10,6 +10,7 @@ use crate::clock::{now_ns, sleep_until_ns};
 use crate::cycle::{CycleTimer, Release};
 use crate::exec::inject::Injector;
 use crate::exec::timing_log::{self, col, NONE};
+use crate::metrics::Pending;
 use crate::rt;
 use crate::task::{Clock, StepContext, Task};
 use crate::transport::Publisher;
@@ -98,6 +99,9 @@ pub(super) fn realtime<T: Task>(
     let mut rec = vec![NONE; timing_log::width(n_in)];
     let stop = env.stop;
     let mut cpu = CpuSampler::start(env.cpu_sample_every);
+    // The pickup and overhead of each cycle, added to their histograms a batch at a time
+    // (each record into a cold 221-KB histogram cost a cache and TLB miss per cycle).
+    let (mut pickup, mut overhead) = (Pending::new(), Pending::new());
     let r = (|| -> Result<(), ProcessError> {
         loop {
             if stop.load(Ordering::Relaxed) {
@@ -155,7 +159,10 @@ pub(super) fn realtime<T: Task>(
                                 env.out.lost_inputs += h.seq.saturating_sub(last_seq[j] + 1);
                             }
                             last_seq[j] = h.seq;
-                            env.out.pickup.record_between(h.publish_ns, rel.wake_ns);
+                            pickup.push(
+                                rel.wake_ns.saturating_sub(h.publish_ns),
+                                &mut env.out.pickup,
+                            );
                         } else {
                             // Nothing new: stale, unless the producer is slower and its
                             // sample is less than one of its periods behind.
@@ -254,7 +261,7 @@ pub(super) fn realtime<T: Task>(
             // One clock read for the log's end and the cycle's completion.
             let c = timer.complete_at(&rel, rec[col::DONE]);
             cpu.after_cycle(step_ns, &mut env.out);
-            env.out.overhead.record(c.exec_ns.saturating_sub(step_ns));
+            overhead.push(c.exec_ns.saturating_sub(step_ns), &mut env.out.overhead);
             let t = rel.release_ns.saturating_sub(env.epoch_ns) as f64 * 1e-9;
             env.out
                 .timeline
@@ -266,6 +273,8 @@ pub(super) fn realtime<T: Task>(
         }
         Ok(())
     })();
+    pickup.flush(&mut env.out.pickup);
+    overhead.flush(&mut env.out.overhead);
     cpu.finish(&mut env.out);
     env.out.metrics = timer.take_metrics();
     r
