@@ -189,6 +189,29 @@ pub fn spot_config(
     c
 }
 
+/// Writes `value` as TOML to `path`.
+pub(crate) fn write_toml<T: serde::Serialize>(path: &Path, value: &T) -> Result<()> {
+    std::fs::write(path, toml::to_string(value)?)
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Runs this executable with `args`, its output appended to `log`, for at most `limit`
+/// (`what` names the run in an error); returns how it ended.
+pub(crate) fn run_flotilla(
+    args: &[&std::ffi::OsStr],
+    log: &Path,
+    limit: Duration,
+    what: &str,
+) -> Result<std::process::ExitStatus> {
+    let exe = std::env::current_exe().context("cannot find the flotilla executable")?;
+    Ok(
+        LaunchChild::start(&exe, args, Streams::File(log.to_path_buf()))?
+            .wait(limit)
+            .with_context(|| format!("{what} (log: {})", log.display()))?
+            .status,
+    )
+}
+
 /// Runs one spot check: `flotilla launch` on the injected configuration, in `dir`.
 fn spot_check(
     cfg: &crate::config::Config,
@@ -210,11 +233,9 @@ fn spot_check(
     let base = dir.join("spot").join(format!("{factor}-{value}"));
     std::fs::create_dir_all(&base).with_context(|| format!("cannot create {}", base.display()))?;
     let cfg_path = base.join("config.toml");
-    std::fs::write(&cfg_path, toml::to_string(&c)?)
-        .with_context(|| format!("cannot write {}", cfg_path.display()))?;
+    write_toml(&cfg_path, &c)?;
     let run: PathBuf = base.join("run");
     let log = base.join("launch.log");
-    let exe = std::env::current_exe().context("cannot find the flotilla executable")?;
     let args = [
         "launch".as_ref(),
         "--config".as_ref(),
@@ -223,10 +244,8 @@ fn spot_check(
         run.as_os_str(),
     ];
     let limit = Duration::from_secs_f64(c.duration + 60.0);
-    let status = LaunchChild::start(&exe, &args, Streams::File(log.clone()))?
-        .wait(limit)
-        .with_context(|| format!("the spot check {factor}={value} (log: {})", log.display()))?
-        .status;
+    let what = format!("the spot check {factor}={value}");
+    let status = run_flotilla(&args, &log, limit, &what)?;
     if !status.success() {
         bail!(
             "the spot check {factor}={value} failed ({status}); see {}",

@@ -15,7 +15,7 @@ use flotilla_runtime::net::LinkFaults;
 
 use crate::config::{Config, Shape};
 use crate::exec::inprocess;
-use crate::harness::{LaunchChild, Streams};
+use crate::sweep::{run_flotilla, write_toml};
 
 /// One point of the leader-link axis.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -51,6 +51,8 @@ pub const LOSSES: [f64; 5] = [0.0, 0.1, 0.2, 0.3, 0.5];
 pub const BURSTS: [u32; 4] = [0, 2, 5, 10];
 /// The rate of the delay, loss and burst axes (Hz).
 pub const BASE_RATE_HZ: f64 = 20.0;
+/// Probability per broadcast that a burst of losses starts with it.
+pub const BURST_START: f64 = 0.05;
 
 /// The in-process injection of one point: its broadcast rate and the leader's fault.
 fn injection(factor: &str, value: f64) -> Result<(f64, Injection)> {
@@ -90,9 +92,6 @@ fn injection(factor: &str, value: f64) -> Result<(f64, Injection)> {
         other => bail!("unknown leader-link factor {other:?}: rate, delay, loss or burst"),
     })
 }
-
-/// Probability per broadcast that a burst of losses starts with it.
-pub const BURST_START: f64 = 0.05;
 
 /// Runs every point over `seeds` seeds (one for the deterministic rate and delay axes).
 pub fn run(cfg: &Config, seeds: u64) -> Result<Vec<LeaderPoint>> {
@@ -340,16 +339,14 @@ pub fn spot_check(
     };
     let spot = dir.join("leader-spot").join(format!("{factor}-{value}"));
     std::fs::create_dir_all(&spot).with_context(|| format!("cannot create {}", spot.display()))?;
-    let cfg_path = spot.join("config.toml");
-    std::fs::write(&cfg_path, toml::to_string(&c)?)
-        .with_context(|| format!("cannot write {}", cfg_path.display()))?;
+    write_toml(&spot.join("config.toml"), &c)?;
     let hosts_path = spot.join("hosts.toml");
-    let hosts = spot_hosts(n, isolation, link_fault(n, factor, value));
-    std::fs::write(&hosts_path, toml::to_string(&hosts)?)
-        .with_context(|| format!("cannot write {}", hosts_path.display()))?;
+    write_toml(
+        &hosts_path,
+        &spot_hosts(n, isolation, link_fault(n, factor, value)),
+    )?;
     let run: PathBuf = spot.join("run");
     let log = spot.join("launch.log");
-    let exe = std::env::current_exe().context("cannot find the flotilla executable")?;
     let args = [
         "launch".as_ref(),
         "--hosts".as_ref(),
@@ -359,14 +356,12 @@ pub fn spot_check(
     ];
     let limit = Duration::from_secs_f64(c.duration + 120.0);
     // A run that did not complete still has its report (the outcome says why).
-    LaunchChild::start(&exe, &args, Streams::File(log.clone()))?
-        .wait(limit)
-        .with_context(|| {
-            format!(
-                "the leader spot check {factor}={value} (log: {})",
-                log.display()
-            )
-        })?;
+    run_flotilla(
+        &args,
+        &log,
+        limit,
+        &format!("the leader spot check {factor}={value}"),
+    )?;
     let path = run.join("report.json");
     let r: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&path).with_context(|| {
@@ -518,7 +513,12 @@ mod tests {
         assert_eq!((f.burst_prob, f.burst_len), (super::BURST_START, 5));
         assert_eq!(super::link_fault(5, "delay", 100.0).delay_us, 100_000.0);
         let h = super::spot_hosts(5, flotilla_runtime::hosts::Isolation::None, f);
-        assert_eq!(h.hosts.len(), 7);
+        // The hosts and bridge cycle of configs/paper-hosts.toml, which the docs name.
+        let paper: flotilla_runtime::hosts::HostsFile =
+            toml::from_str(include_str!("../configs/paper-hosts.toml")).unwrap();
+        assert_eq!(h.hosts, paper.hosts);
+        assert_eq!(h.bridge_period_us, paper.bridge_period_us);
+        assert_eq!(h.bridge_priority, paper.bridge_priority);
         // What it writes is a hosts file that loads.
         let text = toml::to_string(&h).unwrap();
         let back: flotilla_runtime::hosts::HostsFile = toml::from_str(&text).unwrap();

@@ -4,13 +4,33 @@ mod common;
 
 use common::*;
 
+/// `flotilla sweep ARGS --out OUT`, run to its end.
+fn sweep(out: &std::path::Path, args: &[&str]) -> std::process::Output {
+    bin()
+        .arg("sweep")
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap()
+}
+
+/// Asserts that a command succeeded, showing its stderr if not.
+fn assert_ok(out: &std::process::Output) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 #[test]
 fn a_tiny_sweep_gives_plausible_results() {
     let _graph = graph_slot();
     let d = TmpDir::new("sweep");
-    let out = bin()
-        .args([
-            "sweep",
+    let out = sweep(
+        d.path(),
+        &[
             "--duration",
             "4",
             "--seeds",
@@ -25,16 +45,9 @@ fn a_tiny_sweep_gives_plausible_results() {
             "0,0.3",
             "--spot-checks",
             "delay=4",
-        ])
-        .arg("--out")
-        .arg(d.path())
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+        ],
     );
+    assert_ok(&out);
     let s: serde_json::Value =
         serde_json::from_slice(&std::fs::read(d.path().join("sweep.json")).unwrap()).unwrap();
     let pts = s["points"].as_array().unwrap();
@@ -102,9 +115,7 @@ fn a_leader_link_point_runs_on_seven_hosts_beside_its_inprocess_point() {
     let _graph = graph_slot();
     let d = TmpDir::new("sweep-leader");
     let args = |spots: &str| {
-        let mut c = bin();
-        c.args([
-            "sweep",
+        let a = [
             "--duration",
             "3",
             "--seeds",
@@ -124,22 +135,15 @@ fn a_leader_link_point_runs_on_seven_hosts_beside_its_inprocess_point() {
             "--leader-link",
             "--leader-spots",
             spots,
-        ])
-        .arg("--out")
-        .arg(d.path());
-        c
+        ];
+        sweep(d.path(), &a)
     };
     // A delay the in-process side cannot express (whole broadcasts) is refused first.
-    let bad = args("delay=30").output().unwrap();
+    let bad = args("delay=30");
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success() && err.contains("delay 30"), "{err}");
     assert!(!d.path().join("sweep.json").exists());
-    let out = args("loss=0.2,rate=5").output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&args("loss=0.2,rate=5"));
     let s: serde_json::Value =
         serde_json::from_slice(&std::fs::read(d.path().join("sweep.json")).unwrap()).unwrap();
     let spots = s["leader_spots"].as_array().unwrap();

@@ -112,6 +112,7 @@ pub struct PeerResult {
 pub fn peer(a: ZenohPeerArgs) -> Result<()> {
     let b = &a.bench;
     let ep = |addr: &str| format!("{}/{addr}:{ZENOH_PORT}", b.link);
+    let prio = (b.priority > 0).then_some(b.priority);
     if a.role == "recv" {
         let net = ZenohNet::open(
             &ZenohOptions {
@@ -121,7 +122,6 @@ pub fn peer(a: ZenohPeerArgs) -> Result<()> {
             },
             "bench",
         )?;
-        let prio = (b.priority > 0).then_some(b.priority);
         let rt = Arc::new(Mutex::new(BridgeRt::apply(prio, None)));
         let rtc = rt.clone();
         let z = Arc::new(Mutex::new((LatencyRecorder::new(), 0u64)));
@@ -187,7 +187,7 @@ pub fn peer(a: ZenohPeerArgs) -> Result<()> {
         }
         std::thread::sleep(Duration::from_millis(10));
     }
-    let mut rt = BridgeRt::apply((b.priority > 0).then_some(b.priority), None);
+    let mut rt = BridgeRt::apply(prio, None);
     let mut tx = net.sender("block", &port())?;
     let sock = UdpSocket::bind((a.me.as_str(), 0))?;
     sock.connect((a.peer.as_str(), UDP_PORT))?;

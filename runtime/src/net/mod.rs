@@ -36,7 +36,6 @@ pub use faults::{LinkFaults, LinkFaultsError};
 pub use ice::{IceReceiver, IceSender};
 pub use zenoh::{
     BufferPool, Token, ZenohForward, ZenohNet, ZenohOptions, ZenohReceiver, ZenohSender,
-    LOWLATENCY_MAX_BLOCK,
 };
 
 use crate::block::PortType;

@@ -28,17 +28,14 @@ pub struct ZenohOptions {
     #[serde(default)]
     pub connect: Vec<String>,
     /// Zenoh's low-latency unicast transport (`transport/unicast/lowlatency`, QoS off):
-    /// no batching queue; blocks must fit one batch ([`LOWLATENCY_MAX_BLOCK`]). Used by
+    /// no batching queue, and no fragmentation: a block must fit one batch (64 KiB less
+    /// Zenoh's headers). Used by
     /// `flotilla-bench zenoh`; the hosts' bridges keep the ordinary transport, because
     /// with it the seven-host mesh failed to come up in 3 of 5 launches here
     /// (docs/multi-host.md, "Zenoh against UDP").
     #[serde(default)]
     pub lowlatency: bool,
 }
-
-/// The largest block the low-latency transport carries: it does not fragment, so a
-/// message must fit one batch (65 535 bytes, less Zenoh's own headers).
-pub const LOWLATENCY_MAX_BLOCK: usize = 65_000;
 
 fn zerr(what: impl Into<String>) -> impl FnOnce(zenoh::Error) -> NetError {
     let what = what.into();

@@ -129,6 +129,7 @@ impl<T: Block> Subscriber<T> {
         self.fresh = false;
         while let Some(sample) = self.port.receive()? {
             let done = self.one_deep && self.held.as_deref().is_some_and(|h| next(h, &sample));
+            // Dropping the previous sample returns it to the publisher.
             self.held = Some(sample);
             self.fresh = true;
             self.received += 1;
@@ -179,13 +180,6 @@ impl<T: Block> Subscriber<T> {
 
     #[inline]
     fn drain(&mut self) -> Result<(), TransportError> {
-        self.fresh = false;
-        while let Some(sample) = self.port.receive()? {
-            // Dropping the previous sample returns it to the publisher.
-            self.held = Some(sample);
-            self.fresh = true;
-            self.received += 1;
-        }
-        Ok(())
+        self.latest_until_next(|_, _| false).map(|_| ())
     }
 }
