@@ -49,15 +49,22 @@ fn a_short_launch_runs_2n_plus_2_processes_reports_and_leaves_nothing() {
             1_000_000
         };
         assert_eq!(x.period_ns, period, "{}", t.name);
-        // Cycles close to duration / period: a skip policy or a late start may lose a few
-        // (the recorder, a drain task, may pull a few times more at the end).
+        // Releases run plus releases skipped close to duration / period: on a loaded
+        // machine a skip-policy task (observers, controllers) skips whole releases, each
+        // counted; a late start may lose a few (the recorder, a drain task, may pull a few
+        // times more at the end).
         let cycles = x.cycles;
+        let released = cycles + x.skipped;
         let want = 2_000_000_000 / period;
         assert!(
-            (want * 95 / 100..=want * 103 / 100 + 3).contains(&cycles),
-            "{}: {cycles} cycles",
-            t.name
+            (want * 95 / 100..=want * 103 / 100 + 3).contains(&released),
+            "{}: {cycles} cycles and {} skipped",
+            t.name,
+            x.skipped
         );
+        if x.miss_policy != flotilla_runtime::MissPolicy::Skip {
+            assert_eq!(x.skipped, 0, "{}: skipped without the skip policy", t.name);
+        }
         assert!(x.deadline_misses <= cycles);
         for (h, p) in [
             ("jitter_ns", &x.jitter_ns),
