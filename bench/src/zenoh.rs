@@ -23,7 +23,10 @@ use flotilla_runtime::block::PortType;
 use flotilla_runtime::hosts::netns::Fabric;
 use flotilla_runtime::metrics::{LatencyRecorder, Percentiles};
 use flotilla_runtime::net::bridge_rt::{boost_zenoh_threads, BridgeRt};
-use flotilla_runtime::net::{EdgeSender, ZenohNet, ZenohOptions};
+use flotilla_runtime::net::{
+    set_zenoh_runtime_env, EdgeSender, ZenohNet, ZenohOptions, ZENOH_RUNTIME_DEFAULT,
+    ZENOH_RUNTIME_ENV,
+};
 use flotilla_runtime::now_ns;
 use zenoh::Wait;
 
@@ -282,7 +285,9 @@ pub fn run(a: &ZenohArgs) -> Result<serde_json::Value> {
     };
     let (s_addr, r_addr) = (fabric.hosts[0].1.clone(), fabric.hosts[1].1.clone());
     let (exe_r, args_r) = fabric.command(1, &exe, &common("recv", &r_addr, &s_addr));
-    let mut recv = std::process::Command::new(exe_r)
+    let mut recv = std::process::Command::new(exe_r);
+    set_zenoh_runtime_env(&mut recv);
+    let mut recv = recv
         .args(args_r)
         .stdout(std::process::Stdio::piped())
         .spawn()
@@ -298,7 +303,9 @@ pub fn run(a: &ZenohArgs) -> Result<serde_json::Value> {
         }
     }
     let (exe_s, args_s) = fabric.command(0, &exe, &common("send", &s_addr, &r_addr));
-    let st = std::process::Command::new(exe_s).args(args_s).status()?;
+    let mut send = std::process::Command::new(exe_s);
+    set_zenoh_runtime_env(&mut send);
+    let st = send.args(args_s).status()?;
     let rs = recv.wait()?;
     drop(fabric);
     if !st.success() || !rs.success() {
@@ -315,7 +322,7 @@ pub fn run(a: &ZenohArgs) -> Result<serde_json::Value> {
         a.round,
         a.link,
         if a.lowlatency { "low-latency" } else { "ordinary" },
-        std::env::var("ZENOH_RUNTIME").unwrap_or_else(|_| "unset".into()),
+        std::env::var(ZENOH_RUNTIME_ENV).unwrap_or_else(|_| ZENOH_RUNTIME_DEFAULT.into()),
         if a.priority > 0 { format!("SCHED_FIFO {}", a.priority) } else { "SCHED_OTHER".into() }
     );
     out += &format!(

@@ -399,14 +399,98 @@ impl Drop for Supervisor {
 
 static STOP: AtomicBool = AtomicBool::new(false);
 static STOP_INSTALL: Once = Once::new();
+static SIGNALS: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+
+/// How long a process may take to stop after the first stop signal (teardown, report,
+/// plots) before it exits anyway: a stop never hangs, whatever a library below it does
+/// (a deadlocked Zenoh session's teardown held a launcher for good; docs/multi-host.md).
+/// [`STOP_GRACE_ENV`] sets another, in whole seconds.
+pub const STOP_GRACE: Duration = Duration::from_secs(60);
+
+/// The environment variable that sets the stop's grace in whole seconds (at least 1).
+pub const STOP_GRACE_ENV: &str = "FLOTILLA_STOP_GRACE_S";
+
+static GRACE_S: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(60);
+
+/// The grace [`STOP_GRACE_ENV`] asks for: `Err` names the variable, the value and what
+/// is allowed.
+pub fn stop_grace_from(v: Option<&str>) -> Result<Duration, String> {
+    match v {
+        None => Ok(STOP_GRACE),
+        Some(v) => match v.trim().parse::<u64>() {
+            Ok(s) if s >= 1 => Ok(Duration::from_secs(s)),
+            _ => Err(format!(
+                "{STOP_GRACE_ENV} = {v:?}: not a whole number of seconds of at least 1; \
+                 using {} s",
+                STOP_GRACE.as_secs()
+            )),
+        },
+    }
+}
+
+/// What a stop signal does, given how many came before it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OnSignal {
+    /// The first: raise the stop flag, and exit anyway after [`STOP_GRACE`].
+    Stop,
+    /// A later one: exit now.
+    Exit,
+}
+
+/// The action of the `n`-th stop signal (1 for the first).
+pub fn on_signal(n: u32) -> OnSignal {
+    if n <= 1 {
+        OnSignal::Stop
+    } else {
+        OnSignal::Exit
+    }
+}
+
+/// The exit status of a stop that could not finish (128 + SIGTERM, as a shell reports it).
+pub const FORCED_EXIT: i32 = 143;
+
+fn handle_signal() {
+    let n = SIGNALS.fetch_add(1, Ordering::SeqCst) + 1;
+    match on_signal(n) {
+        OnSignal::Stop => {
+            STOP.store(true, Ordering::SeqCst);
+            // The watchdog of the stop: the process normally ends long before it fires.
+            let _ = std::thread::Builder::new()
+                .name("stop-grace".into())
+                .spawn(|| {
+                    let grace = GRACE_S.load(Ordering::SeqCst);
+                    std::thread::sleep(Duration::from_secs(grace));
+                    eprintln!(
+                        "flotilla: still not stopped {grace} s after the stop signal; exiting \
+                         (what this run wrote so far stays; the next launch cleans what \
+                         it left; {STOP_GRACE_ENV} sets the grace)"
+                    );
+                    std::process::exit(FORCED_EXIT);
+                });
+        }
+        OnSignal::Exit => {
+            eprintln!("flotilla: second stop signal; exiting now");
+            std::process::exit(FORCED_EXIT);
+        }
+    }
+}
 
 /// Installs (once per process) a SIGINT/SIGTERM/SIGHUP handler that raises the returned
 /// flag, and returns the flag. Later calls return the same flag without reinstalling. If
 /// another handler was installed through `ctrlc` already, a warning is printed and the flag
 /// is still returned (it then only moves through [`request_stop`]).
+///
+/// A stop never hangs: a second signal exits at once, and a process still running
+/// [`STOP_GRACE`] after the first exits with [`FORCED_EXIT`] ([`on_signal`]).
 pub fn install_stop_handler() -> &'static AtomicBool {
     STOP_INSTALL.call_once(|| {
-        if let Err(e) = ctrlc::set_handler(|| STOP.store(true, Ordering::SeqCst)) {
+        let v = std::env::var(STOP_GRACE_ENV).ok();
+        let grace = stop_grace_from(v.as_deref()).unwrap_or_else(|e| {
+            eprintln!("flotilla-runtime: {e}");
+            STOP_GRACE
+        });
+        GRACE_S.store(grace.as_secs(), Ordering::SeqCst);
+        if let Err(e) = ctrlc::set_handler(handle_signal) {
             eprintln!("flotilla-runtime: cannot install stop handler: {e}");
         }
     });

@@ -191,3 +191,93 @@ fn spawn_errors_are_typed_and_duplicates_refused() {
     .unwrap_err();
     assert!(matches!(err, SupervisorError::DuplicateName(ref n) if n == "a"));
 }
+
+/// Starts the helper's `hang` mode (a stop handler, then a teardown that never ends) with
+/// `env`, and waits for its `ready`.
+fn hanging(env: &[(&str, &str)]) -> std::process::Child {
+    let mut c = std::process::Command::new(helper());
+    c.arg("hang")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    let mut child = c.spawn().unwrap();
+    let mut line = String::new();
+    BufReader::new(child.stdout.as_mut().unwrap())
+        .read_line(&mut line)
+        .unwrap();
+    assert_eq!(line.trim(), "ready");
+    child
+}
+
+/// Waits up to `limit` for `child` to end; kills it (and fails) if it does not.
+fn ends_within(child: &mut std::process::Child, limit: Duration) -> (i32, String) {
+    let t0 = std::time::Instant::now();
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            let mut err = String::new();
+            std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+            return (st.code().unwrap_or(-1), err);
+        }
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("still running {limit:?} after the stop signal");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_second_stop_signal_ends_a_teardown_that_hangs() {
+    // The grace is long, so only the second signal can end it within the limit.
+    let mut child = hanging(&[("FLOTILLA_STOP_GRACE_S", "3600")]);
+    let pid = child.id() as i32;
+    // SAFETY: pid is our unreaped child.
+    unsafe { libc::kill(pid, libc::SIGTERM) };
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(child.try_wait().unwrap().is_none(), "one signal: it hangs");
+    unsafe { libc::kill(pid, libc::SIGINT) };
+    let (code, err) = ends_within(&mut child, Duration::from_secs(30));
+    assert_eq!(code, flotilla_runtime::supervisor::FORCED_EXIT, "{err}");
+    assert!(err.contains("second stop signal"), "{err}");
+}
+
+#[test]
+fn a_teardown_that_hangs_ends_after_the_grace_of_one_signal() {
+    let mut child = hanging(&[("FLOTILLA_STOP_GRACE_S", "1")]);
+    // SAFETY: pid is our unreaped child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let (code, err) = ends_within(&mut child, Duration::from_secs(60));
+    assert_eq!(code, flotilla_runtime::supervisor::FORCED_EXIT, "{err}");
+    assert!(err.contains("still not stopped 1 s after"), "{err}");
+}
+
+#[test]
+fn a_bad_stop_grace_is_named_and_the_default_kept() {
+    use flotilla_runtime::supervisor::{on_signal, stop_grace_from, OnSignal, STOP_GRACE};
+    assert_eq!(stop_grace_from(None), Ok(STOP_GRACE));
+    assert_eq!(stop_grace_from(Some(" 5 ")), Ok(Duration::from_secs(5)));
+    for bad in ["0", "-3", "1.5", "soon", ""] {
+        let e = stop_grace_from(Some(bad)).unwrap_err();
+        assert!(
+            e.contains("FLOTILLA_STOP_GRACE_S") && e.contains(&format!("{bad:?}")),
+            "{e}"
+        );
+    }
+    assert_eq!(
+        [on_signal(1), on_signal(2), on_signal(3)],
+        [OnSignal::Stop, OnSignal::Exit, OnSignal::Exit]
+    );
+    // A bad value in the environment: the process says so and keeps the default.
+    let mut child = hanging(&[("FLOTILLA_STOP_GRACE_S", "soon")]);
+    // SAFETY: pid is our unreaped child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    // Apart, so that the kernel does not merge the two into one pending signal.
+    std::thread::sleep(Duration::from_millis(300));
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let (code, err) = ends_within(&mut child, Duration::from_secs(30));
+    assert_eq!(code, flotilla_runtime::supervisor::FORCED_EXIT, "{err}");
+    assert!(err.contains("FLOTILLA_STOP_GRACE_S = \"soon\""), "{err}");
+}

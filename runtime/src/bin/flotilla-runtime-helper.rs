@@ -10,6 +10,8 @@
 //! * `sleep <ms>`: sleeps.
 //! * `stubborn <ms>`: ignores SIGTERM and sleeps.
 //! * `graceful`: waits for the stop handler's flag, prints `stopped` and exits 0.
+//! * `hang`: installs the stop handler, prints `ready`, then never stops (a teardown
+//!   that hangs): only the handler's second signal or its grace ends it.
 //! * `parent <ms>`: starts a `sleep 30` grandchild (in the same group), prints its pid, sleeps.
 //! * `exit <code>`: exits with `code`.
 
@@ -99,6 +101,14 @@ fn main() {
                 std::thread::sleep(Duration::from_millis(2));
             }
             println!("stopped");
+        }
+        "hang" => {
+            let _stop = install_stop_handler();
+            println!("ready");
+            std::io::stdout().flush().ok();
+            loop {
+                std::thread::sleep(Duration::from_secs(3600));
+            }
         }
         "parent" => {
             let mut child = std::process::Command::new("sleep")

@@ -278,6 +278,10 @@ pub fn launch_hosts<A: App>(
         if fabric.is_some() {
             c.env(crate::run::RUNS_DIR_ENV, HOST_RUNS_DIR);
         }
+        crate::net::set_zenoh_runtime_env(&mut c);
+        // Its own process group: a terminal's Ctrl-C reaches the launcher only, which
+        // passes one SIGTERM on (a second signal would end a node's teardown at once).
+        std::os::unix::process::CommandExt::process_group(&mut c, 0);
         match c.spawn() {
             Ok(child) => nodes.push(Node { child, exit: None }),
             Err(e) => {

@@ -35,7 +35,9 @@ mod zenoh;
 pub use faults::{LinkFaults, LinkFaultsError};
 pub use ice::{IceReceiver, IceSender};
 pub use zenoh::{
-    BufferPool, Token, ZenohForward, ZenohNet, ZenohOptions, ZenohReceiver, ZenohSender,
+    set_runtime_env as set_zenoh_runtime_env, BufferPool, Token, ZenohForward, ZenohNet,
+    ZenohOptions, ZenohReceiver, ZenohSender, RUNTIME_DEFAULT as ZENOH_RUNTIME_DEFAULT,
+    RUNTIME_ENV as ZENOH_RUNTIME_ENV,
 };
 
 use crate::block::PortType;

@@ -70,6 +70,27 @@ impl ZenohOptions {
     }
 }
 
+/// The environment variable Zenoh reads, once per process, for its threads' layout.
+pub const RUNTIME_ENV: &str = "ZENOH_RUNTIME";
+
+/// The threads' layout Flotilla gives the Zenoh processes it starts (bridges' nodes,
+/// benchmark peers), unless [`RUNTIME_ENV`] is set already: Zenoh's acceptor runtime
+/// handed over to its receiving runtime. A link's socket belongs to the runtime that
+/// accepted it, and its reads run in the receiving one; apart, every arrival woke one
+/// thread that woke another (an eventfd between two tokio runtimes). Handed over, the
+/// receiving thread is woken by the socket itself: `flotilla-bench zenoh`, 200 B, p50
+/// 87 -> 55 us with the low-latency transport, 100 -> 75 us with the ordinary one
+/// (docs/multi-host.md, "Zenoh's threads").
+pub const RUNTIME_DEFAULT: &str = "(acc: (handover: rx))";
+
+/// Gives `cmd` (a process that opens a Zenoh session) [`RUNTIME_DEFAULT`] unless this
+/// process's environment sets [`RUNTIME_ENV`] (then the child inherits that).
+pub fn set_runtime_env(cmd: &mut std::process::Command) {
+    if std::env::var_os(RUNTIME_ENV).is_none() {
+        cmd.env(RUNTIME_ENV, RUNTIME_DEFAULT);
+    }
+}
+
 /// One Zenoh session of a process, in one domain (a run's identity: part of every key).
 pub struct ZenohNet {
     session: zenoh::Session,
@@ -387,7 +408,30 @@ impl EdgeReceiver for ZenohReceiver {
 
 #[cfg(test)]
 mod tests {
-    use super::BufferPool;
+    use super::{set_runtime_env, BufferPool, RUNTIME_DEFAULT, RUNTIME_ENV};
+
+    #[test]
+    fn a_started_zenoh_process_gets_the_handover_unless_the_user_set_the_layout() {
+        let mut c = std::process::Command::new("true");
+        set_runtime_env(&mut c);
+        let given: Vec<_> = c
+            .get_envs()
+            .filter(|(k, _)| *k == RUNTIME_ENV)
+            .map(|(_, v)| v.map(|v| v.to_owned()))
+            .collect();
+        match std::env::var_os(RUNTIME_ENV) {
+            // The user's layout is inherited, not overridden.
+            Some(_) => assert!(given.is_empty(), "{given:?}"),
+            None => assert_eq!(given, vec![Some(RUNTIME_DEFAULT.into())]),
+        }
+        // The child really gets it, whichever it is.
+        let mut c = std::process::Command::new("sh");
+        c.args(["-c", &format!("printf %s \"${RUNTIME_ENV}\"")]);
+        set_runtime_env(&mut c);
+        let out = c.output().unwrap();
+        let want = std::env::var(RUNTIME_ENV).unwrap_or_else(|_| RUNTIME_DEFAULT.into());
+        assert_eq!(String::from_utf8_lossy(&out.stdout), want);
+    }
 
     #[test]
     fn a_buffer_given_back_is_taken_again_and_an_empty_pool_gives_a_new_one() {
