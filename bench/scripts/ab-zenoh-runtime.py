@@ -37,7 +37,7 @@ for r in range(rounds):
         p50 = {}
         for line in out.splitlines():
             f = line.split()
-            if f and f[0] in ("zenoh", "udp") and len(f) >= 3:
+            if len(f) >= 3 and f[0] in ("zenoh", "udp") and f[1].isdigit():
                 p50[f[0]] = float(f[2])
         if len(p50) == 2:
             res[v].append((p50["zenoh"], p50["udp"]))

@@ -31,8 +31,9 @@ pub struct ZenohOptions {
     /// no batching queue, and no fragmentation: a block must fit one batch (64 KiB less
     /// Zenoh's headers). Used by
     /// `flotilla-bench zenoh`; the hosts' bridges keep the ordinary transport, because
-    /// with it the seven-host mesh failed to come up in 3 of 5 launches here
-    /// (docs/multi-host.md, "Zenoh against UDP").
+    /// with it the seven-host mesh failed to come up or hung: a lock cycle inside Zenoh
+    /// 1.10.2, the routing lock held across the low-latency link's blocking send
+    /// (docs/multi-host.md, "Zenoh's threads").
     #[serde(default)]
     pub lowlatency: bool,
 }
