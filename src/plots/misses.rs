@@ -8,8 +8,8 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::kit::{
-    font, header, log_range, tick, trim_num, us_fmt, Key, KeyMark, Stroke, GRID, LIGHT_GRID,
-    PALETTE,
+    font, header, log_range, save_png, tick, trim_num, us_fmt, Key, KeyMark, Stroke, GRID,
+    LIGHT_GRID, PALETTE,
 };
 use super::read::{LaunchData, Trajectory};
 
@@ -108,103 +108,103 @@ pub(crate) fn plot_misses(path: &Path, l: &LaunchData, traj: &Trajectory) -> Res
         "{total_misses} deadline misses in all; buckets of {} s; bottom: max over vessels of |τ_d,hat − τ_d| per axis in the same buckets",
         trim_num(bucket)
     );
-    let root = BitMapBackend::new(path, (1400, 900)).into_drawing_area();
-    let body = header(
-        &root,
-        "Deadline misses over time vs disturbance-observer error",
-        Some(&subtitle),
-        &keys,
-    )?;
-    let (top, bottom) = body.split_vertically(body.dim_in_pixel().1 / 2);
+    save_png(path, (1400, 900), |root| {
+        let body = header(
+            root,
+            "Deadline misses over time vs disturbance-observer error",
+            Some(&subtitle),
+            &keys,
+        )?;
+        let (top, bottom) = body.split_vertically(body.dim_in_pixel().1 / 2);
 
-    let tf = |v: &f64| tick(*v, t_end);
-    let ymax = total[..shown].iter().copied().max().unwrap_or(0).max(1) as f64 * 1.1;
-    let mut chart = ChartBuilder::on(&top)
-        .margin_left(10)
-        .margin_right(24)
-        .margin_top(8)
-        .x_label_area_size(30)
-        .y_label_area_size(96)
-        .build_cartesian_2d(0.0..t_end, 0.0..ymax)?;
-    chart
-        .configure_mesh()
-        .light_line_style(LIGHT_GRID)
-        .bold_line_style(GRID)
-        .label_style(font(15))
-        .axis_desc_style(font(18))
-        .x_label_formatter(&tf)
-        .y_label_formatter(&|v: &f64| tick(*v, ymax))
-        .y_desc("deadline misses per bucket [count]")
-        .draw()?;
-    for b in 0..shown {
-        let mut base = 0.0;
-        let (x0, x1) = (b as f64 * bucket, (b as f64 + 0.9) * bucket);
-        for (r, counts) in by_role.iter().enumerate() {
-            let m = counts[b] as f64;
-            if m > 0.0 {
-                chart.draw_series(std::iter::once(Rectangle::new(
-                    [(x0, base), (x1, base + m)],
-                    role_colours[r].filled(),
-                )))?;
-                base += m;
-            }
-        }
-    }
-
-    let vals = err.iter().flat_map(|e| e[..shown].iter().copied());
-    match log_range(vals) {
-        Some((y0, y1)) => {
-            let mut chart = ChartBuilder::on(&bottom)
-                .margin_left(10)
-                .margin_right(24)
-                .margin_top(8)
-                .x_label_area_size(52)
-                .y_label_area_size(96)
-                .build_cartesian_2d(0.0..t_end, (y0..y1).log_scale())?;
-            chart
-                .configure_mesh()
-                .light_line_style(LIGHT_GRID)
-                .bold_line_style(GRID)
-                .label_style(font(15))
-                .axis_desc_style(font(18))
-                .x_label_formatter(&tf)
-                .y_label_formatter(&us_fmt)
-                .x_desc("time t [s]")
-                .y_desc("max |τ_d,hat − τ_d| [N, N·m] (log)")
-                .draw()?;
-            for (k, e) in err.iter().enumerate() {
-                // A step line over each bucket; gaps where a bucket has no rows.
-                let mut run: Vec<(f64, f64)> = Vec::new();
-                let flush =
-                    |run: &mut Vec<(f64, f64)>, chart: &mut ChartContext<_, _>| -> Result<()> {
-                        if !run.is_empty() {
-                            chart.draw_series(LineSeries::new(
-                                run.drain(..),
-                                err_cols[k].stroke_width(2),
-                            ))?;
-                        }
-                        Ok(())
-                    };
-                for (b, &v) in e[..shown].iter().enumerate() {
-                    if v.is_finite() && v > 0.0 {
-                        run.push((b as f64 * bucket, v));
-                        run.push(((b + 1) as f64 * bucket, v));
-                    } else {
-                        flush(&mut run, &mut chart)?;
-                    }
+        let tf = |v: &f64| tick(*v, t_end);
+        let ymax = total[..shown].iter().copied().max().unwrap_or(0).max(1) as f64 * 1.1;
+        let mut chart = ChartBuilder::on(&top)
+            .margin_left(10)
+            .margin_right(24)
+            .margin_top(8)
+            .x_label_area_size(30)
+            .y_label_area_size(96)
+            .build_cartesian_2d(0.0..t_end, 0.0..ymax)?;
+        chart
+            .configure_mesh()
+            .light_line_style(LIGHT_GRID)
+            .bold_line_style(GRID)
+            .label_style(font(15))
+            .axis_desc_style(font(18))
+            .x_label_formatter(&tf)
+            .y_label_formatter(&|v: &f64| tick(*v, ymax))
+            .y_desc("deadline misses per bucket [count]")
+            .draw()?;
+        for b in 0..shown {
+            let mut base = 0.0;
+            let (x0, x1) = (b as f64 * bucket, (b as f64 + 0.9) * bucket);
+            for (r, counts) in by_role.iter().enumerate() {
+                let m = counts[b] as f64;
+                if m > 0.0 {
+                    chart.draw_series(std::iter::once(Rectangle::new(
+                        [(x0, base), (x1, base + m)],
+                        role_colours[r].filled(),
+                    )))?;
+                    base += m;
                 }
-                flush(&mut run, &mut chart)?;
             }
         }
-        None => {
-            let (w, h) = bottom.dim_in_pixel();
-            bottom.draw_text(
-                "no finite disturbance-observer errors in trajectory.csv",
-                &font(20).pos(Pos::new(HPos::Center, VPos::Center)),
-                (w as i32 / 2, h as i32 / 2),
-            )?;
+
+        let vals = err.iter().flat_map(|e| e[..shown].iter().copied());
+        match log_range(vals) {
+            Some((y0, y1)) => {
+                let mut chart = ChartBuilder::on(&bottom)
+                    .margin_left(10)
+                    .margin_right(24)
+                    .margin_top(8)
+                    .x_label_area_size(52)
+                    .y_label_area_size(96)
+                    .build_cartesian_2d(0.0..t_end, (y0..y1).log_scale())?;
+                chart
+                    .configure_mesh()
+                    .light_line_style(LIGHT_GRID)
+                    .bold_line_style(GRID)
+                    .label_style(font(15))
+                    .axis_desc_style(font(18))
+                    .x_label_formatter(&tf)
+                    .y_label_formatter(&us_fmt)
+                    .x_desc("time t [s]")
+                    .y_desc("max |τ_d,hat − τ_d| [N, N·m] (log)")
+                    .draw()?;
+                for (k, e) in err.iter().enumerate() {
+                    // A step line over each bucket; gaps where a bucket has no rows.
+                    let mut run: Vec<(f64, f64)> = Vec::new();
+                    let flush =
+                        |run: &mut Vec<(f64, f64)>, chart: &mut ChartContext<_, _>| -> Result<()> {
+                            if !run.is_empty() {
+                                chart.draw_series(LineSeries::new(
+                                    run.drain(..),
+                                    err_cols[k].stroke_width(2),
+                                ))?;
+                            }
+                            Ok(())
+                        };
+                    for (b, &v) in e[..shown].iter().enumerate() {
+                        if v.is_finite() && v > 0.0 {
+                            run.push((b as f64 * bucket, v));
+                            run.push(((b + 1) as f64 * bucket, v));
+                        } else {
+                            flush(&mut run, &mut chart)?;
+                        }
+                    }
+                    flush(&mut run, &mut chart)?;
+                }
+            }
+            None => {
+                let (w, h) = bottom.dim_in_pixel();
+                bottom.draw_text(
+                    "no finite disturbance-observer errors in trajectory.csv",
+                    &font(20).pos(Pos::new(HPos::Center, VPos::Center)),
+                    (w as i32 / 2, h as i32 / 2),
+                )?;
+            }
         }
-    }
-    root.present()?;
-    Ok(())
+        Ok(())
+    })
 }

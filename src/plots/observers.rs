@@ -8,7 +8,7 @@ use anyhow::{bail, Result};
 use plotters::prelude::*;
 
 use super::kit::{
-    any_finite, draw_panel, header, stacked, vessel_colour, Key, Line, Panel, Stroke,
+    any_finite, draw_panel, header, save_png, stacked, vessel_colour, Key, Line, Panel, Stroke,
 };
 use super::read::Trajectory;
 use super::series::vessel_keys;
@@ -150,16 +150,16 @@ pub(crate) fn plot_disturbance(path: &Path, traj: &Trajectory) -> Result<()> {
         ));
     }
     let t = traj.t_range()?;
-    let root = BitMapBackend::new(path, (1800, 1080)).into_drawing_area();
-    let body = header(&root, "Disturbance observer: true τ_d and estimate τ_d,hat (Figs 7, 12) · error τ_d,hat − τ_d (Figs 8, 13)", None, &keys)?;
-    let (l, r) = body.split_horizontally(900);
-    let la = l.split_evenly((3, 1));
-    let ra = r.split_evenly((3, 1));
-    for i in 0..3 {
-        let xd = (i == 2).then_some("time t [s]");
-        draw_panel(&la[i], &left[i], t, xd)?;
-        draw_panel(&ra[i], &right[i], t, xd)?;
-    }
-    root.present()?;
-    Ok(())
+    save_png(path, (1800, 1080), |root| {
+        let body = header(root, "Disturbance observer: true τ_d and estimate τ_d,hat (Figs 7, 12) · error τ_d,hat − τ_d (Figs 8, 13)", None, &keys)?;
+        let (l, r) = body.split_horizontally(900);
+        let la = l.split_evenly((3, 1));
+        let ra = r.split_evenly((3, 1));
+        for i in 0..3 {
+            let xd = (i == 2).then_some("time t [s]");
+            draw_panel(&la[i], &left[i], t, xd)?;
+            draw_panel(&ra[i], &right[i], t, xd)?;
+        }
+        Ok(())
+    })
 }

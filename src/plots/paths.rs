@@ -7,8 +7,8 @@ use anyhow::{bail, Result};
 use plotters::prelude::*;
 
 use super::kit::{
-    darker, draw_line, font, header, padded_range, thin, tick, trim_num, vessel_colour, Key,
-    KeyMark, Line, Stroke, GREY, GRID, LIGHT_GRID,
+    darker, draw_line, font, header, padded_range, save_png, thin, tick, trim_num, vessel_colour,
+    Key, KeyMark, Line, Stroke, GREY, GRID, LIGHT_GRID,
 };
 use super::read::{LeaderPath, Trajectory};
 use super::series::vessel_keys;
@@ -97,70 +97,70 @@ pub(crate) fn plot_paths(
         });
     }
 
-    let root = BitMapBackend::new(path, (1200, 1200)).into_drawing_area();
-    let body = header(
-        &root,
-        "Formation paths in the plane (paper Fig 3)",
-        subtitle.as_deref(),
-        &keys,
-    )?;
-    let all = lines.iter().chain(&extra).flat_map(|l| l.pts.iter());
-    let xs = padded_range(all.clone().map(|p| p.0))?.unwrap_or((-1.0, 1.0));
-    let ys = padded_range(all.map(|p| p.1))?.unwrap_or((-1.0, 1.0));
-    let build = |xs: (f64, f64), ys: (f64, f64)| {
-        ChartBuilder::on(&body)
-            .margin(20)
-            .x_label_area_size(56)
-            .y_label_area_size(80)
-            .build_cartesian_2d(xs.0..xs.1, ys.0..ys.1)
-    };
-    // Equal scales on both axes: widen the narrower range to the plotting area's aspect.
-    let (pw, ph) = build(xs, ys)?.plotting_area().dim_in_pixel();
-    let (sx, sy) = (
-        (xs.1 - xs.0) / pw.max(1) as f64,
-        (ys.1 - ys.0) / ph.max(1) as f64,
-    );
-    let (xs, ys) = if sx > sy {
-        let (c, half) = ((ys.0 + ys.1) / 2.0, sx * ph as f64 / 2.0);
-        (xs, (c - half, c + half))
-    } else {
-        let (c, half) = ((xs.0 + xs.1) / 2.0, sy * pw as f64 / 2.0);
-        ((c - half, c + half), ys)
-    };
-    let mut chart = build(xs, ys)?;
-    let xf = |v: &f64| tick(*v, xs.1 - xs.0);
-    let yf = |v: &f64| tick(*v, ys.1 - ys.0);
-    chart
-        .configure_mesh()
-        .light_line_style(LIGHT_GRID)
-        .bold_line_style(GRID)
-        .label_style(font(15))
-        .axis_desc_style(font(18))
-        .x_label_formatter(&xf)
-        .y_label_formatter(&yf)
-        .x_desc("x (north) [m]")
-        .y_desc("y (east) [m]")
-        .draw()?;
-    // Points closer than about a pixel add nothing but ragged dashes.
-    let min_step = (xs.1 - xs.0) / 1500.0;
-    for l in extra.iter().chain(&lines) {
-        let pts = thin(&l.pts, min_step);
-        draw_line(&mut chart, &Line { pts, ..*l })?;
-    }
-    for (c, a, d) in starts {
-        if let Some(p) = d {
-            chart.draw_series(std::iter::once(Cross::new(p, 7, c.stroke_width(3))))?;
+    save_png(path, (1200, 1200), |root| {
+        let body = header(
+            root,
+            "Formation paths in the plane (paper Fig 3)",
+            subtitle.as_deref(),
+            &keys,
+        )?;
+        let all = lines.iter().chain(&extra).flat_map(|l| l.pts.iter());
+        let xs = padded_range(all.clone().map(|p| p.0))?.unwrap_or((-1.0, 1.0));
+        let ys = padded_range(all.map(|p| p.1))?.unwrap_or((-1.0, 1.0));
+        let build = |xs: (f64, f64), ys: (f64, f64)| {
+            ChartBuilder::on(&body)
+                .margin(20)
+                .x_label_area_size(56)
+                .y_label_area_size(80)
+                .build_cartesian_2d(xs.0..xs.1, ys.0..ys.1)
+        };
+        // Equal scales on both axes: widen the narrower range to the plotting area's aspect.
+        let (pw, ph) = build(xs, ys)?.plotting_area().dim_in_pixel();
+        let (sx, sy) = (
+            (xs.1 - xs.0) / pw.max(1) as f64,
+            (ys.1 - ys.0) / ph.max(1) as f64,
+        );
+        let (xs, ys) = if sx > sy {
+            let (c, half) = ((ys.0 + ys.1) / 2.0, sx * ph as f64 / 2.0);
+            (xs, (c - half, c + half))
+        } else {
+            let (c, half) = ((xs.0 + xs.1) / 2.0, sy * pw as f64 / 2.0);
+            ((c - half, c + half), ys)
+        };
+        let mut chart = build(xs, ys)?;
+        let xf = |v: &f64| tick(*v, xs.1 - xs.0);
+        let yf = |v: &f64| tick(*v, ys.1 - ys.0);
+        chart
+            .configure_mesh()
+            .light_line_style(LIGHT_GRID)
+            .bold_line_style(GRID)
+            .label_style(font(15))
+            .axis_desc_style(font(18))
+            .x_label_formatter(&xf)
+            .y_label_formatter(&yf)
+            .x_desc("x (north) [m]")
+            .y_desc("y (east) [m]")
+            .draw()?;
+        // Points closer than about a pixel add nothing but ragged dashes.
+        let min_step = (xs.1 - xs.0) / 1500.0;
+        for l in extra.iter().chain(&lines) {
+            let pts = thin(&l.pts, min_step);
+            draw_line(&mut chart, &Line { pts, ..*l })?;
         }
-        if let Some(p) = a {
-            chart.draw_series(std::iter::once(Circle::new(p, 7, c.filled())))?;
-            chart.draw_series(std::iter::once(Circle::new(p, 7, BLACK.stroke_width(1))))?;
+        for (c, a, d) in starts {
+            if let Some(p) = d {
+                chart.draw_series(std::iter::once(Cross::new(p, 7, c.stroke_width(3))))?;
+            }
+            if let Some(p) = a {
+                chart.draw_series(std::iter::once(Circle::new(p, 7, c.filled())))?;
+                chart.draw_series(std::iter::once(Circle::new(p, 7, BLACK.stroke_width(1))))?;
+            }
         }
-    }
-    if let Ok(l) = leader {
-        if let Some(&p) = l.run.first() {
-            chart.draw_series(std::iter::once(Circle::new(p, 7, BLACK.filled())))?;
+        if let Ok(l) = leader {
+            if let Some(&p) = l.run.first() {
+                chart.draw_series(std::iter::once(Circle::new(p, 7, BLACK.filled())))?;
+            }
         }
-    }
-    root.present()?;
-    Ok(())
+        Ok(())
+    })
 }

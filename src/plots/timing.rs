@@ -8,7 +8,8 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::kit::{
-    font, header, log_range, trim_num, us_fmt, Key, KeyMark, Stroke, GRID, LIGHT_GRID, PALETTE,
+    font, header, log_range, save_png, trim_num, us_fmt, Key, KeyMark, Stroke, GRID, LIGHT_GRID,
+    PALETTE,
 };
 use super::read::{hgrm_at, LaunchData};
 
@@ -67,71 +68,71 @@ pub(crate) fn plot_jitter(path: &Path, l: &LaunchData) -> Result<()> {
         ));
     }
     let subtitle = (!bad.is_empty()).then(|| format!("not plotted: {}", bad.join("; ")));
-    let root = BitMapBackend::new(path, (1500, 820)).into_drawing_area();
-    let body = header(
-        &root,
-        "Release jitter per task (wake − release)",
-        subtitle.as_deref(),
-        &keys,
-    )?;
-    let n = rows.len();
-    let mut chart = ChartBuilder::on(&body)
-        .margin_left(10)
-        .margin_right(24)
-        .margin_top(10)
-        .x_label_area_size(70)
-        .y_label_area_size(96)
-        .build_cartesian_2d(-0.5..(n as f64 - 0.5), (y0..y1).log_scale())?;
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .disable_x_axis()
-        .light_line_style(LIGHT_GRID)
-        .bold_line_style(GRID)
-        .label_style(font(15))
-        .axis_desc_style(font(18))
-        .y_label_formatter(&us_fmt)
-        .y_desc("release jitter [µs] (log scale)")
-        .draw()?;
-    let bw = 0.8 / 4.0;
-    for (i, (_, v)) in rows.iter().enumerate() {
-        for (k, &val) in v.iter().enumerate() {
-            if !(val.is_finite() && val > 0.0) {
-                continue;
-            }
-            let x0 = i as f64 - 0.4 + k as f64 * bw;
-            chart.draw_series(std::iter::once(Rectangle::new(
-                [(x0 + 0.01, y0), (x0 + bw - 0.01, val)],
-                shades[k].filled(),
-            )))?;
-        }
-    }
-    if let Some(p) = period_us {
-        chart.draw_series(DashedLineSeries::new(
-            vec![(-0.5, p), (n as f64 - 0.5, p)],
-            10,
-            7,
-            RED.stroke_width(2),
-        ))?;
-    }
-    // Task names under their groups, in pixel coordinates of the body area.
-    let base = body.get_base_pixel();
-    for (i, (name, _)) in rows.iter().enumerate() {
-        let (px, py) = chart.backend_coord(&(i as f64, y0));
-        body.draw_text(
-            name,
-            &font(16).pos(Pos::new(HPos::Center, VPos::Top)),
-            (px - base.0, py - base.1 + 10),
+    save_png(path, (1500, 820), |root| {
+        let body = header(
+            root,
+            "Release jitter per task (wake − release)",
+            subtitle.as_deref(),
+            &keys,
         )?;
-    }
-    let (px, py) = chart.backend_coord(&((n as f64 - 1.0) / 2.0, y0));
-    body.draw_text(
-        "task",
-        &font(18).pos(Pos::new(HPos::Center, VPos::Top)),
-        (px - base.0, py - base.1 + 38),
-    )?;
-    root.present()?;
-    Ok(())
+        let n = rows.len();
+        let mut chart = ChartBuilder::on(&body)
+            .margin_left(10)
+            .margin_right(24)
+            .margin_top(10)
+            .x_label_area_size(70)
+            .y_label_area_size(96)
+            .build_cartesian_2d(-0.5..(n as f64 - 0.5), (y0..y1).log_scale())?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .disable_x_axis()
+            .light_line_style(LIGHT_GRID)
+            .bold_line_style(GRID)
+            .label_style(font(15))
+            .axis_desc_style(font(18))
+            .y_label_formatter(&us_fmt)
+            .y_desc("release jitter [µs] (log scale)")
+            .draw()?;
+        let bw = 0.8 / 4.0;
+        for (i, (_, v)) in rows.iter().enumerate() {
+            for (k, &val) in v.iter().enumerate() {
+                if !(val.is_finite() && val > 0.0) {
+                    continue;
+                }
+                let x0 = i as f64 - 0.4 + k as f64 * bw;
+                chart.draw_series(std::iter::once(Rectangle::new(
+                    [(x0 + 0.01, y0), (x0 + bw - 0.01, val)],
+                    shades[k].filled(),
+                )))?;
+            }
+        }
+        if let Some(p) = period_us {
+            chart.draw_series(DashedLineSeries::new(
+                vec![(-0.5, p), (n as f64 - 0.5, p)],
+                10,
+                7,
+                RED.stroke_width(2),
+            ))?;
+        }
+        // Task names under their groups, in pixel coordinates of the body area.
+        let base = body.get_base_pixel();
+        for (i, (name, _)) in rows.iter().enumerate() {
+            let (px, py) = chart.backend_coord(&(i as f64, y0));
+            body.draw_text(
+                name,
+                &font(16).pos(Pos::new(HPos::Center, VPos::Top)),
+                (px - base.0, py - base.1 + 10),
+            )?;
+        }
+        let (px, py) = chart.backend_coord(&((n as f64 - 1.0) / 2.0, y0));
+        body.draw_text(
+            "task",
+            &font(18).pos(Pos::new(HPos::Center, VPos::Top)),
+            (px - base.0, py - base.1 + 38),
+        )?;
+        Ok(())
+    })
 }
 
 /// Percentile curves of the sensor-to-actuator latency (and the plant's pick-up delay).
@@ -221,55 +222,55 @@ pub(crate) fn plot_latency(path: &Path, l: &LaunchData) -> Result<()> {
         Stroke::Dashed,
     ));
     let subtitle = (!bad.is_empty()).then(|| format!("not plotted: {}", bad.join("; ")));
-    let root = BitMapBackend::new(path, (1400, 820)).into_drawing_area();
-    let body = header(
-        &root,
-        "Latency percentile distribution",
-        subtitle.as_deref(),
-        &keys,
-    )?;
-    let mut chart = ChartBuilder::on(&body)
-        .margin_left(10)
-        .margin_right(30)
-        .margin_top(10)
-        .x_label_area_size(56)
-        .y_label_area_size(96)
-        .build_cartesian_2d((1.0..xmax).log_scale(), (y0..y1).log_scale())?;
-    let pct = |x: &f64| {
-        let p = 100.0 * (1.0 - 1.0 / x);
-        let digits = (x.log10().round() as i32 - 2).max(0) as usize;
-        format!("{p:.digits$}%")
-    };
-    chart
-        .configure_mesh()
-        .light_line_style(LIGHT_GRID)
-        .bold_line_style(GRID)
-        .label_style(font(15))
-        .axis_desc_style(font(18))
-        .x_label_formatter(&pct)
-        .y_label_formatter(&us_fmt)
-        .x_desc("percentile (log scale of 1/(1 − p))")
-        .y_desc("latency [µs] (log scale)")
-        .draw()?;
-    if let Some(p) = period_us {
-        chart.draw_series(DashedLineSeries::new(
-            vec![(1.0, p), (xmax, p)],
-            6,
-            6,
-            RED.stroke_width(1),
-        ))?;
-    }
-    for (_, colour, pts, max) in &curves {
-        chart.draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(3)))?;
-        if max.is_finite() && *max > 0.0 {
+    save_png(path, (1400, 820), |root| {
+        let body = header(
+            root,
+            "Latency percentile distribution",
+            subtitle.as_deref(),
+            &keys,
+        )?;
+        let mut chart = ChartBuilder::on(&body)
+            .margin_left(10)
+            .margin_right(30)
+            .margin_top(10)
+            .x_label_area_size(56)
+            .y_label_area_size(96)
+            .build_cartesian_2d((1.0..xmax).log_scale(), (y0..y1).log_scale())?;
+        let pct = |x: &f64| {
+            let p = 100.0 * (1.0 - 1.0 / x);
+            let digits = (x.log10().round() as i32 - 2).max(0) as usize;
+            format!("{p:.digits$}%")
+        };
+        chart
+            .configure_mesh()
+            .light_line_style(LIGHT_GRID)
+            .bold_line_style(GRID)
+            .label_style(font(15))
+            .axis_desc_style(font(18))
+            .x_label_formatter(&pct)
+            .y_label_formatter(&us_fmt)
+            .x_desc("percentile (log scale of 1/(1 − p))")
+            .y_desc("latency [µs] (log scale)")
+            .draw()?;
+        if let Some(p) = period_us {
             chart.draw_series(DashedLineSeries::new(
-                vec![(1.0, *max), (xmax, *max)],
-                10,
-                7,
-                colour.stroke_width(2),
+                vec![(1.0, p), (xmax, p)],
+                6,
+                6,
+                RED.stroke_width(1),
             ))?;
         }
-    }
-    root.present()?;
-    Ok(())
+        for (_, colour, pts, max) in &curves {
+            chart.draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(3)))?;
+            if max.is_finite() && *max > 0.0 {
+                chart.draw_series(DashedLineSeries::new(
+                    vec![(1.0, *max), (xmax, *max)],
+                    10,
+                    7,
+                    colour.stroke_width(2),
+                ))?;
+            }
+        }
+        Ok(())
+    })
 }

@@ -11,7 +11,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::{
     bold, draw_legend, finite_runs, font, font_ready, header, legend_height, log_range,
-    padded_range, tick, trim_num, Key, KeyMark, Stroke, GRID, LIGHT_GRID,
+    padded_range, save_png, tick, trim_num, Key, KeyMark, Stroke, GRID, LIGHT_GRID,
 };
 
 /// How a chart's y axis maps values.
@@ -116,15 +116,15 @@ impl Figure {
         if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
         }
-        let root = BitMapBackend::new(path, self.size).into_drawing_area();
-        let body = header(&root, &self.title, self.subtitle.as_deref(), &[])?;
-        let cols = self.columns.clamp(1, self.charts.len());
-        let rows = self.charts.len().div_ceil(cols);
-        for (area, chart) in body.split_evenly((rows, cols)).iter().zip(&self.charts) {
-            draw_chart(area, chart)?;
-        }
-        root.present()?;
-        Ok(())
+        save_png(path, self.size, |root| {
+            let body = header(root, &self.title, self.subtitle.as_deref(), &[])?;
+            let cols = self.columns.clamp(1, self.charts.len());
+            let rows = self.charts.len().div_ceil(cols);
+            for (area, chart) in body.split_evenly((rows, cols)).iter().zip(&self.charts) {
+                draw_chart(area, chart)?;
+            }
+            Ok(())
+        })
     }
 }
 

@@ -1,7 +1,10 @@
 //! Lines of data: colour, width and stroke, and how they are drawn: split at non-finite
-//! points, reduced to at most [`MAX_POINTS`] by per-bucket min/max, thinned, dashed.
+//! points, reduced to what the pixels can show (per pixel column, [`column_envelope`]; or
+//! at most [`MAX_POINTS`] by per-bucket min/max where no pixels are known), thinned,
+//! dashed.
 
 use anyhow::Result;
+use plotters::coord::CoordTranslate;
 use plotters::prelude::*;
 
 use super::{Chart, MAX_POINTS};
@@ -37,6 +40,45 @@ pub(crate) fn finite_runs(pts: &[(f64, f64)]) -> Vec<Vec<(f64, f64)>> {
         .filter(|s| !s.is_empty())
         .map(|s| decimate(s, MAX_POINTS))
         .collect()
+}
+
+/// Of each stretch of consecutive points in one pixel column (`column` of a point: the
+/// column it is drawn in), keeps the first, the lowest, the highest and the last, in
+/// their order. Every segment between two points of such a stretch lies in that column,
+/// so the line through the points kept covers in every column the same pixels from the
+/// same lowest to the same highest as the full line, and the segments between columns
+/// are the same: the picture of 20 000 samples from the 1 000-odd columns they fall in.
+pub(crate) fn column_envelope(
+    pts: &[(f64, f64)],
+    column: impl Fn(&(f64, f64)) -> i32,
+) -> Vec<(f64, f64)> {
+    let mut out = Vec::with_capacity(pts.len().min(4 * 2048));
+    let mut i = 0;
+    while i < pts.len() {
+        let c = column(&pts[i]);
+        let (mut lo, mut hi) = (i, i);
+        let mut j = i + 1;
+        while j < pts.len() && column(&pts[j]) == c {
+            if pts[j].1 < pts[lo].1 {
+                lo = j;
+            }
+            if pts[j].1 > pts[hi].1 {
+                hi = j;
+            }
+            j += 1;
+        }
+        let last = j - 1;
+        let (a, b) = (lo.min(hi), lo.max(hi));
+        let mut pushed = usize::MAX;
+        for k in [i, a, b, last] {
+            if k != pushed {
+                out.push(pts[k]);
+                pushed = k;
+            }
+        }
+        i = j;
+    }
+    out
 }
 
 /// Drops points closer than `step` to the last kept one (non-finite points are kept, to
@@ -95,7 +137,15 @@ pub(crate) fn decimate(pts: &[(f64, f64)], max: usize) -> Vec<(f64, f64)> {
 
 pub(crate) fn draw_line(chart: &mut Chart, l: &Line) -> Result<()> {
     let style = l.colour.stroke_width(l.width);
-    for run in finite_runs(&l.pts) {
+    let runs: Vec<Vec<(f64, f64)>> = {
+        let spec = chart.as_coord_spec();
+        l.pts
+            .split(|(x, y)| !(x.is_finite() && y.is_finite()))
+            .filter(|s| !s.is_empty())
+            .map(|s| column_envelope(s, |p| spec.translate(p).0))
+            .collect()
+    };
+    for run in runs {
         if run.len() == 1 {
             chart.draw_series(std::iter::once(Circle::new(run[0], 3, l.colour.filled())))?;
             continue;
@@ -171,6 +221,101 @@ pub(crate) fn dashes(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// 20 000 samples of a slow wave with chattering on top and a spike, as a run's
+    /// control inputs look.
+    fn chattering() -> Vec<(f64, f64)> {
+        let mut g: u64 = 0x2545_f491_4f6c_dd1d;
+        (0..20_000)
+            .map(|k| {
+                g ^= g << 13;
+                g ^= g >> 7;
+                g ^= g << 17;
+                let t = k as f64 * 1e-3;
+                let noise = (g >> 11) as f64 / (1u64 << 53) as f64 - 0.5;
+                let spike = if k == 12_345 { 40.0 } else { 0.0 };
+                (t, (t * 0.9).sin() * 10.0 + noise * (1.0 + t) + spike)
+            })
+            .collect()
+    }
+
+    /// Per pixel column, the lowest and highest pixel row the line through `px` reaches
+    /// (its points and the segments between them), and the segments that cross columns.
+    #[allow(clippy::type_complexity)]
+    fn envelope(
+        px: &[(i32, i32)],
+    ) -> (
+        std::collections::BTreeMap<i32, (i32, i32)>,
+        Vec<((i32, i32), (i32, i32))>,
+    ) {
+        let mut cols = std::collections::BTreeMap::new();
+        for &(x, y) in px {
+            let e = cols.entry(x).or_insert((y, y));
+            e.0 = e.0.min(y);
+            e.1 = e.1.max(y);
+        }
+        let crossing = px
+            .windows(2)
+            .filter(|w| w[0].0 != w[1].0)
+            .map(|w| (w[0], w[1]))
+            .collect();
+        (cols, crossing)
+    }
+
+    #[test]
+    fn the_decimated_line_has_the_full_lines_envelope_in_every_pixel_column() {
+        let pts = chattering();
+        for width in [1000u32, 1263, 333] {
+            let (x0, x1) = (-0.5, 20.5);
+            let (y0, y1) = (-20.0, 45.0);
+            let map = |p: &(f64, f64)| {
+                let f = |v: f64, a: f64, b: f64, n: u32| {
+                    (f64::from(n) * (v - a) / (b - a) + 1e-3).floor() as i32
+                };
+                (f(p.0, x0, x1, width), 300 - f(p.1, y0, y1, 300))
+            };
+            let d = column_envelope(&pts, |p| map(p).0);
+            assert!(d.len() <= 4 * width as usize, "{} points", d.len());
+            assert!(d.len() < pts.len() / 4, "{} points", d.len());
+            assert!(d.windows(2).all(|w| w[0].0 < w[1].0), "order kept");
+            assert_eq!(d.first(), pts.first());
+            assert_eq!(d.last(), pts.last());
+            assert!(d.contains(&pts[12_345]), "the spike is kept");
+            let full: Vec<(i32, i32)> = pts.iter().map(map).collect();
+            let kept: Vec<(i32, i32)> = d.iter().map(map).collect();
+            assert_eq!(envelope(&kept), envelope(&full));
+        }
+    }
+
+    #[test]
+    fn a_one_pixel_line_drawn_decimated_is_the_same_picture() {
+        let pts = chattering();
+        let size = (900u32, 400u32);
+        let draw = |buf: &mut [u8], decimated: bool| {
+            let root = BitMapBackend::with_buffer(buf, size).into_drawing_area();
+            root.fill(&WHITE).unwrap();
+            let mut chart = ChartBuilder::on(&root)
+                .margin(10)
+                .build_cartesian_2d(-0.5..20.5, -20.0..45.0)
+                .unwrap();
+            let spec = chart.as_coord_spec().clone();
+            let line = if decimated {
+                column_envelope(&pts, |p| spec.translate(p).0)
+            } else {
+                pts.clone()
+            };
+            chart
+                .draw_series(LineSeries::new(line, BLACK.stroke_width(1)))
+                .unwrap();
+            root.present().unwrap();
+        };
+        let n = (size.0 * size.1 * 3) as usize;
+        let (mut a, mut b) = (vec![0u8; n], vec![0u8; n]);
+        draw(&mut a, false);
+        draw(&mut b, true);
+        assert!(a.iter().any(|&p| p == 0), "something was drawn");
+        assert!(a == b, "the pictures differ");
+    }
 
     #[test]
     fn decimation_keeps_extremes_and_order() {

@@ -20,7 +20,12 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::register_font;
+use std::cell::RefCell;
+use std::io::Write;
+use std::path::Path;
 use std::sync::OnceLock;
+
+use anyhow::{Context, Result};
 
 mod axes;
 mod chart;
@@ -93,6 +98,58 @@ pub fn font_ready() -> bool {
             && register_font(FONT, FontStyle::Bold, dejavu::sans::bold()).is_ok()
     })
 }
+
+/// Draws a `size` picture with `draw` and writes it to `path` as a PNG. The pixels are
+/// drawn into a buffer this thread keeps for its next picture (a run's figures are several
+/// megabytes each: allocating, faulting in and freeing one per figure is time), and
+/// encoded with one fixed PNG filter and fast compression rather than trying every filter
+/// on every row; the picture is the same, the file a little larger.
+pub(crate) fn save_png(
+    path: &Path,
+    size: (u32, u32),
+    draw: impl FnOnce(&Area) -> Result<()>,
+) -> Result<()> {
+    thread_local! {
+        static PIXELS: RefCell<Vec<u8>> = const { RefCell::new(Vec::new()) };
+    }
+    PIXELS.with(|cell| {
+        let mut pixels = cell.borrow_mut();
+        let n = size.0 as usize * size.1 as usize * 3;
+        // Every figure fills its whole picture first (`header`), so old pixels may stay.
+        pixels.resize(n, 255);
+        {
+            let root = BitMapBackend::with_buffer(&mut pixels[..n], size).into_drawing_area();
+            draw(&root)?;
+            root.present()?;
+        }
+        write_png(path, size, &pixels[..n])
+    })
+}
+
+/// Encodes 8-bit RGB `pixels` of `size` as a PNG file at `path`.
+fn write_png(path: &Path, size: (u32, u32), pixels: &[u8]) -> Result<()> {
+    let mut bytes = Vec::with_capacity(pixels.len() / 16);
+    {
+        let mut enc = png::Encoder::new(&mut bytes, size.0, size.1);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.set_compression(png::Compression::Fast);
+        enc.set_filter(PNG_FILTER);
+        enc.set_adaptive_filter(png::AdaptiveFilterType::NonAdaptive);
+        let mut w = enc.write_header()?;
+        w.write_image_data(pixels)?;
+        w.finish()?;
+    }
+    let mut f =
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    f.write_all(&bytes)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+/// The PNG filter of every row: a figure is mostly white and flat colour, whose rows
+/// repeat the row above.
+const PNG_FILTER: png::FilterType = png::FilterType::Paeth;
 
 /// The regular text style of `size` pixels in the embedded font.
 pub fn font(size: u32) -> TextStyle<'static> {

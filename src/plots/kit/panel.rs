@@ -8,7 +8,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::{
-    draw_line, font, header, padded_range, tick, Area, Chart, Key, Line, GRID, LIGHT_GRID,
+    draw_line, font, header, padded_range, save_png, tick, Area, Chart, Key, Line, GRID, LIGHT_GRID,
 };
 
 /// A time-series panel: y label with units, lines, and optionally the x label.
@@ -82,15 +82,15 @@ pub(crate) fn stacked(
     t: (f64, f64),
 ) -> Result<()> {
     let h = 150 + 300 * panels.len() as u32;
-    let root = BitMapBackend::new(path, (1400, h)).into_drawing_area();
-    let body = header(&root, title, subtitle, keys)?;
-    let areas = body.split_evenly((panels.len(), 1));
-    for (i, (a, p)) in areas.iter().zip(panels).enumerate() {
-        let xd = (i + 1 == panels.len()).then_some("time t [s]");
-        draw_panel(a, p, t, xd)?;
-    }
-    root.present()?;
-    Ok(())
+    save_png(path, (1400, h), |root| {
+        let body = header(root, title, subtitle, keys)?;
+        let areas = body.split_evenly((panels.len(), 1));
+        for (i, (a, p)) in areas.iter().zip(panels).enumerate() {
+            let xd = (i + 1 == panels.len()).then_some("time t [s]");
+            draw_panel(a, p, t, xd)?;
+        }
+        Ok(())
+    })
 }
 
 pub(crate) fn any_finite(panels: &[Panel]) -> bool {
