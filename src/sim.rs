@@ -316,20 +316,40 @@ pub fn sim(o: &Overrides) -> Result<flotilla_runtime::launch::Ending> {
     let dir = o.out_dir("sim")?;
     let mut r = inprocess::run(&cfg, Some(&dir))?;
     print_summary(&cfg, &r, "in-process");
-    write_json(
-        &dir.join("summary.json"),
-        &summary(&cfg, &r, "in-process").to_value(),
-    )?;
-    flotilla_runtime::files::write_atomic(
-        &dir.join("config.resolved.json"),
-        &serde_json::to_vec_pretty(&cfg)?,
-    )?;
-    println!("wrote {}/trajectory.csv and summary.json", dir.display());
+    // The two JSON files are written (and synced to the disk, which is mostly waiting) on
+    // a thread of their own while the plots are drawn; report.md and record.mcap read
+    // summary.json, so they wait for it.
+    let summary_json = summary(&cfg, &r, "in-process").to_value();
+    let config_json = serde_json::to_vec_pretty(&cfg)?;
+    let json_dir = dir.clone();
+    let json = std::thread::Builder::new()
+        .name("summary.json".into())
+        .spawn(move || -> Result<()> {
+            write_json(&json_dir.join("summary.json"), &summary_json)?;
+            flotilla_runtime::files::write_atomic(
+                &json_dir.join("config.resolved.json"),
+                &config_json,
+            )?;
+            Ok(())
+        })
+        .context("cannot start the thread writing summary.json")?;
+    let mut json = Some(json);
+    let mut wait_json = || -> Result<()> {
+        match json.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(anyhow::anyhow!("writing summary.json panicked")),
+            None => Ok(()),
+        }
+    };
     if cfg.mcap_on(false) {
+        wait_json()?;
         crate::record_mcap::finalize_and_print(&dir, &cfg, "summary.json");
     }
     // Drawn from the numbers written to trajectory.csv, not from parsing it again.
-    let plots = crate::plots::write_plots_with(&dir, r.trajectory.take())?;
+    let plots = crate::plots::write_plots_with(&dir, r.trajectory.take());
+    wait_json()?;
+    println!("wrote {}/trajectory.csv and summary.json", dir.display());
+    let plots = plots?;
     println!("wrote {} plots in {}/plots", plots.len(), dir.display());
     let md = crate::report_md::write_report_md(&dir)?;
     println!("wrote {}", md.display());
