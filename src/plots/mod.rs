@@ -145,20 +145,51 @@ pub fn plot_run_with(
     Ok(outcome)
 }
 
+/// The figures that take longest to draw, longest first: drawn first, so that the shorter
+/// ones fill in on the other threads and no thread is left with a long one at the end.
+const LONGEST_FIRST: [&str; 5] = [
+    "disturbance.png",
+    "control.png",
+    "tracking_errors.png",
+    "paths.png",
+    "hgo_errors.png",
+];
+
 /// Draws every job into `out_dir` ([`crate::par::map`]: on up to as many threads as there
-/// are cpus); the results in the jobs' order.
+/// are cpus, the longest first, [`LONGEST_FIRST`]); the results in the jobs' order.
 fn draw_all(jobs: &[(&str, Job)], out_dir: &Path) -> Vec<Result<()>> {
-    crate::par::map(jobs, |(name, job)| {
-        let path = out_dir.join(name);
-        // A plotting library panic (odd data we did not foresee) skips that plot only.
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job(&path))).unwrap_or_else(|p| {
-            let msg = p
-                .downcast_ref::<&str>()
-                .map(|s| s.to_string())
-                .or_else(|| p.downcast_ref::<String>().cloned())
-                .unwrap_or_else(|| "unknown panic".into());
-            Err(anyhow!("plotting panicked: {msg}"))
-        })
+    let rank = |name: &str| {
+        LONGEST_FIRST
+            .iter()
+            .position(|n| *n == name)
+            .unwrap_or(LONGEST_FIRST.len())
+    };
+    let mut order: Vec<usize> = (0..jobs.len()).collect();
+    order.sort_by_key(|&i| rank(jobs[i].0)); // stable: the others keep their order
+    let mut drawn: Vec<Option<Result<()>>> = (0..jobs.len()).map(|_| None).collect();
+    for (i, r) in order
+        .iter()
+        .zip(crate::par::map(&order, |&i| draw(&jobs[i], out_dir)))
+    {
+        drawn[*i] = Some(r);
+    }
+    drawn
+        .into_iter()
+        .map(|r| r.expect("every job drawn"))
+        .collect()
+}
+
+/// Draws one job into `out_dir`.
+fn draw((name, job): &(&str, Job), out_dir: &Path) -> Result<()> {
+    let path = out_dir.join(name);
+    // A plotting library panic (odd data we did not foresee) skips that plot only.
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| job(&path))).unwrap_or_else(|p| {
+        let msg = p
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| p.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown panic".into());
+        Err(anyhow!("plotting panicked: {msg}"))
     })
 }
 
