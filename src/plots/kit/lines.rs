@@ -313,7 +313,7 @@ mod tests {
         let (mut a, mut b) = (vec![0u8; n], vec![0u8; n]);
         draw(&mut a, false);
         draw(&mut b, true);
-        assert!(a.iter().any(|&p| p == 0), "something was drawn");
+        assert!(a.contains(&0), "something was drawn");
         assert!(a == b, "the pictures differ");
     }
 
