@@ -440,9 +440,15 @@ pub struct TaskArgs {
 }
 
 /// The real-time requests of every task in `mode`: lockstep pins them to
-/// `lockstep_cpu` and gives them data-flow priorities ([`Graph::lockstep_priorities`]).
+/// `lockstep_cpu` and gives them data-flow priorities ([`Graph::lockstep_priorities`]),
+/// and pins its drain tasks to another cpu, off the chain's
+/// ([`crate::placement::lockstep`]).
 pub fn rt_requests(graph: &Graph, o: &RunOptions, mode: Mode) -> Vec<RtRequest> {
     let prio = graph.lockstep_priorities(o.lockstep_priority);
+    let drain_cpu = match mode {
+        Mode::Lockstep => crate::placement::lockstep::drain_cpu(o.lockstep_cpu),
+        Mode::Realtime => None,
+    };
     graph
         .spec
         .tasks
@@ -462,6 +468,9 @@ pub fn rt_requests(graph: &Graph, o: &RunOptions, mode: Mode) -> Vec<RtRequest> 
                 if o.lockstep_priority != 0 {
                     r.priority = Some(prio[i]);
                 }
+            }
+            if mode == Mode::Lockstep && t.drain && r.cpu.is_none() {
+                r.cpu = drain_cpu;
             }
             r
         })

@@ -296,6 +296,10 @@ pub struct Launched {
     /// Real time: the placement the tasks got and its schedulability check
     /// ([`crate::placement`]).
     pub placement: Option<crate::placement::Plan>,
+    /// Lockstep: the cpus the launcher's threads were kept on while the tasks ran, off
+    /// the chain's ([`crate::placement::lockstep`]); `None`: not moved (the chain is not
+    /// pinned, no other cpu, or real time).
+    pub launcher_cpus: Option<Vec<usize>>,
 }
 
 /// Removes the run's shared memory and root folder when dropped, whatever happened.
@@ -466,9 +470,13 @@ pub fn run<A: App>(
         None => None,
     };
 
-    // Real time: the start gate fixes T0 once every process is ready. Lockstep: every
-    // step waits for its inputs, so a fixed allowance does.
-    let gated = mode == Mode::Realtime;
+    // The start gate fixes T0 once every process is ready (ports open): in real time a
+    // margin later, in lockstep at once (every step waits for its inputs anyway, so the
+    // epoch only starts the tasks; the fixed allowance it replaces, 400 ms + 40 ms per
+    // task, was most of a second of waiting). Lockstep across hosts keeps the fixed
+    // allowance: the hosts agree on a common epoch before their tasks start.
+    let realtime = mode == Mode::Realtime;
+    let gated = realtime || opts.host.is_none();
     let mut epoch_ns = now_ns() + (400 + 40 * names.len() as u64) * 1_000_000;
     // Lockstep across hosts: this host's bridge is up; the common epoch once every host's
     // is (the data, not the epoch, orders the steps; the epoch only starts them together).
@@ -492,7 +500,7 @@ pub fn run<A: App>(
     // The miss recorder's threads, before the tasks (they are never in a task process).
     let recorder = opts
         .miss
-        .filter(|_| gated)
+        .filter(|_| realtime)
         .map(crate::miss::Recorder::start);
     if let Some(r) = recorder.as_ref().filter(|_| opts.verbose) {
         if !r.tracing() {
@@ -503,6 +511,14 @@ pub fn run<A: App>(
         }
     }
     let mut sup = Supervisor::spawn_with(first, &spawn_options)?;
+    // Lockstep: the chain has its cpu to itself. The children are started (with this
+    // process's mask: the chain pins itself, the drain tasks go to another cpu), so every
+    // thread of the launcher leaves that cpu until they are gone: the gate and supervise
+    // loop, and what the application computes beside the run.
+    let off_chain = match mode {
+        Mode::Lockstep => crate::placement::lockstep::keep_process_off_chain(o.lockstep_cpu),
+        Mode::Realtime => None,
+    };
     let mut gate = spawn::Gate::default();
     if gated {
         gate = spawn::open_gate(
@@ -512,6 +528,7 @@ pub fn run<A: App>(
             opts,
             stop,
             opts.host.as_ref().map(|h| &*h.hooks),
+            spawn::gate_margin(mode, names.len()),
         );
         epoch_ns = gate.epoch_ns;
         // Restarts join at the epoch the gate fixed.
@@ -524,7 +541,7 @@ pub fn run<A: App>(
         eprintln!(
             "{who}: {} processes ({} mode), run prefix {}, output {}",
             pids.len(),
-            if gated { "real-time" } else { "lockstep" },
+            if realtime { "real-time" } else { "lockstep" },
             run.0.prefix,
             out.display()
         );
@@ -564,7 +581,7 @@ pub fn run<A: App>(
         names: &names,
         restartable: names
             .iter()
-            .map(|n| gated && opts.restart.tasks.contains(n))
+            .map(|n| realtime && opts.restart.tasks.contains(n))
             .collect(),
         drain: local_specs.iter().map(|t| t.drain).collect(),
         mode,
@@ -598,6 +615,8 @@ pub fn run<A: App>(
     let teardown_events = sup.terminate_all(opts.teardown_grace);
     let teardown_ms = stopping.elapsed().as_secs_f64() * 1e3;
     drop(sup);
+    let launcher_cpus = off_chain.as_ref().map(|k| k.side().to_vec());
+    drop(off_chain);
     let wall_s = started.elapsed().as_secs_f64();
     let cpu_latency_granted = pm_qos.is_some();
     drop(pm_qos);
@@ -633,6 +652,7 @@ pub fn run<A: App>(
     });
     Ok(Launched {
         placement,
+        launcher_cpus,
         misses,
         mode,
         ending,

@@ -276,17 +276,22 @@ pub fn launch_with(
             return Err(e.context(format!("wrote the small report {}", path.display())));
         }
     };
-    if cfg.mcap_on(true) {
-        crate::record_mcap::finalize_and_print(&dir, &cfg, "report.json");
-    }
-    match crate::plots::write_plots(&dir) {
-        Ok(p) => println!("wrote {} plots in {}/plots", p.len(), dir.display()),
-        Err(e) => eprintln!("flotilla: warning: no plots: {e:#}"),
-    }
-    match crate::report_md::write_report_md(&dir) {
-        Ok(p) => println!("wrote {}", p.display()),
-        Err(e) => eprintln!("flotilla: warning: no report.md: {e:#}"),
-    }
+    // The recording's end (record.mcap rewritten with the report and the configuration)
+    // and the plots with report.md read the finished run folder and write files of their
+    // own: side by side, each line printed when its file is written.
+    std::thread::scope(|s| {
+        if cfg.mcap_on(true) {
+            s.spawn(|| crate::record_mcap::finalize_and_print(&dir, &cfg, "report.json"));
+        }
+        match crate::plots::write_plots(&dir) {
+            Ok(p) => println!("wrote {} plots in {}/plots", p.len(), dir.display()),
+            Err(e) => eprintln!("flotilla: warning: no plots: {e:#}"),
+        }
+        match crate::report_md::write_report_md(&dir) {
+            Ok(p) => println!("wrote {}", p.display()),
+            Err(e) => eprintln!("flotilla: warning: no report.md: {e:#}"),
+        }
+    });
     Ok((launched.ending, soak_ok))
 }
 

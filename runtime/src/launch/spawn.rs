@@ -150,9 +150,20 @@ pub(super) struct Gate {
     pub failure: Option<Ending>,
 }
 
+/// How far after the last task was ready the gate puts T0: in real time 50 ms + 2 ms per
+/// task (the tasks only have to wake and start their timers, but every one must be
+/// waiting for its first release by then); in lockstep none, as every step waits for its
+/// inputs anyway and a task that reads the epoch late only starts late.
+pub(super) fn gate_margin(mode: Mode, tasks: usize) -> Duration {
+    match mode {
+        Mode::Realtime => Duration::from_millis(50 + 2 * tasks as u64),
+        Mode::Lockstep => Duration::ZERO,
+    }
+}
+
 /// Waits until every task announced readiness (or one ended, or the time ran out, or a
-/// stop was requested), then fixes T0 a margin from now (50 ms + 2 ms per task: the
-/// tasks only have to wake and start their timers) and sends it to every task.
+/// stop was requested), then fixes T0 `margin` from now ([`gate_margin`]) and sends it
+/// to every task.
 pub(super) fn open_gate(
     sup: &mut Supervisor,
     run: &RunId,
@@ -160,6 +171,7 @@ pub(super) fn open_gate(
     o: &LaunchOptions,
     stop: &AtomicBool,
     common: Option<&dyn super::HostHooks>,
+    margin: Duration,
 ) -> Gate {
     let spawned = Instant::now();
     let mut gate = Gate::default();
@@ -196,7 +208,6 @@ pub(super) fn open_gate(
         std::thread::sleep(Duration::from_millis(2));
     }
     gate.startup_s = Some(spawned.elapsed().as_secs_f64());
-    let margin = Duration::from_millis(50 + 2 * names.len() as u64);
     gate.epoch_ns = now_ns() + margin.as_nanos() as u64;
     // A host of a multi-host run: every host starts at the launcher's epoch.
     if let (Some(hook), None) = (common, &gate.failure) {

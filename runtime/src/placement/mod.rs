@@ -27,6 +27,7 @@
 
 mod choice;
 pub mod estimate;
+pub mod lockstep;
 pub mod rta;
 
 use serde::{Deserialize, Serialize};

@@ -91,6 +91,9 @@ pub(super) fn drain<T: Task>(
             }
         }
     } else {
+        if let Some(root) = &env.start.gate_root {
+            env.epoch_ns = crate::gate::announce_and_await(root, &spec.name)?;
+        }
         sleep_until_ns(env.epoch_ns);
     }
     let tick_s = g.tick_s();

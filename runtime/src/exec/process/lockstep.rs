@@ -112,6 +112,11 @@ pub(super) fn lockstep<T: Task>(
             .join(", ")
     );
     task.on_start();
+    // Ports open: the start gate (a launch on one host) gives the epoch once every task
+    // is this far; otherwise the launcher fixed it ahead.
+    if let Some(root) = &env.start.gate_root {
+        env.epoch_ns = crate::gate::announce_and_await(root, &spec.name)?;
+    }
     sleep_until_ns(env.epoch_ns);
     let mut batch = CycleBatch::new();
     let period = g.period_ticks[me];
