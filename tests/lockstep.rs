@@ -65,6 +65,22 @@ fn wake(r: &RunReport) -> String {
 fn lockstep_equals_in_process_for_the_paper_configuration() {
     let r = trajectories_equal(&[], "paper");
     assert_eq!(wake(&r), "futex", "the default wake-up kind");
+    // The placement: the chain (every task but the recorder) on graph.lockstep_cpu = 0,
+    // the recorder, a drain task, off it when the machine has another cpu.
+    for t in &r.tasks {
+        let run = t.run.as_ref().unwrap();
+        assert!(run.rt.affinity_granted, "{}: {:?}", t.name, run.rt);
+        if t.name == "recorder" {
+            assert_eq!(run.policy, "SCHED_OTHER");
+            if flotilla_runtime::rt::allowed_cpus().len() > 1 {
+                assert!(run.cpu.is_some_and(|c| c != 0), "recorder on {:?}", run.cpu);
+            }
+        } else {
+            assert_eq!(run.cpu, Some(0), "{}", t.name);
+        }
+    }
+    // The start gate: T0 once every task was ready, so the report has the start-up time.
+    assert!(r.startup_s.is_some_and(|s| s > 0.0), "{:?}", r.startup_s);
 }
 
 #[test]
