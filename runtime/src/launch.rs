@@ -13,10 +13,12 @@
 //!      --epoch-ns E --mode realtime|lockstep --out <out> [--start-gate]
 //! ```
 //!
-//! which the application hands to [`app::task_main`] (as [`crate::cli`] does). In real
-//! time the children pass the start gate ([`crate::gate`]): once the last is ready, the
-//! epoch is fixed 50 ms + 2 ms per task later and sent to all of them. In lockstep the
-//! epoch is fixed 400 ms + 40 ms per task ahead and every step waits for its inputs anyway.
+//! which the application hands to [`app::task_main`] (as [`crate::cli`] does). The
+//! children pass the start gate ([`crate::gate`]): once the last is ready, the epoch is
+//! fixed 50 ms + 2 ms per task later in real time, at once in lockstep (every step waits
+//! for its inputs anyway), and sent to all of them. Lockstep across hosts fixes it
+//! 400 ms + 40 ms per task ahead instead, for every host alike. In lockstep the launcher's
+//! threads and the drain tasks keep off the chain's cpu ([`crate::placement::lockstep`]).
 //!
 //! The supervise loop then follows every child ([`supervise`]): a restartable task
 //! ([`Restart`], real time only) that dies is restarted from its latest state, any other

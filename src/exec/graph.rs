@@ -127,9 +127,16 @@ mod tests {
         assert_eq!(prio(&ls, "observer.4"), (Some(0), Some(79)));
         assert_eq!(prio(&ls, "controller.0"), (Some(0), Some(78)));
         assert_eq!(prio(&ls, "plant"), (Some(0), Some(77)));
-        // The recorder is a drain task: off the real-time path in every mode (no pin, no
-        // SCHED_FIFO; it pulls from its rings and nobody waits for it).
-        assert_eq!(prio(&ls, "recorder"), (None, None));
+        // The recorder is a drain task: off the real-time path in every mode (no
+        // SCHED_FIFO; it pulls from its rings). In lockstep it is pinned off the chain's
+        // cpu, to the first other one allowed (none with a one-cpu mask).
+        assert_eq!(
+            prio(&ls, "recorder"),
+            (
+                flotilla_runtime::placement::lockstep::drain_cpu(Some(0)),
+                None
+            )
+        );
         assert_eq!(
             prio(&instances(&c, Mode::Realtime), "recorder"),
             (None, None)
