@@ -13,10 +13,12 @@
 //!      --epoch-ns E --mode realtime|lockstep --out <out> [--start-gate]
 //! ```
 //!
-//! which the application hands to [`app::task_main`] (as [`crate::cli`] does). In real
-//! time the children pass the start gate ([`crate::gate`]): once the last is ready, the
-//! epoch is fixed 50 ms + 2 ms per task later and sent to all of them. In lockstep the
-//! epoch is fixed 400 ms + 40 ms per task ahead and every step waits for its inputs anyway.
+//! which the application hands to [`app::task_main`] (as [`crate::cli`] does). The
+//! children pass the start gate ([`crate::gate`]): once the last is ready, the epoch is
+//! fixed 50 ms + 2 ms per task later in real time, at once in lockstep (every step waits
+//! for its inputs anyway), and sent to all of them. Lockstep across hosts fixes it
+//! 400 ms + 40 ms per task ahead instead, for every host alike. In lockstep the launcher's
+//! threads and the drain tasks keep off the chain's cpu ([`crate::placement::lockstep`]).
 //!
 //! The supervise loop then follows every child ([`supervise`]): a restartable task
 //! ([`Restart`], real time only) that dies is restarted from its latest state, any other
@@ -296,6 +298,10 @@ pub struct Launched {
     /// Real time: the placement the tasks got and its schedulability check
     /// ([`crate::placement`]).
     pub placement: Option<crate::placement::Plan>,
+    /// Lockstep: the cpus the launcher's threads were kept on while the tasks ran, off
+    /// the chain's ([`crate::placement::lockstep`]); `None`: not moved (the chain is not
+    /// pinned, no other cpu, or real time).
+    pub launcher_cpus: Option<Vec<usize>>,
 }
 
 /// Removes the run's shared memory and root folder when dropped, whatever happened.
@@ -466,9 +472,13 @@ pub fn run<A: App>(
         None => None,
     };
 
-    // Real time: the start gate fixes T0 once every process is ready. Lockstep: every
-    // step waits for its inputs, so a fixed allowance does.
-    let gated = mode == Mode::Realtime;
+    // The start gate fixes T0 once every process is ready (ports open): in real time a
+    // margin later, in lockstep at once (every step waits for its inputs anyway, so the
+    // epoch only starts the tasks; the fixed allowance it replaces, 400 ms + 40 ms per
+    // task, was most of a second of waiting). Lockstep across hosts keeps the fixed
+    // allowance: the hosts agree on a common epoch before their tasks start.
+    let realtime = mode == Mode::Realtime;
+    let gated = realtime || opts.host.is_none();
     let mut epoch_ns = now_ns() + (400 + 40 * names.len() as u64) * 1_000_000;
     // Lockstep across hosts: this host's bridge is up; the common epoch once every host's
     // is (the data, not the epoch, orders the steps; the epoch only starts them together).
@@ -492,7 +502,7 @@ pub fn run<A: App>(
     // The miss recorder's threads, before the tasks (they are never in a task process).
     let recorder = opts
         .miss
-        .filter(|_| gated)
+        .filter(|_| realtime)
         .map(crate::miss::Recorder::start);
     if let Some(r) = recorder.as_ref().filter(|_| opts.verbose) {
         if !r.tracing() {
@@ -503,6 +513,14 @@ pub fn run<A: App>(
         }
     }
     let mut sup = Supervisor::spawn_with(first, &spawn_options)?;
+    // Lockstep: the chain has its cpu to itself. The children are started (with this
+    // process's mask: the chain pins itself, the drain tasks go to another cpu), so every
+    // thread of the launcher leaves that cpu until they are gone: the gate and supervise
+    // loop, and what the application computes beside the run.
+    let off_chain = match mode {
+        Mode::Lockstep => crate::placement::lockstep::keep_process_off_chain(o.lockstep_cpu),
+        Mode::Realtime => None,
+    };
     let mut gate = spawn::Gate::default();
     if gated {
         gate = spawn::open_gate(
@@ -512,6 +530,7 @@ pub fn run<A: App>(
             opts,
             stop,
             opts.host.as_ref().map(|h| &*h.hooks),
+            spawn::gate_margin(mode, names.len()),
         );
         epoch_ns = gate.epoch_ns;
         // Restarts join at the epoch the gate fixed.
@@ -524,7 +543,7 @@ pub fn run<A: App>(
         eprintln!(
             "{who}: {} processes ({} mode), run prefix {}, output {}",
             pids.len(),
-            if gated { "real-time" } else { "lockstep" },
+            if realtime { "real-time" } else { "lockstep" },
             run.0.prefix,
             out.display()
         );
@@ -564,7 +583,7 @@ pub fn run<A: App>(
         names: &names,
         restartable: names
             .iter()
-            .map(|n| gated && opts.restart.tasks.contains(n))
+            .map(|n| realtime && opts.restart.tasks.contains(n))
             .collect(),
         drain: local_specs.iter().map(|t| t.drain).collect(),
         mode,
@@ -598,6 +617,8 @@ pub fn run<A: App>(
     let teardown_events = sup.terminate_all(opts.teardown_grace);
     let teardown_ms = stopping.elapsed().as_secs_f64() * 1e3;
     drop(sup);
+    let launcher_cpus = off_chain.as_ref().map(|k| k.side().to_vec());
+    drop(off_chain);
     let wall_s = started.elapsed().as_secs_f64();
     let cpu_latency_granted = pm_qos.is_some();
     drop(pm_qos);
@@ -633,6 +654,7 @@ pub fn run<A: App>(
     });
     Ok(Launched {
         placement,
+        launcher_cpus,
         misses,
         mode,
         ending,
