@@ -220,6 +220,8 @@ fn killed_controller_ends_the_run(config: Option<&std::path::Path>) {
 
 #[test]
 fn the_built_in_configuration_runs_under_a_one_cpu_affinity_mask() {
+    // One graph at a time in this binary (a lockstep chain holds cpu 0 while it runs).
+    let _graph = graph_slot();
     // As under `taskset -c <last>` or in a one-cpu cpuset: the built-in configuration names
     // cpu 1, and must neither be refused nor panic (it used to count the mask's cpus).
     use std::os::unix::process::CommandExt;
@@ -260,6 +262,8 @@ fn the_built_in_configuration_runs_under_a_one_cpu_affinity_mask() {
 
 #[test]
 fn an_unprivileged_user_runs_the_graph_with_warnings_and_a_folder_of_its_own() {
+    // One graph at a time in this binary (a lockstep chain holds cpu 0 while it runs).
+    let _graph = graph_slot();
     // Runs of different users must not share the iceoryx2 root folder (a root-owned
     // /tmp/flotilla made every other user's run fail), and without privileges the tasks fall
     // back to SCHED_OTHER with warnings in the report.
@@ -307,6 +311,10 @@ fn an_unprivileged_user_runs_the_graph_with_warnings_and_a_folder_of_its_own() {
 
 #[test]
 fn a_cpu_the_machine_lacks_leaves_the_task_unpinned_with_a_warning() {
+    // One graph at a time in this binary: a lockstep chain holds cpu 0 at SCHED_FIFO
+    // while it runs, and a real-time graph beside it misses its deadlines (CI: the
+    // real-time run below broke its barrier beside the lockstep runs).
+    let _graph = graph_slot();
     // (Real time: lockstep pins every task to graph.lockstep_cpu instead.)
     let d = TmpDir::new("cpu-lacking");
     let cpu = flotilla_runtime::rt::cpu_count() + 62;
