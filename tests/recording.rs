@@ -117,12 +117,14 @@ fn a_stopped_recorder_holds_up_no_task_and_counts_the_samples_it_lost() {
     assert_eq!(poses, times.len(), "one pose message per CSV step");
     let m = r.record_mcap.as_ref().expect("the recorder's MCAP figures");
     assert_eq!(m.errors, 0, "{m:?}");
-    // Nobody waited for it: no control task missed more deadlines than a quiet run's noise
-    // (a few per thousand cycles on these 2-core machines).
+    // Nobody waited for it: a task held up while the recorder was stopped would miss its
+    // deadlines for those 3 s, a third of the run's 9; here no task misses more than one
+    // cycle in 20 (a quiet run misses a few per thousand on these 2-core machines; CI's
+    // load has cost the plant 1.8 %).
     for t in r.tasks.iter().filter(|t| t.name != "recorder") {
         let run = task(&t.name);
         assert!(
-            run.deadline_misses * 100 <= run.cycles,
+            run.deadline_misses * 20 <= run.cycles,
             "{}: {} misses in {} cycles",
             t.name,
             run.deadline_misses,
