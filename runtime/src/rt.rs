@@ -113,15 +113,27 @@ fn pin_to_cpu(cpu: usize) -> Result<(), String> {
     if cpu >= n {
         return Err(format!("only {n} CPUs"));
     }
-    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET stays within it for cpu < n
-    // (n is bounded by CPU_SETSIZE on any machine this runs on).
+    set_affinity(0, &[cpu])
+}
+
+/// Sets thread `tid`'s affinity to `cpus` (0: the calling thread; non-empty, each below
+/// CPU_SETSIZE): the one `sched_setaffinity` of the runtime's pinning (tasks, bridges'
+/// Zenoh threads, the launcher's threads in lockstep).
+pub(crate) fn set_affinity(tid: libc::pid_t, cpus: &[usize]) -> Result<(), String> {
+    if cpus.is_empty() {
+        return Err("no cpu given".into());
+    }
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET is called only for indices
+    // below CPU_SETSIZE, and sched_setaffinity reads the set it is given.
     unsafe {
         let mut set: libc::cpu_set_t = core::mem::zeroed();
-        if cpu >= libc::CPU_SETSIZE as usize {
-            return Err(format!("cpu {cpu} beyond CPU_SETSIZE"));
+        for &c in cpus {
+            if c >= libc::CPU_SETSIZE as usize {
+                return Err(format!("cpu {c} beyond CPU_SETSIZE"));
+            }
+            libc::CPU_SET(c, &mut set);
         }
-        libc::CPU_SET(cpu, &mut set);
-        if libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
+        if libc::sched_setaffinity(tid, core::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
             return Err(std::io::Error::last_os_error().to_string());
         }
     }

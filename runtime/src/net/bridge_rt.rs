@@ -140,18 +140,10 @@ fn push_once(v: &mut Vec<String>, w: String) {
 }
 
 fn pin_thread(tid: i32, cpu: usize) -> Result<(), String> {
-    if cpu >= rt::cpu_count() || cpu >= libc::CPU_SETSIZE as usize {
+    if cpu >= rt::cpu_count() {
         return Err(format!("only {} CPUs", rt::cpu_count()));
     }
-    // SAFETY: a zeroed cpu_set_t is a valid empty set; `cpu` is within it (checked above).
-    unsafe {
-        let mut set: libc::cpu_set_t = core::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        if libc::sched_setaffinity(tid, core::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-            return Err(std::io::Error::last_os_error().to_string());
-        }
-    }
-    Ok(())
+    rt::set_affinity(tid, &[cpu])
 }
 
 #[cfg(test)]

@@ -86,35 +86,13 @@ fn set_process_affinity(cpus: &[usize]) -> usize {
         return usize::from(set_thread_affinity(cpus).is_ok());
     };
     dir.filter_map(|e| e.ok()?.file_name().to_str()?.parse::<libc::pid_t>().ok())
-        .filter(|&tid| set_affinity(tid, cpus).is_ok())
+        .filter(|&tid| crate::rt::set_affinity(tid, cpus).is_ok())
         .count()
 }
 
 /// Sets the calling thread's affinity to `cpus` (non-empty, each below CPU_SETSIZE).
 pub fn set_thread_affinity(cpus: &[usize]) -> Result<(), String> {
-    set_affinity(0, cpus)
-}
-
-/// Sets thread `tid`'s affinity (0: the calling thread).
-fn set_affinity(tid: libc::pid_t, cpus: &[usize]) -> Result<(), String> {
-    if cpus.is_empty() {
-        return Err("no cpu given".into());
-    }
-    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET is called only for indices
-    // below CPU_SETSIZE, and sched_setaffinity reads the set it is given.
-    unsafe {
-        let mut set: libc::cpu_set_t = core::mem::zeroed();
-        for &c in cpus {
-            if c >= libc::CPU_SETSIZE as usize {
-                return Err(format!("cpu {c} beyond CPU_SETSIZE"));
-            }
-            libc::CPU_SET(c, &mut set);
-        }
-        if libc::sched_setaffinity(tid, core::mem::size_of::<libc::cpu_set_t>(), &set) != 0 {
-            return Err(std::io::Error::last_os_error().to_string());
-        }
-    }
-    Ok(())
+    crate::rt::set_affinity(0, cpus)
 }
 
 #[cfg(test)]
