@@ -410,7 +410,8 @@ pub const STOP_GRACE: Duration = Duration::from_secs(60);
 /// The environment variable that sets the stop's grace in whole seconds (at least 1).
 pub const STOP_GRACE_ENV: &str = "FLOTILLA_STOP_GRACE_S";
 
-static GRACE_S: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(60);
+static GRACE_S: std::sync::atomic::AtomicU64 =
+    std::sync::atomic::AtomicU64::new(STOP_GRACE.as_secs());
 
 /// The grace [`STOP_GRACE_ENV`] asks for: `Err` names the variable, the value and what
 /// is allowed.

@@ -8,8 +8,8 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::kit::{
-    font, header, log_range, save_png, tick, trim_num, us_fmt, Key, KeyMark, Stroke, GRID,
-    LIGHT_GRID, PALETTE,
+    font, header, log_range, save_png, styled_mesh, tick, trim_num, us_fmt, Key, KeyMark, Stroke,
+    PALETTE,
 };
 use super::read::{LaunchData, Trajectory};
 
@@ -126,12 +126,7 @@ pub(crate) fn plot_misses(path: &Path, l: &LaunchData, traj: &Trajectory) -> Res
             .x_label_area_size(30)
             .y_label_area_size(96)
             .build_cartesian_2d(0.0..t_end, 0.0..ymax)?;
-        chart
-            .configure_mesh()
-            .light_line_style(LIGHT_GRID)
-            .bold_line_style(GRID)
-            .label_style(font(15))
-            .axis_desc_style(font(18))
+        styled_mesh!(chart)
             .x_label_formatter(&tf)
             .y_label_formatter(&|v: &f64| tick(*v, ymax))
             .y_desc("deadline misses per bucket [count]")
@@ -161,12 +156,7 @@ pub(crate) fn plot_misses(path: &Path, l: &LaunchData, traj: &Trajectory) -> Res
                     .x_label_area_size(52)
                     .y_label_area_size(96)
                     .build_cartesian_2d(0.0..t_end, (y0..y1).log_scale())?;
-                chart
-                    .configure_mesh()
-                    .light_line_style(LIGHT_GRID)
-                    .bold_line_style(GRID)
-                    .label_style(font(15))
-                    .axis_desc_style(font(18))
+                styled_mesh!(chart)
                     .x_label_formatter(&tf)
                     .y_label_formatter(&us_fmt)
                     .x_desc("time t [s]")

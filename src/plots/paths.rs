@@ -7,8 +7,8 @@ use anyhow::{bail, Result};
 use plotters::prelude::*;
 
 use super::kit::{
-    darker, draw_line, font, header, padded_range, save_png, thin, tick, trim_num, vessel_colour,
-    Key, KeyMark, Line, Stroke, GREY, GRID, LIGHT_GRID,
+    darker, draw_line, header, padded_range, save_png, styled_mesh, thin, tick, trim_num,
+    vessel_colour, Key, KeyMark, Line, Stroke, GREY,
 };
 use super::read::{LeaderPath, Trajectory};
 use super::series::vessel_keys;
@@ -130,12 +130,7 @@ pub(crate) fn plot_paths(
         let mut chart = build(xs, ys)?;
         let xf = |v: &f64| tick(*v, xs.1 - xs.0);
         let yf = |v: &f64| tick(*v, ys.1 - ys.0);
-        chart
-            .configure_mesh()
-            .light_line_style(LIGHT_GRID)
-            .bold_line_style(GRID)
-            .label_style(font(15))
-            .axis_desc_style(font(18))
+        styled_mesh!(chart)
             .x_label_formatter(&xf)
             .y_label_formatter(&yf)
             .x_desc("x (north) [m]")

@@ -8,8 +8,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::kit::{
-    font, header, log_range, save_png, trim_num, us_fmt, Key, KeyMark, Stroke, GRID, LIGHT_GRID,
-    PALETTE,
+    font, header, log_range, save_png, styled_mesh, trim_num, us_fmt, Key, KeyMark, Stroke, PALETTE,
 };
 use super::read::{hgrm_at, LaunchData};
 
@@ -83,14 +82,9 @@ pub(crate) fn plot_jitter(path: &Path, l: &LaunchData) -> Result<()> {
             .x_label_area_size(70)
             .y_label_area_size(96)
             .build_cartesian_2d(-0.5..(n as f64 - 0.5), (y0..y1).log_scale())?;
-        chart
-            .configure_mesh()
+        styled_mesh!(chart)
             .disable_x_mesh()
             .disable_x_axis()
-            .light_line_style(LIGHT_GRID)
-            .bold_line_style(GRID)
-            .label_style(font(15))
-            .axis_desc_style(font(18))
             .y_label_formatter(&us_fmt)
             .y_desc("release jitter [µs] (log scale)")
             .draw()?;
@@ -241,12 +235,7 @@ pub(crate) fn plot_latency(path: &Path, l: &LaunchData) -> Result<()> {
             let digits = (x.log10().round() as i32 - 2).max(0) as usize;
             format!("{p:.digits$}%")
         };
-        chart
-            .configure_mesh()
-            .light_line_style(LIGHT_GRID)
-            .bold_line_style(GRID)
-            .label_style(font(15))
-            .axis_desc_style(font(18))
+        styled_mesh!(chart)
             .x_label_formatter(&pct)
             .y_label_formatter(&us_fmt)
             .x_desc("percentile (log scale of 1/(1 − p))")

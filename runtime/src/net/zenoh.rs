@@ -79,8 +79,9 @@ pub const RUNTIME_ENV: &str = "ZENOH_RUNTIME";
 /// handed over to its receiving runtime. A link's socket belongs to the runtime that
 /// accepted it, and its reads run in the receiving one; apart, every arrival woke one
 /// thread that woke another (an eventfd between two tokio runtimes). Handed over, the
-/// receiving thread is woken by the socket itself: `flotilla-bench zenoh`, 200 B, p50
-/// 87 -> 55 us with the low-latency transport, 100 -> 75 us with the ordinary one
+/// receiving thread is woken by the socket itself. `flotilla-bench zenoh`, 200 B, p50
+/// alternated against Zenoh's default layout in one sitting: 120.5 -> 84.9 us with the
+/// low-latency transport, 143.1 -> 108.7 us with the ordinary one
 /// (docs/multi-host.md, "Zenoh's threads").
 pub const RUNTIME_DEFAULT: &str = "(acc: (handover: rx))";
 

@@ -40,6 +40,21 @@ pub use plotters::style::RGBColor;
 
 pub(crate) use axes::us_fmt;
 pub(crate) use legend::*;
+
+/// `$chart.configure_mesh()` in the figures' one style (grid colours, label and axis
+/// fonts); the caller adds its formatters and descriptions and draws.
+macro_rules! styled_mesh {
+    ($chart:expr) => {
+        $chart
+            .configure_mesh()
+            .light_line_style($crate::plots::kit::LIGHT_GRID)
+            .bold_line_style($crate::plots::kit::GRID)
+            .label_style($crate::plots::kit::font(15))
+            .axis_desc_style($crate::plots::kit::font(18))
+    };
+}
+pub(crate) use styled_mesh;
+
 pub(crate) use lines::*;
 pub(crate) use panel::*;
 
