@@ -129,6 +129,11 @@ pub struct RunReport {
     /// in lockstep.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub placement: Option<flotilla_runtime::placement::Plan>,
+    /// Lockstep: the cpus the launcher's threads (oracle run, timing-budget search, start
+    /// gate, supervision) were kept on while the tasks ran, off the chain's cpu; absent
+    /// when they were not moved (the chain not pinned, no other cpu, or real time).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub launcher_cpus: Option<Vec<usize>>,
 }
 
 /// The run's iceoryx2 prefix and root folder (both removed at teardown).
@@ -699,6 +704,7 @@ mod tests {
             }]),
             misses: Some(misses()),
             placement: Some(placement()),
+            launcher_cpus: Some(vec![1]),
         }
     }
 

@@ -79,6 +79,12 @@ fn lockstep_equals_in_process_for_the_paper_configuration() {
             assert_eq!(run.cpu, Some(0), "{}", t.name);
         }
     }
+    // The launcher's threads, kept off the chain's cpu while the tasks ran (report.json
+    // `launcher_cpus`), where the machine has another cpu.
+    if flotilla_runtime::rt::allowed_cpus().len() > 1 {
+        let side = r.launcher_cpus.as_ref().expect("report.json launcher_cpus");
+        assert!(!side.is_empty() && !side.contains(&0), "{side:?}");
+    }
     // The start gate: T0 once every task was ready, so the report has the start-up time.
     assert!(r.startup_s.is_some_and(|s| s > 0.0), "{:?}", r.startup_s);
 }

@@ -727,6 +727,7 @@ pub fn launch<A: App>(
         tasks: rows,
         misses: l.misses,
         placement: l.placement,
+        launcher_cpus: l.launcher_cpus,
     };
     let path = out.join(REPORT_FILE);
     let json = serde_json::to_vec_pretty(&report).map_err(|e| LaunchError::Format {

@@ -335,6 +335,7 @@ pub(super) fn build_report(
         leader: super::leader_staleness(&l.names, &l.results),
         misses: l.misses.clone(),
         placement: l.placement.clone(),
+        launcher_cpus: l.launcher_cpus.clone(),
         margins,
     };
     let mut soak_ok = true;

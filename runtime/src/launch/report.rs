@@ -196,6 +196,10 @@ pub struct Report {
     /// ([`crate::placement::Plan`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub placement: Option<crate::placement::Plan>,
+    /// Lockstep: the cpus the launcher's threads were kept on while the tasks ran, off
+    /// the chain's ([`crate::placement::lockstep`]); absent when they were not moved.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub launcher_cpus: Option<Vec<usize>>,
 }
 
 impl Report {

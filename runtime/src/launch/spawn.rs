@@ -118,15 +118,39 @@ pub fn task_spawn_options() -> SpawnOptions {
     o
 }
 
-/// A fingerprint of the running executable (xxh3-64 of its bytes, hex), so that a
-/// replay can tell whether a run was recorded by the same build; `None` if the executable
-/// cannot be read. Read in 1-MiB pieces into a streaming hash: a release build with debug
-/// lines is some 200 MB, which a byte-at-a-time hash took most of a second over (issue 17,
-/// goal 6: the whole lockstep command).
+/// A fingerprint of the running executable, so that a replay can tell whether a run was
+/// recorded by the same build; `None` if the executable cannot be read.
+///
+/// The linker's GNU build ID (`NT_GNU_BUILD_ID`, a hash the linker computed over the
+/// linked output; rustc asks for it on Linux), read from the ELF notes without loading the
+/// file: hashing the executable itself (some 220 MB with debug lines) took a tenth of a
+/// second of every launch (issue 17, goal 6: the whole lockstep command). An executable
+/// without the note is hashed whole (xxh3-64 in 1-MiB pieces), as before. Both are hex;
+/// the build ID has 40 digits, the hash 16.
 pub fn build_id() -> Option<String> {
+    let exe = std::env::current_exe().ok()?;
+    gnu_build_id(&exe).or_else(|| hash_file(&exe))
+}
+
+/// The GNU build ID of the ELF file at `path`, as hex (`None`: not ELF, no such note, or
+/// unreadable).
+fn gnu_build_id(path: &Path) -> Option<String> {
+    use object::Object;
+    let f = std::fs::File::open(path).ok()?;
+    let cache = object::read::ReadCache::new(f);
+    let elf = object::File::parse(&cache).ok()?;
+    let id = elf.build_id().ok()??;
+    if id.is_empty() {
+        return None;
+    }
+    Some(id.iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// xxh3-64 of the bytes of the file at `path`, hex.
+fn hash_file(path: &Path) -> Option<String> {
     use std::hash::Hasher;
     use std::io::Read;
-    let mut f = std::fs::File::open(std::env::current_exe().ok()?).ok()?;
+    let mut f = std::fs::File::open(path).ok()?;
     let mut h = twox_hash::XxHash3_64::new();
     let mut buf = vec![0u8; 1 << 20];
     loop {
@@ -227,4 +251,36 @@ pub(super) fn open_gate(
         }
     }
     gate
+}
+
+#[cfg(test)]
+mod build_id_tests {
+    use super::*;
+
+    #[test]
+    fn the_build_id_is_the_linkers_note_and_the_same_twice() {
+        let exe = std::env::current_exe().expect("the test's executable");
+        let id = build_id().expect("a build id");
+        assert_eq!(build_id().as_deref(), Some(id.as_str()));
+        // rustc links with a GNU build ID on Linux: 20 bytes of the linker's hash.
+        let note = gnu_build_id(&exe).expect("the executable has a GNU build ID note");
+        assert_eq!(id, note);
+        assert_eq!(note.len(), 40, "{note}");
+        assert!(note.bytes().all(|b| b.is_ascii_hexdigit()), "{note}");
+    }
+
+    #[test]
+    fn a_file_without_the_note_is_hashed_whole() {
+        let dir = std::env::temp_dir().join(format!("flotilla-build-id-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let a = dir.join("a");
+        std::fs::write(&a, b"not an executable").expect("write");
+        assert_eq!(gnu_build_id(&a), None);
+        let h = hash_file(&a).expect("hashed");
+        assert_eq!(h.len(), 16);
+        std::fs::write(&a, b"not an executable!").expect("write");
+        assert_ne!(hash_file(&a), Some(h), "another content, another hash");
+        assert_eq!(gnu_build_id(&dir.join("missing")), None);
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }
