@@ -136,9 +136,14 @@ fn host(tag: &str) -> Host {
     Host { run, tr }
 }
 
-/// Publishes `n` status blocks on run `a`'s `topic`, bridged to run `b`; returns what
-/// arrived there (by seq) and the receiving bridge's report.
-fn bridged(n: u64, faults: Vec<LinkFaults>) -> (Vec<u64>, bridge::BridgeReport) {
+/// Publishes `n` status blocks on run `a`'s `topic`, bridged to run `b` (whose bridge
+/// cycles every `receive_period_ns`); returns what arrived there (by seq) and the
+/// receiving bridge's report.
+fn bridged(
+    n: u64,
+    faults: Vec<LinkFaults>,
+    receive_period_ns: u64,
+) -> (Vec<u64>, bridge::BridgeReport) {
     let (za, zb) = pair(&format!("nettest-bridge-{}", std::process::id()));
     let port = PortType::of::<StatusBlock>();
     let topic = "status/probe";
@@ -173,7 +178,7 @@ fn bridged(n: u64, faults: Vec<LinkFaults>) -> (Vec<u64>, bridge::BridgeReport) 
         let tr = Transport::open(&b_run, "bridge").unwrap();
         let o = BridgeOptions {
             host: "b".into(),
-            period_ns: 200_000,
+            period_ns: receive_period_ns,
             faults,
             ..BridgeOptions::default()
         };
@@ -230,8 +235,24 @@ fn bridged(n: u64, faults: Vec<LinkFaults>) -> (Vec<u64>, bridge::BridgeReport) 
 }
 
 #[test]
+fn a_received_block_is_published_when_it_arrives_not_at_the_next_cycle() {
+    // The receiving bridge's cycle is 100 s: only its first cycle, at its start, falls
+    // in this test. Blocks still cross as they come: each arrival wakes it.
+    let (seen, r) = bridged(300, Vec::new(), 100_000_000_000);
+    let e = &r.edges[0];
+    assert_eq!(r.cycles, 1, "{r:?}");
+    assert!(seen.len() > 100, "only {} of 300 blocks seen", seen.len());
+    assert!(r.wakes > 100, "{r:?}");
+    assert_eq!(
+        e.arrived,
+        e.forwarded + e.injected_lost + e.overflow,
+        "{e:?}"
+    );
+}
+
+#[test]
 fn two_bridges_carry_a_topic_from_one_run_to_another() {
-    let (seen, r) = bridged(300, Vec::new());
+    let (seen, r) = bridged(300, Vec::new(), 200_000);
     let e = &r.edges[0];
     assert_eq!(e.direction, "receive");
     // Latest-value at both ends, polled every 200 us: most blocks arrive, in order.
@@ -257,7 +278,7 @@ fn injected_loss_and_delay_are_counted_and_held() {
         seed: 7,
         ..LinkFaults::default()
     }];
-    let (_, r) = bridged(400, faults);
+    let (_, r) = bridged(400, faults, 200_000);
     let e = &r.edges[0];
     assert_eq!(
         e.arrived,

@@ -89,7 +89,8 @@ pub struct HostsFile {
     /// (epoch, clock) always uses TCP.
     #[serde(default)]
     pub protocol: Protocol,
-    /// The bridges' cycle (us).
+    /// The bridges' send cycle (us); a block that arrives over Zenoh is forwarded when it
+    /// comes (it wakes the bridge).
     #[serde(default = "default_bridge_period_us")]
     pub bridge_period_us: u64,
     /// SCHED_FIFO priority of each host's bridge thread and of its Zenoh session's

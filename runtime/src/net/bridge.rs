@@ -2,9 +2,12 @@
 //! ([`crate::graph::Graph::bridge_plan`]) between this host's iceoryx2 services and Zenoh,
 //! in its own cycle, with its own metrics and the link faults of `[inject]`.
 //!
-//! Each cycle (every [`BridgeOptions::period_ns`], absolute releases):
+//! The bridge thread sleeps until its next send cycle (every [`BridgeOptions::period_ns`],
+//! absolute releases), until a block arrives over Zenoh (the arrival unparks it:
+//! [`ZenohNet::receiver_waking`]), or until a held block falls due, and then does what is
+//! due of:
 //!
-//! 1. **send**: for each topic produced here and read elsewhere, every block its producer
+//! 1. **send** (at a send cycle): for each topic produced here and read elsewhere, every block its producer
 //!    published since the previous cycle, taken from the ring the producer feeds the
 //!    bridge through ([`crate::graph::Graph::bridge_ring_name`], 5 ms of its samples: a
 //!    late cycle loses nothing, a bridge far behind sends fresh blocks), is sent over Zenoh as its bytes, oldest first (best effort: dropped,
@@ -12,7 +15,7 @@
 //!    stalled) shows as gaps in the sequence numbers, counted `missed`; after the run the
 //!    bridge sends what is left in the rings, so that `forwarded + missed` equals the
 //!    producer's publications;
-//! 2. **receive**: for each topic read here and produced elsewhere, every block that
+//! 2. **receive** (at every wake-up): for each topic read here and produced elsewhere, every block that
 //!    arrived over Zenoh is taken, its sequence number checked (a gap counts the blocks
 //!    that never came as `lost`), and the link faults applied ([`LinkFaults`]): lost, or
 //!    held for the injected delay in a bounded queue of preallocated slots;
@@ -32,7 +35,7 @@ use serde::{Deserialize, Serialize};
 use super::faults::{Fate, LinkState};
 use super::{EdgeReceiver, EdgeSender, IceSender, LinkFaults, NetError, ZenohNet};
 use crate::block::PortType;
-use crate::clock::{now_ns, sleep_until_ns};
+use crate::clock::now_ns;
 use crate::exec::ports::ErasedRing;
 use crate::graph::{BridgePlan, Graph};
 use crate::metrics::{LatencyRecorder, Percentiles};
@@ -109,8 +112,12 @@ pub struct EdgeReport {
 pub struct BridgeReport {
     /// Its host.
     pub host: String,
-    /// Cycles run.
+    /// Send cycles run (every [`BridgeOptions::period_ns`]).
     pub cycles: u64,
+    /// Times the bridge woke: its send cycles, arrivals, held blocks falling due (several
+    /// of them at once count once), and a look at the stop flag after 20 ms without any.
+    #[serde(default)]
+    pub wakes: u64,
     /// Cycles that began after the next one was due (the bridge fell behind).
     pub overruns: u64,
     /// The most Zenoh peers connected at once.
@@ -235,6 +242,11 @@ impl ReceiveEdge {
         }
     }
 
+    /// When the oldest held block is due (`None`: none held).
+    fn next_due(&self) -> Option<u64> {
+        (self.len > 0).then(|| self.slots[self.head].due_ns)
+    }
+
     fn publish_due(&mut self, now: u64, offset_ns: i64) -> Result<(), NetError> {
         let mut last_due = 0;
         while self.len > 0 {
@@ -260,6 +272,9 @@ impl ReceiveEdge {
         Ok(())
     }
 }
+
+/// The longest the bridge sleeps before it looks at its stop flag again (ns).
+const STOP_CHECK_NS: u64 = 20_000_000;
 
 /// Runs the bridge of `plan` on this host's iceoryx2 node `tr` and Zenoh session `net`
 /// until `stop` is set (or [`BridgeOptions::until_ns`]); returns what it did.
@@ -287,8 +302,11 @@ pub fn run(
         });
     }
     let mut receives = Vec::with_capacity(plan.receive.len());
+    // Every arrival unparks this thread: a received block is published when it comes,
+    // not at the next cycle.
+    let me = std::thread::current();
     for (j, (topic, port)) in plan.receive.iter().enumerate() {
-        let from = net.receiver(topic, port, opts.depth)?;
+        let from = net.receiver_waking(topic, port, opts.depth, Some(me.clone()))?;
         let faults = opts
             .faults
             .iter()
@@ -327,14 +345,22 @@ pub fn run(
     let period = opts.period_ns.max(1);
     let mut next = now_ns();
     let mut last_peer_check = 0u64;
-    while !stop.load(Ordering::Relaxed) && opts.until_ns.is_none_or(|u| next < u) {
-        sleep_until_ns(next);
+    while !stop.load(Ordering::Relaxed) && opts.until_ns.is_none_or(|u| now_ns() < u) {
         let now = now_ns();
-        if now >= next + period {
-            report.overruns += 1;
-        }
-        for e in &mut sends {
-            e.send_new()?;
+        report.wakes += 1;
+        if now >= next {
+            if now >= next + period {
+                report.overruns += 1;
+            }
+            for e in &mut sends {
+                e.send_new()?;
+            }
+            report.cycles += 1;
+            next += period;
+            if next + 100 * period < now {
+                // Far behind (a stall): resume from now instead of running the missed cycles.
+                next = now;
+            }
         }
         for e in &mut receives {
             e.take_arrivals(now)?;
@@ -345,11 +371,17 @@ pub fn run(
             last_peer_check = now;
             report.peers_max = report.peers_max.max(net.peers() as u64);
         }
-        report.cycles += 1;
-        next += period;
-        if next + 100 * period < now_ns() {
-            // Far behind (a stall): resume from now instead of running the missed cycles.
-            next = now_ns();
+        // Asleep until the next send cycle, the next held block's due time (an injected
+        // delay), or an arrival (which unparks this thread); at most STOP_CHECK_NS, so
+        // that a stop is seen whatever the cycle.
+        let after = now_ns();
+        let wake_at = receives
+            .iter()
+            .filter_map(ReceiveEdge::next_due)
+            .fold(next, u64::min)
+            .min(after + STOP_CHECK_NS);
+        if wake_at > after {
+            std::thread::park_timeout(std::time::Duration::from_nanos(wake_at - after));
         }
     }
     // What the producers published last (they are gone now) goes out, and what is

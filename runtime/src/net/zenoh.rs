@@ -257,13 +257,37 @@ impl ZenohNet {
         port: &PortType,
         depth: usize,
     ) -> Result<ZenohReceiver, NetError> {
+        self.receiver_waking(topic, port, depth, None)
+    }
+
+    /// [`ZenohNet::receiver`] that also unparks the thread `wake` after every arrival (in
+    /// Zenoh's receiving thread, once the block is queued): a thread that sleeps in
+    /// `std::thread::park_timeout` between its other work takes the block at once instead
+    /// of at its next cycle (the real-time bridge).
+    pub fn receiver_waking(
+        &self,
+        topic: &str,
+        port: &PortType,
+        depth: usize,
+        wake: Option<std::thread::Thread>,
+    ) -> Result<ZenohReceiver, NetError> {
+        use zenoh::handlers::IntoHandler;
         let key = edge_key(&self.domain, topic, port);
-        let subscriber = self
-            .session
-            .declare_subscriber(key.clone())
-            .with(RingChannel::new(depth.max(1)))
-            .wait()
-            .map_err(zerr(format!("declare subscriber {key}")))?;
+        let (queue, handler) = RingChannel::new(depth.max(1)).into_handler();
+        let declare = self.session.declare_subscriber(key.clone());
+        let subscriber = match wake {
+            Some(t) => declare
+                .with((
+                    move |sample: Sample| {
+                        queue.call(sample);
+                        t.unpark();
+                    },
+                    handler,
+                ))
+                .wait(),
+            None => declare.with((queue, handler)).wait(),
+        }
+        .map_err(zerr(format!("declare subscriber {key}")))?;
         Ok(ZenohReceiver {
             subscriber,
             key,
