@@ -36,7 +36,7 @@ use flotilla_tasks::shape::{
     LeaderTask, PortTask, UplinkTask, VesselControllerTask, VesselObserverTask, VesselSensorTask,
 };
 
-use crate::config::{Config, MissPolicy, TaskTiming};
+use crate::config::{Config, MissPolicy, Release, TaskTiming};
 
 /// Phase of the ports after the plant (us).
 const PORT_AFTER_US: f64 = 50.0;
@@ -67,6 +67,15 @@ impl Config {
             let mut s = self.task_spec(kind, i, t, inputs);
             s.name = format!("{kind}.{i}");
             s.output = out;
+            s
+        };
+        // Event-chained kinds (`release = "chained"`): released by the vessel's own chain,
+        // the port's state, the sensor's block, the observer's. On a vessel's own host the
+        // port's state arrives through the bridge, which notifies the sensor.
+        let chained = |mut s: TaskSpec, t: &TaskTiming, trigger: &str| {
+            if t.release == Release::Chained {
+                s.trigger = Some(trigger.to_owned());
+            }
             s
         };
         let mut tasks = Vec::with_capacity(6 * n + 3);
@@ -107,25 +116,37 @@ impl Config {
         for i in 0..n {
             let v = format!("vessel/{i}");
             let (s, d) = (format!("sensor/{i}"), format!("disturbance/{i}"));
-            tasks.push(per("sensor", i, &tt.sensor, vec![Edge::on(&v)], s.clone()));
-            tasks.push(per(
-                "observer",
-                i,
-                &tt.observer,
-                vec![Edge::on(&s), Edge::on(&v)],
-                d.clone(),
+            tasks.push(chained(
+                per("sensor", i, &tt.sensor, vec![Edge::on(&v)], s.clone()),
+                &tt.sensor,
+                &v,
             ));
-            tasks.push(per(
-                "controller",
-                i,
+            tasks.push(chained(
+                per(
+                    "observer",
+                    i,
+                    &tt.observer,
+                    vec![Edge::on(&s), Edge::on(&v)],
+                    d.clone(),
+                ),
+                &tt.observer,
+                &s,
+            ));
+            tasks.push(chained(
+                per(
+                    "controller",
+                    i,
+                    &tt.controller,
+                    // The broadcast over a delay edge: a step's command uses the broadcast of
+                    // the step before (a radio's arrival), and it is no part of the chain's
+                    // sample time (`sample_ns`: the oldest of the plain inputs), which the
+                    // sea checks against `graph.stale_after`: a 50-ms-old broadcast is the
+                    // reference's age, not the measurement's.
+                    vec![Edge::on(&s), Edge::on(&d), Edge::delayed("leader")],
+                    format!("command/{i}"),
+                ),
                 &tt.controller,
-                // The broadcast over a delay edge: a step's command uses the broadcast of
-                // the step before (a radio's arrival), and it is no part of the chain's
-                // sample time (`sample_ns`: the oldest of the plain inputs), which the
-                // sea checks against `graph.stale_after`: a 50-ms-old broadcast is the
-                // reference's age, not the measurement's.
-                vec![Edge::on(&s), Edge::on(&d), Edge::delayed("leader")],
-                format!("command/{i}"),
+                &d,
             ));
         }
         let uplink = TaskTiming {

@@ -144,6 +144,19 @@ fn bridged(
     faults: Vec<LinkFaults>,
     receive_period_ns: u64,
 ) -> (Vec<u64>, bridge::BridgeReport) {
+    let (seen, r, _) = bridged_with(n, faults, receive_period_ns, false);
+    (seen, r)
+}
+
+/// [`bridged`], and with `chained` a task on b released by the topic's arrival: the
+/// receiving bridge notifies its chain word; returns also the notifications b's listener
+/// of that word took.
+fn bridged_with(
+    n: u64,
+    faults: Vec<LinkFaults>,
+    receive_period_ns: u64,
+    chained: bool,
+) -> (Vec<u64>, bridge::BridgeReport, u64) {
     let (za, zb) = pair(&format!("nettest-bridge-{}", std::process::id()));
     let port = PortType::of::<StatusBlock>();
     let topic = "status/probe";
@@ -169,11 +182,15 @@ fn bridged(
     let b = host("netb");
     let b_run = b.run.clone();
     let stop_b = stop.clone();
+    let word = format!("chain/{topic}");
     let plan_b = BridgePlan {
         send: vec![],
         receive: vec![(topic.into(), port)],
+        chain: vec![chained.then(|| word.clone())],
         ..BridgePlan::default()
     };
+    // The chained task's listener, there before the bridge's notifier.
+    let listener = b.tr.listener(&word).unwrap();
     let tb = std::thread::spawn(move || {
         let tr = Transport::open(&b_run, "bridge").unwrap();
         let o = BridgeOptions {
@@ -230,8 +247,14 @@ fn bridged(
     assert_eq!(ra.edges.len(), 1);
     assert_eq!(ra.edges[0].direction, "send");
     assert!(ra.edges[0].forwarded >= n / 2, "{:?}", ra.edges[0]);
+    let notified = listener.drain().unwrap();
+    drop(listener);
     drop((a, b));
-    (seen.into_iter().filter(|&s| s >= first).collect(), rb)
+    (
+        seen.into_iter().filter(|&s| s >= first).collect(),
+        rb,
+        notified,
+    )
 }
 
 #[test]
@@ -248,6 +271,16 @@ fn a_received_block_is_published_when_it_arrives_not_at_the_next_cycle() {
         e.forwarded + e.injected_lost + e.overflow,
         "{e:?}"
     );
+}
+
+#[test]
+fn the_bridge_notifies_a_task_chained_on_a_received_topic_and_no_other() {
+    let (seen, r, notified) = bridged_with(200, Vec::new(), 200_000, true);
+    assert!(seen.len() > 50, "only {} of 200 blocks seen", seen.len());
+    assert!(r.edges[0].forwarded > 0, "{r:?}");
+    assert!(notified > 0, "a chained task's word was never notified");
+    let (_, _, notified) = bridged_with(50, Vec::new(), 200_000, false);
+    assert_eq!(notified, 0, "no task chained: no notification");
 }
 
 #[test]

@@ -22,8 +22,9 @@ pub struct Chain {
 }
 
 /// The chains of a graph's tasks (`None`: released by its timer), checked: the trigger is
-/// one of the task's plain inputs, from a task of the same host and period, not a drain
-/// task's; and following the triggers up ends at a task without one.
+/// one of the task's plain inputs, from a task of the same period (on this host or, through
+/// its bridge, another), not a drain task's; and following the triggers up ends at a task
+/// without one.
 pub(super) fn chains(
     spec: &GraphSpec,
     inputs: &[Vec<Input>],
@@ -61,16 +62,9 @@ pub(super) fn chains(
                 "is a delay edge; a task can be released only by a sample of its own tick (a plain edge)".into(),
             ));
         }
+        // A trigger from another host is published here by this host's bridge, which
+        // notifies the chain word on arrival (`BridgePlan::chain`).
         let p = &spec.tasks[inputs[c][j].producer];
-        if p.host != t.host {
-            return Err(err(
-                c,
-                format!(
-                    "comes from host {:?}; a wake-up crosses no host (the task is on {:?})",
-                    p.host, t.host
-                ),
-            ));
-        }
         if p.period_ns != t.period_ns {
             return Err(err(
                 c,
@@ -205,6 +199,16 @@ mod tests {
     }
 
     #[test]
+    fn a_trigger_from_another_host_is_accepted_with_its_source_there() {
+        let mut s = chained();
+        s.hosts = vec!["b".into()];
+        s.tasks[3].host = "b".into();
+        let g = Graph::structure(s).expect("a chain across hosts (the bridge notifies)");
+        let c = g.chain(3).expect("controller chained");
+        assert_eq!(c.source, 1, "its source, the sensor, on the other host");
+    }
+
+    #[test]
     fn bad_chains_are_refused_naming_task_and_field() {
         type Edit = Box<dyn Fn(&mut GraphSpec)>;
         let cases: Vec<(Edit, &str)> = vec![
@@ -222,13 +226,6 @@ mod tests {
                     s.tasks[3].period_ns = 2000;
                 }),
                 "must equal its trigger's",
-            ),
-            (
-                Box::new(|s| {
-                    s.hosts = vec!["b".into()];
-                    s.tasks[3].host = "b".into();
-                }),
-                "comes from host \"local\"",
             ),
             (
                 Box::new(|s| {

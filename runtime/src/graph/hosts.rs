@@ -101,6 +101,15 @@ impl Graph {
                     }
                 }
                 plan.wake.push(words);
+                // Real time: a task here released by this topic's arrival (`trigger`)
+                // listens on its chain word; the bridge's publication stands in for the
+                // producer's, so the bridge notifies it.
+                let chained = !lockstep
+                    && self
+                        .tasks_on(host)
+                        .iter()
+                        .any(|&r| self.spec.tasks[r].trigger.as_deref() == Some(c.topic.as_str()));
+                plan.chain.push(chained.then(|| self.chain_word(&c.topic)));
             }
         }
         plan
@@ -150,6 +159,10 @@ pub struct BridgePlan {
     /// Lockstep, per received topic: the wake-up words of the tasks here that read it,
     /// notified after each publication (empty in real time).
     pub wake: Vec<Vec<String>>,
+    /// Real time, per received topic: the chain word ([`Graph::chain_word`]) when a task
+    /// of this host is released by the topic's arrival (`release = "chained"`), notified
+    /// after each publication; `None` otherwise (and in lockstep).
+    pub chain: Vec<Option<String>>,
 }
 
 impl BridgePlan {

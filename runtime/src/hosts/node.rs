@@ -60,6 +60,9 @@ struct Hooks {
     options: BridgeOptions,
     /// Lockstep: the tasks' transport options (their wake-up kind), for the bridge.
     lockstep: Option<TransportOptions>,
+    /// Real time: the bridge's transport, with the run's wake-up kind (the chain words
+    /// it notifies are the tasks' listeners).
+    rt_transport: TransportOptions,
     /// Lockstep: held while this host's tasks run.
     running: Mutex<Option<Token>>,
     /// What the bridge thread and the Zenoh threads obtained (set by the bridge thread,
@@ -81,6 +84,7 @@ impl HostHooks for Hooks {
             self.stop.clone(),
         );
         let lockstep = self.lockstep.clone();
+        let rt_transport = self.rt_transport.clone();
         let (rt, (prio, cpu)) = (self.rt.clone(), self.rt_ask);
         let t = std::thread::Builder::new()
             .name("bridge".into())
@@ -94,7 +98,8 @@ impl HostHooks for Hooks {
                             .map_err(|e| e.to_string())
                     }
                     None => {
-                        let tr = Transport::open(&run, "bridge").map_err(|e| e.to_string())?;
+                        let tr = Transport::open_with(&run, "bridge", rt_transport)
+                            .map_err(|e| e.to_string())?;
                         bridge::run(&plan, &tr, &net, &o, &stop).map_err(|e| e.to_string())
                     }
                 }
@@ -223,6 +228,10 @@ pub fn node<A: App>(args: &NodeArgs, mut opts: LaunchOptions) -> Result<Report, 
             ..BridgeOptions::default()
         },
         lockstep: lockstep.then(|| app::transport_options(&graph, &run_options, Mode::Lockstep)),
+        rt_transport: TransportOptions {
+            wake: run_options.wake,
+            ..TransportOptions::default()
+        },
         running: Mutex::new(running),
         rt: Arc::new(Mutex::new(BridgeRt::default())),
         rt_ask: (plan.bridge_priority, plan.bridge_cpu),

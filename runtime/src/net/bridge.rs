@@ -186,6 +186,9 @@ struct ReceiveEdge {
     port: PortType,
     from: super::ZenohReceiver,
     to: IceSender,
+    /// The chain word of a task here released by this topic's arrival
+    /// ([`BridgePlan::chain`]), notified after each publication.
+    chain: Option<crate::transport::Notifier>,
     faults: Option<LinkState>,
     last_seq: Option<u64>,
     /// A ring of preallocated slots: `head` is the oldest held, `len` are held.
@@ -258,6 +261,9 @@ impl ReceiveEdge {
             }
             last_due = due;
             self.to.send(&s.bytes)?;
+            if let Some(n) = &self.chain {
+                n.notify()?;
+            }
             let published = now_ns();
             let remote = s.publish_ns.saturating_add_signed(-offset_ns);
             self.latency.record_between(remote, published);
@@ -322,6 +328,10 @@ pub fn run(
             },
             from,
             to: IceSender::open(tr, topic, port)?,
+            chain: match plan.chain.get(j).cloned().flatten() {
+                Some(w) => Some(tr.notifier(&w)?),
+                None => None,
+            },
             faults,
             last_seq: None,
             slots: (0..opts.depth.max(1))
