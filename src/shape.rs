@@ -232,6 +232,47 @@ mod tests {
     }
 
     #[test]
+    fn chained_kinds_follow_each_vessels_own_chain_and_timed_ones_have_no_trigger() {
+        let trig = |c: &Config| -> Vec<(String, Option<String>)> {
+            c.graph_spec()
+                .tasks
+                .iter()
+                .map(|t| (t.name.clone(), t.trigger.clone()))
+                .collect()
+        };
+        assert!(trig(&shaped("")).iter().all(|(_, t)| t.is_none()));
+        let toml = crate::config::PAPER_TOML.replace(
+            "[graph.tasks.sensor]",
+            "[graph.tasks.sensor]\nrelease = \"chained\"",
+        );
+        let toml = toml.replace(
+            "[graph.tasks.observer]",
+            "[graph.tasks.observer]\nrelease = \"chained\"",
+        );
+        let toml = toml.replace(
+            "[graph.tasks.controller]",
+            "[graph.tasks.controller]\nrelease = \"chained\"",
+        );
+        let c = Config::parse(
+            &format!("{toml}\n[deployment]\nshape = \"vessels\"\n"),
+            "chained.toml",
+        )
+        .unwrap();
+        let t = trig(&c);
+        let of = |name: &str| t.iter().find(|(n, _)| n == name).unwrap().1.clone();
+        for i in 0..c.vessels.len() {
+            assert_eq!(of(&format!("sensor.{i}")), Some(format!("vessel/{i}")));
+            assert_eq!(of(&format!("observer.{i}")), Some(format!("sensor/{i}")));
+            assert_eq!(
+                of(&format!("controller.{i}")),
+                Some(format!("disturbance/{i}"))
+            );
+            assert_eq!(of(&format!("port.{i}")), None);
+        }
+        flotilla_runtime::graph::Graph::structure(c.graph_spec()).expect("a valid chained graph");
+    }
+
+    #[test]
     fn the_shape_is_a_valid_graph_with_one_vessels_blocks_crossing() {
         let c = shaped("");
         let g = flotilla_runtime::graph::Graph::structure(c.graph_spec()).unwrap();
