@@ -580,7 +580,19 @@ pub fn sweep(a: &SweepArgs) -> Result<()> {
 
 fn plot(path: &Path, points: &[Point], spots: &[SpotCheck], t_ix: Option<f64>) -> Result<()> {
     anyhow::ensure!(crate::plots::font_ready(), "font not available");
-    let root = BitMapBackend::new(path, (1500, 1800)).into_drawing_area();
+    // The figures' own encoder (kept pixel buffer, fast Paeth-filtered PNG).
+    crate::plots::kit::save_png(path, (1500, 1800), |root| {
+        draw_sweep(root, points, spots, t_ix)
+    })
+}
+
+/// Draws the sweep's panels into `root`.
+fn draw_sweep(
+    root: &crate::plots::kit::Area,
+    points: &[Point],
+    spots: &[SpotCheck],
+    t_ix: Option<f64>,
+) -> Result<()> {
     root.fill(&WHITE)?;
     let rows = root.split_evenly((4, 1));
     let panels = [
@@ -705,7 +717,6 @@ fn plot(path: &Path, points: &[Point], spots: &[SpotCheck], t_ix: Option<f64>) -
                 .draw()?;
         }
     }
-    root.present()?;
     Ok(())
 }
 
