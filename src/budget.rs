@@ -24,7 +24,13 @@
 //!   against the stall tolerance, beside the longest run without a fresh command.
 //! - **misses**: independent dropped commands of probability p (seed 1). Held against:
 //!   the share of all task cycles that missed their deadline.
+//!
+//! The search depends on the configuration and the build alone, so its result is kept on
+//! disk ([`tolerances_cached`]): keyed by a hash of the parsed configuration and the
+//! executable's fingerprint, in [`cache_dir`]. A second launch of the same configuration
+//! by the same build takes the tolerances from there (`tolerances.from_cache`).
 
+use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::Result;
@@ -60,8 +66,25 @@ pub struct Tolerances {
     /// In-process runs made.
     pub runs: u64,
     /// CPU time the search took (s): the sum of its searches' wall times (they run side
-    /// by side, one thread each at most per cpu).
+    /// by side, one thread each at most per cpu). From the cache: the time of the search
+    /// that filled it.
     pub search_cpu_s: f64,
+    /// The tolerances came from the cache ([`tolerances_cached`]), not a search made by
+    /// this run (absent in reports written before the cache: false).
+    #[serde(default)]
+    pub from_cache: bool,
+}
+
+impl Tolerances {
+    /// Where the tolerances came from, as printed: `searched in-process: 49 runs, 2.5 s`,
+    /// or `from the cache (searched in-process before: ...)`.
+    pub fn source(&self) -> String {
+        let searched = format!("{} runs, {:.1} s", self.runs, self.search_cpu_s);
+        match self.from_cache {
+            true => format!("from the cache (searched in-process before: {searched})"),
+            false => format!("searched in-process: {searched}"),
+        }
+    }
 }
 
 /// One measured figure against its tolerance.
@@ -218,9 +241,13 @@ type Found = (u64, Option<u64>);
 /// onset, the delay and the drops) are independent and run side by side
 /// ([`crate::par::map`]); `search_cpu_s` is the sum of their times.
 pub fn tolerances(cfg: &Config) -> Result<Tolerances> {
-    let h = cfg.step;
-    let b = &cfg.budget;
-    let mut onsets: Vec<f64> = b
+    Ok(assemble(cfg, &searched(cfg)?))
+}
+
+/// The searches of [`tolerances`] for `cfg`, in [`jobs`] order.
+fn jobs(cfg: &Config) -> Vec<Search> {
+    let mut onsets: Vec<f64> = cfg
+        .budget
         .stall_onsets_s
         .iter()
         .copied()
@@ -232,18 +259,42 @@ pub fn tolerances(cfg: &Config) -> Result<Tolerances> {
     // The longest first: the late onsets' runs are the longest.
     let mut jobs: Vec<Search> = onsets.iter().rev().map(|&t| Search::Stall(t)).collect();
     jobs.extend([Search::Delay, Search::Drop]);
-    let found = crate::par::map(&jobs, |&j| {
+    jobs
+}
+
+/// What the searches found, as integers (steps or percent, one per [`jobs`] entry), and
+/// what they cost: what the cache keeps, so that the tolerances assembled from it are
+/// those of the search, bit for bit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Searched {
+    found: Vec<Found>,
+    runs: u64,
+    cpu_s: f64,
+}
+
+/// Runs the searches of `cfg` side by side.
+fn searched(cfg: &Config) -> Result<Searched> {
+    let jobs = jobs(cfg);
+    let out = crate::par::map(&jobs, |&j| {
         let t0 = Instant::now();
         let mut runs = 0;
         let r = run_search(cfg, j, &mut runs);
         (r, runs, t0.elapsed().as_secs_f64())
     });
-    let (mut runs, mut cpu_s) = (0, 0.0);
-    let (mut stall_onsets, mut delay, mut drop) = (Vec::new(), 0, 0);
-    for (&j, (r, n, s)) in jobs.iter().zip(found) {
+    let (mut runs, mut cpu_s, mut found) = (0, 0.0, Vec::with_capacity(jobs.len()));
+    for (r, n, s) in out {
         runs += n;
         cpu_s += s;
-        let (lo, hi) = r?;
+        found.push(r?);
+    }
+    Ok(Searched { found, runs, cpu_s })
+}
+
+/// The tolerances of `cfg` from what its searches found.
+fn assemble(cfg: &Config, s: &Searched) -> Tolerances {
+    let h = cfg.step;
+    let (mut stall_onsets, mut delay, mut drop) = (Vec::new(), 0, 0);
+    for (&j, &(lo, hi)) in jobs(cfg).iter().zip(&s.found) {
         match j {
             Search::Stall(onset) => stall_onsets.push(StallTolerance {
                 onset_s: onset,
@@ -255,7 +306,7 @@ pub fn tolerances(cfg: &Config) -> Result<Tolerances> {
         }
     }
     stall_onsets.reverse(); // in the onsets' order
-    Ok(Tolerances {
+    Tolerances {
         stall_s: stall_onsets
             .iter()
             .map(|o| o.tolerated_s)
@@ -263,9 +314,114 @@ pub fn tolerances(cfg: &Config) -> Result<Tolerances> {
         stall_onsets,
         delay_s: delay as f64 * h,
         drop_prob: drop as f64 / 100.0,
-        runs,
-        search_cpu_s: cpu_s,
-    })
+        runs: s.runs,
+        search_cpu_s: s.cpu_s,
+        from_cache: false,
+    }
+}
+
+/// The format of a cache entry; a new one makes every older entry a miss.
+const CACHE_FORMAT: u32 = 1;
+
+/// The folder the timing budget's cache lives in: `$FLOTILLA_CACHE`, else
+/// `$XDG_CACHE_HOME/flotilla`, else `~/.cache/flotilla` (`None`: none of them is set).
+pub fn cache_dir() -> Option<PathBuf> {
+    let var = |k: &str| {
+        std::env::var_os(k)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
+    var("FLOTILLA_CACHE")
+        .or_else(|| var("XDG_CACHE_HOME").map(|d| d.join("flotilla")))
+        .or_else(|| var("HOME").map(|d| d.join(".cache").join("flotilla")))
+}
+
+/// The cache key of `cfg`'s tolerances searched by build `build_id`: SHA-256 (hex) of
+/// the entry format, the build's fingerprint and the whole parsed configuration (every
+/// field, `[record]` included); `None` for a configuration carrying a study (never read
+/// from a file: the search sets its own).
+pub fn cache_key(cfg: &Config, build_id: &str) -> Option<String> {
+    use sha2::{Digest, Sha256};
+    if cfg.study != Study::default() {
+        return None;
+    }
+    let json = serde_json::to_string(cfg).ok()?;
+    let mut h = Sha256::new();
+    h.update(format!("flotilla budget cache {CACHE_FORMAT}\n{build_id}\n").as_bytes());
+    h.update(json.as_bytes());
+    Some(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// One cache file: the key it was written for, and what the searches found.
+#[derive(Serialize, Deserialize)]
+struct CacheEntry {
+    format: u32,
+    key: String,
+    searched: Searched,
+}
+
+/// [`tolerances`], through the cache in `dir` ([`cache_dir`] when a launch calls it) for
+/// the build `build_id` ([`crate::launch::build_id`]): an entry for this configuration
+/// and build gives the tolerances, with `from_cache` set; otherwise the search runs and
+/// its result is stored. The entry keeps the searches' integer results, and the
+/// tolerances are assembled from them as after a search, so they are the same to the
+/// bit (the time the search took, `search_cpu_s`, is read back to within a rounding).
+/// Without a build fingerprint or a folder it only searches. A cache that cannot be read
+/// or written is a warning on stderr, never an error; an entry that does not parse, or
+/// names another key, or does not fit the configuration, is ignored and written over.
+pub fn tolerances_cached(
+    cfg: &Config,
+    build_id: Option<&str>,
+    dir: Option<&std::path::Path>,
+) -> Result<Tolerances> {
+    let (Some(dir), Some(key)) = (dir, build_id.and_then(|b| cache_key(cfg, b))) else {
+        return tolerances(cfg);
+    };
+    let path = dir.join(format!("budget-{key}.json"));
+    match std::fs::read(&path) {
+        Ok(bytes) => match serde_json::from_slice::<CacheEntry>(&bytes) {
+            Ok(e)
+                if e.format == CACHE_FORMAT
+                    && e.key == key
+                    && e.searched.found.len() == jobs(cfg).len() =>
+            {
+                return Ok(Tolerances {
+                    from_cache: true,
+                    ..assemble(cfg, &e.searched)
+                });
+            }
+            _ => eprintln!(
+                "flotilla: warning: ignoring the unreadable timing-budget cache entry {} (searching again)",
+                path.display()
+            ),
+        },
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => eprintln!(
+            "flotilla: warning: cannot read the timing-budget cache {}: {e} (searching again)",
+            path.display()
+        ),
+    }
+    let searched = searched(cfg)?;
+    let t = assemble(cfg, &searched);
+    let entry = CacheEntry {
+        format: CACHE_FORMAT,
+        key,
+        searched,
+    };
+    let stored = std::fs::create_dir_all(dir)
+        .map_err(|e| format!("{e}"))
+        .and_then(|()| serde_json::to_vec_pretty(&entry).map_err(|e| format!("{e}")))
+        .and_then(|bytes| {
+            // Over an entry that did not parse, too (a rename replaces it).
+            flotilla_runtime::files::write_atomic(&path, &bytes).map_err(|e| format!("{e}"))
+        });
+    if let Err(e) = stored {
+        eprintln!(
+            "flotilla: warning: cannot write the timing-budget cache {}: {e}",
+            path.display()
+        );
+    }
+    Ok(t)
 }
 
 /// One search of [`tolerances`], counting its in-process runs into `runs`.
@@ -387,6 +543,79 @@ mod tests {
     }
 
     #[test]
+    fn a_cached_budget_equals_a_fresh_one_and_a_bad_cache_is_no_error() {
+        let dir =
+            std::env::temp_dir().join(format!("flotilla-budget-cache-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut cfg = Config::paper();
+        cfg.duration = 1.5;
+        let fresh = tolerances(&cfg).unwrap();
+        assert!(!fresh.from_cache && fresh.runs > 0);
+        // A miss searches and stores; the next call reads what the miss found.
+        let first = tolerances_cached(&cfg, Some("build-a"), Some(&dir)).unwrap();
+        assert!(!first.from_cache);
+        let again = tolerances_cached(&cfg, Some("build-a"), Some(&dir)).unwrap();
+        assert!(again.from_cache);
+        // Bit for bit, but the time the search took (read back to within a rounding).
+        assert!((again.search_cpu_s - first.search_cpu_s).abs() <= 1e-9 * first.search_cpu_s);
+        assert_eq!(
+            Tolerances {
+                from_cache: false,
+                search_cpu_s: first.search_cpu_s,
+                ..again.clone()
+            },
+            first
+        );
+        // The search is deterministic: the cached figures are those of a fresh search.
+        let same = |a: &Tolerances, b: &Tolerances| {
+            (&a.stall_onsets, a.stall_s, a.delay_s, a.drop_prob, a.runs)
+                == (&b.stall_onsets, b.stall_s, b.delay_s, b.drop_prob, b.runs)
+        };
+        assert!(same(&again, &fresh), "{again:?} against {fresh:?}");
+        // Another build or another configuration is another key.
+        let key = cache_key(&cfg, "build-a").unwrap();
+        assert_ne!(cache_key(&cfg, "build-b").unwrap(), key);
+        let mut other = cfg.clone();
+        other.budget.min_margin += 1.0;
+        assert_ne!(cache_key(&other, "build-a").unwrap(), key);
+        assert!(
+            !tolerances_cached(&cfg, Some("build-b"), Some(&dir))
+                .unwrap()
+                .from_cache
+        );
+        // A corrupt entry is ignored and written over.
+        let path = dir.join(format!("budget-{key}.json"));
+        std::fs::write(&path, b"{\"format\": 1, \"key\": tru").unwrap();
+        let redone = tolerances_cached(&cfg, Some("build-a"), Some(&dir)).unwrap();
+        assert!(!redone.from_cache && same(&redone, &fresh));
+        assert!(
+            tolerances_cached(&cfg, Some("build-a"), Some(&dir))
+                .unwrap()
+                .from_cache
+        );
+        // An entry of another key under this name (a copied file) is not taken.
+        let other_key = cache_key(&cfg, "build-b").unwrap();
+        std::fs::copy(dir.join(format!("budget-{other_key}.json")), &path).unwrap();
+        assert!(
+            !tolerances_cached(&cfg, Some("build-a"), Some(&dir))
+                .unwrap()
+                .from_cache
+        );
+        // A folder that cannot be written (a file in its place) is a warning, not an error.
+        let blocked = dir.join("blocked");
+        std::fs::write(&blocked, b"a file").unwrap();
+        let t = tolerances_cached(&cfg, Some("build-a"), Some(&blocked.join("sub"))).unwrap();
+        assert!(!t.from_cache && same(&t, &fresh));
+        // No fingerprint, no cache.
+        assert!(
+            !tolerances_cached(&cfg, None, Some(&dir))
+                .unwrap()
+                .from_cache
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn margins_are_tolerance_over_measured_and_flag_lower_bounds() {
         let cfg = Config::paper();
         let t = Tolerances {
@@ -400,6 +629,7 @@ mod tests {
             drop_prob: 0.4,
             runs: 1,
             search_cpu_s: 0.0,
+            from_cache: false,
         };
         let m = margins(
             &cfg,

@@ -796,6 +796,7 @@ mod tests {
                 drop_prob: 0.4,
                 runs: 40,
                 search_cpu_s: 2.0,
+                from_cache: false,
             },
             stall: m.clone(),
             lateness: m.clone(),

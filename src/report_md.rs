@@ -164,7 +164,7 @@ pub fn write_report_md(dir: &Path) -> Result<PathBuf> {
         );
         let _ = writeln!(out, "\nBefore the observers converged ({} s): {} deadline misses, worst release jitter {} us. Fail-safe engaged {} times ({} vessel-cycles), max abs(z)/bound of the true state {} (during fail-safe {}).", f(Some(tv.observers_converged_by_s), 3), tv.deadline_misses_before_convergence, us(Some(tv.worst_jitter_before_convergence_ns)), or_null(r.failsafe_engagements), or_null(r.failsafe_cycles), f(r.true_constraint_ratio, 4), f(r.failsafe_constraint_ratio, 4));
         if let Some(m) = &r.margins {
-            let _ = writeln!(out, "\n## Timing margins\n\nThe run's timing against what the control tolerates (searched in-process over {} runs in {:.1} s; `flotilla soak` requires at least {}x):\n", m.tolerances.runs, m.tolerances.search_cpu_s, m.min_margin);
+            let _ = writeln!(out, "\n## Timing margins\n\nThe run's timing against what the control tolerates (tolerances {}; `flotilla soak` requires at least {}x):\n", m.tolerances.source(), m.min_margin);
             for l in m.lines() {
                 let _ = writeln!(out, "- {l}");
             }

@@ -149,10 +149,7 @@ pub(super) fn print_report(cfg: &Config, mode: Mode, r: &RunReport, dir: &Path) 
         us(tv.worst_jitter_before_convergence_ns)
     );
     if let Some(m) = &r.margins {
-        println!(
-            "timing margins (tolerances searched in-process: {} runs, {:.1} s):",
-            m.tolerances.runs, m.tolerances.search_cpu_s
-        );
+        println!("timing margins (tolerances {}):", m.tolerances.source());
         for l in m.lines() {
             println!("  {l}");
         }

@@ -34,14 +34,21 @@ pub(super) struct Oracle {
 
 impl Oracle {
     /// Runs them (the search only when `search` and `budget.search`).
+    /// The tolerances come from the timing budget's cache when this build searched this
+    /// configuration before ([`crate::budget::tolerances_cached`]).
     pub(super) fn run(cfg: &Config, search: bool) -> Result<Self> {
+        let build_id = build_id();
         Ok(Self {
-            build_id: build_id(),
             ideal: inprocess::run(cfg, None)?,
             tolerances: match search && cfg.budget.search {
-                true => Some(crate::budget::tolerances(cfg)?),
+                true => Some(crate::budget::tolerances_cached(
+                    cfg,
+                    build_id.as_deref(),
+                    crate::budget::cache_dir().as_deref(),
+                )?),
                 false => None,
             },
+            build_id,
         })
     }
 
