@@ -66,14 +66,28 @@ fn lockstep_equals_in_process_for_the_paper_configuration() {
     let r = trajectories_equal(&[], "paper");
     assert_eq!(wake(&r), "futex", "the default wake-up kind");
     // The placement: the chain (every task but the recorder) on graph.lockstep_cpu = 0,
-    // the recorder, a drain task, off it when the machine has another cpu.
+    // the recorder, a drain task, off it when the machine has another cpu, and there at
+    // the lowest SCHED_FIFO priority when the chain got SCHED_FIFO (nothing else on that
+    // cpu may starve what the chain waits for).
+    let chain_fifo = r
+        .tasks
+        .iter()
+        .filter(|t| t.name != "recorder")
+        .all(|t| t.run.as_ref().unwrap().policy == "SCHED_FIFO");
     for t in &r.tasks {
         let run = t.run.as_ref().unwrap();
         assert!(run.rt.affinity_granted, "{}: {:?}", t.name, run.rt);
         if t.name == "recorder" {
-            assert_eq!(run.policy, "SCHED_OTHER");
             if flotilla_runtime::rt::allowed_cpus().len() > 1 {
                 assert!(run.cpu.is_some_and(|c| c != 0), "recorder on {:?}", run.cpu);
+                let want = if chain_fifo {
+                    "SCHED_FIFO"
+                } else {
+                    "SCHED_OTHER"
+                };
+                assert_eq!(run.policy, want, "{:?}", run.rt);
+            } else {
+                assert_eq!(run.policy, "SCHED_OTHER");
             }
         } else {
             assert_eq!(run.cpu, Some(0), "{}", t.name);

@@ -439,10 +439,20 @@ pub struct TaskArgs {
     pub place_priority: Option<i32>,
 }
 
+/// The SCHED_FIFO priority of a lockstep run's drain tasks on their own cpu, off the
+/// chain's: the lowest, above every SCHED_OTHER thread. A drain task the chain waits
+/// for (a producer stays at most half a ring ahead of it) must not be starved there by
+/// whatever else runs on that cpu: at SCHED_OTHER beside other builds it got 5 % of the
+/// cpu in slices tens of milliseconds apart, and the chain stood idle about 8 % of the
+/// loop, woken by its tickers (issue 17, goal 6). It sleeps between its pulls and takes
+/// a few microseconds per tick.
+pub const LOCKSTEP_DRAIN_PRIORITY: i32 = 1;
+
 /// The real-time requests of every task in `mode`: lockstep pins them to
 /// `lockstep_cpu` and gives them data-flow priorities ([`Graph::lockstep_priorities`]),
 /// and pins its drain tasks to another cpu, off the chain's
-/// ([`crate::placement::lockstep`]).
+/// ([`crate::placement::lockstep`]), at [`LOCKSTEP_DRAIN_PRIORITY`] (when the chain has
+/// data-flow priorities and a drain task none of its own).
 pub fn rt_requests(graph: &Graph, o: &RunOptions, mode: Mode) -> Vec<RtRequest> {
     let prio = graph.lockstep_priorities(o.lockstep_priority);
     let drain_cpu = match mode {
@@ -456,7 +466,7 @@ pub fn rt_requests(graph: &Graph, o: &RunOptions, mode: Mode) -> Vec<RtRequest> 
         .enumerate()
         .map(|(i, t)| {
             // A drain task is off the real-time path: its memory (rings of a few seconds)
-            // is not locked, and in lockstep it keeps SCHED_OTHER. Lockstep has no
+            // is not locked, and in lockstep it runs on its own cpu. Lockstep has no
             // deadline a page fault could miss: no task locks its memory there (locking
             // a 200-MB executable's pages costs each process at start-up).
             let lock = o.mlockall && !t.drain && mode != Mode::Lockstep;
@@ -471,6 +481,9 @@ pub fn rt_requests(graph: &Graph, o: &RunOptions, mode: Mode) -> Vec<RtRequest> 
             }
             if mode == Mode::Lockstep && t.drain && r.cpu.is_none() {
                 r.cpu = drain_cpu;
+                if drain_cpu.is_some() && o.lockstep_priority != 0 && r.priority.is_none() {
+                    r.priority = Some(LOCKSTEP_DRAIN_PRIORITY);
+                }
             }
             r
         })

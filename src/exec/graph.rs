@@ -127,14 +127,16 @@ mod tests {
         assert_eq!(prio(&ls, "observer.4"), (Some(0), Some(79)));
         assert_eq!(prio(&ls, "controller.0"), (Some(0), Some(78)));
         assert_eq!(prio(&ls, "plant"), (Some(0), Some(77)));
-        // The recorder is a drain task: off the real-time path in every mode (no
-        // SCHED_FIFO; it pulls from its rings). In lockstep it is pinned off the chain's
-        // cpu, to the first other one allowed (none with a one-cpu mask).
+        // The recorder is a drain task: off the real-time path in every mode (it pulls
+        // from its rings). In lockstep it is pinned off the chain's cpu, to the first
+        // other one allowed, at the lowest SCHED_FIFO priority so that nothing else on
+        // that cpu starves it while the chain waits for it (with a one-cpu mask: neither).
+        let side = flotilla_runtime::placement::lockstep::drain_cpu(Some(0));
         assert_eq!(
             prio(&ls, "recorder"),
             (
-                flotilla_runtime::placement::lockstep::drain_cpu(Some(0)),
-                None
+                side,
+                side.map(|_| flotilla_runtime::app::LOCKSTEP_DRAIN_PRIORITY)
             )
         );
         assert_eq!(

@@ -150,7 +150,8 @@ impl Graph {
     /// cycles, e.g. a plant) last. On one CPU a notify preempts the notifier only for a
     /// higher priority, so every task then runs once per tick, when its inputs are
     /// complete, and a head finds all of its inputs without sleeping.
-    /// Drain tasks get 0 (they stay SCHED_OTHER, off the data-flow chain).
+    /// Drain tasks get 0 (off the data-flow chain; a pinned one runs on its own cpu at
+    /// [`crate::app::LOCKSTEP_DRAIN_PRIORITY`], [`crate::app::rt_requests`]).
     pub fn lockstep_priorities(&self, top: i32) -> Vec<i32> {
         let drain = |i: usize| self.spec.tasks[i].drain;
         let head =

@@ -2,8 +2,10 @@
 //! wake-ups, one task after the other, so every task of the chain is pinned to one cpu
 //! (`RunOptions::lockstep_cpu`): a same-core wake-up costs about 5-9 us here against about
 //! 45 us across cores. Everything else of the run is kept off that cpu, so that the chain
-//! has it to itself: the drain tasks (the recorder, SCHED_OTHER, which pulls its rings
-//! every few milliseconds), the launcher's supervise loop and whatever the application
+//! has it to itself: the drain tasks (the recorder, which pulls its rings every few
+//! milliseconds, at the lowest SCHED_FIFO priority there,
+//! [`crate::app::LOCKSTEP_DRAIN_PRIORITY`], so that nothing else on that cpu starves what
+//! the chain waits for), the launcher's supervise loop and whatever the application
 //! computes beside the run (the in-process oracle, a search), all on the other cpus
 //! ([`side_cpus`]).
 //!
