@@ -31,7 +31,6 @@
 //! by the same build takes the tolerances from there (`tolerances.from_cache`).
 
 use std::path::PathBuf;
-use std::time::Instant;
 
 use anyhow::Result;
 use flotilla_runtime::exec::inject::Injection;
@@ -65,9 +64,9 @@ pub struct Tolerances {
     pub drop_prob: f64,
     /// In-process runs made.
     pub runs: u64,
-    /// CPU time the search took (s): the sum of its searches' wall times (they run side
-    /// by side, one thread each at most per cpu). From the cache: the time of the search
-    /// that filled it.
+    /// CPU time the search took (s): the sum of its searches' thread CPU times (they run
+    /// side by side, a thread each). From the cache: the time of the search that filled
+    /// it.
     pub search_cpu_s: f64,
     /// The tolerances came from the cache ([`tolerances_cached`]), not a search made by
     /// this run (absent in reports written before the cache: false).
@@ -238,8 +237,8 @@ enum Search {
 type Found = (u64, Option<u64>);
 
 /// The control's tolerances for `cfg`, searched in-process: the searches (one per stall
-/// onset, the delay and the drops) are independent and run side by side
-/// ([`crate::par::map`]); `search_cpu_s` is the sum of their times.
+/// onset, the delay and the drops) are independent and run side by side, a thread each;
+/// `search_cpu_s` is the sum of their CPU times.
 pub fn tolerances(cfg: &Config) -> Result<Tolerances> {
     Ok(assemble(cfg, &searched(cfg)?))
 }
@@ -272,14 +271,42 @@ struct Searched {
     cpu_s: f64,
 }
 
-/// Runs the searches of `cfg` side by side.
+/// The CPU time of the calling thread (s).
+fn thread_cpu_s() -> f64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec, which `ts` is; the clock id is valid.
+    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+}
+
+/// Runs the searches of `cfg` side by side, one thread each (at most 10: 8 onsets, the
+/// delay and the drops). Not one thread per cpu: beside a lockstep run the launcher's
+/// threads are kept on the cpus the chain leaves (one, on two cpus), and a pool sized
+/// then would stay that small after the loop, when both cpus are free again and the
+/// launcher waits for the search; threads of their own are spread over every cpu the
+/// moment the launcher's mask is restored. Each search is deterministic and independent
+/// of the others, so how they share the cpus changes no result.
 fn searched(cfg: &Config) -> Result<Searched> {
     let jobs = jobs(cfg);
-    let out = crate::par::map(&jobs, |&j| {
-        let t0 = Instant::now();
-        let mut runs = 0;
-        let r = run_search(cfg, j, &mut runs);
-        (r, runs, t0.elapsed().as_secs_f64())
+    let out: Vec<(Result<Found>, u64, f64)> = std::thread::scope(|s| {
+        let handles: Vec<_> = jobs
+            .iter()
+            .map(|&j| {
+                s.spawn(move || {
+                    let c0 = thread_cpu_s();
+                    let mut runs = 0;
+                    let r = run_search(cfg, j, &mut runs);
+                    (r, runs, thread_cpu_s() - c0)
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
     });
     let (mut runs, mut cpu_s, mut found) = (0, 0.0, Vec::with_capacity(jobs.len()));
     for (r, n, s) in out {
