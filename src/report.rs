@@ -737,6 +737,8 @@ mod tests {
         use flotilla_runtime::miss::{Cause, CauseCounts, IrqCount, MissContext, RanInstead};
         flotilla_runtime::miss::MissReport {
             sample_ms: 5.0,
+            irq_ms: 1000.0,
+            recorder_cpus: vec![2],
             trace: "sched_switch from ftrace instance i".into(),
             trace_available: true,
             lost_events: 0,
@@ -760,10 +762,15 @@ mod tests {
                 steal_ns: Some(0),
                 irq_ns: Some(0),
                 sample_span_ns: Some(5_000_000),
+                softirqs: vec![IrqCount {
+                    source: "TIMER".into(),
+                    count: 2,
+                }],
                 irqs: vec![IrqCount {
                     source: "LOC (Local timer interrupts)".into(),
                     count: 5,
                 }],
+                irq_span_ns: Some(1_000_000_000),
                 ran_instead: vec![RanInstead {
                     comm: "hog".into(),
                     pid: 9,

@@ -1,7 +1,9 @@
-//! Why a cycle missed (issue 17, goal 8): a real-time launch with a foreign CPU hog pinned
-//! to the controllers' cpu at a SCHED_FIFO priority above theirs. Every miss the tasks
-//! counted is in the report's `misses` section, explained or unknown; with the scheduler
-//! trace, the hog is what ran instead; the ftrace instance is gone after the run.
+//! Why a cycle missed (issue 17, goal 8): real-time launches with a foreign CPU hog pinned
+//! to cpu 1 at a SCHED_FIFO priority above the tasks'. By default every miss the tasks
+//! counted is in the report's `misses` section with its task, lateness and its cpu's
+//! steal, softirq and interrupt context; `graph.miss_context = false` leaves the section
+//! out; with the opt-in scheduler trace (`graph.miss_trace = true`) the hog is what ran
+//! instead, and the ftrace instance is gone after the run.
 
 mod common;
 
@@ -46,24 +48,34 @@ impl Drop for Hog {
     }
 }
 
-#[test]
-fn every_miss_is_explained_or_unknown_and_a_pinned_hog_is_what_ran_instead() {
-    let _slot = graph_slot();
-    let d = TmpDir::new("misses");
-    let Some(hog) = Hog::start() else {
-        eprintln!("skipped: python3 is not available to run the CPU hog");
-        return;
+/// A launch of the paper's graph for `secs` s with `graph_lines` added to its `[graph]`
+/// table (and the hog beside it when `hog`): its report and the launcher's pid.
+fn launch(
+    d: &TmpDir,
+    name: &str,
+    graph_lines: &str,
+    secs: &str,
+    hog: bool,
+) -> Option<(RunReport, u32)> {
+    let hog = if hog {
+        let Some(h) = Hog::start() else {
+            eprintln!("skipped: python3 is not available to run the CPU hog");
+            return None;
+        };
+        Some(h)
+    } else {
+        None
     };
-    let out = d.path().join("run");
-    let cfg = paper_with(d.path(), "misses", "");
+    let out = d.path().join(name);
+    let cfg = paper_with(d.path(), name, "");
     let cfg_text = std::fs::read_to_string(&cfg).unwrap().replacen(
         "[graph]\n",
-        "[graph]\nmiss_context = true\n",
+        &format!("[graph]\n{graph_lines}"),
         1,
     );
     std::fs::write(&cfg, cfg_text).unwrap();
     let cfg = cfg.display().to_string();
-    let l = Launch::start(&["launch", "--config", &cfg, "--duration", "3"], &out);
+    let l = Launch::start(&["launch", "--config", &cfg, "--duration", secs], &out);
     let launcher = l.pid();
     let o = l.wait(Duration::from_secs(120));
     drop(hog);
@@ -72,11 +84,16 @@ fn every_miss_is_explained_or_unknown_and_a_pinned_hog_is_what_ran_instead() {
         "no report: {}",
         String::from_utf8_lossy(&o.stderr)
     );
-    let r = report(&out);
+    Some((report(&out), launcher))
+}
+
+/// What holds of every misses section: every counted miss logged, one cause each, the
+/// itemised ones named by task and lateness.
+fn check_accounting(r: &RunReport) -> &flotilla_runtime::miss::MissReport {
     let m = r
         .misses
         .as_ref()
-        .expect("a real-time launch has a misses section");
+        .expect("a real-time launch has a misses section by default");
     // Every counted miss is in the timing logs (3 s < graph.timing_log_s), and every
     // logged miss has exactly one cause.
     assert_eq!(m.logged, m.counted, "{:?}", m.notes);
@@ -91,6 +108,65 @@ fn every_miss_is_explained_or_unknown_and_a_pinned_hog_is_what_ran_instead() {
         assert!(x.lateness_ns > 0 && x.response_ns > x.lateness_ns, "{x:?}");
         assert!(r.tasks.iter().any(|t| t.name == x.task));
     }
+    m
+}
+
+#[test]
+fn by_default_every_miss_is_recorded_with_its_cpus_steal_and_interrupt_context() {
+    let _slot = graph_slot();
+    let d = TmpDir::new("misses-default");
+    let Some((r, _)) = launch(&d, "default", "", "3", true) else {
+        return;
+    };
+    let m = check_accounting(&r);
+    // The default: /proc samples, no trace.
+    assert!(!m.trace_available, "{}", m.trace);
+    assert!(m.trace.starts_with("off"), "{}", m.trace);
+    assert!(m.sample_ms > 0.0 && m.irq_ms >= m.sample_ms, "{m:?}");
+    assert!(m.notes.iter().any(|n| n.contains("no scheduler trace")));
+    if m.logged == 0 {
+        eprintln!("skipped the context assertions: the hog caused no miss");
+        return;
+    }
+    // The first misses are inside the first windows: some have their cpu's steal and
+    // irq time over the samples around them, and interrupt counts over the rarer reads.
+    assert!(m.windows > 0 && m.rises > 0, "{m:?}");
+    assert!(m.causes.without_context < m.logged, "{:?}", m.causes);
+    let with = m
+        .misses
+        .iter()
+        .filter(|x| x.cpu.is_some() && x.steal_ns.is_some() && x.sample_span_ns.is_some())
+        .count();
+    assert!(with > 0, "no itemised miss has context: {:#?}", m.misses);
+    for x in m.misses.iter().filter(|x| x.sample_span_ns.is_some()) {
+        assert!(x.irq_span_ns.is_some_and(|s| s >= x.response_ns), "{x:?}");
+        assert!(x.sample_span_ns.unwrap() >= x.response_ns, "{x:?}");
+        assert!(x.ran_instead.is_empty(), "{x:?}");
+    }
+    let md = std::fs::read_to_string(d.path().join("default/report.md")).unwrap();
+    assert!(md.contains("## Why cycles missed"), "{md}");
+}
+
+#[test]
+fn miss_context_false_leaves_the_misses_section_out() {
+    let _slot = graph_slot();
+    let d = TmpDir::new("misses-off");
+    let Some((r, _)) = launch(&d, "off", "miss_context = false\n", "1", false) else {
+        return;
+    };
+    assert!(r.misses.is_none(), "{:?}", r.misses);
+    let md = std::fs::read_to_string(d.path().join("off/report.md")).unwrap();
+    assert!(!md.contains("## Why cycles missed"), "{md}");
+}
+
+#[test]
+fn with_the_trace_every_miss_is_explained_or_unknown_and_a_pinned_hog_is_what_ran_instead() {
+    let _slot = graph_slot();
+    let d = TmpDir::new("misses");
+    let Some((r, launcher)) = launch(&d, "trace", "miss_trace = true\n", "3", true) else {
+        return;
+    };
+    let m = check_accounting(&r);
     // The instance is removed, whatever the trace found.
     let left: Vec<_> = ["/sys/kernel/tracing", "/sys/kernel/debug/tracing"]
         .iter()

@@ -1,25 +1,34 @@
 #!/bin/bash
 # The cost of the miss recorder (runtime/src/miss) on the real-time graph: alternated
-# launches of configs/paper.toml with the recorder off (graph.miss_context = false), with
-# its /proc samples only (graph.miss_trace = false) and with samples and the sched_switch
-# trace (the default), ROUNDS rounds of DURATION s each; prints per launch the tasks'
-# jitter (median over tasks of p50 and p99), their CPU per cycle, the misses, and the
-# launcher's own CPU time (user + sys, /usr/bin/time).
+# launches of configs/paper.toml, ROUNDS rounds of DURATION s each, the order of the
+# variants rotated every round:
+#   off      graph.miss_context = false
+#   default  nothing set (the recorder's /proc samples, no trace)
+#   trace    graph.miss_trace = true (the samples and the sched_switch trace)
+#   base     only with BASE_FLOTILLA: that build with graph.miss_context = true and
+#            graph.miss_trace = false (e.g. main before the cheap sampler: its samples only)
+# Prints per launch the 1-minute load average, the tasks' jitter (median over tasks of p50
+# and p99), their CPU per cycle, the misses, the misses' causes and the launcher's CPU time
+# (user + sys of the launcher and its waited-for children, /usr/bin/time), then per variant
+# the median and range of each figure.
 #
-# usage: bash bench/scripts/ab-miss.sh [ROUNDS] [DURATION] [FLOTILLA]
+# usage: bash bench/scripts/ab-miss.sh [ROUNDS] [DURATION] [FLOTILLA] [BASE_FLOTILLA]
 set -euo pipefail
 rounds=${1:-2}
 dur=${2:-8}
-bin=${3:-target/release/flotilla}
-bin=$(realpath "$bin")
+bin=$(realpath "${3:-target/release/flotilla}")
+base=${4:-}
 src=$(realpath configs/paper.toml)
 d=$(mktemp -d)
 trap 'rm -rf "$d"' EXIT
-for v in off stat on; do
+variants="off default trace"
+[ -n "$base" ] && variants="$variants base" && base=$(realpath "$base")
+for v in $variants; do
   case $v in
     off) extra="miss_context = false" ;;
-    stat) extra="miss_trace = false" ;;
-    on) extra="" ;;
+    default) extra="" ;;
+    trace) extra="miss_trace = true" ;;
+    base) extra=$'miss_context = true\nmiss_trace = false' ;;
   esac
   python3 - "$src" "$d/$v.toml" "$extra" <<'PY'
 import sys
@@ -28,10 +37,16 @@ i = s.index('[graph]\n') + len('[graph]\n')
 open(sys.argv[2], 'w').write(s[:i] + sys.argv[3] + '\n' + s[i:])
 PY
 done
+read -r -a vs <<<"$variants"
+n=${#vs[@]}
 for r in $(seq "$rounds"); do
-  for v in off stat on; do
-    /usr/bin/time -o "$d/time" -f "%U %S" "$bin" launch --config "$d/$v.toml" --duration "$dur" --out "$d/run-$v-$r" >/dev/null 2>&1
-    python3 - "$d/run-$v-$r/report.json" "$v" "$r" "$(cat "$d/time")" <<'PY'
+  for i in $(seq 0 $((n - 1))); do
+    v=${vs[$(((i + r - 1) % n))]}
+    b=$bin
+    [ "$v" = base ] && b=$base
+    load=$(cut -d' ' -f1 /proc/loadavg)
+    /usr/bin/time -o "$d/time" -f "%U %S" "$b" launch --config "$d/$v.toml" --duration "$dur" --out "$d/run-$v-$r" >/dev/null 2>&1 || true
+    python3 - "$d/run-$v-$r/report.json" "$v" "$r" "$(cat "$d/time" | tail -1)" "$load" "$d/rows" <<'PY'
 import json, statistics as st, sys
 r = json.load(open(sys.argv[1]))
 ts = [t for t in r['tasks'] if 'jitter_ns' in t]
@@ -40,8 +55,23 @@ p99 = st.median(t['jitter_ns']['p99'] for t in ts) / 1e3
 cyc = sum(t['cycles'] for t in ts)
 cpu = sum(t.get('cpu_ns') or 0 for t in ts) / cyc / 1e3
 u, s = map(float, sys.argv[4].split())
-print(f"{sys.argv[2]:4} round {sys.argv[3]}: jitter p50 {p50:.1f} us, p99 {p99:.1f} us (medians over tasks); "
-      f"task CPU {cpu:.2f} us/cycle; misses {r['deadline_misses_total']} of {r['cycles_total']}; launcher CPU {u + s:.2f} s")
+m = r.get('misses')
+causes = {k: v for k, v in (m or {}).get('causes', {}).items() if v} if m else None
+miss = r['deadline_misses_total']
+print(f"{sys.argv[2]:7} round {sys.argv[3]} (load {sys.argv[5]}): jitter p50 {p50:.1f} us, p99 {p99:.1f} us (medians over tasks); "
+      f"task CPU {cpu:.2f} us/cycle; misses {miss} of {r['cycles_total']}; launcher CPU {u + s:.2f} s; causes {causes}", flush=True)
+open(sys.argv[6], 'a').write(json.dumps([sys.argv[2], p99, cpu, miss, u + s, float(sys.argv[5])]) + '\n')
 PY
   done
 done
+python3 - "$d/rows" "$variants" <<'PY'
+import json, statistics as st, sys
+rows = [json.loads(l) for l in open(sys.argv[1])]
+for v in sys.argv[2].split():
+    x = [r for r in rows if r[0] == v]
+    def f(i, fmt):
+        vals = [r[i] for r in x]
+        return f"median {fmt.format(st.median(vals))} ({fmt.format(min(vals))}-{fmt.format(max(vals))})"
+    print(f"{v:7}: p99 jitter {f(1, '{:.1f}')} us; task CPU {f(2, '{:.2f}')} us/cycle; "
+          f"misses {f(3, '{:.0f}')}; launcher CPU {f(4, '{:.2f}')} s; load {f(5, '{:.2f}')}")
+PY

@@ -276,18 +276,24 @@ pub struct GraphConfig {
     pub cycle_overhead_us: f64,
     /// Real time: the runtime's further CPU cost per cycle per input a task reads (us).
     pub input_overhead_us: f64,
-    /// Real time: the launcher records the context of every deadline miss (steal time
-    /// and interrupts of its cpu, what ran instead) for the report's `misses` section
-    /// (runtime/src/miss). Off by default: on this PREEMPT_DYNAMIC (voluntary) kernel the
-    /// launcher's reads of /proc and trace_pipe raised the tasks' p99 jitter in 5 of 5
-    /// alternated rounds (docs/BENCHMARKS.md, "miss context"); turn it on to diagnose.
+    /// Real time: the launcher records the context of every deadline miss (the task, its
+    /// lateness, the steal, irq and softirq time and the interrupt counts of its cpu
+    /// around it) for the report's `misses` section (runtime/src/miss). On by default:
+    /// kept-open `/proc` files read with one `pread` each, `/proc/interrupts` (the costly
+    /// one) only every `miss_irq_ms` and at a miss, the recorder off the real-time cpus
+    /// where there is room (docs/BENCHMARKS.md, "miss context"); `false` turns it off.
     pub miss_context: bool,
     /// With `miss_context`: also trace the scheduler (`sched_switch`, a private ftrace
-    /// instance) where tracefs is there and permitted, for what ran instead.
+    /// instance) where tracefs is there and permitted, for what ran instead. Off by
+    /// default: reading the text trace costs the tasks' jitter (docs/BENCHMARKS.md,
+    /// "miss context").
     pub miss_trace: bool,
     /// With `miss_context`: the period (ms) of the launcher's samples of `/proc/stat`
-    /// and `/proc/interrupts`.
+    /// and `/proc/softirqs` (1..=1000; `/proc/stat` counts in 10-ms ticks).
     pub miss_sample_ms: f64,
+    /// With `miss_context`: the period (ms) of the launcher's reads of `/proc/interrupts`
+    /// (10..=10000), besides one at each rise of the tasks' miss count.
+    pub miss_irq_ms: f64,
     /// Per-kind timing.
     pub tasks: GraphTasks,
 }
@@ -318,9 +324,10 @@ impl Default for GraphConfig {
             cycle_overhead_us: 28.0,
             input_overhead_us: 1.0,
             lockstep_wake: LockstepWake::Futex,
-            miss_context: false,
-            miss_trace: true,
-            miss_sample_ms: 5.0,
+            miss_context: true,
+            miss_trace: false,
+            miss_sample_ms: 10.0,
+            miss_irq_ms: 1000.0,
             tasks: GraphTasks::default(),
         }
     }
@@ -472,10 +479,36 @@ mod miss_tests {
     fn miss_context_defaults_on_and_its_sample_period_is_validated() {
         let base = minimal_fleet();
         let c = Config::parse(&base, "x").unwrap();
-        assert!(!c.graph.miss_context && c.graph.miss_trace);
-        assert_eq!(c.graph.miss_sample_ms, 5.0);
+        // On by default, without the trace; `false` and `true` both still load.
+        assert!(c.graph.miss_context && !c.graph.miss_trace);
+        assert_eq!(
+            (c.graph.miss_sample_ms, c.graph.miss_irq_ms),
+            (10.0, 1000.0)
+        );
         let on = Config::parse(&format!("{base}[graph]\nmiss_context = true\n"), "x").unwrap();
         assert!(on.graph.miss_context);
+        let off = Config::parse(&format!("{base}[graph]\nmiss_context = false\n"), "x").unwrap();
+        assert!(!off.graph.miss_context);
+        let t = Config::parse(
+            &format!("{base}[graph]\nmiss_trace = true\nmiss_irq_ms = 250\n"),
+            "x",
+        )
+        .unwrap();
+        assert!(t.graph.miss_context && t.graph.miss_trace);
+        assert_eq!(t.graph.miss_irq_ms, 250.0);
+        for bad in ["5.0", "20000.0", "nan"] {
+            let e = Config::parse(&format!("{base}[graph]\nmiss_irq_ms = {bad}\n"), "x")
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("graph.miss_irq_ms") && e.contains("10..=10000"),
+                "{bad}: {e}"
+            );
+        }
+        let e = Config::parse(&format!("{base}[graph]\nmiss_irq = 1\n"), "x")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("miss_irq"), "{e}");
         for bad in ["0.5", "2000.0", "nan"] {
             let e = Config::parse(&format!("{base}[graph]\nmiss_sample_ms = {bad}\n"), "x")
                 .unwrap_err()

@@ -70,6 +70,13 @@ impl Config {
                 "must be a number of milliseconds in 1..=1000".into(),
             ));
         }
+        if !(g.miss_irq_ms.is_finite() && (10.0..=10_000.0).contains(&g.miss_irq_ms)) {
+            return Err(bad(
+                "graph.miss_irq_ms".into(),
+                g.miss_irq_ms.to_string(),
+                "must be a number of milliseconds in 10..=10000".into(),
+            ));
+        }
         if g.spread_vessels
             && (g.tasks.observer.cpu.fixed().is_none() || g.tasks.controller.cpu.fixed().is_none())
         {

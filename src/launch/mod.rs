@@ -171,6 +171,7 @@ fn launch_options(cfg: &Config, mode: Mode, soak: Option<&SoakOptions>) -> Resul
         .miss_context
         .then(|| flotilla_runtime::miss::MissOptions {
             sample_ms: cfg.graph.miss_sample_ms,
+            irq_ms: cfg.graph.miss_irq_ms,
             trace: cfg.graph.miss_trace,
             ..Default::default()
         });

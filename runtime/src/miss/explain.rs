@@ -15,6 +15,7 @@ use std::collections::HashMap;
 
 use serde::{Deserialize, Serialize};
 
+use super::proc::IrqLayout;
 use super::{PidInfo, Saved};
 use crate::exec::timing_log::{col, LoadedLog, NONE};
 
@@ -154,8 +155,15 @@ pub struct MissContext {
     pub irq_ns: Option<u64>,
     /// The span of those samples (ns).
     pub sample_span_ns: Option<u64>,
-    /// Interrupts on that cpu between those samples, by source, most first.
+    /// Softirqs on that cpu between those samples (`/proc/softirqs`), by kind, most first.
+    #[serde(default)]
+    pub softirqs: Vec<IrqCount>,
+    /// Interrupts on that cpu between the `/proc/interrupts` reads around the response
+    /// time (read more rarely: `irq_span_ns` apart), by source, most first.
     pub irqs: Vec<IrqCount>,
+    /// The span of the `/proc/interrupts` reads of `irqs` (ns).
+    #[serde(default)]
+    pub irq_span_ns: Option<u64>,
     /// What else ran on that cpu from release to completion, longest first (empty
     /// without the trace).
     pub ran_instead: Vec<RanInstead>,
@@ -166,8 +174,16 @@ pub struct MissContext {
 /// The `misses` section of a report: the context of the real-time run's deadline misses.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MissReport {
-    /// Period of the `/proc` samples (ms).
+    /// Period of the `/proc/stat` and `/proc/softirqs` samples (ms).
     pub sample_ms: f64,
+    /// Period of the `/proc/interrupts` reads (ms), besides one at each rise of the miss
+    /// count.
+    #[serde(default)]
+    pub irq_ms: f64,
+    /// The cpus the recorder's threads were pinned to, off the real-time tasks' cpus
+    /// (empty: not pinned, every cpu the launcher may use has real-time tasks).
+    #[serde(default)]
+    pub recorder_cpus: Vec<usize>,
     /// The scheduler trace: its source, or why it is unavailable or off.
     pub trace: String,
     /// The trace ran.
@@ -294,6 +310,8 @@ pub fn explain(
     }
     MissReport {
         sample_ms: 0.0,
+        irq_ms: 0.0,
+        recorder_cpus: Vec::new(),
         trace: String::new(),
         trace_available: tracing,
         lost_events: 0,
@@ -344,7 +362,9 @@ fn context(
         steal_ns: None,
         irq_ns: None,
         sample_span_ns: None,
+        softirqs: Vec::new(),
         irqs: Vec::new(),
+        irq_span_ns: None,
         ran_instead: Vec::new(),
         cause: Cause::Unknown,
     };
@@ -352,7 +372,11 @@ fn context(
         return c;
     }
     // The cpu: where the task was last switched in before it completed (the text trace
-    // has microseconds: 1 us of slack).
+    // has microseconds: 1 us of slack), else the cpu its real-time thread was pinned to
+    // (seen during the run), else the one it asked for.
+    if let Some(cpu) = t.pid.and_then(|p| s.task_cpus.get(&p)) {
+        c.cpu = Some(*cpu);
+    }
     let pid = t.pid.map(|p| p as i32);
     if let Some(p) = pid {
         if let Some(sw) = s.switches.iter().rev().find(|x| {
@@ -379,7 +403,21 @@ fn context(
                 shares.push((Cause::Steal, pro(steal)));
                 shares.push((Cause::Interrupts, pro(irq)));
             }
-            c.irqs = irq_deltas(s, a, b, cpu);
+            c.softirqs = deltas(&s.softirq_layout, a, b, cpu, |x| &x.softirqs);
+        }
+        // The interrupt counts, from the rarer reads of /proc/interrupts around it.
+        let a = s
+            .samples
+            .iter()
+            .rposition(|x| x.has_irqs() && x.ts_ns <= m.release);
+        let b = s
+            .samples
+            .iter()
+            .position(|x| x.has_irqs() && x.ts_ns >= m.done);
+        if let (Some(a), Some(b)) = (a, b) {
+            let (a, b) = (&s.samples[a], &s.samples[b]);
+            c.irqs = deltas(&s.layout, a, b, cpu, |x| &x.irqs);
+            c.irq_span_ns = Some((b.ts_ns - a.ts_ns).max(1));
         }
         let ran = ran_on(s, idx, cpu as u16, m.release, m.done, pid, tasks);
         for (cause, kind) in [
@@ -403,9 +441,16 @@ fn context(
     c
 }
 
-/// Interrupt counts of `cpu` from sample `a` to `b`, nonzero, most first, at most [`TOP`].
-fn irq_deltas(s: &Saved, a: &super::Sample, b: &super::Sample, cpu: usize) -> Vec<IrqCount> {
-    let layout = &s.layout;
+/// The counts (`which`: interrupts or softirqs, against `layout`) of `cpu` from sample `a`
+/// to `b`, nonzero, most first, at most [`TOP`].
+fn deltas(
+    layout: &IrqLayout,
+    a: &super::Sample,
+    b: &super::Sample,
+    cpu: usize,
+    which: impl Fn(&super::Sample) -> &Vec<u64>,
+) -> Vec<IrqCount> {
+    let (a, b) = (which(a), which(b));
     let nc = layout.cpus.len();
     let Some(col) = layout.cpus.iter().position(|&c| c == cpu) else {
         return Vec::new();
@@ -416,7 +461,7 @@ fn irq_deltas(s: &Saved, a: &super::Sample, b: &super::Sample, cpu: usize) -> Ve
         .enumerate()
         .filter_map(|(i, src)| {
             let w = i * nc + col;
-            let d = b.irqs.get(w)?.saturating_sub(*a.irqs.get(w)?);
+            let d = b.get(w)?.saturating_sub(*a.get(w)?);
             (d > 0).then(|| IrqCount {
                 source: src.clone(),
                 count: d,
@@ -594,8 +639,14 @@ impl MissReport {
             ));
         }
         v.push(format!(
-            "Context: /proc samples every {} ms, scheduler trace {}; {} windows cut for {} rises of the miss count{}.",
+            "Context: /proc/stat and /proc/softirqs every {} ms, /proc/interrupts every {} ms and at each rise, {}; scheduler trace {}; {} windows cut for {} rises of the miss count{}.",
             self.sample_ms,
+            self.irq_ms,
+            if self.recorder_cpus.is_empty() {
+                "the recorder beside the real-time tasks (no cpu free of them)".to_string()
+            } else {
+                format!("the recorder on cpus {:?} (off the real-time tasks)", self.recorder_cpus)
+            },
             self.trace,
             self.windows,
             self.rises,
@@ -670,7 +721,11 @@ mod tests {
             cpus: vec![0, 1],
             sources: vec!["LOC (Local timer interrupts)".into(), "RES".into()],
         };
-        let at = |ts, steal, loc| Sample {
+        s.softirq_layout = IrqLayout {
+            cpus: vec![0, 1],
+            sources: vec!["TIMER".into(), "NET_RX".into()],
+        };
+        let at = |ts, steal, loc, net| Sample {
             ts_ns: ts,
             cpus: vec![
                 CpuTimes::default(),
@@ -679,9 +734,10 @@ mod tests {
                     ..Default::default()
                 },
             ],
+            softirqs: vec![0, 4, 0, net],
             irqs: vec![0, loc, 0, 0],
         };
-        s.samples = vec![at(0, 0, 10), at(5_000_000, 0, 15)];
+        s.samples = vec![at(0, 0, 10, 1), at(5_000_000, 0, 15, 3)];
         s.windows = vec![(0, 5_000_000)];
         (logs, s)
     }
@@ -715,6 +771,14 @@ mod tests {
                 count: 5
             }]
         );
+        assert_eq!(m.irq_span_ns, Some(5_000_000));
+        assert_eq!(
+            m.softirqs,
+            vec![IrqCount {
+                source: "NET_RX".into(),
+                count: 2
+            }]
+        );
         assert_eq!(m.steal_ns, Some(0));
         assert_eq!(m.cause, Cause::ForeignProcess);
         assert!(
@@ -731,6 +795,39 @@ mod tests {
             (1, 1, 1)
         );
         assert_eq!(r.misses[0].cpu, Some(0), "the pinned cpu without the trace");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn without_the_trace_the_cpu_seen_in_the_run_and_the_rarer_interrupt_reads_are_used() {
+        let dir = std::env::temp_dir().join(format!("flotilla-explain-nt-{}", std::process::id()));
+        let (mut logs, mut saved) = fixture(&dir);
+        // No trace, no pinned cpu asked for: the cpu its real-time thread had in the run.
+        saved.switches.clear();
+        logs[0].cpu = None;
+        saved.task_cpus.insert(77, 1);
+        // /proc/interrupts only at 0 and 9 ms; cheap samples at 0, 1 and 5 ms.
+        let mut mid = saved.samples[0].clone();
+        mid.ts_ns = 1_000_000;
+        mid.irqs.clear();
+        let mut late = saved.samples[1].clone();
+        late.ts_ns = 9_000_000;
+        late.irqs = vec![0, 40, 0, 0];
+        saved.samples[1].irqs.clear();
+        saved.samples.insert(1, mid);
+        saved.samples.push(late);
+        saved.windows = vec![(0, 9_000_000)];
+        let r = explain(&logs, &saved, &[("sensor".into(), 77)], 0, false);
+        let m = &r.misses[0];
+        assert_eq!(m.cpu, Some(1));
+        // Steal and softirqs over the cheap samples bracketing 2..3.2 ms (1 and 5 ms).
+        assert_eq!(m.sample_span_ns, Some(4_000_000));
+        assert_eq!(m.softirqs[0].count, 2);
+        // Interrupts over the two reads of /proc/interrupts (0 and 9 ms).
+        assert_eq!(m.irq_span_ns, Some(9_000_000));
+        assert_eq!(m.irqs[0].count, 30);
+        assert!(m.ran_instead.is_empty());
+        assert!(r.notes.iter().any(|n| n.contains("no scheduler trace")));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

@@ -1,15 +1,20 @@
 //! Why a cycle missed (issue 17, goal 8): the context of every deadline miss of a
 //! real-time launch, recorded by the launcher, never by a task.
 //!
-//! A [`Recorder`] runs two threads in the launcher's process (SCHED_OTHER, no cost on the
-//! tasks' real-time path):
+//! A [`Recorder`] runs one or two threads in the launcher's process, at SCHED_OTHER and,
+//! where the placement leaves a cpu without real-time tasks, pinned there:
 //!
-//! - the **sampler** reads every cpu's steal, irq and softirq time (`/proc/stat`) and
-//!   every cpu's interrupt counts (`/proc/interrupts`, [`proc`]) every
-//!   [`MissOptions::sample_ms`] into a preallocated ring of the last
-//!   [`MissOptions::ring_s`] seconds;
-//! - the **tracer**, where tracefs is there and permitted, reads the `sched_switch`
-//!   events of a private ftrace instance ([`trace`]) into a ring of compact records.
+//! - the **sampler** reads every cpu's steal, irq and softirq time (`/proc/stat`) and its
+//!   softirq counts (`/proc/softirqs`) every [`MissOptions::sample_ms`], and every cpu's
+//!   interrupt counts (`/proc/interrupts`) every [`MissOptions::irq_ms`] and at each rise
+//!   of the miss count, into a preallocated ring of the last [`MissOptions::ring_s`]
+//!   seconds. The files stay open and are read with one `pread` each: on a kernel without
+//!   full preemption a read is a stretch that a real-time wake-up on that cpu waits behind,
+//!   and `/proc/interrupts` walks every possible interrupt number (64 us here, against
+//!   10 us for `/proc/stat` and 6 us for `/proc/softirqs`), so it is the rare one;
+//! - the **tracer** (opt-in, [`MissOptions::trace`]), where tracefs is there and
+//!   permitted, reads the `sched_switch` events of a private ftrace instance ([`trace`])
+//!   into a ring of compact records.
 //!
 //! The launcher's supervise loop tells the recorder the tasks' summed miss count from
 //! their status blocks ([`Recorder::observe`]); when it rises, the sampler **cuts** the
@@ -56,9 +61,13 @@ pub const MAX_SAVED_SAMPLES: usize = 20_000;
 /// What the recorder does.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MissOptions {
-    /// Period of the `/proc/stat` and `/proc/interrupts` samples (ms).
+    /// Period of the `/proc/stat` and `/proc/softirqs` samples (ms).
     pub sample_ms: f64,
-    /// Seconds of samples and trace the rings hold.
+    /// Period of the `/proc/interrupts` reads (ms), besides one at each rise of the miss
+    /// count.
+    pub irq_ms: f64,
+    /// Seconds of samples and trace the rings hold (at least the cut's lead plus two
+    /// `/proc/interrupts` periods are kept).
     pub ring_s: f64,
     /// Trace `sched_switch` where tracefs allows it.
     pub trace: bool,
@@ -67,26 +76,39 @@ pub struct MissOptions {
 }
 
 impl Default for MissOptions {
-    /// 5-ms samples, 2-s rings, the trace on with a ring of 2^18 records.
+    /// 10-ms samples, `/proc/interrupts` every second, 2-s rings, no trace (a ring of
+    /// 2^18 records when it is turned on).
     fn default() -> MissOptions {
         MissOptions {
-            sample_ms: 5.0,
+            sample_ms: 10.0,
+            irq_ms: 1000.0,
             ring_s: 2.0,
-            trace: true,
+            trace: false,
             trace_records: 1 << 18,
         }
     }
 }
 
-/// One `/proc` sample: every cpu's times and interrupt counts at `ts_ns`.
+/// One `/proc` sample: every cpu's times and softirq counts at `ts_ns`, and its
+/// interrupt counts when `/proc/interrupts` was read with it.
 #[derive(Debug, Clone, Default)]
 pub struct Sample {
     /// CLOCK_MONOTONIC time of the read (ns).
     pub ts_ns: u64,
     /// Per cpu (index: cpu number).
     pub cpus: Vec<CpuTimes>,
-    /// Interrupt counts, source-major ([`proc::parse_interrupts`]).
+    /// Softirq counts, source-major against [`Saved::softirq_layout`].
+    pub softirqs: Vec<u64>,
+    /// Interrupt counts, source-major ([`proc::parse_interrupts`]); empty when
+    /// `/proc/interrupts` was not read with this sample.
     pub irqs: Vec<u64>,
+}
+
+impl Sample {
+    /// Whether the sample holds interrupt counts.
+    pub fn has_irqs(&self) -> bool {
+        !self.irqs.is_empty()
+    }
 }
 
 /// What a thread of the trace was (resolved while the run goes, from `/proc`).
@@ -109,6 +131,11 @@ pub struct Saved {
     pub comms: Comms,
     /// The layout of the samples' interrupt counts.
     pub layout: IrqLayout,
+    /// The layout of the samples' softirq counts (`/proc/softirqs`).
+    pub softirq_layout: IrqLayout,
+    /// The cpu each task process's real-time thread is pinned to (by pid), as seen
+    /// during the run (the cpu of a miss without the trace).
+    pub task_cpus: HashMap<u32, usize>,
     /// The threads of the records, as resolved during the run.
     pub pids: HashMap<i32, PidInfo>,
     /// Windows cut: (from, to) CLOCK_MONOTONIC ns.
@@ -133,6 +160,15 @@ struct Shared {
     /// The launch's task processes (name, pid), latest first seen.
     tasks: Mutex<Vec<(String, u32)>>,
     layout: IrqLayout,
+    softirq_layout: IrqLayout,
+    /// The cpus of the tasks' real-time threads, by pid.
+    task_cpus: Mutex<HashMap<u32, usize>>,
+    /// The cpus the recorder's threads are pinned to (empty: not pinned), and a count of
+    /// its changes (the tracer follows the sampler's choice).
+    own_cpus: Mutex<Vec<usize>>,
+    own_gen: AtomicU64,
+    /// The launcher's cpus at the start.
+    launcher_cpus: Vec<usize>,
     rises: AtomicU64,
     /// The time of the newest trace record read (0: none yet, or no trace).
     trace_upto: AtomicU64,
@@ -155,7 +191,11 @@ impl Recorder {
     pub fn start(opts: MissOptions) -> Recorder {
         let layout =
             IrqLayout::of(&std::fs::read_to_string("/proc/interrupts").unwrap_or_default());
-        let n_samples = ((opts.ring_s * 1e3 / opts.sample_ms).ceil() as usize).max(2);
+        let softirq_layout =
+            IrqLayout::of(&std::fs::read_to_string("/proc/softirqs").unwrap_or_default());
+        // The ring covers a cut's lead and the /proc/interrupts read before it.
+        let ring_ms = (opts.ring_s * 1e3).max(BACK_NS as f64 * 1e-6 + 2.0 * opts.irq_ms);
+        let n_samples = ((ring_ms / opts.sample_ms).ceil() as usize).max(2);
         let shared = Arc::new(Shared {
             stop: AtomicBool::new(false),
             misses: AtomicU64::new(0),
@@ -168,6 +208,11 @@ impl Recorder {
             saved: Mutex::new(Saved::default()),
             tasks: Mutex::new(Vec::new()),
             layout,
+            softirq_layout,
+            task_cpus: Mutex::new(HashMap::new()),
+            own_cpus: Mutex::new(Vec::new()),
+            own_gen: AtomicU64::new(0),
+            launcher_cpus: crate::rt::allowed_cpus(),
             rises: AtomicU64::new(0),
             trace_upto: AtomicU64::new(0),
             tracing: AtomicBool::new(false),
@@ -240,6 +285,13 @@ impl Recorder {
         self.stop();
         let mut saved = std::mem::take(&mut *self.shared.saved.lock().expect("saved"));
         saved.layout = self.shared.layout.clone();
+        saved.softirq_layout = self.shared.softirq_layout.clone();
+        saved.task_cpus = self
+            .shared
+            .task_cpus
+            .lock()
+            .map(|c| c.clone())
+            .unwrap_or_default();
         let tasks = self
             .shared
             .tasks
@@ -249,6 +301,13 @@ impl Recorder {
         let lost = self.shared.trace.lock().map(|t| t.lost).unwrap_or(0);
         let mut r = explain::explain(logs, &saved, &tasks, epoch_ns, self.tracing());
         r.sample_ms = self.opts.sample_ms;
+        r.irq_ms = self.opts.irq_ms;
+        r.recorder_cpus = self
+            .shared
+            .own_cpus
+            .lock()
+            .map(|c| c.clone())
+            .unwrap_or_default();
         r.trace = self.trace_note.clone();
         r.trace_available = self.instance.is_some();
         r.lost_events = lost;
@@ -280,7 +339,9 @@ fn trace_loop(s: &Shared, mut pipe: std::fs::File, cap: usize) {
     let mut batch: Vec<Switch> = Vec::with_capacity(4096);
     let mut comms = Comms::default();
     let mut lost = 0u64;
+    let mut gen = 0u64;
     while !s.stop.load(Ordering::Relaxed) {
+        follow_pinning(s, &mut gen);
         let n = trace::drain_pipe(&mut pipe, &mut buf, &mut chunk, &mut lost, |l| {
             batch.extend(trace::parse_switch(l, &mut comms))
         });
@@ -310,52 +371,102 @@ fn trace_loop(s: &Shared, mut pipe: std::fs::File, cap: usize) {
     }
 }
 
-fn read_sample(s: &Shared, text: &mut String, into: &mut Sample) {
-    use std::io::Read;
-    into.ts_ns = now_ns();
-    text.clear();
-    if let Ok(mut f) = std::fs::File::open("/proc/stat") {
-        let _ = f.read_to_string(text);
-    }
-    proc::parse_stat(text, &mut into.cpus);
-    text.clear();
-    if let Ok(mut f) = std::fs::File::open("/proc/interrupts") {
-        let _ = f.read_to_string(text);
-    }
-    into.irqs.resize(s.layout.words(), 0);
-    proc::parse_interrupts(text, &s.layout, &mut into.irqs);
+/// The `/proc` files of the samples, kept open and read with one `pread` each.
+struct ProcFiles {
+    stat: Option<std::fs::File>,
+    softirqs: Option<std::fs::File>,
+    interrupts: Option<std::fs::File>,
+    buf: Vec<u8>,
 }
+
+impl ProcFiles {
+    fn open() -> ProcFiles {
+        let f = |p: &str| std::fs::File::open(p).ok();
+        ProcFiles {
+            stat: f("/proc/stat"),
+            softirqs: f("/proc/softirqs"),
+            interrupts: f("/proc/interrupts"),
+            buf: vec![0; 1 << 16],
+        }
+    }
+}
+
+/// The whole of a kept-open `/proc` file, read from offset 0 in one `pread` (a seq_file
+/// regenerates its text on every read; a second read at the end would generate it twice):
+/// the buffer grows when the text filled it. Empty when the file is not there.
+fn pread_all<'b>(f: &Option<std::fs::File>, buf: &'b mut Vec<u8>) -> &'b str {
+    use std::os::unix::fs::FileExt;
+    let Some(f) = f else { return "" };
+    loop {
+        match f.read_at(buf, 0) {
+            Ok(n) if n == buf.len() && buf.len() < 1 << 24 => {
+                let l = buf.len();
+                buf.resize(2 * l, 0);
+            }
+            Ok(n) => return std::str::from_utf8(&buf[..n]).unwrap_or(""),
+            Err(_) => return "",
+        }
+    }
+}
+
+fn read_sample(s: &Shared, files: &mut ProcFiles, into: &mut Sample, irqs: bool) {
+    into.ts_ns = now_ns();
+    let text = pread_all(&files.stat, &mut files.buf);
+    proc::parse_stat(text, &mut into.cpus);
+    let text = pread_all(&files.softirqs, &mut files.buf);
+    into.softirqs.resize(s.softirq_layout.words(), 0);
+    proc::parse_interrupts(text, &s.softirq_layout, &mut into.softirqs);
+    into.irqs.clear();
+    if irqs && s.layout.words() > 0 {
+        let text = pread_all(&files.interrupts, &mut files.buf);
+        into.irqs.resize(s.layout.words(), 0);
+        proc::parse_interrupts(text, &s.layout, &mut into.irqs);
+    }
+}
+
+/// How often the sampler looks for new task processes (their real-time cpus).
+const PLACE_EVERY_NS: u64 = 500_000_000;
 
 fn sample_loop(s: &Shared, opts: MissOptions, cap: usize) {
     let period = Duration::from_secs_f64(opts.sample_ms * 1e-3);
-    let mut text = String::with_capacity(1 << 14);
+    let irq_period = (opts.irq_ms * 1e6) as u64;
+    let mut files = ProcFiles::open();
     let mut seen = 0u64;
     let mut pending: Option<(u64, u64)> = None; // (from, due)
+    let mut last_irqs = 0u64;
+    let mut placed = (0usize, 0u64); // (tasks seen, when)
+    let mut gen = 0u64;
     let mut next = std::time::Instant::now();
     loop {
         let stopping = s.stop.load(Ordering::Relaxed);
-        {
-            let Ok(mut ring) = s.samples.lock() else {
-                return;
-            };
-            // Reuse the oldest slot once the ring is full: no allocation in steady state.
-            let mut slot = if ring.len() == cap {
-                ring.pop_front().unwrap_or_default()
-            } else {
-                Sample::default()
-            };
-            read_sample(s, &mut text, &mut slot);
-            ring.push_back(slot);
-        }
         let now = now_ns();
+        // A rise of the miss count: read /proc/interrupts now (the end of its bracket).
         let m = s.misses.load(Ordering::Relaxed);
-        if m > seen {
+        let rise = m > seen;
+        if rise {
             seen = m;
             let rise = s.rises.fetch_add(1, Ordering::Relaxed) + 1;
             if pending.is_none() && (rise <= FULL_CUTS || rise.is_multiple_of(SAMPLE_EVERY)) {
                 pending = Some((now.saturating_sub(BACK_NS), now + LAG_NS));
             }
         }
+        let irqs = rise || stopping || now.saturating_sub(last_irqs) >= irq_period;
+        // Reuse the oldest slot once the ring is full: no allocation in steady state; the
+        // read itself is made without the ring's lock.
+        let mut slot = match s.samples.lock() {
+            Ok(mut ring) if ring.len() == cap => ring.pop_front().unwrap_or_default(),
+            Ok(_) => Sample::default(),
+            Err(_) => return,
+        };
+        read_sample(s, &mut files, &mut slot, irqs);
+        if slot.has_irqs() {
+            last_irqs = now;
+        }
+        match s.samples.lock() {
+            Ok(mut ring) => ring.push_back(slot),
+            Err(_) => return,
+        }
+        let now = now_ns();
         if let Some((from, due)) = pending {
             // Due once the trace reader has caught up with the due time (a reader held
             // up on a loaded machine delays the cut, by at most MAX_WAIT_NS).
@@ -370,6 +481,16 @@ fn sample_loop(s: &Shared, opts: MissOptions, cap: usize) {
         if stopping {
             return;
         }
+        // New task processes: keep the recorder off their real-time cpus where the
+        // launcher may run elsewhere.
+        let n_tasks = s.tasks.lock().map_or(0, |t| t.len());
+        if n_tasks != placed.0 || (n_tasks > 0 && now >= placed.1 + 10 * PLACE_EVERY_NS) {
+            if now >= placed.1 + PLACE_EVERY_NS {
+                placed = (n_tasks, now);
+                place(s, &s.launcher_cpus);
+            }
+        }
+        follow_pinning(s, &mut gen);
         next += period;
         let now = std::time::Instant::now();
         if next > now {
@@ -377,6 +498,97 @@ fn sample_loop(s: &Shared, opts: MissOptions, cap: usize) {
         } else {
             next = now;
         }
+    }
+}
+
+/// Learns the real-time cpus of the launch's task processes (those of their threads at
+/// SCHED_FIFO, SCHED_RR or SCHED_DEADLINE) and chooses the recorder's cpus: those of
+/// `allowed` without real-time threads; none (not pinned) when every cpu has some.
+fn place(s: &Shared, allowed: &[usize]) {
+    let tasks = s.tasks.lock().map(|t| t.clone()).unwrap_or_default();
+    let mut rt = Vec::new();
+    let mut own = HashMap::new();
+    for (_, pid) in &tasks {
+        let cpus = rt_cpus(*pid);
+        if let [c] = cpus[..] {
+            own.insert(*pid, c);
+        }
+        rt.extend(cpus);
+    }
+    if let Ok(mut m) = s.task_cpus.lock() {
+        m.extend(own);
+    }
+    let free: Vec<usize> = allowed
+        .iter()
+        .copied()
+        .filter(|c| !rt.contains(c))
+        .collect();
+    let choice = if rt.is_empty() { Vec::new() } else { free };
+    if let Ok(mut c) = s.own_cpus.lock() {
+        if *c != choice {
+            *c = choice;
+            s.own_gen.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+/// Pins the calling recorder thread to the chosen cpus when the choice changed (back to
+/// the launcher's cpus when it is empty).
+fn follow_pinning(s: &Shared, gen: &mut u64) {
+    let g = s.own_gen.load(Ordering::Relaxed);
+    if g == *gen {
+        return;
+    }
+    *gen = g;
+    let cpus = s.own_cpus.lock().map(|c| c.clone()).unwrap_or_default();
+    let cpus = if cpus.is_empty() {
+        s.launcher_cpus.clone()
+    } else {
+        cpus
+    };
+    let _ = crate::rt::set_affinity(0, &cpus);
+}
+
+/// The cpus of process `pid`'s real-time threads (sorted, without repeats).
+fn rt_cpus(pid: u32) -> Vec<usize> {
+    let mut cpus = Vec::new();
+    let Ok(d) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return cpus;
+    };
+    for e in d.flatten() {
+        let Some(tid) = e.file_name().to_str().and_then(|t| t.parse::<i32>().ok()) else {
+            continue;
+        };
+        // SAFETY: sched_getscheduler has no preconditions (an unknown tid gives -1).
+        let policy = unsafe { libc::sched_getscheduler(tid) };
+        if ![
+            libc::SCHED_FIFO,
+            libc::SCHED_RR,
+            6, /* SCHED_DEADLINE */
+        ]
+        .contains(&policy)
+        {
+            continue;
+        }
+        cpus.extend(thread_cpus(tid));
+    }
+    cpus.sort_unstable();
+    cpus.dedup();
+    cpus
+}
+
+/// Thread `tid`'s affinity (empty when it cannot be read).
+fn thread_cpus(tid: i32) -> Vec<usize> {
+    // SAFETY: a zeroed cpu_set_t is valid; sched_getaffinity fills it, CPU_ISSET reads it
+    // for indices below CPU_SETSIZE.
+    unsafe {
+        let mut set: libc::cpu_set_t = core::mem::zeroed();
+        if libc::sched_getaffinity(tid, core::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Vec::new();
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| libc::CPU_ISSET(c, &set))
+            .collect()
     }
 }
 
@@ -390,7 +602,14 @@ fn cut(s: &Shared, from: u64, to: u64) {
         // From the last sample before the window (to bracket its start), skipping what an
         // earlier cut saved.
         let last = saved.samples.last().map(|x| x.ts_ns);
+        // ... and from the last one with interrupt counts before it (read more rarely).
         let start = ring.iter().rposition(|x| x.ts_ns < from).unwrap_or(0);
+        let start = ring
+            .iter()
+            .take(start + 1)
+            .rposition(Sample::has_irqs)
+            .unwrap_or(start)
+            .min(start);
         for x in ring.iter().skip(start) {
             if x.ts_ns > to {
                 break;
