@@ -424,6 +424,10 @@ fn read_sample(s: &Shared, files: &mut ProcFiles, into: &mut Sample, irqs: bool)
     }
 }
 
+/// Closest a `/proc/interrupts` read at a rise of the miss count follows the previous
+/// read.
+const IRQ_AT_RISE_NS: u64 = 100_000_000;
+
 /// How often the sampler looks for new task processes (their real-time cpus).
 const PLACE_EVERY_NS: u64 = 500_000_000;
 
@@ -440,17 +444,21 @@ fn sample_loop(s: &Shared, opts: MissOptions, cap: usize) {
     loop {
         let stopping = s.stop.load(Ordering::Relaxed);
         let now = now_ns();
-        // A rise of the miss count: read /proc/interrupts now (the end of its bracket).
+        // A rise of the miss count that is cut: read /proc/interrupts now (the end of its
+        // bracket), at most every IRQ_AT_RISE_NS (in a storm of misses the costly read
+        // must not add to them).
         let m = s.misses.load(Ordering::Relaxed);
-        let rise = m > seen;
-        if rise {
+        let mut cut_rise = false;
+        if m > seen {
             seen = m;
             let rise = s.rises.fetch_add(1, Ordering::Relaxed) + 1;
             if pending.is_none() && (rise <= FULL_CUTS || rise.is_multiple_of(SAMPLE_EVERY)) {
                 pending = Some((now.saturating_sub(BACK_NS), now + LAG_NS));
+                cut_rise = true;
             }
         }
-        let irqs = rise || stopping || now.saturating_sub(last_irqs) >= irq_period;
+        let since = now.saturating_sub(last_irqs);
+        let irqs = stopping || since >= irq_period || (cut_rise && since >= IRQ_AT_RISE_NS);
         // Reuse the oldest slot once the ring is full: no allocation in steady state; the
         // read itself is made without the ring's lock.
         let mut slot = match s.samples.lock() {
