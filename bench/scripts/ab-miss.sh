@@ -48,8 +48,9 @@ for r in $(seq "$rounds"); do
     b=$bin
     [ "$v" = base ] && b=$base
     load=$(cut -d' ' -f1 /proc/loadavg)
-    # Foreign real-time processes (another graph on the machine) midway through the launch.
-    (sleep $((dur / 2 + 3)); ps -eo cls=,args= | awk '$1 == "FF"' | grep -vc "$d" >"$d/ff" || true) &
+    # Foreign real-time processes (another graph on the machine; kernel threads left out)
+    # midway through the launch.
+    (sleep $((dur / 2 + 3)); ps -eo cls=,args= | awk '$1 == "FF" && $2 !~ /^\[/' | grep -vc "$d" >"$d/ff" || true) &
     /usr/bin/time -o "$d/time" -f "%U %S" "$b" launch --config "$d/$v.toml" --duration "$dur" --out "$d/run-$v-$r" >/dev/null 2>&1 || true
     wait
     python3 - "$d/run-$v-$r/report.json" "$v" "$r" "$(cat "$d/time" | tail -1)" "$load" "$d/rows" "$(cat "$d/ff")" <<'PY'
