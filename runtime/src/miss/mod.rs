@@ -492,11 +492,10 @@ fn sample_loop(s: &Shared, opts: MissOptions, cap: usize) {
         // New task processes: keep the recorder off their real-time cpus where the
         // launcher may run elsewhere.
         let n_tasks = s.tasks.lock().map_or(0, |t| t.len());
-        if n_tasks != placed.0 || (n_tasks > 0 && now >= placed.1 + 10 * PLACE_EVERY_NS) {
-            if now >= placed.1 + PLACE_EVERY_NS {
-                placed = (n_tasks, now);
-                place(s, &s.launcher_cpus);
-            }
+        let changed = n_tasks != placed.0 || (n_tasks > 0 && now >= placed.1 + 10 * PLACE_EVERY_NS);
+        if changed && now >= placed.1 + PLACE_EVERY_NS {
+            placed = (n_tasks, now);
+            place(s, &s.launcher_cpus);
         }
         follow_pinning(s, &mut gen);
         next += period;
