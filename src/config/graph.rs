@@ -280,7 +280,7 @@ pub struct GraphConfig {
     /// lateness, the steal, irq and softirq time and the interrupt counts of its cpu
     /// around it) for the report's `misses` section (runtime/src/miss). On by default:
     /// kept-open `/proc` files read with one `pread` each, `/proc/interrupts` (the costly
-    /// one) only every `miss_irq_ms` and at a miss, the recorder off the real-time cpus
+    /// one) only every `miss_irq_ms` and after a miss, the recorder off the real-time cpus
     /// where there is room (docs/BENCHMARKS.md, "miss context"); `false` turns it off.
     pub miss_context: bool,
     /// With `miss_context`: also trace the scheduler (`sched_switch`, a private ftrace
@@ -292,7 +292,7 @@ pub struct GraphConfig {
     /// and `/proc/softirqs` (1..=1000; `/proc/stat` counts in 10-ms ticks).
     pub miss_sample_ms: f64,
     /// With `miss_context`: the period (ms) of the launcher's reads of `/proc/interrupts`
-    /// (10..=10000), besides one at each rise of the tasks' miss count.
+    /// (10..=10000), besides one at the end of each window cut around a miss.
     pub miss_irq_ms: f64,
     /// Per-kind timing.
     pub tasks: GraphTasks,

@@ -176,8 +176,8 @@ pub struct MissContext {
 pub struct MissReport {
     /// Period of the `/proc/stat` and `/proc/softirqs` samples (ms).
     pub sample_ms: f64,
-    /// Period of the `/proc/interrupts` reads (ms), besides one at each rise of the miss
-    /// count.
+    /// Period of the `/proc/interrupts` reads (ms), besides one at the end of each cut
+    /// window.
     #[serde(default)]
     pub irq_ms: f64,
     /// The cpus the recorder's threads were pinned to, off the real-time tasks' cpus
@@ -639,7 +639,7 @@ impl MissReport {
             ));
         }
         v.push(format!(
-            "Context: /proc/stat and /proc/softirqs every {} ms, /proc/interrupts every {} ms and at each rise, {}; scheduler trace {}; {} windows cut for {} rises of the miss count{}.",
+            "Context: /proc/stat and /proc/softirqs every {} ms, /proc/interrupts every {} ms and at the end of each window, {}; scheduler trace {}; {} windows cut for {} rises of the miss count{}.",
             self.sample_ms,
             self.irq_ms,
             if self.recorder_cpus.is_empty() {

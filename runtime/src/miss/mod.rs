@@ -6,8 +6,8 @@
 //!
 //! - the **sampler** reads every cpu's steal, irq and softirq time (`/proc/stat`) and its
 //!   softirq counts (`/proc/softirqs`) every [`MissOptions::sample_ms`], and every cpu's
-//!   interrupt counts (`/proc/interrupts`) every [`MissOptions::irq_ms`] and at each rise
-//!   of the miss count, into a preallocated ring of the last [`MissOptions::ring_s`]
+//!   interrupt counts (`/proc/interrupts`) every [`MissOptions::irq_ms`] and at the end of
+//!   each cut window, into a preallocated ring of the last [`MissOptions::ring_s`]
 //!   seconds. The files stay open and are read with one `pread` each: on a kernel without
 //!   full preemption a read is a stretch that a real-time wake-up on that cpu waits behind,
 //!   and `/proc/interrupts` walks every possible interrupt number (64 us here, against
@@ -63,8 +63,8 @@ pub const MAX_SAVED_SAMPLES: usize = 20_000;
 pub struct MissOptions {
     /// Period of the `/proc/stat` and `/proc/softirqs` samples (ms).
     pub sample_ms: f64,
-    /// Period of the `/proc/interrupts` reads (ms), besides one at each rise of the miss
-    /// count.
+    /// Period of the `/proc/interrupts` reads (ms), besides one at the end of each cut
+    /// window.
     pub irq_ms: f64,
     /// Seconds of samples and trace the rings hold (at least the cut's lead plus two
     /// `/proc/interrupts` periods are kept).
@@ -424,10 +424,6 @@ fn read_sample(s: &Shared, files: &mut ProcFiles, into: &mut Sample, irqs: bool)
     }
 }
 
-/// Closest a `/proc/interrupts` read at a rise of the miss count follows the previous
-/// read.
-const IRQ_AT_RISE_NS: u64 = 100_000_000;
-
 /// How often the sampler looks for new task processes (their real-time cpus).
 const PLACE_EVERY_NS: u64 = 500_000_000;
 
@@ -444,21 +440,26 @@ fn sample_loop(s: &Shared, opts: MissOptions, cap: usize) {
     loop {
         let stopping = s.stop.load(Ordering::Relaxed);
         let now = now_ns();
-        // A rise of the miss count that is cut: read /proc/interrupts now (the end of its
-        // bracket), at most every IRQ_AT_RISE_NS (in a storm of misses the costly read
-        // must not add to them).
         let m = s.misses.load(Ordering::Relaxed);
-        let mut cut_rise = false;
         if m > seen {
             seen = m;
             let rise = s.rises.fetch_add(1, Ordering::Relaxed) + 1;
             if pending.is_none() && (rise <= FULL_CUTS || rise.is_multiple_of(SAMPLE_EVERY)) {
                 pending = Some((now.saturating_sub(BACK_NS), now + LAG_NS));
-                cut_rise = true;
             }
         }
-        let since = now.saturating_sub(last_irqs);
-        let irqs = stopping || since >= irq_period || (cut_rise && since >= IRQ_AT_RISE_NS);
+        // A cut due now ends on a read of /proc/interrupts (the end of the bracket of every
+        // miss in it): at most one a cut, and cuts are bounded (FULL_CUTS, then one rise in
+        // SAMPLE_EVERY), so a storm of misses does not multiply the costly reads.
+        let cutting = pending.is_some_and(|(_, due)| {
+            // Due once the trace reader has caught up with the due time (a reader held up
+            // on a loaded machine delays the cut, by at most MAX_WAIT_NS).
+            let caught_up = !s.tracing.load(Ordering::Relaxed)
+                || s.trace_upto.load(Ordering::Relaxed) >= due
+                || now >= due + MAX_WAIT_NS;
+            now >= due && caught_up
+        });
+        let irqs = stopping || cutting || now.saturating_sub(last_irqs) >= irq_period;
         // Reuse the oldest slot once the ring is full: no allocation in steady state; the
         // read itself is made without the ring's lock.
         let mut slot = match s.samples.lock() {
@@ -474,17 +475,9 @@ fn sample_loop(s: &Shared, opts: MissOptions, cap: usize) {
             Ok(mut ring) => ring.push_back(slot),
             Err(_) => return,
         }
-        let now = now_ns();
-        if let Some((from, due)) = pending {
-            // Due once the trace reader has caught up with the due time (a reader held
-            // up on a loaded machine delays the cut, by at most MAX_WAIT_NS).
-            let caught_up = !s.tracing.load(Ordering::Relaxed)
-                || s.trace_upto.load(Ordering::Relaxed) >= due
-                || now >= due + MAX_WAIT_NS;
-            if (now >= due && caught_up) || stopping {
-                cut(s, from, now);
-                pending = None;
-            }
+        if let Some((from, _)) = pending.filter(|_| cutting || stopping) {
+            cut(s, from, now_ns());
+            pending = None;
         }
         if stopping {
             return;
