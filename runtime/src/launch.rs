@@ -504,8 +504,9 @@ pub fn run<A: App>(
         .miss
         .filter(|_| realtime)
         .map(crate::miss::Recorder::start);
+    // Only when the trace was asked for and is not there (it is opt-in).
     if let Some(r) = recorder.as_ref().filter(|_| opts.verbose) {
-        if !r.tracing() {
+        if !r.tracing() && opts.miss.is_some_and(|m| m.trace) {
             eprintln!(
                 "{who}: miss context without the scheduler trace: {}",
                 r.trace_note()
