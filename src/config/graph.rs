@@ -286,7 +286,8 @@ pub struct GraphConfig {
     /// With `miss_context`: also trace the scheduler (`sched_switch`, a private ftrace
     /// instance) where tracefs is there and permitted, for what ran instead. Off by
     /// default: reading the text trace costs the tasks' jitter (docs/BENCHMARKS.md,
-    /// "miss context").
+    /// "miss context"). A file that sets `miss_context = true` and says nothing of
+    /// `miss_trace` gets the trace, as that line meant before the trace was opt-in.
     pub miss_trace: bool,
     /// With `miss_context`: the period (ms) of the launcher's samples of `/proc/stat`
     /// and `/proc/softirqs` (1..=1000; `/proc/stat` counts in 10-ms ticks).
@@ -487,6 +488,15 @@ mod miss_tests {
         );
         let on = Config::parse(&format!("{base}[graph]\nmiss_context = true\n"), "x").unwrap();
         assert!(on.graph.miss_context);
+        // A file of the format before `miss_trace`: `miss_context = true` meant the trace
+        // too, and keeps meaning it; a file that says `miss_trace` gets what it says.
+        assert!(on.graph.miss_trace);
+        let said = Config::parse(
+            &format!("{base}[graph]\nmiss_context = true\nmiss_trace = false\n"),
+            "x",
+        )
+        .unwrap();
+        assert!(said.graph.miss_context && !said.graph.miss_trace);
         let off = Config::parse(&format!("{base}[graph]\nmiss_context = false\n"), "x").unwrap();
         assert!(!off.graph.miss_context);
         let t = Config::parse(

@@ -217,6 +217,12 @@ impl Config {
                 ),
             }
         })?;
+        let mut c = c;
+        if explicit_miss_context_without_trace(text) {
+            // Written before the scheduler trace became opt-in: `miss_context = true` then
+            // turned the trace on too, and such a file keeps what it asked for.
+            c.graph.miss_trace = true;
+        }
         c.validate(name)?;
         Ok(c)
     }
@@ -269,6 +275,19 @@ impl Config {
         let d = Sha256::digest(json.as_bytes());
         d.iter().map(|b| format!("{b:02x}")).collect()
     }
+}
+
+/// Whether `text` sets `graph.miss_context = true` and says nothing of `graph.miss_trace`
+/// (a file of the format before `miss_trace`, when `miss_context = true` meant the
+/// `/proc` samples and the scheduler trace).
+fn explicit_miss_context_without_trace(text: &str) -> bool {
+    let Ok(t) = toml::from_str::<toml::Table>(text) else {
+        return false;
+    };
+    let Some(g) = t.get("graph").and_then(|g| g.as_table()) else {
+        return false;
+    };
+    g.get("miss_context").and_then(|v| v.as_bool()) == Some(true) && !g.contains_key("miss_trace")
 }
 
 #[cfg(test)]
