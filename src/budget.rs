@@ -271,15 +271,12 @@ struct Searched {
     cpu_s: f64,
 }
 
-/// The CPU time of the calling thread (s).
+/// The CPU time of the calling thread (s; 0 without schedstats): the scheduler's own
+/// count ([`flotilla_runtime::procfs::ThreadSched`]).
 fn thread_cpu_s() -> f64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes one timespec, which `ts` is; the clock id is valid.
-    unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
-    ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
+    flotilla_runtime::procfs::ThreadSched::open()
+        .and_then(|t| t.read())
+        .map_or(0.0, |c| c.exec_ns as f64 * 1e-9)
 }
 
 /// Runs the searches of `cfg` side by side, one thread each (at most 10: 8 onsets, the
@@ -364,19 +361,23 @@ pub fn cache_dir() -> Option<PathBuf> {
 }
 
 /// The cache key of `cfg`'s tolerances searched by build `build_id`: SHA-256 (hex) of
-/// the entry format, the build's fingerprint and the whole parsed configuration (every
-/// field, `[record]` included); `None` for a configuration carrying a study (never read
-/// from a file: the search sets its own).
+/// the entry format, the build's fingerprint and the configuration's own hash
+/// ([`Config::hash`]: every field but `[record]`, which says what is written, not what
+/// runs); `None` for a configuration carrying a study (never read from a file: the
+/// search sets its own).
 pub fn cache_key(cfg: &Config, build_id: &str) -> Option<String> {
     use sha2::{Digest, Sha256};
     if cfg.study != Study::default() {
         return None;
     }
-    let json = serde_json::to_string(cfg).ok()?;
-    let mut h = Sha256::new();
-    h.update(format!("flotilla budget cache {CACHE_FORMAT}\n{build_id}\n").as_bytes());
-    h.update(json.as_bytes());
-    Some(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+    let d = Sha256::digest(
+        format!(
+            "flotilla budget cache {CACHE_FORMAT}\n{build_id}\n{}",
+            cfg.hash()
+        )
+        .as_bytes(),
+    );
+    Some(d.iter().map(|b| format!("{b:02x}")).collect())
 }
 
 /// One cache file: the key it was written for, and what the searches found.

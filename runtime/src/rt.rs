@@ -143,16 +143,25 @@ pub(crate) fn set_affinity(tid: libc::pid_t, cpus: &[usize]) -> Result<(), Strin
 /// CPUs the calling thread may run on (its affinity mask), or the online CPUs if that
 /// cannot be read.
 pub fn allowed_cpus() -> Vec<usize> {
-    // SAFETY: zeroed cpu_set_t is valid; sched_getaffinity fills it.
+    thread_affinity(0).unwrap_or_else(|| (0..cpu_count()).collect())
+}
+
+/// Thread `tid`'s affinity mask as cpu numbers (0: the calling thread); `None` when it
+/// cannot be read (the thread is gone, or not ours to ask).
+pub fn thread_affinity(tid: i32) -> Option<Vec<usize>> {
+    // SAFETY: a zeroed cpu_set_t is valid; sched_getaffinity fills it, CPU_ISSET reads it
+    // for indices below CPU_SETSIZE.
     unsafe {
         let mut set: libc::cpu_set_t = core::mem::zeroed();
-        if libc::sched_getaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &mut set) == 0 {
-            return (0..libc::CPU_SETSIZE as usize)
-                .filter(|&c| libc::CPU_ISSET(c, &set))
-                .collect();
+        if libc::sched_getaffinity(tid, core::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return None;
         }
+        Some(
+            (0..libc::CPU_SETSIZE as usize)
+                .filter(|&c| libc::CPU_ISSET(c, &set))
+                .collect(),
+        )
     }
-    (0..cpu_count()).collect()
 }
 
 /// Number of online CPUs.

@@ -506,27 +506,23 @@ mod miss_tests {
         .unwrap();
         assert!(t.graph.miss_context && t.graph.miss_trace);
         assert_eq!(t.graph.miss_irq_ms, 250.0);
-        for bad in ["5.0", "20000.0", "nan"] {
-            let e = Config::parse(&format!("{base}[graph]\nmiss_irq_ms = {bad}\n"), "x")
-                .unwrap_err()
-                .to_string();
-            assert!(
-                e.contains("graph.miss_irq_ms") && e.contains("10..=10000"),
-                "{bad}: {e}"
-            );
-        }
+        // A bad value is refused naming the field and what is allowed.
+        let refused = |field: &str, values: &[&str], allowed: &str| {
+            for bad in values {
+                let e = Config::parse(&format!("{base}[graph]\n{field} = {bad}\n"), "x")
+                    .unwrap_err()
+                    .to_string();
+                assert!(
+                    e.contains(&format!("graph.{field}")) && e.contains(allowed),
+                    "{bad}: {e}"
+                );
+            }
+        };
+        refused("miss_irq_ms", &["5.0", "20000.0", "nan"], "10..=10000");
         let e = Config::parse(&format!("{base}[graph]\nmiss_irq = 1\n"), "x")
             .unwrap_err()
             .to_string();
         assert!(e.contains("miss_irq"), "{e}");
-        for bad in ["0.5", "2000.0", "nan"] {
-            let e = Config::parse(&format!("{base}[graph]\nmiss_sample_ms = {bad}\n"), "x")
-                .unwrap_err()
-                .to_string();
-            assert!(
-                e.contains("graph.miss_sample_ms") && e.contains("1..=1000"),
-                "{bad}: {e}"
-            );
-        }
+        refused("miss_sample_ms", &["0.5", "2000.0", "nan"], "1..=1000");
     }
 }

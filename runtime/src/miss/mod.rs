@@ -286,28 +286,13 @@ impl Recorder {
         let mut saved = std::mem::take(&mut *self.shared.saved.lock().expect("saved"));
         saved.layout = self.shared.layout.clone();
         saved.softirq_layout = self.shared.softirq_layout.clone();
-        saved.task_cpus = self
-            .shared
-            .task_cpus
-            .lock()
-            .map(|c| c.clone())
-            .unwrap_or_default();
-        let tasks = self
-            .shared
-            .tasks
-            .lock()
-            .map(|t| t.clone())
-            .unwrap_or_default();
+        saved.task_cpus = copy_of(&self.shared.task_cpus);
+        let tasks = copy_of(&self.shared.tasks);
         let lost = self.shared.trace.lock().map(|t| t.lost).unwrap_or(0);
         let mut r = explain::explain(logs, &saved, &tasks, epoch_ns, self.tracing());
         r.sample_ms = self.opts.sample_ms;
         r.irq_ms = self.opts.irq_ms;
-        r.recorder_cpus = self
-            .shared
-            .own_cpus
-            .lock()
-            .map(|c| c.clone())
-            .unwrap_or_default();
+        r.recorder_cpus = copy_of(&self.shared.own_cpus);
         r.trace = self.trace_note.clone();
         r.trace_available = self.instance.is_some();
         r.lost_events = lost;
@@ -501,11 +486,16 @@ fn sample_loop(s: &Shared, opts: MissOptions, cap: usize) {
     }
 }
 
+/// A copy of what `m` holds (the default if a thread panicked holding it).
+fn copy_of<T: Clone + Default>(m: &Mutex<T>) -> T {
+    m.lock().map(|v| v.clone()).unwrap_or_default()
+}
+
 /// Learns the real-time cpus of the launch's task processes (those of their threads at
 /// SCHED_FIFO, SCHED_RR or SCHED_DEADLINE) and chooses the recorder's cpus: those of
 /// `allowed` without real-time threads; none (not pinned) when every cpu has some.
 fn place(s: &Shared, allowed: &[usize]) {
-    let tasks = s.tasks.lock().map(|t| t.clone()).unwrap_or_default();
+    let tasks = copy_of(&s.tasks);
     let mut rt = Vec::new();
     let mut own = HashMap::new();
     for (_, pid) in &tasks {
@@ -540,7 +530,7 @@ fn follow_pinning(s: &Shared, gen: &mut u64) {
         return;
     }
     *gen = g;
-    let cpus = s.own_cpus.lock().map(|c| c.clone()).unwrap_or_default();
+    let cpus = copy_of(&s.own_cpus);
     let cpus = if cpus.is_empty() {
         s.launcher_cpus.clone()
     } else {
@@ -570,26 +560,11 @@ fn rt_cpus(pid: u32) -> Vec<usize> {
         {
             continue;
         }
-        cpus.extend(thread_cpus(tid));
+        cpus.extend(crate::rt::thread_affinity(tid).unwrap_or_default());
     }
     cpus.sort_unstable();
     cpus.dedup();
     cpus
-}
-
-/// Thread `tid`'s affinity (empty when it cannot be read).
-fn thread_cpus(tid: i32) -> Vec<usize> {
-    // SAFETY: a zeroed cpu_set_t is valid; sched_getaffinity fills it, CPU_ISSET reads it
-    // for indices below CPU_SETSIZE.
-    unsafe {
-        let mut set: libc::cpu_set_t = core::mem::zeroed();
-        if libc::sched_getaffinity(tid, core::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
-            return Vec::new();
-        }
-        (0..libc::CPU_SETSIZE as usize)
-            .filter(|&c| libc::CPU_ISSET(c, &set))
-            .collect()
-    }
 }
 
 /// Copies what the rings hold of `[from, to]` (and was not copied yet) into the saved
