@@ -443,13 +443,48 @@ pub fn tolerances_cached(
             // Over an entry that did not parse, too (a rename replaces it).
             flotilla_runtime::files::write_atomic(&path, &bytes).map_err(|e| format!("{e}"))
         });
-    if let Err(e) = stored {
-        eprintln!(
+    match stored {
+        Ok(()) => prune_cache(dir, CACHE_KEEP),
+        Err(e) => eprintln!(
             "flotilla: warning: cannot write the timing-budget cache {}: {e}",
             path.display()
-        );
+        ),
     }
     Ok(t)
+}
+
+/// Entries the cache keeps: every build and configuration searched is a new entry
+/// (a few KB), so without a bound a developer's cache would grow with every rebuild.
+const CACHE_KEEP: usize = 32;
+
+/// Removes all but the `keep` newest (by modification time) `budget-*.json` entries of
+/// the cache folder `dir`, after a store. Other files are left alone; a file that cannot
+/// be listed or removed is skipped (another launch may be pruning the same folder).
+fn prune_cache(dir: &std::path::Path, keep: usize) {
+    let Ok(list) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let mut entries: Vec<(std::time::SystemTime, PathBuf)> = list
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            name.starts_with("budget-") && name.ends_with(".json")
+        })
+        .filter_map(|e| {
+            let meta = e.metadata().ok().filter(|m| m.is_file())?;
+            Some((meta.modified().ok()?, e.path()))
+        })
+        .collect();
+    if entries.len() <= keep {
+        return;
+    }
+    // Newest first; the name breaks ties, so that the order does not depend on the
+    // listing's.
+    entries.sort_by(|a, b| b.0.cmp(&a.0).then_with(|| a.1.cmp(&b.1)));
+    for (_, path) in entries.into_iter().skip(keep) {
+        let _ = std::fs::remove_file(path);
+    }
 }
 
 /// One search of [`tolerances`], counting its in-process runs into `runs`.
@@ -640,6 +675,40 @@ mod tests {
                 .unwrap()
                 .from_cache
         );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_cache_keeps_its_newest_entries_and_nothing_else_is_touched() {
+        let dir =
+            std::env::temp_dir().join(format!("flotilla-budget-prune-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let base = std::time::SystemTime::now() - std::time::Duration::from_secs(10_000);
+        let entry = |i: u64| dir.join(format!("budget-{i:04}.json"));
+        for i in 0..40u64 {
+            let f = std::fs::File::create(entry(i)).unwrap();
+            // Entry i is i seconds newer than entry 0.
+            f.set_modified(base + std::time::Duration::from_secs(i))
+                .unwrap();
+        }
+        // Not an entry: never removed, however old.
+        let other = dir.join("notes.txt");
+        std::fs::write(&other, b"keep me").unwrap();
+        std::fs::File::options()
+            .write(true)
+            .open(&other)
+            .unwrap()
+            .set_modified(base - std::time::Duration::from_secs(1))
+            .unwrap();
+        prune_cache(&dir, 32);
+        for i in 0..40u64 {
+            assert_eq!(entry(i).exists(), i >= 8, "entry {i}");
+        }
+        assert!(other.exists());
+        // Under the bound nothing goes.
+        prune_cache(&dir, 32);
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 33);
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
