@@ -1,5 +1,5 @@
 //! `flotilla-bench chain`: the sensor-to-actuator path of the paper's real-time graph
-//! under four schedules in one run, rounds alternated (the order rotated each round), with
+//! under several schedules in one run, rounds alternated (the order rotated each round), with
 //! a floor measured between them (issue 17, goal 4):
 //!
 //! - `timed`: configs/paper.toml (plant 0, sensor 100 us, observers 200 + 40 i on cpu 1,
@@ -16,6 +16,12 @@
 //! - `chained-vessel`: chained-spread with `priority_step = 2` for observers and
 //!   controllers (observer i at 78 - 2i, controller i at 77 - 2i), so that on each cpu a
 //!   vessel's controller runs right after its observer instead of after every observer.
+//!
+//! - `timed-auto` and `chained-auto`: the paper's timer phases, and the chained releases,
+//!   at the automatic placement (the default: cpus by utilization with each vessel's
+//!   observer and controller together; deadline-monotonic priorities, and along trigger
+//!   edges the released task above its producer, so controller above observer above sensor
+//!   above plant).
 //!
 //! Per launch: the report's sensor-to-actuator latency (command publication minus the
 //! plant's release it was computed from), deadline misses, stale inputs, the commands from
@@ -46,7 +52,8 @@ pub struct ChainArgs {
     /// Rounds; each runs every schedule once and the floor.
     #[arg(long, default_value_t = 2)]
     pub rounds: u64,
-    /// Schedules to run (timed, tight, chained, chained-spread, chained-vessel).
+    /// Schedules to run (timed, timed-auto, tight, chained, chained-spread, chained-vessel,
+    /// chained-auto).
     #[arg(
         long,
         value_delimiter = ',',
@@ -62,11 +69,22 @@ pub struct ChainArgs {
 pub fn schedule(name: &str) -> Result<Config> {
     let mut c = Config::paper();
     // The schedules compared here are placed by hand (the automatic placement is the
-    // default now; this benchmark measured them pinned as below).
-    c.graph.tasks.pin_by_hand();
+    // default now; this benchmark measured them pinned as below), but for the `-auto`
+    // ones, which the automatic placement places.
+    if !name.ends_with("-auto") {
+        c.graph.tasks.pin_by_hand();
+    }
     let t = &mut c.graph.tasks;
     match name {
-        "timed" => {}
+        "timed" | "timed-auto" => {}
+        "chained-auto" => {
+            for k in [&mut t.sensor, &mut t.observer, &mut t.controller] {
+                k.release = Release::Chained;
+                k.phase_us = 0.0;
+                k.stagger_us = 0.0;
+            }
+            t.sensor.policy = MissPolicy::Continue;
+        }
         "tight" => {
             t.sensor.phase_us = 50.0;
             t.observer.phase_us = 80.0;
@@ -99,7 +117,7 @@ pub fn schedule(name: &str) -> Result<Config> {
             }
         }
         other => {
-            bail!("unknown schedule {other:?} (allowed: timed, tight, chained, chained-spread, chained-vessel)")
+            bail!("unknown schedule {other:?} (allowed: timed, timed-auto, tight, chained, chained-spread, chained-vessel, chained-auto)")
         }
     }
     Ok(c)
@@ -284,6 +302,8 @@ mod tests {
             "chained",
             "chained-spread",
             "chained-vessel",
+            "timed-auto",
+            "chained-auto",
         ] {
             let c = schedule(s).unwrap();
             c.validate(s).unwrap_or_else(|e| panic!("{s}: {e}"));

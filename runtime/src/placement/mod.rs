@@ -3,11 +3,14 @@
 //! deadlines, edges and execution-time estimates, nothing of an application.
 //!
 //! - **Priorities** ([`priorities`]): deadline-monotonic (a shorter relative deadline, the
-//!   period when none is set, runs first), ties broken by data-flow depth (the longest
-//!   chain of plain edges from a source), so that a producer outranks its consumers; tasks
-//!   of one (deadline, depth) share a level. Levels count down from
-//!   [`PlacementOptions::priority_top`]. With every deadline equal to its period this is
-//!   rate-monotonic. A task with its own priority keeps it.
+//!   period when none is set, runs first), ties broken first along the trigger edges of
+//!   event-chained releases ([`trigger_heights`]: a task released by another's publication
+//!   outranks that producer, so it runs as soon as the block is out, not after the
+//!   producer's own bookkeeping), then by data-flow depth (the longest chain of plain
+//!   edges from a source), so that among time-triggered tasks a producer outranks its
+//!   consumers; tasks of one (deadline, height, depth) share a level. Levels count down
+//!   from [`PlacementOptions::priority_top`]. With every deadline equal to its period and
+//!   no trigger this is rate-monotonic. A task with its own priority keeps it.
 //! - **Cpus** ([`cpus`]): worst-fit decreasing by utilization C/T over the launcher's
 //!   allowed cpus, after the tasks pinned by hand. A task whose output only one real-time
 //!   task reads is packed with that consumer (a chain stays on one cpu, where a wake-up
@@ -250,6 +253,27 @@ pub fn depths(graph: &Graph) -> Vec<usize> {
     d
 }
 
+/// How far down the trigger edges each task's publications release other tasks: 0 for a
+/// task that releases none (every time-triggered graph is all 0), else 1 + the largest
+/// height of the tasks its block releases. The paper's chained graph: controllers 0,
+/// observers 1, sensor 2, plant 3.
+///
+/// Why a consumer outranks its trigger's producer: it can be released only by that
+/// producer's publication, so it never delays the producer's block, only the producer's
+/// bookkeeping after it (the rings, the state, the timing log, the wait), which costs
+/// about 5-20 us per hop here and would otherwise sit on the sensor-to-actuator path.
+pub fn trigger_heights(graph: &Graph) -> Vec<usize> {
+    let mut h = vec![0usize; graph.len()];
+    // Consumers before their producers: a consumer's height is final when it is used.
+    for &c in graph.order.iter().rev() {
+        if let Some(chain) = graph.chain(c) {
+            let p = graph.inputs[c][chain.trigger].producer;
+            h[p] = h[p].max(h[c] + 1);
+        }
+    }
+    h
+}
+
 /// The relative deadline of task `i` (ns): its own, or its period.
 pub fn deadline_ns(graph: &Graph, i: usize) -> u64 {
     let t = &graph.spec.tasks[i];
@@ -262,25 +286,26 @@ pub fn deadline_ns(graph: &Graph, i: usize) -> u64 {
 
 /// Deadline-monotonic priorities for the tasks of `tasks` that want one (`auto_priority`,
 /// not a drain task), per graph task (`None`: not chosen here). Levels of (deadline,
-/// depth) count down from `top`, never below 1.
+/// trigger height, depth) count down from `top`, never below 1.
 pub fn priorities(graph: &Graph, tasks: &[usize], top: i32) -> Vec<Option<i32>> {
     let depth = depths(graph);
+    let height = trigger_heights(graph);
     let wants = |i: usize| {
         let t = &graph.spec.tasks[i];
         t.auto_priority && !t.drain
     };
-    let mut keys: Vec<(u64, usize)> = tasks
+    let mut keys: Vec<(u64, usize, usize)> = tasks
         .iter()
         .copied()
         .filter(|&i| wants(i))
-        .map(|i| (deadline_ns(graph, i), depth[i]))
+        .map(|i| (deadline_ns(graph, i), height[i], depth[i]))
         .collect();
     keys.sort_unstable();
     keys.dedup();
     let mut out = vec![None; graph.len()];
     for &i in tasks.iter().filter(|&&i| wants(i)) {
         let level = keys
-            .binary_search(&(deadline_ns(graph, i), depth[i]))
+            .binary_search(&(deadline_ns(graph, i), height[i], depth[i]))
             .expect("a key");
         out[i] = Some((top - level as i32).max(1));
     }

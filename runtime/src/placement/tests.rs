@@ -120,6 +120,45 @@ fn priorities_are_deadline_monotonic_and_producers_outrank_consumers() {
 }
 
 #[test]
+fn along_trigger_edges_a_consumer_outranks_the_producer_that_releases_it() {
+    // The fleet with the chained releases: sensor by the plant's block, observer i by the
+    // sensor's, controller i by observer i's.
+    let n = 3;
+    let mut spec = fleet(n).spec.clone();
+    for t in spec.tasks.iter_mut() {
+        t.trigger = match t.kind.as_str() {
+            "sensor" => Some("plant".into()),
+            "observer" => Some("sensor".into()),
+            "controller" => Some(t.name.replace("controller", "observer")),
+            _ => None,
+        };
+    }
+    let g = Graph::structure(spec).unwrap();
+    let h = trigger_heights(&g);
+    let at = |n: &str| g.spec.tasks.iter().position(|t| t.name == n).unwrap();
+    assert_eq!(h[at("plant")], 3);
+    assert_eq!(h[at("sensor")], 2);
+    assert_eq!(h[at("observer.1")], 1);
+    assert_eq!(h[at("controller.1")], 0);
+    let p = priorities(&g, &all(&g), 80);
+    let prio = |n: &str| p[at(n)].unwrap();
+    for i in 0..n {
+        let (o, c) = (format!("observer.{i}"), format!("controller.{i}"));
+        assert_eq!(prio(&c), 80, "{p:?}");
+        assert_eq!(prio(&o), 79, "{p:?}");
+    }
+    assert_eq!(prio("sensor"), 78);
+    assert_eq!(prio("plant"), 77);
+    // The same graph without triggers keeps producers above consumers.
+    let g = fleet(n);
+    assert!(trigger_heights(&g).iter().all(|&x| x == 0));
+    let p = priorities(&g, &all(&g), 80);
+    let prio = |n: &str| p[at(n)].unwrap();
+    assert!(prio("plant") > prio("sensor") && prio("sensor") > prio("observer.0"));
+    assert!(prio("observer.0") > prio("controller.0"));
+}
+
+#[test]
 fn the_fleet_gets_levels_by_depth_and_its_vessels_chains_stay_on_one_cpu() {
     let g = fleet(6);
     let plan = Plan::new(&g, &all(&g), &est(&g, 25), &[0, 1], &Default::default());
