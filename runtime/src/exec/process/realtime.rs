@@ -90,6 +90,16 @@ pub(super) fn realtime<T: Task>(
         }
         CycleTimer::new(env.epoch_ns, cycle)
     };
+    // Every task's ports exist once the gate opens: connect to the subscribers now, before
+    // the first release, instead of inside the first publication (opening each
+    // subscriber's shared memory cost the first cycles hundreds of us).
+    out.main.update_connections()?;
+    for r in &out.rings {
+        r.update_connections()?;
+    }
+    if let Some(p) = &state_port {
+        p.update_connections()?;
+    }
     let end_ns = env.epoch_ns + env.ticks * g.spec.tick_ns;
     let period = g.period_ticks[me];
     let tick_s = g.tick_s();
