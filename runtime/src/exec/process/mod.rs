@@ -160,10 +160,11 @@ pub fn run<T: Task>(task: &mut T, env: &mut ProcessEnv<'_>) -> Result<(), Proces
     };
     let mut out = Out::<T::Output> {
         main: env.transport.publisher(&spec.output)?,
+        bridge: None,
         rings: Vec::new(),
     };
     if env.bridged {
-        out.rings.push(env.transport.ring_publisher(
+        out.bridge = Some(env.transport.ring_publisher(
             &Graph::bridge_ring_name(&spec.output),
             g.bridge_ring_depth(me),
         )?);
@@ -171,7 +172,7 @@ pub fn run<T: Task>(task: &mut T, env: &mut ProcessEnv<'_>) -> Result<(), Proces
     for (c, j) in g.drain_consumers(me) {
         out.rings.push(
             env.transport
-                .ring_publisher(&g.ring_name(c, j), g.ring_depth(c, j))?,
+                .drain_ring_writer(&g.ring_name(c, j), g.ring_depth(c, j))?,
         );
     }
     // The drain tasks we feed, by their outputs: how far each has taken our samples.
