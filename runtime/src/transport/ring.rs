@@ -12,7 +12,8 @@
 //! overwrite it meanwhile (a sequence lock with the head as the sequence); a slot that was
 //! overwritten is skipped, and the drain task counts what it lost from the blocks'
 //! sequence numbers, as before. Samples written before the reader opened the ring are
-//! still there (up to `depth`), so a reader that opens late loses nothing.
+//! still there (up to `depth`), so a reader that opens late loses nothing. The file has one
+//! slot more than `depth`: the one the writer may be filling.
 //!
 //! A restarted writer continues at the ring's head; a writer that died between its copy
 //! and its store left the head where it was, so its partial slot is never read.
@@ -25,7 +26,7 @@ use super::shm_file::ShmMap;
 use super::{Block, Transport, TransportError};
 
 /// The ring's shared header, at the start of its file (the slots follow at
-/// [`SLOTS_AT`]).
+/// [`SLOTS_AT`]; one more than the samples the ring keeps).
 #[repr(C)]
 struct RingShared {
     /// Samples written so far: the next one goes into slot `head % depth`.
@@ -54,7 +55,9 @@ fn open_ring<T: Block>(
     depth: usize,
 ) -> Result<(ShmMap, u64, usize), TransportError> {
     assert!(align_of::<T>() <= 64, "a ring slot is 64-byte aligned");
-    let depth = depth.max(1);
+    // One slot more than the samples it keeps: the slot the writer may be filling, so
+    // that the `depth` newest samples can always be read.
+    let depth = depth.max(1) + 1;
     let stride = stride_of::<T>();
     let err = |path, source| TransportError::Ring {
         service: name.to_owned(),
@@ -80,7 +83,7 @@ fn open_ring<T: Block>(
                 return Err(err(
                     ShmMap::path(&t.prefix, "ring", name),
                     std::io::Error::other(format!(
-                        "opened as {depth} slots of {stride} bytes, but it holds {} slots of {} bytes",
+                        "opened with {depth} slots of {stride} bytes, but it has {} slots of {} bytes",
                         shared.depth.load(Ordering::Acquire),
                         shared.stride.load(Ordering::Acquire)
                     )),
@@ -133,7 +136,7 @@ impl Transport {
             .shared()
             .head
             .load(Ordering::Acquire)
-            .saturating_sub(depth);
+            .saturating_sub(depth - 1);
         Ok(r)
     }
 }
@@ -141,6 +144,7 @@ impl Transport {
 /// The one writer of a drain ring (see the module doc).
 pub struct RingWriter<T: Block> {
     map: ShmMap,
+    /// Slots (the samples kept, plus one).
     depth: u64,
     stride: usize,
     /// The ring's head as this writer last stored it.
@@ -209,6 +213,7 @@ impl<T: Block> RingWriter<T> {
 /// The one reader of a drain ring (see the module doc).
 pub struct RingReader<T: Block> {
     map: ShmMap,
+    /// Slots (the samples kept, plus one).
     depth: u64,
     stride: usize,
     /// The next sample to take.
@@ -251,7 +256,8 @@ impl<T: Block> RingReader<T> {
             if self.next >= head {
                 return false;
             }
-            self.next = self.next.max(head - head.min(self.depth));
+            // The slot of `head - depth` may be being overwritten with sample `head`.
+            self.next = self.next.max(head - head.min(self.depth - 1));
             let i = self.next;
             let at = SLOTS_AT + (i % self.depth) as usize * self.stride;
             // SAFETY: the slot lies within the mapping; its length is clamped to the
@@ -292,9 +298,10 @@ impl<T: Block> RingReader<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::block::ZeroCopySend;
     use crate::run::RunId;
 
-    #[derive(Debug, Clone, Copy, Default, PartialEq, iceoryx2::prelude::ZeroCopySend)]
+    #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
     #[repr(C)]
     struct B {
         seq: u64,
