@@ -427,8 +427,9 @@ pub struct TaskArgs {
     #[arg(long)]
     pub resume: Option<PathBuf>,
     /// Across hosts: this host's bridge sends the task's output, so it also publishes
-    /// every sample into the bridge's ring ([`crate::graph::Graph::bridge_ring_name`]) and, in lockstep,
-    /// notifies the bridge ([`crate::net::lockstep::BRIDGE_WAKE`]).
+    /// every sample into the bridge's ring ([`crate::graph::Graph::bridge_ring_name`]) and
+    /// notifies the bridge (lockstep: [`crate::net::lockstep::BRIDGE_WAKE`]; real time:
+    /// [`crate::net::bridge::DOORBELL`]).
     #[arg(long, hide = true)]
     pub bridged: bool,
     /// Real time: the cpu the launcher's placement chose ([`crate::placement`]).

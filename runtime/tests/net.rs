@@ -10,6 +10,7 @@ use flotilla_runtime::block::{Message, PortType, StatusBlock};
 use flotilla_runtime::graph::{BridgePlan, Graph};
 use flotilla_runtime::net::bridge::{self, BridgeOptions};
 use flotilla_runtime::net::{EdgeReceiver, EdgeSender, LinkFaults, ZenohNet, ZenohOptions};
+use flotilla_runtime::transport::TransportOptions;
 use flotilla_runtime::{RunId, Transport};
 
 /// A free TCP port on 127.0.0.1 (bound, then released for Zenoh to take).
@@ -171,13 +172,20 @@ fn bridged_with(
         ..BridgePlan::default()
     };
     let ta = std::thread::spawn(move || {
-        let tr = Transport::open(&a_run, "bridge").unwrap();
         let o = BridgeOptions {
             host: "a".into(),
             period_ns: 200_000,
             ..BridgeOptions::default()
         };
-        bridge::run(&plan_a, &tr, &za, &o, &stop_a).unwrap()
+        bridge::run(
+            &plan_a,
+            &a_run,
+            &TransportOptions::default(),
+            &za,
+            &o,
+            &stop_a,
+        )
+        .unwrap()
     });
     let b = host("netb");
     let b_run = b.run.clone();
@@ -192,14 +200,21 @@ fn bridged_with(
     // The chained task's listener, there before the bridge's notifier.
     let listener = b.tr.listener(&word).unwrap();
     let tb = std::thread::spawn(move || {
-        let tr = Transport::open(&b_run, "bridge").unwrap();
         let o = BridgeOptions {
             host: "b".into(),
             period_ns: receive_period_ns,
             faults,
             ..BridgeOptions::default()
         };
-        bridge::run(&plan_b, &tr, &zb, &o, &stop_b).unwrap()
+        bridge::run(
+            &plan_b,
+            &b_run,
+            &TransportOptions::default(),
+            &zb,
+            &o,
+            &stop_b,
+        )
+        .unwrap()
     });
     let mut topic_pub = a.tr.publisher::<StatusBlock>(topic).unwrap();
     // The producer of a bridged topic feeds the bridge through its ring too.
@@ -263,7 +278,8 @@ fn a_received_block_is_published_when_it_arrives_not_at_the_next_cycle() {
     // in this test. Blocks still cross as they come: each arrival wakes it.
     let (seen, r) = bridged(300, Vec::new(), 100_000_000_000);
     let e = &r.edges[0];
-    assert_eq!(r.cycles, 1, "{r:?}");
+    // A bridge that sends nothing has no send side, so no send cycle at all.
+    assert_eq!(r.cycles, 0, "{r:?}");
     assert!(seen.len() > 100, "only {} of 300 blocks seen", seen.len());
     assert!(r.wakes > 100, "{r:?}");
     assert_eq!(
@@ -325,5 +341,128 @@ fn injected_loss_and_delay_are_counted_and_held() {
     assert!(
         e.queue_max >= 2,
         "a 5-ms hold of 1-ms blocks queues several: {e:?}"
+    );
+}
+
+#[test]
+fn a_published_block_is_sent_when_its_producer_rings_not_at_the_next_cycle() {
+    // The sending bridge's cycle is 100 s: only its first pass, at its start, falls in
+    // this test. A block crosses only when its producer rings the bridge's doorbell after
+    // publishing it into the bridge's ring, as a bridged task of the process executor
+    // does in real time.
+    let (za, zb) = pair(&format!("nettest-doorbell-{}", std::process::id()));
+    let port = PortType::of::<StatusBlock>();
+    let topic = "status/rung";
+    let stop = Arc::new(AtomicBool::new(false));
+    let a = host("netbella");
+    let b = host("netbellb");
+    let (a_run, b_run) = (a.run.clone(), b.run.clone());
+    let (stop_a, stop_b) = (stop.clone(), stop.clone());
+    let ta = std::thread::spawn(move || {
+        let plan = BridgePlan {
+            send: vec![(topic.into(), port)],
+            ..BridgePlan::default()
+        };
+        let o = BridgeOptions {
+            host: "a".into(),
+            period_ns: 100_000_000_000,
+            ..BridgeOptions::default()
+        };
+        bridge::run(
+            &plan,
+            &a_run,
+            &TransportOptions::default(),
+            &za,
+            &o,
+            &stop_a,
+        )
+    });
+    let tb = std::thread::spawn(move || {
+        let plan = BridgePlan {
+            receive: vec![(topic.into(), port)],
+            chain: vec![None],
+            ..BridgePlan::default()
+        };
+        let o = BridgeOptions {
+            host: "b".into(),
+            ..BridgeOptions::default()
+        };
+        bridge::run(
+            &plan,
+            &b_run,
+            &TransportOptions::default(),
+            &zb,
+            &o,
+            &stop_b,
+        )
+    });
+    let mut ring =
+        a.tr.ring_publisher::<StatusBlock>(&Graph::bridge_ring_name(topic), 4)
+            .unwrap();
+    let bell = a.tr.notifier(bridge::DOORBELL).unwrap();
+    let mut sub = b.tr.subscriber::<StatusBlock>(topic).unwrap();
+    let seq = std::cell::Cell::new(0u64);
+    let mut publish = |ring_it: bool| {
+        ring.publish(&status(seq.get())).unwrap();
+        seq.set(seq.get() + 1);
+        if ring_it {
+            bell.notify().unwrap();
+        }
+    };
+    // The path is up once a rung block arrives on b.
+    let t0 = Instant::now();
+    while sub.latest().unwrap().is_none() && t0.elapsed() < Duration::from_secs(10) {
+        publish(true);
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    assert!(sub.held().is_some(), "nothing crossed within 10 s");
+    // Let the last rung block arrive and any ring still pending be taken.
+    let t0 = Instant::now();
+    while sub.held().map(|s| s.header.seq) != Some(seq.get() - 1)
+        && t0.elapsed() < Duration::from_secs(10)
+    {
+        std::thread::sleep(Duration::from_millis(5));
+        sub.latest().unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(50));
+    sub.latest_fresh().unwrap();
+    // Blocks published without a ring wait for the cycle, 100 s away: none crosses.
+    for _ in 0..30 {
+        publish(false);
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    std::thread::sleep(Duration::from_millis(60));
+    let (_, fresh) = sub.latest_fresh().unwrap();
+    assert!(!fresh, "a block crossed without its producer ringing");
+    // Rung, they cross as they are published.
+    let mut seen = 0;
+    for _ in 0..300 {
+        publish(true);
+        std::thread::sleep(Duration::from_millis(1));
+        let (s, fresh) = sub.latest_fresh().unwrap();
+        if fresh {
+            let s = s.unwrap();
+            assert_eq!(s.cycles, s.header.seq + 7, "the payload crossed intact");
+            seen += 1;
+        }
+    }
+    let published = seq.get();
+    std::thread::sleep(Duration::from_millis(50));
+    stop.store(true, Ordering::Relaxed);
+    let ra = ta.join().unwrap().unwrap();
+    let rb = tb.join().unwrap().unwrap();
+    drop((a, b));
+    let e = &ra.edges[0];
+    assert_eq!(ra.cycles, 1, "only the first pass of the cycle: {ra:?}");
+    assert!(ra.doorbells > 100, "{ra:?}");
+    assert!(seen > 100, "only {seen} of 300 rung blocks seen");
+    // Every publication was sent or counted missed (the ring of 4 overwritten while the
+    // bridge was not running): the last ones went out when it stopped.
+    assert_eq!(e.forwarded + e.missed, published, "{e:?}");
+    let r = &rb.edges[0];
+    assert_eq!(
+        r.arrived,
+        r.forwarded + r.injected_lost + r.overflow,
+        "{r:?}"
     );
 }

@@ -89,8 +89,10 @@ pub struct HostsFile {
     /// (epoch, clock) always uses TCP.
     #[serde(default)]
     pub protocol: Protocol,
-    /// The bridges' send cycle (us); a block that arrives over Zenoh is forwarded when it
-    /// comes (it wakes the bridge).
+    /// The bridges' send cycle (us): the longest a block published here waits before it
+    /// is sent. A block is sent when its producer publishes it (the producer rings the
+    /// bridge's doorbell, [`crate::net::bridge::DOORBELL`]), and one that arrives over
+    /// Zenoh is forwarded when it comes (it wakes the bridge); the cycle is the fallback.
     #[serde(default = "default_bridge_period_us")]
     pub bridge_period_us: u64,
     /// SCHED_FIFO priority of each host's bridge thread and of its Zenoh session's

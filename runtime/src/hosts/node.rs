@@ -4,8 +4,9 @@
 //! The node is the launcher of its host ([`crate::launch::launch`] with a
 //! [`HostRole`]): it starts the host's tasks (one process each, iceoryx2 between them),
 //! supervises them and writes the host's `report.json` in `DIR`. Its own process is also
-//! the host's bridge ([`crate::net::bridge`]): a thread with its own cycle forwarding the
-//! crossing edges, started on the host's run before the tasks and stopped after them;
+//! the host's bridge ([`crate::net::bridge`]): a thread forwarding the crossing edges
+//! (with one more for its send side, rung by the producers of what it sends), started on
+//! the host's run before the tasks and stopped after them;
 //! what it did goes to `DIR/bridge.json`. Over its Zenoh session it answers the
 //! launcher's clock queries and, once its tasks are ready, waits for the common epoch.
 //!
@@ -27,7 +28,7 @@ use crate::net::bridge::{self, BridgeOptions, BridgeReport};
 use crate::net::bridge_rt::{boost_zenoh_threads, BridgeRt};
 use crate::net::{Token, ZenohNet, ZenohOptions};
 use crate::run::RunId;
-use crate::transport::{Transport, TransportOptions};
+use crate::transport::TransportOptions;
 
 use super::control::{serve_clock, EpochWait};
 use super::HostsPlan;
@@ -61,7 +62,7 @@ struct Hooks {
     /// Lockstep: the tasks' transport options (their wake-up kind), for the bridge.
     lockstep: Option<TransportOptions>,
     /// Real time: the bridge's transport, with the run's wake-up kind (the chain words
-    /// it notifies are the tasks' listeners).
+    /// it notifies are the tasks' listeners, its doorbell their notifiers).
     rt_transport: TransportOptions,
     /// Lockstep: held while this host's tasks run.
     running: Mutex<Option<Token>>,
@@ -97,11 +98,8 @@ impl HostHooks for Hooks {
                         crate::net::lockstep::run(&o.host, &plan, &run, &topts, &net, &stop)
                             .map_err(|e| e.to_string())
                     }
-                    None => {
-                        let tr = Transport::open_with(&run, "bridge", rt_transport)
-                            .map_err(|e| e.to_string())?;
-                        bridge::run(&plan, &tr, &net, &o, &stop).map_err(|e| e.to_string())
-                    }
+                    None => bridge::run(&plan, &run, &rt_transport, &net, &o, &stop)
+                        .map_err(|e| e.to_string()),
                 }
             });
         match t {

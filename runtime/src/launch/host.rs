@@ -26,8 +26,9 @@ pub struct HostRole {
     /// The tasks it runs (the others run elsewhere).
     pub tasks: Vec<String>,
     /// Those of its tasks whose output the host's bridge sends to other hosts: each also
-    /// publishes every sample into the bridge's ring (`Graph::bridge_ring_name`) and, in
-    /// lockstep, notifies the bridge ([`crate::net::lockstep::BRIDGE_WAKE`]).
+    /// publishes every sample into the bridge's ring (`Graph::bridge_ring_name`) and
+    /// notifies the bridge (in lockstep [`crate::net::lockstep::BRIDGE_WAKE`], in real
+    /// time its doorbell [`crate::net::bridge::DOORBELL`]).
     pub bridged: Vec<String>,
     /// Its bridge and the common epoch.
     pub hooks: std::sync::Arc<dyn HostHooks>,

@@ -129,8 +129,9 @@ pub struct ProcessEnv<'a> {
     /// Lockstep: tasks of one kind share one wake-up word.
     pub shared_wake: bool,
     /// Across hosts: the host's bridge sends our output; publish every sample into its
-    /// ring too ([`Graph::bridge_ring_name`]) and, in lockstep, notify it
-    /// ([`crate::net::lockstep::BRIDGE_WAKE`]).
+    /// ring too ([`Graph::bridge_ring_name`]) and notify it: in lockstep after the
+    /// topic's publication ([`crate::net::lockstep::BRIDGE_WAKE`]), in real time after
+    /// the ring's ([`crate::net::bridge::DOORBELL`]).
     pub bridged: bool,
     /// Publish the status block every this many cycles.
     pub status_every: u64,
@@ -163,10 +164,16 @@ pub fn run<T: Task>(task: &mut T, env: &mut ProcessEnv<'_>) -> Result<(), Proces
         rings: Vec::new(),
     };
     if env.bridged {
-        out.rings.push(env.transport.ring_publisher(
+        let mut ring = env.transport.ring_publisher(
             &Graph::bridge_ring_name(&spec.output),
             g.bridge_ring_depth(me),
-        )?);
+        )?;
+        // Real time: ring the bridge's doorbell once the block is in its ring, so that
+        // the bridge sends it at once rather than at its next cycle.
+        if env.mode == Mode::Realtime {
+            ring.add_wake(env.transport.notifier(crate::net::bridge::DOORBELL)?);
+        }
+        out.rings.push(ring);
     }
     for (c, j) in g.drain_consumers(me) {
         out.rings.push(
