@@ -5,7 +5,7 @@
 //! - **On the producer's host** the bridge is a consumer of the topic: the producer
 //!   publishes every sample into the bridge's ring too
 //!   ([`crate::graph::Graph::bridge_ring_name`]) and notifies the bridge's wake-up word
-//!   ([`BRIDGE_WAKE`]) after each publication, as it notifies its local consumers'; the
+//!   ([`BRIDGE_WAKE`]) after each publication into that ring; the
 //!   bridge sends each block over Zenoh, in order, reliably (congestion control Block, a
 //!   tcp link: nothing lost).
 //! - **On the consumer's host** the bridge is the topic's producer: it publishes every

@@ -342,7 +342,7 @@ mod tests {
         let clean = Clean(RunId::new_unique("unitring"));
         let run = &clean.0;
         {
-            let t = Transport::open(&run, "ring-test").unwrap();
+            let t = Transport::open(run, "ring-test").unwrap();
             let mut w = t.drain_ring_writer::<B>("ring/rec/0", 4).unwrap();
             // Written before the reader opens: still there.
             w.publish(&b(0));

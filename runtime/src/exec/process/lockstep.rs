@@ -92,10 +92,12 @@ pub(super) fn lockstep<T: Task>(
     for w in &woken {
         out.main.add_wake(tr.notifier(&format!("wake/{w}"))?);
     }
-    // Across hosts: the bridge that sends our output is one more consumer to wake.
-    if env.bridged {
+    // Across hosts: the bridge that sends our output is one more consumer to wake, once
+    // the block is in the bridge's ring (notified by the topic's publisher, it could wake
+    // to an empty ring and sleep to its timeout).
+    if let Some(ring) = out.bridge.as_mut() {
         let w = crate::net::lockstep::BRIDGE_WAKE;
-        out.main.add_wake(tr.notifier(&format!("wake/{w}"))?);
+        ring.add_wake(tr.notifier(&format!("wake/{w}"))?);
     }
     // Acks: the consumers we must not overrun, by their outputs' headers.
     let mut acks: Vec<(usize, Box<dyn ErasedSubscriber>)> = Vec::new();
