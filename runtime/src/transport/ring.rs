@@ -44,6 +44,11 @@ const SLOTS_AT: usize = 128;
 /// Each slot starts with the length of the bytes its block uses, on a line of its own.
 const SLOT_HEAD: usize = 64;
 
+/// Bytes of each slot's block that [`RingWriter::prefault`] maps in before the loop: the
+/// used prefix of the paper's fleet block up to about 30 vessels. A longer used prefix
+/// faults its further pages in during the ring's first lap.
+const PREFAULT_BYTES: usize = 4096 - SLOT_HEAD;
+
 fn stride_of<T>() -> usize {
     (SLOT_HEAD + size_of::<T>()).next_multiple_of(64)
 }
@@ -113,6 +118,7 @@ impl Transport {
         };
         // A restarted writer continues where its predecessor stopped.
         w.head = w.shared().head.load(Ordering::Acquire);
+        w.prefault();
         Ok(w)
     }
 
@@ -168,6 +174,34 @@ impl<T: Block> RingWriter<T> {
     fn shared(&self) -> &RingShared {
         // SAFETY: the header stays mapped for the life of self; its fields are atomics.
         unsafe { self.map.ptr().cast::<RingShared>().as_ref() }
+    }
+
+    /// Maps in, before the first release, the pages that each slot's length word and the
+    /// first [`PREFAULT_BYTES`] of its block lie on, without changing what they hold
+    /// (`MADV_POPULATE_WRITE`). Under `mlockall(MCL_ONFAULT)` the ring's pages are
+    /// otherwise faulted in by the publications of its first lap, in the real-time loop
+    /// (a 2000-slot fleet ring: about 2500 page faults in the first 2 s). The rest of a
+    /// slot (the unused vessels of a fleet block) stays unmapped, so the ring costs no more
+    /// memory than its publications would touch. Best effort: an older kernel without
+    /// the advice leaves the faults to the loop.
+    fn prefault(&self) {
+        const PAGE: usize = 4096;
+        let base = self.map.ptr().as_ptr() as usize;
+        for i in 0..self.depth as usize {
+            let at = base + SLOTS_AT + i * self.stride;
+            let start = at & !(PAGE - 1);
+            let end = (at + self.stride.min(SLOT_HEAD + PREFAULT_BYTES)).next_multiple_of(PAGE);
+            // SAFETY: [start, end) lies within the mapping's pages (the slot is inside
+            // the mapping, which starts on a page boundary and spans whole pages); the
+            // advice maps pages in and changes no byte of them.
+            unsafe {
+                libc::madvise(
+                    start as *mut libc::c_void,
+                    end - start,
+                    libc::MADV_POPULATE_WRITE,
+                )
+            };
+        }
     }
 
     /// Samples written into the ring so far (by this writer and its predecessors).
