@@ -5,7 +5,7 @@ use core::any::Any;
 
 use crate::block::{Header, Message};
 use crate::task::Slot;
-use crate::transport::{Publisher, RingReader, Subscriber, Transport, TransportError};
+use crate::transport::{Publisher, Subscriber, Transport, TransportError};
 
 /// How a [`crate::block::PortType`] opens the reading end of a ring of its block type.
 pub type OpenStage = fn(&Transport, &str, usize) -> Result<Box<dyn ErasedStage>, TransportError>;
@@ -206,7 +206,7 @@ pub trait ErasedStage: Send {
 }
 
 struct Stage<T: Message> {
-    ring: RingReader<T>,
+    sub: Subscriber<T>,
     /// Boxed so that a sample is copied once, and only its used prefix: into a spare box
     /// when taken, and swapped with `current` when stepped on.
     queue: std::collections::VecDeque<Box<T>>,
@@ -225,24 +225,23 @@ unsafe impl<T: Message> Send for Stage<T> {}
 
 impl<T: Message> ErasedStage for Stage<T> {
     fn pull(&mut self) -> Result<u64, TransportError> {
-        let mut taken = 0;
-        while self.queue.len() < self.cap {
-            // The sample's used bytes are copied once, into a spare box.
-            let mut slot = self.spare.pop().unwrap_or_default();
-            if !self.ring.take_into(&mut slot) {
-                self.spare.push(slot);
-                break;
-            }
-            taken += 1;
-            let h = slot.header();
-            if let Some(l) = self.last_seq {
-                self.lost += h.seq.saturating_sub(l + 1);
-            }
-            self.last_seq = Some(h.seq);
-            self.newest = Some(self.newest.map_or(h.step, |n| n.max(h.step)));
-            self.queue.push_back(slot);
+        if self.queue.len() >= self.cap {
+            return Ok(0);
         }
-        Ok(taken)
+        let (queue, spare, cap) = (&mut self.queue, &mut self.spare, self.cap);
+        let (newest, last_seq, lost) = (&mut self.newest, &mut self.last_seq, &mut self.lost);
+        self.sub.take_each(|b| {
+            let h = b.header();
+            if let Some(l) = *last_seq {
+                *lost += h.seq.saturating_sub(l + 1);
+            }
+            *last_seq = Some(h.seq);
+            *newest = Some(newest.map_or(h.step, |n| n.max(h.step)));
+            let mut slot = spare.pop().unwrap_or_default();
+            crate::block::copy_used(b, &mut slot);
+            queue.push_back(slot);
+            queue.len() < cap
+        })
     }
     fn front_step(&self) -> Option<u64> {
         self.queue.front().map(|b| b.header().step)
@@ -285,7 +284,7 @@ pub fn open_stage<T: Message>(
     depth: usize,
 ) -> Result<Box<dyn ErasedStage>, TransportError> {
     Ok(Box::new(Stage {
-        ring: tr.drain_ring_reader::<T>(name, depth)?,
+        sub: tr.ring_subscriber::<T>(name, depth)?,
         // Grown as a backlog needs (off the real-time path), up to `depth`.
         queue: std::collections::VecDeque::with_capacity(depth.min(16)),
         spare: Vec::new(),

@@ -99,18 +99,6 @@ pub enum TransportError {
         #[source]
         source: std::io::Error,
     },
-    /// The shared-memory file of a drain ring could not be opened or mapped, or it holds
-    /// another geometry.
-    #[error("cannot open drain ring {service:?} ({path:?})")]
-    Ring {
-        /// Ring name.
-        service: String,
-        /// The file in /dev/shm.
-        path: std::path::PathBuf,
-        /// The I/O error.
-        #[source]
-        source: std::io::Error,
-    },
     /// A publisher port could not be created.
     #[error("cannot create publisher on {service:?}")]
     PublisherCreate {

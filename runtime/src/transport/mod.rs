@@ -22,9 +22,6 @@
 //!   of both are bounded by a ticker thread of the listening process ([`crate::ticker`]).
 //!   iceoryx2's unix-datagram events cost a `sendto` per notify and
 //!   listener and a `poll` and one or two `recvfrom` per wake-up.
-//! * [`RingWriter`] / [`RingReader`]: a drain task's input ring, not an iceoryx2 service
-//!   but `depth` slots in a shared-memory file of the run, `/dev/shm/<prefix>ring.<name>`
-//!   (a publication is a copy and one atomic store).
 //!
 //! After setup the hot-path calls (`publish*`, `latest`, `notify`, `wait`) neither allocate
 //! nor take locks (the `ipc` service uses iceoryx2's single-threaded policy) nor log.
@@ -36,9 +33,7 @@
 //! The module holds one concept per file: the [`Transport`] node and its service builders
 //! here, [`TransportOptions`] and [`Wake`] (`options.rs`), opening and retrying
 //! (`open.rs`), [`TransportError`] (`error.rs`), [`Publisher`] (`publisher.rs`),
-//! [`Subscriber`] (`subscriber.rs`), [`Probe`] (`probe.rs`), the drain rings (`ring.rs`)
-//! and the run's private shared-memory files they and the futex words live in
-//! (`shm_file.rs`), and the wake-ups
+//! [`Subscriber`] (`subscriber.rs`), [`Probe`] (`probe.rs`), and the wake-ups
 //! [`Notifier`] / [`Listener`] with one file per mechanism (`wake/`).
 
 use core::fmt::Debug;
@@ -52,8 +47,6 @@ mod open;
 mod options;
 mod probe;
 mod publisher;
-mod ring;
-mod shm_file;
 mod subscriber;
 pub(crate) mod wake;
 
@@ -63,7 +56,6 @@ use open::{is_transient_pubsub, new_node, open_event, retry_transient};
 pub use options::{TransportOptions, Wake};
 pub use probe::Probe;
 pub use publisher::Publisher;
-pub use ring::{RingReader, RingWriter};
 pub use subscriber::Subscriber;
 use wake::sem::SemIpc;
 pub use wake::{Listener, Notifier};

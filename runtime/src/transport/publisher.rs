@@ -37,9 +37,8 @@ impl Transport {
         publisher_on(&self.pubsub::<T>(name)?, name)
     }
 
-    /// The producing end of an iceoryx2 ring of `depth` samples (a bridge's input; a
-    /// drain task's rings are [`Transport::drain_ring_writer`]): every sample is queued
-    /// for the one reader; when the ring is full the oldest is
+    /// The producing end of a ring of `depth` samples (a drain task's input): every
+    /// sample is queued for the one reader; when the ring is full the oldest is
     /// overwritten (never blocks). Both ends must give the same `depth`.
     pub fn ring_publisher<T: Block>(
         &self,

@@ -92,13 +92,7 @@ pub(super) fn lockstep<T: Task>(
     for w in &woken {
         out.main.add_wake(tr.notifier(&format!("wake/{w}"))?);
     }
-    // Across hosts: the bridge that sends our output is one more consumer to wake, once
-    // the block is in the bridge's ring (notified by the topic's publisher, it could wake
-    // to an empty ring and sleep to its timeout).
-    if let Some(ring) = out.bridge.as_mut() {
-        let w = crate::net::lockstep::BRIDGE_WAKE;
-        ring.add_wake(tr.notifier(&format!("wake/{w}"))?);
-    }
+    // Across hosts the bridge is woken by the bridge ring's publisher (see `process`).
     // Acks: the consumers we must not overrun, by their outputs' headers.
     let mut acks: Vec<(usize, Box<dyn ErasedSubscriber>)> = Vec::new();
     for &c in &g.acks()[me] {

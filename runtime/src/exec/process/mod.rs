@@ -161,7 +161,6 @@ pub fn run<T: Task>(task: &mut T, env: &mut ProcessEnv<'_>) -> Result<(), Proces
     };
     let mut out = Out::<T::Output> {
         main: env.transport.publisher(&spec.output)?,
-        bridge: None,
         rings: Vec::new(),
     };
     if env.bridged {
@@ -169,17 +168,17 @@ pub fn run<T: Task>(task: &mut T, env: &mut ProcessEnv<'_>) -> Result<(), Proces
             &Graph::bridge_ring_name(&spec.output),
             g.bridge_ring_depth(me),
         )?;
-        // Real time: ring the bridge's doorbell once the block is in its ring, so that
-        // the bridge sends it at once rather than at its next cycle.
-        if env.mode == Mode::Realtime {
-            ring.add_wake(env.transport.notifier(crate::net::bridge::DOORBELL)?);
-        }
-        out.bridge = Some(ring);
+        // Ring the bridge's doorbell once the block is in its ring (one word for both
+        // modes): in real time the bridge then sends it at once rather than at its next
+        // cycle; in lockstep it is the bridge's wake-up (notified by the topic's
+        // publisher, the bridge could wake to an empty ring and sleep to its timeout).
+        ring.add_wake(env.transport.notifier(crate::net::bridge::DOORBELL)?);
+        out.rings.push(ring);
     }
     for (c, j) in g.drain_consumers(me) {
         out.rings.push(
             env.transport
-                .drain_ring_writer(&g.ring_name(c, j), g.ring_depth(c, j))?,
+                .ring_publisher(&g.ring_name(c, j), g.ring_depth(c, j))?,
         );
     }
     // The drain tasks we feed, by their outputs: how far each has taken our samples.

@@ -4,18 +4,14 @@
 use crate::block::{Message, StatusBlock, FLAG_VALID};
 use crate::clock::now_ns;
 use crate::metrics::TaskMetrics;
-use crate::transport::{Publisher, RingWriter, TransportError};
+use crate::transport::{Publisher, TransportError};
 
 use super::ProcessEnv;
 
-/// A task's output: its topic, across hosts the ring to its bridge, and one ring per
-/// drain task that reads it.
+/// A task's output: its topic, and one ring per drain task that reads it.
 pub(super) struct Out<O: Message> {
     pub(super) main: Publisher<O>,
-    /// Across hosts: the bridge's ring (an iceoryx2 service its bridge reads).
-    pub(super) bridge: Option<Publisher<O>>,
-    /// The drain tasks' rings (shared-memory files: a copy and a store each).
-    pub(super) rings: Vec<RingWriter<O>>,
+    pub(super) rings: Vec<Publisher<O>>,
 }
 
 impl<O: Message> Out<O> {
@@ -26,20 +22,14 @@ impl<O: Message> Out<O> {
             // Only the bytes in use (a fleet block's vessels), into the topic and rings.
             Some(used) => {
                 self.main.publish_prefix(b, used)?;
-                if let Some(r) = &mut self.bridge {
-                    r.publish_prefix(b, used)?;
-                }
                 for r in &mut self.rings {
-                    r.publish_prefix(b, used);
+                    r.publish_prefix(b, used)?;
                 }
             }
             None => {
                 self.main.publish(b)?;
-                if let Some(r) = &mut self.bridge {
-                    r.publish(b)?;
-                }
                 for r in &mut self.rings {
-                    r.publish(b);
+                    r.publish(b)?;
                 }
             }
         }

@@ -92,9 +92,11 @@ pub(super) fn realtime<T: Task>(
     };
     // Every task's ports exist once the gate opens: connect to the subscribers now, before
     // the first release, instead of inside the first publication (opening each
-    // subscriber's shared memory cost the first cycles hundreds of us). The drain rings
-    // are files, mapped when opened.
+    // subscriber's shared memory cost the first cycles hundreds of us).
     out.main.update_connections()?;
+    for r in &out.rings {
+        r.update_connections()?;
+    }
     if let Some(p) = &state_port {
         p.update_connections()?;
     }

@@ -8,7 +8,6 @@ use core::time::Duration;
 
 use super::{Notify, Wait};
 use crate::ticker::{Ticker, TICK};
-use crate::transport::shm_file::ShmMap;
 use crate::transport::{Transport, TransportError};
 
 /// The shared part of a wake-up word, at the start of its shared-memory file.
@@ -30,34 +29,97 @@ struct WakeShared {
 const WAKE_FILE_LEN: usize = 4096;
 
 /// One mapping of a wake-up word's file `/dev/shm/<prefix>wake.<name>` ('/' in the name
-/// as '+'), opened as every private file of the run is ([`ShmMap`]); the zeros of a new
-/// file are a valid initial state.
+/// as '+'). Every process opens it with `O_CREAT | O_NOFOLLOW` (a planted symlink is
+/// refused), checks that it is a regular file of this user with mode 0600, and sizes it to
+/// one page; the zeros of a new file are a valid initial state, so creation needs no
+/// handshake. The names hold the run's prefix and its 64 random bits.
 struct WakeWord {
-    map: ShmMap,
+    ptr: core::ptr::NonNull<WakeShared>,
 }
 
 impl WakeWord {
+    fn path(prefix: &str, name: &str) -> std::path::PathBuf {
+        std::path::Path::new(crate::run::SHM_DIR)
+            .join(format!("{prefix}wake.{}", name.replace('/', "+")))
+    }
+
     fn open(prefix: &str, name: &str) -> Result<WakeWord, TransportError> {
-        let map = ShmMap::open(
-            prefix,
-            "wake",
-            name,
-            WAKE_FILE_LEN,
-            "wake-up word name",
-            |path, source| TransportError::Wake {
-                service: name.to_owned(),
-                path,
-                source,
-            },
-        )?;
-        Ok(WakeWord { map })
+        use std::os::unix::fs::OpenOptionsExt;
+        use std::os::unix::io::AsRawFd;
+        if name.is_empty() || name.contains(['+', '\0']) || name.len() > 200 {
+            return Err(TransportError::InvalidName {
+                what: "wake-up word name",
+                name: name.to_owned(),
+            });
+        }
+        let path = Self::path(prefix, name);
+        let err = |source| TransportError::Wake {
+            service: name.to_owned(),
+            path: path.clone(),
+            source,
+        };
+        // Never through a symlink planted at the path (O_NOFOLLOW fails with ELOOP), and
+        // only a regular file of this user that nobody else may open: a file that another
+        // user created first is refused, not written into.
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .mode(0o600)
+            .custom_flags(libc::O_NOFOLLOW | libc::O_NONBLOCK)
+            .open(&path)
+            .map_err(|e| {
+                if e.raw_os_error() == Some(libc::ELOOP) {
+                    err(std::io::Error::other(
+                        "is a symbolic link; refusing to follow it (a run's files are never opened through links)",
+                    ))
+                } else {
+                    err(e)
+                }
+            })?;
+        {
+            use std::os::unix::fs::MetadataExt;
+            let m = file.metadata().map_err(err)?;
+            // SAFETY: geteuid has no preconditions and cannot fail.
+            let uid = unsafe { libc::geteuid() };
+            if !m.file_type().is_file() || m.uid() != uid || m.mode() & 0o077 != 0 {
+                return Err(err(std::io::Error::other(format!(
+                    "is not a private regular file of this user (uid {}, mode {:04o}); refusing to use it",
+                    m.uid(),
+                    m.mode() & 0o7777
+                ))));
+            }
+        }
+        // Growing to the same length from several processes is harmless; never shrink.
+        if file.metadata().map_err(err)?.len() < WAKE_FILE_LEN as u64 {
+            file.set_len(WAKE_FILE_LEN as u64).map_err(err)?;
+        }
+        // SAFETY: maps a file of at least WAKE_FILE_LEN bytes, shared, read-write.
+        let p = unsafe {
+            libc::mmap(
+                core::ptr::null_mut(),
+                WAKE_FILE_LEN,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                file.as_raw_fd(),
+                0,
+            )
+        };
+        if p == libc::MAP_FAILED {
+            return Err(err(std::io::Error::last_os_error()));
+        }
+        // The mapping outlives the descriptor.
+        Ok(WakeWord {
+            ptr: core::ptr::NonNull::new(p.cast()).expect("mmap returned a mapping"),
+        })
     }
 
     #[inline]
     fn shared(&self) -> &WakeShared {
         // SAFETY: the page stays mapped for the life of self; its fields are atomics, which
         // every process only accesses atomically.
-        unsafe { self.map.ptr().cast::<WakeShared>().as_ref() }
+        unsafe { self.ptr.as_ref() }
     }
 
     /// Wakes the listeners of this word that sleep with a bit of `bits` (a ticker's
@@ -78,6 +140,13 @@ impl WakeWord {
                 bits,
             )
         };
+    }
+}
+
+impl Drop for WakeWord {
+    fn drop(&mut self) {
+        // SAFETY: unmaps exactly the mapping made in `open`; nothing refers to it any more.
+        unsafe { libc::munmap(self.ptr.as_ptr().cast(), WAKE_FILE_LEN) };
     }
 }
 
