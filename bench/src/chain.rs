@@ -109,9 +109,10 @@ pub fn schedule(name: &str) -> Result<Config> {
             c.graph.spread_vessels = name != "chained";
             if name == "chained-vessel" {
                 // Vessel by vessel: observer i, controller i, observer i + 1, ...
-                // (The plant at 60, below the chain, so that the sensor would preempt its
-                // publication, measured no faster and with more misses: 2 rounds,
-                // 2026-12-17 23:59 UTC, docs/BENCHMARKS.md.)
+                // (The plant alone at 60, below the chain, measured no faster and with
+                // more misses: 2 rounds, 2026-12-17 23:59 UTC. Every consumer above its
+                // trigger's producer did help: that is `chained-auto`'s placement,
+                // docs/benchmarks-history.md "Event-chained release".)
                 t.observer.priority_step = 2;
                 t.controller.priority_step = 2;
             }

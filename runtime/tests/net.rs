@@ -137,6 +137,28 @@ fn host(tag: &str) -> Host {
     Host { run, tr }
 }
 
+/// Runs `plan` as a bridge on `run` and Zenoh session `net`, in a thread of its own,
+/// until `stop` is set; the thread returns the bridge's report.
+fn spawn_bridge(
+    plan: BridgePlan,
+    run: RunId,
+    net: ZenohNet,
+    opts: BridgeOptions,
+    stop: Arc<AtomicBool>,
+) -> std::thread::JoinHandle<bridge::BridgeReport> {
+    std::thread::spawn(move || {
+        bridge::run(
+            &plan,
+            &run,
+            &TransportOptions::default(),
+            &net,
+            &opts,
+            &stop,
+        )
+        .unwrap()
+    })
+}
+
 /// Publishes `n` status blocks on run `a`'s `topic`, bridged to run `b` (whose bridge
 /// cycles every `receive_period_ns`); returns what arrived there (by seq) and the
 /// receiving bridge's report.
@@ -171,22 +193,17 @@ fn bridged_with(
         receive: vec![],
         ..BridgePlan::default()
     };
-    let ta = std::thread::spawn(move || {
-        let o = BridgeOptions {
+    let ta = spawn_bridge(
+        plan_a,
+        a_run,
+        za,
+        BridgeOptions {
             host: "a".into(),
             period_ns: 200_000,
             ..BridgeOptions::default()
-        };
-        bridge::run(
-            &plan_a,
-            &a_run,
-            &TransportOptions::default(),
-            &za,
-            &o,
-            &stop_a,
-        )
-        .unwrap()
-    });
+        },
+        stop_a,
+    );
     let b = host("netb");
     let b_run = b.run.clone();
     let stop_b = stop.clone();
@@ -199,23 +216,18 @@ fn bridged_with(
     };
     // The chained task's listener, there before the bridge's notifier.
     let listener = b.tr.listener(&word).unwrap();
-    let tb = std::thread::spawn(move || {
-        let o = BridgeOptions {
+    let tb = spawn_bridge(
+        plan_b,
+        b_run,
+        zb,
+        BridgeOptions {
             host: "b".into(),
             period_ns: receive_period_ns,
             faults,
             ..BridgeOptions::default()
-        };
-        bridge::run(
-            &plan_b,
-            &b_run,
-            &TransportOptions::default(),
-            &zb,
-            &o,
-            &stop_b,
-        )
-        .unwrap()
-    });
+        },
+        stop_b,
+    );
     let mut topic_pub = a.tr.publisher::<StatusBlock>(topic).unwrap();
     // The producer of a bridged topic feeds the bridge through its ring too.
     let mut ring_pub =
@@ -358,44 +370,34 @@ fn a_published_block_is_sent_when_its_producer_rings_not_at_the_next_cycle() {
     let b = host("netbellb");
     let (a_run, b_run) = (a.run.clone(), b.run.clone());
     let (stop_a, stop_b) = (stop.clone(), stop.clone());
-    let ta = std::thread::spawn(move || {
-        let plan = BridgePlan {
+    let ta = spawn_bridge(
+        BridgePlan {
             send: vec![(topic.into(), port)],
             ..BridgePlan::default()
-        };
-        let o = BridgeOptions {
+        },
+        a_run,
+        za,
+        BridgeOptions {
             host: "a".into(),
             period_ns: 100_000_000_000,
             ..BridgeOptions::default()
-        };
-        bridge::run(
-            &plan,
-            &a_run,
-            &TransportOptions::default(),
-            &za,
-            &o,
-            &stop_a,
-        )
-    });
-    let tb = std::thread::spawn(move || {
-        let plan = BridgePlan {
+        },
+        stop_a,
+    );
+    let tb = spawn_bridge(
+        BridgePlan {
             receive: vec![(topic.into(), port)],
             chain: vec![None],
             ..BridgePlan::default()
-        };
-        let o = BridgeOptions {
+        },
+        b_run,
+        zb,
+        BridgeOptions {
             host: "b".into(),
             ..BridgeOptions::default()
-        };
-        bridge::run(
-            &plan,
-            &b_run,
-            &TransportOptions::default(),
-            &zb,
-            &o,
-            &stop_b,
-        )
-    });
+        },
+        stop_b,
+    );
     let mut ring =
         a.tr.ring_publisher::<StatusBlock>(&Graph::bridge_ring_name(topic), 4)
             .unwrap();
@@ -449,8 +451,8 @@ fn a_published_block_is_sent_when_its_producer_rings_not_at_the_next_cycle() {
     let published = seq.get();
     std::thread::sleep(Duration::from_millis(50));
     stop.store(true, Ordering::Relaxed);
-    let ra = ta.join().unwrap().unwrap();
-    let rb = tb.join().unwrap().unwrap();
+    let ra = ta.join().unwrap();
+    let rb = tb.join().unwrap();
     drop((a, b));
     let e = &ra.edges[0];
     assert_eq!(ra.cycles, 1, "only the first pass of the cycle: {ra:?}");
